@@ -1,0 +1,5 @@
+"""Metrics of runs."""
+
+from elsync.analysis.metrics import coordination_metrics
+
+__all__ = ["coordination_metrics"]

@@ -1,0 +1,113 @@
+"""The ``elsync`` command line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from elsync.errors import ElsyncError, SimulationDiverged
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_show_locals=False,
+                  help="Output coordination control of Euler–Lagrange systems.")  # fmt: skip
+console = Console()
+
+
+def _parse_sets(sets: list[str] | None) -> dict[str, str]:
+    out = {}
+    for item in sets or []:
+        if "=" not in item:
+            raise typer.BadParameter(f"--set expects KEY=VALUE, got {item!r}")
+        key, value = item.split("=", 1)
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _fail(exc: ElsyncError, out: Path | None = None) -> None:
+    if isinstance(exc, SimulationDiverged) and exc.partial is not None and out is not None:
+        from elsync.sim.run import save
+
+        path = save(exc.partial, out / "result.partial.nc")
+        console.print(f"[yellow]the run up to t = {exc.time:.6g} s is saved in {path}[/yellow]")
+    console.print(f"[red]error:[/red] {exc}")
+    raise typer.Exit(2)
+
+
+@app.command()
+def scenarios() -> None:
+    """List the packaged scenarios."""
+    from elsync.scenario import packaged_scenarios
+
+    table = Table("scenario", "description")
+    for name, desc in packaged_scenarios().items():
+        table.add_row(name, desc)
+    console.print(table)
+
+
+@app.command()
+def leader(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")] = "paper/nominal",
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
+    set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
+) -> None:
+    """Simulate the leader ship alone under its tracking controller."""
+    from elsync.report.figures import leader_figure
+    from elsync.sim.run import run_leader, save
+
+    target = out / "leader"
+    try:
+        ds = run_leader(scenario, **_parse_sets(set_))
+    except ElsyncError as exc:
+        _fail(exc, target)
+    nc = save(ds, target / "result.nc")
+    fig = leader_figure(ds, target / "leader.png")
+    err = abs(ds.leader_position - ds.leader_reference).max("time").values
+    console.print(f"leader: {ds.sizes['time'] - 1} RK4 steps of {ds.attrs['dt']} s, "
+                  f"max tracking error {err.round(6).tolist()}")  # fmt: skip
+    console.print(f"wrote {nc} and {fig}")
+
+
+def _metrics_table(m: dict) -> Table:
+    table = Table("metric", *m["dof"], title=f"{m['scenario']} · {m['scheme']} · seed {m['seed']}")
+    from elsync.analysis.metrics import PER_DOF
+
+    for key in PER_DOF:
+        table.add_row(key, *(f"{v:.4g}" for v in m[key]))
+    table.add_row("settling_time [s]", f"{m['settling_time']:.4g}", "", "")
+    return table
+
+
+@app.command()
+def run(
+    scenario: Annotated[str, typer.Argument(help="packaged name (paper/nominal) or TOML path")],
+    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    seed: Annotated[int, typer.Option(help="noise seed")] = 0,
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("results/run"),
+    set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
+) -> None:
+    """One coordination run: writes OUT/result.nc, OUT/metrics.json and OUT/errors.png."""
+    from elsync.analysis.metrics import coordination_metrics
+    from elsync.report.figures import run_figure
+    from elsync.scenario import load_scenario
+    from elsync.sim.run import run as run_one
+    from elsync.sim.run import save
+
+    try:
+        sc = load_scenario(scenario, _parse_sets(set_))
+        ds = run_one(sc, scheme=scheme, seed=seed)
+    except ElsyncError as exc:
+        _fail(exc, out)
+    save(ds, out / "result.nc")
+    m = coordination_metrics(ds, sc, scheme, seed)
+    (out / "metrics.json").write_text(json.dumps(m, indent=2))
+    run_figure(ds, out / "errors.png", title=f"{sc.name} · {scheme} scheme")
+    console.print(_metrics_table(m))
+    console.print(f"wrote {out}/result.nc, metrics.json, errors.png")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

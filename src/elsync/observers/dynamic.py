@@ -1,0 +1,46 @@
+"""The dynamic (model-based) observer scheme (paper Section 2.3): an error observer built on
+the follower's own model and control law, the leader's states recovered algebraically.
+
+States: ``e_hat`` (``ê``, estimate of ``e = x − xm``) and ``s_hat`` (``ŝ``, estimate of
+``s = ė + Λ e``).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from elsync.observers.common import Gains, SchemeOutput, coordination_law
+from elsync.plants.base import ELPlant, Expr
+
+
+class DynamicObserver:
+    """Error observer (33) + coordination law (32), leader estimates (38)."""
+
+    name = "dynamic"
+    state_names = ("e_hat", "s_hat")
+
+    @staticmethod
+    def initial_state(y_leader0, x0, xdot0) -> dict:
+        """``ê`` starts on the measured error, ``ŝ`` at zero."""
+        return {"e_hat": x0 - y_leader0, "s_hat": 0 * y_leader0}
+
+    @staticmethod
+    def evaluate(model: ELPlant, g: Gains, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+        e_hat, s_hat = states["e_hat"], states["s_hat"]
+        e = x - y_leader  # (17)
+        e_tilde = e - e_hat
+        Mx, Cx, Dx = model.M(x), model.C(x, xdot), model.D(x, xdot)
+        e_hat_dot = s_hat - g.lam @ e_hat + g.L1 @ e_tilde  # (33)
+        s_hat_dot = (
+            -ca.solve(Mx, (Cx + Dx + g.Kd) @ s_hat + g.Kp @ e_hat) + g.L2 @ e_tilde
+        )  # (33)
+        y_dot = xdot - s_hat  # (38)
+        y_ddot = -g.lam @ e_hat_dot  # (38)
+        tau = coordination_law(model, x, xdot, y_dot, y_ddot, s_hat, e, g)  # (32)
+        return SchemeOutput(
+            tau=tau,
+            state_dot={"e_hat": e_hat_dot, "s_hat": s_hat_dot},
+            leader_position_estimate=x - e_hat,
+            leader_velocity_estimate=y_dot + g.lam @ e_hat,
+            internals={"e_tilde": e_tilde},
+        )

@@ -1,0 +1,41 @@
+"""The kinematic observer scheme (paper Section 2.2): a virtual system driven to the measured
+leader by a kinematic control law with integral action, and the follower coordinated to it.
+
+States: ``xv`` (the virtual system's position, eq. 8) and ``z`` (the integral of ``ev``).
+"""
+
+from __future__ import annotations
+
+from elsync.observers.common import Gains, SchemeOutput, coordination_law
+from elsync.plants.base import ELPlant, Expr
+
+
+class KinematicObserver:
+    """Virtual system + coordination controller, eqs. (10)–(20)."""
+
+    name = "kinematic"
+    state_names = ("xv", "z")
+
+    @staticmethod
+    def initial_state(y_leader0, x0, xdot0) -> dict:
+        """The virtual system starts on the first leader measurement, its integral at zero."""
+        return {"xv": y_leader0, "z": 0 * y_leader0}
+
+    @staticmethod
+    def evaluate(model: ELPlant, g: Gains, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+        xv, z = states["xv"], states["z"]
+        ev = xv - y_leader  # (10)
+        xv_dot = -g.L1 @ ev - g.L2 @ z  # (11) and (16): J(xv) νv
+        e = x - xv  # (17)
+        e_dot = xdot - xv_dot
+        yv_dot = xv_dot - g.lam @ e  # (17)
+        s = xdot - yv_dot  # (18)
+        yv0_ddot = (g.L1 @ g.L1 - g.L2) @ ev + g.L1 @ g.L2 @ z - g.lam @ e_dot  # (19)
+        tau = coordination_law(model, x, xdot, yv_dot, yv0_ddot, s, e, g)  # (20)
+        return SchemeOutput(
+            tau=tau,
+            state_dot={"xv": xv_dot, "z": ev},
+            leader_position_estimate=xv,
+            leader_velocity_estimate=xv_dot,
+            internals={"s": s, "e": e, "ev": ev},
+        )

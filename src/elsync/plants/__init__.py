@@ -1,0 +1,17 @@
+"""Euler–Lagrange plants: the base class, the property checker and the models."""
+
+from elsync.plants.base import ELPlant, Envelope, SignalInfo, christoffel_matrix
+from elsync.plants.checks import PropertyReport, check_properties
+from elsync.plants.vessel import Cybership2Params, Vessel, cybership2
+
+__all__ = [
+    "Cybership2Params",
+    "ELPlant",
+    "Envelope",
+    "PropertyReport",
+    "SignalInfo",
+    "Vessel",
+    "check_properties",
+    "christoffel_matrix",
+    "cybership2",
+]

@@ -1,0 +1,57 @@
+"""Figures (matplotlib, Agg backend: no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import xarray as xr  # noqa: E402
+
+COLORS = {"x": "tab:blue", "y": "tab:green", "psi": "tab:red"}
+LABELS = {"x": "x", "y": "y", "psi": "ψ"}
+
+
+def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
+    """The leader's path in the plane and its tracking error over time."""
+    fig, (ax_path, ax_err) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    ax_path.plot(ds.leader_reference.sel(dof="y"), ds.leader_reference.sel(dof="x"), "k--", lw=1, label="reference")
+    ax_path.plot(ds.leader_position.sel(dof="y"), ds.leader_position.sel(dof="x"), lw=1.5, label="leader")
+    ax_path.set(xlabel="east E [m]", ylabel="north N [m]", title="leader path")
+    ax_path.legend()
+    err = ds.leader_position - ds.leader_reference
+    for dof in ds.dof.values:
+        ax_err.plot(ds.time, err.sel(dof=dof), color=COLORS.get(dof), label=LABELS.get(dof, dof))
+    ax_err.set(xlabel="time [s]", ylabel="tracking error [m], [rad]", title="leader tracking error")
+    ax_err.legend()
+    return _save(fig, path)
+
+
+def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
+    """Coordination errors (position, velocity) and the commanded force of one run."""
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True)
+    e = ds.follower_position - ds.coordination_target
+    ev = ds.follower_velocity - ds.coordination_target_velocity
+    for ax, da, label in ((axes[0], e, "position error [m], [rad]"),
+                          (axes[1], ev, "velocity error [m/s], [rad/s]"),
+                          (axes[2], ds.tau, "τ (body) [N], [N m]")):  # fmt: skip
+        for dof in ds.dof.values:
+            ax.plot(ds.time, da.sel(dof=dof), color=COLORS.get(dof), lw=1, label=LABELS.get(dof, dof))
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(ncol=3)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    if path.suffix == ".png":
+        fig.savefig(path.with_suffix(".svg"))
+    plt.close(fig)
+    return path

@@ -1,0 +1,312 @@
+"""Scenarios: TOML files validated with pydantic.
+
+A scenario says everything a run needs: horizon and step, the leader (plant, reference, its own
+controller), the follower (plant, initial state, separation), the follower's *control model*
+(the model its observers and controller believe in, which may differ from its plant),
+disturbances, measurement noise, actuator limits, and the gains of each scheme. Every error
+names the field and what was expected.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+
+from elsync._arrays import gain_matrix
+from elsync.errors import InputError
+
+N_DOF = 3  # the ship models of this release; arms bring their own size
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError("must be a finite number")
+    return v
+
+
+Finite = Annotated[float, BeforeValidator(_finite)]
+Vec3 = Annotated[list[Finite], Field(min_length=N_DOF, max_length=N_DOF)]
+GainValue = float | list[float] | list[list[float]]
+
+
+class PlantConfig(_Model):
+    """A plant model: ``inertia_scale`` multiplies the parameters of M and C, ``damping`` is
+    ``full`` (linear + nonlinear) or ``linear``."""
+
+    model: Literal["cybership2"] = "cybership2"
+    inertia_scale: Annotated[Finite, Field(gt=0)] = 1.0
+    damping: Literal["full", "linear"] = "full"
+
+
+class ReferenceConfig(_Model):
+    """The leader's path ``N = U t, E = a sin(ϖ t)``, heading along the tangent."""
+
+    kind: Literal["sine"] = "sine"
+    U: Annotated[Finite, Field(gt=0)] = 0.2
+    varpi: Annotated[Finite, Field(gt=0)] = 0.1
+    amplitude: Finite = 1.0
+
+
+class TrackingGains(_Model):
+    Kp: GainValue = 1.0
+    Kd: GainValue = 2.0
+
+
+class LeaderConfig(_Model):
+    plant: PlantConfig = PlantConfig()
+    reference: ReferenceConfig = ReferenceConfig()
+    controller: TrackingGains = TrackingGains()
+    x0: Vec3 | None = None  # default: on the reference at t = 0
+    v0: Vec3 | None = None  # native (body) velocity; default: the reference's
+
+
+class FollowerConfig(_Model):
+    plant: PlantConfig = PlantConfig()
+    x0: Vec3
+    v0: Vec3 = [0.0, 0.0, 0.0]
+    separation: Finite = 0.0  # constant lateral offset from the leader, in the leader's frame [m]
+
+
+class CurrentConfig(_Model):
+    """Earth-frame current ``V_c(t) = bias + amplitude sin(frequency t)`` (eq. 62)."""
+
+    enabled: bool = False
+    bias: Vec3 = [0.0, -0.2, 0.0]
+    amplitude: Vec3 = [-0.1, -0.1, -0.1]
+    frequency: Finite = 0.1
+
+
+class ForceConfig(_Model):
+    """Earth-frame force ``w(t) = bias + amplitude sin(frequency t) + w_b``, ``w_b`` white
+    Gaussian sampled per step with standard deviation ``std`` (eq. 63)."""
+
+    enabled: bool = False
+    bias: Vec3 = [0.0, 0.1, 0.0]
+    amplitude: Vec3 = [0.05, 0.05, 0.05]
+    frequency: Finite = 0.1
+    std: Annotated[Finite, Field(ge=0)] = 0.05
+
+
+class DisturbanceConfig(_Model):
+    current: CurrentConfig = CurrentConfig()
+    force: ForceConfig = ForceConfig()
+
+
+class NoiseConfig(_Model):
+    """Position measurements ``y = x + amplitude sin(frequency t) + v_y``, ``v_y`` Gaussian with
+    standard deviation ``std``, sampled per step (eq. 64), on the leader and/or follower."""
+
+    enabled: bool = False
+    amplitude: Vec3 = [0.01, 0.01, 0.01]
+    frequency: Finite = 1.0
+    std: Annotated[Finite, Field(ge=0)] = 0.02
+    leader: bool = True
+    follower: bool = True
+
+
+class SaturationConfig(_Model):
+    """Symmetric limits on the follower's body-frame force ``τ`` (surge N, sway N, yaw N m)."""
+
+    enabled: bool = False
+    limits: Annotated[list[Annotated[Finite, Field(gt=0)]], Field(min_length=3, max_length=3)] = [
+        2.0, 1.5, 1.5,
+    ]  # fmt: skip
+
+
+class SchemeGains(_Model):
+    L1: GainValue
+    L2: GainValue
+    lam: GainValue
+    Kp: GainValue
+    Kd: GainValue
+
+
+class SchemeConfig(_Model):
+    gains: SchemeGains
+
+
+class SchemesConfig(_Model):
+    kinematic: SchemeConfig
+    dynamic: SchemeConfig
+
+
+class Scenario(_Model):
+    name: str = "unnamed"
+    description: str = ""
+    t_end: Annotated[Finite, Field(gt=0)] = 100.0
+    dt: Annotated[Finite, Field(gt=0)] = 0.01
+    steady_window: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
+    leader: LeaderConfig = LeaderConfig()
+    follower: FollowerConfig
+    control_model: PlantConfig | None = None  # default: the follower's own plant
+    disturbances: DisturbanceConfig = DisturbanceConfig()
+    noise: NoiseConfig = NoiseConfig()
+    saturation: SaturationConfig = SaturationConfig()
+    schemes: SchemesConfig
+
+    @model_validator(mode="after")
+    def _check(self) -> Scenario:
+        steps = round(self.t_end / self.dt)
+        if abs(steps * self.dt - self.t_end) > 1e-9 * max(1.0, self.t_end):
+            raise ValueError(f"t_end = {self.t_end} s is not a whole number of steps of dt = {self.dt} s")
+        lo, hi = self.window
+        if not 0 <= lo < hi <= self.t_end:
+            raise ValueError(f"steady_window must satisfy 0 ≤ start < end ≤ t_end, got {[lo, hi]}")
+        for scheme in ("kinematic", "dynamic"):
+            gains = getattr(self.schemes, scheme).gains
+            for key in ("L1", "L2", "lam", "Kp", "Kd"):
+                gain_matrix(getattr(gains, key), N_DOF, f"schemes.{scheme}.gains.{key}")
+        for key in ("Kp", "Kd"):
+            gain_matrix(getattr(self.leader.controller, key), N_DOF, f"leader.controller.{key}")
+        return self
+
+    @property
+    def window(self) -> tuple[float, float]:
+        if self.steady_window is None:
+            return (min(20.0, 0.2 * self.t_end), self.t_end)
+        return (self.steady_window[0], self.steady_window[1])
+
+    @property
+    def control(self) -> PlantConfig:
+        return self.control_model or self.follower.plant
+
+    def gains(self, scheme: str) -> dict[str, np.ndarray]:
+        """The scheme's gains as n×n matrices."""
+        g = getattr(self.schemes, _scheme_name(scheme)).gains
+        return {k: gain_matrix(getattr(g, k), N_DOF, f"schemes.{scheme}.gains.{k}")
+                for k in ("L1", "L2", "lam", "Kp", "Kd")}  # fmt: skip
+
+    def to_toml(self) -> str:
+        return _dump_toml(self.model_dump(exclude_none=True))
+
+
+def _scheme_name(scheme: str) -> str:
+    if scheme not in ("kinematic", "dynamic"):
+        raise InputError(f"scheme must be 'kinematic' or 'dynamic', got {scheme!r}")
+    return scheme
+
+
+# ---- loading --------------------------------------------------------------------------------
+PACKAGE_PREFIX = "paper/"
+
+
+def packaged_scenarios() -> dict[str, str]:
+    """Name → one-line description of every packaged scenario."""
+    out = {}
+    for entry in sorted(resources.files("elsync.scenario").joinpath("paper").iterdir()):
+        if entry.name.endswith(".toml"):
+            data = tomllib.loads(entry.read_text())
+            out[f"paper/{entry.name[:-5]}"] = data.get("description", "")
+    return out
+
+
+def _read(source: str | Path) -> tuple[dict, str]:
+    text_source = str(source)
+    if text_source.startswith(PACKAGE_PREFIX) and not text_source.endswith(".toml"):
+        entry = resources.files("elsync.scenario").joinpath(text_source + ".toml")
+        if not entry.is_file():
+            known = ", ".join(packaged_scenarios())
+            raise InputError(f"no packaged scenario named {text_source!r}; known: {known}")
+        return tomllib.loads(entry.read_text()), text_source
+    path = Path(source)
+    if not path.is_file():
+        raise InputError(f"scenario {text_source!r} is neither a packaged name nor a file")
+    try:
+        return tomllib.loads(path.read_text()), str(path)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"scenario file {path} is not valid TOML: {exc}") from None
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: TOML syntax (numbers, booleans, lists, quoted strings), else a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
+    """``data`` with each dotted ``key = value`` set (nested tables created as needed)."""
+    out = copy.deepcopy(data)
+    for key, value in overrides.items():
+        parts = key.split(".")
+        node = out
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise InputError(f"override {key!r}: {part!r} is not a table")
+            node = child
+        node[parts[-1]] = parse_value(value) if isinstance(value, str) else value
+    return out
+
+
+def _format_error(exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith(("function-", "list[", "float")))
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        return f"scenario field '{loc}' is not a known field"
+    if err["type"] == "missing":
+        return f"scenario field '{loc}' is required"
+    if msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    if loc:
+        return f"scenario field '{loc}': {msg}"
+    return f"scenario: {msg}"
+
+
+def validate(data: dict) -> Scenario:
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise InputError(_format_error(exc)) from None
+    except InputError:
+        raise
+
+
+def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | None = None) -> Scenario:
+    """A scenario by packaged name (``paper/nominal``), by path, or as an object, with dotted
+    overrides (``{"schemes.kinematic.gains.L2": 0.8, "t_end": 50}``) applied before validation."""
+    if isinstance(source, Scenario):
+        data, label = source.model_dump(exclude_none=True), source.name
+    else:
+        data, label = _read(source)
+    data.setdefault("name", label)
+    return validate(apply_overrides(data, overrides or {}))
+
+
+def _dump_toml(data: dict, prefix: str = "") -> str:
+    """A minimal TOML writer for the resolved scenario (tables, numbers, strings, lists)."""
+    lines, tables = [], []
+    for key, value in data.items():
+        if isinstance(value, dict):
+            tables.append((key, value))
+        else:
+            lines.append(f"{key} = {_toml_value(value)}")
+    out = "\n".join(lines)
+    for key, value in tables:
+        name = f"{prefix}{key}"
+        body = _dump_toml(value, name + ".")
+        out += f"\n\n[{name}]\n{body}" if body and not body.startswith("\n") else f"\n\n[{name}]{body}"
+    return out.strip() + "\n" if not prefix else out
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value)) if isinstance(value, float) else str(value)

@@ -1,0 +1,228 @@
+"""Assembling closed loops from a scenario: leader plant and controller, measurement, observer
+scheme, coordination controller, saturation, follower plant, disturbances.
+
+Information structure: the follower's scheme is evaluated on ``y_target`` (the *measured* leader
+position, shifted by the separation) and the follower's own measured position and velocity.
+The leader's model, controller, reference and velocity never enter it (``tests/sim`` checks
+this on the assembled expressions).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from elsync._arrays import gain_matrix, is_diagonal
+from elsync.control.leader import computed_torque, sine_reference
+from elsync.observers import SCHEMES
+from elsync.observers.common import GAIN_NAMES, Gains
+from elsync.plants import ELPlant, cybership2
+from elsync.plants.vessel import rotation
+from elsync.scenario.schema import N_DOF, PlantConfig, Scenario
+from elsync.sim.loop import LoopSpec, Signal
+from elsync.sim.params import Slots
+
+SX = ca.SX
+
+
+def _rec(name: str, units, description: str, expr: SX) -> tuple[Signal, SX]:
+    """A recorded per-DOF signal."""
+    return Signal(name, N_DOF, units, description), expr
+
+
+def make_plant(cfg: PlantConfig) -> ELPlant:
+    return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
+
+
+def _gain(P: Slots, name: str, value) -> SX:
+    mat = gain_matrix(value, N_DOF, name)
+    return P.gain(name, N_DOF, diagonal=is_diagonal(mat))
+
+
+def _gain_structure(prefix: str, values: dict) -> str:
+    return ",".join(f"{k}:{'d' if is_diagonal(gain_matrix(v, N_DOF, k)) else 'f'}"
+                    for k, v in values.items())  # fmt: skip
+
+
+def _leader(sc: Scenario, P: Slots, t: SX, xm: SX, vm: SX):
+    """The leader block: reference, computed-torque controller, plant. Returns the state
+    derivatives, recorded signals and the functions for its default initial state."""
+    plant = make_plant(sc.leader.plant)
+    U, varpi, amp = (P.scalar(f"reference.{k}") for k in ("U", "varpi", "amplitude"))
+    Kp = _gain(P, "leader.controller.Kp", sc.leader.controller.Kp)
+    Kd = _gain(P, "leader.controller.Kd", sc.leader.controller.Kd)
+    xd, xd_dot, xd_ddot = sine_reference(t, U, varpi, amp)
+    xm_dot = plant.velocity(xm, vm)
+    tau = plant.native_force(xm, computed_torque(plant, xm, xm_dot, xd, xd_dot, xd_ddot, Kp, Kd))
+    dxm, dvm = plant.forward(xm, vm, tau)
+    signals = [
+        _rec("leader_reference", plant.signals.position_units,
+         "leader's own reference (unknown to the follower)", xd),
+        _rec("leader_position", plant.signals.position_units,
+         "leader position (true)", xm),
+        _rec("leader_velocity", plant.signals.velocity_units,
+         "leader velocity, earth frame (true)", xm_dot),
+        _rec("leader_tau", plant.signals.force_units,
+         "leader's actuator force, body frame", tau),
+    ]  # fmt: skip
+    start = (ca.substitute(xd, t, 0), ca.substitute(plant.native_velocity(xd, xd_dot), t, 0))
+    return plant, (dxm, dvm), signals, start
+
+
+def _leader_init(P: Slots, start: tuple[SX, SX]) -> ca.Function:
+    """The leader's default initial state (on its reference at t = 0), built once every
+    parameter slot exists."""
+    return ca.Function("leader_init", [P.symbol()], list(start))
+
+
+def leader_structure(sc: Scenario) -> str:
+    return f"leader|{sc.leader.plant.model_dump_json()}|{_gain_structure('l', sc.leader.controller.model_dump())}"
+
+
+def leader_values(sc: Scenario) -> dict:
+    r = sc.leader.reference
+    return {"reference.U": r.U, "reference.varpi": r.varpi, "reference.amplitude": r.amplitude,
+            "leader.controller.Kp": gain_matrix(sc.leader.controller.Kp, N_DOF, "Kp"),
+            "leader.controller.Kd": gain_matrix(sc.leader.controller.Kd, N_DOF, "Kd")}  # fmt: skip
+
+
+def leader_spec(sc: Scenario) -> LoopSpec:
+    """The leader alone under its tracking controller (the first closed loop)."""
+    P, W = Slots("parameters"), Slots("per-step inputs")
+    t = SX.sym("t")
+    xm, vm = SX.sym("xm", N_DOF), SX.sym("vm", N_DOF)
+    plant, (dxm, dvm), signals, start = _leader(sc, P, t, xm, vm)
+    return LoopSpec(
+        name="leader", key=leader_structure(sc), t=t, X=ca.vertcat(xm, vm),
+        states=[("xm", N_DOF), ("vm", N_DOF)], rhs=ca.vertcat(dxm, dvm), signals=signals,
+        params=P, exo=W, dof_names=plant.signals.dof_names,
+        helpers={"leader_init": _leader_init(P, start)},
+    )  # fmt: skip
+
+
+def coordination_structure(sc: Scenario, scheme: str) -> str:
+    d, n = sc.disturbances, sc.noise
+    return "|".join([
+        "coord", scheme, leader_structure(sc), sc.follower.plant.model_dump_json(),
+        sc.control.model_dump_json(),
+        _gain_structure("g", getattr(sc.schemes, scheme).gains.model_dump()),
+        f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
+        f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}sat{int(sc.saturation.enabled)}",
+    ])  # fmt: skip
+
+
+def coordination_values(sc: Scenario, scheme: str) -> dict:
+    vals = leader_values(sc)
+    for k, v in sc.gains(scheme).items():
+        vals[f"gains.{k}"] = v
+    d, n = sc.disturbances, sc.noise
+    vals.update({
+        "follower.separation": sc.follower.separation,
+        "current.bias": d.current.bias, "current.amplitude": d.current.amplitude,
+        "current.frequency": d.current.frequency,
+        "force.bias": d.force.bias, "force.amplitude": d.force.amplitude,
+        "force.frequency": d.force.frequency, "force.std": d.force.std,
+        "noise.amplitude": n.amplitude, "noise.frequency": n.frequency, "noise.std": n.std,
+        "saturation.limits": sc.saturation.limits,
+    })  # fmt: skip
+    return vals
+
+
+def separation_offset(psi: SX, separation: SX) -> SX:
+    """The follower's station relative to the leader: ``R(ψ_m) [0, d, 0]ᵀ`` (d > 0: starboard)."""
+    return rotation(psi) @ ca.vertcat(0, separation, 0)
+
+
+def coordination_spec(sc: Scenario, scheme_name: str) -> LoopSpec:
+    """Leader, measurement, observer scheme, coordination controller, saturation, follower."""
+    scheme = SCHEMES[scheme_name]
+    P, W = Slots("parameters"), Slots("per-step inputs")
+    t = SX.sym("t")
+    xm, vm, x, v = (SX.sym(s, N_DOF) for s in ("xm", "vm", "x", "v"))
+    obs = {s: SX.sym(s, N_DOF) for s in scheme.state_names}
+    leader, (dxm, dvm), signals, start = _leader(sc, P, t, xm, vm)
+    follower, model = make_plant(sc.follower.plant), make_plant(sc.control)
+    units = follower.signals
+
+    # measurement (eq. 64): noise and wave-frequency motion on the position measurements
+    n = sc.noise
+    amp, freq, std = P.vector("noise.amplitude", N_DOF), P.scalar("noise.frequency"), P.scalar("noise.std")
+    noise_leader, noise_follower = W.vector("noise.leader", N_DOF), W.vector("noise.follower", N_DOF)
+
+    def measure(pos: SX, on: bool, white: SX) -> SX:
+        return pos + amp * ca.sin(freq * t) + std * white if n.enabled and on else pos
+
+    sep = P.scalar("follower.separation")
+    y_m = measure(xm, n.leader, noise_leader)
+    y_target = y_m + separation_offset(y_m[2], sep)
+    y_f = measure(x, n.follower, noise_follower)
+    xdot = follower.velocity(x, v)
+
+    # observer + coordination controller: only measured positions and the follower's own states
+    gains = Gains(**{k: _gain(P, f"gains.{k}", getattr(getattr(sc.schemes, scheme_name).gains, k))
+                     for k in GAIN_NAMES})  # fmt: skip
+    out = scheme.evaluate(model, gains, y_target, y_f, xdot, obs)
+    tau_cmd = follower.native_force(y_f, out.tau)
+    limits = P.vector("saturation.limits", N_DOF)
+    tau = ca.fmin(ca.fmax(tau_cmd, -limits), limits) if sc.saturation.enabled else tau_cmd
+
+    # disturbances on the follower's plant
+    extra, dist_signals = {}, []
+    d = sc.disturbances
+    if d.current.enabled:
+        cb, ca_, cf = (P.vector("current.bias", N_DOF), P.vector("current.amplitude", N_DOF),
+                       P.scalar("current.frequency"))  # fmt: skip
+        extra["current"] = cb + ca_ * ca.sin(cf * t)
+        extra["current_rate"] = ca_ * cf * ca.cos(cf * t)
+        dist_signals.append(_rec("current", units.velocity_units, "current V_c, earth frame", extra["current"]))
+    if d.force.enabled:
+        fb, fa, ff, fs = (P.vector("force.bias", N_DOF), P.vector("force.amplitude", N_DOF),
+                          P.scalar("force.frequency"), P.scalar("force.std"))  # fmt: skip
+        extra["force"] = fb + fa * ca.sin(ff * t) + fs * W.vector("force.white", N_DOF)
+        dist_signals.append(_rec("force", units.force_units, "force disturbance w, earth frame", extra["force"]))
+    dx, dv = follower.forward(x, v, tau, **extra)
+
+    target = xm + separation_offset(xm[2], sep)
+    target_dot = ca.jtimes(target, xm, leader.velocity(xm, vm))
+    states = [("xm", N_DOF), ("vm", N_DOF), ("x", N_DOF), ("v", N_DOF)]
+    states += [(s, N_DOF) for s in scheme.state_names]
+    signals += [
+        _rec("leader_position_measured", units.position_units,
+         "measured leader position, shifted by the separation", y_target),
+        _rec("coordination_target", units.position_units,
+         "where the follower should be: leader position + separation offset", target),
+        _rec("coordination_target_velocity", units.velocity_units,
+         "velocity of the coordination target", target_dot),
+        _rec("follower_position", units.position_units,
+         "follower position (true)", x),
+        _rec("follower_velocity", units.velocity_units,
+         "follower velocity, earth frame (true)", xdot),
+        _rec("leader_position_estimate", units.position_units,
+         "scheme's estimate of the leader position", out.leader_position_estimate),
+        _rec("leader_velocity_estimate", units.velocity_units,
+         "scheme's estimate of the leader velocity", out.leader_velocity_estimate),
+        _rec("tau", units.force_units,
+         "follower's commanded force after saturation, body frame", tau),
+        _rec("tau_command", units.force_units,
+         "follower's commanded force before saturation, body frame", tau_cmd),
+    ]  # fmt: skip
+    signals += [(Signal(s, N_DOF, "", f"scheme state {s}"), obs[s]) for s in scheme.state_names]
+    signals += dist_signals
+    X = ca.vertcat(xm, vm, x, v, *obs.values())
+    rhs = ca.vertcat(dxm, dvm, dx, dv, *(out.state_dot[s] for s in scheme.state_names))
+    measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_target, y_f, xdot])
+    return LoopSpec(
+        name=f"coord_{scheme_name}", key=coordination_structure(sc, scheme_name), t=t, X=X,
+        states=states, rhs=rhs, signals=signals, params=P, exo=W,
+        dof_names=units.dof_names,
+        helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme},
+    )  # fmt: skip
+
+
+def initial_leader(spec: LoopSpec, sc: Scenario, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    x0, v0 = (np.asarray(a, dtype=float).reshape(-1) for a in spec.helpers["leader_init"](p))
+    if sc.leader.x0 is not None:
+        x0 = np.asarray(sc.leader.x0, dtype=float)
+    if sc.leader.v0 is not None:
+        v0 = np.asarray(sc.leader.v0, dtype=float)
+    return x0, v0

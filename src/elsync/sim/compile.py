@@ -1,0 +1,84 @@
+"""Compile CasADi functions to native code, cached on disk and in memory.
+
+A function is code-generated to C, compiled with the system C compiler (``$CC`` or ``cc``) into
+a shared library named by the hash of its source, and loaded with ``casadi.external``. The same
+structure therefore compiles once per machine; concurrent processes write atomically. Where no
+compiler works, or ``ELSYNC_JIT=0``, the function runs in CasADi's virtual machine after a
+one-line warning.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shlex
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+
+FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
+_memory: dict[str, ca.Function] = {}
+_warned = False
+
+
+def cache_dir() -> Path:
+    root = os.environ.get("ELSYNC_CACHE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "elsync"
+    )
+    path = Path(root) / "jit"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def jit_enabled() -> bool:
+    return os.environ.get("ELSYNC_JIT", "1") not in ("0", "false", "no")
+
+
+def _compiler() -> list[str] | None:
+    cc = os.environ.get("CC", "cc")
+    parts = shlex.split(cc)
+    return parts if parts and shutil.which(parts[0]) else None
+
+
+def compile_function(fun: ca.Function) -> tuple[ca.Function, bool]:
+    """``(native fun, True)``, or ``(fun, False)`` when compiling is off or impossible."""
+    global _warned
+    if not jit_enabled():
+        return fun, False
+    cg = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
+    cg.add(fun)
+    source = cg.dump()
+    digest = hashlib.sha256((source + " ".join(FLAGS) + ca.__version__).encode()).hexdigest()[:20]
+    if digest in _memory:
+        return _memory[digest], True
+    lib = cache_dir() / f"{fun.name()}_{digest}.so"
+    if not lib.exists():
+        cc = _compiler()
+        try:
+            if cc is None:
+                raise OSError("no C compiler found (set CC)")
+            with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+                src = Path(tmp) / "f.c"
+                src.write_text(source)
+                out = Path(tmp) / "f.so"
+                subprocess.run([*cc, *FLAGS, str(src), "-o", str(out), "-lm"], check=True,
+                               capture_output=True, text=True)  # fmt: skip
+                os.replace(out, lib)
+        except (OSError, subprocess.CalledProcessError) as exc:
+            if not _warned:
+                detail = getattr(exc, "stderr", None) or str(exc)
+                warnings.warn(
+                    "elsync: C compilation unavailable, running in CasADi's virtual machine "
+                    f"(slower): {detail.strip().splitlines()[-1] if detail.strip() else exc}",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+                _warned = True
+            return fun, False
+    compiled = ca.external(fun.name(), str(lib))
+    _memory[digest] = compiled
+    return compiled, True

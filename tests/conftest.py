@@ -1,0 +1,14 @@
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+# benchmarks/ holds the hand-written numpy loops that double as independent oracles
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _jit_cache(tmp_path_factory):
+    """One compile cache for the whole session (shared by every test that builds a loop)."""
+    os.environ.setdefault("ELSYNC_CACHE_DIR", str(tmp_path_factory.mktemp("jit")))
