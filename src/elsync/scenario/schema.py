@@ -50,12 +50,14 @@ class PlantConfig(_Model):
 
 
 class ReferenceConfig(_Model):
-    """The leader's path ``N = U t, E = a sin(ϖ t)``, heading along the tangent."""
+    """The leader's reference: ``sine`` is the path ``N = U t, E = a sin(ϖ t)`` with the heading
+    along the tangent (Section 4); ``hold`` keeps the leader at ``position``."""
 
-    kind: Literal["sine"] = "sine"
+    kind: Literal["sine", "hold"] = "sine"
     U: Annotated[Finite, Field(gt=0)] = 0.2
     varpi: Annotated[Finite, Field(gt=0)] = 0.1
     amplitude: Finite = 1.0
+    position: Vec3 = [0.0, 0.0, 0.0]
 
 
 class TrackingGains(_Model):
@@ -173,8 +175,10 @@ class Scenario(_Model):
 
     @property
     def window(self) -> tuple[float, float]:
+        """The steady window: as given, else ``[20, t_end]`` (``[t_end/2, t_end]`` for runs of
+        20 s or less)."""
         if self.steady_window is None:
-            return (min(20.0, 0.2 * self.t_end), self.t_end)
+            return (20.0 if self.t_end > 20.0 else 0.5 * self.t_end, self.t_end)
         return (self.steady_window[0], self.steady_window[1])
 
     @property

@@ -48,10 +48,13 @@ def _leader(sc: Scenario, P: Slots, t: SX, xm: SX, vm: SX):
     """The leader block: reference, computed-torque controller, plant. Returns the state
     derivatives, recorded signals and the functions for its default initial state."""
     plant = make_plant(sc.leader.plant)
-    U, varpi, amp = (P.scalar(f"reference.{k}") for k in ("U", "varpi", "amplitude"))
+    if sc.leader.reference.kind == "sine":
+        U, varpi, amp = (P.scalar(f"reference.{k}") for k in ("U", "varpi", "amplitude"))
+        xd, xd_dot, xd_ddot = sine_reference(t, U, varpi, amp)
+    else:
+        xd, xd_dot, xd_ddot = P.vector("reference.position", N_DOF), SX.zeros(N_DOF), SX.zeros(N_DOF)
     Kp = _gain(P, "leader.controller.Kp", sc.leader.controller.Kp)
     Kd = _gain(P, "leader.controller.Kd", sc.leader.controller.Kd)
-    xd, xd_dot, xd_ddot = sine_reference(t, U, varpi, amp)
     xm_dot = plant.velocity(xm, vm)
     tau = plant.native_force(xm, computed_torque(plant, xm, xm_dot, xd, xd_dot, xd_ddot, Kp, Kd))
     dxm, dvm = plant.forward(xm, vm, tau)
@@ -76,12 +79,14 @@ def _leader_init(P: Slots, start: tuple[SX, SX]) -> ca.Function:
 
 
 def leader_structure(sc: Scenario) -> str:
-    return f"leader|{sc.leader.plant.model_dump_json()}|{_gain_structure('l', sc.leader.controller.model_dump())}"
+    gains = _gain_structure("l", sc.leader.controller.model_dump())
+    return f"leader|{sc.leader.reference.kind}|{sc.leader.plant.model_dump_json()}|{gains}"
 
 
 def leader_values(sc: Scenario) -> dict:
     r = sc.leader.reference
     return {"reference.U": r.U, "reference.varpi": r.varpi, "reference.amplitude": r.amplitude,
+            "reference.position": r.position,
             "leader.controller.Kp": gain_matrix(sc.leader.controller.Kp, N_DOF, "Kp"),
             "leader.controller.Kd": gain_matrix(sc.leader.controller.Kd, N_DOF, "Kd")}  # fmt: skip
 

@@ -63,7 +63,7 @@ class Slots:
     def pack(self, values: Mapping[str, object]) -> np.ndarray:
         """The numbers of every slot, by name, as one vector."""
         out = np.empty(self._size)
-        missing = [k for k in self._slots if k not in values]
+        missing = [k for k in self._slots if k not in values]  # extra values are unused slots
         if missing:
             raise InputError(f"{self.label}: no value for {', '.join(missing)}")
         for name, (offset, size, shape) in self._slots.items():

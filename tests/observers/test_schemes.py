@@ -1,0 +1,117 @@
+"""Both schemes against what the theory says, on short horizons (compiled loops are shared
+through the on-disk cache and the in-process structure cache)."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import elsync
+from elsync.analysis.metrics import coordination_metrics
+from elsync.scenario import load_scenario
+from elsync.sim.assemble import coordination_spec
+
+SCHEMES = ("kinematic", "dynamic")
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return {s: elsync.run("paper/nominal", scheme=s) for s in SCHEMES}
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_nominal_converges_to_a_few_centimetres(nominal, scheme):
+    sc = load_scenario("paper/nominal")
+    m = coordination_metrics(nominal[scheme], sc, scheme, 0)
+    assert max(m["coordination_error_bound"][:2]) < 0.10  # metres
+    assert m["coordination_error_bound"][2] < 0.03  # rad
+    assert m["settling_time"] < 20
+    steady_tau = np.abs(nominal[scheme].tau.sel(time=slice(20, 100))).max("time").values
+    assert np.all(steady_tau < 2.0)  # within Cybership II's actuators once settled
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_stationary_leader_errors_go_to_zero(scheme):
+    ds = elsync.run(
+        "paper/nominal", scheme=scheme, t_end=60.0,
+        **{"leader.reference.kind": "hold", "leader.reference.position": [1.0, 2.0, 0.3],
+           "follower.v0": [0.0, 0.0, 0.0]},
+    )  # fmt: skip
+    e = np.abs(ds.follower_position - ds.coordination_target)
+    assert float(e.isel(time=0).max()) > 0.5
+    assert float(e.sel(time=slice(55, 60)).max()) < 1e-4
+    est = np.abs(ds.leader_velocity_estimate).sel(time=slice(55, 60)).max()
+    assert float(est) < 1e-4
+
+
+def test_virtual_system_error_shrinks_with_L1_L2():
+    """Theorem 1: the region ev converges to shrinks as L1 and L2 grow."""
+    bounds = []
+    for L1, L2 in ((0.6, 0.5), (1.2, 1.0), (2.4, 2.0)):
+        ds = elsync.run("paper/nominal", scheme="kinematic", t_end=60.0,
+                        **{"schemes.kinematic.gains.L1": L1, "schemes.kinematic.gains.L2": L2})  # fmt: skip
+        ev = ds.xv - ds.leader_position
+        bounds.append(float(np.abs(ev.sel(time=slice(20, 60))).max()))
+    assert bounds[0] > 1.5 * bounds[1] > 2.25 * bounds[2], bounds
+
+
+def test_closed_loop_identity_21_along_nominal_run(nominal):
+    """M ṡ + C s + D s + Kd s + Kp e = −M L1 ẋm, evaluated on the recorded signals with ṡ by
+    fourth-order central differences (exact model, no disturbance, noise or saturation)."""
+    ds = nominal["kinematic"]
+    sc = load_scenario("paper/nominal")
+    g = sc.gains("kinematic")
+    p = elsync.plants.cybership2()
+    x, xd = ds.follower_position.values, ds.follower_velocity.values
+    xm_dot = ds.leader_velocity.values
+    ev = ds.xv.values - ds.leader_position.values
+    xv_dot = -(ev @ g["L1"].T) - ds.z.values @ g["L2"].T
+    e = x - ds.xv.values
+    s = xd - (xv_dot - e @ g["lam"].T)
+    dt = float(ds.time[1] - ds.time[0])
+    s_dot = np.zeros_like(s)  # fourth-order central differences
+    s_dot[2:-2] = (-s[4:] + 8 * s[3:-1] - 8 * s[1:-3] + s[:-4]) / (12 * dt)
+    worst = 0.0
+    for k in range(100, len(ds.time) - 2, 37):
+        M, C, D = p.M(x[k]), p.C(x[k], xd[k]), p.D(x[k], xd[k])
+        lhs = M @ s_dot[k] + (C + D + g["Kd"]) @ s[k] + g["Kp"] @ e[k]
+        rhs = -M @ g["L1"] @ xm_dot[k]
+        worst = max(worst, np.abs(lhs - rhs).max() / (1 + np.abs(rhs).max()))
+    assert worst < 1e-6  # O(dt⁴) differences; a wrong sign or term gives O(1)
+
+
+def test_dynamic_observer_estimates_converge_for_unaccelerated_leader():
+    """Theorem 4 with ẍm = 0 (straight line at constant speed): the ultimate bound is zero."""
+    ds = elsync.run("paper/nominal", scheme="dynamic", t_end=80.0, **{"leader.reference.amplitude": 0.0})
+    est_p = np.abs(ds.leader_position_estimate - ds.leader_position).sel(time=slice(70, 80)).max()
+    est_v = np.abs(ds.leader_velocity_estimate - ds.leader_velocity).sel(time=slice(70, 80)).max()
+    assert float(est_p) < 1e-5 and float(est_v) < 1e-5
+
+
+@pytest.mark.parametrize("scheme", SCHEMES)
+def test_follower_sees_only_the_measured_leader_position(scheme):
+    """The follower's force must not depend on the leader's velocity, controller gains or
+    reference; the leader's position reaches it only through the measurement."""
+    sc = load_scenario("paper/nominal")
+    spec = coordination_spec(sc, scheme)
+    tau = dict((sig.name, expr) for sig, expr in spec.signals)["tau"]
+    X = spec.X
+    vm = X[spec.state_index("vm")]
+    assert not any(ca.depends_on(tau, vm[i]) for i in range(3))
+    P = spec.params.symbol()
+    for name, (off, size, _) in spec.params._slots.items():  # white-box: the information structure
+        if name.startswith(("leader.", "reference.")):
+            assert not any(ca.depends_on(tau, P[i]) for i in range(off, off + size)), name
+    xm = X[spec.state_index("xm")]
+    assert any(ca.depends_on(tau, xm[i]) for i in range(3))  # through y_m, as it should
+
+
+def test_same_seed_bit_identical_result_file(tmp_path):
+    paths = []
+    for i in range(2):
+        ds = elsync.run("paper/nominal", scheme="dynamic", seed=7, t_end=5.0,
+                        **{"noise.enabled": True, "disturbances.force.enabled": True})  # fmt: skip
+        paths.append(elsync.save(ds, tmp_path / f"r{i}.nc"))
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    other = elsync.run("paper/nominal", scheme="dynamic", seed=8, t_end=5.0,
+                       **{"noise.enabled": True, "disturbances.force.enabled": True})  # fmt: skip
+    assert not np.array_equal(other.tau.values, ds.tau.values)

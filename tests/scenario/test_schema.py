@@ -1,0 +1,58 @@
+import pytest
+
+from elsync.errors import InputError
+from elsync.scenario import load_scenario, packaged_scenarios
+from elsync.scenario.schema import parse_value
+
+
+def test_packaged_scenarios_listed_with_descriptions():
+    listed = packaged_scenarios()
+    assert "paper/nominal" in listed and listed["paper/nominal"]
+
+
+def test_overrides_reach_nested_fields():
+    sc = load_scenario("paper/nominal", {"schemes.kinematic.gains.L2": "0.8", "t_end": "50"})
+    assert sc.t_end == 50 and sc.schemes.kinematic.gains.L2 == 0.8
+    assert sc.gains("kinematic")["L2"][1, 1] == 0.8
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        ({"leader.colour": "red"}, "scenario field 'leader.colour' is not a known field"),
+        ({"schemes.kinematic.gains.L2": -1.0}, "schemes.kinematic.gains.L2 must be positive definite"),
+        ({"schemes.dynamic.gains.Kp": [[1.0, 0.2, 0], [0, 1, 0], [0, 0, 1]]},
+         "schemes.dynamic.gains.Kp must be symmetric"),
+        ({"follower.x0": [1.0, 2.0]}, "scenario field 'follower.x0'"),
+        ({"t_end": 10.005}, "not a whole number of steps"),
+        ({"dt": 0.0}, "scenario field 'dt'"),
+        ({"noise.std": float("nan")}, "scenario field 'noise.std'"),
+    ],
+)  # fmt: skip
+def test_bad_scenarios_refused_in_one_sentence(overrides, message):
+    with pytest.raises(InputError) as info:
+        load_scenario("paper/nominal", overrides)
+    text = str(info.value)
+    assert message in text and "\n" not in text
+
+
+def test_unknown_scenario_and_bad_scheme():
+    with pytest.raises(InputError, match="no packaged scenario named 'paper/nope'"):
+        load_scenario("paper/nope")
+    with pytest.raises(InputError, match="neither a packaged name nor a file"):
+        load_scenario("missing.toml")
+    with pytest.raises(InputError, match="scheme must be 'kinematic' or 'dynamic'"):
+        load_scenario("paper/nominal").gains("hybrid")
+
+
+def test_resolved_scenario_round_trips_through_toml(tmp_path):
+    sc = load_scenario("paper/nominal", {"noise.enabled": True, "follower.separation": 2.0})
+    path = tmp_path / "s.toml"
+    path.write_text(sc.to_toml())
+    assert load_scenario(path) == sc
+
+
+def test_set_values_parse_as_toml():
+    assert parse_value("[1, 2.5]") == [1, 2.5]
+    assert parse_value("true") is True
+    assert parse_value("linear") == "linear"

@@ -1,0 +1,52 @@
+import json
+
+import xarray as xr
+from typer.testing import CliRunner
+
+from elsync.cli import app
+
+runner = CliRunner()
+
+
+def test_run_writes_result_and_metrics(tmp_path):
+    out = tmp_path / "run"
+    res = runner.invoke(app, ["run", "paper/nominal", "--scheme", "dynamic", "--seed", "3",
+                              "--out", str(out), "--set", "t_end=30"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["scheme"] == "dynamic" and m["seed"] == 3 and m["steady_window"] == [20.0, 30.0]
+    assert set(m["gains"]) == {"L1", "L2", "lam", "Kp", "Kd"} and len(m["gains"]["Kp"]) == 3
+    for key in ("coordination_error_bound", "coordination_error_rms", "coordination_velocity_error_bound",
+                "estimation_position_bound", "estimation_velocity_bound", "tau_peak", "tau_rms"):
+        assert len(m[key]) == 3, key
+    ds = xr.open_dataset(out / "result.nc", engine="h5netcdf")
+    for var in ("leader_position", "leader_velocity", "follower_position", "follower_velocity",
+                "leader_position_estimate", "leader_velocity_estimate", "tau", "e_hat", "s_hat"):
+        assert ds[var].dims == ("time", "dof"), var
+    assert ds.attrs["scheme"] == "dynamic" and ds.attrs["seed"] == 3
+    assert 't_end = 30.0' in ds.attrs["scenario"] and ds.attrs["elsync_version"]
+    assert (out / "errors.png").stat().st_size > 10_000
+
+
+def test_bad_input_is_one_line_error_not_traceback(tmp_path):
+    res = runner.invoke(app, ["run", "paper/nominal", "--set", "schemes.kinematic.gains.L2=-2",
+                              "--out", str(tmp_path)])  # fmt: skip
+    assert res.exit_code == 2
+    assert "schemes.kinematic.gains.L2 must be positive definite" in res.output
+    assert "Traceback" not in res.output
+
+
+def test_diverging_run_saves_partial_result(tmp_path):
+    res = runner.invoke(app, ["run", "paper/nominal", "--scheme", "dynamic", "--out", str(tmp_path),
+                              "--set", "schemes.dynamic.gains.L2=1e9", "--set", "t_end=20"])  # fmt: skip
+    assert res.exit_code == 2, res.output
+    assert "diverged at t =" in res.output
+    assert (tmp_path / "result.partial.nc").exists()
+
+
+def test_scenarios_and_leader_commands(tmp_path):
+    res = runner.invoke(app, ["scenarios"])
+    assert res.exit_code == 0 and "paper/nominal" in res.output
+    res = runner.invoke(app, ["leader", "--out", str(tmp_path), "--set", "t_end=10"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "leader" / "result.nc").exists() and (tmp_path / "leader" / "leader.png").exists()
