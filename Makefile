@@ -13,7 +13,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 run: $(VENV)/.installed
-	$(VENV)/bin/elsync leader --out results
+	$(VENV)/bin/elsync paper --out results
 
 test: $(VENV)/.installed
 	$(VENV)/bin/ruff check src tests benchmarks

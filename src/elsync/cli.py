@@ -109,5 +109,26 @@ def run(
     console.print(f"wrote {out}/result.nc, metrics.json, errors.png")
 
 
+@app.command()
+def paper(
+    out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
+    seeds: Annotated[int, typer.Option(min=1, help="seeds of the random scenarios")] = 10,
+) -> None:
+    """The paper's Section 4 study: six scenarios, both schemes, figures, table and report."""
+    from rich.progress import Progress
+
+    from elsync.study import run_study, total_runs
+
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("paper study", total=total_runs(seeds))
+        try:
+            result = run_study(out, seeds=seeds, progress=lambda label: bar.update(
+                task, advance=1, description=label))  # fmt: skip
+        except ElsyncError as exc:
+            _fail(exc, out)
+    console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png, "
+                  f"{out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -208,14 +208,33 @@ PACKAGE_PREFIX = "paper/"
 def packaged_scenarios() -> dict[str, str]:
     """Name → one-line description of every packaged scenario."""
     out = {}
-    for entry in sorted(resources.files("elsync.scenario").joinpath("paper").iterdir()):
+    entries = resources.files("elsync.scenario").joinpath("paper").iterdir()
+    for entry in sorted(entries, key=lambda e: (e.name != "nominal.toml", e.name)):
         if entry.name.endswith(".toml"):
             data = tomllib.loads(entry.read_text())
             out[f"paper/{entry.name[:-5]}"] = data.get("description", "")
     return out
 
 
-def _read(source: str | Path) -> tuple[dict, str]:
+def _merge(base: dict, top: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in top.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
+    """The raw table of a scenario; ``extends = "paper/nominal"`` starts from another one."""
+    data, label = _read_one(source)
+    base = data.pop("extends", None)
+    if base is not None:
+        if depth > 8:
+            raise InputError(f"scenario {label}: 'extends' chain too deep")
+        data = _merge(_read(base, depth + 1)[0], data)
+    return data, label
+
+
+def _read_one(source: str | Path) -> tuple[dict, str]:
     text_source = str(source)
     if text_source.startswith(PACKAGE_PREFIX) and not text_source.endswith(".toml"):
         entry = resources.files("elsync.scenario").joinpath(text_source + ".toml")

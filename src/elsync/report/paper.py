@@ -1,0 +1,141 @@
+"""Figures 3–8 in the paper's layout and the self-contained HTML report of the study."""
+
+from __future__ import annotations
+
+import base64
+import html
+import math
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from elsync import __version__
+from elsync.report.figures import COLORS, LABELS, _save
+from elsync.scenario import load_scenario
+from elsync.study import CASES, SCHEMES, comparison
+
+ROW_TITLE = {"dynamic": "Obs.-contr. error", "kinematic": "Virt. vehicle error"}
+
+
+def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, title: str) -> Path:
+    """Rows: dynamic position, dynamic velocity, kinematic position, kinematic velocity errors;
+    columns: the transient (0 to ``transient_end``) and the steady state, each with its scale."""
+    fig, axes = plt.subplots(4, 2, figsize=(11, 11), constrained_layout=True,
+                             gridspec_kw={"width_ratios": [1, 1.6]})  # fmt: skip
+    for r, (scheme, kind) in enumerate((s, k) for s in SCHEMES for k in ("position", "velocity")):
+        ds = runs[scheme]
+        if kind == "position":
+            err, unit = ds.follower_position - ds.coordination_target, "[m], [rad]"
+        else:
+            err, unit = ds.follower_velocity - ds.coordination_target_velocity, "[m/s], [rad/s]"
+        for c, window in enumerate(((0.0, transient_end), (transient_end, float(ds.time[-1])))):
+            ax = axes[r, c]
+            part = err.sel(time=slice(*window))
+            shown = part.isel(time=slice(None, None, max(1, part.sizes["time"] // 2000)))  # ≥ 2000 points a line
+            for dof in ds.dof.values:
+                ax.plot(shown.time, shown.sel(dof=dof), color=COLORS[dof], lw=0.9, label=LABELS[dof])
+            ax.set_xlim(*window)
+            ax.grid(alpha=0.3)
+            if c == 0:
+                lim = max(2.0, math.ceil(float(np.abs(part).max())))
+                ax.set_ylim(-lim, lim)
+                ax.set_ylabel(f"{ROW_TITLE[scheme]}\n{kind} {unit}")
+            else:
+                lim = float(np.abs(part).max()) * 1.15 or 1.0
+                ax.set_ylim(-lim, lim)
+            ax.set_title(f"{scheme} · {kind}" + ("" if c == 0 else " (steady state)"), fontsize=9)
+            if r == 3:
+                ax.set_xlabel("time [s]")
+    axes[0, 1].legend(ncol=3, loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
+def write_figures(first: dict, folder: Path) -> dict[str, Path]:
+    out = {}
+    for case in CASES:
+        runs = {s: first[(case.scenario, s)] for s in SCHEMES}
+        title = f"{case.figure.replace('fig', 'Figure ')}: {case.scenario} (seed 0)"
+        out[case.figure] = paper_figure(runs, folder / f"{case.figure}.png", case.transient_end, title)
+    return out
+
+
+def _img(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode()
+    return f'<img alt="{path.stem}" src="data:image/png;base64,{data}" style="max-width:100%">'
+
+
+def _gains_table() -> str:
+    sc = load_scenario("paper/nominal")
+    rows = []
+    for scheme in SCHEMES:
+        g = sc.gains(scheme)
+        cells = "".join(f"<td>{html.escape(str(np.diag(v).round(4).tolist()))}</td>" for v in g.values())
+        rows.append(f"<tr><th>{scheme}</th>{cells}</tr>")
+    head = "".join(f"<th>{k} (diagonal)</th>" for k in ("L1", "L2", "Λ", "Kp", "Kd"))
+    return f"<table><tr><th>scheme</th>{head}</tr>{''.join(rows)}</table>"
+
+
+def _scenario_block(name: str) -> str:
+    sc = load_scenario(name)
+    d, n, s = sc.disturbances, sc.noise, sc.saturation
+    parts = []
+    if sc.control != sc.follower.plant:
+        parts.append(f"control model: inertia × {sc.control.inertia_scale}, damping {sc.control.damping}")
+    if d.current.enabled:
+        c = d.current
+        parts.append(f"current V_c = {c.bias} + {c.amplitude} sin({c.frequency} t) m/s (earth frame)")
+    if d.force.enabled:
+        f = d.force
+        parts.append(f"force w = {f.bias} + {f.amplitude} sin({f.frequency} t) + N(0, {f.std}²) N (earth frame)")
+    if n.enabled:
+        parts.append(f"measurement y = x + {n.amplitude} sin({n.frequency} t) + N(0, {n.std}²) on "
+                     + " and ".join(w for w, on in (("leader", n.leader), ("follower", n.follower)) if on))
+    if s.enabled:
+        parts.append(f"actuator limits ±{s.limits} (N, N, N m)")
+    return html.escape("; ".join(parts) or "no disturbance, exact control model")
+
+
+def _comparison_html(summary: pd.DataFrame) -> str:
+    items = []
+    for c in comparison(summary):
+        case, vals = c["case"], c["values"]
+        metric = case.metric.replace("_", " ")
+        measured = (f"{metric}: kinematic {vals['kinematic'][0]:.4g} (× {vals['kinematic'][1]:.2f} of nominal), "
+                    f"dynamic {vals['dynamic'][0]:.4g} (× {vals['dynamic'][1]:.2f} of nominal); "
+                    f"the <b>{c['more']}</b> scheme is affected more, by a factor {c['factor']:.2f}.")  # fmt: skip
+        verdict = ("<span class=ok>agrees with the paper</span>" if c["agrees"]
+                   else "<span class=bad>disagrees with the paper</span>")  # fmt: skip
+        items.append(f"<li><b>{case.scenario}</b> — measured: {measured} The paper: “{html.escape(case.statement)}” "
+                     f"→ {verdict}.</li>")  # fmt: skip
+    return "<ul>" + "".join(items) + "</ul>"
+
+
+def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int) -> Path:
+    main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
+                                        "estimation_velocity_bound", "tau_peak", "settling_time"])]  # fmt: skip
+    table = main.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0)
+    scen = "".join(f"<tr><th>{c.scenario}</th><td>{c.figure}</td><td>{_scenario_block(c.scenario)}</td></tr>"
+                   for c in CASES)  # fmt: skip
+    figs = "".join(f"<h3>{k}</h3>{_img(p)}" for k, p in figures.items())
+    doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>elsync: the paper's comparison</title>
+<style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}
+table{{border-collapse:collapse;font-size:13px}} td,th{{border:1px solid #ccc;padding:3px 6px}}
+.ok{{color:#070}} .bad{{color:#b00;font-weight:bold}}</style></head><body>
+<h1>Kinematic vs dynamic observers: Section 4 reproduced</h1>
+<p>elsync {__version__}. Cybership II leader and follower, RK4 at dt = 0.01 s over 100 s. Random scenarios
+(force, noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus leader.</p>
+<h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
+<h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
+to a region of about the same size in the nominal case).</p>{_gains_table()}
+<h2>Comparison</h2><p>Generated from the measured numbers: the headline is the worst position DOF (x or y) of the
+named metric, as a median over seeds, and its ratio to the same scheme's nominal value.</p>{_comparison_html(summary)}
+<h2>Table</h2>{table}<p>Every metric, per DOF, is in <code>summary.csv</code> and <code>summary.md</code>.</p>
+<h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
+two; left the transient, right the steady state on its own scale.</p>{figs}
+</body></html>"""
+    path.write_text(doc)
+    return path

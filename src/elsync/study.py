@@ -1,0 +1,152 @@
+"""The paper's Section 4 comparison study: six scenarios, both schemes, seeds for the random
+ones; per-run files, Figures 3–8, a summary table and a self-contained report."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from elsync.analysis.metrics import PER_DOF, coordination_metrics
+from elsync.scenario import load_scenario
+from elsync.sim.run import run, save
+
+SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
+
+
+@dataclass(frozen=True)
+class PaperCase:
+    scenario: str
+    figure: str
+    random: bool  # random inputs (noise samples): run over seeds
+    metric: str  # the metric the paper's statement is about
+    more_affected: str | None  # which scheme the paper says suffers more (None: neither)
+    statement: str  # what the paper says, nearly verbatim
+    transient_end: float = 20.0  # split of the figure's two columns
+
+
+POSITION = "coordination_error_bound"
+VELOCITY = "coordination_velocity_error_bound"
+CASES = (
+    PaperCase("paper/nominal", "fig3", False, POSITION, None,
+              "Both schemes converge to a bounded region of about the same size (the gains are tuned so)."),
+    PaperCase("paper/model-error", "fig4", False, POSITION, None,
+              "Performance similar to nominal for both, except a small increase in the kinematic scheme's "
+              "transient velocity errors: both are robust to model parameter errors."),
+    PaperCase("paper/current", "fig5", False, POSITION, "dynamic",
+              "The kinematic scheme is similar to nominal, while the dynamic scheme is slightly worse than nominal."),
+    PaperCase("paper/force", "fig6", True, POSITION, "dynamic",
+              "The kinematic scheme is slightly worse than nominal, while the dynamic scheme is more severely "
+              "affected."),
+    PaperCase("paper/noise", "fig7", True, VELOCITY, "kinematic",
+              "Both reflect the reduced measurement quality; most notable are the increased velocity errors of "
+              "the kinematic scheme (no inherent noise filtering)."),
+    PaperCase("paper/saturation", "fig8", False, "settling_time", None,
+              "Force saturation severely increases the length of the transient phase.", transient_end=60.0),
+)  # fmt: skip
+
+
+def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
+    return out / "runs" / scenario.split("/", 1)[1] / scheme / f"seed-{seed}"
+
+
+def run_study(
+    out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None
+) -> dict:
+    """Run every case for both schemes and write runs, figures, summary and report under
+    ``out``. Returns where everything went and how long it took."""
+    from elsync.report.paper import write_figures, write_report
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    records, first = [], {}
+    for case in CASES:
+        sc = load_scenario(case.scenario)
+        for scheme in SCHEMES:
+            for seed in range(seeds if case.random else 1):
+                ds = run(sc, scheme=scheme, seed=seed)
+                d = run_dir(out, case.scenario, scheme, seed)
+                save(ds, d / "result.nc")
+                m = coordination_metrics(ds, sc, scheme, seed)
+                (d / "metrics.json").write_text(json.dumps(m, indent=2))
+                records.append(m)
+                if seed == 0:
+                    first[(case.scenario, scheme)] = ds
+                if progress:
+                    progress(f"{case.scenario} {scheme} seed {seed}")
+    summary = summarize(records)
+    summary.to_csv(out / "summary.csv", index=False)
+    (out / "summary.md").write_text(summary_markdown(summary))
+    figures = write_figures(first, out / "figures")
+    report = write_report(out / "report.html", summary, figures, seeds)
+    return {"runs": len(records), "out": str(out), "report": str(report),
+            "seconds": time.perf_counter() - t0}  # fmt: skip
+
+
+def total_runs(seeds: int) -> int:
+    return sum(len(SCHEMES) * (seeds if c.random else 1) for c in CASES)
+
+
+def summarize(records: list[dict]) -> pd.DataFrame:
+    """Per scenario, scheme, metric and DOF: median, 5 % and 95 % quantiles over seeds, and the
+    median's ratio to the same scheme's nominal median."""
+    rows = []
+    for rec in records:
+        for metric in PER_DOF:
+            for dof, value in zip(rec["dof"], rec[metric], strict=True):
+                rows.append((rec["scenario"], rec["scheme"], metric, dof, rec["seed"], value))
+        rows.append((rec["scenario"], rec["scheme"], "settling_time", "norm", rec["seed"], rec["settling_time"]))
+    df = pd.DataFrame(rows, columns=["scenario", "scheme", "metric", "dof", "seed", "value"])
+    g = df.groupby(["scenario", "scheme", "metric", "dof"], sort=False)["value"]
+    out = g.agg(
+        median="median", p05=lambda v: v.quantile(0.05), p95=lambda v: v.quantile(0.95), n_seeds="count"
+    ).reset_index()
+    nominal = out[out.scenario == "paper/nominal"].set_index(["scheme", "metric", "dof"])["median"]
+    key = list(zip(out.scheme, out.metric, out.dof, strict=True))
+    out["ratio_to_nominal"] = [m / nominal.get(k, np.nan) for m, k in zip(out["median"], key, strict=True)]
+    return out
+
+
+def summary_markdown(summary: pd.DataFrame) -> str:
+    lines = ["| scenario | scheme | metric | dof | median | 5 % | 95 % | × nominal | seeds |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in summary.itertuples():
+        lines.append(f"| {r.scenario} | {r.scheme} | {r.metric} | {r.dof} | {r.median:.4g} | {r.p05:.4g} | "
+                     f"{r.p95:.4g} | {r.ratio_to_nominal:.3g} | {r.n_seeds} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def headline(summary: pd.DataFrame, scenario: str, scheme: str, metric: str) -> tuple[float, float]:
+    """The median of a metric (the worst position DOF, x or y, for per-DOF metrics) and its
+    ratio to the scheme's nominal value."""
+    sel = summary[(summary.scenario == scenario) & (summary.scheme == scheme) & (summary.metric == metric)]
+    if metric != "settling_time":
+        sel = sel[sel.dof.isin(["x", "y"])]
+    row = sel.loc[sel["median"].idxmax()]
+    nominal = summary[(summary.scenario == "paper/nominal") & (summary.scheme == scheme)
+                      & (summary.metric == metric) & (summary.dof == row.dof)]["median"].iloc[0]  # fmt: skip
+    return float(row["median"]), float(row["median"] / nominal)
+
+
+def comparison(summary: pd.DataFrame) -> list[dict]:
+    """For each disturbance: each scheme's headline ratio to nominal, which one it affects more
+    and by what factor, and whether that agrees with the paper's statement."""
+    out = []
+    for case in CASES[1:]:
+        vals = {s: headline(summary, case.scenario, s, case.metric) for s in SCHEMES}
+        rk, rd = vals["kinematic"][1], vals["dynamic"][1]
+        more = "kinematic" if rk > rd else "dynamic"
+        factor = max(rk, rd) / min(rk, rd)
+        if case.more_affected is not None:
+            agrees = more == case.more_affected
+        elif case.metric == "settling_time":
+            agrees = rk > 1.5 and rd > 1.5  # "severely increases the transient"
+        else:
+            agrees = max(rk, rd) < 1.5  # "similar to nominal"
+        out.append({"case": case, "values": vals, "more": more, "factor": factor, "agrees": agrees})
+    return out

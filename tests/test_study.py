@@ -1,0 +1,119 @@
+"""The paper's study: scenario definitions against the equations, and the study's outputs
+against the per-run files they are computed from."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import elsync
+from elsync.scenario import load_scenario
+from elsync.study import CASES, comparison, run_study
+
+NOMINAL = load_scenario("paper/nominal")
+
+
+def _without(sc, *fields):
+    data = sc.model_dump()
+    for f in ("name", "description", *fields):
+        data.pop(f)
+    return data
+
+
+@pytest.mark.parametrize(("name", "changed"), [
+    ("paper/model-error", "control_model"), ("paper/current", "disturbances"),
+    ("paper/force", "disturbances"), ("paper/noise", "noise"), ("paper/saturation", "saturation"),
+])  # fmt: skip
+def test_each_scenario_changes_only_its_own_part(name, changed):
+    sc = load_scenario(name)
+    assert _without(sc, changed) == _without(NOMINAL, changed)
+    assert getattr(sc, changed) != getattr(NOMINAL, changed)
+
+
+def test_scenarios_match_the_paper_equations():
+    me = load_scenario("paper/model-error")
+    assert me.control.inertia_scale == 1.5 and me.control.damping == "linear"
+    assert me.follower.plant == NOMINAL.follower.plant and me.leader == NOMINAL.leader
+    cur = load_scenario("paper/current").disturbances.current  # eq. (62)
+    assert cur.enabled and cur.bias == [0, -0.2, 0] and cur.amplitude == [-0.1, -0.1, -0.1]
+    assert cur.frequency == 0.1
+    f = load_scenario("paper/force").disturbances.force  # eq. (63)
+    assert f.enabled and f.bias == [0, 0.1, 0] and f.amplitude == [0.05] * 3
+    assert f.frequency == 0.1 and f.std == 0.05
+    n = load_scenario("paper/noise").noise  # eq. (64)
+    assert n.enabled and n.amplitude == [0.01] * 3 and n.frequency == 1.0 and n.std == 0.02
+    assert n.leader and n.follower
+    s = load_scenario("paper/saturation").saturation
+    assert s.enabled and s.limits == [2.0, 1.5, 1.5]
+
+
+def test_disturbance_signals_follow_their_equations():
+    ds = elsync.run("paper/current", scheme="kinematic", t_end=20.0)
+    t = ds.time.values
+    expected = np.array([0, -0.2, 0]) - np.outer(np.sin(0.1 * t), [0.1, 0.1, 0.1])
+    np.testing.assert_allclose(ds.current.values, expected, atol=1e-14)
+    ds = elsync.run("paper/force", scheme="kinematic", t_end=100.0, seed=4)
+    white = ds.force.values - (np.array([0, 0.1, 0]) + np.outer(np.sin(0.1 * ds.time.values), [0.05] * 3))
+    assert abs(white.mean()) < 0.005 and white.std() == pytest.approx(0.05, rel=0.03)
+    ds = elsync.run("paper/noise", scheme="dynamic", t_end=100.0, seed=4)
+    v = (ds.leader_position_measured - ds.leader_position).values - np.outer(np.sin(ds.time.values), [0.01] * 3)
+    assert abs(v.mean()) < 0.002 and v.std() == pytest.approx(0.02, rel=0.03)
+
+
+@pytest.mark.parametrize("scheme", ["kinematic", "dynamic"])
+def test_saturation_limits_never_exceeded(scheme):
+    ds = elsync.run("paper/saturation", scheme=scheme, t_end=30.0)
+    limits = np.array([2.0, 1.5, 1.5])
+    assert np.all(np.abs(ds.tau.values) <= limits)
+    assert np.any(np.abs(ds.tau_command.values) > limits)  # the limits are active
+    assert np.allclose(np.abs(ds.tau.values).max(axis=0), limits)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    return out, run_study(out, seeds=2)
+
+
+def test_study_writes_every_output(study):
+    out, result = study
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2
+    for case in CASES:
+        assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
+        assert (out / "figures" / f"{case.figure}.svg").exists()
+    assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"]
+    assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"]
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 6 and "src=\"http" not in html
+
+
+def test_summary_recomputed_from_run_files_agrees(study):
+    out, _ = study
+    summary = pd.read_csv(out / "summary.csv")
+    for case in CASES:
+        folder = case.scenario.split("/")[1]
+        for scheme in ("kinematic", "dynamic"):
+            files = sorted((out / "runs" / folder / scheme).glob("seed-*/metrics.json"))
+            runs = [json.loads(p.read_text()) for p in files]
+            nominal = json.loads((out / "runs/nominal" / scheme / "seed-0/metrics.json").read_text())
+            for metric in ("coordination_error_bound", "tau_peak", "estimation_velocity_bound"):
+                for i, dof in enumerate(("x", "y", "psi")):
+                    values = np.array([r[metric][i] for r in runs])
+                    row = summary[(summary.scenario == case.scenario) & (summary.scheme == scheme)
+                                  & (summary.metric == metric) & (summary.dof == dof)].iloc[0]  # fmt: skip
+                    assert row["median"] == pytest.approx(np.median(values), rel=1e-12)
+                    assert row["p05"] == pytest.approx(np.quantile(values, 0.05), rel=1e-12)
+                    assert row["p95"] == pytest.approx(np.quantile(values, 0.95), rel=1e-12)
+                    assert row["ratio_to_nominal"] == pytest.approx(np.median(values) / nominal[metric][i], rel=1e-12)
+
+
+def test_written_comparison_is_generated_from_the_numbers(study):
+    out, _ = study
+    summary = pd.read_csv(out / "summary.csv")
+    html = (out / "report.html").read_text()
+    for c in comparison(summary):
+        k, d = c["values"]["kinematic"], c["values"]["dynamic"]
+        assert f"× {k[1]:.2f} of nominal" in html and f"× {d[1]:.2f} of nominal" in html
+        assert c["more"] == ("kinematic" if k[1] > d[1] else "dynamic")
+    assert "agrees with the paper" in html or "disagrees with the paper" in html
