@@ -148,5 +148,10 @@ def comparison(summary: pd.DataFrame) -> list[dict]:
             agrees = rk > 1.5 and rd > 1.5  # "severely increases the transient"
         else:
             agrees = max(rk, rd) < 1.5  # "similar to nominal"
-        out.append({"case": case, "values": vals, "more": more, "factor": factor, "agrees": agrees})
+        note = ""
+        if agrees and "slightly worse" in case.statement and max(rk, rd) > 3.0:
+            note = (f"the paper calls it slight; measured, the {more} scheme's bound grows "
+                    f"× {max(rk, rd):.1f}, which is not slight")  # fmt: skip
+        out.append({"case": case, "values": vals, "more": more, "factor": factor, "agrees": agrees,
+                    "note": note})  # fmt: skip
     return out

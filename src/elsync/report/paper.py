@@ -109,6 +109,8 @@ def _comparison_html(summary: pd.DataFrame) -> str:
                     f"the <b>{c['more']}</b> scheme is affected more, by a factor {c['factor']:.2f}.")  # fmt: skip
         verdict = ("<span class=ok>agrees with the paper</span>" if c["agrees"]
                    else "<span class=bad>disagrees with the paper</span>")  # fmt: skip
+        if c["note"]:
+            verdict += f" on which scheme suffers more, <span class=bad>but {html.escape(c['note'])}</span>"
         items.append(f"<li><b>{case.scenario}</b> — measured: {measured} The paper: “{html.escape(case.statement)}” "
                      f"→ {verdict}.</li>")  # fmt: skip
     return "<ul>" + "".join(items) + "</ul>"

@@ -44,8 +44,37 @@ def _compiler() -> list[str] | None:
     return parts if parts and shutil.which(parts[0]) else None
 
 
-def compile_function(fun: ca.Function) -> tuple[ca.Function, bool]:
-    """``(native fun, True)``, or ``(fun, False)`` when compiling is off or impossible."""
+_source_digest: str | None = None
+
+
+def _package_digest() -> str:
+    """Hash of elsync's own source: a structure tag is only valid for the code that built it."""
+    global _source_digest
+    if _source_digest is None:
+        root = Path(__file__).resolve().parent.parent
+        h = hashlib.sha256(ca.__version__.encode())
+        for path in sorted(root.rglob("*.py")):
+            h.update(path.read_bytes())
+        _source_digest = h.hexdigest()
+    return _source_digest
+
+
+def tagged_library(name: str, tag: str) -> Path:
+    digest = hashlib.sha256((_package_digest() + tag + " ".join(FLAGS)).encode()).hexdigest()[:20]
+    return cache_dir() / f"{name}_t{digest}.so"
+
+
+def load_tagged(name: str, tag: str) -> ca.Function | None:
+    """A library compiled earlier for the structure ``tag`` (skips building the expression)."""
+    if not jit_enabled():
+        return None
+    lib = tagged_library(name, tag)
+    return ca.external(name, str(lib)) if lib.exists() else None
+
+
+def compile_function(fun: ca.Function, tag: str | None = None) -> tuple[ca.Function, bool]:
+    """``(native fun, True)``, or ``(fun, False)`` when compiling is off or impossible. With a
+    ``tag`` the library is also stored under it, for :func:`load_tagged`."""
     global _warned
     if not jit_enabled():
         return fun, False
@@ -79,6 +108,12 @@ def compile_function(fun: ca.Function) -> tuple[ca.Function, bool]:
                 )
                 _warned = True
             return fun, False
+    if tag is not None:
+        tagged = tagged_library(fun.name(), tag)
+        if not tagged.exists():
+            tmp = tagged.with_suffix(f".{os.getpid()}.tmp")
+            shutil.copyfile(lib, tmp)
+            os.replace(tmp, tagged)
     compiled = ca.external(fun.name(), str(lib))
     _memory[digest] = compiled
     return compiled, True

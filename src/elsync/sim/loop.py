@@ -18,7 +18,7 @@ import numpy as np
 import xarray as xr
 
 from elsync.errors import InputError, SimulationDiverged
-from elsync.sim.compile import compile_function, jit_enabled
+from elsync.sim.compile import compile_function, jit_enabled, load_tagged
 from elsync.sim.params import Slots
 
 
@@ -97,24 +97,27 @@ class CompiledLoop:
 
     def __init__(self, spec: LoopSpec, dt: float, steps: int) -> None:
         self.spec, self.dt, self.steps = spec, dt, steps
+        n_rec = steps + 1  # record t_0 … t_N; the state after the last step is not needed
+        self.time = np.arange(n_rec) * dt
+        name = f"elsync_{spec.name}"
+        tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|n={steps}"
+        cached = load_tagged(name, tag)  # building the mapaccum costs more than loading
+        if cached is not None:
+            self.function, self.compiled = cached, True
+            return
         p, w = spec.params.symbol(), spec.exo.symbol()
         f = ca.Function("f", [spec.t, spec.X, w, p], [spec.rhs])
         y = ca.vertcat(*(expr for _, expr in spec.signals))
         step = ca.Function(
             "step", [spec.X, spec.t, w, p], [rk4_step(f, spec.t, spec.X, w, p, dt), y]
         )
-        n_rec = steps + 1  # record t_0 … t_N; the state after the last step is not needed
         horizon = step.mapaccum("horizon", n_rec)
         X0 = ca.MX.sym("X0", spec.X.numel())
         T = ca.MX.sym("T", 1, n_rec)
         W = ca.MX.sym("W", w.numel(), n_rec)
         P = ca.MX.sym("P", p.numel())
         _, Y = horizon(X0, T, W, P)
-        name = f"elsync_{spec.name}"
-        self.function, self.compiled = compile_function(ca.Function(name, [X0, T, W, P], [Y]))
-        self.step_function = step
-        self.rhs_function = f
-        self.time = np.arange(n_rec) * dt
+        self.function, self.compiled = compile_function(ca.Function(name, [X0, T, W, P], [Y]), tag=tag)
 
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
         """All recorded signals stacked, shape (n_signals_total, steps + 1)."""
