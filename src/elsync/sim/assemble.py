@@ -39,7 +39,7 @@ def _gain(P: Slots, name: str, value) -> SX:
     return P.gain(name, N_DOF, diagonal=is_diagonal(mat))
 
 
-def _gain_structure(prefix: str, values: dict) -> str:
+def _gain_structure(values: dict) -> str:
     return ",".join(f"{k}:{'d' if is_diagonal(gain_matrix(v, N_DOF, k)) else 'f'}"
                     for k, v in values.items())  # fmt: skip
 
@@ -79,7 +79,7 @@ def _leader_init(P: Slots, start: tuple[SX, SX]) -> ca.Function:
 
 
 def leader_structure(sc: Scenario) -> str:
-    gains = _gain_structure("l", sc.leader.controller.model_dump())
+    gains = _gain_structure(sc.leader.controller.model_dump())
     return f"leader|{sc.leader.reference.kind}|{sc.leader.plant.model_dump_json()}|{gains}"
 
 
@@ -110,7 +110,7 @@ def coordination_structure(sc: Scenario, scheme: str) -> str:
     return "|".join([
         "coord", scheme, leader_structure(sc), sc.follower.plant.model_dump_json(),
         sc.control.model_dump_json(),
-        _gain_structure("g", getattr(sc.schemes, scheme).gains.model_dump()),
+        _gain_structure(getattr(sc.schemes, scheme).gains.model_dump()),
         f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
         f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}sat{int(sc.saturation.enabled)}",
     ])  # fmt: skip
