@@ -294,8 +294,6 @@ def validate(data: dict) -> Scenario:
         return Scenario.model_validate(data)
     except ValidationError as exc:
         raise InputError(_format_error(exc)) from None
-    except InputError:
-        raise
 
 
 def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | None = None) -> Scenario:
