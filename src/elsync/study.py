@@ -51,6 +51,27 @@ CASES = (
 )  # fmt: skip
 
 
+def _compile_one(job: tuple[str, str]) -> None:
+    from elsync.sim.run import coordination_loop
+
+    coordination_loop(load_scenario(job[0]), job[1])
+
+
+def precompile(workers: int = 2) -> None:
+    """Build and compile every closed loop of the study in ``workers`` processes, into the disk
+    cache (the runs then load them); compiling is most of a cold study's time."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from elsync.sim.compile import jit_enabled
+
+    if not jit_enabled():
+        return
+    jobs = [(c.scenario, s) for c in CASES for s in SCHEMES]
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+        list(pool.map(_compile_one, jobs))
+
+
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
     return out / "runs" / scenario.split("/", 1)[1] / scheme / f"seed-{seed}"
 
@@ -64,6 +85,7 @@ def run_study(
 
     out = Path(out)
     t0 = time.perf_counter()
+    precompile()
     records, first = [], {}
     for case in CASES:
         sc = load_scenario(case.scenario)
