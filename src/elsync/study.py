@@ -150,9 +150,7 @@ def headline(summary: pd.DataFrame, scenario: str, scheme: str, metric: str) -> 
     if metric != "settling_time":
         sel = sel[sel.dof.isin(["x", "y"])]
     row = sel.loc[sel["median"].idxmax()]
-    nominal = summary[(summary.scenario == "paper/nominal") & (summary.scheme == scheme)
-                      & (summary.metric == metric) & (summary.dof == row.dof)]["median"].iloc[0]  # fmt: skip
-    return float(row["median"]), float(row["median"] / nominal)
+    return float(row["median"]), float(row["ratio_to_nominal"])
 
 
 def comparison(summary: pd.DataFrame) -> list[dict]:
