@@ -66,8 +66,11 @@ def test_saturation_limits_never_exceeded(scheme):
     ds = elsync.run("paper/saturation", scheme=scheme, t_end=30.0)
     limits = np.array([2.0, 1.5, 1.5])
     assert np.all(np.abs(ds.tau.values) <= limits)
-    assert np.any(np.abs(ds.tau_command.values) > limits)  # the limits are active
-    assert np.allclose(np.abs(ds.tau.values).max(axis=0), limits)
+    over = np.abs(ds.tau_command.values) > limits
+    assert over.any()  # the limits are active
+    clipped = np.sign(ds.tau_command.values) * limits
+    np.testing.assert_array_equal(ds.tau.values[over], np.broadcast_to(clipped, over.shape)[over])
+    np.testing.assert_array_equal(ds.tau.values[~over], ds.tau_command.values[~over])
 
 
 @pytest.fixture(scope="module")
@@ -117,3 +120,14 @@ def test_written_comparison_is_generated_from_the_numbers(study):
         assert f"× {k[1]:.2f} of nominal" in html and f"× {d[1]:.2f} of nominal" in html
         assert c["more"] == ("kinematic" if k[1] > d[1] else "dynamic")
     assert "agrees with the paper" in html or "disagrees with the paper" in html
+
+
+def test_shipped_gains_follow_the_protocol():
+    """Both schemes' nominal regions are the same size, and the shipped Λ is what the protocol finds."""
+    from elsync.study import match_regions, nominal_region
+
+    kin, dyn = nominal_region("kinematic"), nominal_region("dynamic")
+    assert dyn == pytest.approx(kin, rel=0.01)
+    found = match_regions()
+    assert found["value"] == pytest.approx(NOMINAL.gains("dynamic")["lam"][0, 0], abs=5e-4)
+    assert found["dynamic_region"] == pytest.approx(found["kinematic_region"], rel=1e-3)

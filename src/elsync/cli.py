@@ -130,5 +130,22 @@ def paper(
                   f"{out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
 
 
+@app.command()
+def protocol(
+    parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.lam",
+) -> None:
+    """The paper's gain protocol: tune one dynamic gain so that both schemes' nominal error
+    regions have the same size (the shipped paper/nominal gains come from it)."""
+    from elsync.study import match_regions
+
+    try:
+        r = match_regions(parameter)
+    except (ElsyncError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    console.print(f"kinematic nominal region {r['kinematic_region']:.5f} m; {r['parameter']} = {r['value']:.4f} "
+                  f"gives a dynamic region of {r['dynamic_region']:.5f} m")  # fmt: skip
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

@@ -30,7 +30,8 @@ class PaperCase:
     transient_end: float = 20.0  # split of the figure's two columns
 
 
-POSITION = "coordination_error_bound"
+SCALAR_METRICS = ("settling_time", "coordination_error_region")
+POSITION = "coordination_error_region"
 VELOCITY = "coordination_velocity_error_bound"
 CASES = (
     PaperCase("paper/nominal", "fig3", False, POSITION, None,
@@ -70,6 +71,28 @@ def precompile(workers: int = 2) -> None:
     jobs = [(c.scenario, s) for c in CASES for s in SCHEMES]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
         list(pool.map(_compile_one, jobs))
+
+
+def nominal_region(scheme: str, overrides: dict | None = None) -> float:
+    """The scheme's nominal ``coordination_error_region`` (seed 0)."""
+    sc = load_scenario("paper/nominal", overrides)
+    return coordination_metrics(run(sc, scheme=scheme), sc, scheme, 0)["coordination_error_region"]
+
+
+def match_regions(
+    parameter: str = "schemes.dynamic.gains.lam", bracket: tuple[float, float] = (0.1, 1.0), xtol: float = 1e-4
+) -> dict:
+    """The paper's protocol, written down: equal initial values, the kinematic gains fixed (by
+    Theorems 1 and 3 and the force they cost, see ``paper/nominal.toml``), and one dynamic gain
+    — a scalar times I, ``Λ`` by default, the gain the dynamic region is most sensitive to —
+    chosen by Brent's method so that the dynamic scheme's nominal error region has the size of
+    the kinematic one."""
+    from scipy.optimize import brentq
+
+    target = nominal_region("kinematic")
+    value = brentq(lambda v: nominal_region("dynamic", {parameter: v}) - target, *bracket, xtol=xtol)
+    return {"parameter": parameter, "value": value, "kinematic_region": target,
+            "dynamic_region": nominal_region("dynamic", {parameter: value})}  # fmt: skip
 
 
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
@@ -122,7 +145,8 @@ def summarize(records: list[dict]) -> pd.DataFrame:
         for metric in PER_DOF:
             for dof, value in zip(rec["dof"], rec[metric], strict=True):
                 rows.append((rec["scenario"], rec["scheme"], metric, dof, rec["seed"], value))
-        rows.append((rec["scenario"], rec["scheme"], "settling_time", "norm", rec["seed"], rec["settling_time"]))
+        for metric in SCALAR_METRICS:
+            rows.append((rec["scenario"], rec["scheme"], metric, "norm", rec["seed"], rec[metric]))
     df = pd.DataFrame(rows, columns=["scenario", "scheme", "metric", "dof", "seed", "value"])
     g = df.groupby(["scenario", "scheme", "metric", "dof"], sort=False)["value"]
     out = g.agg(
@@ -147,7 +171,7 @@ def headline(summary: pd.DataFrame, scenario: str, scheme: str, metric: str) -> 
     """The median of a metric (the worst position DOF, x or y, for per-DOF metrics) and its
     ratio to the scheme's nominal value."""
     sel = summary[(summary.scenario == scenario) & (summary.scheme == scheme) & (summary.metric == metric)]
-    if metric != "settling_time":
+    if metric not in SCALAR_METRICS:
         sel = sel[sel.dof.isin(["x", "y"])]
     row = sel.loc[sel["median"].idxmax()]
     return float(row["median"]), float(row["ratio_to_nominal"])

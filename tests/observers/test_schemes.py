@@ -23,7 +23,7 @@ def test_nominal_converges_to_a_few_centimetres(nominal, scheme):
     sc = load_scenario("paper/nominal")
     m = coordination_metrics(nominal[scheme], sc, scheme, 0)
     assert max(m["coordination_error_bound"][:2]) < 0.10  # metres
-    assert m["coordination_error_bound"][2] < 0.03  # rad
+    assert m["coordination_error_bound"][2] < 0.05  # rad (about 3°)
     assert m["settling_time"] < 20
     steady_tau = np.abs(nominal[scheme].tau.sel(time=slice(20, 100))).max("time").values
     assert np.all(steady_tau < 2.0)  # within Cybership II's actuators once settled

@@ -62,4 +62,14 @@ def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int) -
     full_norm = np.linalg.norm((ds.follower_position - ds.coordination_target).values, axis=1)
     level = 2.0 * float(np.linalg.norm(e.values, axis=1).max())
     out["settling_time"] = settling_time(ds.time.values, full_norm, level)
+    out["coordination_error_region"] = error_region(e, ds.follower_position.attrs["units"])
     return out
+
+
+def error_region(e: xr.DataArray, units: str) -> float:
+    """Radius of the region the position error stays in: max over time of the Euclidean norm of
+    the DOFs measured in metres (``units`` as in the results, ``"[m] [m] [rad]"`` for a ship),
+    so that metres and radians are not mixed."""
+    per_dof = [u.strip("[]") for u in units.split()]
+    lengths = [d for d, u in zip(e.dof.values, per_dof, strict=True) if u == "m"]
+    return float(np.sqrt((e.sel(dof=lengths) ** 2).sum("dof")).max())
