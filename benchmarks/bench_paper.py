@@ -1,5 +1,5 @@
 """Wall time of the main job, `elsync paper` with its defaults (48 runs, figures, report), from
-an empty compile cache (compile included) and again with the cache warm.
+an empty compile cache (compile included) and again with the cache warm, medians of 3 each.
 
     .venv/bin/python benchmarks/bench_paper.py
 
@@ -27,11 +27,10 @@ def timed(cache: str, out: str) -> float:
 
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        cold = timed(f"{tmp}/cache", f"{tmp}/a")
-        warm = [timed(f"{tmp}/cache", f"{tmp}/b{i}") for i in range(3)]
-    warm.sort()
+        cold = sorted(timed(f"{tmp}/cache{i}", f"{tmp}/a{i}") for i in range(3))  # a new cache each
+        warm = sorted(timed(f"{tmp}/cache0", f"{tmp}/b{i}") for i in range(3))
     print("elsync paper (defaults: 6 scenarios x 2 schemes, 10 seeds for force and noise = 48 runs)")
-    print(f"  empty compile cache : {cold:6.1f} s  (includes compiling 12 closed loops)")
+    print(f"  empty compile cache : {cold[1]:6.1f} s  (median of 3; includes compiling 12 closed loops)")
     print(f"  warm compile cache  : {warm[1]:6.1f} s  (median of 3)")
 
 
