@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, NoReturn
 
 import typer
 from rich.console import Console
@@ -27,7 +27,7 @@ def _parse_sets(sets: list[str] | None) -> dict[str, str]:
     return out
 
 
-def _fail(exc: ElsyncError, out: Path | None = None) -> None:
+def _fail(exc: ElsyncError, out: Path | None = None) -> NoReturn:
     if isinstance(exc, SimulationDiverged) and exc.partial is not None and out is not None:
         from elsync.sim.run import save
 
@@ -128,6 +128,58 @@ def paper(
             _fail(exc, out)
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png, "
                   f"{out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
+
+
+@app.command()
+def sweep(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
+    out: Annotated[Path, typer.Option(help="output folder (runs/, summary.csv, sweep.png)")],
+    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    seeds: Annotated[int, typer.Option(min=1, help="noise seeds per grid point")] = 1,
+    grid: Annotated[list[str] | None, typer.Option(help="KEY=V1,V2,... (repeatable)")] = None,
+    scheduler: Annotated[str | None, typer.Option(help="address of a running Dask scheduler")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="local worker processes")] = 2,
+) -> None:
+    """Monte Carlo over seeds and a grid over any scenario field, on Dask; resumable."""
+    from rich.progress import Progress
+
+    from elsync.scenario import load_scenario
+    from elsync.sim.batch import grid_points, parse_grid
+    from elsync.sweep import sweep as run_sweep
+
+    try:
+        parsed = parse_grid(grid or [])
+        for point in grid_points(parsed):  # refuse a bad grid before starting any worker
+            load_scenario(scenario, point).gains(scheme)
+        with Progress(console=console, transient=True) as bar:
+            task = bar.add_task(f"sweep {scenario} {scheme}", total=None)
+            def advance(i: int, n: int) -> None:
+                bar.update(task, completed=i, total=n)
+
+            result = run_sweep(scenario, scheme, out, seeds=seeds, grid=parsed, scheduler=scheduler,
+                               workers=workers, progress=advance)  # fmt: skip
+    except ElsyncError as exc:
+        _fail(exc)
+    console.print(f"{result['total']} runs: {result['ran']} ran, {result['skipped']} skipped (already done) → "
+                  f"{out}/runs, {result['summary']}, {result['figure']}")  # fmt: skip
+
+
+@app.command()
+def replay(
+    run_dir: Annotated[Path, typer.Argument(help="a sweep's runs/<run-id> folder")],
+    out: Annotated[Path | None, typer.Option(help="where to write result.nc (default: run_dir)")] = None,
+) -> None:
+    """Re-run one sweep run from its record (scenario, scheme, seed, overrides)."""
+    from elsync.sim.run import run as run_one
+    from elsync.sim.run import save
+
+    rec = json.loads((run_dir / "metrics.json").read_text())
+    try:
+        ds = run_one(rec["scenario_source"], scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
+    except ElsyncError as exc:
+        _fail(exc, out or run_dir)
+    path = save(ds, (out or run_dir) / "result.nc")
+    console.print(f"replayed {rec['run_id']} → {path}")
 
 
 @app.command()

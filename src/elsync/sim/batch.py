@@ -1,0 +1,88 @@
+"""Many runs of one scenario: seeds × a grid of overrides, compiled once per structure.
+
+``run_batch`` returns the metrics of every run as one ``xarray.Dataset`` with a ``run``
+dimension (per-DOF metrics as ``(run, dof)``), and the full signals only on request, so a large
+batch holds no per-step arrays beyond the run in progress.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import xarray as xr
+
+from elsync.analysis.metrics import PER_DOF, coordination_metrics
+from elsync.errors import InputError
+from elsync.scenario.schema import Scenario, load_scenario, parse_value
+from elsync.sim.run import run
+
+SCALARS = ("settling_time", "coordination_error_region")
+
+
+def parse_grid(items: Iterable[str]) -> dict[str, list[Any]]:
+    """``["schemes.kinematic.gains.L2=0.5,1,2"]`` → ``{"schemes.kinematic.gains.L2": [0.5, 1, 2]}``."""
+    grid: dict[str, list[Any]] = {}
+    for item in items:
+        key, sep, values = item.partition("=")
+        if not sep or not key.strip() or not values.strip():
+            raise InputError(f"--grid expects KEY=V1,V2,..., got {item!r}")
+        grid[key.strip()] = [parse_value(v.strip()) for v in values.split(",")]
+    return grid
+
+
+def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
+    """Every combination of the grid's values (one empty point when there is no grid)."""
+    if not grid:
+        return [{}]
+    keys = list(grid)
+    return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(grid[k] for k in keys))]
+
+
+def metrics_dataset(records: list[dict], grid_keys: Sequence[str]) -> xr.Dataset:
+    """Stack per-run metrics records (the ``metrics.json`` schema) along a ``run`` dimension."""
+    if not records:
+        raise InputError("no runs to collect")
+    data = {m: (("run", "dof"), np.array([r[m] for r in records])) for m in PER_DOF}
+    data.update({m: (("run",), np.array([r[m] for r in records])) for m in SCALARS})
+    coords = {"dof": records[0]["dof"], "seed": ("run", [r["seed"] for r in records])}
+    for key in grid_keys:
+        coords[key] = ("run", [r["overrides"][key] for r in records])
+    return xr.Dataset(data, coords=coords, attrs={"scenario": records[0]["scenario"], "scheme": records[0]["scheme"]})
+
+
+def run_batch(
+    scenario: str | Path | Scenario,
+    scheme: str = "kinematic",
+    seeds: int | Sequence[int] = 1,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    signals: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> xr.Dataset:
+    """Run ``seeds`` (a count or a list) for every grid point; metrics per run with dim ``run``.
+
+    With ``signals=True`` every run's signals are added as ``(run, time, dof)`` variables.
+    """
+    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    points = grid_points(grid)
+    records, full = [], []
+    total, done = len(points) * len(seed_list), 0
+    for overrides in points:
+        sc = load_scenario(scenario, overrides)
+        for seed in seed_list:
+            ds = run(sc, scheme=scheme, seed=seed)
+            rec = coordination_metrics(ds, sc, scheme, seed)
+            rec["overrides"] = overrides
+            records.append(rec)
+            if signals:
+                full.append(ds.drop_attrs())
+            done += 1
+            if progress:
+                progress(done, total)
+    out = metrics_dataset(records, list(grid or {}))
+    if signals:
+        out = out.merge(xr.concat(full, dim="run"))
+    return out

@@ -1,0 +1,158 @@
+"""Sweeps on Dask distributed: Monte Carlo over seeds × a grid over any scenario field.
+
+Each run is a task (scenario, scheme, seed, overrides) with a stable run-id. The worker that
+runs it writes ``DIR/runs/<run-id>/metrics.json`` atomically as soon as it finishes, so a sweep
+killed at any moment loses nothing finished; running the same command again skips the runs
+already on disk. Each worker compiles its own closed loops (through the shared disk cache on
+one machine); nothing compiled is shipped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from elsync.sim.batch import grid_points, metrics_dataset
+
+
+@dataclass(frozen=True)
+class Task:
+    scenario: str
+    scheme: str
+    seed: int
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def run_id(self) -> str:
+        """``<scheme>-s<seed>-<hash of scenario and overrides>``: the same task, the same id."""
+        key = json.dumps([self.scenario, self.scheme, self.seed, list(self.overrides)], sort_keys=True)
+        return f"{self.scheme}-s{self.seed}-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
+
+
+def tasks_for(scenario: str, scheme: str, seeds: int, grid: Mapping[str, Sequence[Any]] | None) -> list[Task]:
+    return [Task(scenario, scheme, seed, tuple(sorted(point.items())))
+            for point in grid_points(grid) for seed in range(seeds)]  # fmt: skip
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def execute(task: Task, out: str) -> str:
+    """Run one task and write its metrics (called on a worker)."""
+    from elsync.analysis.metrics import coordination_metrics
+    from elsync.scenario import load_scenario
+    from elsync.sim.run import run
+
+    overrides = dict(task.overrides)
+    sc = load_scenario(task.scenario, overrides)
+    ds = run(sc, scheme=task.scheme, seed=task.seed)
+    m = coordination_metrics(ds, sc, task.scheme, task.seed)
+    m.update({"run_id": task.run_id, "scenario_source": task.scenario, "overrides": overrides,
+              "worker_pid": os.getpid()})  # fmt: skip
+    write_json_atomic(Path(out) / "runs" / task.run_id / "metrics.json", m)
+    return task.run_id
+
+
+def finished(out: Path) -> set[str]:
+    return {p.parent.name for p in (out / "runs").glob("*/metrics.json")}
+
+
+def client_for(scheduler: str | None, workers: int):
+    """A client of the cluster at ``scheduler``, or of a new local cluster of ``workers``
+    single-threaded processes (its dashboard off)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, host="127.0.0.1")  # fmt: skip
+    return Client(cluster), cluster
+
+
+def sweep(
+    scenario: str,
+    scheme: str,
+    out: str | Path,
+    seeds: int = 1,
+    grid: Mapping[str, Sequence[Any]] | None = None,
+    scheduler: str | None = None,
+    workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Run every task not already on disk under ``out``; then write the summary and figure."""
+    from distributed import as_completed
+
+    out = Path(out)
+    tasks = tasks_for(scenario, scheme, seeds, grid)
+    done = finished(out)
+    todo = [t for t in tasks if t.run_id not in done]
+    skipped = len(tasks) - len(todo)
+    if todo:
+        client, cluster = client_for(scheduler, workers)
+        try:
+            futures = client.map(execute, todo, out=str(out.resolve()), pure=False)
+            for i, fut in enumerate(as_completed(futures), start=1):
+                fut.result()
+                if progress:
+                    progress(skipped + i, len(tasks))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    records = [json.loads((out / "runs" / t.run_id / "metrics.json").read_text()) for t in tasks]
+    summary = summarize_sweep(records, list(grid or {}))
+    summary.to_csv(out / "summary.csv", index=False)
+    figure = sweep_figure(records, list(grid or {}), out / "sweep.png")
+    return {"total": len(tasks), "ran": len(todo), "skipped": skipped, "summary": str(out / "summary.csv"),
+            "figure": str(figure)}  # fmt: skip
+
+
+def summarize_sweep(records: list[dict], grid_keys: list[str]) -> pd.DataFrame:
+    """Per grid point and metric (per DOF): median and 5 / 95 % quantiles over seeds."""
+    ds = metrics_dataset(records, grid_keys)
+    df = ds.to_dataframe().reset_index()
+    value_cols = [c for c in ds.data_vars]
+    keys = grid_keys or []
+    long = df.melt(id_vars=[*keys, "dof", "seed"], value_vars=value_cols, var_name="metric")
+    long.loc[long.metric.isin(["settling_time", "coordination_error_region"]), "dof"] = "norm"
+    long = long.drop_duplicates(subset=[*keys, "dof", "seed", "metric"])
+    g = long.groupby([*keys, "metric", "dof"], sort=False)["value"]
+    return g.agg(median="median", p05=lambda v: v.quantile(0.05), p95=lambda v: v.quantile(0.95),
+                 n_seeds="count").reset_index()  # fmt: skip
+
+
+def sweep_figure(records: list[dict], grid_keys: list[str], path: Path) -> Path:
+    """The error region against the first grid key (median and 5–95 % band over seeds), or its
+    distribution over seeds when there is no grid."""
+    from elsync.report.figures import _save, plt
+
+    region = np.array([r["coordination_error_region"] for r in records])
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    if grid_keys:
+        key = grid_keys[0]
+        xs = np.array([r["overrides"][key] for r in records], dtype=float)
+        levels = np.unique(xs)
+        med = [np.median(region[xs == v]) for v in levels]
+        lo = [np.quantile(region[xs == v], 0.05) for v in levels]
+        hi = [np.quantile(region[xs == v], 0.95) for v in levels]
+        ax.fill_between(levels, lo, hi, alpha=0.3, label="5–95 % over seeds and other grid keys")
+        ax.plot(levels, med, "o-", label="median")
+        ax.set(xlabel=key, ylabel="coordination error region [m]")
+        ax.legend()
+    else:
+        ax.hist(region, bins=min(40, max(5, len(region) // 5)))
+        ax.set(xlabel="coordination error region [m]", ylabel="runs")
+    ax.set_title(f"{records[0]['scenario']} · {records[0]['scheme']} · {len(records)} runs")
+    return _save(fig, path)

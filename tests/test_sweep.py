@@ -1,0 +1,95 @@
+"""Batch runs and Dask sweeps: a real scheduler on loopback, and a sweep killed mid-way."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import elsync
+from elsync.cli import app
+from elsync.errors import InputError
+from elsync.sim.batch import parse_grid, run_batch
+from elsync.sweep import Task, tasks_for
+
+ELSYNC = str(Path(sys.executable).with_name("elsync"))
+
+
+def test_batch_collects_metrics_along_run_dimension():
+    grid = {"schemes.kinematic.gains.Kp": [10.0, 40.0], "t_end": [30.0]}
+    ds = run_batch("paper/noise", "kinematic", seeds=2, grid=grid)
+    assert ds.sizes == {"run": 4, "dof": 3}
+    assert list(ds["schemes.kinematic.gains.Kp"].values) == [10.0, 10.0, 40.0, 40.0]
+    assert list(ds.seed.values) == [0, 1, 0, 1]
+    assert "time" not in ds.dims  # metrics only by default
+    one = elsync.run("paper/noise", scheme="kinematic", seed=1, t_end=30.0, **{"schemes.kinematic.gains.Kp": 40.0})
+    e = (one.follower_position - one.coordination_target).sel(time=slice(20, 30))
+    np.testing.assert_array_equal(ds.coordination_error_bound.values[3], np.abs(e).max("time").values)
+    stiff, soft = ds.coordination_error_region.values[2:], ds.coordination_error_region.values[:2]
+    assert np.all(stiff < soft)  # a stiffer follower loop, a smaller region
+    full = run_batch("paper/nominal", "dynamic", seeds=[3], grid={"t_end": [10.0]}, signals=True)
+    assert full.tau.dims == ("run", "time", "dof")
+
+
+def test_grid_parsing_and_run_ids():
+    assert parse_grid(["a.b=1,2.5,true"]) == {"a.b": [1, 2.5, True]}
+    with pytest.raises(InputError, match="--grid expects KEY=V1,V2"):
+        parse_grid(["novalue"])
+    tasks = tasks_for("paper/nominal", "dynamic", 2, {"t_end": [10.0, 20.0]})
+    assert len({t.run_id for t in tasks}) == 4
+    assert Task("paper/nominal", "dynamic", 1, (("t_end", 10.0),)).run_id == tasks[1].run_id
+
+
+def test_sweep_on_a_running_scheduler_with_two_workers(tmp_path):
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster) as client:  # fmt: skip
+        assert len(client.scheduler_info()["workers"]) == 2
+        res = CliRunner().invoke(app, ["sweep", "paper/noise", "--scheme", "dynamic", "--seeds", "3",
+                                       "--grid", "t_end=10,20", "--scheduler", cluster.scheduler_address,
+                                       "--out", str(tmp_path)])  # fmt: skip
+        assert res.exit_code == 0, res.output
+        worker_pids = set(client.run(os.getpid).values())
+    records = [json.loads(p.read_text()) for p in sorted(tmp_path.glob("runs/*/metrics.json"))]
+    assert len(records) == 6 and {r["seed"] for r in records} == {0, 1, 2}
+    assert sorted({r["overrides"]["t_end"] for r in records}) == [10.0, 20.0]
+    assert {r["worker_pid"] for r in records} <= worker_pids and os.getpid() not in worker_pids
+    rec = records[0]
+    replay = elsync.run(rec["scenario_source"], scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
+    from elsync.analysis.metrics import coordination_metrics
+    from elsync.scenario import load_scenario
+
+    sc = load_scenario(rec["scenario_source"], rec["overrides"])
+    assert coordination_metrics(replay, sc, rec["scheme"], rec["seed"])["tau_rms"] == rec["tau_rms"]
+    assert (tmp_path / "summary.csv").exists() and (tmp_path / "sweep.png").exists()
+
+
+def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
+    cmd = [ELSYNC, "sweep", "paper/nominal", "--seeds", "400", "--out", str(tmp_path), "--workers", "2"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    try:
+        while len(list(tmp_path.glob("runs/*/metrics.json"))) < 20:
+            assert proc.poll() is None, "sweep finished before it could be killed"
+            assert time.monotonic() < deadline, "sweep made no progress"
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    before = len(list(tmp_path.glob("runs/*/metrics.json")))
+    assert 20 <= before < 400
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    said = " ".join(res.stdout.split())
+    assert f"{400 - before} ran, {before} skipped" in said, said
+    files = list(tmp_path.glob("runs/*/metrics.json"))
+    ids = [json.loads(p.read_text())["run_id"] for p in files]
+    assert len(ids) == 400 and len(set(ids)) == 400
+    assert sorted(json.loads(p.read_text())["seed"] for p in files) == list(range(400))
