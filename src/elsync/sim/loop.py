@@ -120,8 +120,22 @@ class CompiledLoop:
         self.function, self.compiled = compile_function(ca.Function(name, [X0, T, W, P], [Y]), tag=tag)
 
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """All recorded signals stacked, shape (n_signals_total, steps + 1)."""
-        return np.asarray(self.function(x0, self.time, w, p), dtype=float)
+        """All recorded signals stacked, shape (n_signals_total, steps + 1).
+
+        Arguments and result go through CasADi's zero-copy ``Function.buffer``: converting the
+        result from a DM cost four times the simulation itself (39 ms against 9 ms)."""
+        args = [np.ascontiguousarray(a, dtype=float).reshape(-1, order="F") for a in (x0, self.time, w, p)]
+        for i, a in enumerate(args):
+            if a.size != self.function.nnz_in(i):
+                raise InputError(f"{self.function.name_in(i)} needs {self.function.nnz_in(i)} numbers, got {a.size}")
+        rows, cols = self.function.size_out(0)
+        out = np.empty(rows * cols)
+        buf, trigger = self.function.buffer()
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        buf.set_res(0, memoryview(out))
+        trigger()
+        return out.reshape(rows, cols, order="F")
 
     def dataset(self, y: np.ndarray, attrs: dict) -> xr.Dataset:
         """Split the stacked output into a labelled dataset; raise on the first non-finite value,
