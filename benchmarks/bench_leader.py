@@ -10,18 +10,14 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent))
+import numpy as np
 
-import numpy as np  # noqa: E402
-from numpy_leader import simulate as numpy_simulate  # noqa: E402
-
-from elsync.scenario import load_scenario  # noqa: E402
-from elsync.sim.assemble import initial_leader, leader_spec, leader_values  # noqa: E402
-from elsync.sim.loop import CompiledLoop, horizon_steps  # noqa: E402
+from elsync.baselines.numpy_loop import simulate_leader as numpy_simulate
+from elsync.scenario import load_scenario
+from elsync.sim.assemble import initial_leader, leader_spec, leader_values
+from elsync.sim.loop import CompiledLoop, horizon_steps
 
 
 def main() -> None:

@@ -183,6 +183,20 @@ def replay(
 
 
 @app.command()
+def bench(
+    json_out: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    repeats: Annotated[int, typer.Option(min=1, help="repeats of the elsync runs")] = 7,
+    scenario: Annotated[str, typer.Option(help="scenario to time")] = "paper/nominal",
+) -> None:
+    """Time elsync's compiled run against a numpy loop, python-control and CasADi's VM."""
+    from elsync.bench import bench as run_bench
+    from elsync.bench import format_bench
+
+    result = run_bench(scenario, repeats=repeats)
+    print(json.dumps(result, indent=2) if json_out else format_bench(result))
+
+
+@app.command()
 def protocol(
     parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.lam",
 ) -> None:

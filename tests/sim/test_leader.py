@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
-from numpy_leader import simulate as numpy_simulate
 
 import elsync
+from elsync.baselines.numpy_loop import simulate_leader as numpy_simulate
 
 
 @pytest.fixture(scope="module")

@@ -33,43 +33,50 @@ def settling_time(time: np.ndarray, err_norm: np.ndarray, level: float) -> float
 
 
 def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int) -> dict:
-    """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order)."""
+    """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order).
+
+    Computed on the plain numpy arrays (the xarray version took as long as the run itself)."""
     lo, hi = sc.window
-    steady = ds.sel(time=slice(lo, hi))
-    e = steady.follower_position - steady.coordination_target
-    ev = steady.follower_velocity - steady.coordination_target_velocity
-    ep = steady.leader_position_estimate - steady.coordination_target
-    evv = steady.leader_velocity_estimate - steady.coordination_target_velocity
+    t = ds.time.values
+    steady = (t >= lo - 1e-9) & (t <= hi + 1e-9)
+    v = {name: ds[name].values for name in (
+        "follower_position", "coordination_target", "follower_velocity", "coordination_target_velocity",
+        "leader_position_estimate", "leader_velocity_estimate", "tau")}  # fmt: skip
+    e_full = v["follower_position"] - v["coordination_target"]
+    e = e_full[steady]
+    ev = (v["follower_velocity"] - v["coordination_target_velocity"])[steady]
+    ep = (v["leader_position_estimate"] - v["coordination_target"])[steady]
+    evv = (v["leader_velocity_estimate"] - v["coordination_target_velocity"])[steady]
 
-    def bound(da: xr.DataArray) -> list[float]:
-        return np.abs(da).max("time").values.tolist()
+    def bound(a: np.ndarray) -> list[float]:
+        return np.abs(a).max(axis=0).tolist()
 
-    out = {
+    def rms(a: np.ndarray) -> list[float]:
+        return np.sqrt((a**2).mean(axis=0)).tolist()
+
+    level = 2.0 * float(np.linalg.norm(e, axis=1).max())
+    lengths = [u.strip("[]") == "m" for u in ds.follower_position.attrs["units"].split()]
+    return {
         "scenario": sc.name,
         "scheme": scheme,
         "seed": int(seed),
-        "gains": {k: v.tolist() for k, v in sc.gains(scheme).items()},
+        "gains": {k: g.tolist() for k, g in sc.gains(scheme).items()},
         "steady_window": [lo, hi],
-        "dof": list(ds.dof.values.tolist()),
+        "dof": ds.dof.values.tolist(),
         "coordination_error_bound": bound(e),
-        "coordination_error_rms": np.sqrt((e**2).mean("time")).values.tolist(),
+        "coordination_error_rms": rms(e),
         "coordination_velocity_error_bound": bound(ev),
         "estimation_position_bound": bound(ep),
         "estimation_velocity_bound": bound(evv),
-        "tau_peak": bound(ds.tau),
-        "tau_rms": np.sqrt((ds.tau**2).mean("time")).values.tolist(),
+        "tau_peak": bound(v["tau"]),
+        "tau_rms": rms(v["tau"]),
+        "settling_time": settling_time(t, np.linalg.norm(e_full, axis=1), level),
+        "coordination_error_region": error_region(e, lengths),
     }
-    full_norm = np.linalg.norm((ds.follower_position - ds.coordination_target).values, axis=1)
-    level = 2.0 * float(np.linalg.norm(e.values, axis=1).max())
-    out["settling_time"] = settling_time(ds.time.values, full_norm, level)
-    out["coordination_error_region"] = error_region(e, ds.follower_position.attrs["units"])
-    return out
 
 
-def error_region(e: xr.DataArray, units: str) -> float:
-    """Radius of the region the position error stays in: max over time of the Euclidean norm of
-    the DOFs measured in metres (``units`` as in the results, ``"[m] [m] [rad]"`` for a ship),
-    so that metres and radians are not mixed."""
-    per_dof = [u.strip("[]") for u in units.split()]
-    lengths = [d for d, u in zip(e.dof.values, per_dof, strict=True) if u == "m"]
-    return float(np.sqrt((e.sel(dof=lengths) ** 2).sum("dof")).max())
+def error_region(e: np.ndarray, lengths: list[bool]) -> float:
+    """Radius of the region the position error ``e`` (time × dof) stays in: max over time of the
+    Euclidean norm of the DOFs measured in metres (``lengths``: x and y for a ship), so that
+    metres and radians are not mixed."""
+    return float(np.sqrt((e[:, lengths] ** 2).sum(axis=1)).max())

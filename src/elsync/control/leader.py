@@ -30,4 +30,5 @@ def computed_torque(
     ``τ = M (ẍ_d − K_d (ẋ − ẋ_d) − K_p (x − x_d)) + C ẋ + D ẋ + g``, so that the tracking error
     obeys ``ë + K_d ė + K_p e = 0`` when the model is exact."""
     a = xd_ddot - Kd @ (xdot - xd_dot) - Kp @ (x - xd)
-    return plant.M(x) @ a + plant.C(x, xdot) @ xdot + plant.D(x, xdot) @ xdot + plant.g(x)
+    return (plant.inertia_times(x, a) + plant.coriolis_times(x, xdot, xdot)
+            + plant.damping_times(x, xdot, xdot) + plant.g(x))

@@ -42,9 +42,9 @@ def coordination_law(
     ``τ = M(x) ÿ_r + C(x, ẋ) ẏ_r + D(x, ẋ) ẏ_r + g(x) − K_d s − K_p e``, with the scheme's
     reference velocity ``ẏ_r``, acceleration ``ÿ_r`` and measure of tracking ``s``."""
     return (
-        model.M(x) @ yr_ddot
-        + model.C(x, xdot) @ yr_dot
-        + model.D(x, xdot) @ yr_dot
+        model.inertia_times(x, yr_ddot)
+        + model.coriolis_times(x, xdot, yr_dot)
+        + model.damping_times(x, xdot, yr_dot)
         + model.g(x)
         - g.Kd @ s
         - g.Kp @ e

@@ -7,8 +7,6 @@ States: ``e_hat`` (``ê``, estimate of ``e = x − xm``) and ``s_hat`` (``ŝ``, 
 
 from __future__ import annotations
 
-import casadi as ca
-
 from elsync.observers.common import Gains, SchemeOutput, coordination_law
 from elsync.plants.base import ELPlant, Expr
 
@@ -29,11 +27,12 @@ class DynamicObserver:
         e_hat, s_hat = states["e_hat"], states["s_hat"]
         e = x - y_leader  # (17)
         e_tilde = e - e_hat
-        Mx, Cx, Dx = model.M(x), model.C(x, xdot), model.D(x, xdot)
         e_hat_dot = s_hat - g.lam @ e_hat + g.L1 @ e_tilde  # (33)
-        s_hat_dot = (
-            -ca.solve(Mx, (Cx + Dx + g.Kd) @ s_hat + g.Kp @ e_hat) + g.L2 @ e_tilde
-        )  # (33)
+        s_hat_dot = -model.inertia_solve(
+            x,
+            model.coriolis_times(x, xdot, s_hat) + model.damping_times(x, xdot, s_hat)
+            + g.Kd @ s_hat + g.Kp @ e_hat,
+        ) + g.L2 @ e_tilde  # (33)
         y_dot = xdot - s_hat  # (38)
         y_ddot = -g.lam @ e_hat_dot  # (38)
         tau = coordination_law(model, x, xdot, y_dot, y_ddot, s_hat, e, g)  # (32)

@@ -144,6 +144,25 @@ class ELPlant:
         out = np.asarray(fun(*vals), dtype=float)
         return out.reshape(-1) if out.shape[1] == 1 else out
 
+    # ---- matrix-vector products, for assembling laws (symbolic) -------------------------------
+    # The laws only ever need M a, C y, D y and M⁻¹ b; a plant with structure (a vessel's
+    # rotation of constant body matrices) overrides these to skip forming the n×n matrices.
+    def inertia_times(self, x: Expr, a: Expr) -> Expr:
+        """``M(x) a``."""
+        return self.M(x) @ a
+
+    def coriolis_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
+        """``C(x, ẋ) y``."""
+        return self.C(x, xdot) @ y
+
+    def damping_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
+        """``D(x, ẋ) y``."""
+        return self.D(x, xdot) @ y
+
+    def inertia_solve(self, x: Expr, b: Expr) -> Expr:
+        """``M(x)⁻¹ b``."""
+        return ca.solve(self.M(x), b)
+
     # ---- native simulation form -----------------------------------------------------------
     def velocity(self, x: Expr, v: Expr) -> Expr:
         """Generalized velocity ``ẋ`` from the native velocity ``v`` (here ``v = ẋ``)."""
@@ -166,10 +185,10 @@ class ELPlant:
     ) -> tuple[Expr, Expr]:
         """Native state derivative ``(ẋ, v̇)`` under actuator force ``tau_native`` and an
         external generalized ``force``: ``ẍ = M⁻¹ (τ + w − C ẋ − D ẋ − g)``."""
-        rhs = tau_native - self.C(x, v) @ v - self.D(x, v) @ v - self.g(x)
+        rhs = tau_native - self.coriolis_times(x, v, v) - self.damping_times(x, v, v) - self.g(x)
         if force is not None:
             rhs = rhs + force
-        return v, ca.solve(self.M(x), rhs)
+        return v, self.inertia_solve(x, rhs)
 
     # ---- construction checks ----------------------------------------------------------------
     def _validate_inertia(self) -> None:

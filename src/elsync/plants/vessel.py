@@ -153,6 +153,8 @@ class Vessel(ELPlant):
 
     def __init__(self, params: Cybership2Params, name: str = "cybership2") -> None:
         self.params = params
+        self._Mb = SX(params.M_RB() + params.M_A())
+        self._Mb_inv = SX(np.linalg.inv(params.M_RB() + params.M_A()))
         x, xd = SX.sym("x", 3), SX.sym("xdot", 3)
         R = rotation(x[2])
         nu = R.T @ xd
@@ -170,6 +172,25 @@ class Vessel(ELPlant):
             envelope=SHIP_ENVELOPE,
             source=params.source,
         )
+
+    # earth-fixed products through the body frame: R (·) Rᵀ y without forming R (·) Rᵀ -----------
+    def inertia_times(self, x: Expr, a: Expr) -> Expr:
+        R = rotation(x[2])
+        return R @ (self._Mb @ (R.T @ a))
+
+    def coriolis_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
+        R = rotation(x[2])
+        nu, yb = R.T @ xdot, R.T @ y
+        p = self.params
+        return R @ ((p.C_RB(nu) + p.C_A(nu)) @ yb - self._Mb @ (skew_r(nu[2]) @ yb))
+
+    def damping_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
+        R = rotation(x[2])
+        return R @ (self.params.D(R.T @ xdot) @ (R.T @ y))
+
+    def inertia_solve(self, x: Expr, b: Expr) -> Expr:
+        R = rotation(x[2])
+        return R @ (self._Mb_inv @ (R.T @ b))
 
     # body-frame model -------------------------------------------------------------------------
     def body_forward(self, nu: Expr, tau: Expr, nu_c=None, nu_c_dot=None) -> Expr:

@@ -113,6 +113,7 @@ def coordination_structure(sc: Scenario, scheme: str) -> str:
         _gain_structure(getattr(sc.schemes, scheme).gains.model_dump()),
         f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
         f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}sat{int(sc.saturation.enabled)}",
+        f"sep{int(sc.follower.separation != 0)}",
     ])  # fmt: skip
 
 
@@ -157,9 +158,10 @@ def coordination_spec(sc: Scenario, scheme_name: str) -> LoopSpec:
     def measure(pos: SX, on: bool, white: SX) -> SX:
         return pos + amp * ca.sin(freq * t) + std * white if n.enabled and on else pos
 
-    sep = P.scalar("follower.separation")
     y_m = measure(xm, n.leader, noise_leader)
-    y_target = y_m + separation_offset(y_m[2], sep)
+    # a zero separation is structure, not a parameter: its rotation would cost trig per stage
+    sep = P.scalar("follower.separation") if sc.follower.separation != 0 else None
+    y_target = y_m if sep is None else y_m + separation_offset(y_m[2], sep)
     y_f = measure(x, n.follower, noise_follower)
     xdot = follower.velocity(x, v)
 
@@ -187,7 +189,7 @@ def coordination_spec(sc: Scenario, scheme_name: str) -> LoopSpec:
         dist_signals.append(_rec("force", units.force_units, "force disturbance w, earth frame", extra["force"]))
     dx, dv = follower.forward(x, v, tau, **extra)
 
-    target = xm + separation_offset(xm[2], sep)
+    target = xm if sep is None else xm + separation_offset(xm[2], sep)
     target_dot = ca.jtimes(target, xm, leader.velocity(xm, vm))
     states = [("xm", N_DOF), ("vm", N_DOF), ("x", N_DOF), ("v", N_DOF)]
     states += [(s, N_DOF) for s in scheme.state_names]

@@ -64,27 +64,30 @@ def tagged_library(name: str, tag: str) -> Path:
     return cache_dir() / f"{name}_t{digest}.so"
 
 
-def load_tagged(name: str, tag: str) -> ca.Function | None:
-    """A library compiled earlier for the structure ``tag`` (skips building the expression)."""
+def load_tagged(names: list[str], tag: str) -> list[ca.Function] | None:
+    """Functions compiled earlier for the structure ``tag`` (skips building the expressions)."""
     if not jit_enabled():
         return None
-    lib = tagged_library(name, tag)
-    return ca.external(name, str(lib)) if lib.exists() else None
+    lib = tagged_library(names[0], tag)
+    return [ca.external(n, str(lib)) for n in names] if lib.exists() else None
 
 
-def compile_function(fun: ca.Function, tag: str | None = None) -> tuple[ca.Function, bool]:
-    """``(native fun, True)``, or ``(fun, False)`` when compiling is off or impossible. With a
-    ``tag`` the library is also stored under it, for :func:`load_tagged`."""
+def compile_functions(funs: list[ca.Function], tag: str | None = None) -> tuple[list[ca.Function], bool]:
+    """``(native funs, True)`` from one shared library, or ``(funs, False)`` when compiling is
+    off or impossible. With a ``tag`` the library is also stored under it, for
+    :func:`load_tagged`."""
     global _warned
     if not jit_enabled():
-        return fun, False
-    cg = ca.CodeGenerator(f"{fun.name()}.c", {"with_header": False})
-    cg.add(fun)
+        return funs, False
+    name = funs[0].name()
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+    for fun in funs:
+        cg.add(fun)
     source = cg.dump()
     digest = hashlib.sha256((source + " ".join(FLAGS) + ca.__version__).encode()).hexdigest()[:20]
     if digest in _memory:
         return _memory[digest], True
-    lib = cache_dir() / f"{fun.name()}_{digest}.so"
+    lib = cache_dir() / f"{name}_{digest}.so"
     if not lib.exists():
         cc = _compiler()
         try:
@@ -107,13 +110,13 @@ def compile_function(fun: ca.Function, tag: str | None = None) -> tuple[ca.Funct
                     stacklevel=2,
                 )
                 _warned = True
-            return fun, False
+            return funs, False
     if tag is not None:
-        tagged = tagged_library(fun.name(), tag)
+        tagged = tagged_library(name, tag)
         if not tagged.exists():
             tmp = tagged.with_suffix(f".{os.getpid()}.tmp")
             shutil.copyfile(lib, tmp)
             os.replace(tmp, tagged)
-    compiled = ca.external(fun.name(), str(lib))
+    compiled = [ca.external(f.name(), str(lib)) for f in funs]
     _memory[digest] = compiled
     return compiled, True

@@ -18,7 +18,7 @@ import numpy as np
 import xarray as xr
 
 from elsync.errors import InputError, SimulationDiverged
-from elsync.sim.compile import compile_function, jit_enabled, load_tagged
+from elsync.sim.compile import compile_functions, jit_enabled, load_tagged
 from elsync.sim.params import Slots
 
 
@@ -92,50 +92,105 @@ def rk4_step(f: ca.Function, t, x, w, p, h: float):
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+CHUNK = 1000  # steps per native call: mapaccum builds in 0.03 s for 10³ steps, 0.6 s for 10⁴
+
+
+class _Call:
+    """A native function called through CasADi's zero-copy ``Function.buffer``: converting
+    results from DM cost four times the simulation itself (39 ms against 9 ms a run)."""
+
+    def __init__(self, fun: ca.Function) -> None:
+        self.fun = fun
+        self.buf, self.trigger = fun.buffer()
+
+    def __call__(self, args: list[np.ndarray], results: list[np.ndarray]) -> None:
+        for i, a in enumerate(args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(results):
+            self.buf.set_res(i, memoryview(r))
+        self.trigger()
+
+
+def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
+    """The RK4 step ``(X, t, w, p) -> (X⁺, y)`` and its ``CHUNK``-step accumulation
+    ``(X0, T, W, p) -> (X_end, Y)``, both symbolic."""
+    p, w = spec.params.symbol(), spec.exo.symbol()
+    f = ca.Function("f", [spec.t, spec.X, w, p], [spec.rhs])
+    y = ca.vertcat(*(expr for _, expr in spec.signals))
+    x_next = rk4_step(f, spec.t, spec.X, w, p, dt)
+    # one graph for the step and the recorded signals, common subexpressions merged: the
+    # signals at t_k share most of their terms with the first RK4 stage
+    both = ca.cse(ca.vertcat(x_next, y))
+    n_x = spec.X.numel()
+    step = ca.Function(f"elsync_{spec.name}_step", [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]])
+    horizon = step.mapaccum("horizon", CHUNK)
+    X0 = ca.MX.sym("X0", n_x)
+    T = ca.MX.sym("T", 1, CHUNK)
+    W = ca.MX.sym("W", w.numel(), CHUNK)
+    P = ca.MX.sym("P", p.numel())
+    Xs, Y = horizon(X0, T, W, P)
+    chunk = ca.Function(f"elsync_{spec.name}_chunk", [X0, T, W, P], [Xs[:, -1], Y])
+    return chunk, step
+
+
+_compiled: dict[tuple, tuple[ca.Function, ca.Function, bool]] = {}
+
+
 class CompiledLoop:
-    """A :class:`LoopSpec` compiled for a step ``dt`` and a number of steps."""
+    """A :class:`LoopSpec` compiled for a step ``dt``, run for ``steps`` steps.
+
+    The native code does ``CHUNK`` steps a call (and single steps for the rest), so it does not
+    depend on the horizon: one compile serves every ``t_end``, and a run that becomes
+    non-finite stops at the end of that chunk."""
 
     def __init__(self, spec: LoopSpec, dt: float, steps: int) -> None:
         self.spec, self.dt, self.steps = spec, dt, steps
-        n_rec = steps + 1  # record t_0 … t_N; the state after the last step is not needed
-        self.time = np.arange(n_rec) * dt
-        name = f"elsync_{spec.name}"
-        tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|n={steps}"
-        cached = load_tagged(name, tag)  # building the mapaccum costs more than loading
-        if cached is not None:
-            self.function, self.compiled = cached, True
-            return
-        p, w = spec.params.symbol(), spec.exo.symbol()
-        f = ca.Function("f", [spec.t, spec.X, w, p], [spec.rhs])
-        y = ca.vertcat(*(expr for _, expr in spec.signals))
-        step = ca.Function(
-            "step", [spec.X, spec.t, w, p], [rk4_step(f, spec.t, spec.X, w, p, dt), y]
-        )
-        horizon = step.mapaccum("horizon", n_rec)
-        X0 = ca.MX.sym("X0", spec.X.numel())
-        T = ca.MX.sym("T", 1, n_rec)
-        W = ca.MX.sym("W", w.numel(), n_rec)
-        P = ca.MX.sym("P", p.numel())
-        _, Y = horizon(X0, T, W, P)
-        self.function, self.compiled = compile_function(ca.Function(name, [X0, T, W, P], [Y]), tag=tag)
+        self.time = np.arange(steps + 1) * dt  # record t_0 … t_N
+        tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|chunk={CHUNK}"
+        key = (tag, jit_enabled())
+        if key not in _compiled:
+            names = [f"elsync_{spec.name}_chunk", f"elsync_{spec.name}_step"]
+            cached = load_tagged(names, tag)  # building the mapaccum costs more than loading
+            if cached is not None:
+                _compiled[key] = (*cached, True)
+            else:
+                funs, native = compile_functions(list(_functions(spec, dt)), tag=tag)
+                _compiled[key] = (*funs, native)
+        self.chunk_function, self.step_function, self.compiled = _compiled[key]
+        self.n_y = int(self.step_function.nnz_out(1))
 
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """All recorded signals stacked, shape (n_signals_total, steps + 1).
-
-        Arguments and result go through CasADi's zero-copy ``Function.buffer``: converting the
-        result from a DM cost four times the simulation itself (39 ms against 9 ms)."""
-        args = [np.ascontiguousarray(a, dtype=float).reshape(-1, order="F") for a in (x0, self.time, w, p)]
-        for i, a in enumerate(args):
-            if a.size != self.function.nnz_in(i):
-                raise InputError(f"{self.function.name_in(i)} needs {self.function.nnz_in(i)} numbers, got {a.size}")
-        rows, cols = self.function.size_out(0)
-        out = np.empty(rows * cols)
-        buf, trigger = self.function.buffer()
-        for i, a in enumerate(args):
-            buf.set_arg(i, memoryview(a))
-        buf.set_res(0, memoryview(out))
-        trigger()
-        return out.reshape(rows, cols, order="F")
+        """All recorded signals stacked, shape (n_signals_total, steps + 1). Stops after the
+        chunk in which a signal becomes non-finite; the rest is NaN."""
+        n_rec, n_y = self.steps + 1, self.n_y
+        x = np.array(x0, dtype=float).reshape(-1)
+        p = np.ascontiguousarray(p, dtype=float).reshape(-1)
+        w = np.asfortranarray(w, dtype=float)
+        n_x, n_w = self.step_function.nnz_in(0), self.step_function.nnz_in(2)
+        for label, arr, size in (("x0", x, n_x), ("p", p, self.step_function.nnz_in(3))):
+            if arr.size != size:
+                raise InputError(f"{label} needs {size} numbers, got {arr.size}")
+        if w.shape != (n_w, n_rec):
+            raise InputError(f"w must have shape ({n_w}, {n_rec}), got {w.shape}")
+        out = np.full(n_y * n_rec, np.nan)
+        w_flat = w.reshape(-1, order="F")
+        chunk, step = _Call(self.chunk_function), _Call(self.step_function)
+        x_next = np.empty(n_x)
+        k = 0
+        while k + CHUNK <= n_rec:
+            chunk([x, self.time[k : k + CHUNK], w_flat[k * n_w : (k + CHUNK) * n_w], p],
+                  [x_next, out[k * n_y : (k + CHUNK) * n_y]])  # fmt: skip
+            x, x_next = x_next, x
+            k += CHUNK
+            if not np.isfinite(x).all():
+                return out.reshape(n_y, n_rec, order="F")
+        t = np.empty(1)
+        while k < n_rec:
+            t[0] = self.time[k]
+            step([x, t, w_flat[k * n_w : (k + 1) * n_w], p], [x_next, out[k * n_y : (k + 1) * n_y]])
+            x, x_next = x_next, x
+            k += 1
+        return out.reshape(n_y, n_rec, order="F")
 
     def dataset(self, y: np.ndarray, attrs: dict) -> xr.Dataset:
         """Split the stacked output into a labelled dataset; raise on the first non-finite value,

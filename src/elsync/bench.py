@@ -1,0 +1,118 @@
+"""``elsync bench``: the compiled loop against what a user would otherwise run, side by side in
+one process, medians of repeated runs. Baselines: a hand-written numpy RK4 loop
+(:mod:`elsync.baselines.numpy_loop`), the same blocks through python-control's ``nlsys`` and
+``input_output_response`` (the ``bench`` extra), and CasADi's virtual machine without JIT.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from elsync.baselines.numpy_loop import _rot, loop_blocks, simulate_coordination
+from elsync.scenario import load_scenario
+from elsync.sim import compile as jit
+from elsync.sim import loop as loop_module
+from elsync.sim.assemble import coordination_spec
+from elsync.sim.loop import CompiledLoop, horizon_steps
+from elsync.sim.run import prepare, run
+
+
+def median_time(fn: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def fresh_compile(sc, scheme: str, enabled: bool = True) -> tuple[CompiledLoop, float]:
+    """Build and compile the loop from nothing (empty disk cache, no in-process cache)."""
+    old = {k: os.environ.get(k) for k in ("ELSYNC_CACHE_DIR", "ELSYNC_JIT")}
+    saved = dict(jit._memory), dict(loop_module._compiled)
+    with tempfile.TemporaryDirectory() as tmp:
+        os.environ["ELSYNC_CACHE_DIR"], os.environ["ELSYNC_JIT"] = tmp, "1" if enabled else "0"
+        jit._memory.clear()
+        loop_module._compiled.clear()
+        try:
+            t0 = time.perf_counter()
+            loop = CompiledLoop(coordination_spec(sc, scheme), sc.dt, horizon_steps(sc.t_end, sc.dt))
+            return loop, time.perf_counter() - t0
+        finally:
+            jit._memory.update(saved[0])
+            loop_module._compiled.update(saved[1])
+            for k, v in old.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+
+def control_response(sc, scheme: str) -> Callable[[], object]:
+    """The same closed loop as python-control ``nlsys`` blocks, simulated by
+    ``input_output_response`` (scipy's adaptive RK45 underneath)."""
+    import control as ct
+
+    leader, controller, follower, X0 = loop_blocks(sc, scheme)
+    pos = [f"xm[{i}]" for i in range(3)]
+    lead = ct.nlsys(lambda t, x, u, params: leader(t, x), lambda t, x, u, params: x[:3],
+                    inputs=0, outputs=pos, states=6, name="leader")  # fmt: skip
+    ins = pos + [f"x[{i}]" for i in range(3)] + [f"xdot[{i}]" for i in range(3)]
+    ctrl = ct.nlsys(lambda t, x, u, params: controller(t, u[:3], u[3:6], u[6:], x)[1],
+                    lambda t, x, u, params: controller(t, u[:3], u[3:6], u[6:], x)[0],
+                    inputs=ins, outputs=[f"tau[{i}]" for i in range(3)], states=6, name="observer")  # fmt: skip
+    plant = ct.nlsys(lambda t, x, u, params: follower(x[:3], x[3:], u),
+                     lambda t, x, u, params: np.concatenate([x[:3], _rot(x[2]) @ x[3:]]),
+                     inputs=[f"tau[{i}]" for i in range(3)], outputs=ins[3:], states=6, name="follower")  # fmt: skip
+    loop = ct.interconnect([lead, ctrl, plant], inplist=[], outlist=ins[3:6])
+    T = np.arange(horizon_steps(sc.t_end, sc.dt) + 1) * sc.dt
+    x0 = np.concatenate([X0[:6], X0[12:], X0[6:12]])
+    return lambda: ct.input_output_response(loop, T, X0=x0)
+
+
+def bench(scenario: str = "paper/nominal", repeats: int = 7, baseline_repeats: int = 3,
+          with_control: bool = True) -> dict:  # fmt: skip
+    """Per scheme: seconds per 100 s run of each implementation, ratios to elsync, compile time."""
+    sc = load_scenario(scenario)
+    out: dict = {"scenario": scenario, "steps": horizon_steps(sc.t_end, sc.dt), "repeats": repeats}
+    for scheme in ("kinematic", "dynamic"):
+        _, compile_s = fresh_compile(sc, scheme)
+        vm, _ = fresh_compile(sc, scheme, enabled=False)
+        loop, X0, p, w = prepare(sc, scheme, 0)
+        r: dict = {"compile_s": compile_s, "compiled": bool(loop.compiled)}
+        r["elsync_s"] = median_time(lambda: loop.simulate(X0, p, w), repeats)  # noqa: B023
+        r["elsync_api_s"] = median_time(lambda: run(sc, scheme=scheme), repeats)  # noqa: B023
+        r["casadi_vm_s"] = median_time(lambda: vm.simulate(X0, p, w), baseline_repeats)  # noqa: B023
+        r["numpy_loop_s"] = median_time(lambda: simulate_coordination(sc, scheme), baseline_repeats)  # noqa: B023
+        if with_control:
+            try:
+                r["python_control_s"] = median_time(control_response(sc, scheme), 1)
+            except ImportError:
+                r["python_control_s"] = None
+        for key in ("numpy_loop_s", "casadi_vm_s", "python_control_s", "elsync_api_s"):
+            if r.get(key) is not None:
+                r[f"ratio_{key[:-2]}"] = r[key] / r["elsync_s"]
+        out[scheme] = r
+    return out
+
+
+def format_bench(result: dict) -> str:
+    lines = [f"{result['scenario']}: one 100 s run = {result['steps']} RK4 steps; medians "
+             f"({result['repeats']} repeats for elsync, fewer for the slow baselines)"]  # fmt: skip
+    for scheme in ("kinematic", "dynamic"):
+        r = result[scheme]
+        lines.append(f"  {scheme} scheme (compile {r['compile_s']:.2f} s, native={r['compiled']})")
+        lines.append(f"    elsync compiled run       {r['elsync_s'] * 1e3:10.2f} ms")
+        lines.append(f"    elsync.run() incl. setup  {r['elsync_api_s'] * 1e3:10.2f} ms   "
+                     f"{r['ratio_elsync_api']:8.1f}x")  # fmt: skip
+        for key, label in (("casadi_vm", "CasADi VM (no JIT)"), ("numpy_loop", "numpy RK4 loop"),
+                           ("python_control", "python-control nlsys")):  # fmt: skip
+            if r.get(f"{key}_s") is not None:
+                lines.append(f"    {label:<25} {r[f'{key}_s'] * 1e3:10.2f} ms   {r[f'ratio_{key}']:8.1f}x")
+    return "\n".join(lines)
