@@ -51,7 +51,7 @@ def gain_matrix(value: ArrayLike, n: int, field: str) -> np.ndarray:
         )
     if not np.all(np.isfinite(mat)):
         raise InputError(f"{field} must be finite, got {mat.tolist()}")
-    if not np.allclose(mat, mat.T, rtol=1e-12, atol=1e-12):
+    if np.abs(mat - mat.T).max() > 1e-12 * max(1.0, np.abs(mat).max()):
         raise InputError(f"{field} must be symmetric, got {mat.tolist()}")
     lam_min = float(np.linalg.eigvalsh(mat).min())
     if lam_min <= 0.0:

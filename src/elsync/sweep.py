@@ -22,6 +22,8 @@ import pandas as pd
 
 from elsync.sim.batch import grid_points, metrics_dataset
 
+BATCH = 50  # runs per Dask task at most
+
 
 @dataclass(frozen=True)
 class Task:
@@ -49,20 +51,32 @@ def write_json_atomic(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def execute(task: Task, out: str) -> str:
-    """Run one task and write its metrics (called on a worker)."""
-    from elsync.analysis.metrics import coordination_metrics
+def execute(tasks: list[Task], out: str) -> list[str]:
+    """Run tasks one after the other, writing each run's metrics as soon as it finishes (called
+    on a worker; a batch of tasks per Dask task keeps the scheduler's overhead per run small)."""
     from elsync.scenario import load_scenario
-    from elsync.sim.run import run
+    from elsync.sim.run import run_metrics
 
-    overrides = dict(task.overrides)
-    sc = load_scenario(task.scenario, overrides)
-    ds = run(sc, scheme=task.scheme, seed=task.seed)
-    m = coordination_metrics(ds, sc, task.scheme, task.seed)
-    m.update({"run_id": task.run_id, "scenario_source": task.scenario, "overrides": overrides,
-              "worker_pid": os.getpid()})  # fmt: skip
-    write_json_atomic(Path(out) / "runs" / task.run_id / "metrics.json", m)
-    return task.run_id
+    scenarios: dict[tuple, Any] = {}
+    done = []
+    for task in tasks:
+        overrides = dict(task.overrides)
+        key = (task.scenario, task.overrides)
+        if key not in scenarios:
+            scenarios[key] = load_scenario(task.scenario, overrides)
+        sc = scenarios[key]
+        m = run_metrics(sc, scheme=task.scheme, seed=task.seed)
+        m.update({"run_id": task.run_id, "scenario_source": task.scenario, "overrides": overrides,
+                  "worker_pid": os.getpid()})  # fmt: skip
+        write_json_atomic(Path(out) / "runs" / task.run_id / "metrics.json", m)
+        done.append(task.run_id)
+    return done
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def finished(out: Path) -> set[str]:
@@ -99,14 +113,20 @@ def sweep(
     done = finished(out)
     todo = [t for t in tasks if t.run_id not in done]
     skipped = len(tasks) - len(todo)
+    worker_rss: list[float] = []
     if todo:
         client, cluster = client_for(scheduler, workers)
         try:
-            futures = client.map(execute, todo, out=str(out.resolve()), pure=False)
-            for i, fut in enumerate(as_completed(futures), start=1):
-                fut.result()
+            n_workers = max(1, len(client.scheduler_info()["workers"]))
+            size = max(1, min(BATCH, len(todo) // (4 * n_workers)))  # ≥ 4 batches per worker
+            batches = [todo[i : i + size] for i in range(0, len(todo), size)]
+            futures = client.map(execute, batches, out=str(out.resolve()), pure=False)
+            count = skipped
+            for fut in as_completed(futures):
+                count += len(fut.result())
                 if progress:
-                    progress(skipped + i, len(tasks))
+                    progress(count, len(tasks))
+            worker_rss = list(client.run(_peak_rss_mb).values())
         finally:
             client.close()
             if cluster is not None:
@@ -116,7 +136,8 @@ def sweep(
     summary.to_csv(out / "summary.csv", index=False)
     figure = sweep_figure(records, list(grid or {}), out / "sweep.png")
     return {"total": len(tasks), "ran": len(todo), "skipped": skipped, "summary": str(out / "summary.csv"),
-            "figure": str(figure)}  # fmt: skip
+            "figure": str(figure), "client_peak_rss_mb": _peak_rss_mb(),
+            "worker_peak_rss_mb": max(worker_rss, default=0.0)}  # fmt: skip
 
 
 def summarize_sweep(records: list[dict], grid_keys: list[str]) -> pd.DataFrame:

@@ -32,21 +32,31 @@ def settling_time(time: np.ndarray, err_norm: np.ndarray, level: float) -> float
     return float(time[above[-1] + 1])
 
 
-def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int) -> dict:
-    """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order).
+NEEDED = ("follower_position", "coordination_target", "follower_velocity", "coordination_target_velocity",
+          "leader_position_estimate", "leader_velocity_estimate", "tau")
 
-    Computed on the plain numpy arrays (the xarray version took as long as the run itself)."""
+
+def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int) -> dict:
+    """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order)."""
+    arrays = {name: ds[name].values for name in NEEDED}
+    units = ds.follower_position.attrs["units"]
+    return metrics_from_arrays(arrays, ds.time.values, ds.dof.values.tolist(), units, sc, scheme, seed)
+
+
+def metrics_from_arrays(
+    v: dict[str, np.ndarray], t: np.ndarray, dof: list[str], position_units: str, sc: Scenario, scheme: str,
+    seed: int,
+) -> dict:
+    """:func:`coordination_metrics` on plain arrays (time × dof), the path batches take
+    without building a dataset (the xarray version took as long as the run itself)."""
     lo, hi = sc.window
-    t = ds.time.values
-    steady = (t >= lo - 1e-9) & (t <= hi + 1e-9)
-    v = {name: ds[name].values for name in (
-        "follower_position", "coordination_target", "follower_velocity", "coordination_target_velocity",
-        "leader_position_estimate", "leader_velocity_estimate", "tau")}  # fmt: skip
-    e_full = v["follower_position"] - v["coordination_target"]
+    steady = slice(int(np.searchsorted(t, lo - 1e-9)), int(np.searchsorted(t, hi + 1e-9, side="right")))
+    target, target_dot = v["coordination_target"], v["coordination_target_velocity"]
+    e_full = v["follower_position"] - target
     e = e_full[steady]
-    ev = (v["follower_velocity"] - v["coordination_target_velocity"])[steady]
-    ep = (v["leader_position_estimate"] - v["coordination_target"])[steady]
-    evv = (v["leader_velocity_estimate"] - v["coordination_target_velocity"])[steady]
+    ev = v["follower_velocity"][steady] - target_dot[steady]
+    ep = v["leader_position_estimate"][steady] - target[steady]
+    evv = v["leader_velocity_estimate"][steady] - target_dot[steady]
 
     def bound(a: np.ndarray) -> list[float]:
         return np.abs(a).max(axis=0).tolist()
@@ -54,15 +64,16 @@ def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int) -
     def rms(a: np.ndarray) -> list[float]:
         return np.sqrt((a**2).mean(axis=0)).tolist()
 
-    level = 2.0 * float(np.linalg.norm(e, axis=1).max())
-    lengths = [u.strip("[]") == "m" for u in ds.follower_position.attrs["units"].split()]
+    norm = np.sqrt((e_full**2).sum(axis=1))
+    level = 2.0 * float(norm[steady].max())
+    lengths = [u.strip("[]") == "m" for u in position_units.split()]
     return {
         "scenario": sc.name,
         "scheme": scheme,
         "seed": int(seed),
         "gains": {k: g.tolist() for k, g in sc.gains(scheme).items()},
         "steady_window": [lo, hi],
-        "dof": ds.dof.values.tolist(),
+        "dof": dof,
         "coordination_error_bound": bound(e),
         "coordination_error_rms": rms(e),
         "coordination_velocity_error_bound": bound(ev),
@@ -70,7 +81,7 @@ def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int) -
         "estimation_velocity_bound": bound(evv),
         "tau_peak": bound(v["tau"]),
         "tau_rms": rms(v["tau"]),
-        "settling_time": settling_time(t, np.linalg.norm(e_full, axis=1), level),
+        "settling_time": settling_time(t, norm, level),
         "coordination_error_region": error_region(e, lengths),
     }
 

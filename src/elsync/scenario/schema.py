@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from elsync._arrays import gain_matrix
 from elsync.errors import InputError
@@ -156,6 +156,7 @@ class Scenario(_Model):
     noise: NoiseConfig = NoiseConfig()
     saturation: SaturationConfig = SaturationConfig()
     schemes: SchemesConfig
+    _gains: dict = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -186,10 +187,12 @@ class Scenario(_Model):
         return self.control_model or self.follower.plant
 
     def gains(self, scheme: str) -> dict[str, np.ndarray]:
-        """The scheme's gains as n×n matrices."""
-        g = getattr(self.schemes, _scheme_name(scheme)).gains
-        return {k: gain_matrix(getattr(g, k), N_DOF, f"schemes.{scheme}.gains.{k}")
-                for k in ("L1", "L2", "lam", "Kp", "Kd")}  # fmt: skip
+        """The scheme's gains as n×n matrices (copies; built once per scenario object)."""
+        if scheme not in self._gains:
+            g = getattr(self.schemes, _scheme_name(scheme)).gains
+            self._gains[scheme] = {k: gain_matrix(getattr(g, k), N_DOF, f"schemes.{scheme}.gains.{k}")
+                                   for k in ("L1", "L2", "lam", "Kp", "Kd")}  # fmt: skip
+        return {k: v.copy() for k, v in self._gains[scheme].items()}
 
     def to_toml(self) -> str:
         return _dump_toml(self.model_dump(exclude_none=True))
@@ -300,6 +303,8 @@ def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | Non
     """A scenario by packaged name (``paper/nominal``), by path, or as an object, with dotted
     overrides (``{"schemes.kinematic.gains.L2": 0.8, "t_end": 50}``) applied before validation."""
     if isinstance(source, Scenario):
+        if not overrides:
+            return source  # already validated, and immutable
         data, label = source.model_dump(exclude_none=True), source.name
     else:
         data, label = _read(source)

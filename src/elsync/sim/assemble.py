@@ -139,8 +139,9 @@ def separation_offset(psi: SX, separation: SX) -> SX:
     return rotation(psi) @ ca.vertcat(0, separation, 0)
 
 
-def coordination_spec(sc: Scenario, scheme_name: str) -> LoopSpec:
-    """Leader, measurement, observer scheme, coordination controller, saturation, follower."""
+def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | None = None) -> LoopSpec:
+    """Leader, measurement, observer scheme, coordination controller, saturation, follower.
+    ``names`` keeps only those recorded signals (all by default)."""
     scheme = SCHEMES[scheme_name]
     P, W = Slots("parameters"), Slots("per-step inputs")
     t = SX.sym("t")
@@ -215,11 +216,15 @@ def coordination_spec(sc: Scenario, scheme_name: str) -> LoopSpec:
     ]  # fmt: skip
     signals += [(Signal(s, N_DOF, "", f"scheme state {s}"), obs[s]) for s in scheme.state_names]
     signals += dist_signals
+    key = coordination_structure(sc, scheme_name)
+    if names is not None:
+        signals = [(sig, expr) for sig, expr in signals if sig.name in names]
+        key += "|signals=" + ",".join(names)
     X = ca.vertcat(xm, vm, x, v, *obs.values())
     rhs = ca.vertcat(dxm, dvm, dx, dv, *(out.state_dot[s] for s in scheme.state_names))
     measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_target, y_f, xdot])
     return LoopSpec(
-        name=f"coord_{scheme_name}", key=coordination_structure(sc, scheme_name), t=t, X=X,
+        name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,
         states=states, rhs=rhs, signals=signals, params=P, exo=W,
         dof_names=units.dof_names,
         helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme},

@@ -18,7 +18,7 @@ import xarray as xr
 from elsync.analysis.metrics import PER_DOF, coordination_metrics
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, load_scenario, parse_value
-from elsync.sim.run import run
+from elsync.sim.run import run, run_metrics
 
 SCALARS = ("settling_time", "coordination_error_region")
 
@@ -73,12 +73,14 @@ def run_batch(
     for overrides in points:
         sc = load_scenario(scenario, overrides)
         for seed in seed_list:
-            ds = run(sc, scheme=scheme, seed=seed)
-            rec = coordination_metrics(ds, sc, scheme, seed)
+            if signals:
+                ds = run(sc, scheme=scheme, seed=seed)
+                rec = coordination_metrics(ds, sc, scheme, seed)
+                full.append(ds.drop_attrs())
+            else:
+                rec = run_metrics(sc, scheme=scheme, seed=seed)
             rec["overrides"] = overrides
             records.append(rec)
-            if signals:
-                full.append(ds.drop_attrs())
             done += 1
             if progress:
                 progress(done, total)

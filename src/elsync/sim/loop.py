@@ -207,6 +207,21 @@ class CompiledLoop:
             raise SimulationDiverged(float(self.time[stop]), bad_signal, partial=ds)
         return ds
 
+    def arrays(self, y: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Named per-DOF signals of a finite run as (time × dof) views of ``y`` (no dataset);
+        a non-finite run raises with its dataset, as :meth:`dataset` does."""
+        if not np.isfinite(y).all():
+            self.dataset(y, {})
+        rows, offset = {}, 0
+        for sig, _ in self.spec.signals:
+            rows[sig.name] = slice(offset, offset + sig.size)
+            offset += sig.size
+        return {n: y[rows[n]].T for n in names}
+
+    def units(self, name: str) -> str:
+        sig = next(sig for sig, _ in self.spec.signals if sig.name == name)
+        return sig.units if isinstance(sig.units, str) else " ".join(f"[{u}]" for u in sig.units)
+
     def _signal_of_row(self, row: int) -> str:
         offset = 0
         for sig, _ in self.spec.signals:

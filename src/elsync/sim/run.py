@@ -55,19 +55,21 @@ def run_leader(scenario: str | Path | Scenario, **overrides: Any) -> xr.Dataset:
     return loop.dataset(y, _attrs(sc, run="leader"))
 
 
-def coordination_loop(sc: Scenario, scheme: str) -> CompiledLoop:
-    """The compiled closed loop of a scenario and scheme (cached per structure)."""
+def coordination_loop(sc: Scenario, scheme: str, names: tuple[str, ...] | None = None) -> CompiledLoop:
+    """The compiled closed loop of a scenario and scheme (cached per structure), recording
+    only the signals ``names`` when given."""
     if scheme not in ("kinematic", "dynamic"):
         raise InputError(f"scheme must be 'kinematic' or 'dynamic', got {scheme!r}")
     steps = horizon_steps(sc.t_end, sc.dt)
-    return compiled_loop(
-        coordination_structure(sc, scheme), lambda: coordination_spec(sc, scheme), sc.dt, steps
-    )
+    key = coordination_structure(sc, scheme) + ("" if names is None else "|" + ",".join(names))
+    return compiled_loop(key, lambda: coordination_spec(sc, scheme, names), sc.dt, steps)
 
 
-def prepare(sc: Scenario, scheme: str, seed: int) -> tuple[CompiledLoop, np.ndarray, np.ndarray, np.ndarray]:
+def prepare(
+    sc: Scenario, scheme: str, seed: int, names: tuple[str, ...] | None = None
+) -> tuple[CompiledLoop, np.ndarray, np.ndarray, np.ndarray]:
     """Compiled loop, initial state, parameters and per-step inputs of one run."""
-    loop = coordination_loop(sc, scheme)
+    loop = coordination_loop(sc, scheme, names)
     spec = loop.spec
     p = spec.params.pack(coordination_values(sc, scheme))
     w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps), loop.steps + 1)
@@ -96,6 +98,18 @@ def run(
     loop, X0, p, w = prepare(sc, scheme, seed)
     y = loop.simulate(X0, p, w)
     return loop.dataset(y, _attrs(sc, scheme=scheme, seed=int(seed)))
+
+
+def run_metrics(scenario: str | Path | Scenario, scheme: str = "kinematic", seed: int = 0, **overrides: Any) -> dict:
+    """The metrics of one run (the ``metrics.json`` schema) without building its dataset: the
+    path of batches and sweeps."""
+    from elsync.analysis.metrics import NEEDED, metrics_from_arrays
+
+    sc = load_scenario(scenario, _overrides(overrides))
+    loop, X0, p, w = prepare(sc, scheme, seed, NEEDED)  # records only what the metrics use
+    y = loop.simulate(X0, p, w)
+    return metrics_from_arrays(loop.arrays(y, NEEDED), loop.time, list(loop.spec.dof_names),
+                               loop.units("follower_position"), sc, scheme, seed)  # fmt: skip
 
 
 def save(ds: xr.Dataset, path: str | Path) -> Path:

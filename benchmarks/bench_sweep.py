@@ -1,0 +1,35 @@
+"""A 10⁴-run Monte Carlo sweep of paper/noise (metrics only) on a local Dask cluster of two
+worker processes: wall time (cluster start and the summary included), runs per second, and the
+peak resident memory of the client and of the busiest worker.
+
+    .venv/bin/python benchmarks/bench_sweep.py [--runs 10000] [--scheme kinematic]
+
+Target: ≤ 60 s for 10⁴ runs on the 2-core project machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+from elsync.sweep import sweep
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--runs", type=int, default=10_000)
+    ap.add_argument("--scheme", default="kinematic")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        sweep("paper/noise", args.scheme, tmp, seeds=20)  # warm the compile cache first
+        t0 = time.perf_counter()
+        r = sweep("paper/noise", args.scheme, f"{tmp}/main", seeds=args.runs, workers=2)
+        wall = time.perf_counter() - t0
+    print(f"sweep paper/noise {args.scheme}: {r['ran']} runs on 2 workers in {wall:.1f} s "
+          f"({r['ran'] / wall:.0f} runs/s, {2 * wall / r['ran'] * 1e3:.1f} ms per run per core)")  # fmt: skip
+    print(f"  peak RSS: client {r['client_peak_rss_mb']:.0f} MB, busiest worker {r['worker_peak_rss_mb']:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
