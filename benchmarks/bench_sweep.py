@@ -28,6 +28,7 @@ def main() -> None:
         wall = time.perf_counter() - t0
     print(f"sweep paper/noise {args.scheme}: {r['ran']} runs on 2 workers in {wall:.1f} s "
           f"({r['ran'] / wall:.0f} runs/s, {2 * wall / r['ran'] * 1e3:.1f} ms per run per core)")  # fmt: skip
+    print(f"  running {r['run_s']:.1f} s (cluster start included), summary and figure {r['summary_s']:.1f} s")
     print(f"  peak RSS: client {r['client_peak_rss_mb']:.0f} MB, busiest worker {r['worker_peak_rss_mb']:.0f} MB")
 
 

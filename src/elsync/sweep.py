@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,12 +52,35 @@ def write_json_atomic(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
+_malloc_tuned = False
+
+
+def _tune_malloc() -> None:
+    """Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which stops glibc from
+    raising its mmap threshold: every array of a run (a few hundred kB each) then costs an mmap,
+    page faults and a munmap (13 ms a run instead of 11). Restore large-block reuse in this
+    worker process (glibc only; elsewhere nothing happens)."""
+    global _malloc_tuned
+    if _malloc_tuned:
+        return
+    _malloc_tuned = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 64 << 20)  # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 256 << 20)  # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):
+        pass
+
+
 def execute(tasks: list[Task], out: str) -> list[str]:
     """Run tasks one after the other, writing each run's metrics as soon as it finishes (called
     on a worker; a batch of tasks per Dask task keeps the scheduler's overhead per run small)."""
     from elsync.scenario import load_scenario
     from elsync.sim.run import run_metrics
 
+    _tune_malloc()
     scenarios: dict[tuple, Any] = {}
     done = []
     for task in tasks:
@@ -108,6 +132,7 @@ def sweep(
     """Run every task not already on disk under ``out``; then write the summary and figure."""
     from distributed import as_completed
 
+    t0 = time.perf_counter()
     out = Path(out)
     tasks = tasks_for(scenario, scheme, seeds, grid)
     done = finished(out)
@@ -131,12 +156,14 @@ def sweep(
             client.close()
             if cluster is not None:
                 cluster.close()
+    t1 = time.perf_counter()
     records = [json.loads((out / "runs" / t.run_id / "metrics.json").read_text()) for t in tasks]
     summary = summarize_sweep(records, list(grid or {}))
     summary.to_csv(out / "summary.csv", index=False)
     figure = sweep_figure(records, list(grid or {}), out / "sweep.png")
     return {"total": len(tasks), "ran": len(todo), "skipped": skipped, "summary": str(out / "summary.csv"),
             "figure": str(figure), "client_peak_rss_mb": _peak_rss_mb(),
+            "run_s": t1 - t0, "summary_s": time.perf_counter() - t1,
             "worker_peak_rss_mb": max(worker_rss, default=0.0)}  # fmt: skip
 
 

@@ -157,6 +157,13 @@ class Scenario(_Model):
     saturation: SaturationConfig = SaturationConfig()
     schemes: SchemesConfig
     _gains: dict = PrivateAttr(default_factory=dict)
+    _memo: dict = PrivateAttr(default_factory=dict)  # values derived from this immutable scenario
+
+    def memo(self, key: tuple, compute):
+        """``compute()`` once per scenario object and ``key`` (the object is immutable)."""
+        if key not in self._memo:
+            self._memo[key] = compute()
+        return self._memo[key]
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:

@@ -77,10 +77,10 @@ class Slots:
         return out
 
     def pack_steps(self, values: Mapping[str, np.ndarray], steps: int) -> np.ndarray:
-        """Per-step inputs: each slot's value is an array (steps, size); returns (size, steps)."""
-        out = np.zeros((self._size, steps))
+        """Per-step inputs: each slot's value is an array (steps, size); returns (size, steps),
+        laid out column by column (Fortran order, what the native code reads, so no copy)."""
+        out = np.zeros((steps, self._size)).T
         for name, (offset, size, _) in self._slots.items():
             if name in values:
-                arr = np.asarray(values[name], dtype=float).reshape(steps, size)
-                out[offset : offset + size] = arr.T
+                out[offset : offset + size] = np.asarray(values[name], dtype=float).reshape(steps, size).T
         return out

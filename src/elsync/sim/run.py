@@ -61,7 +61,8 @@ def coordination_loop(sc: Scenario, scheme: str, names: tuple[str, ...] | None =
     if scheme not in ("kinematic", "dynamic"):
         raise InputError(f"scheme must be 'kinematic' or 'dynamic', got {scheme!r}")
     steps = horizon_steps(sc.t_end, sc.dt)
-    key = coordination_structure(sc, scheme) + ("" if names is None else "|" + ",".join(names))
+    key = sc.memo(("structure", scheme), lambda: coordination_structure(sc, scheme))
+    key += "" if names is None else "|" + ",".join(names)
     return compiled_loop(key, lambda: coordination_spec(sc, scheme, names), sc.dt, steps)
 
 
@@ -71,7 +72,7 @@ def prepare(
     """Compiled loop, initial state, parameters and per-step inputs of one run."""
     loop = coordination_loop(sc, scheme, names)
     spec = loop.spec
-    p = spec.params.pack(coordination_values(sc, scheme))
+    p = spec.params.pack(sc.memo(("values", scheme), lambda: coordination_values(sc, scheme)))
     w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps), loop.steps + 1)
     xm0, vm0 = initial_leader(spec, sc, p)
     x0 = np.asarray(sc.follower.x0, dtype=float)
