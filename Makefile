@@ -21,6 +21,7 @@ test: $(VENV)/.installed
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_leader.py
+	$(VENV)/bin/elsync bench
 
 clean:
 	rm -rf $(VENV) results
