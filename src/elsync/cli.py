@@ -197,6 +197,24 @@ def bench(
 
 
 @app.command()
+def codegen(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
+    out: Annotated[Path, typer.Option(help="output folder")],
+    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
+) -> None:
+    """Dependency-free C of the follower's sampled-data controller (step, API header, example, Makefile)."""
+    from elsync.deploy import Follower
+    from elsync.deploy import codegen as write_c
+
+    try:
+        files = write_c(Follower(scenario, scheme, **_parse_sets(set_)), out)
+    except ElsyncError as exc:
+        _fail(exc)
+    console.print(f"wrote {', '.join(f.name for f in files)} in {out}; build with `make -C {out}`")
+
+
+@app.command()
 def protocol(
     parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.lam",
 ) -> None:

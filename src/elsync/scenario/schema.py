@@ -78,6 +78,10 @@ class FollowerConfig(_Model):
     x0: Vec3
     v0: Vec3 = [0.0, 0.0, 0.0]
     separation: Finite = 0.0  # constant lateral offset from the leader, in the leader's frame [m]
+    # False: the controller is part of the continuous closed loop (the paper's setting). True: a
+    # sampled-data controller at the step rate (measurements and τ held over each step), the
+    # discretization elsync.deploy.Follower runs.
+    sampled: bool = False
 
 
 class CurrentConfig(_Model):

@@ -113,7 +113,7 @@ def coordination_structure(sc: Scenario, scheme: str) -> str:
         _gain_structure(getattr(sc.schemes, scheme).gains.model_dump()),
         f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
         f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}sat{int(sc.saturation.enabled)}",
-        f"sep{int(sc.follower.separation != 0)}",
+        f"sep{int(sc.follower.separation != 0)}sampled{int(sc.follower.sampled)}",
     ])  # fmt: skip
 
 
@@ -132,6 +132,15 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
         "saturation.limits": sc.saturation.limits,
     })  # fmt: skip
     return vals
+
+
+def rk4_held(f: SX, z: SX, h: float) -> SX:
+    """One RK4 step of ``ż = f(z)`` with every other symbol of ``f`` held."""
+    k1 = f
+    k2 = ca.substitute(f, z, z + h / 2 * k1)
+    k3 = ca.substitute(f, z, z + h / 2 * k2)
+    k4 = ca.substitute(f, z, z + h * k3)
+    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 def separation_offset(psi: SX, separation: SX) -> SX:
@@ -160,19 +169,33 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         return pos + amp * ca.sin(freq * t) + std * white if n.enabled and on else pos
 
     y_m = measure(xm, n.leader, noise_leader)
-    # a zero separation is structure, not a parameter: its rotation would cost trig per stage
-    sep = P.scalar("follower.separation") if sc.follower.separation != 0 else None
-    y_target = y_m if sep is None else y_m + separation_offset(y_m[2], sep)
     y_f = measure(x, n.follower, noise_follower)
     xdot = follower.velocity(x, v)
 
-    # observer + coordination controller: only measured positions and the follower's own states
+    # The follower's controller (separation, observer, coordination law, saturation) is written
+    # once, on its own input symbols: what it is given is the measured leader position, the
+    # follower's measured position and its velocity, nothing else. The loop substitutes the
+    # measurements; elsync.deploy runs the same function on real ones.
+    u_ym, u_yf, u_xdot = SX.sym("y_leader", N_DOF), SX.sym("y_follower", N_DOF), SX.sym("xdot", N_DOF)
+    # a zero separation is structure, not a parameter: its rotation would cost trig per stage
+    sep = P.scalar("follower.separation") if sc.follower.separation != 0 else None
+    u_target = u_ym if sep is None else u_ym + separation_offset(u_ym[2], sep)
     gains = Gains(**{k: _gain(P, f"gains.{k}", getattr(getattr(sc.schemes, scheme_name).gains, k))
                      for k in GAIN_NAMES})  # fmt: skip
-    out = scheme.evaluate(model, gains, y_target, y_f, xdot, obs)
-    tau_cmd = follower.native_force(y_f, out.tau)
+    out = scheme.evaluate(model, gains, u_target, u_yf, u_xdot, obs)
+    u_tau_cmd = follower.native_force(u_yf, out.tau)
     limits = P.vector("saturation.limits", N_DOF)
-    tau = ca.fmin(ca.fmax(tau_cmd, -limits), limits) if sc.saturation.enabled else tau_cmd
+    u_tau = ca.fmin(ca.fmax(u_tau_cmd, -limits), limits) if sc.saturation.enabled else u_tau_cmd
+    obs_vec = ca.vertcat(*obs.values())
+    obs_dot = ca.vertcat(*(out.state_dot[s] for s in scheme.state_names))
+    # the observer advanced over one sample with its inputs held (zero-order hold), by RK4
+    obs_next = rk4_held(obs_dot, obs_vec, sc.dt)
+    inputs, measured = ca.vertcat(u_ym, u_yf, u_xdot), ca.vertcat(y_m, y_f, xdot)
+
+    def measured_(expr: SX) -> SX:
+        return ca.substitute(expr, inputs, measured)
+
+    y_target, tau_cmd, tau = measured_(u_target), measured_(u_tau_cmd), measured_(u_tau)
 
     # disturbances on the follower's plant
     extra, dist_signals = {}, []
@@ -188,7 +211,8 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
                           P.scalar("force.frequency"), P.scalar("force.std"))  # fmt: skip
         extra["force"] = fb + fa * ca.sin(ff * t) + fs * W.vector("force.white", N_DOF)
         dist_signals.append(_rec("force", units.force_units, "force disturbance w, earth frame", extra["force"]))
-    dx, dv = follower.forward(x, v, tau, **extra)
+    tau_s = SX.sym("tau", N_DOF)  # the plants see τ as an input: held over a step when sampled
+    dx, dv = follower.forward(x, v, tau_s, **extra)
 
     target = xm if sep is None else xm + separation_offset(xm[2], sep)
     target_dot = ca.jtimes(target, xm, leader.velocity(xm, vm))
@@ -196,7 +220,9 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     states += [(s, N_DOF) for s in scheme.state_names]
     signals += [
         _rec("leader_position_measured", units.position_units,
-         "measured leader position, shifted by the separation", y_target),
+         "measured leader position (the follower's only information about the leader)", y_m),
+        _rec("follower_position_measured", units.position_units,
+         "the follower's measured position", y_f),
         _rec("coordination_target", units.position_units,
          "where the follower should be: leader position + separation offset", target),
         _rec("coordination_target_velocity", units.velocity_units,
@@ -206,9 +232,9 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         _rec("follower_velocity", units.velocity_units,
          "follower velocity, earth frame (true)", xdot),
         _rec("leader_position_estimate", units.position_units,
-         "scheme's estimate of the leader position", out.leader_position_estimate),
+         "scheme's estimate of the leader position", measured_(out.leader_position_estimate)),
         _rec("leader_velocity_estimate", units.velocity_units,
-         "scheme's estimate of the leader velocity", out.leader_velocity_estimate),
+         "scheme's estimate of the leader velocity", measured_(out.leader_velocity_estimate)),
         _rec("tau", units.force_units,
          "follower's commanded force after saturation, body frame", tau),
         _rec("tau_command", units.force_units,
@@ -220,14 +246,39 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     if names is not None:
         signals = [(sig, expr) for sig, expr in signals if sig.name in names]
         key += "|signals=" + ",".join(names)
-    X = ca.vertcat(xm, vm, x, v, *obs.values())
-    rhs = ca.vertcat(dxm, dvm, dx, dv, *(out.state_dot[s] for s in scheme.state_names))
-    measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_target, y_f, xdot])
+    Xp = ca.vertcat(xm, vm, x, v)
+    plant_rhs = ca.vertcat(dxm, dvm, dx, dv)
+    X = ca.vertcat(Xp, obs_vec)
+    rhs = ca.vertcat(ca.substitute(plant_rhs, tau_s, tau), measured_(obs_dot))
+    step = None
+    if sc.follower.sampled:
+        # sampled-data controller at the step rate: τ computed at t_k and held, the observer
+        # advanced by its own RK4 step with the t_k measurements held (what elsync.deploy.Follower
+        # does), the plants by RK4 under the held τ
+        tp = ca.vertcat(t, Xp)
+
+        def plants(tt: SX, xp: SX) -> SX:
+            return ca.substitute(plant_rhs, tp, ca.vertcat(tt, xp))
+
+        h = sc.dt
+        k1 = plant_rhs
+        k2 = plants(t + h / 2, Xp + h / 2 * k1)
+        k3 = plants(t + h / 2, Xp + h / 2 * k2)
+        k4 = plants(t + h, Xp + h * k3)
+        Xp_next = ca.substitute(Xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), tau_s, tau)
+        step = ca.vertcat(Xp_next, measured_(obs_next))
+    measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_m, y_target, y_f, xdot])
+    follower_step = ca.Function("follower_step", [u_ym, u_yf, u_xdot, obs_vec, P.symbol()], [u_tau, obs_next],
+                                ["y_leader", "y_follower", "xdot", "state", "p"], ["tau", "state_next"])  # fmt: skip
+    init = scheme.initial_state(u_target, u_yf, u_xdot)
+    follower_init = ca.Function("follower_init", [u_ym, u_yf, u_xdot, P.symbol()],
+                                [ca.vertcat(*(init[s] for s in scheme.state_names))],
+                                ["y_leader", "y_follower", "xdot", "p"], ["state"])  # fmt: skip
     return LoopSpec(
         name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,
-        states=states, rhs=rhs, signals=signals, params=P, exo=W,
-        dof_names=units.dof_names,
-        helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme},
+        states=states, rhs=rhs, signals=signals, params=P, exo=W, dof_names=units.dof_names, step=step,
+        helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme,
+                 "follower_step": follower_step, "follower_init": follower_init},
     )  # fmt: skip
 
 

@@ -50,6 +50,7 @@ class LoopSpec:
     dof_names: tuple[str, ...]
     attrs: dict = field(default_factory=dict)
     helpers: dict = field(default_factory=dict)
+    step: ca.SX | None = None  # the next state, when the loop is not one RK4 step of ``rhs``
 
     def state_index(self, name: str) -> slice:
         offset = 0
@@ -117,7 +118,7 @@ def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
     p, w = spec.params.symbol(), spec.exo.symbol()
     f = ca.Function("f", [spec.t, spec.X, w, p], [spec.rhs])
     y = ca.vertcat(*(expr for _, expr in spec.signals))
-    x_next = rk4_step(f, spec.t, spec.X, w, p, dt)
+    x_next = rk4_step(f, spec.t, spec.X, w, p, dt) if spec.step is None else spec.step
     # one graph for the step and the recorded signals, common subexpressions merged: the
     # signals at t_k share most of their terms with the first RK4 stage
     both = ca.cse(ca.vertcat(x_next, y))

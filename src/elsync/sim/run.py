@@ -80,7 +80,7 @@ def prepare(
     zeros = {s: np.zeros(N_DOF) for s in spec.helpers["scheme"].state_names}
     plants = {"xm": xm0, "vm": vm0, "x": x0, "v": v0}
     X0 = spec.pack_state({**plants, **zeros})
-    y_target, y_f, xdot = (np.asarray(a).reshape(-1) for a in spec.helpers["measure"](0.0, X0, w[:, 0], p))
+    _, y_target, y_f, xdot = (np.asarray(a).reshape(-1) for a in spec.helpers["measure"](0.0, X0, w[:, 0], p))
     obs0 = spec.helpers["scheme"].initial_state(y_target, y_f, xdot)
     return loop, spec.pack_state({**plants, **obs0}), p, w
 

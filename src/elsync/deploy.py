@@ -1,0 +1,240 @@
+"""The follower's observer and coordination controller as a discrete-time component for a real
+control loop, and as dependency-free C.
+
+:class:`Follower` runs, at the scenario's sample time ``dt``, exactly the controller of the
+simulation with ``follower.sampled = true``: the measurements of sample k are held, ``τ_k`` is
+computed from them, and the observer's states are advanced by one RK4 step. Both use the same
+CasADi function (``follower_step`` of :mod:`elsync.sim.assemble`), so the equations exist once.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from elsync.errors import ElsyncError, InputError
+from elsync.scenario import Scenario, load_scenario
+from elsync.sim.assemble import coordination_spec, coordination_values
+
+
+class MeasurementDropout(ElsyncError, RuntimeError):
+    """The leader measurement has been missing for more samples than allowed."""
+
+
+def _parameters(sc: Scenario, scheme: str) -> tuple[Any, np.ndarray]:
+    spec = coordination_spec(sc, scheme)
+    return spec, spec.params.pack(coordination_values(sc, scheme))
+
+
+class Follower:
+    """``step(t, y_leader, x, xdot) -> tau`` at a fixed sample time.
+
+    Parameters
+    ----------
+    scenario, scheme:
+        Where the gains, the control model, the separation, the actuator limits and ``dt`` come
+        from (a packaged name, a path or a :class:`~elsync.scenario.Scenario`), and which scheme.
+    max_dropouts:
+        How many consecutive samples the leader measurement may be missing (``None`` or NaN):
+        the last one is held and :attr:`dropout` is set; one more and :meth:`step` raises.
+    """
+
+    def __init__(self, scenario: str | Path | Scenario, scheme: str = "kinematic", *, max_dropouts: int = 10,
+                 **overrides: Any) -> None:  # fmt: skip
+        if not isinstance(max_dropouts, int) or max_dropouts < 0:
+            raise InputError(f"max_dropouts must be a non-negative integer, got {max_dropouts!r}")
+        self.scenario = load_scenario(scenario, {k.replace("__", "."): v for k, v in overrides.items()})
+        self.scheme = scheme
+        spec, self._p = _parameters(self.scenario, scheme)
+        self._step = spec.helpers["follower_step"]
+        self._init = spec.helpers["follower_init"]
+        self.dt = self.scenario.dt
+        self.n = len(spec.dof_names)
+        self.max_dropouts = max_dropouts
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the observer's state; the next step starts it from its measurements."""
+        self._x: np.ndarray | None = None
+        self._last_y: np.ndarray | None = None
+        self._t: float | None = None
+        self.dropouts = 0
+        self.dropout = False
+
+    def _vector(self, value: Sequence[float] | np.ndarray, field: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=float)
+        if arr.shape != (self.n,):
+            raise InputError(f"{field} must be a vector of length {self.n}, got shape {arr.shape}")
+        return arr
+
+    def step(self, t: float, y_leader: Sequence[float] | np.ndarray | None, x: Sequence[float] | np.ndarray,
+             xdot: Sequence[float] | np.ndarray) -> np.ndarray:  # fmt: skip
+        """The follower's actuator force (body frame) for sample time ``t``, from the measured
+        leader position, the follower's measured position and its velocity."""
+        x, xdot = self._vector(x, "x"), self._vector(xdot, "xdot")
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xdot))):
+            raise InputError(f"follower state at t = {t} is not finite: x = {x.tolist()}, xdot = {xdot.tolist()}")
+        if not (isinstance(t, int | float) and math.isfinite(t)):
+            raise InputError(f"t must be a finite time in seconds, got {t!r}")
+        if self._t is not None and abs(t - self._t - self.dt) > 1e-9 * max(1.0, abs(t)):
+            raise InputError(f"step called at t = {t} s, expected t = {self._t + self.dt} s (sample time {self.dt} s)")
+        y = None if y_leader is None else self._vector(y_leader, "y_leader")
+        if y is None or not np.all(np.isfinite(y)):
+            if self._last_y is None:
+                raise MeasurementDropout(f"no leader measurement at t = {t} s and none before it to hold")
+            self.dropouts += 1
+            if self.dropouts > self.max_dropouts:
+                raise MeasurementDropout(f"leader measurement missing for {self.dropouts} consecutive samples "
+                                         f"at t = {t} s (limit {self.max_dropouts})")  # fmt: skip
+            y, self.dropout = self._last_y, True
+        else:
+            self.dropouts, self.dropout = 0, False
+        if self._x is None:
+            self._x = np.asarray(self._init(y, x, xdot, self._p), dtype=float).reshape(-1)
+        tau, x_next = self._step(y, x, xdot, self._x, self._p)
+        self._x = np.asarray(x_next, dtype=float).reshape(-1)
+        self._last_y, self._t = y, float(t)
+        return np.asarray(tau, dtype=float).reshape(-1)
+
+    def state(self) -> dict:
+        """Everything :meth:`restore` needs to continue exactly from here."""
+        copy = None if self._x is None else self._x.copy()
+        last = None if self._last_y is None else self._last_y.copy()
+        return {"observer": copy, "last_y": last, "t": self._t, "dropouts": self.dropouts}
+
+    def restore(self, state: dict) -> None:
+        self._x = None if state["observer"] is None else np.array(state["observer"], dtype=float)
+        self._last_y = None if state["last_y"] is None else np.array(state["last_y"], dtype=float)
+        self._t, self.dropouts = state["t"], int(state["dropouts"])
+
+    def baked_functions(self) -> tuple[ca.Function, ca.Function]:
+        """The step and initial-state functions with this follower's numbers as constants
+        (what :func:`codegen` writes as C)."""
+        ym, yf, xd = (ca.MX.sym(n, self.n) for n in ("y_leader", "y_follower", "xdot"))
+        state = ca.MX.sym("state", self._step.nnz_in(3))
+        p = ca.DM(self._p)
+        tau, nxt = self._step(ym, yf, xd, state, p)
+        step = ca.Function("elsync_follower_step", [ym, yf, xd, state], [tau, nxt],
+                           ["y_leader", "y_follower", "xdot", "state"], ["tau", "state_next"])  # fmt: skip
+        init = ca.Function("elsync_follower_init", [ym, yf, xd], [self._init(ym, yf, xd, p)],
+                           ["y_leader", "y_follower", "xdot"], ["state"])  # fmt: skip
+        return step, init
+
+
+_API_H = """\
+/* elsync follower controller: {scenario}, {scheme} scheme, generated by elsync {version}.
+ *
+ * A sampled-data controller at a fixed sample time of {dt} s: call elsync_follower_initialize
+ * once with the first measurements, then elsync_follower_update once per sample.
+ * Gains, control model, separation and actuator limits are compiled in as constants.
+ *
+ * Arguments (earth frame x = [north, east, heading] in m, m, rad; forces in the body frame):
+ *   y_leader[3]    measured leader position (the only information about the leader)
+ *   y_follower[3]  measured follower position
+ *   xdot[3]        follower velocity, earth frame [m/s, m/s, rad/s]
+ *   state[{n_state}]      observer state ({state_names}); updated in place
+ *   tau[3]         output: actuator force, body frame [N, N, N m], after saturation
+ * Both functions return 0 on success.
+ */
+#ifndef ELSYNC_FOLLOWER_API_H
+#define ELSYNC_FOLLOWER_API_H
+#define ELSYNC_FOLLOWER_NSTATE {n_state}
+#define ELSYNC_FOLLOWER_DT {dt!r}
+int elsync_follower_initialize(const double y_leader[3], const double y_follower[3], const double xdot[3],
+                               double state[ELSYNC_FOLLOWER_NSTATE]);
+int elsync_follower_update(const double y_leader[3], const double y_follower[3], const double xdot[3],
+                           double state[ELSYNC_FOLLOWER_NSTATE], double tau[3]);
+#endif
+"""
+
+_API_C = """\
+/* Thin wrappers over the CasADi-generated functions: static work memory, no allocation. */
+#include "elsync_follower.h"
+#include "elsync_follower_api.h"
+
+static casadi_int iw[{sz_iw}];
+static casadi_real w[{sz_w}];
+
+int elsync_follower_initialize(const double y_leader[3], const double y_follower[3], const double xdot[3],
+                               double state[ELSYNC_FOLLOWER_NSTATE]) {{
+  const casadi_real* arg[{sz_arg}] = {{y_leader, y_follower, xdot}};
+  casadi_real* res[{sz_res}] = {{state}};
+  return elsync_follower_init(arg, res, iw, w, 0);
+}}
+
+int elsync_follower_update(const double y_leader[3], const double y_follower[3], const double xdot[3],
+                           double state[ELSYNC_FOLLOWER_NSTATE], double tau[3]) {{
+  double next[ELSYNC_FOLLOWER_NSTATE];
+  const casadi_real* arg[{sz_arg}] = {{y_leader, y_follower, xdot, state}};
+  casadi_real* res[{sz_res}] = {{tau, next}};
+  int flag = elsync_follower_step(arg, res, iw, w, 0);
+  for (int i = 0; i < ELSYNC_FOLLOWER_NSTATE; ++i) state[i] = next[i];
+  return flag;
+}}
+"""
+
+_MAIN_C = """\
+/* Example: reads one sample a line from standard input,
+ *   t y_leader[3] y_follower[3] xdot[3]
+ * and prints t and tau[3] for each. Build with `make`, run `./follower < samples.txt`. */
+#include <stdio.h>
+#include "elsync_follower_api.h"
+
+int main(void) {
+  double t, yl[3], yf[3], xd[3], tau[3], state[ELSYNC_FOLLOWER_NSTATE];
+  int first = 1;
+  while (scanf("%lf %lf %lf %lf %lf %lf %lf %lf %lf %lf", &t, &yl[0], &yl[1], &yl[2], &yf[0], &yf[1], &yf[2],
+               &xd[0], &xd[1], &xd[2]) == 10) {
+    if (first && elsync_follower_initialize(yl, yf, xd, state)) return 1;
+    first = 0;
+    if (elsync_follower_update(yl, yf, xd, state, tau)) return 1;
+    printf("%.17g %.17g %.17g %.17g\\n", t, tau[0], tau[1], tau[2]);
+  }
+  return 0;
+}
+"""
+
+_MAKEFILE = """\
+CC ?= cc
+CFLAGS ?= -O2 -Wall -Werror
+follower: main.c elsync_follower_api.c elsync_follower.c
+\t$(CC) $(CFLAGS) -o $@ main.c elsync_follower_api.c elsync_follower.c -lm
+clean:
+\trm -f follower
+"""
+
+
+def codegen(follower: Follower, out: str | Path) -> list[Path]:
+    """Write dependency-free C for ``follower``: the CasADi-generated functions
+    (``elsync_follower.c/.h``), a documented API (``elsync_follower_api.h/.c``), an example
+    ``main.c`` and a ``Makefile``. Returns the files written."""
+    from elsync import __version__
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    step, init = follower.baked_functions()
+    cg = ca.CodeGenerator("elsync_follower.c", {"with_header": True})
+    cg.add(step)
+    cg.add(init)
+    cg.generate(str(out) + "/")
+    sizes = {"sz_arg": max(step.sz_arg(), init.sz_arg()), "sz_res": max(step.sz_res(), init.sz_res()),
+             "sz_iw": max(1, step.sz_iw(), init.sz_iw()), "sz_w": max(1, step.sz_w(), init.sz_w())}  # fmt: skip
+    from elsync.observers import SCHEMES
+
+    state_names = ", ".join(f"{s}[{follower.n}]" for s in SCHEMES[follower.scheme].state_names)
+    files = {
+        "elsync_follower_api.h": _API_H.format(scenario=follower.scenario.name, scheme=follower.scheme,
+                                               version=__version__, dt=follower.dt, n_state=step.nnz_in(3),
+                                               state_names=state_names),  # fmt: skip
+        "elsync_follower_api.c": _API_C.format(**sizes),
+        "main.c": _MAIN_C,
+        "Makefile": _MAKEFILE,
+    }
+    for name, text in files.items():
+        (out / name).write_text(text)
+    return [out / n for n in ("elsync_follower.c", "elsync_follower.h", *files)]

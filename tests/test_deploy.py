@@ -1,0 +1,91 @@
+"""The deployable follower: its step against the simulation, dropouts, bad input, and the
+generated C against the Python step."""
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import elsync
+from elsync.deploy import Follower, MeasurementDropout, codegen
+from elsync.errors import InputError
+
+
+@pytest.fixture(scope="module", params=["kinematic", "dynamic"])
+def recorded(request):
+    scheme = request.param
+    ds = elsync.run("paper/nominal", scheme=scheme, t_end=30.0, **{"follower.sampled": True})
+    rows = list(zip(ds.time.values, ds.leader_position_measured.values, ds.follower_position_measured.values,
+                    ds.follower_velocity.values, strict=True))  # fmt: skip
+    return scheme, ds, rows
+
+
+def test_step_reproduces_the_simulated_tau(recorded):
+    scheme, ds, rows = recorded
+    f = Follower("paper/nominal", scheme, t_end=30.0)
+    taus = np.array([f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows])
+    np.testing.assert_allclose(taus, ds.tau.values, rtol=0, atol=1e-12)
+
+
+def test_sampled_loop_stays_close_to_the_continuous_one(recorded):
+    scheme, ds, _ = recorded
+    cont = elsync.run("paper/nominal", scheme=scheme, t_end=30.0)
+    assert float(np.abs(cont.follower_position - ds.follower_position).max()) < 0.02
+
+
+def test_state_restore_continues_exactly(recorded):
+    scheme, _, rows = recorded
+    f = Follower("paper/nominal", scheme)
+    for t, ym, yf, xd in rows[:100]:
+        f.step(float(t), ym, yf, xd)
+    saved = f.state()
+    ahead = [f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[100:150]]
+    f.restore(saved)
+    again = [f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[100:150]]
+    np.testing.assert_array_equal(ahead, again)
+    f.reset()
+    np.testing.assert_array_equal(f.step(float(rows[0][0]), *rows[0][1:]), Follower("paper/nominal", scheme).step(
+        float(rows[0][0]), *rows[0][1:]))
+
+
+def test_dropouts_hold_the_last_measurement_up_to_the_limit(recorded):
+    scheme, _, rows = recorded
+    f = Follower("paper/nominal", scheme, max_dropouts=3)
+    ref = Follower("paper/nominal", scheme)
+    t0, ym0, yf0, xd0 = rows[0]
+    f.step(float(t0), ym0, yf0, xd0)
+    ref.step(float(t0), ym0, yf0, xd0)
+    for t, _, yf, xd in rows[1:4]:
+        tau = f.step(float(t), [np.nan, np.nan, np.nan], yf, xd)
+        assert f.dropout and np.all(np.isfinite(tau))
+        np.testing.assert_array_equal(tau, ref.step(float(t), ym0, yf, xd))  # held
+    with pytest.raises(MeasurementDropout, match="missing for 4 consecutive samples"):
+        f.step(float(rows[4][0]), None, rows[4][2], rows[4][3])
+
+
+def test_bad_input_refused_in_one_sentence():
+    f = Follower("paper/nominal", "kinematic")
+    with pytest.raises(InputError, match="y_leader must be a vector of length 3"):
+        f.step(0.0, [1.0, 2.0], [0, 0, 0], [0, 0, 0])
+    with pytest.raises(InputError, match="follower state at t = 0.0 is not finite"):
+        f.step(0.0, [0, 0, 0], [0, np.inf, 0], [0, 0, 0])
+    f.step(0.0, [0, 0, 0], [0, 0, 0], [0, 0, 0])
+    with pytest.raises(InputError, match="expected t = 0.01 s"):
+        f.step(0.05, [0, 0, 0], [0, 0, 0], [0, 0, 0])
+    with pytest.raises(MeasurementDropout, match="none before it"):
+        Follower("paper/nominal", "dynamic").step(0.0, None, [0, 0, 0], [0, 0, 0])
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_generated_c_matches_the_python_step(recorded, tmp_path):
+    scheme, _, rows = recorded
+    f = Follower("paper/nominal", scheme)
+    codegen(f, tmp_path)
+    subprocess.run(["make", "-C", str(tmp_path), "CFLAGS=-O2 -Wall -Werror"], check=True, capture_output=True)
+    lines = "\n".join(" ".join(f"{v:.17g}" for v in (t, *ym, *yf, *xd)) for t, ym, yf, xd in rows[:1500])
+    res = subprocess.run([str(tmp_path / "follower")], input=lines, capture_output=True, text=True, check=True)
+    c_tau = np.array([[float(v) for v in line.split()[1:]] for line in res.stdout.splitlines()])
+    py_tau = np.array([f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[:1500]])
+    assert c_tau.shape == py_tau.shape
+    np.testing.assert_allclose(c_tau, py_tau, rtol=0, atol=1e-12)
