@@ -1,6 +1,6 @@
 """Closed-loop assembly, compilation and runs."""
 
-from elsync.sim.loop import CompiledLoop, LoopSpec, horizon_steps, rk4_step
+from elsync.sim.loop import CompiledLoop, LoopSpec, horizon_steps, rk4
 from elsync.sim.run import coordination_loop, run, run_leader, save
 
-__all__ = ["CompiledLoop", "LoopSpec", "coordination_loop", "horizon_steps", "rk4_step", "run", "run_leader", "save"]
+__all__ = ["CompiledLoop", "LoopSpec", "coordination_loop", "horizon_steps", "rk4", "run", "run_leader", "save"]

@@ -19,7 +19,7 @@ from elsync.observers.common import GAIN_NAMES, Gains
 from elsync.plants import ELPlant, cybership2
 from elsync.plants.vessel import rotation
 from elsync.scenario.schema import N_DOF, PlantConfig, Scenario
-from elsync.sim.loop import LoopSpec, Signal
+from elsync.sim.loop import LoopSpec, Signal, rk4
 from elsync.sim.params import Slots
 
 SX = ca.SX
@@ -134,15 +134,6 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
     return vals
 
 
-def rk4_held(f: SX, z: SX, h: float) -> SX:
-    """One RK4 step of ``ż = f(z)`` with every other symbol of ``f`` held."""
-    k1 = f
-    k2 = ca.substitute(f, z, z + h / 2 * k1)
-    k3 = ca.substitute(f, z, z + h / 2 * k2)
-    k4 = ca.substitute(f, z, z + h * k3)
-    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
 def separation_offset(psi: SX, separation: SX) -> SX:
     """The follower's station relative to the leader: ``R(ψ_m) [0, d, 0]ᵀ`` (d > 0: starboard)."""
     return rotation(psi) @ ca.vertcat(0, separation, 0)
@@ -189,7 +180,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     obs_vec = ca.vertcat(*obs.values())
     obs_dot = ca.vertcat(*(out.state_dot[s] for s in scheme.state_names))
     # the observer advanced over one sample with its inputs held (zero-order hold), by RK4
-    obs_next = rk4_held(obs_dot, obs_vec, sc.dt)
+    obs_next = rk4(obs_dot, SX.sym("t_unused"), obs_vec, sc.dt)
     inputs, measured = ca.vertcat(u_ym, u_yf, u_xdot), ca.vertcat(y_m, y_f, xdot)
 
     def measured_(expr: SX) -> SX:
@@ -250,23 +241,13 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     plant_rhs = ca.vertcat(dxm, dvm, dx, dv)
     X = ca.vertcat(Xp, obs_vec)
     rhs = ca.vertcat(ca.substitute(plant_rhs, tau_s, tau), measured_(obs_dot))
+    plants_next = rk4(plant_rhs, t, Xp, sc.dt)  # one RK4 step of the plants under a held τ
     step = None
     if sc.follower.sampled:
         # sampled-data controller at the step rate: τ computed at t_k and held, the observer
         # advanced by its own RK4 step with the t_k measurements held (what elsync.deploy.Follower
         # does), the plants by RK4 under the held τ
-        tp = ca.vertcat(t, Xp)
-
-        def plants(tt: SX, xp: SX) -> SX:
-            return ca.substitute(plant_rhs, tp, ca.vertcat(tt, xp))
-
-        h = sc.dt
-        k1 = plant_rhs
-        k2 = plants(t + h / 2, Xp + h / 2 * k1)
-        k3 = plants(t + h / 2, Xp + h / 2 * k2)
-        k4 = plants(t + h, Xp + h * k3)
-        Xp_next = ca.substitute(Xp + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), tau_s, tau)
-        step = ca.vertcat(Xp_next, measured_(obs_next))
+        step = ca.vertcat(ca.substitute(plants_next, tau_s, tau), measured_(obs_next))
     measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_m, y_target, y_f, xdot])
     follower_step = ca.Function("follower_step", [u_ym, u_yf, u_xdot, obs_vec, P.symbol()], [u_tau, obs_next],
                                 ["y_leader", "y_follower", "xdot", "state", "p"], ["tau", "state_next"])  # fmt: skip
@@ -278,7 +259,10 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,
         states=states, rhs=rhs, signals=signals, params=P, exo=W, dof_names=units.dof_names, step=step,
         helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme,
-                 "follower_step": follower_step, "follower_init": follower_init},
+                 "follower_step": follower_step, "follower_init": follower_init,
+                 "plant_step": ca.Function("plant_step", [t, Xp, tau_s, W.symbol(), P.symbol()], [plants_next]),
+                 "plant_measure": ca.Function("plant_measure", [t, Xp, W.symbol(), P.symbol()],
+                                              [y_m, y_f, xdot, target])},
     )  # fmt: skip
 
 

@@ -84,13 +84,19 @@ def horizon_steps(t_end: float, dt: float) -> int:
     return steps
 
 
-def rk4_step(f: ca.Function, t, x, w, p, h: float):
-    """One classical Runge–Kutta step of ``ẋ = f(t, x, w, p)`` with ``w`` held over the step."""
-    k1 = f(t, x, w, p)
-    k2 = f(t + h / 2, x + h / 2 * k1, w, p)
-    k3 = f(t + h / 2, x + h / 2 * k2, w, p)
-    k4 = f(t + h, x + h * k3, w, p)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+def rk4(f: ca.SX, t: ca.SX, z: ca.SX, h: float) -> ca.SX:
+    """One classical Runge–Kutta step of ``ż = f(t, z)`` from ``t``: every other symbol in
+    ``f`` (parameters, per-step inputs, a held force) stays constant over the step."""
+    tz = ca.vertcat(t, z)
+
+    def at(tt: ca.SX, zz: ca.SX) -> ca.SX:
+        return ca.substitute(f, tz, ca.vertcat(tt, zz))
+
+    k1 = f
+    k2 = at(t + h / 2, z + h / 2 * k1)
+    k3 = at(t + h / 2, z + h / 2 * k2)
+    k4 = at(t + h, z + h * k3)
+    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
 CHUNK = 1000  # steps per native call: mapaccum builds in 0.03 s for 10³ steps, 0.6 s for 10⁴
@@ -116,9 +122,8 @@ def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
     """The RK4 step ``(X, t, w, p) -> (X⁺, y)`` and its ``CHUNK``-step accumulation
     ``(X0, T, W, p) -> (X_end, Y)``, both symbolic."""
     p, w = spec.params.symbol(), spec.exo.symbol()
-    f = ca.Function("f", [spec.t, spec.X, w, p], [spec.rhs])
     y = ca.vertcat(*(expr for _, expr in spec.signals))
-    x_next = rk4_step(f, spec.t, spec.X, w, p, dt) if spec.step is None else spec.step
+    x_next = rk4(spec.rhs, spec.t, spec.X, dt) if spec.step is None else spec.step
     # one graph for the step and the recorded signals, common subexpressions merged: the
     # signals at t_k share most of their terms with the first RK4 stage
     both = ca.cse(ca.vertcat(x_next, y))
