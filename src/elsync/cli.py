@@ -214,6 +214,56 @@ def codegen(
     console.print(f"wrote {', '.join(f.name for f in files)} in {out}; build with `make -C {out}`")
 
 
+@app.command("serve-follower")
+def serve_follower(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
+    port: Annotated[int, typer.Option(help="UDP port to listen on (127.0.0.1)")],
+    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
+    idle_timeout: Annotated[float, typer.Option(help="stop after this many seconds without a packet")] = 3.0,
+) -> None:
+    """The follower's controller as a UDP server: measurement packets in, τ packets out."""
+    from elsync.udp import serve_follower as serve
+
+    result = serve(scenario, scheme, port, rate, idle_timeout)
+    console.print(f"follower: answered {result['answered']} packets, {result['measurement_gaps']} gaps held")
+
+
+@app.command("serve-plant")
+def serve_plant(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
+    follower: Annotated[str, typer.Option(help="HOST:PORT of a running serve-follower")],
+    scheme: Annotated[str, typer.Option(help="scheme (for the scenario's initial state and gains)")] = "kinematic",
+    seconds: Annotated[float, typer.Option(help="how long to run, in real time")] = 10.0,
+    rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
+) -> None:
+    """Simulate the ships in real time and exchange packets with a serve-follower."""
+    from elsync.udp import run_plant
+
+    host, _, port = follower.rpartition(":")
+    _print_loop(run_plant(scenario, scheme, (host or "127.0.0.1", int(port)), seconds, rate))
+
+
+@app.command("udp-loop")
+def udp_loop(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")] = "paper/nominal",
+    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    seconds: Annotated[float, typer.Option(help="how long to run, in real time")] = 10.0,
+    rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
+) -> None:
+    """Start serve-follower as a process and run the plant against it over UDP on loopback."""
+    from elsync.udp import udp_loop as run_loop
+
+    _print_loop(run_loop(scenario, scheme, seconds, rate))
+
+
+def _print_loop(stats) -> None:
+    console.print(f"{stats.samples} samples in {stats.wall_s:.2f} s ({stats.rate_hz:.1f} Hz): {stats.on_time} on time, "
+                  f"{stats.late} late, {stats.lost} lost, {stats.overruns} overruns, max jitter "
+                  f"{stats.max_jitter_ms:.2f} ms; x-y error {stats.error_start:.3f} m → {stats.error_end:.4f} m "
+                  f"(max over the last half {stats.error_region_last_half:.4f} m)")  # fmt: skip
+
+
 @app.command()
 def protocol(
     parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.lam",
