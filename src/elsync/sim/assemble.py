@@ -154,13 +154,13 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     # measurement (eq. 64): noise and wave-frequency motion on the position measurements
     n = sc.noise
     amp, freq, std = P.vector("noise.amplitude", N_DOF), P.scalar("noise.frequency"), P.scalar("noise.std")
-    noise_leader, noise_follower = W.vector("noise.leader", N_DOF), W.vector("noise.follower", N_DOF)
 
-    def measure(pos: SX, on: bool, white: SX) -> SX:
-        return pos + amp * ca.sin(freq * t) + std * white if n.enabled and on else pos
+    def measure(pos: SX, on: bool, stream: str) -> SX:
+        # the white-noise samples are a per-step input only where noise is on
+        return pos + amp * ca.sin(freq * t) + std * W.vector(stream, N_DOF) if n.enabled and on else pos
 
-    y_m = measure(xm, n.leader, noise_leader)
-    y_f = measure(x, n.follower, noise_follower)
+    y_m = measure(xm, n.leader, "noise.leader")
+    y_f = measure(x, n.follower, "noise.follower")
     xdot = follower.velocity(x, v)
 
     # The follower's controller (separation, observer, coordination law, saturation) is written

@@ -30,13 +30,15 @@ def _overrides(kwargs: dict[str, Any]) -> dict[str, Any]:
     return {k.replace("__", "."): v for k, v in kwargs.items()}
 
 
-def exogenous_samples(seed: int, steps: int) -> dict[str, np.ndarray]:
-    """Per-step standard normal samples, drawn in a fixed order from one seeded generator so
-    the same seed gives the same numbers whatever is switched on."""
+def exogenous_samples(seed: int, steps: int, names: list[str] | None = None) -> dict[str, np.ndarray]:
+    """Per-step standard normal samples of the named streams (all by default). Each stream has
+    its own generator, seeded with ``(seed, stream index)``: the same seed gives a stream the
+    same numbers whatever else is switched on, and streams nobody uses are not drawn."""
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
-    rng = np.random.default_rng(int(seed))
-    return {name: rng.standard_normal((steps + 1, N_DOF)) for name in EXO_STREAMS}
+    wanted = EXO_STREAMS if names is None else [n for n in EXO_STREAMS if n in names]
+    return {name: np.random.default_rng([int(seed), EXO_STREAMS.index(name)]).standard_normal((steps + 1, N_DOF))
+            for name in wanted}  # fmt: skip
 
 
 def _attrs(sc: Scenario, **extra: Any) -> dict:
@@ -73,7 +75,7 @@ def prepare(
     loop = coordination_loop(sc, scheme, names)
     spec = loop.spec
     p = spec.params.pack(sc.memo(("values", scheme), lambda: coordination_values(sc, scheme)))
-    w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps), loop.steps + 1)
+    w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps, spec.exo.names), loop.steps + 1)
     xm0, vm0 = initial_leader(spec, sc, p)
     x0 = np.asarray(sc.follower.x0, dtype=float)
     v0 = np.asarray(sc.follower.v0, dtype=float)
