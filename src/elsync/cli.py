@@ -264,6 +264,34 @@ def _print_loop(stats) -> None:
                   f"(max over the last half {stats.error_region_last_half:.4f} m)")  # fmt: skip
 
 
+@app.command("check")
+def check_gains(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
+    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
+    samples: Annotated[int, typer.Option(min=1, help="states of the envelope to sample")] = 200,
+) -> None:
+    """The paper's sufficient gain conditions over the operating envelope; exit 1 if any fails."""
+    from elsync.analysis.conditions import check
+    from elsync.scenario import load_scenario
+
+    try:
+        sc = load_scenario(scenario, _parse_sets(set_))
+        conditions = check(sc, scheme, samples)
+    except ElsyncError as exc:
+        _fail(exc)
+    table = Table("condition", "", "margin (min eig)", "worst at", "change", title=f"{sc.name} · {scheme} scheme")
+    for c in conditions:
+        table.add_row(c.name, "[green]holds[/green]" if c.holds else "[red]FAILS[/red]", f"{c.margin:.4g}",
+                      c.worst, "" if c.holds else c.gains)  # fmt: skip
+    console.print(table)
+    failed = [c for c in conditions if not c.holds]
+    if failed:
+        console.print("[red]fails:[/red] " + "; ".join(f"{c.name} (change {c.gains})" for c in failed))
+        raise typer.Exit(1)
+    console.print("every condition holds")
+
+
 @app.command()
 def protocol(
     parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.lam",
