@@ -173,7 +173,11 @@ def replay(
     from elsync.sim.run import run as run_one
     from elsync.sim.run import save
 
-    rec = json.loads((run_dir / "metrics.json").read_text())
+    record = run_dir / "metrics.json"
+    if not record.is_file():
+        console.print(f"[red]error:[/red] {record} does not exist: RUN_DIR must be a sweep's runs/<run-id> folder")
+        raise typer.Exit(2)
+    rec = json.loads(record.read_text())
     try:
         ds = run_one(rec["scenario_source"], scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
     except ElsyncError as exc:
@@ -192,7 +196,10 @@ def bench(
     from elsync.bench import bench as run_bench
     from elsync.bench import format_bench
 
-    result = run_bench(scenario, repeats=repeats)
+    try:
+        result = run_bench(scenario, repeats=repeats)
+    except ElsyncError as exc:
+        _fail(exc)
     print(json.dumps(result, indent=2) if json_out else format_bench(result))
 
 
@@ -225,7 +232,10 @@ def serve_follower(
     """The follower's controller as a UDP server: measurement packets in, τ packets out."""
     from elsync.udp import serve_follower as serve
 
-    result = serve(scenario, scheme, port, rate, idle_timeout)
+    try:
+        result = serve(scenario, scheme, port, rate, idle_timeout)
+    except ElsyncError as exc:
+        _fail(exc)
     console.print(f"follower: answered {result['answered']} packets, {result['measurement_gaps']} gaps held")
 
 
@@ -241,7 +251,12 @@ def serve_plant(
     from elsync.udp import run_plant
 
     host, _, port = follower.rpartition(":")
-    _print_loop(run_plant(scenario, scheme, (host or "127.0.0.1", int(port)), seconds, rate))
+    if not port.isdigit():
+        raise typer.BadParameter(f"--follower expects HOST:PORT, got {follower!r}")
+    try:
+        _print_loop(run_plant(scenario, scheme, (host or "127.0.0.1", int(port)), seconds, rate))
+    except ElsyncError as exc:
+        _fail(exc)
 
 
 @app.command("udp-loop")
@@ -254,7 +269,10 @@ def udp_loop(
     """Start serve-follower as a process and run the plant against it over UDP on loopback."""
     from elsync.udp import udp_loop as run_loop
 
-    _print_loop(run_loop(scenario, scheme, seconds, rate))
+    try:
+        _print_loop(run_loop(scenario, scheme, seconds, rate))
+    except ElsyncError as exc:
+        _fail(exc)
 
 
 def _print_loop(stats) -> None:
