@@ -25,6 +25,13 @@ from elsync.sim.loop import CompiledLoop, compiled_loop, horizon_steps
 EXO_STREAMS = ("noise.leader", "noise.follower", "force.white")
 
 
+def _cache_clear() -> None:
+    """Forget every compiled loop of this process (tests of the compile path use it)."""
+    from elsync.sim import loop
+
+    loop._cache.clear()
+
+
 def _overrides(kwargs: dict[str, Any]) -> dict[str, Any]:
     """``schemes__kinematic__gains__L2=0.8`` and ``**{"schemes.kinematic.gains.L2": 0.8}`` alike."""
     return {k.replace("__", "."): v for k, v in kwargs.items()}
