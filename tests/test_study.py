@@ -81,14 +81,15 @@ def study(tmp_path_factory):
 
 def test_study_writes_every_output(study):
     out, result = study
-    assert result["runs"] == 4 * 2 + 2 * 2 * 2
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2  # + the baselines on nominal and noise
+    assert (out / "figures" / "baselines.png").exists()
     for case in CASES:
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
         assert (out / "figures" / f"{case.figure}.svg").exists()
     assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"]
     assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"]
     html = (out / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 6 and "src=\"http" not in html
+    assert html.count("data:image/png;base64,") == 7 and "src=\"http" not in html
 
 
 def test_summary_recomputed_from_run_files_agrees(study):
@@ -131,3 +132,17 @@ def test_shipped_gains_follow_the_protocol():
     found = match_regions()
     assert found["value"] == pytest.approx(NOMINAL.gains("dynamic")["lam"][0, 0], abs=5e-4)
     assert found["dynamic_region"] == pytest.approx(found["kinematic_region"], rel=1e-3)
+
+
+def test_baseline_rows_are_generated_from_the_numbers(study):
+    from elsync.study import baseline_comparison
+
+    out, _ = study
+    summary = pd.read_csv(out / "summary.csv")
+    html = (out / "report.html").read_text()
+    rows = baseline_comparison(summary)
+    assert {r["baseline"] for r in rows} == {"highgain", "derivative"}
+    for r in rows:
+        assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
+    hg = next(r for r in rows if r["baseline"] == "highgain" and r["metric"] == "estimation_velocity_bound")
+    assert hg["x_dynamic"] > 3  # a high-gain observer amplifies the measurement noise

@@ -17,6 +17,8 @@ from elsync.scenario import load_scenario
 from elsync.sim.run import run, save
 
 SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
+BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison
+BASELINE_CASES = ("paper/nominal", "paper/noise")
 
 
 @dataclass(frozen=True)
@@ -112,7 +114,8 @@ def run_study(
     records, first = [], {}
     for case in CASES:
         sc = load_scenario(case.scenario)
-        for scheme in SCHEMES:
+        schemes = SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ())
+        for scheme in schemes:
             for seed in range(seeds if case.random else 1):
                 ds = run(sc, scheme=scheme, seed=seed)
                 d = run_dir(out, case.scenario, scheme, seed)
@@ -128,13 +131,48 @@ def run_study(
     summary.to_csv(out / "summary.csv", index=False)
     (out / "summary.md").write_text(summary_markdown(summary))
     figures = write_figures(first, out / "figures")
+    figures["baselines"] = baseline_figure(first, out / "figures" / "baselines.png")
     report = write_report(out / "report.html", summary, figures, seeds)
     return {"runs": len(records), "out": str(out), "report": str(report),
             "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
 def total_runs(seeds: int) -> int:
-    return sum(len(SCHEMES) * (seeds if c.random else 1) for c in CASES)
+    per_case = (len(SCHEMES) + (len(BASELINES) if c.scenario in BASELINE_CASES else 0) for c in CASES)
+    return sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
+
+
+def baseline_comparison(summary: pd.DataFrame) -> list[dict]:
+    """On the noise scenario: each baseline's leader-velocity estimate bound, error region and RMS force,
+    as multiples of the kinematic and dynamic schemes' (medians over seeds)."""
+    out = []
+    for metric in ("estimation_velocity_bound", "coordination_error_region", "tau_rms"):
+        vals = {s: headline(summary, "paper/noise", s, metric)[0] for s in (*SCHEMES, *BASELINES)}
+        for b in BASELINES:
+            ratios = {"x_kinematic": vals[b] / vals["kinematic"], "x_dynamic": vals[b] / vals["dynamic"]}
+            out.append({"baseline": b, "metric": metric, "value": vals[b], **ratios})
+    return out
+
+
+def baseline_figure(first: dict, path: Path) -> Path:
+    """Leader-velocity estimate errors (x–y norm) of the four estimators on paper/noise, seed 0."""
+    from elsync.report.figures import _save, plt
+
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.2), constrained_layout=True)
+    for scheme in (*SCHEMES, *BASELINES):
+        ds = first[("paper/noise", scheme)]
+        err = (ds.leader_velocity_estimate - ds.coordination_target_velocity).sel(dof=["x", "y"])
+        norm = np.sqrt((err**2).sum("dof"))
+        part = norm.sel(time=slice(20, None))
+        ax.plot(part.time[::4], part[::4], lw=0.8, label=scheme)
+        e = (ds.follower_position - ds.coordination_target).sel(dof=["x", "y"], time=slice(20, None))
+        ax2.plot(e.time[::4], np.sqrt((e**2).sum("dof"))[::4], lw=0.9, label=scheme)
+    ax.set(yscale="log", xlabel="time [s]", ylabel="|leader velocity estimate error| (x, y) [m/s]",
+           title="paper/noise: velocity estimates")  # fmt: skip
+    ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="paper/noise: coordination error")
+    ax.legend(ncol=2)
+    ax2.legend(ncol=2)
+    return _save(fig, path)
 
 
 def summarize(records: list[dict]) -> pd.DataFrame:

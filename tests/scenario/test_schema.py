@@ -41,7 +41,7 @@ def test_unknown_scenario_and_bad_scheme():
         load_scenario("paper/nope")
     with pytest.raises(InputError, match="neither a packaged name nor a file"):
         load_scenario("missing.toml")
-    with pytest.raises(InputError, match="scheme must be 'kinematic' or 'dynamic'"):
+    with pytest.raises(InputError, match="scheme must be one of kinematic, dynamic, highgain, derivative"):
         load_scenario("paper/nominal").gains("hybrid")
 
 

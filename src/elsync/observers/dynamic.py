@@ -16,6 +16,8 @@ class DynamicObserver:
 
     name = "dynamic"
     state_names = ("e_hat", "s_hat")
+    matrix_gains = ("L1", "L2", "lam", "Kp", "Kd")
+    scalar_gains = ()
 
     @staticmethod
     def initial_state(y_leader0, x0, xdot0) -> dict:

@@ -15,6 +15,8 @@ class KinematicObserver:
 
     name = "kinematic"
     state_names = ("xv", "z")
+    matrix_gains = ("L1", "L2", "lam", "Kp", "Kd")
+    scalar_gains = ()
 
     @staticmethod
     def initial_state(y_leader0, x0, xdot0) -> dict:

@@ -15,7 +15,7 @@ import xarray as xr
 from elsync import __version__
 from elsync.report.figures import COLORS, LABELS, _save
 from elsync.scenario import load_scenario
-from elsync.study import CASES, SCHEMES, comparison
+from elsync.study import BASELINES, CASES, SCHEMES, baseline_comparison, comparison
 
 ROW_TITLE = {"dynamic": "Obs.-contr. error", "kinematic": "Virt. vehicle error"}
 
@@ -71,12 +71,20 @@ def _img(path: Path) -> str:
 def _gains_table() -> str:
     sc = load_scenario("paper/nominal")
     rows = []
-    for scheme in SCHEMES:
+    for scheme in (*SCHEMES, *BASELINES):
         g = sc.gains(scheme)
-        cells = "".join(f"<td>{html.escape(str(np.diag(v).round(4).tolist()))}</td>" for v in g.values())
-        rows.append(f"<tr><th>{scheme}</th>{cells}</tr>")
-    head = "".join(f"<th>{k} (diagonal)</th>" for k in ("L1", "L2", "Λ", "Kp", "Kd"))
-    return f"<table><tr><th>scheme</th>{head}</tr>{''.join(rows)}</table>"
+        cells = "; ".join(f"{k} = {np.diag(v).round(4).tolist() if v.ndim == 2 else float(v)}" for k, v in g.items())
+        rows.append(f"<tr><th>{scheme}</th><td>{html.escape(cells)}</td></tr>")
+    return f"<table><tr><th>scheme</th><th>gains (diagonals of the matrix gains)</th></tr>{''.join(rows)}</table>"
+
+
+def _baselines_html(summary: pd.DataFrame) -> str:
+    items = []
+    for b in baseline_comparison(summary):
+        metric = b["metric"].replace("_", " ")
+        items.append(f"<li><b>{b['baseline']}</b>: {metric} {b['value']:.4g} = × {b['x_kinematic']:.2f} the "
+                     f"kinematic scheme's, × {b['x_dynamic']:.2f} the dynamic scheme's</li>")  # fmt: skip
+    return "<ul>" + "".join(items) + "</ul>"
 
 
 def _scenario_block(name: str) -> str:
@@ -135,6 +143,11 @@ table{{border-collapse:collapse;font-size:13px}} td,th{{border:1px solid #ccc;pa
 to a region of about the same size in the nominal case).</p>{_gains_table()}
 <h2>Comparison</h2><p>Generated from the measured numbers: the headline is the worst position DOF (x or y) of the
 named metric, as a median over seeds, and its ratio to the same scheme's nominal value.</p>{_comparison_html(summary)}
+<h2>Baselines</h2><p>The paper's motivation, measured: the same coordination law (32) with the dynamic
+scheme's Λ, Kp, Kd, fed by a high-gain observer (ε = 0.1) or a filtered derivative (ω = 5 rad/s, ζ = 0.7) of the
+measured leader position, on paper/noise (medians over seeds, worst of x and y). Without noise (paper/nominal rows
+of the table) both baselines do better than the paper's schemes; with it, see the figure "baselines".</p>
+{_baselines_html(summary)}
 <h2>Table</h2>{table}<p>Every metric, per DOF, is in <code>summary.csv</code> and <code>summary.md</code>.</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
 two; left the transient, right the steady state on its own scale.</p>{figs}

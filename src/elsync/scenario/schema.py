@@ -142,9 +142,38 @@ class SchemeConfig(_Model):
     gains: SchemeGains
 
 
+class HighGainGains(_Model):
+    """The high-gain observer baseline: coordination gains, and ε (triple pole at −1/ε)."""
+
+    lam: GainValue
+    Kp: GainValue
+    Kd: GainValue
+    eps: Annotated[Finite, Field(gt=0)] = 0.1
+
+
+class DerivativeGains(_Model):
+    """The filtered-derivative baseline: coordination gains, and the low-pass ω, ζ."""
+
+    lam: GainValue
+    Kp: GainValue
+    Kd: GainValue
+    omega: Annotated[Finite, Field(gt=0)] = 5.0
+    zeta: Annotated[Finite, Field(gt=0)] = 0.7
+
+
+class HighGainConfig(_Model):
+    gains: HighGainGains
+
+
+class DerivativeConfig(_Model):
+    gains: DerivativeGains
+
+
 class SchemesConfig(_Model):
     kinematic: SchemeConfig
     dynamic: SchemeConfig
+    highgain: HighGainConfig | None = None  # baselines (optional)
+    derivative: DerivativeConfig | None = None
 
 
 class Scenario(_Model):
@@ -177,10 +206,10 @@ class Scenario(_Model):
         lo, hi = self.window
         if not 0 <= lo < hi <= self.t_end:
             raise ValueError(f"steady_window must satisfy 0 ≤ start < end ≤ t_end, got {[lo, hi]}")
-        for scheme in ("kinematic", "dynamic"):
-            gains = getattr(self.schemes, scheme).gains
-            for key in ("L1", "L2", "lam", "Kp", "Kd"):
-                gain_matrix(getattr(gains, key), N_DOF, f"schemes.{scheme}.gains.{key}")
+        for scheme in SCHEME_NAMES:
+            cfg = getattr(self.schemes, scheme)
+            for key in MATRIX_GAINS[scheme] if cfg is not None else ():
+                gain_matrix(getattr(cfg.gains, key), N_DOF, f"schemes.{scheme}.gains.{key}")
         for key in ("Kp", "Kd"):
             gain_matrix(getattr(self.leader.controller, key), N_DOF, f"leader.controller.{key}")
         return self
@@ -198,20 +227,30 @@ class Scenario(_Model):
         return self.control_model or self.follower.plant
 
     def gains(self, scheme: str) -> dict[str, np.ndarray]:
-        """The scheme's gains as n×n matrices (copies; built once per scenario object)."""
+        """The scheme's gains: matrix gains as n×n matrices, scalar ones as 0-d arrays (copies;
+        built once per scenario object)."""
         if scheme not in self._gains:
-            g = getattr(self.schemes, _scheme_name(scheme)).gains
-            self._gains[scheme] = {k: gain_matrix(getattr(g, k), N_DOF, f"schemes.{scheme}.gains.{k}")
-                                   for k in ("L1", "L2", "lam", "Kp", "Kd")}  # fmt: skip
+            cfg = getattr(self.schemes, _scheme_name(scheme))
+            if cfg is None:
+                raise InputError(f"scenario {self.name} has no [schemes.{scheme}.gains] table")
+            g = cfg.gains
+            out = {k: gain_matrix(getattr(g, k), N_DOF, f"schemes.{scheme}.gains.{k}") for k in MATRIX_GAINS[scheme]}
+            out.update({k: np.array(float(v)) for k, v in g.model_dump().items() if k not in MATRIX_GAINS[scheme]})
+            self._gains[scheme] = out
         return {k: v.copy() for k, v in self._gains[scheme].items()}
 
     def to_toml(self) -> str:
         return _dump_toml(self.model_dump(exclude_none=True))
 
 
+SCHEME_NAMES = ("kinematic", "dynamic", "highgain", "derivative")
+MATRIX_GAINS = {"kinematic": ("L1", "L2", "lam", "Kp", "Kd"), "dynamic": ("L1", "L2", "lam", "Kp", "Kd"),
+                "highgain": ("lam", "Kp", "Kd"), "derivative": ("lam", "Kp", "Kd")}  # fmt: skip
+
+
 def _scheme_name(scheme: str) -> str:
-    if scheme not in ("kinematic", "dynamic"):
-        raise InputError(f"scheme must be 'kinematic' or 'dynamic', got {scheme!r}")
+    if scheme not in SCHEME_NAMES:
+        raise InputError(f"scheme must be one of {', '.join(SCHEME_NAMES)}, got {scheme!r}")
     return scheme
 
 

@@ -9,13 +9,14 @@ this on the assembled expressions).
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import casadi as ca
 import numpy as np
 
 from elsync._arrays import gain_matrix, is_diagonal
 from elsync.control.leader import computed_torque, sine_reference
 from elsync.observers import SCHEMES
-from elsync.observers.common import GAIN_NAMES, Gains
 from elsync.plants import ELPlant, cybership2
 from elsync.plants.vessel import rotation
 from elsync.scenario.schema import N_DOF, PlantConfig, Scenario
@@ -171,8 +172,9 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     # a zero separation is structure, not a parameter: its rotation would cost trig per stage
     sep = P.scalar("follower.separation") if sc.follower.separation != 0 else None
     u_target = u_ym if sep is None else u_ym + separation_offset(u_ym[2], sep)
-    gains = Gains(**{k: _gain(P, f"gains.{k}", getattr(getattr(sc.schemes, scheme_name).gains, k))
-                     for k in GAIN_NAMES})  # fmt: skip
+    cfg = getattr(sc.schemes, scheme_name).gains
+    gains = SimpleNamespace(**{k: _gain(P, f"gains.{k}", getattr(cfg, k)) for k in scheme.matrix_gains},
+                            **{k: P.scalar(f"gains.{k}") for k in scheme.scalar_gains})  # fmt: skip
     out = scheme.evaluate(model, gains, u_target, u_yf, u_xdot, obs)
     u_tau_cmd = follower.native_force(u_yf, out.tau)
     limits = P.vector("saturation.limits", N_DOF)

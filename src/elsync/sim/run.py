@@ -67,8 +67,7 @@ def run_leader(scenario: str | Path | Scenario, **overrides: Any) -> xr.Dataset:
 def coordination_loop(sc: Scenario, scheme: str, names: tuple[str, ...] | None = None) -> CompiledLoop:
     """The compiled closed loop of a scenario and scheme (cached per structure), recording
     only the signals ``names`` when given."""
-    if scheme not in ("kinematic", "dynamic"):
-        raise InputError(f"scheme must be 'kinematic' or 'dynamic', got {scheme!r}")
+    sc.gains(scheme)  # refuses an unknown scheme, or one the scenario has no gains for
     steps = horizon_steps(sc.t_end, sc.dt)
     key = sc.memo(("structure", scheme), lambda: coordination_structure(sc, scheme))
     key += "" if names is None else "|" + ",".join(names)

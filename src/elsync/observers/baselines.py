@@ -1,0 +1,70 @@
+"""Baseline estimators, the paper's motivation made measurable: the same coordination law
+(32), fed with the leader velocity and acceleration from a generic estimator instead of the
+paper's observers (certainty equivalence).
+
+- :class:`HighGainObserver`: a third-order high-gain observer of the measured leader position,
+  ``ξ̇1 = ξ2 + (3/ε) ỹ``, ``ξ̇2 = ξ3 + (3/ε²) ỹ``, ``ξ̇3 = (1/ε³) ỹ`` with ``ỹ = y − ξ1`` (a triple
+  pole at ``−1/ε``); ``ξ2, ξ3`` estimate ``ẋm, ẍm``.
+- :class:`FilteredDerivative`: numerical differentiation through a second-order low-pass,
+  ``ÿf = ω² (y − yf) − 2 ζ ω ẏf``; ``ẏf, ÿf`` estimate ``ẋm, ẍm``. (The raw backward difference
+  needs a discrete-time state, which the continuous loop does not have.)
+"""
+
+from __future__ import annotations
+
+from elsync.observers.common import SchemeOutput, coordination_law
+from elsync.plants.base import ELPlant, Expr
+
+
+def certainty_equivalence(model: ELPlant, g, y: Expr, x: Expr, xdot: Expr, v_hat: Expr, a_hat: Expr) -> Expr:
+    """Law (32) with ``ẏ = v̂ − Λ e``, ``ÿ = â − Λ (ẋ − v̂)``, ``s = ẋ − ẏ``, ``e = x − y``."""
+    e = x - y
+    yr_dot = v_hat - g.lam @ e
+    yr_ddot = a_hat - g.lam @ (xdot - v_hat)
+    return coordination_law(model, x, xdot, yr_dot, yr_ddot, xdot - yr_dot, e, g)
+
+
+class HighGainObserver:
+    name = "highgain"
+    state_names = ("xi1", "xi2", "xi3")
+    matrix_gains = ("lam", "Kp", "Kd")
+    scalar_gains = ("eps",)
+
+    @staticmethod
+    def initial_state(y_leader0, x0, xdot0) -> dict:
+        return {"xi1": y_leader0, "xi2": 0 * y_leader0, "xi3": 0 * y_leader0}
+
+    @staticmethod
+    def evaluate(model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+        xi1, xi2, xi3 = states["xi1"], states["xi2"], states["xi3"]
+        err = y_leader - xi1
+        return SchemeOutput(
+            tau=certainty_equivalence(model, g, y_leader, x, xdot, xi2, xi3),
+            state_dot={"xi1": xi2 + 3 / g.eps * err, "xi2": xi3 + 3 / g.eps**2 * err, "xi3": err / g.eps**3},
+            leader_position_estimate=xi1,
+            leader_velocity_estimate=xi2,
+            internals={},
+        )
+
+
+class FilteredDerivative:
+    name = "derivative"
+    state_names = ("yf", "vf")
+    matrix_gains = ("lam", "Kp", "Kd")
+    scalar_gains = ("omega", "zeta")
+
+    @staticmethod
+    def initial_state(y_leader0, x0, xdot0) -> dict:
+        return {"yf": y_leader0, "vf": 0 * y_leader0}
+
+    @staticmethod
+    def evaluate(model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+        yf, vf = states["yf"], states["vf"]
+        af = g.omega**2 * (y_leader - yf) - 2 * g.zeta * g.omega * vf
+        return SchemeOutput(
+            tau=certainty_equivalence(model, g, y_leader, x, xdot, vf, af),
+            state_dot={"yf": vf, "vf": af},
+            leader_position_estimate=yf,
+            leader_velocity_estimate=vf,
+            internals={},
+        )
