@@ -84,7 +84,7 @@ def _metrics_table(m: dict) -> Table:
 @app.command()
 def run(
     scenario: Annotated[str, typer.Argument(help="packaged name (paper/nominal) or TOML path")],
-    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help="kinematic, dynamic, or a baseline: highgain, derivative")] = "kinematic",
     seed: Annotated[int, typer.Option(help="noise seed")] = 0,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results/run"),
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
