@@ -81,7 +81,7 @@ def study(tmp_path_factory):
 
 def test_study_writes_every_output(study):
     out, result = study
-    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2  # + the baselines on nominal and noise
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2  # + baselines, + the wave filter
     assert (out / "figures" / "baselines.png").exists()
     for case in CASES:
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
@@ -146,3 +146,16 @@ def test_baseline_rows_are_generated_from_the_numbers(study):
         assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
     hg = next(r for r in rows if r["baseline"] == "highgain" and r["metric"] == "estimation_velocity_bound")
     assert hg["x_dynamic"] > 3  # a high-gain observer amplifies the measurement noise
+
+
+def test_wave_filter_effect_is_reported_from_the_numbers(study):
+    from elsync.study import filter_comparison
+
+    out, _ = study
+    summary = pd.read_csv(out / "summary.csv")
+    html = (out / "report.html").read_text()
+    rows = filter_comparison(summary)
+    for r in rows:
+        assert f"(× {r['ratio']:.2f})" in html
+    kin = next(r for r in rows if r["scheme"] == "kinematic" and r["metric"] == "estimation_velocity_bound")
+    assert kin["ratio"] < 0.6  # the filter removes most of the kinematic scheme's velocity noise

@@ -19,6 +19,7 @@ from elsync.sim.run import run, save
 SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
 BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison
 BASELINE_CASES = ("paper/nominal", "paper/noise")
+FILTERED = "paper/noise-filtered"  # Section 4.4's wave filter, run beside paper/noise
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,7 @@ def precompile(workers: int = 2) -> None:
     if not jit_enabled():
         return
     jobs = [(c.scenario, s) for c in CASES for s in SCHEMES]
+    jobs += [(c, b) for c in BASELINE_CASES for b in BASELINES] + [(FILTERED, s) for s in SCHEMES]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
         list(pool.map(_compile_one, jobs))
 
@@ -127,6 +129,17 @@ def run_study(
                     first[(case.scenario, scheme)] = ds
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
+    sc = load_scenario(FILTERED)
+    for scheme in SCHEMES:
+        for seed in range(seeds):
+            ds = run(sc, scheme=scheme, seed=seed)
+            d = run_dir(out, FILTERED, scheme, seed)
+            save(ds, d / "result.nc")
+            m = coordination_metrics(ds, sc, scheme, seed)
+            (d / "metrics.json").write_text(json.dumps(m, indent=2))
+            records.append(m)
+            if progress:
+                progress(f"{FILTERED} {scheme} seed {seed}")
     summary = summarize(records)
     summary.to_csv(out / "summary.csv", index=False)
     (out / "summary.md").write_text(summary_markdown(summary))
@@ -139,7 +152,20 @@ def run_study(
 
 def total_runs(seeds: int) -> int:
     per_case = (len(SCHEMES) + (len(BASELINES) if c.scenario in BASELINE_CASES else 0) for c in CASES)
-    return sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
+    return sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True)) + len(SCHEMES) * seeds
+
+
+def filter_comparison(summary: pd.DataFrame) -> list[dict]:
+    """The wave filter's effect: each scheme's metrics on paper/noise-filtered over paper/noise."""
+    out = []
+    for scheme in SCHEMES:
+        for metric in ("estimation_velocity_bound", "coordination_velocity_error_bound", "coordination_error_region",
+                       "tau_rms"):  # fmt: skip
+            filtered = headline(summary, FILTERED, scheme, metric)[0]
+            plain = headline(summary, "paper/noise", scheme, metric)[0]
+            out.append({"scheme": scheme, "metric": metric, "filtered": filtered, "noise": plain,
+                        "ratio": filtered / plain})  # fmt: skip
+    return out
 
 
 def baseline_comparison(summary: pd.DataFrame) -> list[dict]:

@@ -15,7 +15,7 @@ import xarray as xr
 from elsync import __version__
 from elsync.report.figures import COLORS, LABELS, _save
 from elsync.scenario import load_scenario
-from elsync.study import BASELINES, CASES, SCHEMES, baseline_comparison, comparison
+from elsync.study import BASELINES, CASES, SCHEMES, baseline_comparison, comparison, filter_comparison
 
 ROW_TITLE = {"dynamic": "Obs.-contr. error", "kinematic": "Virt. vehicle error"}
 
@@ -124,6 +124,12 @@ def _comparison_html(summary: pd.DataFrame) -> str:
     return "<ul>" + "".join(items) + "</ul>"
 
 
+def _filter_html(summary: pd.DataFrame) -> str:
+    items = [f"<li><b>{r['scheme']}</b>, {r['metric'].replace('_', ' ')}: {r['noise']:.4g} → {r['filtered']:.4g} "
+             f"(× {r['ratio']:.2f})</li>" for r in filter_comparison(summary)]  # fmt: skip
+    return "<ul>" + "".join(items) + "</ul>"
+
+
 def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int) -> Path:
     main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
                                         "estimation_velocity_bound", "tau_peak", "settling_time"])]  # fmt: skip
@@ -148,6 +154,10 @@ scheme's Λ, Kp, Kd, fed by a high-gain observer (ε = 0.1) or a filtered deriva
 measured leader position, on paper/noise (medians over seeds, worst of x and y). Without noise (paper/nominal rows
 of the table) both baselines do better than the paper's schemes; with it, see the figure "baselines".</p>
 {_baselines_html(summary)}
+<h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: paper/noise-filtered is
+paper/noise with a second-order low-pass (ω = 5 rad/s, ζ = 0.7) on both measured positions, inside the follower's
+controller. Medians over seeds, worst of x and y, paper/noise → filtered:</p>{_filter_html(summary)}
+<p>A cut-off at or below the 1 rad/s wave motion destabilizes both loops with these gains (see the scenario file).</p>
 <h2>Table</h2>{table}<p>Every metric, per DOF, is in <code>summary.csv</code> and <code>summary.md</code>.</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
 two; left the transient, right the steady state on its own scale.</p>{figs}

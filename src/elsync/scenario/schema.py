@@ -130,6 +130,15 @@ class SaturationConfig(_Model):
     ]  # fmt: skip
 
 
+class WaveFilterConfig(_Model):
+    """The band-limiting filter Section 4.4 suggests: a second-order low-pass (natural frequency
+    ``omega`` rad/s, damping ``zeta``) on both measured positions, inside the follower's controller."""
+
+    enabled: bool = False
+    omega: Annotated[Finite, Field(gt=0)] = 5.0
+    zeta: Annotated[Finite, Field(gt=0)] = 0.7
+
+
 class SchemeGains(_Model):
     L1: GainValue
     L2: GainValue
@@ -188,6 +197,7 @@ class Scenario(_Model):
     disturbances: DisturbanceConfig = DisturbanceConfig()
     noise: NoiseConfig = NoiseConfig()
     saturation: SaturationConfig = SaturationConfig()
+    wave_filter: WaveFilterConfig = WaveFilterConfig()
     schemes: SchemesConfig
     _gains: dict = PrivateAttr(default_factory=dict)
     _memo: dict = PrivateAttr(default_factory=dict)  # values derived from this immutable scenario

@@ -114,7 +114,7 @@ def coordination_structure(sc: Scenario, scheme: str) -> str:
         _gain_structure(getattr(sc.schemes, scheme).gains.model_dump()),
         f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
         f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}sat{int(sc.saturation.enabled)}",
-        f"sep{int(sc.follower.separation != 0)}sampled{int(sc.follower.sampled)}",
+        f"sep{int(sc.follower.separation != 0)}sampled{int(sc.follower.sampled)}wf{int(sc.wave_filter.enabled)}",
     ])  # fmt: skip
 
 
@@ -131,6 +131,7 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
         "force.frequency": d.force.frequency, "force.std": d.force.std,
         "noise.amplitude": n.amplitude, "noise.frequency": n.frequency, "noise.std": n.std,
         "saturation.limits": sc.saturation.limits,
+        "wave_filter.omega": sc.wave_filter.omega, "wave_filter.zeta": sc.wave_filter.zeta,
     })  # fmt: skip
     return vals
 
@@ -172,15 +173,29 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     # a zero separation is structure, not a parameter: its rotation would cost trig per stage
     sep = P.scalar("follower.separation") if sc.follower.separation != 0 else None
     u_target = u_ym if sep is None else u_ym + separation_offset(u_ym[2], sep)
+    # wave filter (Section 4.4): a second-order low-pass on both measured positions, part of the
+    # follower's controller: ż = v, v̇ = ω² (y − z) − 2 ζ ω v, the scheme sees z
+    filt: dict[str, SX] = {}
+    filt_dot: dict[str, SX] = {}
+    f_target, f_yf = u_target, u_yf
+    if sc.wave_filter.enabled:
+        om, ze = P.scalar("wave_filter.omega"), P.scalar("wave_filter.zeta")
+        for label, u in (("leader", u_target), ("follower", u_yf)):
+            z, v_ = SX.sym(f"wf_{label}_z", N_DOF), SX.sym(f"wf_{label}_v", N_DOF)
+            filt[f"wf_{label}_z"], filt[f"wf_{label}_v"] = z, v_
+            filt_dot[f"wf_{label}_z"], filt_dot[f"wf_{label}_v"] = v_, om**2 * (u - z) - 2 * ze * om * v_
+        f_target, f_yf = filt["wf_leader_z"], filt["wf_follower_z"]
     cfg = getattr(sc.schemes, scheme_name).gains
     gains = SimpleNamespace(**{k: _gain(P, f"gains.{k}", getattr(cfg, k)) for k in scheme.matrix_gains},
                             **{k: P.scalar(f"gains.{k}") for k in scheme.scalar_gains})  # fmt: skip
-    out = scheme.evaluate(model, gains, u_target, u_yf, u_xdot, obs)
+    out = scheme.evaluate(model, gains, f_target, f_yf, u_xdot, obs)
     u_tau_cmd = follower.native_force(u_yf, out.tau)
     limits = P.vector("saturation.limits", N_DOF)
     u_tau = ca.fmin(ca.fmax(u_tau_cmd, -limits), limits) if sc.saturation.enabled else u_tau_cmd
+    controller_states = [*scheme.state_names, *filt]
+    obs = {**obs, **filt}
     obs_vec = ca.vertcat(*obs.values())
-    obs_dot = ca.vertcat(*(out.state_dot[s] for s in scheme.state_names))
+    obs_dot = ca.vertcat(*(out.state_dot[s] for s in scheme.state_names), *filt_dot.values())
     # the observer advanced over one sample with its inputs held (zero-order hold), by RK4
     obs_next = rk4(obs_dot, SX.sym("t_unused"), obs_vec, sc.dt)
     inputs, measured = ca.vertcat(u_ym, u_yf, u_xdot), ca.vertcat(y_m, y_f, xdot)
@@ -210,7 +225,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     target = xm if sep is None else xm + separation_offset(xm[2], sep)
     target_dot = ca.jtimes(target, xm, leader.velocity(xm, vm))
     states = [("xm", N_DOF), ("vm", N_DOF), ("x", N_DOF), ("v", N_DOF)]
-    states += [(s, N_DOF) for s in scheme.state_names]
+    states += [(s, N_DOF) for s in controller_states]
     signals += [
         _rec("leader_position_measured", units.position_units,
          "measured leader position (the follower's only information about the leader)", y_m),
@@ -253,9 +268,10 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_m, y_target, y_f, xdot])
     follower_step = ca.Function("follower_step", [u_ym, u_yf, u_xdot, obs_vec, P.symbol()], [u_tau, obs_next],
                                 ["y_leader", "y_follower", "xdot", "state", "p"], ["tau", "state_next"])  # fmt: skip
-    init = scheme.initial_state(u_target, u_yf, u_xdot)
+    init = scheme.initial_state(u_target, u_yf, u_xdot)  # the filters start on the measurements, at rest
+    init |= {k: (u_target if "leader" in k else u_yf) if k.endswith("_z") else 0 * u_yf for k in filt}
     follower_init = ca.Function("follower_init", [u_ym, u_yf, u_xdot, P.symbol()],
-                                [ca.vertcat(*(init[s] for s in scheme.state_names))],
+                                [ca.vertcat(*(init[s] for s in controller_states))],
                                 ["y_leader", "y_follower", "xdot", "p"], ["state"])  # fmt: skip
     return LoopSpec(
         name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,

@@ -85,11 +85,12 @@ def prepare(
     xm0, vm0 = initial_leader(spec, sc, p)
     x0 = np.asarray(sc.follower.x0, dtype=float)
     v0 = np.asarray(sc.follower.v0, dtype=float)
-    zeros = {s: np.zeros(N_DOF) for s in spec.helpers["scheme"].state_names}
     plants = {"xm": xm0, "vm": vm0, "x": x0, "v": v0}
-    X0 = spec.pack_state({**plants, **zeros})
-    _, y_target, y_f, xdot = (np.asarray(a).reshape(-1) for a in spec.helpers["measure"](0.0, X0, w[:, 0], p))
-    obs0 = spec.helpers["scheme"].initial_state(y_target, y_f, xdot)
+    controller = [name for name, _ in spec.states if name not in plants]
+    X0 = spec.pack_state({**plants, **{s: np.zeros(N_DOF) for s in controller}})
+    y_m, _, y_f, xdot = spec.helpers["measure"](0.0, X0, w[:, 0], p)
+    state0 = np.asarray(spec.helpers["follower_init"](y_m, y_f, xdot, p), dtype=float).reshape(-1)
+    obs0 = {s: state0[i * N_DOF : (i + 1) * N_DOF] for i, s in enumerate(controller)}
     return loop, spec.pack_state({**plants, **obs0}), p, w
 
 
