@@ -27,6 +27,12 @@ def _parse_sets(sets: list[str] | None) -> dict[str, str]:
     return out
 
 
+def _gains_file(path: Path | None) -> dict:
+    from elsync.analysis.tuning import gains_overrides
+
+    return {} if path is None else gains_overrides(str(path))
+
+
 def _fail(exc: ElsyncError, out: Path | None = None) -> NoReturn:
     if isinstance(exc, SimulationDiverged) and exc.partial is not None and out is not None:
         from elsync.sim.run import save
@@ -88,6 +94,7 @@ def run(
     seed: Annotated[int, typer.Option(help="noise seed")] = 0,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results/run"),
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
+    gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
     """One coordination run: writes OUT/result.nc, OUT/metrics.json and OUT/errors.png."""
     from elsync.analysis.metrics import coordination_metrics
@@ -97,7 +104,7 @@ def run(
     from elsync.sim.run import save
 
     try:
-        sc = load_scenario(scenario, _parse_sets(set_))
+        sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
         ds = run_one(sc, scheme=scheme, seed=seed)
     except ElsyncError as exc:
         _fail(exc, out)
@@ -113,6 +120,7 @@ def run(
 def paper(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
     seeds: Annotated[int, typer.Option(min=1, help="seeds of the random scenarios")] = 10,
+    gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
     """The paper's Section 4 study: six scenarios, both schemes, figures, table and report."""
     from rich.progress import Progress
@@ -122,7 +130,7 @@ def paper(
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("paper study", total=total_runs(seeds))
         try:
-            result = run_study(out, seeds=seeds, progress=lambda label: bar.update(
+            result = run_study(out, seeds=seeds, overrides=_gains_file(gains), progress=lambda label: bar.update(
                 task, advance=1, description=label))  # fmt: skip
         except ElsyncError as exc:
             _fail(exc, out)
@@ -288,13 +296,14 @@ def check_gains(
     scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
     samples: Annotated[int, typer.Option(min=1, help="states of the envelope to sample")] = 200,
+    gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
     """The paper's sufficient gain conditions over the operating envelope; exit 1 if any fails."""
     from elsync.analysis.conditions import check
     from elsync.scenario import load_scenario
 
     try:
-        sc = load_scenario(scenario, _parse_sets(set_))
+        sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
         conditions = check(sc, scheme, samples)
     except ElsyncError as exc:
         _fail(exc)
@@ -308,6 +317,59 @@ def check_gains(
         console.print("[red]fails:[/red] " + "; ".join(f"{c.name} (change {c.gains})" for c in failed))
         raise typer.Exit(1)
     console.print("every condition holds")
+
+
+@app.command()
+def tune(
+    scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
+    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    objective: Annotated[str, typer.Option(help="optimum (weighted) or protocol (equal regions)")] = "optimum",
+    weights: Annotated[str, typer.Option(help="region=W,estimation=W,effort=W")] = "region=1,estimation=0.5,effort=0.5",
+    generations: Annotated[int, typer.Option(min=1, help="CMA-ES generations")] = 15,
+    out: Annotated[Path, typer.Option(help="where to write the gains TOML")] = Path("results/gains.toml"),
+    no_check: Annotated[bool, typer.Option("--no-check", help="do not require the elsync check conditions")] = False,
+) -> None:
+    """Tune the gains: CMA-ES on a weighted objective under the actuator limits and the gain
+    conditions, or the paper's protocol. Writes a gains TOML for `--gains`."""
+    from rich.progress import Progress
+
+    from elsync.analysis.tuning import Weights, gains_toml
+    from elsync.analysis.tuning import tune as run_tune
+    from elsync.study import match_regions
+
+    try:
+        if objective == "protocol":
+            r = match_regions()
+            text = gains_toml("dynamic", {"lam": r["value"]})
+            console.print(f"protocol: dynamic lam = {r['value']:.4f}, regions {r['kinematic_region']:.5f} m (kinematic)"
+                          f" and {r['dynamic_region']:.5f} m (dynamic)")  # fmt: skip
+        elif objective == "optimum":
+            try:
+                w = Weights(**{k: float(v) for k, v in (item.split("=") for item in weights.split(","))})
+            except (TypeError, ValueError):
+                raise typer.BadParameter(f"--weights expects region=W,estimation=W,effort=W, got {weights!r}") from None
+            with Progress(console=console, transient=True) as bar:
+                task = bar.add_task("CMA-ES", total=generations)
+
+                def advance(g: int, j: float) -> None:
+                    bar.update(task, completed=g, description=f"CMA-ES best J = {j:.4f}")
+
+                r = run_tune(scenario, scheme, w, generations, check_conditions=not no_check, progress=advance)
+            table = Table("", "objective", "region [m]", "v̂ bound [m/s]", "τ rms [N]", "gains")
+            for label in ("before", "after"):
+                x = r[label]
+                table.add_row(label, f"{x['objective']:.4f}", f"{x.get('region', float('nan')):.4g}",
+                              f"{x.get('estimation', float('nan')):.4g}", f"{x.get('effort', float('nan')):.4g}",
+                              ", ".join(f"{k}={float(v):.4g}" for k, v in x["gains"].items()))  # fmt: skip
+            console.print(table)
+            text = gains_toml(scheme, r["after"]["gains"])
+        else:
+            raise typer.BadParameter(f"--objective must be optimum or protocol, got {objective!r}")
+    except ElsyncError as exc:
+        _fail(exc)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    console.print(f"wrote {out}; use it with `elsync run --gains {out}` or `elsync paper --gains {out}`")
 
 
 @app.command()

@@ -55,13 +55,13 @@ CASES = (
 )  # fmt: skip
 
 
-def _compile_one(job: tuple[str, str]) -> None:
+def _compile_one(job: tuple[str, str, dict]) -> None:
     from elsync.sim.run import coordination_loop
 
-    coordination_loop(load_scenario(job[0]), job[1])
+    coordination_loop(load_scenario(job[0], job[2]), job[1])
 
 
-def precompile(workers: int = 2) -> None:
+def precompile(workers: int = 2, overrides: dict | None = None) -> None:
     """Build and compile every closed loop of the study in ``workers`` processes, into the disk
     cache (the runs then load them); compiling is most of a cold study's time."""
     import multiprocessing as mp
@@ -71,8 +71,9 @@ def precompile(workers: int = 2) -> None:
 
     if not jit_enabled():
         return
-    jobs = [(c.scenario, s) for c in CASES for s in SCHEMES]
-    jobs += [(c, b) for c in BASELINE_CASES for b in BASELINES] + [(FILTERED, s) for s in SCHEMES]
+    pairs = [(c.scenario, s) for c in CASES for s in SCHEMES]
+    pairs += [(c, b) for c in BASELINE_CASES for b in BASELINES] + [(FILTERED, s) for s in SCHEMES]
+    jobs = [(c, s, overrides or {}) for c, s in pairs]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
         list(pool.map(_compile_one, jobs))
 
@@ -104,18 +105,20 @@ def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
 
 
 def run_study(
-    out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None
+    out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
+    overrides: dict | None = None,
 ) -> dict:
     """Run every case for both schemes and write runs, figures, summary and report under
-    ``out``. Returns where everything went and how long it took."""
+    ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every scenario.
+    Returns where everything went and how long it took."""
     from elsync.report.paper import write_figures, write_report
 
     out = Path(out)
     t0 = time.perf_counter()
-    precompile()
+    precompile(overrides=overrides)
     records, first = [], {}
     for case in CASES:
-        sc = load_scenario(case.scenario)
+        sc = load_scenario(case.scenario, overrides)
         schemes = SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ())
         for scheme in schemes:
             for seed in range(seeds if case.random else 1):
@@ -129,7 +132,7 @@ def run_study(
                     first[(case.scenario, scheme)] = ds
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
-    sc = load_scenario(FILTERED)
+    sc = load_scenario(FILTERED, overrides)
     for scheme in SCHEMES:
         for seed in range(seeds):
             ds = run(sc, scheme=scheme, seed=seed)
