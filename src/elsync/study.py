@@ -148,7 +148,7 @@ def run_study(
     (out / "summary.md").write_text(summary_markdown(summary))
     figures = write_figures(first, out / "figures")
     figures["baselines"] = baseline_figure(first, out / "figures" / "baselines.png")
-    report = write_report(out / "report.html", summary, figures, seeds)
+    report = write_report(out / "report.html", summary, figures, seeds, overrides)
     return {"runs": len(records), "out": str(out), "report": str(report),
             "seconds": time.perf_counter() - t0}  # fmt: skip
 

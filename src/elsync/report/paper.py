@@ -68,8 +68,8 @@ def _img(path: Path) -> str:
     return f'<img alt="{path.stem}" src="data:image/png;base64,{data}" style="max-width:100%">'
 
 
-def _gains_table() -> str:
-    sc = load_scenario("paper/nominal")
+def _gains_table(overrides: dict | None = None) -> str:
+    sc = load_scenario("paper/nominal", overrides)
     rows = []
     for scheme in (*SCHEMES, *BASELINES):
         g = sc.gains(scheme)
@@ -130,7 +130,8 @@ def _filter_html(summary: pd.DataFrame) -> str:
     return "<ul>" + "".join(items) + "</ul>"
 
 
-def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int) -> Path:
+def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int,
+                 overrides: dict | None = None) -> Path:  # fmt: skip
     main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
                                         "estimation_velocity_bound", "tau_peak", "settling_time"])]  # fmt: skip
     table = main.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0)
@@ -146,7 +147,8 @@ table{{border-collapse:collapse;font-size:13px}} td,th{{border:1px solid #ccc;pa
 (force, noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus leader.</p>
 <h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
-to a region of about the same size in the nominal case).</p>{_gains_table()}
+to a region of about the same size in the nominal case){" — here overridden by a gains file" if overrides else ""}.</p>
+{_gains_table(overrides)}
 <h2>Comparison</h2><p>Generated from the measured numbers: the headline is the worst position DOF (x or y) of the
 named metric, as a median over seeds, and its ratio to the same scheme's nominal value.</p>{_comparison_html(summary)}
 <h2>Baselines</h2><p>The paper's motivation, measured: the same coordination law (32) with the dynamic
