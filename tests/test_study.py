@@ -81,7 +81,7 @@ def study(tmp_path_factory):
 
 def test_study_writes_every_output(study):
     out, result = study
-    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2  # + baselines, + the wave filter
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2  # + baselines, filter, wild points
     assert (out / "figures" / "baselines.png").exists()
     for case in CASES:
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
@@ -146,6 +146,9 @@ def test_baseline_rows_are_generated_from_the_numbers(study):
         assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
     hg = next(r for r in rows if r["baseline"] == "highgain" and r["metric"] == "estimation_velocity_bound")
     assert hg["x_dynamic"] > 3  # a high-gain observer amplifies the measurement noise
+    wild = baseline_comparison(summary, "paper/noise-wild")
+    for r in wild:
+        assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
 
 
 def test_wave_filter_effect_is_reported_from_the_numbers(study):
@@ -159,3 +162,13 @@ def test_wave_filter_effect_is_reported_from_the_numbers(study):
         assert f"(× {r['ratio']:.2f})" in html
     kin = next(r for r in rows if r["scheme"] == "kinematic" and r["metric"] == "estimation_velocity_bound")
     assert kin["ratio"] < 0.6  # the filter removes most of the kinematic scheme's velocity noise
+
+
+def test_wild_points_follow_their_definition():
+    sc = load_scenario("paper/noise-wild")
+    assert sc.noise.wild_probability == 0.005 and sc.noise.wild_magnitude == 0.5
+    ds = elsync.run("paper/noise-wild", scheme="dynamic", seed=2, **{"noise.wild_probability": 0.02})
+    dev = (ds.leader_position_measured - ds.leader_position).values - np.outer(np.sin(ds.time.values), [0.01] * 3)
+    wild = np.abs(dev) > 0.3
+    assert wild.mean() == pytest.approx(0.02, rel=0.15)  # 600 of 30 003 expected
+    assert np.allclose(np.abs(dev[wild]), 0.5, atol=0.15)

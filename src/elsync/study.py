@@ -20,6 +20,8 @@ SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on 
 BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison
 BASELINE_CASES = ("paper/nominal", "paper/noise")
 FILTERED = "paper/noise-filtered"  # Section 4.4's wave filter, run beside paper/noise
+WILD = "paper/noise-wild"  # wild points in the measurements, for the baselines
+EXTRA = {FILTERED: SCHEMES, WILD: SCHEMES + BASELINES}  # run over seeds beside the paper's cases
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,8 @@ def precompile(workers: int = 2, overrides: dict | None = None) -> None:
     if not jit_enabled():
         return
     pairs = [(c.scenario, s) for c in CASES for s in SCHEMES]
-    pairs += [(c, b) for c in BASELINE_CASES for b in BASELINES] + [(FILTERED, s) for s in SCHEMES]
+    pairs += [(c, b) for c in BASELINE_CASES for b in BASELINES]
+    pairs += [(name, s) for name, schemes in EXTRA.items() for s in schemes]
     jobs = [(c, s, overrides or {}) for c, s in pairs]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
         list(pool.map(_compile_one, jobs))
@@ -132,17 +135,18 @@ def run_study(
                     first[(case.scenario, scheme)] = ds
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
-    sc = load_scenario(FILTERED, overrides)
-    for scheme in SCHEMES:
-        for seed in range(seeds):
-            ds = run(sc, scheme=scheme, seed=seed)
-            d = run_dir(out, FILTERED, scheme, seed)
-            save(ds, d / "result.nc")
-            m = coordination_metrics(ds, sc, scheme, seed)
-            (d / "metrics.json").write_text(json.dumps(m, indent=2))
-            records.append(m)
-            if progress:
-                progress(f"{FILTERED} {scheme} seed {seed}")
+    for name, schemes in EXTRA.items():
+        sc = load_scenario(name, overrides)
+        for scheme in schemes:
+            for seed in range(seeds):
+                ds = run(sc, scheme=scheme, seed=seed)
+                d = run_dir(out, name, scheme, seed)
+                save(ds, d / "result.nc")
+                m = coordination_metrics(ds, sc, scheme, seed)
+                (d / "metrics.json").write_text(json.dumps(m, indent=2))
+                records.append(m)
+                if progress:
+                    progress(f"{name} {scheme} seed {seed}")
     summary = summarize(records)
     summary.to_csv(out / "summary.csv", index=False)
     (out / "summary.md").write_text(summary_markdown(summary))
@@ -155,7 +159,8 @@ def run_study(
 
 def total_runs(seeds: int) -> int:
     per_case = (len(SCHEMES) + (len(BASELINES) if c.scenario in BASELINE_CASES else 0) for c in CASES)
-    return sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True)) + len(SCHEMES) * seeds
+    extra = sum(len(schemes) for schemes in EXTRA.values()) * seeds
+    return sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True)) + extra
 
 
 def filter_comparison(summary: pd.DataFrame) -> list[dict]:
@@ -171,15 +176,15 @@ def filter_comparison(summary: pd.DataFrame) -> list[dict]:
     return out
 
 
-def baseline_comparison(summary: pd.DataFrame) -> list[dict]:
-    """On the noise scenario: each baseline's leader-velocity estimate bound, error region and RMS force,
-    as multiples of the kinematic and dynamic schemes' (medians over seeds)."""
+def baseline_comparison(summary: pd.DataFrame, scenario: str = "paper/noise") -> list[dict]:
+    """Each baseline's leader-velocity estimate bound, error region and RMS force on
+    ``scenario``, as multiples of the kinematic and dynamic schemes' (medians over seeds)."""
     out = []
     for metric in ("estimation_velocity_bound", "coordination_error_region", "tau_rms"):
-        vals = {s: headline(summary, "paper/noise", s, metric)[0] for s in (*SCHEMES, *BASELINES)}
+        vals = {s: headline(summary, scenario, s, metric)[0] for s in (*SCHEMES, *BASELINES)}
         for b in BASELINES:
             ratios = {"x_kinematic": vals[b] / vals["kinematic"], "x_dynamic": vals[b] / vals["dynamic"]}
-            out.append({"baseline": b, "metric": metric, "value": vals[b], **ratios})
+            out.append({"baseline": b, "metric": metric, "value": vals[b], "scenario": scenario, **ratios})
     return out
 
 

@@ -80,10 +80,11 @@ def _gains_table(overrides: dict | None = None) -> str:
 
 def _baselines_html(summary: pd.DataFrame) -> str:
     items = []
-    for b in baseline_comparison(summary):
+    for b in baseline_comparison(summary) + baseline_comparison(summary, "paper/noise-wild"):
         metric = b["metric"].replace("_", " ")
-        items.append(f"<li><b>{b['baseline']}</b>: {metric} {b['value']:.4g} = × {b['x_kinematic']:.2f} the "
-                     f"kinematic scheme's, × {b['x_dynamic']:.2f} the dynamic scheme's</li>")  # fmt: skip
+        items.append(f"<li>{b['scenario']}, <b>{b['baseline']}</b>: {metric} {b['value']:.4g} = "
+                     f"× {b['x_kinematic']:.2f} the kinematic scheme's, "
+                     f"× {b['x_dynamic']:.2f} the dynamic scheme's</li>")  # fmt: skip
     return "<ul>" + "".join(items) + "</ul>"
 
 
@@ -153,7 +154,8 @@ to a region of about the same size in the nominal case){" — here overridden by
 named metric, as a median over seeds, and its ratio to the same scheme's nominal value.</p>{_comparison_html(summary)}
 <h2>Baselines</h2><p>The paper's motivation, measured: the same coordination law (32) with the dynamic
 scheme's Λ, Kp, Kd, fed by a high-gain observer (ε = 0.1) or a filtered derivative (ω = 5 rad/s, ζ = 0.7) of the
-measured leader position, on paper/noise (medians over seeds, worst of x and y). Without noise (paper/nominal rows
+measured leader position, on paper/noise and on paper/noise-wild (the same with wild points: 0.5 % of the samples
+off by 0.5) (medians over seeds, worst of x and y). Without noise (paper/nominal rows
 of the table) both baselines do better than the paper's schemes; with it, see the figure "baselines".</p>
 {_baselines_html(summary)}
 <h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: paper/noise-filtered is

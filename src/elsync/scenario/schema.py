@@ -119,6 +119,10 @@ class NoiseConfig(_Model):
     std: Annotated[Finite, Field(ge=0)] = 0.02
     leader: bool = True
     follower: bool = True
+    # wild points (outliers): each component of each sample is, with this probability, off by
+    # ± wild_magnitude (drawn per step, like the noise)
+    wild_probability: Annotated[Finite, Field(ge=0, lt=1)] = 0.0
+    wild_magnitude: Annotated[Finite, Field(ge=0)] = 0.5
 
 
 class SaturationConfig(_Model):

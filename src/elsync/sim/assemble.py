@@ -13,6 +13,7 @@ from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
+from scipy.stats import norm
 
 from elsync._arrays import gain_matrix, is_diagonal
 from elsync.control.leader import computed_torque, sine_reference
@@ -113,7 +114,8 @@ def coordination_structure(sc: Scenario, scheme: str) -> str:
         sc.control.model_dump_json(),
         _gain_structure(getattr(sc.schemes, scheme).gains.model_dump()),
         f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
-        f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}sat{int(sc.saturation.enabled)}",
+        f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}wild{int(n.wild_probability > 0)}"
+        f"sat{int(sc.saturation.enabled)}",
         f"sep{int(sc.follower.separation != 0)}sampled{int(sc.follower.sampled)}wf{int(sc.wave_filter.enabled)}",
     ])  # fmt: skip
 
@@ -130,6 +132,8 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
         "force.bias": d.force.bias, "force.amplitude": d.force.amplitude,
         "force.frequency": d.force.frequency, "force.std": d.force.std,
         "noise.amplitude": n.amplitude, "noise.frequency": n.frequency, "noise.std": n.std,
+        "noise.wild_threshold": float(norm.isf(n.wild_probability / 2)) if n.wild_probability > 0 else np.inf,
+        "noise.wild_magnitude": n.wild_magnitude,
         "saturation.limits": sc.saturation.limits,
         "wave_filter.omega": sc.wave_filter.omega, "wave_filter.zeta": sc.wave_filter.zeta,
     })  # fmt: skip
@@ -157,12 +161,22 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     n = sc.noise
     amp, freq, std = P.vector("noise.amplitude", N_DOF), P.scalar("noise.frequency"), P.scalar("noise.std")
 
-    def measure(pos: SX, on: bool, stream: str) -> SX:
-        # the white-noise samples are a per-step input only where noise is on
-        return pos + amp * ca.sin(freq * t) + std * W.vector(stream, N_DOF) if n.enabled and on else pos
+    wild = n.enabled and n.wild_probability > 0
+    if wild:  # a wild point where a standard normal sample exceeds the two-sided quantile of p
+        w_level, w_mag = P.scalar("noise.wild_threshold"), P.scalar("noise.wild_magnitude")
 
-    y_m = measure(xm, n.leader, "noise.leader")
-    y_f = measure(x, n.follower, "noise.follower")
+    def measure(pos: SX, on: bool, who: str) -> SX:
+        # the white-noise samples are a per-step input only where noise is on
+        if not (n.enabled and on):
+            return pos
+        y = pos + amp * ca.sin(freq * t) + std * W.vector(f"noise.{who}", N_DOF)
+        if wild:
+            u = W.vector(f"wild.{who}", N_DOF)
+            y = y + ca.if_else(ca.fabs(u) > w_level, w_mag * ca.sign(u), 0)
+        return y
+
+    y_m = measure(xm, n.leader, "leader")
+    y_f = measure(x, n.follower, "follower")
     xdot = follower.velocity(x, v)
 
     # The follower's controller (separation, observer, coordination law, saturation) is written

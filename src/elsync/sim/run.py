@@ -22,7 +22,7 @@ from elsync.sim.assemble import (
 )
 from elsync.sim.loop import CompiledLoop, compiled_loop, horizon_steps
 
-EXO_STREAMS = ("noise.leader", "noise.follower", "force.white")
+EXO_STREAMS = ("noise.leader", "noise.follower", "force.white", "wild.leader", "wild.follower")
 
 
 def _cache_clear() -> None:
