@@ -87,7 +87,8 @@ def test_study_writes_every_output(study):
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
         assert (out / "figures" / f"{case.figure}.svg").exists()
     assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"]
-    assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"]
+    extras = (2 + 4) * 2  # noise-filtered and noise-wild: metrics only
+    assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 7 and "src=\"http" not in html
 

@@ -14,7 +14,7 @@ import pandas as pd
 
 from elsync.analysis.metrics import PER_DOF, coordination_metrics
 from elsync.scenario import load_scenario
-from elsync.sim.run import run, save
+from elsync.sim.run import run, run_metrics, save
 
 SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
 BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison
@@ -114,11 +114,18 @@ def run_study(
     """Run every case for both schemes and write runs, figures, summary and report under
     ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every scenario.
     Returns where everything went and how long it took."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
     from elsync.report.paper import write_figures, write_report
 
     out = Path(out)
     t0 = time.perf_counter()
     precompile(overrides=overrides)
+    # netCDF files and figures are written by two helper processes while the runs go on: they
+    # took more time than the runs themselves
+    pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"))
+    writes = []
     records, first = [], {}
     for case in CASES:
         sc = load_scenario(case.scenario, overrides)
@@ -127,7 +134,8 @@ def run_study(
             for seed in range(seeds if case.random else 1):
                 ds = run(sc, scheme=scheme, seed=seed)
                 d = run_dir(out, case.scenario, scheme, seed)
-                save(ds, d / "result.nc")
+                d.mkdir(parents=True, exist_ok=True)
+                writes.append(pool.submit(save, ds, d / "result.nc"))
                 m = coordination_metrics(ds, sc, scheme, seed)
                 (d / "metrics.json").write_text(json.dumps(m, indent=2))
                 records.append(m)
@@ -138,11 +146,10 @@ def run_study(
     for name, schemes in EXTRA.items():
         sc = load_scenario(name, overrides)
         for scheme in schemes:
-            for seed in range(seeds):
-                ds = run(sc, scheme=scheme, seed=seed)
+            for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
+                m = run_metrics(sc, scheme=scheme, seed=seed)
                 d = run_dir(out, name, scheme, seed)
-                save(ds, d / "result.nc")
-                m = coordination_metrics(ds, sc, scheme, seed)
+                d.mkdir(parents=True, exist_ok=True)
                 (d / "metrics.json").write_text(json.dumps(m, indent=2))
                 records.append(m)
                 if progress:
@@ -150,8 +157,12 @@ def run_study(
     summary = summarize(records)
     summary.to_csv(out / "summary.csv", index=False)
     (out / "summary.md").write_text(summary_markdown(summary))
-    figures = write_figures(first, out / "figures")
-    figures["baselines"] = baseline_figure(first, out / "figures" / "baselines.png")
+    with pool:
+        figures = write_figures(first, out / "figures", pool)
+        figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
+        figures = {k: f.result() for k, f in figures.items()}
+        for w in writes:
+            w.result()
     report = write_report(out / "report.html", summary, figures, seeds, overrides)
     return {"runs": len(records), "out": str(out), "report": str(report),
             "seconds": time.perf_counter() - t0}  # fmt: skip

@@ -54,12 +54,14 @@ def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, 
     return _save(fig, path)
 
 
-def write_figures(first: dict, folder: Path) -> dict[str, Path]:
+def write_figures(first: dict, folder: Path, pool) -> dict:
+    """Figures 3–8, each rendered by ``pool`` (a ``concurrent.futures`` executor): futures of
+    their paths by figure name."""
     out = {}
     for case in CASES:
         runs = {s: first[(case.scenario, s)] for s in SCHEMES}
         title = f"{case.figure.replace('fig', 'Figure ')}: {case.scenario} (seed 0)"
-        out[case.figure] = paper_figure(runs, folder / f"{case.figure}.png", case.transient_end, title)
+        out[case.figure] = pool.submit(paper_figure, runs, folder / f"{case.figure}.png", case.transient_end, title)
     return out
 
 
