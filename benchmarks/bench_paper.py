@@ -29,8 +29,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         cold = sorted(timed(f"{tmp}/cache{i}", f"{tmp}/a{i}") for i in range(3))  # a new cache each
         warm = sorted(timed(f"{tmp}/cache0", f"{tmp}/b{i}") for i in range(3))
-    print("elsync paper (defaults: 6 scenarios x 2 schemes, 10 seeds for force and noise = 48 runs)")
-    print(f"  empty compile cache : {cold[1]:6.1f} s  (median of 3; includes compiling 12 closed loops)")
+    print("elsync paper (defaults: 6 scenarios x 2 schemes, baselines, wave filter, wild points; 10 seeds = 130 runs)")
+    print(f"  empty compile cache : {cold[1]:6.1f} s  (median of 3; includes compiling its 22 closed loops)")
     print(f"  warm compile cache  : {warm[1]:6.1f} s  (median of 3)")
 
 
