@@ -152,8 +152,9 @@ table{{border-collapse:collapse;font-size:13px}} td,th{{border:1px solid #ccc;pa
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
 to a region of about the same size in the nominal case){" — here overridden by a gains file" if overrides else ""}.</p>
 {_gains_table(overrides)}
-<h2>Comparison</h2><p>Generated from the measured numbers: the headline is the worst position DOF (x or y) of the
-named metric, as a median over seeds, and its ratio to the same scheme's nominal value.</p>{_comparison_html(summary)}
+<h2>Comparison</h2><p>Generated from the measured numbers: the headline is the named metric — the x–y error region,
+or for per-DOF metrics its worst position DOF (x or y) — as a median over seeds, and its ratio to the same scheme's
+nominal value.</p>{_comparison_html(summary)}
 <h2>Baselines</h2><p>The paper's motivation, measured: the same coordination law (32) with the dynamic
 scheme's Λ, Kp, Kd, fed by a high-gain observer (ε = 0.1) or a filtered derivative (ω = 5 rad/s, ζ = 0.7) of the
 measured leader position, on paper/noise and on paper/noise-wild (the same with wild points: 0.5 % of the samples
