@@ -6,8 +6,6 @@ from dataclasses import dataclass
 
 from elsync.plants.base import ELPlant, Expr
 
-GAIN_NAMES = ("L1", "L2", "lam", "Kp", "Kd")
-
 
 @dataclass(frozen=True)
 class Gains:
