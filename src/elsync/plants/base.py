@@ -26,7 +26,8 @@ Expr = ca.SX | ca.MX
 
 
 def _is_symbolic(value: object) -> bool:
-    return isinstance(value, ca.SX | ca.MX)
+    """CasADi in (symbols, or DM while a law is evaluated numerically): CasADi out."""
+    return isinstance(value, ca.SX | ca.MX | ca.DM)
 
 
 @dataclass(frozen=True)

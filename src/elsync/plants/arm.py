@@ -1,0 +1,571 @@
+"""Robot manipulators (paper Section 3.1): serial arms with revolute joints, in joint space
+(eq. 52) and in operational space.
+
+Joint space: ``Mq(q) q̈ + Cq(q, q̇) q̇ + dq(q̇) + gq(q) = τq`` with ``dq = Fv q̇ + Fs sgn(q̇)``
+(eq. 55). ``Mq`` is the sum over the bodies of ``m Jvᵀ Jv + Jωᵀ R I Rᵀ Jω``; ``Cq`` comes from
+its Christoffel symbols and ``gq = ∂V/∂q`` by exact AD (the route of
+:meth:`ELPlant.from_lagrangian`). Remark 2: the static friction ``Fs sgn(q̇)`` does not satisfy
+Assumption 1, so the plant's ``D`` is the viscous ``Fv`` only and the static term is a separate
+force (:meth:`Arm.static_friction`) that the plant feels and a control model may compensate.
+
+Operational space (eqs. 53, 54): ``x = f(q)`` (position, and roll–pitch–yaw of the tool
+relative to a fixed orientation, or a subset such as the planar arm's 2-D position),
+``J = ∂f/∂q``, ``J̇`` by ``jtimes``, and
+``Mx = J⁻ᵀ Mq J⁻¹``, ``Cx = J⁻ᵀ (Cq − Mq J⁻¹ J̇) J⁻¹``, ``dx = J⁻ᵀ dq``, ``gx = J⁻ᵀ gq``,
+``τq = Jᵀ τx``, with ``J⁻¹`` replaced near singularities by the damped least-squares inverse
+``J# = Jᵀ (J Jᵀ + λ² I)⁻¹`` (Nakamura–Hanafusa damping, :class:`SingularityDamping`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from importlib import resources
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from elsync.errors import InputError
+from elsync.plants.base import ELPlant, Envelope, Expr, SignalInfo, _functions, christoffel_matrix
+
+SX = ca.SX
+GRAVITY = (0.0, 0.0, -9.81)
+OUTPUTS = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+# ---- rigid-body kinematics ------------------------------------------------------------------
+def rot_rpy(r: float, p: float, y: float) -> np.ndarray:
+    """``Rz(y) Ry(p) Rx(r)``, URDF's fixed-axis roll–pitch–yaw."""
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])  # fmt: skip
+
+
+def axis_rotation(axis: np.ndarray, angle: SX) -> SX:
+    """Rodrigues' rotation about the unit ``axis`` by ``angle`` (symbolic)."""
+    k = np.asarray(axis, dtype=float)
+    K = SX(np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]]))
+    return SX.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
+
+
+def rpy_of(R: SX) -> SX:
+    """Roll, pitch, yaw of ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (singular at pitch = ±π/2)."""
+    return ca.vertcat(ca.atan2(R[2, 1], R[2, 2]), ca.atan2(-R[2, 0], ca.sqrt(R[0, 0] ** 2 + R[1, 0] ** 2)),
+                      ca.atan2(R[1, 0], R[0, 0]))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Body:
+    """One rigid body of the chain, rigidly attached to the frame of joint ``joint`` (−1: the
+    base): ``com`` and ``inertia`` (about the centre of mass) in that joint's frame."""
+
+    joint: int
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+
+
+@dataclass(frozen=True)
+class Chain:
+    """A serial chain of revolute joints: ``origins[i]`` is the 4×4 pose of joint ``i``'s frame
+    in joint ``i−1``'s frame (the base's for ``i = 0``) at ``q_i = 0``, ``axes[i]`` its unit
+    axis in its own frame, ``tool`` the tip frame in the last joint's frame."""
+
+    names: tuple[str, ...]
+    origins: tuple[np.ndarray, ...]
+    axes: tuple[np.ndarray, ...]
+    bodies: tuple[Body, ...]
+    tool: np.ndarray
+    gravity: np.ndarray = field(default_factory=lambda: np.array(GRAVITY))
+
+    @property
+    def n(self) -> int:
+        return len(self.names)
+
+    def frames(self, q: SX) -> list[tuple[SX, SX]]:
+        """``(R, p)`` of each joint frame in the base frame, then of the tool frame."""
+        R, p = SX.eye(3), SX.zeros(3)
+        out = []
+        for i in range(self.n):
+            T = self.origins[i]
+            p = p + R @ SX(T[:3, 3])
+            R = R @ SX(T[:3, :3]) @ axis_rotation(self.axes[i], q[i])
+            out.append((R, p))
+        out.append((R @ SX(self.tool[:3, :3]), p + R @ SX(self.tool[:3, 3])))
+        return out
+
+    def energies(self, q: SX) -> tuple[SX, SX]:
+        """``Mq(q)`` (from the bodies' linear and angular velocity Jacobians) and ``V(q)``."""
+        frames = self.frames(q)
+        # angular velocity Jacobian of joint i's frame: the world axes of joints 0..i
+        world_axes = [frames[i][0] @ SX(self.axes[i]) for i in range(self.n)]
+        M, V = SX.zeros(self.n, self.n), SX(0)
+        for b in self.bodies:
+            if b.mass == 0 and not np.any(b.inertia):
+                continue
+            R, p = (SX.eye(3), SX.zeros(3)) if b.joint < 0 else frames[b.joint]
+            c = p + R @ SX(b.com)
+            Jv = ca.jacobian(c, q)
+            Jw = SX.zeros(3, self.n)
+            for j in range(b.joint + 1):
+                Jw[:, j] = world_axes[j]
+            M += b.mass * (Jv.T @ Jv) + Jw.T @ (R @ SX(b.inertia) @ R.T) @ Jw
+            V -= b.mass * ca.dot(SX(self.gravity), c)
+        return M, V
+
+
+# ---- URDF -----------------------------------------------------------------------------------
+def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
+                    gravity: Sequence[float] = GRAVITY) -> Chain:  # fmt: skip
+    """The serial chain from ``base`` to ``tip`` of a URDF file (parsed by ``yourdfpy``). Fixed
+    joints are merged into the body they hang from; bodies hanging by fixed joints off the chain
+    (a gripper, a sensor) are included; any other movable joint is refused."""
+    import yourdfpy
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"urdf: no file {str(path)!r}")
+    try:
+        robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False)
+    except Exception as exc:  # noqa: BLE001 - the parser's own errors are many and untyped
+        raise InputError(f"urdf: {path} could not be parsed: {exc}") from None
+    joints = robot.joint_map
+    parent_joint = {j.child: j for j in joints.values()}
+    links = set(robot.link_map)
+    base = base or robot.base_link
+    if base not in links:
+        raise InputError(f"base: no link {base!r} in {path.name}; links: {', '.join(sorted(links))}")
+    if tip is None:
+        leaves = [lk for lk in links if all(j.parent != lk for j in joints.values())]
+        if len(leaves) != 1:
+            raise InputError(f"tip: {path.name} has several leaf links ({', '.join(sorted(leaves))}); name one")
+        tip = leaves[0]
+    if tip not in links:
+        raise InputError(f"tip: no link {tip!r} in {path.name}")
+    path_joints = []
+    link = tip
+    while link != base:
+        if link not in parent_joint:
+            raise InputError(f"tip: link {tip!r} is not below base {base!r} in {path.name}")
+        path_joints.append(parent_joint[link])
+        link = parent_joint[link].parent
+    path_joints.reverse()
+
+    names, origins, axes = [], [], []
+    frame_of: dict[str, tuple[int, np.ndarray]] = {base: (-1, np.eye(4))}  # link -> (joint, pose in its frame)
+    for j in path_joints:
+        k, T_parent = frame_of[j.parent]
+        origin = T_parent @ (j.origin if j.origin is not None else np.eye(4))  # in joint k's frame
+        if j.type in ("revolute", "continuous"):
+            names.append(j.name)
+            origins.append(origin)
+            axes.append(np.asarray(j.axis, dtype=float) / np.linalg.norm(j.axis))
+            frame_of[j.child] = (len(names) - 1, np.eye(4))
+        elif j.type == "fixed":
+            frame_of[j.child] = (k, origin)
+        else:
+            raise InputError(f"urdf: joint {j.name!r} is {j.type}; elsync's arms have revolute joints only")
+    if not names:
+        raise InputError(f"urdf: no revolute joint between {base!r} and {tip!r}")
+    tool = frame_of[tip][1]
+
+    # everything else hangs by fixed joints from some link of the chain
+    changed = True
+    while changed:
+        changed = False
+        for j in joints.values():
+            if j.parent in frame_of and j.child not in frame_of:
+                if j.type != "fixed":
+                    raise InputError(f"urdf: joint {j.name!r} ({j.type}) is off the chain {base!r} → {tip!r}; "
+                                     "elsync takes serial arms")  # fmt: skip
+                k, T_parent = frame_of[j.parent]
+                frame_of[j.child] = (k, T_parent @ (j.origin if j.origin is not None else np.eye(4)))
+                changed = True
+    bodies = []
+    for name, (k, T) in frame_of.items():
+        inertial = robot.link_map[name].inertial
+        if inertial is None or inertial.mass is None:
+            continue
+        To = T @ (inertial.origin if inertial.origin is not None else np.eye(4))
+        Ic = np.asarray(inertial.inertia if inertial.inertia is not None else np.zeros((3, 3)), dtype=float)
+        bodies.append(Body(k, float(inertial.mass), To[:3, 3].copy(), To[:3, :3] @ Ic @ To[:3, :3].T))
+    return Chain(tuple(names), tuple(origins), tuple(axes), tuple(bodies), tool, np.asarray(gravity, float))
+
+
+def dh_urdf(name: str, table: Sequence[dict], base_link: str = "base_link", tool_link: str = "tool") -> str:
+    """A URDF text for an arm given by standard Denavit–Hartenberg rows
+    (``d, a, alpha``, mass ``m``, centre of mass ``r`` and inertia ``I = [Ixx, Iyy, Izz, Ixy,
+    Iyz, Ixz]`` about it, both in DH frame i). URDF rotates a joint after its fixed origin, DH
+    before it, so link i's URDF frame is DH frame i−1 turned by θ_i: joint i's origin is
+    ``Tz(d) Tx(a) Rx(α)`` of row i−1 and link i's inertial sits at ``Tz(d) Tx(a) Rx(α)`` of row i."""
+    def fmt(v) -> str:
+        return " ".join(repr(float(x)) for x in v)
+
+    out = [f'<?xml version="1.0"?>\n<robot name="{name}">', f'  <link name="{base_link}"/>']
+    prev = base_link
+    for i, row in enumerate(table):
+        link = f"link{i + 1}"
+        if i == 0:
+            xyz, rpy = (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        else:
+            p = table[i - 1]
+            xyz, rpy = (p["a"], 0.0, p["d"]), (p["alpha"], 0.0, 0.0)
+        Rf = rot_rpy(row["alpha"], 0.0, 0.0)
+        com = np.array([row["a"], 0.0, row["d"]]) + Rf @ np.asarray(row["r"], dtype=float)
+        Ixx, Iyy, Izz, Ixy, Iyz, Ixz = row["I"]
+        out += [
+            f'  <joint name="joint{i + 1}" type="revolute">',
+            f'    <parent link="{prev}"/>\n    <child link="{link}"/>',
+            f'    <origin xyz="{fmt(xyz)}" rpy="{fmt(rpy)}"/>\n    <axis xyz="0 0 1"/>',
+            f'    <limit lower="{row["qlim"][0]!r}" upper="{row["qlim"][1]!r}" effort="1000" velocity="10"/>',
+            "  </joint>",
+            f'  <link name="{link}">\n    <inertial>',
+            f'      <origin xyz="{fmt(com)}" rpy="{fmt((row["alpha"], 0.0, 0.0))}"/>',
+            f'      <mass value="{float(row["m"])!r}"/>',
+            f'      <inertia ixx="{Ixx!r}" ixy="{Ixy!r}" ixz="{Ixz!r}" iyy="{Iyy!r}" iyz="{Iyz!r}" izz="{Izz!r}"/>',
+            "    </inertial>\n  </link>",
+        ]  # fmt: skip
+        prev = link
+    last = table[-1]
+    out += [f'  <joint name="{tool_link}_joint" type="fixed">',
+            f'    <parent link="{prev}"/>\n    <child link="{tool_link}"/>',
+            f'    <origin xyz="{fmt((last["a"], 0.0, last["d"]))}" rpy="{fmt((last["alpha"], 0.0, 0.0))}"/>',
+            "  </joint>", f'  <link name="{tool_link}"/>', "</robot>", ""]  # fmt: skip
+    return "\n".join(out)
+
+
+# The Puma 560, standard DH: kinematics and link inertias of Corke and Armstrong-Hélouvry, "A search
+# for consensus among model parameters reported for the PUMA 560 robot", ICRA 1994 (as in Corke's
+# Robotics Toolbox, with the 26.45 in pedestal). Motor rotor inertias are not part of the URDF;
+# joint friction from the motor values: Fv = B G², Fs = mean(|Tc|) |G|.
+_DEG = np.pi / 180
+PUMA560_DH = (
+    {"d": 26.45 * 0.0254, "a": 0.0, "alpha": np.pi / 2, "m": 0.0, "r": (0, 0, 0), "I": (0, 0.35, 0, 0, 0, 0),
+     "qlim": (-160 * _DEG, 160 * _DEG), "B": 1.48e-3, "G": -62.6111, "Tc": (0.395, -0.435)},
+    {"d": 0.0, "a": 0.4318, "alpha": 0.0, "m": 17.4, "r": (-0.3638, 0.006, 0.2275),
+     "I": (0.13, 0.524, 0.539, 0, 0, 0), "qlim": (-110 * _DEG, 110 * _DEG), "B": 0.817e-3, "G": 107.815,
+     "Tc": (0.126, -0.071)},
+    {"d": 0.15005, "a": 0.0203, "alpha": -np.pi / 2, "m": 4.8, "r": (-0.0203, -0.0141, 0.070),
+     "I": (0.066, 0.086, 0.0125, 0, 0, 0), "qlim": (-135 * _DEG, 135 * _DEG), "B": 1.38e-3, "G": -53.7063,
+     "Tc": (0.132, -0.105)},
+    {"d": 0.4318, "a": 0.0, "alpha": np.pi / 2, "m": 0.82, "r": (0, 0.019, 0), "I": (1.8e-3, 1.3e-3, 1.8e-3, 0, 0, 0),
+     "qlim": (-266 * _DEG, 266 * _DEG), "B": 71.2e-6, "G": 76.0364, "Tc": (11.2e-3, -16.9e-3)},
+    {"d": 0.0, "a": 0.0, "alpha": -np.pi / 2, "m": 0.34, "r": (0, 0, 0), "I": (0.3e-3, 0.4e-3, 0.3e-3, 0, 0, 0),
+     "qlim": (-100 * _DEG, 100 * _DEG), "B": 82.6e-6, "G": 71.923, "Tc": (9.26e-3, -14.5e-3)},
+    {"d": 0.0, "a": 0.0, "alpha": 0.0, "m": 0.09, "r": (0, 0, 0.032), "I": (0.15e-3, 0.15e-3, 0.04e-3, 0, 0, 0),
+     "qlim": (-266 * _DEG, 266 * _DEG), "B": 36.7e-6, "G": 76.686, "Tc": (3.96e-3, -10.5e-3)},
+)  # fmt: skip
+PUMA560_FRICTION = (tuple(r["B"] * r["G"] ** 2 for r in PUMA560_DH),
+                    tuple(0.5 * (abs(r["Tc"][0]) + abs(r["Tc"][1])) * abs(r["G"]) for r in PUMA560_DH))  # fmt: skip
+
+
+def model_file(name: str) -> Path:
+    """Path of a URDF shipped with elsync (``puma560.urdf``, ``planar2.urdf``)."""
+    return Path(str(resources.files("elsync.plants").joinpath("models", name)))
+
+
+# ---- the plant ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SingularityDamping:
+    """Damped least squares near singularities (Nakamura–Hanafusa): with the manipulability
+    ``w = |det J|``, ``λ² = lam_max² (1 − w/threshold)²`` when ``w < threshold``, else 0, so that
+    ``J# = J⁻¹`` away from singularities and stays bounded at them. ``threshold = 0`` turns the
+    damping off (the plain inverse)."""
+
+    lam_max: float = 0.05
+    threshold: float = 0.0
+
+    def lam2(self, w: SX) -> SX:
+        if self.threshold <= 0:
+            return SX(0)
+        return ca.if_else(w < self.threshold, self.lam_max**2 * (1 - w / self.threshold) ** 2, 0)
+
+
+class Arm(ELPlant):
+    """A serial arm in joint space, eq. (52), with friction (55) and its operational-space map.
+
+    ``outputs`` picks the operational coordinates among ``x, y, z, roll, pitch, yaw`` of the tool
+    (orientation relative to ``orientation_offset``, roll–pitch–yaw in radians, so that the
+    working orientation sits away from the ±π wrap); there must be as many as joints (n = r).
+    ``friction = (Fv, Fs)``, diagonal; ``friction_smoothing = w > 0`` replaces ``sgn(q̇)`` by
+    ``tanh(q̇ / w)``. ``payload`` adds a point mass at the tool frame's origin."""
+
+    def __init__(
+        self, name: str, chain: Chain, *, outputs: Sequence[str] = OUTPUTS,
+        orientation_offset: Sequence[float] = (0.0, 0.0, 0.0),
+        friction: tuple[Sequence[float], Sequence[float]] | None = None,
+        friction_smoothing: float = 0.0, payload: float = 0.0, mass_scale: float = 1.0,
+        damping: SingularityDamping = SingularityDamping(), envelope: Envelope | None = None, source: str = "",
+    ) -> None:  # fmt: skip
+        n = chain.n
+        outputs = tuple(outputs)
+        if len(outputs) != n or any(o not in OUTPUTS for o in outputs) or len(set(outputs)) != n:
+            raise InputError(f"outputs must be {n} distinct names among {', '.join(OUTPUTS)} (one per joint), "
+                             f"got {list(outputs)}")  # fmt: skip
+        if payload < 0 or mass_scale <= 0:
+            raise InputError("payload must be ≥ 0 and mass_scale > 0")
+        bodies = [Body(b.joint, b.mass * mass_scale, b.com, b.inertia * mass_scale) for b in chain.bodies]
+        if payload > 0:
+            last = n - 1
+            bodies.append(Body(last, float(payload), chain.tool[:3, 3].copy(), np.zeros((3, 3))))
+        self.chain = Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity)
+        self.outputs, self.payload, self.dls = outputs, payload, damping
+        Fv, Fs = friction if friction is not None else ((0.0,) * n, (0.0,) * n)
+        self.Fv, self.Fs = np.asarray(Fv, float).reshape(n), np.asarray(Fs, float).reshape(n)
+        if np.any(self.Fv < 0) or np.any(self.Fs < 0):
+            raise InputError("friction coefficients must be ≥ 0")
+        self.friction_smoothing = float(friction_smoothing)
+        self._R0 = rot_rpy(*orientation_offset)
+
+        q, qd = SX.sym("q", n), SX.sym("qdot", n)
+        Mq, V = self.chain.energies(q)
+        Mq = ca.simplify(Mq)
+        funs = _functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), SX(np.diag(self.Fv)),
+                          ca.gradient(V, q), SX.eye(n))  # fmt: skip
+        units = {"x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad"}
+        self.pose_signals = SignalInfo(
+            dof_names=outputs, position_units=tuple(units[o] for o in outputs),
+            velocity_units=tuple(units[o] + "/s" for o in outputs),
+            force_units=tuple("N" if units[o] == "m" else "N m" for o in outputs),
+        )  # fmt: skip
+        joint_signals = SignalInfo(tuple(chain.names), ("rad",) * n, ("rad/s",) * n, ("N m",) * n)
+        envelope = envelope or Envelope((-np.pi,) * n, (np.pi,) * n, (1.5,) * n)
+        super().__init__(name, **funs, christoffel=True, signals=joint_signals, envelope=envelope, source=source)
+
+        # C(q, q̇) y without forming C (Christoffel symbols, contracted by AD):
+        # (C y) = ½ [∂(M y)/∂q q̇ + ∂(M q̇)/∂q y − ∂(q̇ᵀ M y)/∂q]
+        y = SX.sym("y", n)
+        Cy = 0.5 * (ca.jtimes(Mq @ y, q, qd) + ca.jtimes(Mq @ qd, q, y) - ca.gradient(ca.dot(qd, Mq @ y), q))
+        self._Cy = ca.Function("Cy", [q, qd, y], [Cy])
+        frames = self.chain.frames(q)
+        R, p = frames[-1]
+        full = ca.vertcat(p, rpy_of(SX(self._R0.T) @ R))
+        f = ca.vertcat(*(full[OUTPUTS.index(o)] for o in outputs))
+        self._pose = ca.Function("pose", [q], [f])
+        self._jac = ca.Function("jacobian", [q], [ca.jacobian(f, q)])
+        self._jac_dot = ca.Function("jacobian_dot", [q, qd], [ca.jtimes(ca.jacobian(f, q), q, qd)])
+        self._frames = ca.Function("frames", [q], [ca.horzcat(*(pp for _, pp in frames))])
+
+    # ---- joint space ------------------------------------------------------------------------
+    def coriolis_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
+        return self._Cy(x, xdot, y)
+
+    def static_friction(self, qdot: Expr) -> Expr:
+        """``Fs sgn(q̇)`` (exact), or ``Fs tanh(q̇/w)`` with ``friction_smoothing = w > 0``."""
+        if not np.any(self.Fs):
+            return SX.zeros(self.n)
+        w = self.friction_smoothing
+        s = ca.tanh(qdot / w) if w > 0 else ca.sign(qdot)
+        return SX(self.Fs) * s
+
+    def friction(self, qdot: Expr) -> Expr:
+        """``dq(q̇) = Fv q̇ + Fs sgn(q̇)``, eq. (55)."""
+        return SX(self.Fv) * qdot + self.static_friction(qdot)
+
+    def forward(self, x: Expr, v: Expr, tau_native: Expr, force: Expr | None = None, **_: Expr) -> tuple[Expr, Expr]:
+        """``(q̇, q̈)`` under joint torques ``τq`` and an operational-space force ``force`` at the
+        tool (``Jᵀ w``)."""
+        rhs = tau_native - self.coriolis_times(x, v, v) - self.friction(v) - self.g(x)
+        if force is not None:
+            rhs = rhs + self.jacobian(x).T @ force
+        return v, self.inertia_solve(x, rhs)
+
+    # ---- kinematics -------------------------------------------------------------------------
+    def pose(self, q):
+        """``x = f(q)``, eq. (53)."""
+        return self._call(self._pose, (q,), ("q",))
+
+    def jacobian(self, q):
+        """``J(q) = ∂f/∂q``, eq. (54)."""
+        return self._call(self._jac, (q,), ("q",))
+
+    def jacobian_dot(self, q, qdot):
+        """``J̇(q, q̇)``."""
+        return self._call(self._jac_dot, (q, qdot), ("q", "qdot"))
+
+    def joint_positions(self, q) -> np.ndarray:
+        """Origins of the joint frames and of the tool (3 × (n+1)), for drawing the arm."""
+        return np.asarray(self._frames(np.asarray(q, float)), dtype=float)
+
+    def inverse_kinematics(self, x: Sequence[float], q_guess: Sequence[float], tol: float = 1e-10) -> np.ndarray:
+        """``q`` with ``f(q) = x`` by damped Newton iterations from ``q_guess``."""
+        q = np.asarray(q_guess, dtype=float).copy()
+        target = np.asarray(x, dtype=float)
+        for _ in range(200):
+            err = target - self.pose(q)
+            if np.linalg.norm(err) < tol:
+                return q
+            Jq = self.jacobian(q)
+            q += Jq.T @ np.linalg.solve(Jq @ Jq.T + 1e-8 * np.eye(self.n), err)
+        raise InputError(f"no joint configuration reaches the pose {target.round(4).tolist()} from "
+                         f"{np.asarray(q_guess).round(3).tolist()} (outside the workspace?)")  # fmt: skip
+
+    @cached_property
+    def operational(self) -> OperationalSpace:
+        """The arm as an Euler–Lagrange system in its operational coordinates."""
+        return OperationalSpace(self)
+
+
+class OperationalSpace(ELPlant):
+    """An arm's dynamics in operational space, ``Mx ẍ + Cx ẋ + dx + gx = τx``.
+
+    Its matrices depend on the joint configuration, not on the pose alone (the pose does not
+    determine ``q``), so the *configuration argument of every method is ``q``*; the velocity
+    argument is the operational ``ẋ`` (``q̇ = J# ẋ``). ``native_force`` maps ``τx`` to
+    ``τq = Jᵀ τx``; ``inertia_solve`` uses ``Mx⁻¹ = J Mq⁻¹ Jᵀ`` (exact where J is invertible,
+    bounded where it is not); ``damping_times`` is ``J#ᵀ Fv J# y`` (Remark 2: static friction is
+    compensated or left out, not part of D)."""
+
+    def __init__(self, arm: Arm) -> None:
+        self.arm = arm
+        n = arm.n
+        q, xd, y = SX.sym("q", n), SX.sym("xdot", n), SX.sym("y", n)
+        J = arm.jacobian(q)
+        w = ca.fabs(ca.det(J))
+        lam2 = arm.dls.lam2(w)
+        Jinv = ca.solve(J @ J.T + lam2 * SX.eye(n), J).T  # J# = Jᵀ (J Jᵀ + λ² I)⁻¹
+        qd = Jinv @ xd
+        Mq = arm.M(q)
+        Mx = Jinv.T @ Mq @ Jinv
+        Cx = Jinv.T @ (arm.C(q, qd) - Mq @ Jinv @ arm.jacobian_dot(q, qd)) @ Jinv
+        Dx = Jinv.T @ arm.D(q, qd) @ Jinv
+        funs = _functions(n, q, xd, Mx, Cx, Dx, Jinv.T @ arm.g(q), J)
+        super().__init__(f"{arm.name}-operational", **funs, christoffel=False, signals=arm.pose_signals,
+                         envelope=arm.envelope, source=arm.source)  # fmt: skip
+        self._products = {
+            "inertia_times": ca.Function("Mx_a", [q, y], [Jinv.T @ (Mq @ (Jinv @ y))]),
+            "coriolis_times": ca.Function("Cx_y", [q, xd, y], [
+                Jinv.T @ (arm.coriolis_times(q, qd, Jinv @ y) - Mq @ (Jinv @ (arm.jacobian_dot(q, qd) @ (Jinv @ y))))
+            ]),
+            "damping_times": ca.Function("Dx_y", [q, xd, y], [Jinv.T @ (SX(arm.Fv) * (Jinv @ y))]),
+            "inertia_solve": ca.Function("Mx_inv_b", [q, y], [J @ arm.inertia_solve(q, J.T @ y)]),
+            "g": ca.Function("gx", [q], [Jinv.T @ arm.g(q)]),
+        }  # fmt: skip
+        self._lam2 = ca.Function("lam2", [q], [lam2])
+        self._qdot = ca.Function("qdot", [q, xd], [qd])
+
+    def _validate_inertia(self) -> None:
+        pass  # Mx is unbounded at kinematic singularities by nature; the arm's Mq was checked
+
+    def inertia_times(self, x: Expr, a: Expr) -> Expr:
+        return self._products["inertia_times"](x, a)
+
+    def coriolis_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
+        return self._products["coriolis_times"](x, xdot, y)
+
+    def damping_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
+        return self._products["damping_times"](x, xdot, y)
+
+    def inertia_solve(self, x: Expr, b: Expr) -> Expr:
+        return self._products["inertia_solve"](x, b)
+
+    def g(self, x):
+        if _symbolic(x):
+            return self._products["g"](x)
+        return super().g(x)
+
+    def damping_level(self, q: Expr) -> Expr:
+        """The damped inverse's ``λ²`` at ``q`` (0: the plain inverse)."""
+        return self._lam2(q)
+
+    def velocity(self, x: Expr, v: Expr) -> Expr:
+        """``ẋ = J(q) q̇``."""
+        return self.arm.jacobian(x) @ v
+
+    def native_velocity(self, x: Expr, xdot: Expr) -> Expr:
+        return self._qdot(x, xdot)
+
+    def native_force(self, x: Expr, tau_generalized: Expr) -> Expr:
+        """``τq = Jᵀ τx``."""
+        return self.arm.jacobian(x).T @ tau_generalized
+
+    def generalized_force(self, x: Expr, tau_native: Expr) -> Expr:
+        raise NotImplementedError("τx from τq needs J⁻ᵀ; use the damped inverse explicitly")
+
+    def forward(self, *args, **kwargs):  # the simulation runs the joint-space plant
+        return self.arm.forward(*args, **kwargs)
+
+
+def _symbolic(x: object) -> bool:
+    return isinstance(x, ca.SX | ca.MX | ca.DM)
+
+
+# ---- the shipped models ---------------------------------------------------------------------
+def from_urdf(path: str | Path, base: str | None = None, tip: str | None = None, *, name: str | None = None,
+              gravity: Sequence[float] = GRAVITY, **options) -> Arm:  # fmt: skip
+    """A serial revolute arm from a URDF file, from link ``base`` to link ``tip`` (defaults:
+    the root and the only leaf). ``options`` are :class:`Arm`'s (outputs, friction, payload, …)."""
+    chain = chain_from_urdf(path, base, tip, gravity)
+    return Arm(name or Path(path).stem, chain, source=f"URDF {Path(path).name}", **options)
+
+
+def puma560(**options) -> Arm:
+    """The Puma 560 (6 DOF; Corke and Armstrong-Hélouvry 1994), operational coordinates
+    ``x, y, z, roll, pitch, yaw`` of the wrist flange, orientation relative to the tool pointing
+    down (roll π). Published joint friction with ``friction=True``."""
+    if options.pop("friction", None) is True:
+        options["friction"] = PUMA560_FRICTION
+    options.setdefault("orientation_offset", (np.pi, 0.0, 0.0))
+    return from_urdf(model_file("puma560.urdf"), "base_link", "tool", name="puma560", **options)
+
+
+@dataclass(frozen=True)
+class Planar2Params:
+    """A two-link arm in the vertical x–z plane (joint axes along −y, angles from the x axis,
+    gravity along −z): link lengths ``l``, masses ``m``, centres of mass ``lc`` along the links,
+    inertias ``I`` about them (uniform rods)."""
+
+    l1: float = 0.5
+    l2: float = 0.5
+    m1: float = 2.0
+    m2: float = 1.0
+    lc1: float = 0.25
+    lc2: float = 0.25
+    I1: float = 2.0 * 0.5**2 / 12
+    I2: float = 1.0 * 0.5**2 / 12
+    g: float = 9.81
+
+
+def planar2_expressions(p: Planar2Params, q: SX, payload: float = 0.0) -> tuple[SX, SX]:
+    """The textbook closed form of the planar arm: ``(M(q), V(q))`` (payload a point mass at the tip)."""
+    c2 = ca.cos(q[1])
+    m2, lc2, I2 = p.m2 + payload, (p.m2 * p.lc2 + payload * p.l2) / (p.m2 + payload), p.I2
+    I2 = I2 + p.m2 * (p.lc2 - lc2) ** 2 + payload * (p.l2 - lc2) ** 2  # about the combined centre
+    a = p.I1 + p.m1 * p.lc1**2 + I2 + m2 * (p.l1**2 + lc2**2)
+    b = m2 * p.l1 * lc2
+    d = I2 + m2 * lc2**2
+    M = ca.vertcat(ca.horzcat(a + 2 * b * c2, d + b * c2), ca.horzcat(d + b * c2, d))
+    V = p.g * ((p.m1 * p.lc1 + m2 * p.l1) * ca.sin(q[0]) + m2 * lc2 * ca.sin(q[0] + q[1]))
+    return M, V
+
+
+def planar2(**options) -> Arm:
+    """The planar two-link arm (shipped as ``planar2.urdf``, equal to :func:`planar2_expressions`;
+    a test checks both against Pinocchio), operational coordinates the tip's ``x, z``."""
+    options.setdefault("outputs", ("x", "z"))
+    return from_urdf(model_file("planar2.urdf"), "base_link", "tool", name="planar2", **options)
+
+
+def planar2_urdf(p: Planar2Params = Planar2Params()) -> str:
+    """The URDF of :class:`Planar2Params` (the shipped ``planar2.urdf``)."""
+    def link(name: str, m: float, lc: float, I: float) -> str:  # noqa: E741
+        return (f'  <link name="{name}">\n    <inertial>\n      <origin xyz="{lc!r} 0 0" rpy="0 0 0"/>\n'
+                f'      <mass value="{m!r}"/>\n'
+                f'      <inertia ixx="1e-06" ixy="0" ixz="0" iyy="{I!r}" iyz="0" izz="{I!r}"/>\n'
+                "    </inertial>\n  </link>")  # fmt: skip
+
+    def joint(name: str, parent: str, child: str, x: float) -> str:
+        return (f'  <joint name="{name}" type="revolute">\n    <parent link="{parent}"/>\n    <child link="{child}"/>\n'
+                f'    <origin xyz="{x!r} 0 0" rpy="0 0 0"/>\n    <axis xyz="0 -1 0"/>\n'
+                '    <limit lower="-3.1416" upper="3.1416" effort="100" velocity="10"/>\n  </joint>')  # fmt: skip
+
+    return "\n".join([
+        '<?xml version="1.0"?>', '<robot name="planar2">', '  <link name="base_link"/>',
+        joint("joint1", "base_link", "link1", 0.0), link("link1", p.m1, p.lc1, p.I1),
+        joint("joint2", "link1", "link2", p.l1), link("link2", p.m2, p.lc2, p.I2),
+        f'  <joint name="tool_joint" type="fixed">\n    <parent link="link2"/>\n    <child link="tool"/>\n'
+        f'    <origin xyz="{p.l2!r} 0 0" rpy="0 0 0"/>\n  </joint>', '  <link name="tool"/>', "</robot>", "",
+    ])  # fmt: skip
