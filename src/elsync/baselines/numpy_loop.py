@@ -136,7 +136,8 @@ def loop_blocks(sc, scheme: str):
 
     xd0, vd0, _ = reference(0.0, U, w, a)
     xm0, vm0 = xd0, _rot(xd0[2]).T @ vd0
-    x0, v0 = np.asarray(sc.follower.x0, dtype=float), np.asarray(sc.follower.v0, dtype=float)
+    x0 = np.asarray(sc.follower.x0, dtype=float)
+    v0 = np.zeros(3) if sc.follower.v0 is None else np.asarray(sc.follower.v0, dtype=float)
     obs0 = np.concatenate([xm0, np.zeros(3)] if scheme == "kinematic" else [x0 - xm0, np.zeros(3)])
     return leader, controller, follower, np.concatenate([xm0, vm0, x0, v0, obs0])
 

@@ -16,12 +16,14 @@ from elsync.observers.common import SchemeOutput, coordination_law
 from elsync.plants.base import ELPlant, Expr
 
 
-def certainty_equivalence(model: ELPlant, g, y: Expr, x: Expr, xdot: Expr, v_hat: Expr, a_hat: Expr) -> Expr:
+def certainty_equivalence(
+    model: ELPlant, g, y: Expr, x: Expr, xdot: Expr, v_hat: Expr, a_hat: Expr, at: Expr | None = None
+) -> Expr:
     """Law (32) with ``ẏ = v̂ − Λ e``, ``ÿ = â − Λ (ẋ − v̂)``, ``s = ẋ − ẏ``, ``e = x − y``."""
     e = x - y
     yr_dot = v_hat - g.lam @ e
     yr_ddot = a_hat - g.lam @ (xdot - v_hat)
-    return coordination_law(model, x, xdot, yr_dot, yr_ddot, xdot - yr_dot, e, g)
+    return coordination_law(model, x if at is None else at, xdot, yr_dot, yr_ddot, xdot - yr_dot, e, g)
 
 
 class HighGainObserver:
@@ -35,11 +37,13 @@ class HighGainObserver:
         return {"xi1": y_leader0, "xi2": 0 * y_leader0, "xi3": 0 * y_leader0}
 
     @staticmethod
-    def evaluate(model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+    def evaluate(
+        model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict, at: Expr | None = None
+    ) -> SchemeOutput:
         xi1, xi2, xi3 = states["xi1"], states["xi2"], states["xi3"]
         err = y_leader - xi1
         return SchemeOutput(
-            tau=certainty_equivalence(model, g, y_leader, x, xdot, xi2, xi3),
+            tau=certainty_equivalence(model, g, y_leader, x, xdot, xi2, xi3, at),
             state_dot={"xi1": xi2 + 3 / g.eps * err, "xi2": xi3 + 3 / g.eps**2 * err, "xi3": err / g.eps**3},
             leader_position_estimate=xi1,
             leader_velocity_estimate=xi2,
@@ -58,11 +62,13 @@ class FilteredDerivative:
         return {"yf": y_leader0, "vf": 0 * y_leader0}
 
     @staticmethod
-    def evaluate(model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+    def evaluate(
+        model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict, at: Expr | None = None
+    ) -> SchemeOutput:
         yf, vf = states["yf"], states["vf"]
         af = g.omega**2 * (y_leader - yf) - 2 * g.zeta * g.omega * vf
         return SchemeOutput(
-            tau=certainty_equivalence(model, g, y_leader, x, xdot, vf, af),
+            tau=certainty_equivalence(model, g, y_leader, x, xdot, vf, af, at),
             state_dot={"yf": vf, "vf": af},
             leader_position_estimate=yf,
             leader_velocity_estimate=vf,

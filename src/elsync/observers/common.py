@@ -34,16 +34,18 @@ class SchemeOutput:
 
 
 def coordination_law(
-    model: ELPlant, x: Expr, xdot: Expr, yr_dot: Expr, yr_ddot: Expr, s: Expr, e: Expr, g: Gains
+    model: ELPlant, at: Expr, xdot: Expr, yr_dot: Expr, yr_ddot: Expr, s: Expr, e: Expr, g: Gains
 ) -> Expr:
     """The Paden–Panja coordination law shared by both schemes, eqs. (20) and (32):
     ``τ = M(x) ÿ_r + C(x, ẋ) ẏ_r + D(x, ẋ) ẏ_r + g(x) − K_d s − K_p e``, with the scheme's
-    reference velocity ``ẏ_r``, acceleration ``ÿ_r`` and measure of tracking ``s``."""
+    reference velocity ``ẏ_r``, acceleration ``ÿ_r`` and measure of tracking ``s``. ``at`` is the
+    configuration the model is evaluated at: the position ``x`` itself for a ship, the joint
+    angles for an arm in operational space (its ``Mx`` depends on ``q``, which ``x`` does not fix)."""
     return (
-        model.inertia_times(x, yr_ddot)
-        + model.coriolis_times(x, xdot, yr_dot)
-        + model.damping_times(x, xdot, yr_dot)
-        + model.g(x)
+        model.inertia_times(at, yr_ddot)
+        + model.coriolis_times(at, xdot, yr_dot)
+        + model.damping_times(at, xdot, yr_dot)
+        + model.g(at)
         - g.Kd @ s
         - g.Kp @ e
     )

@@ -25,19 +25,24 @@ class DynamicObserver:
         return {"e_hat": x0 - y_leader0, "s_hat": 0 * y_leader0}
 
     @staticmethod
-    def evaluate(model: ELPlant, g: Gains, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+    def evaluate(
+        model: ELPlant, g: Gains, y_leader: Expr, x: Expr, xdot: Expr, states: dict, at: Expr | None = None
+    ) -> SchemeOutput:
+        """The scheme at one instant; ``at``: the model's configuration (default ``x``, see
+        :func:`~elsync.observers.common.coordination_law`)."""
+        at = x if at is None else at
         e_hat, s_hat = states["e_hat"], states["s_hat"]
         e = x - y_leader  # (17)
         e_tilde = e - e_hat
         e_hat_dot = s_hat - g.lam @ e_hat + g.L1 @ e_tilde  # (33)
         s_hat_dot = -model.inertia_solve(
-            x,
-            model.coriolis_times(x, xdot, s_hat) + model.damping_times(x, xdot, s_hat)
+            at,
+            model.coriolis_times(at, xdot, s_hat) + model.damping_times(at, xdot, s_hat)
             + g.Kd @ s_hat + g.Kp @ e_hat,
         ) + g.L2 @ e_tilde  # (33)
         y_dot = xdot - s_hat  # (38)
         y_ddot = -g.lam @ e_hat_dot  # (38)
-        tau = coordination_law(model, x, xdot, y_dot, y_ddot, s_hat, e, g)  # (32)
+        tau = coordination_law(model, at, xdot, y_dot, y_ddot, s_hat, e, g)  # (32)
         return SchemeOutput(
             tau=tau,
             state_dot={"e_hat": e_hat_dot, "s_hat": s_hat_dot},

@@ -24,7 +24,11 @@ class KinematicObserver:
         return {"xv": y_leader0, "z": 0 * y_leader0}
 
     @staticmethod
-    def evaluate(model: ELPlant, g: Gains, y_leader: Expr, x: Expr, xdot: Expr, states: dict) -> SchemeOutput:
+    def evaluate(
+        model: ELPlant, g: Gains, y_leader: Expr, x: Expr, xdot: Expr, states: dict, at: Expr | None = None
+    ) -> SchemeOutput:
+        """The scheme at one instant; ``at``: the model's configuration (default ``x``, see
+        :func:`~elsync.observers.common.coordination_law`)."""
         xv, z = states["xv"], states["z"]
         ev = xv - y_leader  # (10)
         xv_dot = -g.L1 @ ev - g.L2 @ z  # (11) and (16): J(xv) νv
@@ -33,7 +37,7 @@ class KinematicObserver:
         yv_dot = xv_dot - g.lam @ e  # (17)
         s = xdot - yv_dot  # (18)
         yv0_ddot = (g.L1 @ g.L1 - g.L2) @ ev + g.L1 @ g.L2 @ z - g.lam @ e_dot  # (19)
-        tau = coordination_law(model, x, xdot, yv_dot, yv0_ddot, s, e, g)  # (20)
+        tau = coordination_law(model, x if at is None else at, xdot, yv_dot, yv0_ddot, s, e, g)  # (20)
         return SchemeOutput(
             tau=tau,
             state_dot={"xv": xv_dot, "z": ev},

@@ -314,7 +314,7 @@ class Arm(ELPlant):
         self.chain = Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity)
         self.outputs, self.payload, self.dls = outputs, payload, damping
         Fv, Fs = friction if friction is not None else ((0.0,) * n, (0.0,) * n)
-        self.Fv, self.Fs = np.asarray(Fv, float).reshape(n), np.asarray(Fs, float).reshape(n)
+        self.Fv, self.Fs = (np.broadcast_to(np.asarray(f, float), (n,)).copy() for f in (Fv, Fs))
         if np.any(self.Fv < 0) or np.any(self.Fs < 0):
             raise InputError("friction coefficients must be ≥ 0")
         self.friction_smoothing = float(friction_smoothing)

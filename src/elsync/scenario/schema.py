@@ -22,7 +22,9 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr,
 from elsync._arrays import gain_matrix
 from elsync.errors import InputError
 
-N_DOF = 3  # the ship models of this release; arms bring their own size
+N_DOF = 3  # the ship's degrees of freedom; an arm's come from its model (Scenario.n)
+SHIP_MODELS = ("cybership2",)
+ARM_MODELS = ("planar2", "puma560", "urdf")
 
 
 class _Model(BaseModel):
@@ -37,27 +39,90 @@ def _finite(v: Any) -> Any:
 
 Finite = Annotated[float, BeforeValidator(_finite)]
 Vec3 = Annotated[list[Finite], Field(min_length=N_DOF, max_length=N_DOF)]
+Vec = Annotated[list[Finite], Field(min_length=1)]  # one entry per DOF (length checked against Scenario.n)
+VecOrScalar = Finite | Vec  # a scalar applies to every DOF
 GainValue = float | list[float] | list[list[float]]
+NonNeg = Annotated[Finite, Field(ge=0)]
+
+_ARM_FIELDS = ("payload", "friction_viscous", "friction_static", "friction_smoothing", "urdf", "base", "tip",
+               "outputs", "orientation_offset", "singular_damping", "singular_threshold",
+               "compensate_static_friction")  # fmt: skip
 
 
 class PlantConfig(_Model):
-    """A plant model: ``inertia_scale`` multiplies the parameters of M and C, ``damping`` is
-    ``full`` (linear + nonlinear) or ``linear``."""
+    """A plant model.
 
-    model: Literal["cybership2"] = "cybership2"
+    Ships (``cybership2``): ``inertia_scale`` multiplies the parameters of M and C, ``damping`` is
+    ``full`` (linear + nonlinear) or ``linear``.
+
+    Arms (``planar2``, ``puma560``, ``urdf``): ``inertia_scale`` multiplies every link's mass and
+    inertia; ``payload`` is a point mass at the tool [kg]; friction ``Fv q̇ + Fs sgn(q̇)`` per joint
+    (``friction_viscous``, ``friction_static``: a number for every joint, a list, or
+    ``"published"`` for the Puma's own; ``friction_smoothing = w > 0`` uses ``tanh(q̇/w)``);
+    ``urdf``, ``base``, ``tip``, ``outputs``, ``orientation_offset`` describe a URDF arm; the
+    damped least-squares inverse starts below manipulability ``singular_threshold`` (0: off) with
+    damping up to ``singular_damping``. ``compensate_static_friction`` (control model only): add
+    the model's ``Fs sgn(q̇)`` to the command (Remark 2)."""
+
+    model: Literal["cybership2", "planar2", "puma560", "urdf"] = "cybership2"
     inertia_scale: Annotated[Finite, Field(gt=0)] = 1.0
     damping: Literal["full", "linear"] = "full"
+    payload: NonNeg = 0.0
+    friction_viscous: VecOrScalar | Literal["published"] = 0.0
+    friction_static: VecOrScalar | Literal["published"] = 0.0
+    friction_smoothing: NonNeg = 0.0
+    urdf: str | None = None
+    base: str | None = None
+    tip: str | None = None
+    outputs: list[str] | None = None
+    orientation_offset: Vec3 | None = None
+    singular_damping: NonNeg = 0.05
+    singular_threshold: NonNeg = 0.0
+    compensate_static_friction: bool = False
+
+    @property
+    def is_arm(self) -> bool:
+        return self.model in ARM_MODELS
+
+    @model_validator(mode="after")
+    def _fields_of_kind(self) -> PlantConfig:
+        defaults = PlantConfig.model_construct()
+        if self.is_arm:
+            if self.damping != "full":
+                raise ValueError(f"damping applies to ships; {self.model} has friction_viscous/friction_static")
+        else:
+            for key in _ARM_FIELDS:
+                if getattr(self, key) != getattr(defaults, key):
+                    raise ValueError(f"{key} applies to arms, not to the ship model {self.model}")
+        if self.model == "urdf" and not self.urdf:
+            raise ValueError("model = 'urdf' needs urdf = PATH")
+        if self.model != "urdf" and any(getattr(self, k) is not None for k in ("urdf", "base", "tip", "outputs")):
+            raise ValueError(f"urdf, base, tip and outputs describe model = 'urdf', not {self.model}")
+        for key in ("friction_viscous", "friction_static"):
+            v = getattr(self, key)
+            if v == "published" and self.model != "puma560":
+                raise ValueError(f"{key} = 'published' exists for puma560 only")
+            if not isinstance(v, str) and min(np.atleast_1d(v)) < 0:
+                raise ValueError(f"{key} must be ≥ 0")
+        return self
 
 
 class ReferenceConfig(_Model):
-    """The leader's reference: ``sine`` is the path ``N = U t, E = a sin(ϖ t)`` with the heading
-    along the tangent (Section 4); ``hold`` keeps the leader at ``position``."""
+    """The leader's reference: ``sine`` is the ship path ``N = U t, E = a sin(ϖ t)`` with the
+    heading along the tangent (Section 4); ``hold`` keeps the leader at ``position``; for arms,
+    ``circle`` and ``eight`` are workspace paths about ``center`` (a full pose, one entry per
+    operational coordinate) in the plane of its first two coordinates, of ``radius`` [m] at
+    ``omega`` [rad/s]: circle ``c + r (cos ωt, sin ωt)``, figure eight ``c + r (sin ωt, ½ sin 2ωt)``;
+    the other coordinates stay at the centre's."""
 
-    kind: Literal["sine", "hold"] = "sine"
+    kind: Literal["sine", "hold", "circle", "eight"] = "sine"
     U: Annotated[Finite, Field(gt=0)] = 0.2
     varpi: Annotated[Finite, Field(gt=0)] = 0.1
     amplitude: Finite = 1.0
-    position: Vec3 = [0.0, 0.0, 0.0]
+    position: Vec | None = None  # hold: default the origin
+    center: Vec | None = None
+    radius: Annotated[Finite, Field(gt=0)] = 0.1
+    omega: Annotated[Finite, Field(gt=0)] = 1.0
 
 
 class TrackingGains(_Model):
@@ -69,14 +134,17 @@ class LeaderConfig(_Model):
     plant: PlantConfig = PlantConfig()
     reference: ReferenceConfig = ReferenceConfig()
     controller: TrackingGains = TrackingGains()
-    x0: Vec3 | None = None  # default: on the reference at t = 0
-    v0: Vec3 | None = None  # native (body) velocity; default: the reference's
+    # native coordinates (a ship's position and body velocity, an arm's joint angles and rates);
+    # default: on the reference at t = 0 (for an arm, by inverse kinematics from q_guess)
+    x0: Vec | None = None
+    v0: Vec | None = None
+    q_guess: Vec | None = None  # arms: where the inverse kinematics starts (default: the follower's x0)
 
 
 class FollowerConfig(_Model):
     plant: PlantConfig = PlantConfig()
-    x0: Vec3
-    v0: Vec3 = [0.0, 0.0, 0.0]
+    x0: Vec  # native: ship position, or arm joint angles
+    v0: Vec | None = None  # native velocity; default zero
     separation: Finite = 0.0  # constant lateral offset from the leader, in the leader's frame [m]
     # False: the controller is part of the continuous closed loop (the paper's setting). True: a
     # sampled-data controller at the step rate (measurements and τ held over each step), the
@@ -95,11 +163,12 @@ class CurrentConfig(_Model):
 
 class ForceConfig(_Model):
     """Earth-frame force ``w(t) = bias + amplitude sin(frequency t) + w_b``, ``w_b`` white
-    Gaussian sampled per step with standard deviation ``std`` (eq. 63)."""
+    Gaussian sampled per step with standard deviation ``std`` (eq. 63); on an arm, a force in
+    operational coordinates at the tool (``τq += Jᵀ w``)."""
 
     enabled: bool = False
-    bias: Vec3 = [0.0, 0.1, 0.0]
-    amplitude: Vec3 = [0.05, 0.05, 0.05]
+    bias: Vec = [0.0, 0.1, 0.0]
+    amplitude: VecOrScalar = 0.05
     frequency: Finite = 0.1
     std: Annotated[Finite, Field(ge=0)] = 0.05
 
@@ -114,7 +183,7 @@ class NoiseConfig(_Model):
     standard deviation ``std``, sampled per step (eq. 64), on the leader and/or follower."""
 
     enabled: bool = False
-    amplitude: Vec3 = [0.01, 0.01, 0.01]
+    amplitude: VecOrScalar = 0.01
     frequency: Finite = 1.0
     std: Annotated[Finite, Field(ge=0)] = 0.02
     leader: bool = True
@@ -126,10 +195,11 @@ class NoiseConfig(_Model):
 
 
 class SaturationConfig(_Model):
-    """Symmetric limits on the follower's body-frame force ``τ`` (surge N, sway N, yaw N m)."""
+    """Symmetric limits on the follower's actuator force ``τ`` (a ship's body-frame surge N, sway
+    N, yaw N m; an arm's joint torques N m)."""
 
     enabled: bool = False
-    limits: Annotated[list[Annotated[Finite, Field(gt=0)]], Field(min_length=3, max_length=3)] = [
+    limits: Annotated[list[Annotated[Finite, Field(gt=0)]], Field(min_length=1)] = [
         2.0, 1.5, 1.5,
     ]  # fmt: skip
 
@@ -220,13 +290,66 @@ class Scenario(_Model):
         lo, hi = self.window
         if not 0 <= lo < hi <= self.t_end:
             raise ValueError(f"steady_window must satisfy 0 ≤ start < end ≤ t_end, got {[lo, hi]}")
+        self._check_models()
+        n = self.n
         for scheme in SCHEME_NAMES:
             cfg = getattr(self.schemes, scheme)
             for key in MATRIX_GAINS[scheme] if cfg is not None else ():
-                gain_matrix(getattr(cfg.gains, key), N_DOF, f"schemes.{scheme}.gains.{key}")
+                gain_matrix(getattr(cfg.gains, key), n, f"schemes.{scheme}.gains.{key}")
         for key in ("Kp", "Kd"):
-            gain_matrix(getattr(self.leader.controller, key), N_DOF, f"leader.controller.{key}")
+            gain_matrix(getattr(self.leader.controller, key), n, f"leader.controller.{key}")
+        r, d = self.leader.reference, self.disturbances
+        lengths = {"follower.x0": self.follower.x0, "follower.v0": self.follower.v0, "leader.x0": self.leader.x0,
+                   "leader.v0": self.leader.v0, "leader.q_guess": self.leader.q_guess,
+                   "leader.reference.position": r.position, "leader.reference.center": r.center,
+                   "noise.amplitude": self.noise.amplitude}  # fmt: skip
+        if d.force.enabled:
+            lengths |= {"disturbances.force.bias": d.force.bias, "disturbances.force.amplitude": d.force.amplitude}
+        if self.saturation.enabled:
+            lengths["saturation.limits"] = self.saturation.limits
+        for key, value in lengths.items():
+            if isinstance(value, list) and len(value) != n:
+                raise ValueError(f"@{key}: must have {n} entries (one per DOF of {self.leader.plant.model}), "
+                                 f"got {len(value)}")  # fmt: skip
         return self
+
+    def _check_models(self) -> None:
+        plants = {"leader.plant": self.leader.plant, "follower.plant": self.follower.plant,
+                  "control_model": self.control}  # fmt: skip
+        arm = self.leader.plant.is_arm
+        for key, cfg in plants.items():
+            if cfg.is_arm != arm:
+                raise ValueError(f"{key}: {cfg.model} and leader.plant {self.leader.plant.model} must both be "
+                                 "ships or both arms")  # fmt: skip
+        if self.follower.plant.compensate_static_friction or self.leader.plant.compensate_static_friction:
+            raise ValueError("compensate_static_friction belongs to control_model (what the controller compensates)")
+        r = self.leader.reference
+        if arm:
+            if r.kind in ("circle", "eight") and r.center is None:
+                raise ValueError(f"leader.reference.center is required for a {r.kind} path")
+            if r.kind == "sine":
+                raise ValueError("leader.reference.kind: an arm's path is 'circle', 'eight' or 'hold'")
+            if self.disturbances.current.enabled:
+                raise ValueError("disturbances.current applies to ships")
+            if self.follower.separation != 0:
+                raise ValueError("follower.separation applies to ships (an arm coordinates in its own base frame)")
+            if self.noise.enabled and self.noise.follower:
+                raise ValueError("noise.follower: an arm's own pose comes from its joint encoders; "
+                                 "set noise.follower = false")  # fmt: skip
+        elif r.kind in ("circle", "eight"):
+            raise ValueError(f"leader.reference.kind = {r.kind!r} is an arm's path; ships take 'sine' or 'hold'")
+        dims = {key: plant_dofs(cfg) for key, cfg in plants.items()}
+        if len(set(dims.values())) != 1:
+            raise ValueError(f"the plants must have the same number of DOFs, got {dims}")
+
+    @property
+    def n(self) -> int:
+        """Degrees of freedom of the coordination (3 for a ship, an arm's joint count)."""
+        return plant_dofs(self.leader.plant)
+
+    @property
+    def is_arm(self) -> bool:
+        return self.leader.plant.is_arm
 
     @property
     def window(self) -> tuple[float, float]:
@@ -248,13 +371,24 @@ class Scenario(_Model):
             if cfg is None:
                 raise InputError(f"scenario {self.name} has no [schemes.{scheme}.gains] table")
             g = cfg.gains
-            out = {k: gain_matrix(getattr(g, k), N_DOF, f"schemes.{scheme}.gains.{k}") for k in MATRIX_GAINS[scheme]}
+            out = {k: gain_matrix(getattr(g, k), self.n, f"schemes.{scheme}.gains.{k}") for k in MATRIX_GAINS[scheme]}
             out.update({k: np.array(float(v)) for k, v in g.model_dump().items() if k not in MATRIX_GAINS[scheme]})
             self._gains[scheme] = out
         return {k: v.copy() for k, v in self._gains[scheme].items()}
 
     def to_toml(self) -> str:
         return _dump_toml(self.model_dump(exclude_none=True))
+
+
+def plant_dofs(cfg: PlantConfig) -> int:
+    """Degrees of freedom of a plant model (a URDF arm's by loading it)."""
+    if not cfg.is_arm:
+        return N_DOF
+    if cfg.model == "urdf":
+        from elsync.sim.assemble import make_plant
+
+        return make_plant(cfg).n
+    return {"planar2": 2, "puma560": 6}[cfg.model]
 
 
 SCHEME_NAMES = ("kinematic", "dynamic", "highgain", "derivative")
@@ -269,17 +403,18 @@ def _scheme_name(scheme: str) -> str:
 
 
 # ---- loading --------------------------------------------------------------------------------
-PACKAGE_PREFIX = "paper/"
+PACKAGES = ("paper", "robot")
 
 
 def packaged_scenarios() -> dict[str, str]:
     """Name → one-line description of every packaged scenario."""
     out = {}
-    entries = resources.files("elsync.scenario").joinpath("paper").iterdir()
-    for entry in sorted(entries, key=lambda e: (e.name != "nominal.toml", e.name)):
-        if entry.name.endswith(".toml"):
-            data = tomllib.loads(entry.read_text())
-            out[f"paper/{entry.name[:-5]}"] = data.get("description", "")
+    for package in PACKAGES:
+        entries = resources.files("elsync.scenario").joinpath(package).iterdir()
+        for entry in sorted(entries, key=lambda e: ("nominal" not in e.name, e.name)):
+            if entry.name.endswith(".toml"):
+                data = tomllib.loads(entry.read_text())
+                out[f"{package}/{entry.name[:-5]}"] = data.get("description", "")
     return out
 
 
@@ -303,7 +438,7 @@ def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
 
 def _read_one(source: str | Path) -> tuple[dict, str]:
     text_source = str(source)
-    if text_source.startswith(PACKAGE_PREFIX) and not text_source.endswith(".toml"):
+    if text_source.split("/")[0] in PACKAGES and not text_source.endswith(".toml"):
         entry = resources.files("elsync.scenario").joinpath(text_source + ".toml")
         if not entry.is_file():
             known = ", ".join(packaged_scenarios())
@@ -351,6 +486,9 @@ def _format_error(exc: ValidationError) -> str:
         return f"scenario field '{loc}' is required"
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
+    if msg.startswith("@"):  # a whole-scenario check that names its field: "@follower.x0: ..."
+        field, _, msg = msg[1:].partition(": ")
+        loc = ".".join(p for p in (loc, field) if p)
     if loc:
         return f"scenario field '{loc}': {msg}"
     return f"scenario: {msg}"

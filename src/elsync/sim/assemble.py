@@ -9,18 +9,21 @@ this on the assembled expressions).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from functools import lru_cache
 from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
 from scipy.stats import norm
 
-from elsync._arrays import gain_matrix, is_diagonal
-from elsync.control.leader import computed_torque, sine_reference
+from elsync._arrays import as_vector, gain_matrix, is_diagonal
+from elsync.control.leader import computed_torque, path_reference, sine_reference
 from elsync.observers import SCHEMES
 from elsync.plants import ELPlant, cybership2
+from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
 from elsync.plants.vessel import rotation
-from elsync.scenario.schema import N_DOF, PlantConfig, Scenario
+from elsync.scenario.schema import PlantConfig, Scenario
 from elsync.sim.loop import LoopSpec, Signal, rk4
 from elsync.sim.params import Slots
 
@@ -29,49 +32,122 @@ SX = ca.SX
 
 def _rec(name: str, units, description: str, expr: SX) -> tuple[Signal, SX]:
     """A recorded per-DOF signal."""
-    return Signal(name, N_DOF, units, description), expr
+    return Signal(name, expr.numel(), units, description), expr
 
 
 def make_plant(cfg: PlantConfig) -> ELPlant:
-    return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
+    """The plant of a scenario's plant table (built once per distinct table)."""
+    return _make_plant(cfg.model_dump_json())
 
 
-def _gain(P: Slots, name: str, value) -> SX:
-    mat = gain_matrix(value, N_DOF, name)
-    return P.gain(name, N_DOF, diagonal=is_diagonal(mat))
+@lru_cache(maxsize=32)
+def _make_plant(cfg_json: str) -> ELPlant:
+    cfg = PlantConfig.model_validate_json(cfg_json)
+    if not cfg.is_arm:
+        return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
+    published = dict(zip(("friction_viscous", "friction_static"), PUMA560_FRICTION, strict=True))
+    friction = tuple(published[k] if getattr(cfg, k) == "published" else getattr(cfg, k)
+                     for k in ("friction_viscous", "friction_static"))  # fmt: skip
+    opts = {"payload": cfg.payload, "mass_scale": cfg.inertia_scale, "friction": friction,
+            "friction_smoothing": cfg.friction_smoothing,
+            "damping": SingularityDamping(cfg.singular_damping, cfg.singular_threshold)}  # fmt: skip
+    if cfg.orientation_offset is not None:
+        opts["orientation_offset"] = tuple(cfg.orientation_offset)
+    if cfg.model == "planar2":
+        return planar2(**opts)
+    if cfg.model == "puma560":
+        return puma560(**opts)
+    return from_urdf(cfg.urdf, cfg.base, cfg.tip, outputs=tuple(cfg.outputs or OUTPUTS), **opts)
 
 
-def _gain_structure(values: dict) -> str:
-    return ",".join(f"{k}:{'d' if is_diagonal(gain_matrix(v, N_DOF, k)) else 'f'}"
+@dataclass(frozen=True)
+class Platform:
+    """What a closed loop needs of a plant, ship or arm. ``plant`` is simulated in its native
+    coordinates (a ship's position and body velocity, an arm's joints); ``model`` is the
+    Euler–Lagrange model in the coordination coordinates, its methods evaluated at the native
+    position (for a ship the same object; for an arm its operational space)."""
+
+    plant: ELPlant
+    model: ELPlant
+
+    @classmethod
+    def of(cls, cfg: PlantConfig) -> Platform:
+        plant = make_plant(cfg)
+        return cls(plant, plant.operational if isinstance(plant, Arm) else plant)
+
+    @property
+    def arm(self) -> bool:
+        return isinstance(self.plant, Arm)
+
+    def output(self, q: SX) -> SX:
+        """Coordination coordinates from the native position (``x = f(q)`` for an arm)."""
+        return self.plant.pose(q) if self.arm else q
+
+    def output_velocity(self, q: SX, v: SX) -> SX:
+        return self.model.velocity(q, v)
+
+    def native_force(self, q: SX, tau: SX) -> SX:
+        return self.model.native_force(q, tau)
+
+
+def _n(sc: Scenario) -> int:
+    return sc.n
+
+
+def _gain(P: Slots, name: str, value, n: int) -> SX:
+    mat = gain_matrix(value, n, name)
+    return P.gain(name, n, diagonal=is_diagonal(mat))
+
+
+def _gain_structure(values: dict, n: int) -> str:
+    return ",".join(f"{k}:{'d' if is_diagonal(gain_matrix(v, n, k)) else 'f'}"
                     for k, v in values.items())  # fmt: skip
 
 
+def _vec(value, n: int, field: str) -> np.ndarray:
+    """A per-DOF vector field (a scalar applies to every DOF)."""
+    return np.full(n, float(value)) if np.isscalar(value) else as_vector(value, n, field)
+
+
 def _leader(sc: Scenario, P: Slots, t: SX, xm: SX, vm: SX):
-    """The leader block: reference, computed-torque controller, plant. Returns the state
-    derivatives, recorded signals and the functions for its default initial state."""
-    plant = make_plant(sc.leader.plant)
-    if sc.leader.reference.kind == "sine":
+    """The leader block: reference, computed-torque controller, plant. Returns the platform,
+    state derivatives, recorded signals and the reference at t = 0 (position, velocity)."""
+    n = sc.n
+    plat = Platform.of(sc.leader.plant)
+    plant, units = plat.plant, plat.model.signals
+    kind = sc.leader.reference.kind
+    if kind == "sine":
         U, varpi, amp = (P.scalar(f"reference.{k}") for k in ("U", "varpi", "amplitude"))
         xd, xd_dot, xd_ddot = sine_reference(t, U, varpi, amp)
+    elif kind in ("circle", "eight"):
+        center, radius = P.vector("reference.center", n), P.scalar("reference.radius")
+        omega = P.scalar("reference.omega")
+        xd, xd_dot, xd_ddot = path_reference(t, kind, center, radius, omega)
     else:
-        xd, xd_dot, xd_ddot = P.vector("reference.position", N_DOF), SX.zeros(N_DOF), SX.zeros(N_DOF)
-    Kp = _gain(P, "leader.controller.Kp", sc.leader.controller.Kp)
-    Kd = _gain(P, "leader.controller.Kd", sc.leader.controller.Kd)
-    xm_dot = plant.velocity(xm, vm)
-    tau = plant.native_force(xm, computed_torque(plant, xm, xm_dot, xd, xd_dot, xd_ddot, Kp, Kd))
+        xd, xd_dot, xd_ddot = P.vector("reference.position", n), SX.zeros(n), SX.zeros(n)
+    Kp = _gain(P, "leader.controller.Kp", sc.leader.controller.Kp, n)
+    Kd = _gain(P, "leader.controller.Kd", sc.leader.controller.Kd, n)
+    x_out, xm_dot = plat.output(xm), plat.output_velocity(xm, vm)
+    tau = plat.native_force(xm, computed_torque(plat.model, x_out, xm_dot, xd, xd_dot, xd_ddot, Kp, Kd, at=xm))
     dxm, dvm = plant.forward(xm, vm, tau)
+    frame = "operational space" if plat.arm else "earth frame"
     signals = [
-        _rec("leader_reference", plant.signals.position_units,
+        _rec("leader_reference", units.position_units,
          "leader's own reference (unknown to the follower)", xd),
-        _rec("leader_position", plant.signals.position_units,
-         "leader position (true)", xm),
-        _rec("leader_velocity", plant.signals.velocity_units,
-         "leader velocity, earth frame (true)", xm_dot),
+        _rec("leader_position", units.position_units,
+         "leader position (true)", x_out),
+        _rec("leader_velocity", units.velocity_units,
+         f"leader velocity, {frame} (true)", xm_dot),
         _rec("leader_tau", plant.signals.force_units,
-         "leader's actuator force, body frame", tau),
+         "leader's actuator force, " + ("joint torques" if plat.arm else "body frame"), tau),
     ]  # fmt: skip
-    start = (ca.substitute(xd, t, 0), ca.substitute(plant.native_velocity(xd, xd_dot), t, 0))
-    return plant, (dxm, dvm), signals, start
+    if plat.arm:
+        signals.append((Signal("leader_joints", n, plant.signals.position_units, "leader joint angles",
+                               ("joint",)), xm))  # fmt: skip
+        start = (ca.substitute(xd, t, 0), ca.substitute(xd_dot, t, 0))  # joints by inverse kinematics
+    else:
+        start = (ca.substitute(xd, t, 0), ca.substitute(plant.native_velocity(xd, xd_dot), t, 0))
+    return plat, (dxm, dvm), signals, start
 
 
 def _leader_init(P: Slots, start: tuple[SX, SX]) -> ca.Function:
@@ -81,28 +157,35 @@ def _leader_init(P: Slots, start: tuple[SX, SX]) -> ca.Function:
 
 
 def leader_structure(sc: Scenario) -> str:
-    gains = _gain_structure(sc.leader.controller.model_dump())
+    gains = _gain_structure(sc.leader.controller.model_dump(), sc.n)
     return f"leader|{sc.leader.reference.kind}|{sc.leader.plant.model_dump_json()}|{gains}"
 
 
 def leader_values(sc: Scenario) -> dict:
-    r = sc.leader.reference
+    r, n = sc.leader.reference, sc.n
     return {"reference.U": r.U, "reference.varpi": r.varpi, "reference.amplitude": r.amplitude,
-            "reference.position": r.position,
-            "leader.controller.Kp": gain_matrix(sc.leader.controller.Kp, N_DOF, "Kp"),
-            "leader.controller.Kd": gain_matrix(sc.leader.controller.Kd, N_DOF, "Kd")}  # fmt: skip
+            "reference.position": np.zeros(n) if r.position is None else r.position,
+            "reference.center": np.zeros(n) if r.center is None else r.center,
+            "reference.radius": r.radius, "reference.omega": r.omega,
+            "leader.controller.Kp": gain_matrix(sc.leader.controller.Kp, n, "Kp"),
+            "leader.controller.Kd": gain_matrix(sc.leader.controller.Kd, n, "Kd")}  # fmt: skip
+
+
+def _joint_names(plat: Platform) -> tuple[str, ...]:
+    return plat.plant.signals.dof_names if plat.arm else ()
 
 
 def leader_spec(sc: Scenario) -> LoopSpec:
     """The leader alone under its tracking controller (the first closed loop)."""
     P, W = Slots("parameters"), Slots("per-step inputs")
     t = SX.sym("t")
-    xm, vm = SX.sym("xm", N_DOF), SX.sym("vm", N_DOF)
-    plant, (dxm, dvm), signals, start = _leader(sc, P, t, xm, vm)
+    n = sc.n
+    xm, vm = SX.sym("xm", n), SX.sym("vm", n)
+    plat, (dxm, dvm), signals, start = _leader(sc, P, t, xm, vm)
     return LoopSpec(
         name="leader", key=leader_structure(sc), t=t, X=ca.vertcat(xm, vm),
-        states=[("xm", N_DOF), ("vm", N_DOF)], rhs=ca.vertcat(dxm, dvm), signals=signals,
-        params=P, exo=W, dof_names=plant.signals.dof_names,
+        states=[("xm", n), ("vm", n)], rhs=ca.vertcat(dxm, dvm), signals=signals,
+        params=P, exo=W, dof_names=plat.model.signals.dof_names, joint_names=_joint_names(plat),
         helpers={"leader_init": _leader_init(P, start)},
     )  # fmt: skip
 
@@ -112,7 +195,7 @@ def coordination_structure(sc: Scenario, scheme: str) -> str:
     return "|".join([
         "coord", scheme, leader_structure(sc), sc.follower.plant.model_dump_json(),
         sc.control.model_dump_json(),
-        _gain_structure(getattr(sc.schemes, scheme).gains.model_dump()),
+        _gain_structure(getattr(sc.schemes, scheme).gains.model_dump(), sc.n),
         f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
         f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}wild{int(n.wild_probability > 0)}"
         f"sat{int(sc.saturation.enabled)}",
@@ -124,14 +207,15 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
     vals = leader_values(sc)
     for k, v in sc.gains(scheme).items():
         vals[f"gains.{k}"] = v
-    d, n = sc.disturbances, sc.noise
+    d, n, k = sc.disturbances, sc.noise, sc.n
     vals.update({
         "follower.separation": sc.follower.separation,
         "current.bias": d.current.bias, "current.amplitude": d.current.amplitude,
         "current.frequency": d.current.frequency,
-        "force.bias": d.force.bias, "force.amplitude": d.force.amplitude,
+        "force.bias": d.force.bias, "force.amplitude": _vec(d.force.amplitude, len(d.force.bias), "force.amplitude"),
         "force.frequency": d.force.frequency, "force.std": d.force.std,
-        "noise.amplitude": n.amplitude, "noise.frequency": n.frequency, "noise.std": n.std,
+        "noise.amplitude": _vec(n.amplitude, k, "noise.amplitude"), "noise.frequency": n.frequency,
+        "noise.std": n.std,
         "noise.wild_threshold": float(norm.isf(n.wild_probability / 2)) if n.wild_probability > 0 else np.inf,
         "noise.wild_magnitude": n.wild_magnitude,
         "saturation.limits": sc.saturation.limits,
@@ -151,15 +235,17 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     scheme = SCHEMES[scheme_name]
     P, W = Slots("parameters"), Slots("per-step inputs")
     t = SX.sym("t")
-    xm, vm, x, v = (SX.sym(s, N_DOF) for s in ("xm", "vm", "x", "v"))
-    obs = {s: SX.sym(s, N_DOF) for s in scheme.state_names}
-    leader, (dxm, dvm), signals, start = _leader(sc, P, t, xm, vm)
-    follower, model = make_plant(sc.follower.plant), make_plant(sc.control)
-    units = follower.signals
+    N = sc.n
+    xm, vm, x, v = (SX.sym(s, N) for s in ("xm", "vm", "x", "v"))
+    obs = {s: SX.sym(s, N) for s in scheme.state_names}
+    leader_plat, (dxm, dvm), signals, start = _leader(sc, P, t, xm, vm)
+    plat, control = Platform.of(sc.follower.plant), Platform.of(sc.control)
+    follower, model = plat.plant, control.model
+    units = plat.model.signals
 
     # measurement (eq. 64): noise and wave-frequency motion on the position measurements
     n = sc.noise
-    amp, freq, std = P.vector("noise.amplitude", N_DOF), P.scalar("noise.frequency"), P.scalar("noise.std")
+    amp, freq, std = P.vector("noise.amplitude", N), P.scalar("noise.frequency"), P.scalar("noise.std")
 
     wild = n.enabled and n.wild_probability > 0
     if wild:  # a wild point where a standard normal sample exceeds the two-sided quantile of p
@@ -169,21 +255,30 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         # the white-noise samples are a per-step input only where noise is on
         if not (n.enabled and on):
             return pos
-        y = pos + amp * ca.sin(freq * t) + std * W.vector(f"noise.{who}", N_DOF)
+        y = pos + amp * ca.sin(freq * t) + std * W.vector(f"noise.{who}", N)
         if wild:
-            u = W.vector(f"wild.{who}", N_DOF)
+            u = W.vector(f"wild.{who}", N)
             y = y + ca.if_else(ca.fabs(u) > w_level, w_mag * ca.sign(u), 0)
         return y
 
-    y_m = measure(xm, n.leader, "leader")
-    y_f = measure(x, n.follower, "follower")
-    xdot = follower.velocity(x, v)
+    y_m = measure(leader_plat.output(xm), n.leader, "leader")
+    x_out, xdot = plat.output(x), plat.output_velocity(x, v)
+    y_f = measure(x_out, n.follower, "follower")
 
     # The follower's controller (separation, observer, coordination law, saturation) is written
-    # once, on its own input symbols: what it is given is the measured leader position, the
-    # follower's measured position and its velocity, nothing else. The loop substitutes the
-    # measurements; elsync.deploy runs the same function on real ones.
-    u_ym, u_yf, u_xdot = SX.sym("y_leader", N_DOF), SX.sym("y_follower", N_DOF), SX.sym("xdot", N_DOF)
+    # once, on its own input symbols: what it is given is the measured leader position and the
+    # follower's own measurements, nothing else: a ship's measured position and its velocity, an
+    # arm's joint angles and rates (its pose and operational velocity follow from them). The loop
+    # substitutes the measurements; elsync.deploy runs the same function on real ones.
+    u_ym = SX.sym("y_leader", N)
+    if plat.arm:
+        u_q, u_qd = SX.sym("q", N), SX.sym("qdot", N)
+        own, own_names, own_measured = [u_q, u_qd], ["q", "qdot"], [x, v]
+        u_yf, u_xdot, u_at = control.output(u_q), control.output_velocity(u_q, u_qd), u_q
+    else:
+        u_yf, u_xdot = SX.sym("y_follower", N), SX.sym("xdot", N)
+        own, own_names, own_measured = [u_yf, u_xdot], ["y_follower", "xdot"], [y_f, xdot]
+        u_at = u_yf
     # a zero separation is structure, not a parameter: its rotation would cost trig per stage
     sep = P.scalar("follower.separation") if sc.follower.separation != 0 else None
     u_target = u_ym if sep is None else u_ym + separation_offset(u_ym[2], sep)
@@ -195,16 +290,18 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     if sc.wave_filter.enabled:
         om, ze = P.scalar("wave_filter.omega"), P.scalar("wave_filter.zeta")
         for label, u in (("leader", u_target), ("follower", u_yf)):
-            z, v_ = SX.sym(f"wf_{label}_z", N_DOF), SX.sym(f"wf_{label}_v", N_DOF)
+            z, v_ = SX.sym(f"wf_{label}_z", N), SX.sym(f"wf_{label}_v", N)
             filt[f"wf_{label}_z"], filt[f"wf_{label}_v"] = z, v_
             filt_dot[f"wf_{label}_z"], filt_dot[f"wf_{label}_v"] = v_, om**2 * (u - z) - 2 * ze * om * v_
         f_target, f_yf = filt["wf_leader_z"], filt["wf_follower_z"]
     cfg = getattr(sc.schemes, scheme_name).gains
-    gains = SimpleNamespace(**{k: _gain(P, f"gains.{k}", getattr(cfg, k)) for k in scheme.matrix_gains},
+    gains = SimpleNamespace(**{k: _gain(P, f"gains.{k}", getattr(cfg, k), N) for k in scheme.matrix_gains},
                             **{k: P.scalar(f"gains.{k}") for k in scheme.scalar_gains})  # fmt: skip
-    out = scheme.evaluate(model, gains, f_target, f_yf, u_xdot, obs)
-    u_tau_cmd = follower.native_force(u_yf, out.tau)
-    limits = P.vector("saturation.limits", N_DOF)
+    out = scheme.evaluate(model, gains, f_target, f_yf, u_xdot, obs, at=u_at)
+    u_tau_cmd = control.native_force(u_at, out.tau)
+    if sc.control.compensate_static_friction:  # Remark 2: static friction compensated apart from D
+        u_tau_cmd = u_tau_cmd + control.plant.static_friction(u_qd)
+    limits = P.vector("saturation.limits", N)
     u_tau = ca.fmin(ca.fmax(u_tau_cmd, -limits), limits) if sc.saturation.enabled else u_tau_cmd
     controller_states = [*scheme.state_names, *filt]
     obs = {**obs, **filt}
@@ -212,7 +309,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     obs_dot = ca.vertcat(*(out.state_dot[s] for s in scheme.state_names), *filt_dot.values())
     # the observer advanced over one sample with its inputs held (zero-order hold), by RK4
     obs_next = rk4(obs_dot, SX.sym("t_unused"), obs_vec, sc.dt)
-    inputs, measured = ca.vertcat(u_ym, u_yf, u_xdot), ca.vertcat(y_m, y_f, xdot)
+    inputs, measured = ca.vertcat(u_ym, *own), ca.vertcat(y_m, *own_measured)
 
     def measured_(expr: SX) -> SX:
         return ca.substitute(expr, inputs, measured)
@@ -223,23 +320,27 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     extra, dist_signals = {}, []
     d = sc.disturbances
     if d.current.enabled:
-        cb, ca_, cf = (P.vector("current.bias", N_DOF), P.vector("current.amplitude", N_DOF),
+        cb, ca_, cf = (P.vector("current.bias", N), P.vector("current.amplitude", N),
                        P.scalar("current.frequency"))  # fmt: skip
         extra["current"] = cb + ca_ * ca.sin(cf * t)
         extra["current_rate"] = ca_ * cf * ca.cos(cf * t)
         dist_signals.append(_rec("current", units.velocity_units, "current V_c, earth frame", extra["current"]))
     if d.force.enabled:
-        fb, fa, ff, fs = (P.vector("force.bias", N_DOF), P.vector("force.amplitude", N_DOF),
+        fb, fa, ff, fs = (P.vector("force.bias", N), P.vector("force.amplitude", N),
                           P.scalar("force.frequency"), P.scalar("force.std"))  # fmt: skip
-        extra["force"] = fb + fa * ca.sin(ff * t) + fs * W.vector("force.white", N_DOF)
-        dist_signals.append(_rec("force", units.force_units, "force disturbance w, earth frame", extra["force"]))
-    tau_s = SX.sym("tau", N_DOF)  # the plants see τ as an input: held over a step when sampled
+        extra["force"] = fb + fa * ca.sin(ff * t) + fs * W.vector("force.white", N)
+        where = "operational space, at the tool" if plat.arm else "earth frame"
+        dist_signals.append(_rec("force", units.force_units, f"force disturbance w, {where}", extra["force"]))
+    tau_s = SX.sym("tau", N)  # the plants see τ as an input: held over a step when sampled
     dx, dv = follower.forward(x, v, tau_s, **extra)
 
-    target = xm if sep is None else xm + separation_offset(xm[2], sep)
-    target_dot = ca.jtimes(target, xm, leader.velocity(xm, vm))
-    states = [("xm", N_DOF), ("vm", N_DOF), ("x", N_DOF), ("v", N_DOF)]
-    states += [(s, N_DOF) for s in controller_states]
+    target = leader_plat.output(xm)
+    target = target if sep is None else target + separation_offset(xm[2], sep)
+    target_dot = ca.jtimes(target, xm, dxm)
+    states = [("xm", N), ("vm", N), ("x", N), ("v", N)]
+    states += [(s, N) for s in controller_states]
+    frame = "operational space" if plat.arm else "earth frame"
+    tau_frame = "joint torques" if plat.arm else "body frame"
     signals += [
         _rec("leader_position_measured", units.position_units,
          "measured leader position (the follower's only information about the leader)", y_m),
@@ -250,19 +351,26 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         _rec("coordination_target_velocity", units.velocity_units,
          "velocity of the coordination target", target_dot),
         _rec("follower_position", units.position_units,
-         "follower position (true)", x),
+         "follower position (true)", x_out),
         _rec("follower_velocity", units.velocity_units,
-         "follower velocity, earth frame (true)", xdot),
+         f"follower velocity, {frame} (true)", xdot),
         _rec("leader_position_estimate", units.position_units,
          "scheme's estimate of the leader position", measured_(out.leader_position_estimate)),
         _rec("leader_velocity_estimate", units.velocity_units,
          "scheme's estimate of the leader velocity", measured_(out.leader_velocity_estimate)),
-        _rec("tau", units.force_units,
-         "follower's commanded force after saturation, body frame", tau),
-        _rec("tau_command", units.force_units,
-         "follower's commanded force before saturation, body frame", tau_cmd),
+        _rec("tau", follower.signals.force_units,
+         f"follower's commanded force after saturation, {tau_frame}", tau),
+        _rec("tau_command", follower.signals.force_units,
+         f"follower's commanded force before saturation, {tau_frame}", tau_cmd),
     ]  # fmt: skip
-    signals += [(Signal(s, N_DOF, "", f"scheme state {s}"), obs[s]) for s in scheme.state_names]
+    if plat.arm:
+        signals += [
+            (Signal("follower_joints", N, follower.signals.position_units, "follower joint angles", ("joint",)), x),
+            (Signal("dls_lambda2", 1, "", "λ² of the follower controller's damped inverse (0: plain J⁻¹)", ()),
+             measured_(model.damping_level(u_at))),
+            (Signal("manipulability", 1, "", "|det J| of the follower", ()), ca.fabs(ca.det(follower.jacobian(x)))),
+        ]  # fmt: skip
+    signals += [(Signal(s, N, "", f"scheme state {s}"), obs[s]) for s in scheme.state_names]
     signals += dist_signals
     key = coordination_structure(sc, scheme_name)
     if names is not None:
@@ -279,27 +387,34 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         # advanced by its own RK4 step with the t_k measurements held (what elsync.deploy.Follower
         # does), the plants by RK4 under the held τ
         step = ca.vertcat(ca.substitute(plants_next, tau_s, tau), measured_(obs_next))
-    measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_m, y_target, y_f, xdot])
-    follower_step = ca.Function("follower_step", [u_ym, u_yf, u_xdot, obs_vec, P.symbol()], [u_tau, obs_next],
-                                ["y_leader", "y_follower", "xdot", "state", "p"], ["tau", "state_next"])  # fmt: skip
+    measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_m, y_target, *own_measured])
+    follower_step = ca.Function("follower_step", [u_ym, *own, obs_vec, P.symbol()], [u_tau, obs_next],
+                                ["y_leader", *own_names, "state", "p"], ["tau", "state_next"])  # fmt: skip
     init = scheme.initial_state(u_target, u_yf, u_xdot)  # the filters start on the measurements, at rest
     init |= {k: (u_target if "leader" in k else u_yf) if k.endswith("_z") else 0 * u_yf for k in filt}
-    follower_init = ca.Function("follower_init", [u_ym, u_yf, u_xdot, P.symbol()],
+    follower_init = ca.Function("follower_init", [u_ym, *own, P.symbol()],
                                 [ca.vertcat(*(init[s] for s in controller_states))],
-                                ["y_leader", "y_follower", "xdot", "p"], ["state"])  # fmt: skip
+                                ["y_leader", *own_names, "p"], ["state"])  # fmt: skip
     return LoopSpec(
         name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,
-        states=states, rhs=rhs, signals=signals, params=P, exo=W, dof_names=units.dof_names, step=step,
+        states=states, rhs=rhs, signals=signals, params=P, exo=W, dof_names=units.dof_names,
+        joint_names=_joint_names(plat), step=step,
         helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme,
                  "follower_step": follower_step, "follower_init": follower_init,
                  "plant_step": ca.Function("plant_step", [t, Xp, tau_s, W.symbol(), P.symbol()], [plants_next]),
                  "plant_measure": ca.Function("plant_measure", [t, Xp, W.symbol(), P.symbol()],
-                                              [y_m, y_f, xdot, target])},
+                                              [y_m, *own_measured, target])},
     )  # fmt: skip
 
 
 def initial_leader(spec: LoopSpec, sc: Scenario, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The leader's initial native state: as given, else on its reference at t = 0 (an arm's
+    joints by inverse kinematics from ``leader.q_guess``, else from the follower's ``x0``)."""
     x0, v0 = (np.asarray(a, dtype=float).reshape(-1) for a in spec.helpers["leader_init"](p))
+    if sc.is_arm and sc.leader.x0 is None:
+        arm = make_plant(sc.leader.plant)
+        q0 = arm.inverse_kinematics(x0, sc.leader.q_guess or sc.follower.x0)
+        x0, v0 = q0, np.linalg.solve(arm.jacobian(q0), v0)
     if sc.leader.x0 is not None:
         x0 = np.asarray(sc.leader.x0, dtype=float)
     if sc.leader.v0 is not None:

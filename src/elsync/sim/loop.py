@@ -24,7 +24,8 @@ from elsync.sim.params import Slots
 
 @dataclass(frozen=True)
 class Signal:
-    """A recorded signal: ``dims`` is ``("dof",)`` for per-DOF vectors or ``()`` for scalars."""
+    """A recorded signal: ``dims`` is ``("dof",)`` for per-DOF vectors, ``("joint",)`` for an
+    arm's joint-space vectors, or ``()`` for scalars."""
 
     name: str
     size: int
@@ -51,6 +52,7 @@ class LoopSpec:
     attrs: dict = field(default_factory=dict)
     helpers: dict = field(default_factory=dict)
     step: ca.SX | None = None  # the next state, when the loop is not one RK4 step of ``rhs``
+    joint_names: tuple[str, ...] = ()  # an arm's joints (the "joint" dimension)
 
     def state_index(self, name: str) -> slice:
         offset = 0
@@ -245,16 +247,19 @@ class CompiledLoop:
             units = sig.units if isinstance(sig.units, str) else " ".join(
                 f"[{u}]" for u in sig.units
             )
-            if sig.dims == ("dof",):
-                data[sig.name] = (("time", "dof"), block.T, {"units": units,
-                                                             "description": sig.description})
+            if sig.dims:
+                data[sig.name] = (("time", *sig.dims), block.T, {"units": units,
+                                                                 "description": sig.description})
             else:
                 data[sig.name] = (("time",), block[0], {"units": units,
                                                         "description": sig.description})
+        coords = {"time": ("time", self.time[: y.shape[1]], {"units": "s"}),
+                  "dof": ("dof", list(self.spec.dof_names))}
+        if self.spec.joint_names:
+            coords["joint"] = ("joint", list(self.spec.joint_names))
         ds = xr.Dataset(
             data,
-            coords={"time": ("time", self.time[: y.shape[1]], {"units": "s"}),
-                    "dof": ("dof", list(self.spec.dof_names))},
+            coords=coords,
             attrs={**self.spec.attrs, **attrs, "dt": self.dt,
                    "compiled": int(self.compiled)},
         )  # fmt: skip

@@ -10,7 +10,7 @@ import xarray as xr
 
 from elsync import __version__
 from elsync.errors import InputError
-from elsync.scenario.schema import N_DOF, Scenario, load_scenario
+from elsync.scenario.schema import Scenario, load_scenario
 from elsync.sim.assemble import (
     coordination_spec,
     coordination_structure,
@@ -37,14 +37,15 @@ def _overrides(kwargs: dict[str, Any]) -> dict[str, Any]:
     return {k.replace("__", "."): v for k, v in kwargs.items()}
 
 
-def exogenous_samples(seed: int, steps: int, names: list[str] | None = None) -> dict[str, np.ndarray]:
+def exogenous_samples(seed: int, steps: int, names: list[str] | None = None, n: int = 3) -> dict[str, np.ndarray]:
     """Per-step standard normal samples of the named streams (all by default). Each stream has
     its own generator, seeded with ``(seed, stream index)``: the same seed gives a stream the
-    same numbers whatever else is switched on, and streams nobody uses are not drawn."""
+    same numbers whatever else is switched on, and streams nobody uses are not drawn. ``n``:
+    the number of DOFs."""
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     wanted = EXO_STREAMS if names is None else [n for n in EXO_STREAMS if n in names]
-    return {name: np.random.default_rng([int(seed), EXO_STREAMS.index(name)]).standard_normal((steps + 1, N_DOF))
+    return {name: np.random.default_rng([int(seed), EXO_STREAMS.index(name)]).standard_normal((steps + 1, n))
             for name in wanted}  # fmt: skip
 
 
@@ -81,16 +82,17 @@ def prepare(
     loop = coordination_loop(sc, scheme, names)
     spec = loop.spec
     p = spec.params.pack(sc.memo(("values", scheme), lambda: coordination_values(sc, scheme)))
-    w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps, spec.exo.names), loop.steps + 1)
+    n = sc.n
+    w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps, spec.exo.names, n), loop.steps + 1)
     xm0, vm0 = initial_leader(spec, sc, p)
     x0 = np.asarray(sc.follower.x0, dtype=float)
-    v0 = np.asarray(sc.follower.v0, dtype=float)
+    v0 = np.zeros(n) if sc.follower.v0 is None else np.asarray(sc.follower.v0, dtype=float)
     plants = {"xm": xm0, "vm": vm0, "x": x0, "v": v0}
     controller = [name for name, _ in spec.states if name not in plants]
-    X0 = spec.pack_state({**plants, **{s: np.zeros(N_DOF) for s in controller}})
-    y_m, _, y_f, xdot = spec.helpers["measure"](0.0, X0, w[:, 0], p)
-    state0 = np.asarray(spec.helpers["follower_init"](y_m, y_f, xdot, p), dtype=float).reshape(-1)
-    obs0 = {s: state0[i * N_DOF : (i + 1) * N_DOF] for i, s in enumerate(controller)}
+    X0 = spec.pack_state({**plants, **{s: np.zeros(n) for s in controller}})
+    y_m, _, own_p, own_v = spec.helpers["measure"](0.0, X0, w[:, 0], p)
+    state0 = np.asarray(spec.helpers["follower_init"](y_m, own_p, own_v, p), dtype=float).reshape(-1)
+    obs0 = {s: state0[i * n : (i + 1) * n] for i, s in enumerate(controller)}
     return loop, spec.pack_state({**plants, **obs0}), p, w
 
 
