@@ -375,13 +375,19 @@ def tune(
 @app.command()
 def protocol(
     parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.lam",
+    scenario: Annotated[str, typer.Option(help="the nominal scenario")] = "paper/nominal",
+    bracket: Annotated[str, typer.Option(help="LOW,HIGH: where to look for the gain")] = "0.1,1.0",
 ) -> None:
     """The paper's gain protocol: tune one dynamic gain so that both schemes' nominal error
-    regions have the same size (the shipped paper/nominal gains come from it)."""
+    regions have the same size (the shipped paper/nominal and robot/*-nominal gains come from it)."""
     from elsync.study import match_regions
 
     try:
-        r = match_regions(parameter)
+        lo, hi = (float(v) for v in bracket.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"--bracket must be LOW,HIGH, got {bracket!r}") from None
+    try:
+        r = match_regions(parameter, (lo, hi), scenario=scenario)
     except (ElsyncError, ValueError) as exc:
         console.print(f"[red]error:[/red] {exc}")
         raise typer.Exit(2) from None

@@ -87,6 +87,7 @@ def test_joint_space_equals_pinocchio(which, puma, random_arm):
     else:
         path, arm = model_file(f"{which}.urdf"), (puma if which == "puma560" else planar2())
     model = pin.buildModelFromUrdf(str(path))
+    model.armature = arm.armature  # the motors' reflected inertia (the Puma's), not part of a URDF
     data = model.createData()
     rng = np.random.default_rng(3)
     for _ in range(25):
@@ -95,9 +96,11 @@ def test_joint_space_equals_pinocchio(which, puma, random_arm):
         np.testing.assert_allclose(arm.M(q), M, rtol=0, atol=1e-9)
         np.testing.assert_allclose(arm.C(q, v), C, rtol=0, atol=1e-9)
         np.testing.assert_allclose(arm.g(q), g, rtol=0, atol=1e-9)
-        # the product the laws use, C(q, q̇) y by AD, is the same matrix
+        # the products the laws use, C(q, q̇) y and M a by Newton–Euler, are the same matrices
         Cy = np.asarray(ca.DM(arm.coriolis_times(ca.DM(q), ca.DM(v), ca.DM(y)))).ravel()
         np.testing.assert_allclose(Cy, C @ y, rtol=0, atol=1e-9)
+        My = np.asarray(ca.DM(arm.inertia_times(ca.DM(q), ca.DM(y)))).ravel()  # by Newton–Euler
+        np.testing.assert_allclose(My, M @ y, rtol=0, atol=1e-9)
     # forward kinematics of the tip
     tip = "tip" if which == "random" else "tool"
     pin.forwardKinematics(model, data, q)

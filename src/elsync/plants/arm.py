@@ -97,6 +97,43 @@ class Chain:
         out.append((R @ SX(self.tool[:3, :3]), p + R @ SX(self.tool[:3, 3])))
         return out
 
+    def rnea(self, q: SX, qd: SX, qdd: SX, gravity: bool = True) -> SX:
+        """Recursive Newton–Euler: ``τ = Mq q̈ + Cq q̇ q̇ + gq`` (``gq`` only with ``gravity``),
+        in the base frame. O(n): what the loops use for ``Mq a`` and ``Cq y`` products."""
+        frames = self.frames(q)
+        z = [frames[i][0] @ SX(self.axes[i]) for i in range(self.n)]
+        w, dw = SX.zeros(3), SX.zeros(3)
+        acc = -SX(self.gravity) if gravity else SX.zeros(3)  # the base accelerates against gravity
+        origin = SX.zeros(3)
+        state = []  # (ω, ω̇, a of the joint origin) of each joint frame
+        for i in range(self.n):
+            R, p = frames[i]
+            r = p - origin
+            acc = acc + ca.cross(dw, r) + ca.cross(w, ca.cross(w, r))
+            dw = dw + z[i] * qdd[i] + ca.cross(w, z[i] * qd[i])
+            w = w + z[i] * qd[i]
+            origin = p
+            state.append((w, dw, acc))
+        F, N = [SX.zeros(3) for _ in range(self.n)], [SX.zeros(3) for _ in range(self.n)]
+        for b in self.bodies:
+            if b.joint < 0:
+                continue
+            R, p = frames[b.joint]
+            w, dw, acc = state[b.joint]
+            r = R @ SX(b.com)
+            f = b.mass * (acc + ca.cross(dw, r) + ca.cross(w, ca.cross(w, r)))
+            Iw = R @ SX(b.inertia) @ R.T
+            F[b.joint] += f
+            N[b.joint] += Iw @ dw + ca.cross(w, Iw @ w) + ca.cross(r, f)  # about the joint origin
+        tau = SX.zeros(self.n)
+        Fi, Ni = SX.zeros(3), SX.zeros(3)
+        for i in reversed(range(self.n)):
+            if i < self.n - 1:
+                Ni = Ni + ca.cross(frames[i + 1][1] - frames[i][1], Fi)
+            Fi, Ni = Fi + F[i], Ni + N[i]
+            tau[i] = ca.dot(z[i], Ni)
+        return tau
+
     def energies(self, q: SX) -> tuple[SX, SX]:
         """``Mq(q)`` (from the bodies' linear and angular velocity Jacobians) and ``V(q)``."""
         frames = self.frames(q)
@@ -239,25 +276,27 @@ def dh_urdf(name: str, table: Sequence[dict], base_link: str = "base_link", tool
 
 # The Puma 560, standard DH: kinematics and link inertias of Corke and Armstrong-Hélouvry, "A search
 # for consensus among model parameters reported for the PUMA 560 robot", ICRA 1994 (as in Corke's
-# Robotics Toolbox, with the 26.45 in pedestal). Motor rotor inertias are not part of the URDF;
+# Robotics Toolbox, with the 26.45 in pedestal). The motors' rotor inertias are not part of a URDF:
+# they enter as the armature Jm G² (they dominate the wrist: 0.19 kg m² against a link's 4e-5);
 # joint friction from the motor values: Fv = B G², Fs = mean(|Tc|) |G|.
 _DEG = np.pi / 180
 PUMA560_DH = (
     {"d": 26.45 * 0.0254, "a": 0.0, "alpha": np.pi / 2, "m": 0.0, "r": (0, 0, 0), "I": (0, 0.35, 0, 0, 0, 0),
-     "qlim": (-160 * _DEG, 160 * _DEG), "B": 1.48e-3, "G": -62.6111, "Tc": (0.395, -0.435)},
+     "qlim": (-160 * _DEG, 160 * _DEG), "B": 1.48e-3, "G": -62.6111, "Tc": (0.395, -0.435), "Jm": 200e-6},
     {"d": 0.0, "a": 0.4318, "alpha": 0.0, "m": 17.4, "r": (-0.3638, 0.006, 0.2275),
      "I": (0.13, 0.524, 0.539, 0, 0, 0), "qlim": (-110 * _DEG, 110 * _DEG), "B": 0.817e-3, "G": 107.815,
-     "Tc": (0.126, -0.071)},
+     "Tc": (0.126, -0.071), "Jm": 200e-6},
     {"d": 0.15005, "a": 0.0203, "alpha": -np.pi / 2, "m": 4.8, "r": (-0.0203, -0.0141, 0.070),
      "I": (0.066, 0.086, 0.0125, 0, 0, 0), "qlim": (-135 * _DEG, 135 * _DEG), "B": 1.38e-3, "G": -53.7063,
-     "Tc": (0.132, -0.105)},
+     "Tc": (0.132, -0.105), "Jm": 200e-6},
     {"d": 0.4318, "a": 0.0, "alpha": np.pi / 2, "m": 0.82, "r": (0, 0.019, 0), "I": (1.8e-3, 1.3e-3, 1.8e-3, 0, 0, 0),
-     "qlim": (-266 * _DEG, 266 * _DEG), "B": 71.2e-6, "G": 76.0364, "Tc": (11.2e-3, -16.9e-3)},
+     "qlim": (-266 * _DEG, 266 * _DEG), "B": 71.2e-6, "G": 76.0364, "Tc": (11.2e-3, -16.9e-3), "Jm": 33e-6},
     {"d": 0.0, "a": 0.0, "alpha": -np.pi / 2, "m": 0.34, "r": (0, 0, 0), "I": (0.3e-3, 0.4e-3, 0.3e-3, 0, 0, 0),
-     "qlim": (-100 * _DEG, 100 * _DEG), "B": 82.6e-6, "G": 71.923, "Tc": (9.26e-3, -14.5e-3)},
+     "qlim": (-100 * _DEG, 100 * _DEG), "B": 82.6e-6, "G": 71.923, "Tc": (9.26e-3, -14.5e-3), "Jm": 33e-6},
     {"d": 0.0, "a": 0.0, "alpha": 0.0, "m": 0.09, "r": (0, 0, 0.032), "I": (0.15e-3, 0.15e-3, 0.04e-3, 0, 0, 0),
-     "qlim": (-266 * _DEG, 266 * _DEG), "B": 36.7e-6, "G": 76.686, "Tc": (3.96e-3, -10.5e-3)},
+     "qlim": (-266 * _DEG, 266 * _DEG), "B": 36.7e-6, "G": 76.686, "Tc": (3.96e-3, -10.5e-3), "Jm": 33e-6},
 )  # fmt: skip
+PUMA560_ARMATURE = tuple(r["Jm"] * r["G"] ** 2 for r in PUMA560_DH)
 PUMA560_FRICTION = (tuple(r["B"] * r["G"] ** 2 for r in PUMA560_DH),
                     tuple(0.5 * (abs(r["Tc"][0]) + abs(r["Tc"][1])) * abs(r["G"]) for r in PUMA560_DH))  # fmt: skip
 
@@ -291,13 +330,15 @@ class Arm(ELPlant):
     (orientation relative to ``orientation_offset``, roll–pitch–yaw in radians, so that the
     working orientation sits away from the ±π wrap); there must be as many as joints (n = r).
     ``friction = (Fv, Fs)``, diagonal; ``friction_smoothing = w > 0`` replaces ``sgn(q̇)`` by
-    ``tanh(q̇ / w)``. ``payload`` adds a point mass at the tool frame's origin."""
+    ``tanh(q̇ / w)``. ``payload`` adds a point mass at the tool frame's origin; ``armature`` the
+    reflected rotor inertias ``Jm G²`` to the diagonal of ``Mq``."""
 
     def __init__(
         self, name: str, chain: Chain, *, outputs: Sequence[str] = OUTPUTS,
         orientation_offset: Sequence[float] = (0.0, 0.0, 0.0),
         friction: tuple[Sequence[float], Sequence[float]] | None = None,
         friction_smoothing: float = 0.0, payload: float = 0.0, mass_scale: float = 1.0,
+        armature: Sequence[float] | float = 0.0,
         damping: SingularityDamping = SingularityDamping(), envelope: Envelope | None = None, source: str = "",
     ) -> None:  # fmt: skip
         n = chain.n
@@ -322,7 +363,8 @@ class Arm(ELPlant):
 
         q, qd = SX.sym("q", n), SX.sym("qdot", n)
         Mq, V = self.chain.energies(q)
-        Mq = ca.simplify(Mq)
+        self.armature = np.broadcast_to(np.asarray(armature, float), (n,)).copy()
+        Mq = ca.simplify(Mq + SX(np.diag(self.armature)))
         funs = _functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), SX(np.diag(self.Fv)),
                           ca.gradient(V, q), SX.eye(n))  # fmt: skip
         units = {"x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad"}
@@ -335,11 +377,14 @@ class Arm(ELPlant):
         envelope = envelope or Envelope((-np.pi,) * n, (np.pi,) * n, (1.5,) * n)
         super().__init__(name, **funs, christoffel=True, signals=joint_signals, envelope=envelope, source=source)
 
-        # C(q, q̇) y without forming C (Christoffel symbols, contracted by AD):
-        # (C y) = ½ [∂(M y)/∂q q̇ + ∂(M q̇)/∂q y − ∂(q̇ᵀ M y)/∂q]
+        # Products by recursive Newton–Euler, without forming M or C: with b(u) = Cq(q, u) u (the
+        # Coriolis vector, RNEA at zero acceleration and gravity), the Christoffel C is the
+        # symmetric bilinear form that b is the square of, so C(q, q̇) y = ¼ [b(q̇ + y) − b(q̇ − y)]
         y = SX.sym("y", n)
-        Cy = 0.5 * (ca.jtimes(Mq @ y, q, qd) + ca.jtimes(Mq @ qd, q, y) - ca.gradient(ca.dot(qd, Mq @ y), q))
+        zero = SX.zeros(n)
+        Cy = 0.25 * (self.chain.rnea(q, qd + y, zero, gravity=False) - self.chain.rnea(q, qd - y, zero, gravity=False))
         self._Cy = ca.Function("Cy", [q, qd, y], [Cy])
+        self._Ma = ca.Function("Ma", [q, y], [self.chain.rnea(q, zero, y, gravity=False) + SX(self.armature) * y])
         frames = self.chain.frames(q)
         R, p = frames[-1]
         full = ca.vertcat(p, rpy_of(SX(self._R0.T) @ R))
@@ -352,6 +397,9 @@ class Arm(ELPlant):
     # ---- joint space ------------------------------------------------------------------------
     def coriolis_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:
         return self._Cy(x, xdot, y)
+
+    def inertia_times(self, x: Expr, a: Expr) -> Expr:
+        return self._Ma(x, a)
 
     def static_friction(self, qdot: Expr) -> Expr:
         """``Fs sgn(q̇)`` (exact), or ``Fs tanh(q̇/w)`` with ``friction_smoothing = w > 0``."""
@@ -436,9 +484,10 @@ class OperationalSpace(ELPlant):
         super().__init__(f"{arm.name}-operational", **funs, christoffel=False, signals=arm.pose_signals,
                          envelope=arm.envelope, source=arm.source)  # fmt: skip
         self._products = {
-            "inertia_times": ca.Function("Mx_a", [q, y], [Jinv.T @ (Mq @ (Jinv @ y))]),
+            "inertia_times": ca.Function("Mx_a", [q, y], [Jinv.T @ arm.inertia_times(q, Jinv @ y)]),
             "coriolis_times": ca.Function("Cx_y", [q, xd, y], [
-                Jinv.T @ (arm.coriolis_times(q, qd, Jinv @ y) - Mq @ (Jinv @ (arm.jacobian_dot(q, qd) @ (Jinv @ y))))
+                Jinv.T @ (arm.coriolis_times(q, qd, Jinv @ y)
+                          - arm.inertia_times(q, Jinv @ (arm.jacobian_dot(q, qd) @ (Jinv @ y))))
             ]),
             "damping_times": ca.Function("Dx_y", [q, xd, y], [Jinv.T @ (SX(arm.Fv) * (Jinv @ y))]),
             "inertia_solve": ca.Function("Mx_inv_b", [q, y], [J @ arm.inertia_solve(q, J.T @ y)]),
@@ -503,12 +552,13 @@ def from_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
 
 
 def puma560(**options) -> Arm:
-    """The Puma 560 (6 DOF; Corke and Armstrong-Hélouvry 1994), operational coordinates
-    ``x, y, z, roll, pitch, yaw`` of the wrist flange, orientation relative to the tool pointing
-    down (roll π). Published joint friction with ``friction=True``."""
-    if options.pop("friction", None) is True:
+    """The Puma 560 (6 DOF; Corke and Armstrong-Hélouvry 1994) with its motors' armature,
+    operational coordinates ``x, y, z, roll, pitch, yaw`` of the wrist flange, orientation
+    relative to the tool pointing down (roll π). Published joint friction with ``friction=True``."""
+    if options.get("friction") is True:
         options["friction"] = PUMA560_FRICTION
     options.setdefault("orientation_offset", (np.pi, 0.0, 0.0))
+    options.setdefault("armature", PUMA560_ARMATURE)
     return from_urdf(model_file("puma560.urdf"), "base_link", "tool", name="puma560", **options)
 
 

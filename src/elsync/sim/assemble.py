@@ -301,8 +301,10 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     u_tau_cmd = control.native_force(u_at, out.tau)
     if sc.control.compensate_static_friction:  # Remark 2: static friction compensated apart from D
         u_tau_cmd = u_tau_cmd + control.plant.static_friction(u_qd)
-    limits = P.vector("saturation.limits", N)
-    u_tau = ca.fmin(ca.fmax(u_tau_cmd, -limits), limits) if sc.saturation.enabled else u_tau_cmd
+    u_tau = u_tau_cmd
+    if sc.saturation.enabled:
+        limits = P.vector("saturation.limits", N)
+        u_tau = ca.fmin(ca.fmax(u_tau_cmd, -limits), limits)
     controller_states = [*scheme.state_names, *filt]
     obs = {**obs, **filt}
     obs_vec = ca.vertcat(*obs.values())

@@ -101,6 +101,7 @@ def rk4(f: ca.SX, t: ca.SX, z: ca.SX, h: float) -> ca.SX:
     return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+INLINE_LIMIT = 5_000  # right-hand sides larger than this (instructions; a ship has ~600) are called, not inlined
 CHUNK = 1000  # steps per native call: mapaccum builds in 0.03 s for 10³ steps, 0.6 s for 10⁴
 
 
@@ -125,12 +126,25 @@ def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
     ``(X0, T, W, p) -> (X_end, Y)``, both symbolic."""
     p, w = spec.params.symbol(), spec.exo.symbol()
     y = ca.vertcat(*(expr for _, expr in spec.signals))
-    x_next = rk4(spec.rhs, spec.t, spec.X, dt) if spec.step is None else spec.step
-    # one graph for the step and the recorded signals, common subexpressions merged: the
-    # signals at t_k share most of their terms with the first RK4 stage
-    both = ca.cse(ca.vertcat(x_next, y))
     n_x = spec.X.numel()
-    step = ca.Function(f"elsync_{spec.name}_step", [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]])
+    name = f"elsync_{spec.name}_step"
+    rhs = ca.Function(f"elsync_{spec.name}_rhs", [spec.t, spec.X, w, p], [ca.cse(spec.rhs)])
+    if spec.step is None and rhs.n_instructions() > INLINE_LIMIT:
+        # a large right-hand side (an arm's) is called by the four RK4 stages, not inlined in
+        # them: a quarter of the C code to compile, and the stages shared little anyway
+        X, t, W, P = ca.MX.sym("X", n_x), ca.MX.sym("t"), ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel())
+        k1 = rhs(t, X, W, P)
+        k2 = rhs(t + dt / 2, X + dt / 2 * k1, W, P)
+        k3 = rhs(t + dt / 2, X + dt / 2 * k2, W, P)
+        k4 = rhs(t + dt, X + dt * k3, W, P)
+        signals = ca.Function(f"elsync_{spec.name}_signals", [spec.X, spec.t, w, p], [ca.cse(y)])
+        step = ca.Function(name, [X, t, W, P], [X + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), signals(X, t, W, P)])
+    else:
+        x_next = rk4(spec.rhs, spec.t, spec.X, dt) if spec.step is None else spec.step
+        # one graph for the step and the recorded signals, common subexpressions merged: the
+        # signals at t_k share most of their terms with the first RK4 stage
+        both = ca.cse(ca.vertcat(x_next, y))
+        step = ca.Function(name, [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]])
     horizon = step.mapaccum("horizon", CHUNK)
     X0 = ca.MX.sym("X0", n_x)
     T = ca.MX.sym("T", 1, CHUNK)
