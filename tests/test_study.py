@@ -76,12 +76,14 @@ def test_saturation_limits_never_exceeded(scheme):
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    return out, run_study(out, seeds=2)
+    return out, run_study(out, seeds=2, arms=("planar",))  # the Puma's loops are tested in test_robot
 
 
 def test_study_writes_every_output(study):
     out, result = study
-    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2  # + baselines, filter, wild points
+    # ships: 4 cases × 2 schemes, 2 random cases × 2 seeds, baselines, filter, wild points; planar arms: 4 cases,
+    # noise over 2 seeds, both schemes
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2 + (4 + 2) * 2
     assert (out / "figures" / "baselines.png").exists()
     for case in CASES:
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
@@ -90,7 +92,9 @@ def test_study_writes_every_output(study):
     extras = (2 + 4) * 2  # noise-filtered and noise-wild: metrics only
     assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras
     html = (out / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 7 and "src=\"http" not in html
+    assert html.count("data:image/png;base64,") == 7 + 2 and "src=\"http" not in html  # + planar, singular
+    assert "Robot manipulators" in html and "robot/planar-model-error</b>" in html
+    assert (out / "runs" / "planar-singular" / "dynamic" / "seed-0" / "result.nc").exists()
 
 
 def test_summary_recomputed_from_run_files_agrees(study):
@@ -173,3 +177,20 @@ def test_wild_points_follow_their_definition():
     wild = np.abs(dev) > 0.3
     assert wild.mean() == pytest.approx(0.02, rel=0.15)  # 600 of 30 003 expected
     assert np.allclose(np.abs(dev[wild]), 0.5, atol=0.15)
+
+
+def test_robot_section_is_generated_from_the_numbers(study):
+    from elsync import robot
+
+    out, _ = study
+    records = [json.loads(p.read_text()) for p in (out / "runs").glob("planar-*/*/seed-*/metrics.json")]
+    tab = robot.table(records)
+    html = (out / "report.html").read_text()
+    sentences = robot.comparison(tab)
+    assert len(sentences) == 3 and all(s in html for s in sentences)
+    row = tab[(tab.scenario == "robot/planar-model-error") & (tab.scheme == "dynamic")].iloc[0]
+    nominal = tab[(tab.scenario == "robot/planar-nominal") & (tab.scheme == "dynamic")].iloc[0]
+    assert row.region_x_nominal == pytest.approx(row.region_m / nominal.region_m, rel=1e-12)
+    assert tab[tab.scenario == "robot/planar-noise"].seeds.tolist() == [2, 2]
+    singular = tab[(tab.scenario == "robot/planar-singular") & (tab.scheme == "dynamic")].iloc[0]
+    assert 0 < singular.dls_active < 1

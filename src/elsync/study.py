@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from elsync import robot
 from elsync.analysis.metrics import PER_DOF, coordination_metrics
 from elsync.scenario import load_scenario
 from elsync.sim.run import run, run_metrics, save
@@ -63,7 +64,7 @@ def _compile_one(job: tuple[str, str, dict]) -> None:
     coordination_loop(load_scenario(job[0], job[2]), job[1])
 
 
-def precompile(workers: int = 2, overrides: dict | None = None) -> None:
+def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS) -> None:
     """Build and compile every closed loop of the study in ``workers`` processes, into the disk
     cache (the runs then load them); compiling is most of a cold study's time."""
     import multiprocessing as mp
@@ -77,6 +78,7 @@ def precompile(workers: int = 2, overrides: dict | None = None) -> None:
     pairs += [(c, b) for c in BASELINE_CASES for b in BASELINES]
     pairs += [(name, s) for name, schemes in EXTRA.items() for s in schemes]
     jobs = [(c, s, overrides or {}) for c, s in pairs]
+    jobs += [(c, s, {}) for c, s in robot.pairs(arms)]  # the ships' gains file does not apply to arms
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
         list(pool.map(_compile_one, jobs))
 
@@ -109,11 +111,12 @@ def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
 
 def run_study(
     out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
-    overrides: dict | None = None,
+    overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
 ) -> dict:
     """Run every case for both schemes and write runs, figures, summary and report under
-    ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every scenario.
-    Returns where everything went and how long it took."""
+    ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every ship
+    scenario; ``arms``: the robot section's arms (``()``: none). Returns where everything went
+    and how long it took."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -121,7 +124,7 @@ def run_study(
 
     out = Path(out)
     t0 = time.perf_counter()
-    precompile(overrides=overrides)
+    precompile(overrides=overrides, arms=arms)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
     pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"))
@@ -154,24 +157,30 @@ def run_study(
                 records.append(m)
                 if progress:
                     progress(f"{name} {scheme} seed {seed}")
+    robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, save, progress, arms)
+    records += robot_records
     summary = summarize(records)
     summary.to_csv(out / "summary.csv", index=False)
     (out / "summary.md").write_text(summary_markdown(summary))
     with pool:
         figures = write_figures(first, out / "figures", pool)
         figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
+        robot_figures = robot.write_figures(robot_first, out / "figures", pool, arms)
         figures = {k: f.result() for k, f in figures.items()}
+        robot_figures = {k: f.result() for k, f in robot_figures.items()}
         for w in writes:
             w.result()
-    report = write_report(out / "report.html", summary, figures, seeds, overrides)
+    robots = (robot_records, robot_figures) if arms else None
+    report = write_report(out / "report.html", summary, figures, seeds, overrides, robots)
     return {"runs": len(records), "out": str(out), "report": str(report),
             "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
-def total_runs(seeds: int) -> int:
+def total_runs(seeds: int, arms: tuple[str, ...] = robot.ARMS) -> int:
     per_case = (len(SCHEMES) + (len(BASELINES) if c.scenario in BASELINE_CASES else 0) for c in CASES)
     extra = sum(len(schemes) for schemes in EXTRA.values()) * seeds
-    return sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True)) + extra
+    ships = sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
+    return ships + extra + robot.total_runs(seeds, arms)
 
 
 def filter_comparison(summary: pd.DataFrame) -> list[dict]:
@@ -235,8 +244,8 @@ def summarize(records: list[dict]) -> pd.DataFrame:
     out = g.agg(
         median="median", p05=lambda v: v.quantile(0.05), p95=lambda v: v.quantile(0.95), n_seeds="count"
     ).reset_index()
-    nominal = out[out.scenario == "paper/nominal"].set_index(["scheme", "metric", "dof"])["median"]
-    key = list(zip(out.scheme, out.metric, out.dof, strict=True))
+    nominal = out.set_index(["scenario", "scheme", "metric", "dof"])["median"]
+    key = [(robot.nominal_of(sc), *k) for sc, *k in zip(out.scenario, out.scheme, out.metric, out.dof, strict=True)]
     out["ratio_to_nominal"] = [m / nominal.get(k, np.nan) for m, k in zip(out["median"], key, strict=True)]
     return out
 

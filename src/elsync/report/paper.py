@@ -134,7 +134,12 @@ def _filter_html(summary: pd.DataFrame) -> str:
 
 
 def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int,
-                 overrides: dict | None = None) -> Path:  # fmt: skip
+                 overrides: dict | None = None, robots: tuple[list, dict] | None = None) -> Path:  # fmt: skip
+    """The self-contained HTML report; ``robots``: the robot section's records and figures."""
+    from elsync import robot
+
+    robot_html = robot.section_html(*robots, _img) if robots else ""
+    summary = summary[summary.scenario.str.startswith("paper/")]
     main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
                                         "estimation_velocity_bound", "tau_peak", "settling_time"])]  # fmt: skip
     table = main.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0)
@@ -168,6 +173,7 @@ controller. Medians over seeds, worst of x and y, paper/noise → filtered:</p>{
 <h2>Table</h2>{table}<p>Every metric, per DOF, is in <code>summary.csv</code> and <code>summary.md</code>.</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
 two; left the transient, right the steady state on its own scale.</p>{figs}
+{robot_html}
 </body></html>"""
     path.write_text(doc)
     return path

@@ -30,9 +30,9 @@ from elsync.sim.params import Slots
 SX = ca.SX
 
 
-def _rec(name: str, units, description: str, expr: SX) -> tuple[Signal, SX]:
-    """A recorded per-DOF signal."""
-    return Signal(name, expr.numel(), units, description), expr
+def _rec(name: str, units, description: str, expr: SX, dims: tuple[str, ...] = ("dof",)) -> tuple[Signal, SX]:
+    """A recorded per-DOF signal (per joint with ``dims=("joint",)``)."""
+    return Signal(name, expr.numel(), units, description, dims), expr
 
 
 def make_plant(cfg: PlantConfig) -> ELPlant:
@@ -139,7 +139,8 @@ def _leader(sc: Scenario, P: Slots, t: SX, xm: SX, vm: SX):
         _rec("leader_velocity", units.velocity_units,
          f"leader velocity, {frame} (true)", xm_dot),
         _rec("leader_tau", plant.signals.force_units,
-         "leader's actuator force, " + ("joint torques" if plat.arm else "body frame"), tau),
+         "leader's actuator force, " + ("joint torques" if plat.arm else "body frame"), tau,
+         ("joint",) if plat.arm else ("dof",)),
     ]  # fmt: skip
     if plat.arm:
         signals.append((Signal("leader_joints", n, plant.signals.position_units, "leader joint angles",
@@ -343,6 +344,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     states += [(s, N) for s in controller_states]
     frame = "operational space" if plat.arm else "earth frame"
     tau_frame = "joint torques" if plat.arm else "body frame"
+    tau_dims = ("joint",) if plat.arm else ("dof",)
     signals += [
         _rec("leader_position_measured", units.position_units,
          "measured leader position (the follower's only information about the leader)", y_m),
@@ -361,9 +363,9 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         _rec("leader_velocity_estimate", units.velocity_units,
          "scheme's estimate of the leader velocity", measured_(out.leader_velocity_estimate)),
         _rec("tau", follower.signals.force_units,
-         f"follower's commanded force after saturation, {tau_frame}", tau),
+         f"follower's commanded force after saturation, {tau_frame}", tau, tau_dims),
         _rec("tau_command", follower.signals.force_units,
-         f"follower's commanded force before saturation, {tau_frame}", tau_cmd),
+         f"follower's commanded force before saturation, {tau_frame}", tau_cmd, tau_dims),
     ]  # fmt: skip
     if plat.arm:
         signals += [

@@ -1,0 +1,239 @@
+"""The robot section of ``elsync paper`` (Section 3.1, which the paper describes but does not
+simulate): two planar arms and two Puma 560s synchronized in operational space by both schemes,
+nominal and with measurement noise, a model error and joint friction, and the planar arms
+through a singular configuration. Runs, metrics, figures and the report's section."""
+
+from __future__ import annotations
+
+import html
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from elsync.scenario import load_scenario
+from elsync.sim.run import run
+
+SCHEMES = ("dynamic", "kinematic")
+ARMS = ("planar", "puma")
+VARIANTS = ("nominal", "noise", "model-error", "friction")
+
+
+@dataclass(frozen=True)
+class RobotCase:
+    scenario: str
+    random: bool  # measurement noise: over seeds
+
+
+CASES = tuple(RobotCase(f"robot/{arm}-{v}", v == "noise") for arm in ARMS for v in VARIANTS) + (
+    RobotCase("robot/planar-singular", False),
+)
+
+
+def nominal_of(scenario: str) -> str:
+    """The nominal scenario a case is compared with (``robot/puma-noise`` → ``robot/puma-nominal``)."""
+    if scenario.startswith("robot/"):
+        return f"robot/{scenario.split('/')[1].split('-')[0]}-nominal"
+    return "paper/nominal"
+
+
+def cases(arms: tuple[str, ...] = ARMS) -> list[RobotCase]:
+    return [c for c in CASES if c.scenario.split("/")[1].split("-")[0] in arms]
+
+
+def total_runs(seeds: int, arms: tuple[str, ...] = ARMS) -> int:
+    return sum(len(SCHEMES) * (seeds if c.random else 1) for c in cases(arms))
+
+
+def pairs(arms: tuple[str, ...] = ARMS) -> list[tuple[str, str]]:
+    """Every (scenario, scheme) loop of the section (for precompiling)."""
+    return [(c.scenario, s) for c in cases(arms) for s in SCHEMES]
+
+
+def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
+    """What the arms add to a run's metrics: the orientation error bound over the steady
+    ``window`` (6-DOF arms), how often the follower's damped inverse was on, and the smallest
+    manipulability met."""
+    lo, hi = window
+    out = {"dls_active_fraction": float((ds.dls_lambda2.values > 0).mean()),
+           "manipulability_min": float(ds.manipulability.min())}  # fmt: skip
+    angles = [d for d in ("roll", "pitch", "yaw") if d in ds.dof.values]
+    if angles:
+        e = (ds.follower_position - ds.coordination_target).sel(dof=angles, time=slice(lo - 1e-9, None))
+        out["orientation_error_bound"] = float(np.abs(e.sel(time=slice(None, hi))).max())
+    return out
+
+
+def run_robots(out: Path, seeds: int, pool, writes: list, save: Callable,
+               progress: Callable[[str], None] | None = None, arms: tuple[str, ...] = ARMS
+               ) -> tuple[list[dict], dict]:  # fmt: skip
+    """Every robot case of ``arms`` for both schemes: ``runs/…/result.nc`` (written by ``pool``)
+    and ``metrics.json``; returns the metric records and the seed-0 datasets."""
+    from elsync.analysis.metrics import coordination_metrics
+    from elsync.study import run_dir
+
+    records, first = [], {}
+    for case in cases(arms):
+        sc = load_scenario(case.scenario)
+        for scheme in SCHEMES:
+            for seed in range(seeds if case.random else 1):
+                ds = run(sc, scheme=scheme, seed=seed)
+                d = run_dir(out, case.scenario, scheme, seed)
+                d.mkdir(parents=True, exist_ok=True)
+                writes.append(pool.submit(save, ds, d / "result.nc"))
+                m = coordination_metrics(ds, sc, scheme, seed) | extra_metrics(ds, sc.window)
+                (d / "metrics.json").write_text(json.dumps(m, indent=2))
+                records.append(m)
+                if seed == 0:
+                    first[(case.scenario, scheme)] = ds
+                if progress:
+                    progress(f"{case.scenario} {scheme} seed {seed}")
+    return records, first
+
+
+# ---- figures --------------------------------------------------------------------------------
+def _position_error(ds: xr.Dataset) -> xr.DataArray:
+    units = ds.follower_position.attrs["units"].split()
+    pos = [d for d, u in zip(ds.dof.values, units, strict=True) if u == "[m]"]
+    e = (ds.follower_position - ds.coordination_target).sel(dof=pos)
+    return np.sqrt((e**2).sum("dof"))
+
+
+def arm_figure(first: dict, arm: str, path: Path) -> Path:
+    """Left: the workspace (the leader's path and both followers' tips, nominal, seed 0, with
+    the arms drawn at t = 0); right: the position error norm of every case, both schemes."""
+    from elsync.report.figures import _save, plt
+    from elsync.sim.assemble import make_plant
+
+    nominal = f"robot/{arm}-nominal"
+    sc = load_scenario(nominal)
+    plant = make_plant(sc.follower.plant)
+    a, b = (0, 1)  # the path's plane: the first two operational coordinates
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 5), constrained_layout=True,
+                                  gridspec_kw={"width_ratios": [1, 1.5]})  # fmt: skip
+    ref = first[(nominal, "kinematic")].leader_reference
+    ax.plot(ref.isel(dof=a), ref.isel(dof=b), color="0.5", lw=3, alpha=0.4, label="leader's path (its reference)")
+    for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
+        ds = first[(nominal, scheme)]
+        tip = ds.follower_position
+        ax.plot(tip.isel(dof=a), tip.isel(dof=b), style, lw=1, label=f"follower tip, {scheme}")
+    ds = first[(nominal, "kinematic")]
+    for who, q, color in (("leader", ds.leader_joints.isel(time=0), "0.3"),
+                          ("follower", ds.follower_joints.isel(time=0), "tab:red")):  # fmt: skip
+        pts = plant.joint_positions(q.values)
+        axes3 = {"x": 0, "y": 1, "z": 2}
+        ia, ib = axes3[str(ds.dof.values[a])], axes3[str(ds.dof.values[b])]
+        ax.plot(pts[ia], pts[ib], "o-", color=color, lw=2, ms=4, alpha=0.8, label=f"{who} arm at t = 0")
+    ax.set(xlabel=f"{ds.dof.values[a]} [m]", ylabel=f"{ds.dof.values[b]} [m]", title=f"{nominal}: workspace",
+           aspect="equal")  # fmt: skip
+    ax.legend(fontsize=7, loc="best")
+    for i, case in enumerate(cases((arm,))):
+        for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
+            e = _position_error(first[(case.scenario, scheme)])
+            shown = e.isel(time=slice(None, None, max(1, e.sizes["time"] // 2000)))
+            ax2.plot(shown.time, shown, style, color=f"C{i}", lw=0.9,
+                     label=f"{case.scenario.split('-', 1)[1]} · {scheme}")  # fmt: skip
+    ax2.set(yscale="log", xlabel="time [s]", ylabel="|position error| [m]",
+            title=f"{arm}: coordination error, every case (solid dynamic, dashed kinematic; seed 0)")  # fmt: skip
+    ax2.grid(alpha=0.3, which="both")
+    ax2.legend(ncol=2, fontsize=7)
+    return _save(fig, path)
+
+
+def singular_figure(first: dict, path: Path) -> Path:
+    """robot/planar-singular: manipulability, the damped inverse's λ² and the torques."""
+    from elsync.report.figures import _save, plt
+
+    fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True, constrained_layout=True)
+    for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
+        ds = first[("robot/planar-singular", scheme)]
+        axes[0].plot(ds.time, ds.manipulability, style, lw=0.9, label=f"follower |det J|, {scheme}")
+        axes[1].plot(ds.time, ds.dls_lambda2, style, lw=0.9, label=f"λ², {scheme}")
+        axes[2].plot(ds.time, np.sqrt((ds.tau**2).sum("joint")), style, lw=0.9, label=f"|τ| follower, {scheme}")
+    ds = first[("robot/planar-singular", "kinematic")]
+    q2 = ds.leader_joints.sel(joint="joint2")
+    axes[0].plot(ds.time, 0.25 * np.abs(np.sin(q2)), color="0.4", lw=2, alpha=0.5, label="leader |det J|")
+    axes[0].axhline(load_scenario("robot/planar-singular").control.singular_threshold, color="k", lw=0.7, ls=":",
+                    label="damping threshold")  # fmt: skip
+    axes[2].plot(ds.time, np.sqrt((ds.leader_tau**2).sum("joint")), color="0.4", lw=1, alpha=0.6, label="|τ| leader")
+    axes[0].set(ylabel="manipulability", title="robot/planar-singular: through the stretched configuration")
+    axes[1].set(ylabel="λ² of J# (follower's controller)")
+    axes[2].set(ylabel="|τ| [N m]", xlabel="time [s]")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=3)
+    return _save(fig, path)
+
+
+def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS) -> dict:
+    out = {f"robot_{arm}": pool.submit(arm_figure, first, arm, folder / f"robot_{arm}.png") for arm in arms}
+    if "planar" in arms:
+        out["robot_singular"] = pool.submit(singular_figure, first, folder / "robot_singular.png")
+    return out
+
+
+# ---- the report's section -------------------------------------------------------------------
+def table(records: list[dict]) -> pd.DataFrame:
+    """One row per case and scheme: medians over seeds of the headline metrics, and the error
+    region as a multiple of the same scheme's nominal one."""
+    rows = []
+    for r in records:
+        if not r["scenario"].startswith("robot/"):
+            continue
+        pos = [i for i, d in enumerate(r["dof"]) if d in ("x", "y", "z")]
+        rows.append({"scenario": r["scenario"], "scheme": r["scheme"], "seed": r["seed"],
+                     "region_m": r["coordination_error_region"],
+                     "orientation_rad": r.get("orientation_error_bound", np.nan),
+                     "velocity_estimate_m_s": max(r["estimation_velocity_bound"][i] for i in pos),
+                     "settling_s": r["settling_time"], "tau_peak_Nm": max(r["tau_peak"]),
+                     "tau_rms_Nm": float(np.linalg.norm(r["tau_rms"])),
+                     "dls_active": r.get("dls_active_fraction", 0.0)})  # fmt: skip
+    df = pd.DataFrame(rows)
+    med = df.groupby(["scenario", "scheme"], sort=False).median(numeric_only=True).reset_index()
+    med["seeds"] = df.groupby(["scenario", "scheme"], sort=False).size().values
+    nominal = med.set_index(["scenario", "scheme"])["region_m"]
+    med["region_x_nominal"] = [r.region_m / nominal[(nominal_of(r.scenario), r.scheme)] for r in med.itertuples()]
+    return med.drop(columns="seed")
+
+
+def comparison(tab: pd.DataFrame) -> list[str]:
+    """Sentences generated from the table: per variant, which scheme's headline grew more over
+    its nominal value (the error region; for noise, as for the ship, the leader-velocity estimate)."""
+    out = []
+    indexed = tab.set_index(["scenario", "scheme"])
+    for arm in ARMS:
+        for v in VARIANTS[1:]:
+            name = f"robot/{arm}-{v}"
+            if (name, "kinematic") not in indexed.index:
+                continue
+            metric, label = (("velocity_estimate_m_s", "leader-velocity estimate bound") if v == "noise"
+                             else ("region_m", "error region"))  # fmt: skip
+            ratio = {s: indexed.loc[(name, s), metric] / indexed.loc[(nominal_of(name), s), metric] for s in SCHEMES}
+            k, d = ratio["kinematic"], ratio["dynamic"]
+            more = "dynamic" if d > k else "kinematic"
+            out.append(f"<b>{name}</b>: {label} × {k:.2f} of nominal (kinematic), × {d:.2f} (dynamic): the "
+                       f"<b>{more}</b> scheme is affected more, by a factor {max(k, d) / min(k, d):.2f}.")  # fmt: skip
+    return out
+
+
+def section_html(records: list[dict], figures: dict[str, Path], img: Callable[[Path], str]) -> str:
+    tab = table(records)
+    shown = tab.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0)
+    items = "".join(f"<li>{s}</li>" for s in comparison(tab))
+    figs = "".join(f"<h3>{k}</h3>{img(figures[k])}" for k in ("robot_planar", "robot_puma", "robot_singular")
+                   if k in figures)  # fmt: skip
+    shown_cases = {r["scenario"] for r in records}
+    desc = "".join(f"<tr><th>{c.scenario}</th><td>{html.escape(load_scenario(c.scenario).description)}</td></tr>"
+                   for c in CASES if c.scenario in shown_cases)  # fmt: skip
+    return f"""<h2>Robot manipulators (Section 3.1, simulated)</h2>
+<p>The paper describes leader–follower synchronization of two arms in operational space without simulating it.
+Here: a planar two-link arm (x–z tip position) and the Puma 560 (flange position and roll–pitch–yaw), RK4 at
+1 kHz over 20 s, the leader under its own operational-space computed torque on a model the follower does not know
+(a payload), only its pose measured. Gains by the same protocol as the ships (equal nominal regions; see the
+scenario files). Region: max over 8–20 s of the position error norm; medians over seeds for the noise cases.</p>
+<table><tr><th>scenario</th><th>definition</th></tr>{desc}</table>
+<ul>{items}</ul>{shown}{figs}"""

@@ -1,0 +1,116 @@
+"""Arms in closed loop: the leader's operational-space computed torque against its error ODE,
+both schemes synchronizing on each robot scenario, the information structure, and the damped
+inverse through a singular configuration."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from elsync.errors import SimulationDiverged
+from elsync.scenario import load_scenario
+from elsync.sim.assemble import coordination_spec, make_plant
+from elsync.sim.run import run, run_leader, run_metrics
+
+PLANAR = ("robot/planar-nominal", "robot/planar-noise", "robot/planar-model-error", "robot/planar-friction")
+
+
+def _error_norm(ds, start: float = 0.0) -> np.ndarray:
+    e = (ds.follower_position - ds.coordination_target).sel(time=slice(start, None))
+    pos = [d for d, u in zip(ds.dof.values, ds.follower_position.attrs["units"].split(), strict=True) if u == "[m]"]
+    return np.sqrt((e.sel(dof=pos) ** 2).sum("dof")).values
+
+
+@pytest.mark.parametrize("name", ["robot/planar-nominal", "robot/puma-nominal"])
+def test_leader_error_obeys_its_linear_ode(name):
+    """With its own exact model, the leader's operational-space computed torque makes the
+    tracking error obey ë + Kd ė + Kp e = 0 exactly: started off its path, the error must follow
+    the matrix exponential of that ODE (this holds only if Mx, Cx, gx and J̇ are all right)."""
+    sc = load_scenario(name, {"t_end": 2.0, "steady_window": [1.0, 2.0]})
+    arm = make_plant(sc.leader.plant)
+    x_start = np.asarray(sc.leader.reference.center) + np.r_[sc.leader.reference.radius, np.zeros(sc.n - 1)]
+    q_on = arm.inverse_kinematics(x_start, sc.leader.q_guess or sc.follower.x0)
+    q0 = q_on + 0.02  # off the path, at rest
+    ds = run_leader(sc, **{"leader.x0": q0.tolist(), "leader.v0": [0.0] * sc.n})
+    e = (ds.leader_position - ds.leader_reference).values
+    r = sc.leader.reference
+    e_dot0 = -np.r_[0.0, r.radius * r.omega, np.zeros(sc.n - 2)]  # at rest: ė(0) = −ẋ_d(0) of the circle
+    Kp, Kd = sc.leader.controller.Kp, sc.leader.controller.Kd
+    A = np.block([[np.zeros((sc.n, sc.n)), np.eye(sc.n)], [-Kp * np.eye(sc.n), -Kd * np.eye(sc.n)]])
+    z0 = np.r_[e[0], e_dot0]
+    for k in (100, 500, 1000, 2000):
+        t = float(ds.time[k])
+        predicted = (expm(A * t) @ z0)[: sc.n]
+        assert np.abs(e[k] - predicted).max() < 1e-7, (t, e[k], predicted)
+    assert np.abs(e[0]).max() > 1e-2  # the test starts with a real error
+
+
+@pytest.mark.parametrize("name", PLANAR)
+@pytest.mark.parametrize("scheme", ["kinematic", "dynamic"])
+def test_both_schemes_synchronize_the_planar_arms(name, scheme):
+    ds = run(name, scheme=scheme)
+    err = _error_norm(ds)
+    steady = _error_norm(ds, 8.0)
+    assert err[0] > 0.15  # the follower starts 0.2 m away
+    # a bounded region that does not grow (the last third of the window against the first)
+    third = steady.size // 3
+    assert steady[-third:].max() <= 1.05 * steady[:third].max() + 1e-3
+    # the region: about 1 cm, except the dynamic scheme under a 20 % heavier model, whose gravity
+    # error acts as a force disturbance against its softer Kp (a static deflection of ~13 cm)
+    bound = 0.2 if (name.endswith("model-error") and scheme == "dynamic") else 0.05
+    assert steady.max() < bound, (name, scheme, steady.max())
+    m = run_metrics(name, scheme)
+    assert m["coordination_error_region"] == pytest.approx(steady.max(), rel=1e-9)
+
+
+@pytest.mark.parametrize("scheme", ["kinematic", "dynamic"])
+def test_both_schemes_synchronize_the_pumas(scheme):
+    ds = run("robot/puma-nominal", scheme=scheme, t_end=10.0, steady_window=[6.0, 10.0])
+    err, steady = _error_norm(ds), _error_norm(ds, 6.0)
+    assert err[0] > 0.05 and steady.max() < 0.03, steady.max()
+    # orientation held too (rad)
+    rot = np.abs((ds.follower_position - ds.coordination_target).sel(dof=["roll", "pitch", "yaw"], time=slice(6, None)))
+    assert float(rot.max()) < 0.01
+
+
+def test_protocol_gives_equal_nominal_regions():
+    """The shipped robot gains come from `elsync protocol`: the two schemes' nominal regions
+    agree to the rounding of the printed dynamic Kp."""
+    for name in ("robot/planar-nominal",):
+        k = run_metrics(name, "kinematic")["coordination_error_region"]
+        d = run_metrics(name, "dynamic")["coordination_error_region"]
+        assert d == pytest.approx(k, rel=0.01)
+
+
+def test_arm_controller_sees_only_the_leader_pose_and_its_own_joints():
+    spec = coordination_spec(load_scenario("robot/planar-noise"), "dynamic")
+    step = spec.helpers["follower_step"]
+    assert step.name_in()[:3] == ["y_leader", "q", "qdot"]
+    # nothing of the leader's state enters τ but through its measured pose
+    y = ca.SX.sym("y", 2)
+    tau = step(y, ca.SX.sym("q", 2), ca.SX.sym("qd", 2), ca.SX.sym("s", 4), ca.SX.sym("p", step.nnz_in(4)))[0]
+    assert ca.depends_on(tau, y)
+    assert "xm" not in str(ca.symvar(tau))
+
+
+def test_damped_inverse_carries_the_arms_through_the_stretched_singularity():
+    """On a circle that leaves the workspace both arms stretch out (det J → 0): with damped
+    least squares the loop runs through with bounded torques and records when the damping was
+    on; with the plain inverse it diverges, and says when and which signal."""
+    for scheme in ("kinematic", "dynamic"):
+        ds = run("robot/planar-singular", scheme=scheme)
+        q2 = ds.leader_joints.sel(joint="joint2").values
+        arm = make_plant(load_scenario("robot/planar-singular").leader.plant)
+        assert (0.25 * np.abs(np.sin(q2))).min() < arm.dls.threshold / 2  # deep in the damped zone
+        assert np.abs(ds.tau.values).max() < 200 and np.abs(ds.leader_tau.values).max() < 200
+        assert np.isfinite(ds.tau.values).all()
+        if scheme == "dynamic":
+            active = ds.dls_lambda2.values > 0
+            assert 0 < active.mean() < 1  # the damping came on, and off again
+            assert np.all(ds.dls_lambda2.values[active] <= arm.dls.lam_max**2 + 1e-15)
+    off = {f"{k}.singular_threshold": 0.0 for k in ("leader.plant", "follower.plant", "control_model")}
+    with pytest.raises(SimulationDiverged) as info:
+        run("robot/planar-singular", scheme="dynamic", **off)
+    assert 0 < info.value.time < 5 and info.value.partial.time.size > 100
