@@ -50,3 +50,28 @@ def test_scenarios_and_leader_commands(tmp_path):
     res = runner.invoke(app, ["leader", "--out", str(tmp_path), "--set", "t_end=10"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "leader" / "result.nc").exists() and (tmp_path / "leader" / "leader.png").exists()
+
+
+def test_arm_run_and_arm_input_errors(tmp_path):
+    out = tmp_path / "arm"
+    res = runner.invoke(app, ["run", "robot/planar-nominal", "--scheme", "kinematic", "--out", str(out),
+                              "--set", "t_end=4", "--set", "steady_window=[2.0, 4.0]"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    ds = xr.open_dataset(out / "result.nc", engine="h5netcdf")
+    assert list(ds.dof.values) == ["x", "z"] and list(ds.joint.values) == ["joint1", "joint2"]
+    assert ds.tau.dims == ("time", "joint") and ds.follower_joints.dims == ("time", "joint")
+    assert ds.follower_position.attrs["units"] == "[m] [m]" and (out / "errors.png").exists()
+    for setting, message in (
+        ("follower.x0=[0.1, 0.2, 0.3]", "scenario field 'follower.x0': must have 2 entries"),
+        ("noise.enabled=true", "noise.follower"),
+        ("follower.plant.friction_static='published'", "'follower.plant.friction_static': 'published' exists for"),
+        ("follower.plant.damping='linear'", "'follower.plant.damping': applies to ships"),
+        ("leader.reference.kind='sine'", "leader.reference.kind"),
+        ("follower.plant.model='cybership2'", "must both be ships or both arms"),
+    ):
+        res = runner.invoke(app, ["run", "robot/planar-nominal", "--out", str(tmp_path / "bad"), "--set", setting])
+        text = " ".join(res.output.split())
+        assert res.exit_code == 2 and message in text and "Traceback" not in text, (setting, text)
+    res = runner.invoke(app, ["run", "paper/nominal", "--out", str(tmp_path / "bad"),
+                              "--set", "follower.plant.payload=1"])  # fmt: skip
+    assert res.exit_code == 2 and "'follower.plant.payload': applies to arms" in " ".join(res.output.split())

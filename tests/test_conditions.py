@@ -66,3 +66,31 @@ def test_shipped_dynamic_gains_fail_the_sufficient_conditions():
     res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--samples", "20"])
     assert res.exit_code == 1
     assert "(41)" in res.output and "Q3" in res.output
+
+
+def test_kinematic_ultimate_bound_by_hand():
+    """1×1 case, all gains 1, M = 1, D = 0: P = diag(1, 1, [[1, ½], [½, 1]]) has eigenvalues
+    ½ … 3/2, Q = diag(1, 1, [[½, ¼], [¼, ½]]) has λmin = ¼, b = √(1 + 5/4) V_M = 3 for V_M = 2,
+    so the bound is √3 · 3 / ¼."""
+    from elsync.analysis.conditions import kinematic_bound
+
+    one = np.eye(1)
+    g = {k: one for k in ("L1", "L2", "lam", "Kp", "Kd")}
+    b = kinematic_bound(g, [("here", one, 0 * one)], V_M=2.0, simulated=0.1)
+    assert b.q == pytest.approx(0.25) and b.p_ratio == pytest.approx(np.sqrt(3)) and b.b == pytest.approx(3.0)
+    assert b.bound == pytest.approx(np.sqrt(3) * 3 / 0.25)
+    g["L1"] = 0.4 * one  # Q[z,ev] indefinite: no bound
+    assert kinematic_bound(g, [("here", one, 0 * one)], V_M=2.0, simulated=0.1) is None
+
+
+def test_kinematic_bound_holds_on_the_shipped_gains():
+    """Theorem 3 with the shipped gains (which pass every condition): the simulated error stays
+    below the theory's ultimate bound, and `elsync check` prints both."""
+    from elsync.analysis.conditions import check_with_bound
+    from elsync.scenario import load_scenario
+
+    conditions, bound = check_with_bound(load_scenario("paper/nominal"), "kinematic", samples=50)
+    assert all(c.holds for c in conditions)
+    assert 0 < bound.simulated < bound.bound
+    res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "kinematic", "--samples", "20"])
+    assert res.exit_code == 0 and "ultimate bound" in res.output and "simulated" in res.output

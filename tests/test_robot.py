@@ -114,3 +114,24 @@ def test_damped_inverse_carries_the_arms_through_the_stretched_singularity():
     with pytest.raises(SimulationDiverged) as info:
         run("robot/planar-singular", scheme="dynamic", **off)
     assert 0 < info.value.time < 5 and info.value.partial.time.size > 100
+
+
+def test_urdf_scenario_equals_the_packaged_model_and_eight_path():
+    """A scenario naming the planar arm's URDF file (model = "urdf") runs the same loop as the
+    packaged planar2; and the figure-eight path is tracked like the circle."""
+    from elsync.plants.arm import model_file
+
+    urdf = {f"{k}.model": "urdf" for k in ("leader.plant", "follower.plant", "control_model")}
+    for k in ("leader.plant", "follower.plant", "control_model"):
+        urdf |= {f"{k}.urdf": str(model_file("planar2.urdf")), f"{k}.outputs": ["x", "z"]}
+    short = {"t_end": 3.0, "steady_window": [2.0, 3.0]}
+    a = run_metrics("robot/planar-nominal", "dynamic", **short)
+    b = run_metrics("robot/planar-nominal", "dynamic", **short, **urdf)
+    assert a["coordination_error_region"] == b["coordination_error_region"]
+    ds = run_leader("robot/planar-nominal", **short, **{"leader.reference.kind": "eight"})
+    ref = ds.leader_reference.values
+    c = np.asarray(load_scenario("robot/planar-nominal").leader.reference.center)
+    t = ds.time.values
+    np.testing.assert_allclose(ref[:, 0], c[0] + 0.15 * np.sin(t), atol=1e-12)
+    np.testing.assert_allclose(ref[:, 1], c[1] + 0.075 * np.sin(2 * t), atol=1e-12)
+    assert np.abs(ds.leader_position.values - ref).max() < 1e-6  # exact model: stays on its path

@@ -83,13 +83,13 @@ def test_study_writes_every_output(study):
     out, result = study
     # ships: 4 cases × 2 schemes, 2 random cases × 2 seeds, baselines, filter, wild points; planar arms: 4 cases,
     # noise over 2 seeds, both schemes
-    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2 + (4 + 2) * 2
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2 + 3 * 2 + (4 + 2) * 2
     assert (out / "figures" / "baselines.png").exists()
     for case in CASES:
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
         assert (out / "figures" / f"{case.figure}.svg").exists()
     assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"]
-    extras = (2 + 4) * 2  # noise-filtered and noise-wild: metrics only
+    extras = (2 + 4 + 3) * 2  # noise-filtered, noise-wild and noise-sampled: metrics only
     assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 7 + 2 and "src=\"http" not in html  # + planar, singular
@@ -154,6 +154,12 @@ def test_baseline_rows_are_generated_from_the_numbers(study):
     wild = baseline_comparison(summary, "paper/noise-wild")
     for r in wild:
         assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
+    diff = baseline_comparison(summary, "paper/noise-sampled", ("difference",))
+    for r in diff:
+        assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
+    # raw differences of noisy samples: a velocity estimate far noisier than either observer's
+    v = next(r for r in diff if r["metric"] == "estimation_velocity_bound")
+    assert v["x_kinematic"] > 20 and v["x_dynamic"] > 20
 
 
 def test_wave_filter_effect_is_reported_from_the_numbers(study):

@@ -299,12 +299,12 @@ def check_gains(
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
     """The paper's sufficient gain conditions over the operating envelope; exit 1 if any fails."""
-    from elsync.analysis.conditions import check
+    from elsync.analysis.conditions import check_with_bound
     from elsync.scenario import load_scenario
 
     try:
         sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
-        conditions = check(sc, scheme, samples)
+        conditions, bound = check_with_bound(sc, scheme, samples)
     except ElsyncError as exc:
         _fail(exc)
     table = Table("condition", "", "margin (min eig)", "worst at", "change", title=f"{sc.name} · {scheme} scheme")
@@ -312,6 +312,13 @@ def check_gains(
         table.add_row(c.name, "[green]holds[/green]" if c.holds else "[red]FAILS[/red]", f"{c.margin:.4g}",
                       c.worst, "" if c.holds else c.gains)  # fmt: skip
     console.print(table)
+    if bound is not None:
+        console.print(f"ultimate bound (Theorem 3, ‖η‖ ≤ √(λmax P/λmin P)·b/λmin Q, b = √((M_M L1_M)² + 5/4)·V_M): "
+                      f"{bound.bound:.4g}  beside the simulated max ‖e‖ over the steady window: {bound.simulated:.4g} "
+                      f"(λmin Q = {bound.q:.3g}, √(λmax P/λmin P) = {bound.p_ratio:.3g}, "
+                      f"V_M = {bound.V_M:.3g})")  # fmt: skip
+    elif scheme == "dynamic":
+        console.print("ultimate bound: the dynamic scheme's (49) is garbled in the paper's text; not derived")
     failed = [c for c in conditions if not c.holds]
     if failed:
         console.print("[red]fails:[/red] " + "; ".join(f"{c.name} (change {c.gains})" for c in failed))

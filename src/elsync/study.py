@@ -22,7 +22,10 @@ BASELINES = ("highgain", "derivative")  # generic estimators with the same law, 
 BASELINE_CASES = ("paper/nominal", "paper/noise")
 FILTERED = "paper/noise-filtered"  # Section 4.4's wave filter, run beside paper/noise
 WILD = "paper/noise-wild"  # wild points in the measurements, for the baselines
-EXTRA = {FILTERED: SCHEMES, WILD: SCHEMES + BASELINES}  # run over seeds beside the paper's cases
+SAMPLED = "paper/noise-sampled"  # the controller sampled: where the backward difference can run
+DIFFERENCE = ("difference",)
+# run over seeds beside the paper's cases, metrics only
+EXTRA = {FILTERED: SCHEMES, WILD: SCHEMES + BASELINES, SAMPLED: SCHEMES + DIFFERENCE}
 
 
 @dataclass(frozen=True)
@@ -196,13 +199,14 @@ def filter_comparison(summary: pd.DataFrame) -> list[dict]:
     return out
 
 
-def baseline_comparison(summary: pd.DataFrame, scenario: str = "paper/noise") -> list[dict]:
+def baseline_comparison(summary: pd.DataFrame, scenario: str = "paper/noise",
+                        baselines: tuple[str, ...] = BASELINES) -> list[dict]:  # fmt: skip
     """Each baseline's leader-velocity estimate bound, error region and RMS force on
     ``scenario``, as multiples of the kinematic and dynamic schemes' (medians over seeds)."""
     out = []
     for metric in ("estimation_velocity_bound", "coordination_error_region", "tau_rms"):
-        vals = {s: headline(summary, scenario, s, metric)[0] for s in (*SCHEMES, *BASELINES)}
-        for b in BASELINES:
+        vals = {s: headline(summary, scenario, s, metric)[0] for s in (*SCHEMES, *baselines)}
+        for b in baselines:
             ratios = {"x_kinematic": vals[b] / vals["kinematic"], "x_dynamic": vals[b] / vals["dynamic"]}
             out.append({"baseline": b, "metric": metric, "value": vals[b], "scenario": scenario, **ratios})
     return out

@@ -115,3 +115,17 @@ def test_same_seed_bit_identical_result_file(tmp_path):
     other = elsync.run("paper/nominal", scheme="dynamic", seed=8, t_end=5.0,
                        **{"noise.enabled": True, "disturbances.force.enabled": True})  # fmt: skip
     assert not np.array_equal(other.tau.values, ds.tau.values)
+
+
+def test_backward_difference_is_the_difference_of_the_samples():
+    """v̂_k = (y_k − y_{k−1}) / h on the recorded measurements, exactly; and the scheme refuses a
+    continuous-time loop, naming what to set."""
+    import elsync
+    from elsync.errors import InputError
+
+    ds = elsync.run("paper/noise-sampled", scheme="difference", seed=1, t_end=2.0)
+    y, v = ds.leader_position_measured.values, ds.leader_velocity_estimate.values
+    h = float(ds.attrs["dt"])
+    np.testing.assert_allclose(v[1:], (y[1:] - y[:-1]) / h, rtol=1e-12, atol=1e-9)
+    with pytest.raises(InputError, match="follower.sampled = true"):
+        elsync.run("paper/noise", scheme="difference", t_end=2.0)

@@ -129,9 +129,45 @@ def check_dynamic(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]]) -
     return out
 
 
+@dataclass(frozen=True)
+class UltimateBound:
+    """Theorem 3's ultimate bound, made explicit (the kinematic scheme). With ``V = ½ ηᵀ P η``
+    and the closed loop (21), (12): ``V̇ = −ηᵀ Q η − sᵀ M L1 ẋm − (½ z + ev)ᵀ ẋm``, so
+    ``V̇ ≤ −q ‖η‖² + b ‖η‖`` with ``q = λmin(Q)`` and ``b = √((M_M L1_M)² + 5/4) V_M``
+    (``V_M ≥ ‖ẋm‖``), and ``‖η‖`` ends below ``√(λmax(P)/λmin(P)) b / q`` (Khalil, Theorem 4.18,
+    θ → 1). Every error of ``η = [e, s, z, ev]``, the coordination error ``e`` among them, is
+    below it. ``simulated``: the largest ``‖e‖`` (all DOFs) over the steady window."""
+
+    bound: float
+    simulated: float
+    q: float
+    b: float
+    p_ratio: float
+    V_M: float
+
+
+def kinematic_bound(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]], V_M: float,  # noqa: N803
+                    simulated: float) -> UltimateBound | None:  # fmt: skip
+    """The bound of :class:`UltimateBound`, or None where Q is not positive definite."""
+    mats = [kinematic_matrices(g, M, D) for _, M, D in envelope]
+    q = min(margin(m["Q"]) for m in mats)
+    if q <= 0:
+        return None
+    p_max = max(float(np.linalg.eigvalsh(m["P"])[-1]) for m in mats)
+    p_min = min(float(np.linalg.eigvalsh(m["P"])[0]) for m in mats)
+    M_M = max(float(np.linalg.norm(M, 2)) for _, M, _ in envelope)  # noqa: N806
+    b = float(np.sqrt((M_M * np.linalg.norm(g["L1"], 2)) ** 2 + 1.25) * V_M)
+    ratio = float(np.sqrt(p_max / p_min))
+    return UltimateBound(ratio * b / q, simulated, q, b, ratio, V_M)
+
+
 def envelope_from_run(sc: Scenario, scheme: str, samples: int = 200) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """The control model's M(x) and D(x, ẋ) at ``samples`` states the follower visits in the
     scenario's own run with these gains."""
+    return _run_envelope(sc, scheme, samples)[0]
+
+
+def _run_envelope(sc: Scenario, scheme: str, samples: int):
     from elsync.sim.assemble import make_plant
     from elsync.sim.run import run
 
@@ -139,12 +175,27 @@ def envelope_from_run(sc: Scenario, scheme: str, samples: int = 200) -> list[tup
     model = make_plant(sc.control)
     idx = np.linspace(0, ds.sizes["time"] - 1, samples).astype(int)
     x, xd = ds.follower_position.values, ds.follower_velocity.values
-    return [(f"t = {ds.time.values[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
-            for i in idx]  # fmt: skip
+    env = [(f"t = {ds.time.values[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
+           for i in idx]  # fmt: skip
+    return env, ds
 
 
 def check(sc: Scenario, scheme: str, samples: int = 200) -> list[Condition]:
     """Every condition of the scheme's theorems for the scenario's gains and control model."""
+    return check_with_bound(sc, scheme, samples)[0]
+
+
+def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[list[Condition], UltimateBound | None]:
+    """:func:`check`, and where the theory gives one (the kinematic scheme, Q > 0) its ultimate
+    bound beside the simulated error. The dynamic scheme's bound (49) is garbled in the paper's
+    text and not derived here."""
     g = sc.gains(scheme)
-    env = envelope_from_run(sc, scheme, samples)
-    return check_kinematic(g, env) if scheme == "kinematic" else check_dynamic(g, env)
+    env, ds = _run_envelope(sc, scheme, samples)
+    if scheme != "kinematic":
+        return check_dynamic(g, env), None
+    lo, hi = sc.window
+    steady = dict(time=slice(lo, hi))
+    e = (ds.follower_position - ds.coordination_target).sel(**steady)
+    simulated = float(np.sqrt((e**2).sum("dof")).max())
+    V_M = float(np.sqrt((ds.coordination_target_velocity**2).sum("dof")).max())  # noqa: N806
+    return check_kinematic(g, env), kinematic_bound(g, env, V_M, simulated)

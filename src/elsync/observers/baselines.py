@@ -6,8 +6,10 @@ paper's observers (certainty equivalence).
   ``ξ̇1 = ξ2 + (3/ε) ỹ``, ``ξ̇2 = ξ3 + (3/ε²) ỹ``, ``ξ̇3 = (1/ε³) ỹ`` with ``ỹ = y − ξ1`` (a triple
   pole at ``−1/ε``); ``ξ2, ξ3`` estimate ``ẋm, ẍm``.
 - :class:`FilteredDerivative`: numerical differentiation through a second-order low-pass,
-  ``ÿf = ω² (y − yf) − 2 ζ ω ẏf``; ``ẏf, ÿf`` estimate ``ẋm, ẍm``. (The raw backward difference
-  needs a discrete-time state, which the continuous loop does not have.)
+  ``ÿf = ω² (y − yf) − 2 ζ ω ẏf``; ``ẏf, ÿf`` estimate ``ẋm, ẍm``.
+- :class:`BackwardDifference`: the raw backward differences of the samples,
+  ``v̂ = (y_k − y_{k−1}) / h``, ``â = (y_k − 2 y_{k−1} + y_{k−2}) / h²``: a discrete-time estimator
+  (its states are the two previous samples), so it runs with ``follower.sampled = true`` only.
 """
 
 from __future__ import annotations
@@ -73,4 +75,32 @@ class FilteredDerivative:
             leader_position_estimate=yf,
             leader_velocity_estimate=vf,
             internals={},
+        )
+
+
+class BackwardDifference:
+    name = "difference"
+    state_names = ("y1", "y2")  # the samples y_{k−1}, y_{k−2}
+    matrix_gains = ("lam", "Kp", "Kd")
+    scalar_gains = ()
+    discrete = True
+
+    @staticmethod
+    def initial_state(y_leader0, x0, xdot0) -> dict:
+        return {"y1": y_leader0, "y2": y_leader0}  # as if the leader had been at rest
+
+    @staticmethod
+    def evaluate(
+        model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict, at: Expr | None = None, h: float = 0.01
+    ) -> SchemeOutput:
+        y1, y2 = states["y1"], states["y2"]
+        v_hat = (y_leader - y1) / h
+        a_hat = (y_leader - 2 * y1 + y2) / h**2
+        return SchemeOutput(
+            tau=certainty_equivalence(model, g, y_leader, x, xdot, v_hat, a_hat, at),
+            state_dot={"y1": 0 * y1, "y2": 0 * y2},
+            leader_position_estimate=y_leader,
+            leader_velocity_estimate=v_hat,
+            internals={},
+            state_next={"y1": y_leader, "y2": y1},
         )

@@ -24,13 +24,15 @@ class Gains:
 @dataclass
 class SchemeOutput:
     """One evaluation of a scheme: the generalized force ``tau``, the derivatives of its
-    internal states, and its estimates of the leader's position and velocity."""
+    internal states (``state_next`` instead, for a discrete-time estimator), and its estimates of
+    the leader's position and velocity."""
 
     tau: Expr
     state_dot: dict[str, Expr]
     leader_position_estimate: Expr
     leader_velocity_estimate: Expr
     internals: dict[str, Expr]
+    state_next: dict[str, Expr] | None = None
 
 
 def coordination_law(

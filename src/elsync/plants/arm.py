@@ -172,7 +172,11 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
     joints = robot.joint_map
     parent_joint = {j.child: j for j in joints.values()}
     links = set(robot.link_map)
-    base = base or robot.base_link
+    if base is None:
+        roots = [lk for lk in links if lk not in parent_joint]
+        if len(roots) != 1:
+            raise InputError(f"base: {path.name} has several root links ({', '.join(sorted(roots))}); name one")
+        base = roots[0]
     if base not in links:
         raise InputError(f"base: no link {base!r} in {path.name}; links: {', '.join(sorted(links))}")
     if tip is None:

@@ -17,9 +17,13 @@ LABELS = {"x": "x", "y": "y", "psi": "ψ"}
 def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
     """The leader's path in the plane and its tracking error over time."""
     fig, (ax_path, ax_err) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
-    ax_path.plot(ds.leader_reference.sel(dof="y"), ds.leader_reference.sel(dof="x"), "k--", lw=1, label="reference")
-    ax_path.plot(ds.leader_position.sel(dof="y"), ds.leader_position.sel(dof="x"), lw=1.5, label="leader")
-    ax_path.set(xlabel="east E [m]", ylabel="north N [m]", title="leader path")
+    ship = "psi" in ds.dof.values
+    # a ship's path as a chart (east right, north up); an arm's in the plane of its first two coordinates
+    a, b = ("y", "x") if ship else tuple(ds.dof.values[:2])
+    ax_path.plot(ds.leader_reference.sel(dof=a), ds.leader_reference.sel(dof=b), "k--", lw=1, label="reference")
+    ax_path.plot(ds.leader_position.sel(dof=a), ds.leader_position.sel(dof=b), lw=1.5, label="leader")
+    labels = ("east E [m]", "north N [m]") if ship else (f"{a} [m]", f"{b} [m]")
+    ax_path.set(xlabel=labels[0], ylabel=labels[1], title="leader path")
     ax_path.legend()
     err = ds.leader_position - ds.leader_reference
     for dof in ds.dof.values:
@@ -34,14 +38,19 @@ def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
     fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True)
     e = ds.follower_position - ds.coordination_target
     ev = ds.follower_velocity - ds.coordination_target_velocity
+    force = "τ (body) [N], [N m]" if "psi" in ds.dof.values else "τ (joints) [N m]"
     for ax, da, label in ((axes[0], e, "position error [m], [rad]"),
                           (axes[1], ev, "velocity error [m/s], [rad/s]"),
-                          (axes[2], ds.tau, "τ (body) [N], [N m]")):  # fmt: skip
-        for dof in ds.dof.values:
-            ax.plot(ds.time, da.sel(dof=dof), color=COLORS.get(dof), lw=1, label=LABELS.get(dof, dof))
+                          (axes[2], ds.tau, force)):  # fmt: skip
+        dim = da.dims[-1]  # dof, or an arm's joints for τ
+        for dof in da[dim].values:
+            color = COLORS.get(dof) if "psi" in ds.dof.values else None  # an arm's: the default cycle
+            ax.plot(ds.time, da.sel({dim: dof}), color=color, lw=1, label=LABELS.get(dof, dof))
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].legend(ncol=3)
+    if "joint" in ds.tau.dims:
+        axes[2].legend(ncol=6, fontsize=7)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     return _save(fig, path)

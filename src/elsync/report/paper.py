@@ -15,7 +15,17 @@ import xarray as xr
 from elsync import __version__
 from elsync.report.figures import COLORS, LABELS, _save
 from elsync.scenario import load_scenario
-from elsync.study import BASELINES, CASES, SCHEMES, baseline_comparison, comparison, filter_comparison
+from elsync.study import (
+    BASELINES,
+    CASES,
+    DIFFERENCE,
+    SAMPLED,
+    SCHEMES,
+    WILD,
+    baseline_comparison,
+    comparison,
+    filter_comparison,
+)
 
 ROW_TITLE = {"dynamic": "Obs.-contr. error", "kinematic": "Virt. vehicle error"}
 
@@ -82,7 +92,9 @@ def _gains_table(overrides: dict | None = None) -> str:
 
 def _baselines_html(summary: pd.DataFrame) -> str:
     items = []
-    for b in baseline_comparison(summary) + baseline_comparison(summary, "paper/noise-wild"):
+    rows = (baseline_comparison(summary) + baseline_comparison(summary, WILD)
+            + baseline_comparison(summary, SAMPLED, DIFFERENCE))  # fmt: skip
+    for b in rows:
         metric = b["metric"].replace("_", " ")
         items.append(f"<li>{b['scenario']}, <b>{b['baseline']}</b>: {metric} {b['value']:.4g} = "
                      f"× {b['x_kinematic']:.2f} the kinematic scheme's, "
@@ -163,7 +175,8 @@ nominal value.</p>{_comparison_html(summary)}
 <h2>Baselines</h2><p>The paper's motivation, measured: the same coordination law (32) with the dynamic
 scheme's Λ, Kp, Kd, fed by a high-gain observer (ε = 0.1) or a filtered derivative (ω = 5 rad/s, ζ = 0.7) of the
 measured leader position, on paper/noise and on paper/noise-wild (the same with wild points: 0.5 % of the samples
-off by 0.5) (medians over seeds, worst of x and y). Without noise (paper/nominal rows
+off by 0.5), and by the raw backward differences of the samples on paper/noise-sampled (the controller sampled at
+100 Hz, for every scheme of that row) (medians over seeds, worst of x and y). Without noise (paper/nominal rows
 of the table) both baselines do better than the paper's schemes; with it, see the figure "baselines".</p>
 {_baselines_html(summary)}
 <h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: paper/noise-filtered is

@@ -89,21 +89,21 @@ class PlantConfig(_Model):
         defaults = PlantConfig.model_construct()
         if self.is_arm:
             if self.damping != "full":
-                raise ValueError(f"damping applies to ships; {self.model} has friction_viscous/friction_static")
+                raise ValueError(f"@damping: applies to ships; {self.model} has friction_viscous/friction_static")
         else:
             for key in _ARM_FIELDS:
                 if getattr(self, key) != getattr(defaults, key):
-                    raise ValueError(f"{key} applies to arms, not to the ship model {self.model}")
+                    raise ValueError(f"@{key}: applies to arms, not to the ship model {self.model}")
         if self.model == "urdf" and not self.urdf:
-            raise ValueError("model = 'urdf' needs urdf = PATH")
+            raise ValueError("@urdf: model = 'urdf' needs urdf = PATH")
         if self.model != "urdf" and any(getattr(self, k) is not None for k in ("urdf", "base", "tip", "outputs")):
             raise ValueError(f"urdf, base, tip and outputs describe model = 'urdf', not {self.model}")
         for key in ("friction_viscous", "friction_static"):
             v = getattr(self, key)
             if v == "published" and self.model != "puma560":
-                raise ValueError(f"{key} = 'published' exists for puma560 only")
+                raise ValueError(f"@{key}: 'published' exists for puma560 only")
             if not isinstance(v, str) and min(np.atleast_1d(v)) < 0:
-                raise ValueError(f"{key} must be ≥ 0")
+                raise ValueError(f"@{key}: must be ≥ 0")
         return self
 
 
@@ -244,6 +244,19 @@ class DerivativeGains(_Model):
     zeta: Annotated[Finite, Field(gt=0)] = 0.7
 
 
+class DifferenceGains(_Model):
+    """The backward-difference baseline (a discrete-time estimator: ``follower.sampled = true``):
+    the coordination gains only."""
+
+    lam: GainValue
+    Kp: GainValue
+    Kd: GainValue
+
+
+class DifferenceConfig(_Model):
+    gains: DifferenceGains
+
+
 class HighGainConfig(_Model):
     gains: HighGainGains
 
@@ -257,6 +270,7 @@ class SchemesConfig(_Model):
     dynamic: SchemeConfig
     highgain: HighGainConfig | None = None  # baselines (optional)
     derivative: DerivativeConfig | None = None
+    difference: DifferenceConfig | None = None
 
 
 class Scenario(_Model):
@@ -319,28 +333,29 @@ class Scenario(_Model):
         arm = self.leader.plant.is_arm
         for key, cfg in plants.items():
             if cfg.is_arm != arm:
-                raise ValueError(f"{key}: {cfg.model} and leader.plant {self.leader.plant.model} must both be "
-                                 "ships or both arms")  # fmt: skip
+                raise ValueError(f"@{key}.model: {cfg.model} and leader.plant {self.leader.plant.model} must both "
+                                 "be ships or both arms")  # fmt: skip
         if self.follower.plant.compensate_static_friction or self.leader.plant.compensate_static_friction:
-            raise ValueError("compensate_static_friction belongs to control_model (what the controller compensates)")
+            raise ValueError("@control_model.compensate_static_friction: belongs to control_model (what the "
+                             "controller compensates), not to a plant")
         r = self.leader.reference
         if arm:
             if r.kind in ("circle", "eight") and r.center is None:
-                raise ValueError(f"leader.reference.center is required for a {r.kind} path")
+                raise ValueError(f"@leader.reference.center: required for a {r.kind} path")
             if r.kind == "sine":
-                raise ValueError("leader.reference.kind: an arm's path is 'circle', 'eight' or 'hold'")
+                raise ValueError("@leader.reference.kind: an arm's path is 'circle', 'eight' or 'hold'")
             if self.disturbances.current.enabled:
-                raise ValueError("disturbances.current applies to ships")
+                raise ValueError("@disturbances.current: applies to ships")
             if self.follower.separation != 0:
-                raise ValueError("follower.separation applies to ships (an arm coordinates in its own base frame)")
+                raise ValueError("@follower.separation: applies to ships (an arm coordinates in its own base frame)")
             if self.noise.enabled and self.noise.follower:
-                raise ValueError("noise.follower: an arm's own pose comes from its joint encoders; "
+                raise ValueError("@noise.follower: an arm's own pose comes from its joint encoders; "
                                  "set noise.follower = false")  # fmt: skip
         elif r.kind in ("circle", "eight"):
-            raise ValueError(f"leader.reference.kind = {r.kind!r} is an arm's path; ships take 'sine' or 'hold'")
+            raise ValueError(f"@leader.reference.kind: {r.kind!r} is an arm's path; ships take 'sine' or 'hold'")
         dims = {key: plant_dofs(cfg) for key, cfg in plants.items()}
         if len(set(dims.values())) != 1:
-            raise ValueError(f"the plants must have the same number of DOFs, got {dims}")
+            raise ValueError(f"@follower.plant: the plants must have the same number of DOFs, got {dims}")
 
     @property
     def n(self) -> int:
@@ -391,9 +406,10 @@ def plant_dofs(cfg: PlantConfig) -> int:
     return {"planar2": 2, "puma560": 6}[cfg.model]
 
 
-SCHEME_NAMES = ("kinematic", "dynamic", "highgain", "derivative")
+SCHEME_NAMES = ("kinematic", "dynamic", "highgain", "derivative", "difference")
 MATRIX_GAINS = {"kinematic": ("L1", "L2", "lam", "Kp", "Kd"), "dynamic": ("L1", "L2", "lam", "Kp", "Kd"),
-                "highgain": ("lam", "Kp", "Kd"), "derivative": ("lam", "Kp", "Kd")}  # fmt: skip
+                "highgain": ("lam", "Kp", "Kd"), "derivative": ("lam", "Kp", "Kd"),
+                "difference": ("lam", "Kp", "Kd")}  # fmt: skip
 
 
 def _scheme_name(scheme: str) -> str:

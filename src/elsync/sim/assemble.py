@@ -19,6 +19,7 @@ from scipy.stats import norm
 
 from elsync._arrays import as_vector, gain_matrix, is_diagonal
 from elsync.control.leader import computed_torque, path_reference, sine_reference
+from elsync.errors import InputError
 from elsync.observers import SCHEMES
 from elsync.plants import ELPlant, cybership2
 from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
@@ -298,7 +299,13 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     cfg = getattr(sc.schemes, scheme_name).gains
     gains = SimpleNamespace(**{k: _gain(P, f"gains.{k}", getattr(cfg, k), N) for k in scheme.matrix_gains},
                             **{k: P.scalar(f"gains.{k}") for k in scheme.scalar_gains})  # fmt: skip
-    out = scheme.evaluate(model, gains, f_target, f_yf, u_xdot, obs, at=u_at)
+    discrete = getattr(scheme, "discrete", False)
+    if discrete and not sc.follower.sampled:
+        raise InputError(f"scheme {scheme_name!r} is a discrete-time estimator: set follower.sampled = true")
+    if discrete and sc.wave_filter.enabled:
+        raise InputError(f"scheme {scheme_name!r} does not take the wave filter (a continuous-time filter)")
+    extra_args = {"h": sc.dt} if discrete else {}
+    out = scheme.evaluate(model, gains, f_target, f_yf, u_xdot, obs, at=u_at, **extra_args)
     u_tau_cmd = control.native_force(u_at, out.tau)
     if sc.control.compensate_static_friction:  # Remark 2: static friction compensated apart from D
         u_tau_cmd = u_tau_cmd + control.plant.static_friction(u_qd)
@@ -310,8 +317,12 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     obs = {**obs, **filt}
     obs_vec = ca.vertcat(*obs.values())
     obs_dot = ca.vertcat(*(out.state_dot[s] for s in scheme.state_names), *filt_dot.values())
-    # the observer advanced over one sample with its inputs held (zero-order hold), by RK4
-    obs_next = rk4(obs_dot, SX.sym("t_unused"), obs_vec, sc.dt)
+    # the observer advanced over one sample with its inputs held (zero-order hold), by RK4; a
+    # discrete-time estimator by its own update
+    if discrete:
+        obs_next = ca.vertcat(*(out.state_next[s] for s in scheme.state_names))
+    else:
+        obs_next = rk4(obs_dot, SX.sym("t_unused"), obs_vec, sc.dt)
     inputs, measured = ca.vertcat(u_ym, *own), ca.vertcat(y_m, *own_measured)
 
     def measured_(expr: SX) -> SX:
