@@ -89,7 +89,8 @@ def test_study_writes_every_output(study):
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
         assert (out / "figures" / f"{case.figure}.svg").exists()
     assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"]
-    extras = (2 + 4 + 3) * 2  # noise-filtered, noise-wild and noise-sampled: metrics only
+    # metrics only: noise-filtered, noise-wild, noise-sampled, and the arms' noise seeds after the first
+    extras = (2 + 4 + 3) * 2 + 2 * (2 - 1)
     assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") == 7 + 2 and "src=\"http" not in html  # + planar, singular

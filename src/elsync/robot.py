@@ -16,9 +16,9 @@ import pandas as pd
 import xarray as xr
 
 from elsync.scenario import load_scenario
-from elsync.sim.run import run
 
 SCHEMES = ("dynamic", "kinematic")
+MAX_SEEDS = 5  # the noise cases' seeds: at most this many (a Puma run is 0.3 s, a ship's 10 ms)
 ARMS = ("planar", "puma")
 VARIANTS = ("nominal", "noise", "model-error", "friction")
 
@@ -46,7 +46,7 @@ def cases(arms: tuple[str, ...] = ARMS) -> list[RobotCase]:
 
 
 def total_runs(seeds: int, arms: tuple[str, ...] = ARMS) -> int:
-    return sum(len(SCHEMES) * (seeds if c.random else 1) for c in cases(arms))
+    return sum(len(SCHEMES) * (min(seeds, MAX_SEEDS) if c.random else 1) for c in cases(arms))
 
 
 def pairs(arms: tuple[str, ...] = ARMS) -> list[tuple[str, str]]:
@@ -68,28 +68,28 @@ def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
     return out
 
 
-def run_robots(out: Path, seeds: int, pool, writes: list, save: Callable,
-               progress: Callable[[str], None] | None = None, arms: tuple[str, ...] = ARMS
-               ) -> tuple[list[dict], dict]:  # fmt: skip
-    """Every robot case of ``arms`` for both schemes: ``runs/…/result.nc`` (written by ``pool``)
-    and ``metrics.json``; returns the metric records and the seed-0 datasets."""
-    from elsync.analysis.metrics import coordination_metrics
-    from elsync.study import run_dir
+def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[str], None] | None = None,
+               arms: tuple[str, ...] = ARMS) -> tuple[list[dict], dict]:  # fmt: skip
+    """Every robot case of ``arms`` for both schemes, the noise cases over ``min(seeds,
+    MAX_SEEDS)`` seeds: ``runs/…/result.nc`` of seed 0 (written by ``pool``) and every
+    ``metrics.json``; returns the metric records and the seed-0 datasets."""
+    from elsync.sim.run import run_metrics
+    from elsync.study import record_run, run_dir
 
     records, first = [], {}
     for case in cases(arms):
         sc = load_scenario(case.scenario)
         for scheme in SCHEMES:
-            for seed in range(seeds if case.random else 1):
-                ds = run(sc, scheme=scheme, seed=seed)
-                d = run_dir(out, case.scenario, scheme, seed)
-                d.mkdir(parents=True, exist_ok=True)
-                writes.append(pool.submit(save, ds, d / "result.nc"))
-                m = coordination_metrics(ds, sc, scheme, seed) | extra_metrics(ds, sc.window)
-                (d / "metrics.json").write_text(json.dumps(m, indent=2))
-                records.append(m)
-                if seed == 0:
+            for seed in range(min(seeds, MAX_SEEDS) if case.random else 1):
+                if seed == 0:  # the figures' run, with its signals
+                    ds, m = record_run(out, sc, scheme, seed, pool, writes, lambda ds: extra_metrics(ds, sc.window))  # noqa: B023
                     first[(case.scenario, scheme)] = ds
+                else:  # the other seeds feed the table: metrics only (a Puma run's signals are 30 MB)
+                    m = run_metrics(sc, scheme, seed)
+                    d = run_dir(out, case.scenario, scheme, seed)
+                    d.mkdir(parents=True, exist_ok=True)
+                    (d / "metrics.json").write_text(json.dumps(m, indent=2))
+                records.append(m)
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
     return records, first
@@ -232,8 +232,9 @@ def section_html(records: list[dict], figures: dict[str, Path], img: Callable[[P
     return f"""<h2>Robot manipulators (Section 3.1, simulated)</h2>
 <p>The paper describes leader–follower synchronization of two arms in operational space without simulating it.
 Here: a planar two-link arm (x–z tip position) and the Puma 560 (flange position and roll–pitch–yaw), RK4 at
-1 kHz over 20 s, the leader under its own operational-space computed torque on a model the follower does not know
+1 kHz over 20 s (planar) or 12 s (Puma), the leader under its own operational-space computed torque on a model the follower does not know
 (a payload), only its pose measured. Gains by the same protocol as the ships (equal nominal regions; see the
-scenario files). Region: max over 8–20 s of the position error norm; medians over seeds for the noise cases.</p>
+scenario files). Region: max over the steady window (8–20 s, 6–12 s) of the position error norm; medians over
+{min(max(r["seed"] for r in records) + 1, MAX_SEEDS) if records else 0} seeds for the noise cases.</p>
 <table><tr><th>scenario</th><th>definition</th></tr>{desc}</table>
 <ul>{items}</ul>{shown}{figs}"""

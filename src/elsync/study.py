@@ -80,8 +80,9 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     pairs = [(c.scenario, s) for c in CASES for s in SCHEMES]
     pairs += [(c, b) for c in BASELINE_CASES for b in BASELINES]
     pairs += [(name, s) for name, schemes in EXTRA.items() for s in schemes]
-    jobs = [(c, s, overrides or {}) for c, s in pairs]
-    jobs += [(c, s, {}) for c, s in robot.pairs(arms)]  # the ships' gains file does not apply to arms
+    # the arms' loops first (the Puma's take ~8 s each, the ships' under 1 s): the longest jobs
+    # start first, the short ones fill in; the ships' gains file does not apply to arms
+    jobs = [(c, s, {}) for c, s in robot.pairs(arms)] + [(c, s, overrides or {}) for c, s in pairs]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
         list(pool.map(_compile_one, jobs))
 
@@ -112,6 +113,19 @@ def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
     return out / "runs" / scenario.split("/", 1)[1] / scheme / f"seed-{seed}"
 
 
+def record_run(out: Path, sc, scheme: str, seed: int, pool, writes: list,
+               extra: Callable | None = None) -> tuple:  # fmt: skip
+    """One run and its files: ``result.nc`` (written by ``pool``, its future put in ``writes``)
+    and ``metrics.json`` (with ``extra(ds)`` added). Returns the dataset and the metrics."""
+    ds = run(sc, scheme=scheme, seed=seed)
+    d = run_dir(out, sc.name, scheme, seed)
+    d.mkdir(parents=True, exist_ok=True)
+    writes.append(pool.submit(save, ds, d / "result.nc"))
+    m = coordination_metrics(ds, sc, scheme, seed) | (extra(ds) if extra else {})
+    (d / "metrics.json").write_text(json.dumps(m, indent=2))
+    return ds, m
+
+
 def run_study(
     out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
     overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
@@ -138,12 +152,7 @@ def run_study(
         schemes = SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ())
         for scheme in schemes:
             for seed in range(seeds if case.random else 1):
-                ds = run(sc, scheme=scheme, seed=seed)
-                d = run_dir(out, case.scenario, scheme, seed)
-                d.mkdir(parents=True, exist_ok=True)
-                writes.append(pool.submit(save, ds, d / "result.nc"))
-                m = coordination_metrics(ds, sc, scheme, seed)
-                (d / "metrics.json").write_text(json.dumps(m, indent=2))
+                ds, m = record_run(out, sc, scheme, seed, pool, writes)
                 records.append(m)
                 if seed == 0:
                     first[(case.scenario, scheme)] = ds
@@ -160,7 +169,7 @@ def run_study(
                 records.append(m)
                 if progress:
                     progress(f"{name} {scheme} seed {seed}")
-    robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, save, progress, arms)
+    robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
     records += robot_records
     summary = summarize(records)
     summary.to_csv(out / "summary.csv", index=False)
