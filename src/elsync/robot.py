@@ -227,6 +227,7 @@ def section_html(records: list[dict], figures: dict[str, Path], img: Callable[[P
     figs = "".join(f"<h3>{k}</h3>{img(figures[k])}" for k in ("robot_planar", "robot_puma", "robot_singular")
                    if k in figures)  # fmt: skip
     shown_cases = {r["scenario"] for r in records}
+    n_seeds = min(max(r["seed"] for r in records) + 1, MAX_SEEDS) if records else 0
     desc = "".join(f"<tr><th>{c.scenario}</th><td>{html.escape(load_scenario(c.scenario).description)}</td></tr>"
                    for c in CASES if c.scenario in shown_cases)  # fmt: skip
     return f"""<h2>Robot manipulators (Section 3.1, simulated)</h2>
@@ -234,7 +235,7 @@ def section_html(records: list[dict], figures: dict[str, Path], img: Callable[[P
 Here: a planar two-link arm (x–z tip position) and the Puma 560 (flange position and roll–pitch–yaw), RK4 at
 1 kHz over 20 s (planar) or 12 s (Puma), the leader under its own operational-space computed torque on a model
 the follower does not know (a payload), only its pose measured. Gains by the same protocol as the ships (equal
-nominal regions; see the scenario files). Region: max over the steady window (8–20 s, 6–12 s) of the position error norm; medians over
-{min(max(r["seed"] for r in records) + 1, MAX_SEEDS) if records else 0} seeds for the noise cases.</p>
+nominal regions; see the scenario files). Region: max over the steady window (8–20 s, 6–12 s) of the position
+error norm; medians over {n_seeds} seeds for the noise cases.</p>
 <table><tr><th>scenario</th><th>definition</th></tr>{desc}</table>
 <ul>{items}</ul>{shown}{figs}"""
