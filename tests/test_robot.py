@@ -135,3 +135,17 @@ def test_urdf_scenario_equals_the_packaged_model_and_eight_path():
     np.testing.assert_allclose(ref[:, 0], c[0] + 0.15 * np.sin(t), atol=1e-12)
     np.testing.assert_allclose(ref[:, 1], c[1] + 0.075 * np.sin(2 * t), atol=1e-12)
     assert np.abs(ds.leader_position.values - ref).max() < 1e-6  # exact model: stays on its path
+
+
+def test_gain_conditions_on_an_arm_use_its_operational_space_model():
+    """`elsync check` on an arm samples Mx(q) at the joints the follower visits (not the joint-space
+    M at the pose), and the kinematic bound holds there too."""
+    from elsync.analysis.conditions import _run_envelope, check_with_bound
+
+    sc = load_scenario("robot/planar-nominal", {"t_end": 4.0, "steady_window": [2.0, 4.0]})
+    env, ds = _run_envelope(sc, "kinematic", 10)
+    arm = make_plant(sc.control)
+    q = ds.follower_joints.values[-1]
+    np.testing.assert_allclose(env[-1][1], arm.operational.M(q), rtol=1e-12)
+    conditions, bound = check_with_bound(sc, "kinematic", 10)
+    assert all(c.holds for c in conditions) and bound.simulated < bound.bound

@@ -8,6 +8,7 @@ from typing import Annotated, NoReturn
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from elsync.errors import ElsyncError, SimulationDiverged
@@ -309,7 +310,7 @@ def check_gains(
         _fail(exc)
     table = Table("condition", "", "margin (min eig)", "worst at", "change", title=f"{sc.name} · {scheme} scheme")
     for c in conditions:
-        table.add_row(c.name, "[green]holds[/green]" if c.holds else "[red]FAILS[/red]", f"{c.margin:.4g}",
+        table.add_row(escape(c.name), "[green]holds[/green]" if c.holds else "[red]FAILS[/red]", f"{c.margin:.4g}",
                       c.worst, "" if c.holds else c.gains)  # fmt: skip
     console.print(table)
     if bound is not None:
@@ -321,7 +322,7 @@ def check_gains(
         console.print("ultimate bound: the dynamic scheme's (49) is garbled in the paper's text; not derived")
     failed = [c for c in conditions if not c.holds]
     if failed:
-        console.print("[red]fails:[/red] " + "; ".join(f"{c.name} (change {c.gains})" for c in failed))
+        console.print("[red]fails:[/red] " + escape("; ".join(f"{c.name} (change {c.gains})" for c in failed)))
         raise typer.Exit(1)
     console.print("every condition holds")
 

@@ -173,8 +173,11 @@ def _run_envelope(sc: Scenario, scheme: str, samples: int):
 
     ds = run(sc, scheme=scheme)
     model = make_plant(sc.control)
+    if sc.is_arm:  # the operational-space model, at the joint configurations the follower visits
+        model = model.operational
     idx = np.linspace(0, ds.sizes["time"] - 1, samples).astype(int)
-    x, xd = ds.follower_position.values, ds.follower_velocity.values
+    x = ds.follower_joints.values if sc.is_arm else ds.follower_position.values
+    xd = ds.follower_velocity.values
     env = [(f"t = {ds.time.values[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
            for i in idx]  # fmt: skip
     return env, ds

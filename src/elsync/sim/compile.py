@@ -21,6 +21,9 @@ from pathlib import Path
 import casadi as ca
 
 FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
+# above this much C source (an arm's loop: ~2 MB) -O1: gcc's -O2 register allocation grows
+# faster than the function, and the -O1 code ran as fast (19 µs a right-hand side either way)
+LARGE_SOURCE = 400_000
 _memory: dict[str, ca.Function] = {}
 _warned = False
 
@@ -84,7 +87,8 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None) -> tuple[
     for fun in funs:
         cg.add(fun)
     source = cg.dump()
-    digest = hashlib.sha256((source + " ".join(FLAGS) + ca.__version__).encode()).hexdigest()[:20]
+    flags = FLAGS if len(source) < LARGE_SOURCE else ("-O1", *FLAGS[1:])
+    digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
     if digest in _memory:
         return _memory[digest], True
     lib = cache_dir() / f"{name}_{digest}.so"
@@ -97,7 +101,7 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None) -> tuple[
                 src = Path(tmp) / "f.c"
                 src.write_text(source)
                 out = Path(tmp) / "f.so"
-                subprocess.run([*cc, *FLAGS, str(src), "-o", str(out), "-lm"], check=True,
+                subprocess.run([*cc, *flags, str(src), "-o", str(out), "-lm"], check=True,
                                capture_output=True, text=True)  # fmt: skip
                 os.replace(out, lib)
         except (OSError, subprocess.CalledProcessError) as exc:
