@@ -94,3 +94,16 @@ def test_kinematic_bound_holds_on_the_shipped_gains():
     assert 0 < bound.simulated < bound.bound
     res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "kinematic", "--samples", "20"])
     assert res.exit_code == 0 and "ultimate bound" in res.output and "simulated" in res.output
+
+
+def test_dynamic_gains_that_pass_the_conditions_exist_but_are_unusable():
+    """Pinned finding (paper/nominal.toml): gains found by a search on the conditions' margins
+    pass every dynamic condition with Kd < 100, and that loop misses the leader by metres."""
+    from elsync.sim.run import run_metrics
+
+    gains = {"L1": 0.0233, "L2": 0.3567, "lam": 8.8945, "Kp": 1.0408, "Kd": 96.7112}
+    sets = [a for k, v in gains.items() for a in ("--set", f"schemes.dynamic.gains.{k}={v}")]
+    res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--samples", "20", *sets])
+    assert res.exit_code == 0 and "every condition holds" in res.output, res.output
+    m = run_metrics("paper/nominal", "dynamic", **{f"schemes.dynamic.gains.{k}": v for k, v in gains.items()})
+    assert m["coordination_error_region"] > 1.0 and max(m["tau_peak"]) > 1000
