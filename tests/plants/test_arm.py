@@ -184,6 +184,8 @@ def test_operational_space_identities(which, puma):
         b = num(op.inertia_solve(ca.DM(q), ca.DM(y)))  # Mx⁻¹ y; Mx is ill-conditioned: backward error
         assert np.abs(op.M(q) @ b - y).max() <= 1e-12 * np.abs(op.M(q)).max() * np.abs(b).max()
         np.testing.assert_allclose(num(op.native_force(ca.DM(q), ca.DM(y))), Jq.T @ y, atol=1e-12)
+        back = num(op.generalized_force(ca.DM(q), op.native_force(ca.DM(q), ca.DM(y))))  # J⁻ᵀ Jᵀ y = y
+        np.testing.assert_allclose(back, y, rtol=1e-9, atol=1e-9)
         checked += 1
 
 

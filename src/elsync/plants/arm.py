@@ -98,8 +98,9 @@ class Chain:
         return out
 
     def rnea(self, q: SX, qd: SX, qdd: SX, gravity: bool = True) -> SX:
-        """Recursive Newton–Euler: ``τ = Mq q̈ + Cq q̇ q̇ + gq`` (``gq`` only with ``gravity``),
-        in the base frame. O(n): what the loops use for ``Mq a`` and ``Cq y`` products."""
+        """Recursive Newton–Euler: ``τ = Mq q̈ + Cq(q, q̇) q̇ + gq`` of the chain's bodies (``gq``
+        only with ``gravity``; the motors' armature is the :class:`Arm`'s), in the base frame.
+        O(n): what the loops use for ``Mq a`` and ``Cq y`` products."""
         frames = self.frames(q)
         z = [frames[i][0] @ SX(self.axes[i]) for i in range(self.n)]
         w, dw = SX.zeros(3), SX.zeros(3)
@@ -498,6 +499,7 @@ class OperationalSpace(ELPlant):
             "g": ca.Function("gx", [q], [Jinv.T @ arm.g(q)]),
         }  # fmt: skip
         self._lam2 = ca.Function("lam2", [q], [lam2])
+        self._jinv = ca.Function("Jinv", [q], [Jinv])
         self._qdot = ca.Function("qdot", [q, xd], [qd])
 
     def _validate_inertia(self) -> None:
@@ -536,7 +538,8 @@ class OperationalSpace(ELPlant):
         return self.arm.jacobian(x).T @ tau_generalized
 
     def generalized_force(self, x: Expr, tau_native: Expr) -> Expr:
-        raise NotImplementedError("τx from τq needs J⁻ᵀ; use the damped inverse explicitly")
+        """``τx = J#ᵀ τq`` (``J⁻ᵀ τq`` away from singularities)."""
+        return self._jinv(x).T @ tau_native
 
     def forward(self, *args, **kwargs):  # the simulation runs the joint-space plant
         return self.arm.forward(*args, **kwargs)

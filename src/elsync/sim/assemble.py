@@ -91,10 +91,6 @@ class Platform:
         return self.model.native_force(q, tau)
 
 
-def _n(sc: Scenario) -> int:
-    return sc.n
-
-
 def _gain(P: Slots, name: str, value, n: int) -> SX:
     mat = gain_matrix(value, n, name)
     return P.gain(name, n, diagonal=is_diagonal(mat))
