@@ -149,3 +149,22 @@ def test_gain_conditions_on_an_arm_use_its_operational_space_model():
     np.testing.assert_allclose(env[-1][1], arm.operational.M(q), rtol=1e-12)
     conditions, bound = check_with_bound(sc, "kinematic", 10)
     assert all(c.holds for c in conditions) and bound.simulated < bound.bound
+
+
+def test_deployed_follower_on_an_arm_reproduces_the_sampled_simulation():
+    """`Follower.step(t, y_leader, q, qdot)` on a sampled planar run gives the recorded τ exactly;
+    C code generation refuses arms with a sentence."""
+    from elsync.deploy import Follower, codegen
+    from elsync.errors import InputError
+
+    short = {"t_end": 0.5, "steady_window": [0.25, 0.5], "follower.sampled": True}
+    ds = run("robot/planar-noise", scheme="dynamic", seed=2, **short)
+    f = Follower(load_scenario("robot/planar-noise", short), "dynamic")
+    y, q = ds.leader_position_measured.values, ds.follower_joints.values
+    arm = make_plant(load_scenario("robot/planar-noise").follower.plant)
+    for k in range(ds.sizes["time"] - 1):
+        qd = np.linalg.solve(arm.jacobian(q[k]), ds.follower_velocity.values[k])  # the recorded rates
+        tau = f.step(float(ds.time[k]), y[k], q[k], qd)
+        np.testing.assert_allclose(tau, ds.tau.values[k], rtol=1e-8, atol=1e-8)
+    with pytest.raises(InputError, match="arm"):
+        codegen(f, "/tmp/never")

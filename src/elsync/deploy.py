@@ -32,7 +32,8 @@ def _parameters(sc: Scenario, scheme: str) -> tuple[Any, np.ndarray]:
 
 
 class Follower:
-    """``step(t, y_leader, x, xdot) -> tau`` at a fixed sample time.
+    """``step(t, y_leader, x, xdot) -> tau`` at a fixed sample time (for an arm, ``x`` and
+    ``xdot`` are its joint angles and rates, ``tau`` its joint torques).
 
     Parameters
     ----------
@@ -215,6 +216,9 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     ``main.c`` and a ``Makefile``. Returns the files written."""
     from elsync import __version__
 
+    if follower.scenario.is_arm:
+        raise InputError("C code generation writes the ship's 3-DOF API in this release; for an arm use "
+                         "elsync.deploy.Follower (step(t, y_leader, q, qdot))")  # fmt: skip
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     step, init = follower.baked_functions()
