@@ -49,6 +49,9 @@ def metrics_from_arrays(
 ) -> dict:
     """:func:`coordination_metrics` on plain arrays (time × dof), the path batches take
     without building a dataset (the xarray version took as long as the run itself)."""
+    # column-major copies: reducing a row-major (time × 3) array over time runs an inner loop of
+    # 3 per step (155 µs a reduction here against 4 µs), which made the metrics a fifth of a run
+    v = {k: np.asfortranarray(a) for k, a in v.items()}
     lo, hi = sc.window
     steady = slice(int(np.searchsorted(t, lo - 1e-9)), int(np.searchsorted(t, hi + 1e-9, side="right")))
     target, target_dot = v["coordination_target"], v["coordination_target_velocity"]
