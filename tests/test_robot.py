@@ -168,3 +168,19 @@ def test_deployed_follower_on_an_arm_reproduces_the_sampled_simulation():
         np.testing.assert_allclose(tau, ds.tau.values[k], rtol=1e-8, atol=1e-8)
     with pytest.raises(InputError, match="arm"):
         codegen(f, "/tmp/never")
+
+
+def test_an_edited_urdf_is_a_new_structure(tmp_path):
+    """The compile cache keys a URDF arm by the file's content, not its path."""
+    from elsync.plants.arm import model_file
+    from elsync.sim.assemble import coordination_structure
+
+    path = tmp_path / "arm.urdf"
+    path.write_text(model_file("planar2.urdf").read_text())
+    sets = {f"{k}.{f}": v for k in ("leader.plant", "follower.plant", "control_model")
+            for f, v in (("model", "urdf"), ("urdf", str(path)), ("outputs", ["x", "z"]))}  # fmt: skip
+    before = coordination_structure(load_scenario("robot/planar-nominal", sets), "dynamic")
+    path.write_text(path.read_text().replace('<mass value="1.0"/>', '<mass value="1.5"/>'))
+    after = coordination_structure(load_scenario("robot/planar-nominal", sets), "dynamic")
+    assert before != after
+    assert make_plant(load_scenario("robot/planar-nominal", sets).follower.plant).M([0.1, 0.2])[1, 1] > 0

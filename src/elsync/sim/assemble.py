@@ -9,6 +9,7 @@ this on the assembled expressions).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from functools import lru_cache
 from types import SimpleNamespace
@@ -37,13 +38,26 @@ def _rec(name: str, units, description: str, expr: SX, dims: tuple[str, ...] = (
 
 
 def make_plant(cfg: PlantConfig) -> ELPlant:
-    """The plant of a scenario's plant table (built once per distinct table)."""
-    return _make_plant(cfg.model_dump_json())
+    """The plant of a scenario's plant table (built once per distinct table and URDF file)."""
+    return _make_plant(plant_key(cfg))
+
+
+def plant_key(cfg: PlantConfig) -> str:
+    """The plant table as structure: its fields, and for a URDF arm the file's content digest
+    (an edited file under the same path is another plant, not a stale compiled loop)."""
+    key = cfg.model_dump_json()
+    if cfg.model == "urdf":
+        from pathlib import Path
+
+        path = Path(cfg.urdf)
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else "missing"
+        key += f"#urdf={digest}"
+    return key
 
 
 @lru_cache(maxsize=32)
-def _make_plant(cfg_json: str) -> ELPlant:
-    cfg = PlantConfig.model_validate_json(cfg_json)
+def _make_plant(key: str) -> ELPlant:
+    cfg = PlantConfig.model_validate_json(key.split("#urdf=")[0])
     if not cfg.is_arm:
         return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
     published = dict(zip(("friction_viscous", "friction_static"), PUMA560_FRICTION, strict=True))
@@ -156,7 +170,7 @@ def _leader_init(P: Slots, start: tuple[SX, SX]) -> ca.Function:
 
 def leader_structure(sc: Scenario) -> str:
     gains = _gain_structure(sc.leader.controller.model_dump(), sc.n)
-    return f"leader|{sc.leader.reference.kind}|{sc.leader.plant.model_dump_json()}|{gains}"
+    return f"leader|{sc.leader.reference.kind}|{plant_key(sc.leader.plant)}|{gains}"
 
 
 def leader_values(sc: Scenario) -> dict:
@@ -191,8 +205,7 @@ def leader_spec(sc: Scenario) -> LoopSpec:
 def coordination_structure(sc: Scenario, scheme: str) -> str:
     d, n = sc.disturbances, sc.noise
     return "|".join([
-        "coord", scheme, leader_structure(sc), sc.follower.plant.model_dump_json(),
-        sc.control.model_dump_json(),
+        "coord", scheme, leader_structure(sc), plant_key(sc.follower.plant), plant_key(sc.control),
         _gain_structure(getattr(sc.schemes, scheme).gains.model_dump(), sc.n),
         f"cur{int(d.current.enabled)}force{int(d.force.enabled)}",
         f"noise{int(n.enabled)}{int(n.leader)}{int(n.follower)}wild{int(n.wild_probability > 0)}"
