@@ -151,23 +151,34 @@ def test_gain_conditions_on_an_arm_use_its_operational_space_model():
     assert all(c.holds for c in conditions) and bound.simulated < bound.bound
 
 
-def test_deployed_follower_on_an_arm_reproduces_the_sampled_simulation():
-    """`Follower.step(t, y_leader, q, qdot)` on a sampled planar run gives the recorded τ exactly;
-    C code generation refuses arms with a sentence."""
+def test_deployed_follower_on_an_arm_reproduces_the_sampled_simulation(tmp_path):
+    """`Follower.step(t, y_leader, q, qdot)` on a sampled planar run gives the recorded τ, and the
+    generated C (`elsync codegen`, built with -Wall -Werror) gives Python's τ to 1e-12."""
+    import shutil
+    import subprocess
+
     from elsync.deploy import Follower, codegen
-    from elsync.errors import InputError
 
     short = {"t_end": 0.5, "steady_window": [0.25, 0.5], "follower.sampled": True}
     ds = run("robot/planar-noise", scheme="dynamic", seed=2, **short)
     f = Follower(load_scenario("robot/planar-noise", short), "dynamic")
     y, q = ds.leader_position_measured.values, ds.follower_joints.values
     arm = make_plant(load_scenario("robot/planar-noise").follower.plant)
+    rows = []
     for k in range(ds.sizes["time"] - 1):
         qd = np.linalg.solve(arm.jacobian(q[k]), ds.follower_velocity.values[k])  # the recorded rates
         tau = f.step(float(ds.time[k]), y[k], q[k], qd)
         np.testing.assert_allclose(tau, ds.tau.values[k], rtol=1e-8, atol=1e-8)
-    with pytest.raises(InputError, match="arm"):
-        codegen(f, "/tmp/never")
+        rows.append((float(ds.time[k]), y[k], q[k], qd, tau))
+    if shutil.which("cc") is None:
+        return
+    codegen(f, tmp_path)
+    assert "q[2]" in (tmp_path / "elsync_follower_api.h").read_text()
+    subprocess.run(["make", "-C", str(tmp_path), "CFLAGS=-O2 -Wall -Werror"], check=True, capture_output=True)
+    lines = "\n".join(" ".join(f"{v:.17g}" for v in (t, *a, *b, *c)) for t, a, b, c, _ in rows)
+    out = subprocess.run([str(tmp_path / "follower")], input=lines, capture_output=True, text=True, check=True)
+    c_tau = np.array([[float(v) for v in line.split()[1:]] for line in out.stdout.splitlines()])
+    np.testing.assert_allclose(c_tau, np.array([r[4] for r in rows]), rtol=0, atol=1e-12)
 
 
 def test_an_edited_urdf_is_a_new_structure(tmp_path):

@@ -56,6 +56,7 @@ class Follower:
         self._init = spec.helpers["follower_init"]
         self.dt = self.scenario.dt
         self.n = len(spec.dof_names)
+        self.dof_names = tuple(spec.dof_names)
         self.max_dropouts = max_dropouts
         self.reset()
 
@@ -116,14 +117,15 @@ class Follower:
     def baked_functions(self) -> tuple[ca.Function, ca.Function]:
         """The step and initial-state functions with this follower's numbers as constants
         (what :func:`codegen` writes as C)."""
-        ym, yf, xd = (ca.MX.sym(n, self.n) for n in ("y_leader", "y_follower", "xdot"))
+        names = [self._step.name_in(i) for i in range(3)]  # y_leader, then y_follower, xdot or q, qdot
+        ym, yf, xd = (ca.MX.sym(n, self.n) for n in names)
         state = ca.MX.sym("state", self._step.nnz_in(3))
         p = ca.DM(self._p)
         tau, nxt = self._step(ym, yf, xd, state, p)
         step = ca.Function("elsync_follower_step", [ym, yf, xd, state], [tau, nxt],
-                           ["y_leader", "y_follower", "xdot", "state"], ["tau", "state_next"])  # fmt: skip
+                           [*names, "state"], ["tau", "state_next"])  # fmt: skip
         init = ca.Function("elsync_follower_init", [ym, yf, xd], [self._init(ym, yf, xd, p)],
-                           ["y_leader", "y_follower", "xdot"], ["state"])  # fmt: skip
+                           names, ["state"])  # fmt: skip
         return step, init
 
 
@@ -134,22 +136,23 @@ _API_H = """\
  * once with the first measurements, then elsync_follower_update once per sample.
  * Gains, control model, separation and actuator limits are compiled in as constants.
  *
- * Arguments (earth frame x = [north, east, heading] in m, m, rad; forces in the body frame):
- *   y_leader[3]    measured leader position (the only information about the leader)
- *   y_follower[3]  measured follower position
- *   xdot[3]        follower velocity, earth frame [m/s, m/s, rad/s]
+ * Arguments ({frame}):
+ *   y_leader[{n}]    measured leader {leader}
+ *   {a}[{n}]  {a_doc}
+ *   {b}[{n}]  {b_doc}
  *   state[{n_state}]      observer state ({state_names}); updated in place
- *   tau[3]         output: actuator force, body frame [N, N, N m], after saturation
+ *   tau[{n}]         output: {tau_doc}, after saturation
  * Both functions return 0 on success.
  */
 #ifndef ELSYNC_FOLLOWER_API_H
 #define ELSYNC_FOLLOWER_API_H
+#define ELSYNC_FOLLOWER_N {n}
 #define ELSYNC_FOLLOWER_NSTATE {n_state}
 #define ELSYNC_FOLLOWER_DT {dt!r}
-int elsync_follower_initialize(const double y_leader[3], const double y_follower[3], const double xdot[3],
+int elsync_follower_initialize(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
                                double state[ELSYNC_FOLLOWER_NSTATE]);
-int elsync_follower_update(const double y_leader[3], const double y_follower[3], const double xdot[3],
-                           double state[ELSYNC_FOLLOWER_NSTATE], double tau[3]);
+int elsync_follower_update(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
+                           double state[ELSYNC_FOLLOWER_NSTATE], double tau[{n}]);
 #endif
 """
 
@@ -161,17 +164,17 @@ _API_C = """\
 static casadi_int iw[{sz_iw}];
 static casadi_real w[{sz_w}];
 
-int elsync_follower_initialize(const double y_leader[3], const double y_follower[3], const double xdot[3],
+int elsync_follower_initialize(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
                                double state[ELSYNC_FOLLOWER_NSTATE]) {{
-  const casadi_real* arg[{sz_arg}] = {{y_leader, y_follower, xdot}};
+  const casadi_real* arg[{sz_arg}] = {{y_leader, {a}, {b}}};
   casadi_real* res[{sz_res}] = {{state}};
   return elsync_follower_init(arg, res, iw, w, 0);
 }}
 
-int elsync_follower_update(const double y_leader[3], const double y_follower[3], const double xdot[3],
-                           double state[ELSYNC_FOLLOWER_NSTATE], double tau[3]) {{
+int elsync_follower_update(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
+                           double state[ELSYNC_FOLLOWER_NSTATE], double tau[{n}]) {{
   double next[ELSYNC_FOLLOWER_NSTATE];
-  const casadi_real* arg[{sz_arg}] = {{y_leader, y_follower, xdot, state}};
+  const casadi_real* arg[{sz_arg}] = {{y_leader, {a}, {b}, state}};
   casadi_real* res[{sz_res}] = {{tau, next}};
   int flag = elsync_follower_step(arg, res, iw, w, 0);
   for (int i = 0; i < ELSYNC_FOLLOWER_NSTATE; ++i) state[i] = next[i];
@@ -181,23 +184,32 @@ int elsync_follower_update(const double y_leader[3], const double y_follower[3],
 
 _MAIN_C = """\
 /* Example: reads one sample a line from standard input,
- *   t y_leader[3] y_follower[3] xdot[3]
- * and prints t and tau[3] for each. Build with `make`, run `./follower < samples.txt`. */
+ *   t y_leader[{n}] {a}[{n}] {b}[{n}]
+ * and prints t and tau[{n}] for each. Build with `make`, run `./follower < samples.txt`. */
 #include <stdio.h>
 #include "elsync_follower_api.h"
 
-int main(void) {
-  double t, yl[3], yf[3], xd[3], tau[3], state[ELSYNC_FOLLOWER_NSTATE];
+#define N ELSYNC_FOLLOWER_N
+
+static int read_vector(double v[N]) {{
+  for (int i = 0; i < N; ++i)
+    if (scanf("%lf", &v[i]) != 1) return 0;
+  return 1;
+}}
+
+int main(void) {{
+  double t, yl[N], a[N], b[N], tau[N], state[ELSYNC_FOLLOWER_NSTATE];
   int first = 1;
-  while (scanf("%lf %lf %lf %lf %lf %lf %lf %lf %lf %lf", &t, &yl[0], &yl[1], &yl[2], &yf[0], &yf[1], &yf[2],
-               &xd[0], &xd[1], &xd[2]) == 10) {
-    if (first && elsync_follower_initialize(yl, yf, xd, state)) return 1;
+  while (scanf("%lf", &t) == 1 && read_vector(yl) && read_vector(a) && read_vector(b)) {{
+    if (first && elsync_follower_initialize(yl, a, b, state)) return 1;
     first = 0;
-    if (elsync_follower_update(yl, yf, xd, state, tau)) return 1;
-    printf("%.17g %.17g %.17g %.17g\\n", t, tau[0], tau[1], tau[2]);
-  }
+    if (elsync_follower_update(yl, a, b, state, tau)) return 1;
+    printf("%.17g", t);
+    for (int i = 0; i < N; ++i) printf(" %.17g", tau[i]);
+    printf("\\n");
+  }}
   return 0;
-}
+}}
 """
 
 _MAKEFILE = """\
@@ -216,9 +228,6 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     ``main.c`` and a ``Makefile``. Returns the files written."""
     from elsync import __version__
 
-    if follower.scenario.is_arm:
-        raise InputError("C code generation writes the ship's 3-DOF API in this release; for an arm use "
-                         "elsync.deploy.Follower (step(t, y_leader, q, qdot))")  # fmt: skip
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     step, init = follower.baked_functions()
@@ -231,12 +240,25 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     from elsync.observers import SCHEMES
 
     state_names = ", ".join(f"{s}[{follower.n}]" for s in SCHEMES[follower.scheme].state_names)
+    a, b = step.name_in(1), step.name_in(2)  # the follower's own measurements
+    if follower.scenario.is_arm:
+        words = {"frame": "operational coordinates " + ", ".join(follower.dof_names) + "; joints in rad",
+                 "leader": "pose (the only information about the leader)",
+                 "a_doc": "    follower joint angles [rad]", "b_doc": " follower joint rates [rad/s]",
+                 "tau_doc": "joint torques [N m]"}  # fmt: skip
+    else:
+        words = {"frame": "earth frame x = [north, east, heading] in m, m, rad; forces in the body frame",
+                 "leader": "position (the only information about the leader)",
+                 "a_doc": "measured follower position",
+                 "b_doc": "      follower velocity, earth frame [m/s, m/s, rad/s]",
+                 "tau_doc": "actuator force, body frame [N, N, N m]"}  # fmt: skip
+    names = {"n": follower.n, "a": a, "b": b}
     files = {
         "elsync_follower_api.h": _API_H.format(scenario=follower.scenario.name, scheme=follower.scheme,
                                                version=__version__, dt=follower.dt, n_state=step.nnz_in(3),
-                                               state_names=state_names),  # fmt: skip
-        "elsync_follower_api.c": _API_C.format(**sizes),
-        "main.c": _MAIN_C,
+                                               state_names=state_names, **names, **words),  # fmt: skip
+        "elsync_follower_api.c": _API_C.format(**sizes, **names),
+        "main.c": _MAIN_C.format(**names),
         "Makefile": _MAKEFILE,
     }
     for name, text in files.items():
