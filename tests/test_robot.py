@@ -195,3 +195,22 @@ def test_an_edited_urdf_is_a_new_structure(tmp_path):
     after = coordination_structure(load_scenario("robot/planar-nominal", sets), "dynamic")
     assert before != after
     assert make_plant(load_scenario("robot/planar-nominal", sets).follower.plant).M([0.1, 0.2])[1, 1] > 0
+
+
+def test_sampled_loop_with_called_plant_stages_equals_the_inlined_one(monkeypatch):
+    """A sampled loop whose plants are large (an arm's) steps them by RK4 calls under the held τ;
+    forced on the planar arm, it gives the inlined step's numbers."""
+    from elsync.bench import fresh_compile
+    from elsync.sim import loop as loop_module
+    from elsync.sim.run import prepare
+
+    sc = load_scenario("robot/planar-noise", {"t_end": 1.0, "steady_window": [0.5, 1.0], "follower.sampled": True})
+    spec = coordination_spec(sc, "dynamic")
+    inlined, _ = fresh_compile(sc, "dynamic")
+    size_inlined = loop_module._functions(spec, sc.dt)[1].n_instructions()
+    monkeypatch.setattr(loop_module, "INLINE_LIMIT", 0)
+    called, _ = fresh_compile(sc, "dynamic")
+    size_called = loop_module._functions(spec, sc.dt)[1].n_instructions()
+    assert size_called < 100 < size_inlined  # a few calls, against the whole inlined step
+    _, X0, p, w = prepare(sc, "dynamic", 3)
+    np.testing.assert_allclose(called.simulate(X0, p, w), inlined.simulate(X0, p, w), rtol=1e-10, atol=1e-12)

@@ -135,7 +135,8 @@ def paper(
                 task, advance=1, description=label))  # fmt: skip
         except ElsyncError as exc:
             _fail(exc, out)
-    console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png, "
+    console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
+                  f"(ships), robot_planar.png, robot_puma.png, robot_singular.png (arms), baselines.png, "
                   f"{out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
 
 

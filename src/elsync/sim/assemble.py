@@ -26,7 +26,7 @@ from elsync.plants import ELPlant, cybership2
 from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
 from elsync.plants.vessel import rotation
 from elsync.scenario.schema import PlantConfig, Scenario
-from elsync.sim.loop import LoopSpec, Signal, rk4
+from elsync.sim.loop import HeldStep, LoopSpec, Signal, rk4
 from elsync.sim.params import Slots
 
 SX = ca.SX
@@ -405,12 +405,13 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     X = ca.vertcat(Xp, obs_vec)
     rhs = ca.vertcat(ca.substitute(plant_rhs, tau_s, tau), measured_(obs_dot))
     plants_next = rk4(plant_rhs, t, Xp, sc.dt)  # one RK4 step of the plants under a held τ
-    step = None
+    step = held = None
     if sc.follower.sampled:
         # sampled-data controller at the step rate: τ computed at t_k and held, the observer
         # advanced by its own RK4 step with the t_k measurements held (what elsync.deploy.Follower
         # does), the plants by RK4 under the held τ
         step = ca.vertcat(ca.substitute(plants_next, tau_s, tau), measured_(obs_next))
+        held = HeldStep(Xp, tau_s, plant_rhs, tau, measured_(obs_next))
     measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_m, y_target, *own_measured])
     follower_step = ca.Function("follower_step", [u_ym, *own, obs_vec, P.symbol()], [u_tau, obs_next],
                                 ["y_leader", *own_names, "state", "p"], ["tau", "state_next"])  # fmt: skip
@@ -422,7 +423,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     return LoopSpec(
         name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,
         states=states, rhs=rhs, signals=signals, params=P, exo=W, dof_names=units.dof_names,
-        joint_names=_joint_names(plat), step=step,
+        joint_names=_joint_names(plat), step=step, held=held,
         helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme,
                  "follower_step": follower_step, "follower_init": follower_init,
                  "plant_step": ca.Function("plant_step", [t, Xp, tau_s, W.symbol(), P.symbol()], [plants_next]),

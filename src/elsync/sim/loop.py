@@ -35,6 +35,20 @@ class Signal:
 
 
 @dataclass
+class HeldStep:
+    """A sampled-data step: the plants (``Xp``, the first entries of the state) advanced by RK4 of
+    ``rhs`` under the input ``u`` held at ``value`` (computed at t_k), the controller's states set
+    to ``controller_next``. ``rhs`` is written in ``t``, ``Xp``, ``u`` and the loop's parameter and
+    per-step-input symbols; ``value`` and ``controller_next`` in the loop's ``t`` and ``X``."""
+
+    Xp: ca.SX
+    u: ca.SX
+    rhs: ca.SX
+    value: ca.SX
+    controller_next: ca.SX
+
+
+@dataclass
 class LoopSpec:
     """Everything a compiled loop is made of. ``rhs`` and each recorded expression are written
     in the symbols ``t``, ``X`` (the stacked state), ``params.symbol()`` and ``exo.symbol()``."""
@@ -53,6 +67,7 @@ class LoopSpec:
     helpers: dict = field(default_factory=dict)
     step: ca.SX | None = None  # the next state, when the loop is not one RK4 step of ``rhs``
     joint_names: tuple[str, ...] = ()  # an arm's joints (the "joint" dimension)
+    held: HeldStep | None = None  # what ``step`` is made of, for a sampled loop
 
     def state_index(self, name: str) -> slice:
         offset = 0
@@ -129,7 +144,25 @@ def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
     n_x = spec.X.numel()
     name = f"elsync_{spec.name}_step"
     rhs = ca.Function(f"elsync_{spec.name}_rhs", [spec.t, spec.X, w, p], [ca.cse(spec.rhs)])
-    if spec.step is None and rhs.n_instructions() > INLINE_LIMIT:
+    held = spec.held
+    if held is not None:
+        plant = ca.Function(f"elsync_{spec.name}_plants", [spec.t, held.Xp, held.u, w, p], [ca.cse(held.rhs)])
+    if held is not None and plant.n_instructions() > INLINE_LIMIT:
+        # a sampled loop with large plants (arms): the RK4 stages of the plants call one
+        # compiled function under the held input, as below for a continuous loop
+        X, t, W, P = ca.MX.sym("X", n_x), ca.MX.sym("t"), ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel())
+        at_k = ca.Function(f"elsync_{spec.name}_held", [spec.X, spec.t, w, p],
+                           [ca.cse(ca.vertcat(held.value, held.controller_next))])(X, t, W, P)  # fmt: skip
+        n_u, n_p = held.u.numel(), held.Xp.numel()
+        u, controller_next, Xp = at_k[:n_u], at_k[n_u:], X[:n_p]
+        k1 = plant(t, Xp, u, W, P)
+        k2 = plant(t + dt / 2, Xp + dt / 2 * k1, u, W, P)
+        k3 = plant(t + dt / 2, Xp + dt / 2 * k2, u, W, P)
+        k4 = plant(t + dt, Xp + dt * k3, u, W, P)
+        signals = ca.Function(f"elsync_{spec.name}_signals", [spec.X, spec.t, w, p], [ca.cse(y)])
+        x_next = ca.vertcat(Xp + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), controller_next)
+        step = ca.Function(name, [X, t, W, P], [x_next, signals(X, t, W, P)])
+    elif spec.step is None and rhs.n_instructions() > INLINE_LIMIT:
         # a large right-hand side (an arm's) is called by the four RK4 stages, not inlined in
         # them: a quarter of the C code to compile, and the stages shared little anyway
         X, t, W, P = ca.MX.sym("X", n_x), ca.MX.sym("t"), ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel())
