@@ -68,6 +68,7 @@ def test_arm_run_and_arm_input_errors(tmp_path):
         ("follower.plant.damping='linear'", "'follower.plant.damping': applies to ships"),
         ("leader.reference.kind='sine'", "leader.reference.kind"),
         ("follower.plant.model='cybership2'", "must both be ships or both arms"),
+        ("follower.plant.friction_viscous=[1, 2, 3]", "'follower.plant.friction_viscous': must have 2 entries"),
     ):
         res = runner.invoke(app, ["run", "robot/planar-nominal", "--out", str(tmp_path / "bad"), "--set", setting])
         text = " ".join(res.output.split())

@@ -360,7 +360,10 @@ class Arm(ELPlant):
         self.chain = Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity)
         self.outputs, self.payload, self.dls = outputs, payload, damping
         Fv, Fs = friction if friction is not None else ((0.0,) * n, (0.0,) * n)
-        self.Fv, self.Fs = (np.broadcast_to(np.asarray(f, float), (n,)).copy() for f in (Fv, Fs))
+        try:
+            self.Fv, self.Fs = (np.broadcast_to(np.asarray(f, float), (n,)).copy() for f in (Fv, Fs))
+        except ValueError:
+            raise InputError(f"friction must be (Fv, Fs), each a number or {n} numbers, got {friction!r}") from None
         if np.any(self.Fv < 0) or np.any(self.Fs < 0):
             raise InputError("friction coefficients must be ≥ 0")
         self.friction_smoothing = float(friction_smoothing)
@@ -368,7 +371,10 @@ class Arm(ELPlant):
 
         q, qd = SX.sym("q", n), SX.sym("qdot", n)
         Mq, V = self.chain.energies(q)
-        self.armature = np.broadcast_to(np.asarray(armature, float), (n,)).copy()
+        try:
+            self.armature = np.broadcast_to(np.asarray(armature, float), (n,)).copy()
+        except ValueError:
+            raise InputError(f"armature must be a number or {n} numbers, got {armature!r}") from None
         Mq = ca.simplify(Mq + SX(np.diag(self.armature)))
         funs = _functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), SX(np.diag(self.Fv)),
                           ca.gradient(V, q), SX.eye(n))  # fmt: skip

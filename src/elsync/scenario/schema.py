@@ -319,6 +319,9 @@ class Scenario(_Model):
                    "noise.amplitude": self.noise.amplitude}  # fmt: skip
         if d.force.enabled:
             lengths |= {"disturbances.force.bias": d.force.bias, "disturbances.force.amplitude": d.force.amplitude}
+        for table, cfg in (("leader.plant", self.leader.plant), ("follower.plant", self.follower.plant),
+                           ("control_model", self.control)):  # fmt: skip
+            lengths |= {f"{table}.{k}": getattr(cfg, k) for k in ("friction_viscous", "friction_static")}
         if self.saturation.enabled:
             lengths["saturation.limits"] = self.saturation.limits
         for key, value in lengths.items():
