@@ -438,7 +438,11 @@ def initial_leader(spec: LoopSpec, sc: Scenario, p: np.ndarray) -> tuple[np.ndar
     x0, v0 = (np.asarray(a, dtype=float).reshape(-1) for a in spec.helpers["leader_init"](p))
     if sc.is_arm and sc.leader.x0 is None:
         arm = make_plant(sc.leader.plant)
-        q0 = arm.inverse_kinematics(x0, sc.leader.q_guess or sc.follower.x0)
+        try:
+            q0 = arm.inverse_kinematics(x0, sc.leader.q_guess or sc.follower.x0)
+        except InputError as exc:
+            raise InputError(f"leader.reference: the path's start is out of the leader's reach ({exc}); move the path "
+                             "(center, radius) or give leader.x0 (joint angles)") from None  # fmt: skip
         x0, v0 = q0, np.linalg.solve(arm.jacobian(q0), v0)
     if sc.leader.x0 is not None:
         x0 = np.asarray(sc.leader.x0, dtype=float)
