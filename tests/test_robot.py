@@ -214,3 +214,11 @@ def test_sampled_loop_with_called_plant_stages_equals_the_inlined_one(monkeypatc
     assert size_called < 100 < size_inlined  # a few calls, against the whole inlined step
     _, X0, p, w = prepare(sc, "dynamic", 3)
     np.testing.assert_allclose(called.simulate(X0, p, w), inlined.simulate(X0, p, w), rtol=1e-10, atol=1e-12)
+
+
+def test_default_actuator_limits_are_the_ship_s_or_the_urdf_efforts():
+    assert load_scenario("paper/saturation").saturation_limits == (2.0, 1.5, 1.5)
+    sc = load_scenario("robot/planar-nominal", {"saturation.enabled": True, "t_end": 1.0, "steady_window": [0.5, 1.0]})
+    assert sc.saturation_limits == (100.0, 100.0)  # planar2.urdf's <limit effort>
+    tight = run_metrics(sc, "kinematic", **{"saturation.limits": [5.0, 5.0]})
+    assert max(tight["tau_peak"]) <= 5.0 + 1e-12

@@ -80,6 +80,7 @@ class Chain:
     bodies: tuple[Body, ...]
     tool: np.ndarray
     gravity: np.ndarray = field(default_factory=lambda: np.array(GRAVITY))
+    efforts: tuple[float, ...] = ()  # the joints' effort limits [N m] (URDF <limit effort>), if given
 
     @property
     def n(self) -> int:
@@ -196,7 +197,7 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
         link = parent_joint[link].parent
     path_joints.reverse()
 
-    names, origins, axes = [], [], []
+    names, origins, axes, efforts = [], [], [], []
     frame_of: dict[str, tuple[int, np.ndarray]] = {base: (-1, np.eye(4))}  # link -> (joint, pose in its frame)
     for j in path_joints:
         k, T_parent = frame_of[j.parent]
@@ -204,6 +205,7 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
         if j.type in ("revolute", "continuous"):
             names.append(j.name)
             origins.append(origin)
+            efforts.append(float(j.limit.effort) if j.limit is not None and j.limit.effort else np.inf)
             axes.append(np.asarray(j.axis, dtype=float) / np.linalg.norm(j.axis))
             frame_of[j.child] = (len(names) - 1, np.eye(4))
         elif j.type == "fixed":
@@ -234,7 +236,8 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
         To = T @ (inertial.origin if inertial.origin is not None else np.eye(4))
         Ic = np.asarray(inertial.inertia if inertial.inertia is not None else np.zeros((3, 3)), dtype=float)
         bodies.append(Body(k, float(inertial.mass), To[:3, 3].copy(), To[:3, :3] @ Ic @ To[:3, :3].T))
-    return Chain(tuple(names), tuple(origins), tuple(axes), tuple(bodies), tool, np.asarray(gravity, float))
+    return Chain(tuple(names), tuple(origins), tuple(axes), tuple(bodies), tool, np.asarray(gravity, float),
+                 tuple(efforts))
 
 
 def dh_urdf(name: str, table: Sequence[dict], base_link: str = "base_link", tool_link: str = "tool") -> str:
@@ -357,7 +360,8 @@ class Arm(ELPlant):
         if payload > 0:
             last = n - 1
             bodies.append(Body(last, float(payload), chain.tool[:3, 3].copy(), np.zeros((3, 3))))
-        self.chain = Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity)
+        self.chain = Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity,
+                           chain.efforts)
         self.outputs, self.payload, self.dls = outputs, payload, damping
         Fv, Fs = friction if friction is not None else ((0.0,) * n, (0.0,) * n)
         try:
@@ -404,6 +408,11 @@ class Arm(ELPlant):
         self._jac = ca.Function("jacobian", [q], [ca.jacobian(f, q)])
         self._jac_dot = ca.Function("jacobian_dot", [q, qd], [ca.jtimes(ca.jacobian(f, q), q, qd)])
         self._frames = ca.Function("frames", [q], [ca.horzcat(*(pp for _, pp in frames))])
+
+    @property
+    def effort_limits(self) -> tuple[float, ...]:
+        """The joints' torque limits [N m] from the URDF (``inf`` where it gives none)."""
+        return self.chain.efforts or (np.inf,) * self.n
 
     # ---- joint space ------------------------------------------------------------------------
     def coriolis_times(self, x: Expr, xdot: Expr, y: Expr) -> Expr:

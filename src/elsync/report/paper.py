@@ -118,7 +118,7 @@ def _scenario_block(name: str) -> str:
         parts.append(f"measurement y = x + {n.amplitude} sin({n.frequency} t) + N(0, {n.std}²) on "
                      + " and ".join(w for w, on in (("leader", n.leader), ("follower", n.follower)) if on))
     if s.enabled:
-        parts.append(f"actuator limits ±{s.limits} (N, N, N m)")
+        parts.append(f"actuator limits ±{list(sc.saturation_limits)} (N, N, N m)")
     return html.escape("; ".join(parts) or "no disturbance, exact control model")
 
 

@@ -194,14 +194,16 @@ class NoiseConfig(_Model):
     wild_magnitude: Annotated[Finite, Field(ge=0)] = 0.5
 
 
+SHIP_LIMITS = (2.0, 1.5, 1.5)  # Section 4.5: surge N, sway N, yaw N m
+
+
 class SaturationConfig(_Model):
     """Symmetric limits on the follower's actuator force ``τ`` (a ship's body-frame surge N, sway
-    N, yaw N m; an arm's joint torques N m)."""
+    N, yaw N m; an arm's joint torques N m). Default: the paper's 2, 1.5, 1.5 for a ship, the
+    joints' effort limits of its URDF for an arm."""
 
     enabled: bool = False
-    limits: Annotated[list[Annotated[Finite, Field(gt=0)]], Field(min_length=1)] = [
-        2.0, 1.5, 1.5,
-    ]  # fmt: skip
+    limits: Annotated[list[Annotated[Finite, Field(gt=0)]], Field(min_length=1)] | None = None
 
 
 class WaveFilterConfig(_Model):
@@ -322,7 +324,7 @@ class Scenario(_Model):
         for table, cfg in (("leader.plant", self.leader.plant), ("follower.plant", self.follower.plant),
                            ("control_model", self.control)):  # fmt: skip
             lengths |= {f"{table}.{k}": getattr(cfg, k) for k in ("friction_viscous", "friction_static")}
-        if self.saturation.enabled:
+        if self.saturation.enabled and self.saturation.limits is not None:
             lengths["saturation.limits"] = self.saturation.limits
         for key, value in lengths.items():
             if isinstance(value, list) and len(value) != n:
@@ -368,6 +370,18 @@ class Scenario(_Model):
     @property
     def is_arm(self) -> bool:
         return self.leader.plant.is_arm
+
+    @property
+    def saturation_limits(self) -> tuple[float, ...]:
+        """The follower's actuator limits: as given, else the ship's (Section 4.5) or the arm's
+        joint effort limits from its URDF."""
+        if self.saturation.limits is not None:
+            return tuple(self.saturation.limits)
+        if not self.is_arm:
+            return SHIP_LIMITS
+        from elsync.sim.assemble import make_plant
+
+        return tuple(make_plant(self.follower.plant).effort_limits)
 
     @property
     def window(self) -> tuple[float, float]:

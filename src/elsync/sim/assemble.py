@@ -229,7 +229,7 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
         "noise.std": n.std,
         "noise.wild_threshold": float(norm.isf(n.wild_probability / 2)) if n.wild_probability > 0 else np.inf,
         "noise.wild_magnitude": n.wild_magnitude,
-        "saturation.limits": sc.saturation.limits,
+        "saturation.limits": sc.saturation_limits,
         "wave_filter.omega": sc.wave_filter.omega, "wave_filter.zeta": sc.wave_filter.zeta,
     })  # fmt: skip
     return vals
