@@ -143,41 +143,47 @@ def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
     y = ca.vertcat(*(expr for _, expr in spec.signals))
     n_x = spec.X.numel()
     name = f"elsync_{spec.name}_step"
-    rhs = ca.Function(f"elsync_{spec.name}_rhs", [spec.t, spec.X, w, p], [ca.cse(spec.rhs)])
+    X, t, W, P = ca.MX.sym("X", n_x), ca.MX.sym("t"), ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel())
+
+    def signals() -> ca.MX:
+        return ca.Function(f"elsync_{spec.name}_signals", [spec.X, spec.t, w, p], [ca.cse(y)])(X, t, W, P)
+
+    # Large right-hand sides (an arm's) are called by the four RK4 stages, not inlined in them: a
+    # quarter of the C code to compile, and the stages shared little anyway.
     held = spec.held
-    if held is not None:
-        plant = ca.Function(f"elsync_{spec.name}_plants", [spec.t, held.Xp, held.u, w, p], [ca.cse(held.rhs)])
-    if held is not None and plant.n_instructions() > INLINE_LIMIT:
-        # a sampled loop with large plants (arms): the RK4 stages of the plants call one
-        # compiled function under the held input, as below for a continuous loop
-        X, t, W, P = ca.MX.sym("X", n_x), ca.MX.sym("t"), ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel())
-        at_k = ca.Function(f"elsync_{spec.name}_held", [spec.X, spec.t, w, p],
-                           [ca.cse(ca.vertcat(held.value, held.controller_next))])(X, t, W, P)  # fmt: skip
-        n_u, n_p = held.u.numel(), held.Xp.numel()
-        u, controller_next, Xp = at_k[:n_u], at_k[n_u:], X[:n_p]
-        k1 = plant(t, Xp, u, W, P)
-        k2 = plant(t + dt / 2, Xp + dt / 2 * k1, u, W, P)
-        k3 = plant(t + dt / 2, Xp + dt / 2 * k2, u, W, P)
-        k4 = plant(t + dt, Xp + dt * k3, u, W, P)
-        signals = ca.Function(f"elsync_{spec.name}_signals", [spec.X, spec.t, w, p], [ca.cse(y)])
-        x_next = ca.vertcat(Xp + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), controller_next)
-        step = ca.Function(name, [X, t, W, P], [x_next, signals(X, t, W, P)])
-    elif spec.step is None and rhs.n_instructions() > INLINE_LIMIT:
-        # a large right-hand side (an arm's) is called by the four RK4 stages, not inlined in
-        # them: a quarter of the C code to compile, and the stages shared little anyway
-        X, t, W, P = ca.MX.sym("X", n_x), ca.MX.sym("t"), ca.MX.sym("w", w.numel()), ca.MX.sym("p", p.numel())
-        k1 = rhs(t, X, W, P)
-        k2 = rhs(t + dt / 2, X + dt / 2 * k1, W, P)
-        k3 = rhs(t + dt / 2, X + dt / 2 * k2, W, P)
-        k4 = rhs(t + dt, X + dt * k3, W, P)
-        signals = ca.Function(f"elsync_{spec.name}_signals", [spec.X, spec.t, w, p], [ca.cse(y)])
-        step = ca.Function(name, [X, t, W, P], [X + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), signals(X, t, W, P)])
+    if held is not None:  # a sampled loop: the plants under the input held at its t_k value
+        plants = ca.Function(f"elsync_{spec.name}_plants", [spec.t, held.Xp, held.u, w, p], [ca.cse(held.rhs)])
+        if plants.n_instructions() > INLINE_LIMIT:
+            at_k = ca.Function(f"elsync_{spec.name}_held", [spec.X, spec.t, w, p],
+                               [ca.cse(ca.vertcat(held.value, held.controller_next))])(X, t, W, P)  # fmt: skip
+            n_u, n_p = held.u.numel(), held.Xp.numel()
+            x_next = ca.vertcat(_rk4_calls(plants, t, X[:n_p], dt, at_k[:n_u], W, P), at_k[n_u:])
+            return _chunked(spec, ca.Function(name, [X, t, W, P], [x_next, signals()]))
     else:
-        x_next = rk4(spec.rhs, spec.t, spec.X, dt) if spec.step is None else spec.step
-        # one graph for the step and the recorded signals, common subexpressions merged: the
-        # signals at t_k share most of their terms with the first RK4 stage
-        both = ca.cse(ca.vertcat(x_next, y))
-        step = ca.Function(name, [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]])
+        rhs = ca.Function(f"elsync_{spec.name}_rhs", [spec.t, spec.X, w, p], [ca.cse(spec.rhs)])
+        if rhs.n_instructions() > INLINE_LIMIT:
+            return _chunked(spec, ca.Function(name, [X, t, W, P], [_rk4_calls(rhs, t, X, dt, W, P), signals()]))
+    x_next = rk4(spec.rhs, spec.t, spec.X, dt) if spec.step is None else spec.step
+    # one graph for the step and the recorded signals, common subexpressions merged: the
+    # signals at t_k share most of their terms with the first RK4 stage
+    both = ca.cse(ca.vertcat(x_next, y))
+    return _chunked(spec, ca.Function(name, [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]]))
+
+
+def _rk4_calls(f: ca.Function, t: ca.MX, z: ca.MX, h: float, *held: ca.MX) -> ca.MX:
+    """One RK4 step of ``ż = f(t, z, *held)`` by four calls to ``f`` (the ``held`` arguments
+    constant over the step): :func:`rk4` without inlining ``f``."""
+    k1 = f(t, z, *held)
+    k2 = f(t + h / 2, z + h / 2 * k1, *held)
+    k3 = f(t + h / 2, z + h / 2 * k2, *held)
+    k4 = f(t + h, z + h * k3, *held)
+    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _chunked(spec: LoopSpec, step: ca.Function) -> tuple[ca.Function, ca.Function]:
+    """The ``CHUNK``-step accumulation of ``step``, and ``step``."""
+    p, w = spec.params.symbol(), spec.exo.symbol()
+    n_x = spec.X.numel()
     horizon = step.mapaccum("horizon", CHUNK)
     X0 = ca.MX.sym("X0", n_x)
     T = ca.MX.sym("T", 1, CHUNK)

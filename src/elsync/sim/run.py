@@ -44,7 +44,7 @@ def exogenous_samples(seed: int, steps: int, names: list[str] | None = None, n: 
     the number of DOFs."""
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
-    wanted = EXO_STREAMS if names is None else [n for n in EXO_STREAMS if n in names]
+    wanted = EXO_STREAMS if names is None else [s for s in EXO_STREAMS if s in names]
     return {name: np.random.default_rng([int(seed), EXO_STREAMS.index(name)]).standard_normal((steps + 1, n))
             for name in wanted}  # fmt: skip
 
