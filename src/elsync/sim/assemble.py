@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
 from types import SimpleNamespace
 
 import casadi as ca
@@ -47,8 +48,6 @@ def plant_key(cfg: PlantConfig) -> str:
     (an edited file under the same path is another plant, not a stale compiled loop)."""
     key = cfg.model_dump_json()
     if cfg.model == "urdf":
-        from pathlib import Path
-
         path = Path(cfg.urdf)
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else "missing"
         key += f"#urdf={digest}"
