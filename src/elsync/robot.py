@@ -6,7 +6,6 @@ through a singular configuration. Runs, metrics, figures and the report's sectio
 from __future__ import annotations
 
 import html
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -73,8 +72,7 @@ def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[st
     """Every robot case of ``arms`` for both schemes, the noise cases over ``min(seeds,
     MAX_SEEDS)`` seeds: ``runs/…/result.nc`` of seed 0 (written by ``pool``) and every
     ``metrics.json``; returns the metric records and the seed-0 datasets."""
-    from elsync.sim.run import run_metrics
-    from elsync.study import record_run, run_dir
+    from elsync.study import record_metrics, record_run
 
     records, first = [], {}
     for case in cases(arms):
@@ -85,10 +83,7 @@ def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[st
                     ds, m = record_run(out, sc, scheme, seed, pool, writes, lambda ds: extra_metrics(ds, sc.window))  # noqa: B023
                     first[(case.scenario, scheme)] = ds
                 else:  # the other seeds feed the table: metrics only (a Puma run's signals are 30 MB)
-                    m = run_metrics(sc, scheme, seed)
-                    d = run_dir(out, case.scenario, scheme, seed)
-                    d.mkdir(parents=True, exist_ok=True)
-                    (d / "metrics.json").write_text(json.dumps(m, indent=2))
+                    m = record_metrics(out, sc, scheme, seed)
                 records.append(m)
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")

@@ -126,6 +126,15 @@ def record_run(out: Path, sc, scheme: str, seed: int, pool, writes: list,
     return ds, m
 
 
+def record_metrics(out: Path, sc, scheme: str, seed: int) -> dict:
+    """One run, metrics only (no signals kept): its ``metrics.json``. Returns the metrics."""
+    m = run_metrics(sc, scheme=scheme, seed=seed)
+    d = run_dir(out, sc.name, scheme, seed)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "metrics.json").write_text(json.dumps(m, indent=2))
+    return m
+
+
 def run_study(
     out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
     overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
@@ -162,11 +171,7 @@ def run_study(
         sc = load_scenario(name, overrides)
         for scheme in schemes:
             for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
-                m = run_metrics(sc, scheme=scheme, seed=seed)
-                d = run_dir(out, name, scheme, seed)
-                d.mkdir(parents=True, exist_ok=True)
-                (d / "metrics.json").write_text(json.dumps(m, indent=2))
-                records.append(m)
+                records.append(record_metrics(out, sc, scheme, seed))
                 if progress:
                     progress(f"{name} {scheme} seed {seed}")
     robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
