@@ -511,7 +511,6 @@ class OperationalSpace(ELPlant):
             ]),
             "damping_times": ca.Function("Dx_y", [q, xd, y], [Jinv.T @ (SX(arm.Fv) * (Jinv @ y))]),
             "inertia_solve": ca.Function("Mx_inv_b", [q, y], [J @ arm.inertia_solve(q, J.T @ y)]),
-            "g": ca.Function("gx", [q], [Jinv.T @ arm.g(q)]),
         }  # fmt: skip
         self._lam2 = ca.Function("lam2", [q], [lam2])
         self._jinv = ca.Function("Jinv", [q], [Jinv])
@@ -531,11 +530,6 @@ class OperationalSpace(ELPlant):
 
     def inertia_solve(self, x: Expr, b: Expr) -> Expr:
         return self._products["inertia_solve"](x, b)
-
-    def g(self, x):
-        if _symbolic(x):
-            return self._products["g"](x)
-        return super().g(x)
 
     def damping_level(self, q: Expr) -> Expr:
         """The damped inverse's ``λ²`` at ``q`` (0: the plain inverse)."""
@@ -558,10 +552,6 @@ class OperationalSpace(ELPlant):
 
     def forward(self, *args, **kwargs):  # the simulation runs the joint-space plant
         return self.arm.forward(*args, **kwargs)
-
-
-def _symbolic(x: object) -> bool:
-    return isinstance(x, ca.SX | ca.MX | ca.DM)
 
 
 # ---- the shipped models ---------------------------------------------------------------------
