@@ -60,12 +60,62 @@ def test_check_passes_shipped_kinematic_gains_and_names_L2_when_too_small():
     assert "L2_m > 1/4" in res.output and "change L2" in res.output
 
 
-def test_shipped_dynamic_gains_fail_the_sufficient_conditions():
-    """A finding, pinned: the protocol's dynamic gains (L1 = L2 = 2, Kp = Kd = 2) break (41),
-    and Q2 cannot hold with Kd = 2 since Cybership II's sym(D) reaches about −3.9."""
-    res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--samples", "20"])
+def test_batched_dynamic_check_equals_the_matrices_built_point_by_point():
+    """The check evaluates every ε at every envelope point at once; here the four matrices are
+    built by np.block for one point and one ε at a time, on random SPD gains and a random
+    envelope, and the worst margins compared."""
+    from elsync.analysis.conditions import EPSILONS
+
+    rng = np.random.default_rng(4)
+
+    def spd(scale):
+        a = rng.normal(size=(3, 3))
+        return scale * (a @ a.T / 3 + 0.2 * I3)
+
+    g = {"L1": spd(0.3), "L2": spd(1.0), "lam": spd(0.5), "Kp": spd(2.0), "Kd": spd(50.0)}
+    envelope = [(f"p{i}", spd(20.0), rng.normal(size=(3, 3)) * 3) for i in range(5)]
+    eps_grid = EPSILONS[::40]
+    conds = {c.name: c for c in check_dynamic(g, envelope, eps_grid)}
+    L1, L2, lam, Kp, Kd = (g[k] for k in ("L1", "L2", "lam", "Kp", "Kd"))
+    L3 = lam + L1
+    best = None
+    for eps in eps_grid:
+        c = (eps - 1) / eps
+        worst = {"Q1b": np.inf, "Q2": np.inf, "Q3": np.inf, "Q4": np.inf}
+        for _, M, D in envelope:
+            off = np.linalg.inv(M) @ Kp - L3.T @ L1
+            q = {"Q1b": np.block([[2 * L1, off], [off.T, 2 / eps * L2 @ L3 - L1 @ (np.linalg.inv(M) @ Kp + L2)]]),
+                 "Q2": np.block([[D + Kd, np.zeros((3, 3))], [np.zeros((3, 3)), lam.T @ Kp]]),
+                 "Q3": np.block([[D + Kd, -M @ L2], [-(M @ L2).T, c * L2 @ L3]]),
+                 "Q4": np.block([[lam.T @ Kp, -L1.T @ Kp], [-Kp.T @ L1, c * L2 @ L3]])}  # fmt: skip
+            for k, A in q.items():
+                worst[k] = min(worst[k], float(np.linalg.eigvalsh((A + A.T) / 2)[0]))
+        if best is None or min(worst.values()) > min(best.values()):
+            best = worst
+    for key, name in (("Q1b", "Q1β (43)"), ("Q2", "Q2"), ("Q3", "Q3"), ("Q4", "Q4")):
+        assert conds[name].margin == pytest.approx(best[key], rel=1e-9, abs=1e-12)
+
+
+def test_check_passes_the_shipped_dynamic_gains_and_names_Kd_when_too_small():
+    """The shipped dynamic gains (`elsync tune … --objective protocol --diagonal`, see
+    paper/nominal.toml) pass every condition of Theorem 4; with Kd = 2 (the first protocol's
+    value) Q3 fails, and Q2 too, since Cybership II's sym(D) is indefinite."""
+    runner = CliRunner()
+    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "dynamic"])
+    assert res.exit_code == 0 and "every condition holds" in res.output, res.output
+    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--set", "schemes.dynamic.gains.Kd=2"])
     assert res.exit_code == 1
-    assert "(41)" in res.output and "Q3" in res.output
+    assert "Q3 (change Kd" in res.output and "Q2 (change Kd" in res.output
+
+
+def test_stiffness_by_hand():
+    """dt · λmax(M⁻¹Kd): M = diag(2, 4, 1), Kd = diag(100, 100, 10), dt = 0.01 → 0.5."""
+    from elsync.analysis.tuning import stiffness
+    from elsync.scenario import load_scenario
+
+    sc = load_scenario("paper/nominal", {"schemes.dynamic.gains.Kd": [100.0, 100.0, 10.0]})
+    M = np.diag([2.0, 4.0, 1.0])  # noqa: N806
+    assert stiffness(sc, "dynamic", [("here", M, 0 * M)]) == pytest.approx(0.5)
 
 
 def test_kinematic_ultimate_bound_by_hand():
@@ -94,16 +144,3 @@ def test_kinematic_bound_holds_on_the_shipped_gains():
     assert 0 < bound.simulated < bound.bound
     res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "kinematic", "--samples", "20"])
     assert res.exit_code == 0 and "ultimate bound" in res.output and "simulated" in res.output
-
-
-def test_dynamic_gains_that_pass_the_conditions_exist_but_are_unusable():
-    """Pinned finding (paper/nominal.toml): gains found by a search on the conditions' margins
-    pass every dynamic condition with Kd < 100, and that loop misses the leader by metres."""
-    from elsync.sim.run import run_metrics
-
-    gains = {"L1": 0.0233, "L2": 0.3567, "lam": 8.8945, "Kp": 1.0408, "Kd": 96.7112}
-    sets = [a for k, v in gains.items() for a in ("--set", f"schemes.dynamic.gains.{k}={v}")]
-    res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--samples", "20", *sets])
-    assert res.exit_code == 0 and "every condition holds" in res.output, res.output
-    m = run_metrics("paper/nominal", "dynamic", **{f"schemes.dynamic.gains.{k}": v for k, v in gains.items()})
-    assert m["coordination_error_region"] > 1.0 and max(m["tau_peak"]) > 1000

@@ -39,3 +39,31 @@ def test_bad_gains_file_refused(tmp_path):
     bad.write_text("x = 1\n")
     with pytest.raises(InputError, match=r"has no \[schemes.<scheme>.gains\] table"):
         gains_overrides(str(bad))
+
+
+def test_protocol_tune_per_dof_keeps_the_conditions_and_writes_diagonal_gains(tmp_path):
+    """`--objective protocol --diagonal` from the shipped (passing) dynamic gains: per-DOF gains
+    in the TOML, the objective not worse, every condition still holding, and the file usable."""
+    runner = CliRunner()
+    out = tmp_path / "gains.toml"
+    res = runner.invoke(app, ["tune", "paper/nominal", "--scheme", "dynamic", "--objective", "protocol",
+                              "--diagonal", "--generations", "2", "--out", str(out)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    overrides = gains_overrides(str(out))
+    assert all(isinstance(v, list) and len(v) == 3 for v in overrides.values())
+    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--gains", str(out)])
+    assert res.exit_code == 0 and "every condition holds" in res.output, res.output
+
+
+def test_candidates_failing_the_conditions_rank_between_feasible_and_diverging():
+    """Feasibility first: a gain set that breaks (41) and Q3 scores 10 + ln(1 + violation)
+    whatever its objective, and says which conditions failed."""
+    from elsync.analysis.tuning import Weights, _measures, evaluate
+    from elsync.scenario import load_scenario
+
+    sc = load_scenario("paper/nominal")
+    ref = _measures(sc, "dynamic")
+    first = {"L1": 2.0, "L2": 2.0, "lam": 0.311, "Kp": 2.0, "Kd": 2.0}  # the first protocol's gains
+    j, info = evaluate(sc, "dynamic", first, ref, Weights())
+    assert 10 < j < 100 and "(41) L2_m > (L1_M)²" in info["fails"] and "Q3" in info["fails"]
+    assert info["region"] < 0.1  # a good objective does not rescue it

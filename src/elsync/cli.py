@@ -328,80 +328,63 @@ def check_gains(
     console.print("every condition holds")
 
 
+def _short(v: float | list[float]) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]" if isinstance(v, list) else f"{v:.4g}"
+
+
 @app.command()
 def tune(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
-    objective: Annotated[str, typer.Option(help="optimum (weighted) or protocol (equal regions)")] = "optimum",
+    objective: Annotated[str, typer.Option(help="optimum (weighted, under the actuator limits) or protocol (the "
+                                                "kinematic scheme's nominal region at the least force)")] = "optimum",
     weights: Annotated[str, typer.Option(help="region=W,estimation=W,effort=W")] = "region=1,estimation=0.5,effort=0.5",
     generations: Annotated[int, typer.Option(min=1, help="CMA-ES generations")] = 15,
+    diagonal: Annotated[bool, typer.Option("--diagonal", help="one gain per DOF instead of a scalar times I")] = False,
+    seed: Annotated[int, typer.Option(help="CMA-ES seed")] = 0,
     out: Annotated[Path, typer.Option(help="where to write the gains TOML")] = Path("results/gains.toml"),
     no_check: Annotated[bool, typer.Option("--no-check", help="do not require the elsync check conditions")] = False,
-) -> None:
-    """Tune the gains: CMA-ES on a weighted objective under the actuator limits and the gain
-    conditions, or the paper's protocol. Writes a gains TOML for `--gains`."""
+) -> None:  # fmt: skip
+    """Tune the gains by CMA-ES under the gain conditions of `elsync check`: a weighted
+    objective under the actuator limits, or the paper's protocol. Writes a gains TOML for
+    `--gains`."""
     from rich.progress import Progress
 
     from elsync.analysis.tuning import Weights, gains_toml
     from elsync.analysis.tuning import tune as run_tune
-    from elsync.study import match_regions
 
     try:
-        if objective == "protocol":
-            r = match_regions()
-            text = gains_toml("dynamic", {"lam": r["value"]})
-            console.print(f"protocol: dynamic lam = {r['value']:.4f}, regions {r['kinematic_region']:.5f} m (kinematic)"
-                          f" and {r['dynamic_region']:.5f} m (dynamic)")  # fmt: skip
-        elif objective == "optimum":
-            try:
-                w = Weights(**{k: float(v) for k, v in (item.split("=") for item in weights.split(","))})
-            except (TypeError, ValueError):
-                raise typer.BadParameter(f"--weights expects region=W,estimation=W,effort=W, got {weights!r}") from None
-            with Progress(console=console, transient=True) as bar:
-                task = bar.add_task("CMA-ES", total=generations)
+        w = Weights(**{k: float(v) for k, v in (item.split("=") for item in weights.split(","))})
+    except (TypeError, ValueError):
+        raise typer.BadParameter(f"--weights expects region=W,estimation=W,effort=W, got {weights!r}") from None
+    if objective not in ("optimum", "protocol"):
+        raise typer.BadParameter(f"--objective must be optimum or protocol, got {objective!r}")
+    try:
+        with Progress(console=console, transient=True) as bar:
+            task = bar.add_task("CMA-ES", total=generations)
 
-                def advance(g: int, j: float) -> None:
-                    bar.update(task, completed=g, description=f"CMA-ES best J = {j:.4f}")
+            def advance(g: int, j: float) -> None:
+                bar.update(task, completed=g, description=f"CMA-ES best J = {j:.4f}")
 
-                r = run_tune(scenario, scheme, w, generations, check_conditions=not no_check, progress=advance)
-            table = Table("", "objective", "region [m]", "v̂ bound [m/s]", "τ rms [N]", "gains")
-            for label in ("before", "after"):
-                x = r[label]
-                table.add_row(label, f"{x['objective']:.4f}", f"{x.get('region', float('nan')):.4g}",
-                              f"{x.get('estimation', float('nan')):.4g}", f"{x.get('effort', float('nan')):.4g}",
-                              ", ".join(f"{k}={float(v):.4g}" for k, v in x["gains"].items()))  # fmt: skip
-            console.print(table)
-            text = gains_toml(scheme, r["after"]["gains"])
-        else:
-            raise typer.BadParameter(f"--objective must be optimum or protocol, got {objective!r}")
+            r = run_tune(scenario, scheme, w, generations, seed=seed, check_conditions=not no_check,
+                         progress=advance, goal=objective, diagonal=diagonal)  # fmt: skip
     except ElsyncError as exc:
         _fail(exc)
+    table = Table("", "objective", "region [m]", "v̂ bound [m/s]", "τ rms [N]", "conditions", "gains")
+    for label in ("before", "after"):
+        x = r[label]
+        fails = "; ".join(x.get("fails", [])) or ("diverged" if x.get("diverged") else "hold")
+        table.add_row(label, f"{x['objective']:.4f}", f"{x.get('region', float('nan')):.4g}",
+                      f"{x.get('estimation', float('nan')):.4g}", f"{x.get('effort', float('nan')):.4g}", fails,
+                      ", ".join(f"{k}={_short(v)}" for k, v in x["gains"].items()))  # fmt: skip
+    console.print(table)
+    if "fails" in r["after"] or r["after"].get("diverged"):
+        console.print(f"[red]no candidate passed the conditions in {generations} generations[/red] "
+                      "(more --generations, another --seed, or --no-check); nothing written")  # fmt: skip
+        raise typer.Exit(1)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    out.write_text(gains_toml(scheme, r["after"]["gains"]))
     console.print(f"wrote {out}; use it with `elsync run --gains {out}` or `elsync paper --gains {out}`")
-
-
-@app.command()
-def protocol(
-    parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.lam",
-    scenario: Annotated[str, typer.Option(help="the nominal scenario")] = "paper/nominal",
-    bracket: Annotated[str, typer.Option(help="LOW,HIGH: where to look for the gain")] = "0.1,1.0",
-) -> None:
-    """The paper's gain protocol: tune one dynamic gain so that both schemes' nominal error
-    regions have the same size (the shipped paper/nominal and robot/*-nominal gains come from it)."""
-    from elsync.study import match_regions
-
-    try:
-        lo, hi = (float(v) for v in bracket.split(","))
-    except ValueError:
-        raise typer.BadParameter(f"--bracket must be LOW,HIGH, got {bracket!r}") from None
-    try:
-        r = match_regions(parameter, (lo, hi), scenario=scenario)
-    except (ElsyncError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        raise typer.Exit(2) from None
-    console.print(f"kinematic nominal region {r['kinematic_region']:.5f} m; {r['parameter']} = {r['value']:.4f} "
-                  f"gives a dynamic region of {r['dynamic_region']:.5f} m")  # fmt: skip
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -87,28 +87,6 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
         list(pool.map(_compile_one, jobs))
 
 
-def nominal_region(scheme: str, overrides: dict | None = None, scenario: str = "paper/nominal") -> float:
-    """The scheme's nominal ``coordination_error_region`` (seed 0)."""
-    return run_metrics(load_scenario(scenario, overrides), scheme, 0)["coordination_error_region"]
-
-
-def match_regions(
-    parameter: str = "schemes.dynamic.gains.lam", bracket: tuple[float, float] = (0.1, 1.0), xtol: float = 1e-4,
-    scenario: str = "paper/nominal",
-) -> dict:  # fmt: skip
-    """The paper's protocol, written down: equal initial values, the kinematic gains fixed (by
-    Theorems 1 and 3 and the force they cost, see ``paper/nominal.toml``), and one dynamic gain
-    — a scalar times I, ``Λ`` by default, the gain the dynamic region is most sensitive to —
-    chosen by Brent's method so that the dynamic scheme's nominal error region has the size of
-    the kinematic one."""
-    from scipy.optimize import brentq
-
-    target = nominal_region("kinematic", scenario=scenario)
-    value = brentq(lambda v: nominal_region("dynamic", {parameter: v}, scenario) - target, *bracket, xtol=xtol)
-    return {"parameter": parameter, "value": value, "kinematic_region": target,
-            "dynamic_region": nominal_region("dynamic", {parameter: value}, scenario)}  # fmt: skip
-
-
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
     return out / "runs" / scenario.split("/", 1)[1] / scheme / f"seed-{seed}"
 

@@ -31,15 +31,16 @@ def test_nominal_converges_to_a_few_centimetres(nominal, scheme):
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_stationary_leader_errors_go_to_zero(scheme):
+    # 200 s: the shipped dynamic gains (Theorem 4's, heavily damped and soft) decay at ~0.07 /s
     ds = elsync.run(
-        "paper/nominal", scheme=scheme, t_end=60.0,
+        "paper/nominal", scheme=scheme, t_end=200.0,
         **{"leader.reference.kind": "hold", "leader.reference.position": [1.0, 2.0, 0.3],
            "follower.v0": [0.0, 0.0, 0.0]},
     )  # fmt: skip
     e = np.abs(ds.follower_position - ds.coordination_target)
     assert float(e.isel(time=0).max()) > 0.5
-    assert float(e.sel(time=slice(55, 60)).max()) < 1e-4
-    est = np.abs(ds.leader_velocity_estimate).sel(time=slice(55, 60)).max()
+    assert float(e.sel(time=slice(190, 200)).max()) < 1e-4
+    est = np.abs(ds.leader_velocity_estimate).sel(time=slice(190, 200)).max()
     assert float(est) < 1e-4
 
 
@@ -81,9 +82,9 @@ def test_closed_loop_identity_21_along_nominal_run(nominal):
 
 def test_dynamic_observer_estimates_converge_for_unaccelerated_leader():
     """Theorem 4 with ẍm = 0 (straight line at constant speed): the ultimate bound is zero."""
-    ds = elsync.run("paper/nominal", scheme="dynamic", t_end=80.0, **{"leader.reference.amplitude": 0.0})
-    est_p = np.abs(ds.leader_position_estimate - ds.leader_position).sel(time=slice(70, 80)).max()
-    est_v = np.abs(ds.leader_velocity_estimate - ds.leader_velocity).sel(time=slice(70, 80)).max()
+    ds = elsync.run("paper/nominal", scheme="dynamic", t_end=200.0, **{"leader.reference.amplitude": 0.0})
+    est_p = np.abs(ds.leader_position_estimate - ds.leader_position).sel(time=slice(190, 200)).max()
+    est_v = np.abs(ds.leader_velocity_estimate - ds.leader_velocity).sel(time=slice(190, 200)).max()
     assert float(est_p) < 1e-5 and float(est_v) < 1e-5
 
 

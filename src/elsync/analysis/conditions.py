@@ -33,9 +33,18 @@ from elsync.scenario.schema import Scenario
 EPSILONS = np.geomspace(1.0 + 1e-3, 1e3, 200)
 
 
-def margin(A: np.ndarray) -> float:
-    """Smallest eigenvalue of the symmetric part: > 0 iff ``yᵀ A y > 0`` for all ``y ≠ 0``."""
-    return float(np.linalg.eigvalsh(0.5 * (A + A.T))[0])
+def margin(A: np.ndarray) -> float | np.ndarray:
+    """Smallest eigenvalue of the symmetric part: > 0 iff ``yᵀ A y > 0`` for all ``y ≠ 0``.
+    A stack ``(..., k, k)`` gives one margin per matrix."""
+    A = np.asarray(A)
+    lo = np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, -1, -2)))[..., 0]
+    return float(lo) if lo.ndim == 0 else lo
+
+
+def _block2(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """``[[a, b], [c, d]]`` for stacks of square blocks (broadcast over the leading axes)."""
+    a, b, c, d = np.broadcast_arrays(a, b, c, d)
+    return np.concatenate([np.concatenate([a, b], -1), np.concatenate([c, d], -1)], -2)
 
 
 def blockdiag(*blocks: np.ndarray) -> np.ndarray:
@@ -72,18 +81,23 @@ def kinematic_matrices(g: dict, M: np.ndarray, D: np.ndarray) -> dict[str, np.nd
 
 
 # ---- dynamic --------------------------------------------------------------------------------
-def dynamic_matrices(g: dict, M: np.ndarray, D: np.ndarray, eps: float) -> dict[str, np.ndarray]:
-    """Q1β (43), Q2, Q3, Q4 (42) at one point of the envelope and one ε."""
+def dynamic_matrices(g: dict, M: np.ndarray, D: np.ndarray, eps: float | np.ndarray) -> dict[str, np.ndarray]:
+    """Q1β (43), Q2, Q3, Q4 (42) at points of the envelope and values of ε: ``M``, ``D`` one
+    ``(n, n)`` matrix or a stack ``(P, n, n)``, ``eps`` a number or an array that broadcasts
+    against the stack's leading axes (``(E, 1)`` for every ε at every point)."""
     L1, L2, lam, Kp, Kd = g["L1"], g["L2"], g["lam"], g["Kp"], g["Kd"]
     L3 = lam + L1
-    MiKp = np.linalg.solve(M, Kp)
+    MiKp = np.linalg.solve(M, np.broadcast_to(Kp, np.shape(M)))
     off = MiKp - L3.T @ L1
+    eps = np.asarray(eps, dtype=float)[..., None, None]
     c = (eps - 1.0) / eps
+    zero = np.zeros_like(Kd)
+    ML2 = M @ L2  # noqa: N806
     return {
-        "Q1b": np.block([[2 * L1, off], [off.T, (2 / eps) * L2 @ L3 - L1 @ (MiKp + L2)]]),
-        "Q2": blockdiag(D + Kd, lam.T @ Kp),
-        "Q3": np.block([[D + Kd, -M @ L2], [-(M @ L2).T, c * L2 @ L3]]),
-        "Q4": np.block([[lam.T @ Kp, -L1.T @ Kp], [-(L1.T @ Kp).T, c * L2 @ L3]]),
+        "Q1b": _block2(2 * L1, off, np.swapaxes(off, -1, -2), (2 / eps) * (L2 @ L3) - L1 @ (MiKp + L2)),
+        "Q2": _block2(D + Kd, zero, zero, lam.T @ Kp),
+        "Q3": _block2(D + Kd, -ML2, -np.swapaxes(ML2, -1, -2), c * (L2 @ L3)),
+        "Q4": _block2(lam.T @ Kp, -L1.T @ Kp, -(L1.T @ Kp).T, c * (L2 @ L3)),
     }
 
 
@@ -110,22 +124,21 @@ def check_kinematic(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]])
     return out
 
 
-def check_dynamic(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]]) -> list[Condition]:
+def check_dynamic(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]],
+                  epsilons: np.ndarray = EPSILONS) -> list[Condition]:  # fmt: skip
     lhs, rhs = margin(g["L2"]), float(np.abs(np.linalg.eigvalsh(0.5 * (g["L1"] + g["L1"].T))).max()) ** 2
     out = [Condition("(41) L2_m > (L1_M)²", lhs > rhs, lhs - rhs, "gains only", GAINS_TO_CHANGE["(41) L2_m > (L1_M)²"])]
-    best: tuple[float, float, dict] | None = None
-    for eps in EPSILONS:  # the ε > 1 that makes the worst of the four best
-        worst = {}
-        for key in ("Q1b", "Q2", "Q3", "Q4"):
-            worst[key] = _worst([(w, dynamic_matrices(g, M, D, eps)[key]) for w, M, D in envelope], margin)
-        score = min(v[0] for v in worst.values())
-        if best is None or score > best[0]:
-            best = (score, eps, worst)
-    assert best is not None
-    _, eps, worst = best
-    for key, label in (("Q1b", "Q1β (43)"), ("Q2", "Q2"), ("Q3", "Q3"), ("Q4", "Q4")):
-        m, where = worst[key]
-        out.append(Condition(label, m > 0, m, f"{where}, ε = {eps:.4g}", GAINS_TO_CHANGE[label]))
+    where = [w for w, _, _ in envelope]
+    M, D = np.stack([m for _, m, _ in envelope]), np.stack([d for _, _, d in envelope])  # noqa: N806
+    mats = dynamic_matrices(g, M, D, epsilons[:, None])  # every ε at every point at once
+    keys = ("Q1b", "Q2", "Q3", "Q4")
+    margins = {k: np.broadcast_to(margin(mats[k]), (epsilons.size, len(where))) for k in keys}  # (ε, point)
+    worst_of_eps = np.min([margins[k].min(axis=1) for k in keys], axis=0)
+    i = int(np.argmax(worst_of_eps))  # the ε > 1 that makes the worst of the four best
+    for key, label in zip(keys, ("Q1β (43)", "Q2", "Q3", "Q4"), strict=True):
+        j = int(np.argmin(margins[key][i]))
+        m = float(margins[key][i, j])
+        out.append(Condition(label, m > 0, m, f"{where[j]}, ε = {epsilons[i]:.4g}", GAINS_TO_CHANGE[label]))
     return out
 
 
@@ -167,20 +180,34 @@ def envelope_from_run(sc: Scenario, scheme: str, samples: int = 200) -> list[tup
     return _run_envelope(sc, scheme, samples)[0]
 
 
-def _run_envelope(sc: Scenario, scheme: str, samples: int):
+def envelope_from_dataset(sc: Scenario, ds, samples: int = 200) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """:func:`envelope_from_run` from a run already made (``ds`` from :func:`elsync.run`)."""
     from elsync.sim.assemble import make_plant
-    from elsync.sim.run import run
 
-    ds = run(sc, scheme=scheme)
     model = make_plant(sc.control)
     if sc.is_arm:  # the operational-space model, at the joint configurations the follower visits
         model = model.operational
     idx = np.linspace(0, ds.sizes["time"] - 1, samples).astype(int)
     x = ds.follower_joints.values if sc.is_arm else ds.follower_position.values
     xd = ds.follower_velocity.values
-    env = [(f"t = {ds.time.values[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
-           for i in idx]  # fmt: skip
-    return env, ds
+    return [(f"t = {ds.time.values[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
+            for i in idx]  # fmt: skip
+
+
+def _run_envelope(sc: Scenario, scheme: str, samples: int):
+    from elsync.sim.run import run
+
+    ds = run(sc, scheme=scheme)
+    return envelope_from_dataset(sc, ds, samples), ds
+
+
+def check_envelope(sc: Scenario, scheme: str, envelope: list[tuple[str, np.ndarray, np.ndarray]],
+                   epsilons: np.ndarray = EPSILONS) -> list[Condition]:  # fmt: skip
+    """The scheme's conditions for the scenario's gains over a given envelope (the dynamic
+    ones searched over ``epsilons``: a subset of :data:`EPSILONS` can only miss a passing ε)."""
+    if scheme == "kinematic":
+        return check_kinematic(sc.gains(scheme), envelope)
+    return check_dynamic(sc.gains(scheme), envelope, epsilons)
 
 
 def check(sc: Scenario, scheme: str, samples: int = 200) -> list[Condition]:
@@ -195,10 +222,10 @@ def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[lis
     g = sc.gains(scheme)
     env, ds = _run_envelope(sc, scheme, samples)
     if scheme != "kinematic":
-        return check_dynamic(g, env), None
+        return check_envelope(sc, scheme, env), None
     lo, hi = sc.window
     steady = dict(time=slice(lo, hi))
     e = (ds.follower_position - ds.coordination_target).sel(**steady)
     simulated = float(np.sqrt((e**2).sum("dof")).max())
     V_M = float(np.sqrt((ds.coordination_target_velocity**2).sum("dof")).max())  # noqa: N806
-    return check_kinematic(g, env), kinematic_bound(g, env, V_M, simulated)
+    return check_envelope(sc, scheme, env), kinematic_bound(g, env, V_M, simulated)

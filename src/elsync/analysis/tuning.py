@@ -1,15 +1,26 @@
 """Gain tuning with CMA-ES (the ``cmaes`` package).
 
-The search is over the logarithms of the scheme's gains, each a scalar times I. The objective
-of a candidate is measured on the scenario *with its actuator limits switched on* (saturation
-enabled), relative to the shipped gains:
+The search is over the logarithms of the scheme's gains, each a scalar times I or, with
+``diagonal``, one value per DOF (``diag(g1, …, gn)``: a ship's surge, sway and yaw inertias differ
+tenfold, and the dynamic conditions weigh ``M⁻¹Kp`` and ``M L2`` against each other per axis).
+Two goals:
 
-    J = w_region · region / region₀ + w_estimation · v̂ / v̂₀ + w_effort · τ_rms / τ_rms₀,
+* ``optimum``: the scenario *with its actuator limits switched on*, relative to the shipped gains,
+  ``J = w_region · region / region₀ + w_estimation · v̂ / v̂₀ + w_effort · τ_rms / τ_rms₀``
+  (``region`` the coordination error region, ``v̂`` the worst x–y leader-velocity estimate bound,
+  ``τ_rms`` the worst x–y RMS force);
+* ``protocol``: the paper's protocol as an optimum, on the scenario as it is: the nominal region
+  equal to the kinematic scheme's, no angle's error bound above the kinematic scheme's (the
+  region measures lengths only), at the least force,
+  ``J = |ln(region / region_kin)| + Σ_angles max(0, ln(bound / bound_kin)) + w_effort · ln(τ_rms / τ_rms₀)``.
 
-``region`` the coordination error region, ``v̂`` the worst x–y leader-velocity estimate bound and
-``τ_rms`` the worst x–y RMS force. A candidate that diverges, or that fails a condition of
-``elsync check``, gets ``J = 10 + (violation)``. (The protocol goal, equal nominal regions,
-is :func:`elsync.study.match_regions` / ``elsync protocol``.)
+A candidate that diverges gets ``J = 100``; one that fails a condition of ``elsync check`` over
+its own run's envelope, or whose observer is too stiff for the step (below), gets
+``J = 10 + ln(1 + violation)``, whatever its objective: feasibility first, every violation
+ranked between the feasible and the diverging. Stiffness: the ``−M⁻¹Kd s`` terms of (21) and of
+the error observer (33) are integrated with the loop's fixed step, so ``dt · λmax(M⁻¹Kd) ≤ 1``
+over the envelope (RK4 is stable to 2.8; a real controller at that rate discretizes them the
+same way).
 """
 
 from __future__ import annotations
@@ -19,8 +30,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from elsync.errors import SimulationDiverged
+from elsync.errors import InputError, SimulationDiverged
 from elsync.scenario.schema import MATRIX_GAINS, Scenario, load_scenario
+
+STIFFNESS = 1.0  # the largest dt · λmax(M⁻¹ Kd) accepted
+# the envelope of `elsync check` (same samples), ε on every 5th point of its grid: what passes
+# here passes there, at a fifth of the cost
+ENVELOPE_SAMPLES = 200
 
 
 @dataclass(frozen=True)
@@ -34,64 +50,123 @@ def _measures(sc: Scenario, scheme: str) -> tuple[float, float, float]:
     from elsync.sim.run import run_metrics
 
     m = run_metrics(sc, scheme=scheme)
+    return _of(m)
+
+
+def _of(m: dict) -> tuple[float, float, float]:
     return (m["coordination_error_region"], max(m["estimation_velocity_bound"][:2]), max(m["tau_rms"][:2]))
 
 
-def evaluate(sc: Scenario, scheme: str, gains: dict[str, float], ref: tuple[float, float, float],
-             w: Weights, check_conditions: bool = True) -> tuple[float, dict]:  # fmt: skip
-    """The objective of one gain set (scalars × I), and what it is made of."""
-    from elsync.analysis.conditions import check
+def stiffness(sc: Scenario, scheme: str, envelope: list[tuple[str, np.ndarray, np.ndarray]]) -> float:
+    """``dt · λmax(M⁻¹ Kd)`` over the envelope (the eigenvalues of ``M⁻¹Kd`` are real and
+    positive: it is similar to ``M^-½ Kd M^-½``)."""
+    Kd = sc.gains(scheme)["Kd"]  # noqa: N806
+    M = np.stack([m for _, m, _ in envelope])  # noqa: N806
+    return sc.dt * float(np.linalg.eigvals(np.linalg.solve(M, np.broadcast_to(Kd, M.shape))).real.max())
 
-    overrides = {f"schemes.{scheme}.gains.{k}": float(v) for k, v in gains.items()}
+
+def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], ref: tuple[float, float, float],
+             w: Weights, check_conditions: bool = True, target: dict | None = None) -> tuple[float, dict]:  # fmt: skip
+    """The objective of one gain set, and what it is made of: ``goal = optimum`` when
+    ``target`` is None, else ``protocol`` with ``target`` the kinematic scheme's nominal
+    ``region`` and ``angles`` (``{dof index: error bound}``). One run gives the metrics and the
+    envelope the conditions are checked over."""
+    from elsync.analysis.conditions import EPSILONS, check_envelope, envelope_from_dataset
+    from elsync.analysis.metrics import coordination_metrics
+    from elsync.sim.run import run
+
+    overrides = {f"schemes.{scheme}.gains.{k}": v for k, v in gains.items()}
     cand = load_scenario(sc, overrides)
     try:
-        region, est, effort = _measures(cand, scheme)
+        ds = run(cand, scheme=scheme)
     except SimulationDiverged:
         return 100.0, {"diverged": True}
-    j = w.region * region / ref[0] + w.estimation * est / ref[1] + w.effort * effort / ref[2]
+    m = coordination_metrics(ds, cand, scheme, 0)
+    region, est, effort = _of(m)
+    if target is None:
+        j = w.region * region / ref[0] + w.estimation * est / ref[1] + w.effort * effort / ref[2]
+    else:
+        bound = m["coordination_error_bound"]
+        worse = sum(max(0.0, np.log(bound[i] / b)) for i, b in target["angles"].items())
+        j = abs(np.log(region / target["region"])) + worse + w.effort * np.log(effort / ref[2])
     info = {"region": region, "estimation": est, "effort": effort, "objective": j}
     if check_conditions:
-        failed = [c for c in check(cand, scheme, samples=40) if not c.holds]
-        if failed:
-            info["fails"] = [c.name for c in failed]
-            return 10.0 + j + sum(-c.margin for c in failed), info
+        env = envelope_from_dataset(cand, ds, ENVELOPE_SAMPLES)
+        failed = [c for c in check_envelope(cand, scheme, env, EPSILONS[::5]) if not c.holds]
+        k = stiffness(cand, scheme, env)
+        if failed or k > STIFFNESS:
+            stiff = [f"dt·λmax(M⁻¹Kd) = {k:.3g} > {STIFFNESS}"] if k > STIFFNESS else []
+            info["fails"] = [c.name for c in failed] + stiff
+            # only the violation counts outside the conditions: a good objective there would
+            # hold the search in the infeasible region
+            return 10.0 + float(np.log1p(sum(-c.margin for c in failed) + max(0.0, k - STIFFNESS))), info
     return j, info
 
 
 def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), generations: int = 15,
-         seed: int = 0, check_conditions: bool = True,
-         progress: Callable[[int, float], None] | None = None) -> dict:  # fmt: skip
+         seed: int = 0, check_conditions: bool = True, progress: Callable[[int, float], None] | None = None,
+         goal: str = "optimum", diagonal: bool = False) -> dict:  # fmt: skip
     """CMA-ES over log gains, starting from the shipped ones. Returns the best gains with the
     objective before and after."""
     from cmaes import CMA
 
+    from elsync.analysis.metrics import coordination_metrics
+    from elsync.sim.run import run
+
+    if goal not in ("optimum", "protocol"):
+        raise InputError(f"goal must be optimum or protocol, got {goal!r}")
     base = load_scenario(scenario)
-    limited = load_scenario(base, {"saturation.enabled": True})
+    if scheme not in MATRIX_GAINS:
+        raise InputError(f"@scheme: expected one of {', '.join(MATRIX_GAINS)}, got {scheme!r}")
     names = list(MATRIX_GAINS[scheme])
-    start = {k: float(np.diag(v).mean()) for k, v in base.gains(scheme).items() if k in names}
-    ref = _measures(limited, scheme)
-    j0, info0 = evaluate(limited, scheme, start, ref, weights, check_conditions)
-    opt = CMA(mean=np.log([start[k] for k in names]), sigma=0.3, seed=seed,
-              bounds=np.tile([np.log(1e-3), np.log(1e3)], (len(names), 1)))  # fmt: skip
+    n = base.n if diagonal else 1
+    shipped = {k: np.diag(v) for k, v in base.gains(scheme).items() if k in names}
+    start = {k: (v.tolist() if diagonal else float(v.mean())) for k, v in shipped.items()}
+    sc, target = base, None
+    if goal == "optimum":
+        sc = load_scenario(base, {"saturation.enabled": True})
+    else:
+        ds = run(base, scheme="kinematic")
+        kin = coordination_metrics(ds, base, "kinematic", 0)
+        angles = [i for i, u in enumerate(ds.follower_position.attrs["units"].split()) if u.strip("[]") == "rad"]
+        target = {"region": kin["coordination_error_region"],
+                  "angles": {i: kin["coordination_error_bound"][i] for i in angles}}  # fmt: skip
+    ref = _measures(sc, scheme)
+
+    def as_gains(z: np.ndarray) -> dict:
+        v = np.exp(z).reshape(len(names), n)
+        return {k: (v[i].tolist() if diagonal else float(v[i, 0])) for i, k in enumerate(names)}
+
+    def score(gains: dict) -> tuple[float, dict]:
+        return evaluate(sc, scheme, gains, ref, weights, check_conditions, target)
+
+    j0, info0 = score(start)
+    z0 = np.log(np.concatenate([np.broadcast_to(start[k], n) for k in names]))
+    # a start that fails the conditions is searched from further away
+    opt = CMA(mean=z0, sigma=1.0 if "fails" in info0 else 0.3, seed=seed,
+              bounds=np.tile([np.log(1e-3), np.log(1e4)], (z0.size, 1)))  # fmt: skip
     best = (j0, start, info0)
     for gen in range(generations):
         sols = []
         for _ in range(opt.population_size):
             z = opt.ask()
-            gains = dict(zip(names, np.exp(z), strict=True))
-            j, info = evaluate(limited, scheme, gains, ref, weights, check_conditions)
+            gains = as_gains(z)
+            j, info = score(gains)
             sols.append((z, j))
             if j < best[0]:
                 best = (j, gains, info)
         opt.tell(sols)
         if progress:
             progress(gen + 1, best[0])
-    return {"scheme": scheme, "before": {"gains": start, **info0, "objective": j0},
+    return {"scheme": scheme, "goal": goal, "before": {"gains": start, **info0, "objective": j0},
             "after": {"gains": best[1], **best[2], "objective": best[0]}}  # fmt: skip
 
 
-def gains_toml(scheme: str, gains: dict[str, float]) -> str:
-    lines = [f"[schemes.{scheme}.gains]"] + [f"{k} = {float(v)!r}" for k, v in gains.items()]
+def gains_toml(scheme: str, gains: dict[str, float | list[float]]) -> str:
+    def value(v: float | list[float]) -> str:
+        return f"[{', '.join(repr(float(x)) for x in v)}]" if isinstance(v, list | tuple) else repr(float(v))
+
+    lines = [f"[schemes.{scheme}.gains]"] + [f"{k} = {value(v)}" for k, v in gains.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -19,6 +19,7 @@ from elsync.study import (
     BASELINES,
     CASES,
     DIFFERENCE,
+    FILTERED,
     SAMPLED,
     SCHEMES,
     WILD,
@@ -90,6 +91,33 @@ def _gains_table(overrides: dict | None = None) -> str:
     return f"<table><tr><th>scheme</th><th>gains (diagonals of the matrix gains)</th></tr>{''.join(rows)}</table>"
 
 
+def _nominal_region(summary: pd.DataFrame, scheme: str) -> float:
+    row = summary[(summary.scenario == "paper/nominal") & (summary.scheme == scheme)
+                  & (summary.metric == "coordination_error_region")]  # fmt: skip
+    return float(row["median"].iloc[0]) if len(row) else math.nan
+
+
+def _baselines_intro(summary: pd.DataFrame, overrides: dict | None) -> str:
+    """The baselines' set-up, read from the scenarios, and how they do without noise, from the numbers."""
+    nominal = load_scenario("paper/nominal", overrides)
+    hg, dv = nominal.gains("highgain"), nominal.gains("derivative")
+    wild, sampled = load_scenario(WILD).noise, load_scenario(SAMPLED)
+    schemes = min(_nominal_region(summary, s) for s in SCHEMES)
+    better = [b for b in BASELINES if _nominal_region(summary, b) < schemes]
+    verdict = ("both baselines do better than the paper's schemes" if len(better) == len(BASELINES)
+               else "neither baseline does better than the paper's schemes" if not better
+               else f"{better[0]} does better than the paper's schemes")  # fmt: skip
+    return (f"The paper's motivation, measured: the same coordination law (32) with the dynamic scheme's Λ, Kp, Kd, "
+            f"fed by a high-gain observer (ε = {float(hg['eps']):g}) or a filtered derivative (ω = "
+            f"{float(dv['omega']):g} rad/s, ζ = {float(dv['zeta']):g}) of the measured leader position, on paper/noise "
+            f"and on {WILD} (the same with wild points: {100 * wild.wild_probability:g} % of the samples off by "
+            f"{wild.wild_magnitude:g}), and by the raw backward differences of the samples on {SAMPLED} (the "
+            f"controller sampled at {1 / sampled.dt:g} Hz, for every scheme of that row) (medians over seeds, worst of "
+            f"x and y). Without noise (paper/nominal rows of the table: error regions "
+            + ", ".join(f"{b} {_nominal_region(summary, b):.4g}" for b in (*BASELINES, *SCHEMES))
+            + f" m) {verdict}; with it, see the figure \"baselines\".")
+
+
 def _baselines_html(summary: pd.DataFrame) -> str:
     items = []
     rows = (baseline_comparison(summary) + baseline_comparison(summary, WILD)
@@ -158,13 +186,15 @@ def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], se
     scen = "".join(f"<tr><th>{c.scenario}</th><td>{c.figure}</td><td>{_scenario_block(c.scenario)}</td></tr>"
                    for c in CASES)  # fmt: skip
     figs = "".join(f"<h3>{k}</h3>{_img(p)}" for k, p in figures.items())
+    nominal, wave = load_scenario("paper/nominal", overrides), load_scenario(FILTERED).wave_filter
     doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>elsync: the paper's comparison</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}
 table{{border-collapse:collapse;font-size:13px}} td,th{{border:1px solid #ccc;padding:3px 6px}}
 .ok{{color:#070}} .bad{{color:#b00;font-weight:bold}}</style></head><body>
 <h1>Kinematic vs dynamic observers: Section 4 reproduced</h1>
-<p>elsync {__version__}. Cybership II leader and follower, RK4 at dt = 0.01 s over 100 s. Random scenarios
-(force, noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus leader.</p>
+<p>elsync {__version__}. Cybership II leader and follower, RK4 at dt = {nominal.dt:g} s over {nominal.t_end:g} s.
+Random scenarios (force, noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus
+leader.</p>
 <h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
 to a region of about the same size in the nominal case){" — here overridden by a gains file" if overrides else ""}.</p>
@@ -172,17 +202,14 @@ to a region of about the same size in the nominal case){" — here overridden by
 <h2>Comparison</h2><p>Generated from the measured numbers: the headline is the named metric — the x–y error region,
 or for per-DOF metrics its worst position DOF (x or y) — as a median over seeds, and its ratio to the same scheme's
 nominal value.</p>{_comparison_html(summary)}
-<h2>Baselines</h2><p>The paper's motivation, measured: the same coordination law (32) with the dynamic
-scheme's Λ, Kp, Kd, fed by a high-gain observer (ε = 0.1) or a filtered derivative (ω = 5 rad/s, ζ = 0.7) of the
-measured leader position, on paper/noise and on paper/noise-wild (the same with wild points: 0.5 % of the samples
-off by 0.5), and by the raw backward differences of the samples on paper/noise-sampled (the controller sampled at
-100 Hz, for every scheme of that row) (medians over seeds, worst of x and y). Without noise (paper/nominal rows
-of the table) both baselines do better than the paper's schemes; with it, see the figure "baselines".</p>
+<h2>Baselines</h2><p>{_baselines_intro(summary, overrides)}</p>
 {_baselines_html(summary)}
-<h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: paper/noise-filtered is
-paper/noise with a second-order low-pass (ω = 5 rad/s, ζ = 0.7) on both measured positions, inside the follower's
-controller. Medians over seeds, worst of x and y, paper/noise → filtered:</p>{_filter_html(summary)}
-<p>A cut-off at or below the 1 rad/s wave motion destabilizes both loops with these gains (see the scenario file).</p>
+<h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: {FILTERED} is
+paper/noise with a second-order low-pass (ω = {wave.omega:g} rad/s, ζ = {wave.zeta:g}) on both measured
+positions, inside the follower's controller. Medians over seeds, worst of x and y, paper/noise → filtered:</p>
+{_filter_html(summary)}
+<p>Its lag limits the cut-off: lower ones destabilize the loops with these gains, the dynamic one first (see the
+scenario file).</p>
 <h2>Table</h2>{table}<p>Every metric, per DOF, is in <code>summary.csv</code> and <code>summary.md</code>.</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
 two; left the transient, right the steady state on its own scale.</p>{figs}
