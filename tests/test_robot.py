@@ -207,10 +207,10 @@ def test_sampled_loop_with_called_plant_stages_equals_the_inlined_one(monkeypatc
     sc = load_scenario("robot/planar-noise", {"t_end": 1.0, "steady_window": [0.5, 1.0], "follower.sampled": True})
     spec = coordination_spec(sc, "dynamic")
     inlined, _ = fresh_compile(sc, "dynamic")
-    size_inlined = loop_module._functions(spec, sc.dt)[1].n_instructions()
+    size_inlined = loop_module._step_function(spec, sc.dt).n_instructions()
     monkeypatch.setattr(loop_module, "INLINE_LIMIT", 0)
     called, _ = fresh_compile(sc, "dynamic")
-    size_called = loop_module._functions(spec, sc.dt)[1].n_instructions()
+    size_called = loop_module._step_function(spec, sc.dt).n_instructions()
     assert size_called < 100 < size_inlined  # a few calls, against the whole inlined step
     _, X0, p, w = prepare(sc, "dynamic", 3)
     np.testing.assert_allclose(called.simulate(X0, p, w), inlined.simulate(X0, p, w), rtol=1e-10, atol=1e-12)

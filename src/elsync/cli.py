@@ -378,11 +378,13 @@ def tune(
                       f"{x.get('estimation', float('nan')):.4g}", f"{x.get('effort', float('nan')):.4g}", fails,
                       ", ".join(f"{k}={_short(v)}" for k, v in x["gains"].items()))  # fmt: skip
     console.print(table)
-    if "fails" in r["after"] or r["after"].get("diverged"):
-        console.print(f"[red]no candidate passed the conditions in {generations} generations[/red] "
-                      "(more --generations, another --seed, or --no-check); nothing written")  # fmt: skip
-        raise typer.Exit(1)
     out.parent.mkdir(parents=True, exist_ok=True)
+    if "fails" in r["after"] or r["after"].get("diverged"):
+        closest = out.with_name(f"{out.stem}-infeasible.toml")  # the search is not lost
+        closest.write_text(gains_toml(scheme, r["after"]["gains"]))
+        console.print(f"[red]no candidate passed the conditions in {generations} generations[/red] "
+                      f"(more --generations, another --seed, or --no-check); the closest is in {closest}")  # fmt: skip
+        raise typer.Exit(1)
     out.write_text(gains_toml(scheme, r["after"]["gains"]))
     console.print(f"wrote {out}; use it with `elsync run --gains {out}` or `elsync paper --gains {out}`")
 

@@ -24,7 +24,7 @@ FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
 # above this much C source (an arm's loop: ~2 MB) -O1: gcc's -O2 register allocation grows
 # faster than the function, and the -O1 code ran as fast (19 µs a right-hand side either way)
 LARGE_SOURCE = 400_000
-_memory: dict[str, ca.Function] = {}
+_memory: dict[str, tuple[list[ca.Function], Path]] = {}
 _warned = False
 
 
@@ -67,30 +67,33 @@ def tagged_library(name: str, tag: str) -> Path:
     return cache_dir() / f"{name}_t{digest}.so"
 
 
-def load_tagged(names: list[str], tag: str) -> list[ca.Function] | None:
-    """Functions compiled earlier for the structure ``tag`` (skips building the expressions)."""
+def load_tagged(names: list[str], tag: str) -> tuple[list[ca.Function], Path] | None:
+    """Functions compiled earlier for the structure ``tag`` (skips building the expressions),
+    and their library."""
     if not jit_enabled():
         return None
     lib = tagged_library(names[0], tag)
-    return [ca.external(n, str(lib)) for n in names] if lib.exists() else None
+    return ([ca.external(n, str(lib)) for n in names], lib) if lib.exists() else None
 
 
-def compile_functions(funs: list[ca.Function], tag: str | None = None) -> tuple[list[ca.Function], bool]:
-    """``(native funs, True)`` from one shared library, or ``(funs, False)`` when compiling is
-    off or impossible. With a ``tag`` the library is also stored under it, for
+def compile_functions(funs: list[ca.Function], tag: str | None = None,
+                      extra: str = "") -> tuple[list[ca.Function], Path | None]:  # fmt: skip
+    """``(native funs, library)`` from one shared library, or ``(funs, None)`` when compiling is
+    off or impossible. ``extra``: C code appended to the generated source (it may call the
+    generated functions). With a ``tag`` the library is also stored under it, for
     :func:`load_tagged`."""
     global _warned
     if not jit_enabled():
-        return funs, False
+        return funs, None
     name = funs[0].name()
     cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
     for fun in funs:
         cg.add(fun)
-    source = cg.dump()
+    source = cg.dump() + extra
     flags = FLAGS if len(source) < LARGE_SOURCE else ("-O1", *FLAGS[1:])
     digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
     if digest in _memory:
-        return _memory[digest], True
+        return _memory[digest]
     lib = cache_dir() / f"{name}_{digest}.so"
     if not lib.exists():
         cc = _compiler()
@@ -114,7 +117,7 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None) -> tuple[
                     stacklevel=2,
                 )
                 _warned = True
-            return funs, False
+            return funs, None
     if tag is not None:
         tagged = tagged_library(name, tag)
         if not tagged.exists():
@@ -122,5 +125,5 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None) -> tuple[
             shutil.copyfile(lib, tmp)
             os.replace(tmp, tagged)
     compiled = [ca.external(f.name(), str(lib)) for f in funs]
-    _memory[digest] = compiled
-    return compiled, True
+    _memory[digest] = compiled, lib
+    return compiled, lib

@@ -2,16 +2,18 @@
 
 A loop is described by a :class:`LoopSpec` (symbols, right-hand side, recorded signals, the
 parameter and per-step input slots). :func:`compiled_loop` turns it into a native function of
-``(x0, t_grid, w, p)`` that returns every recorded signal at every step: the RK4 step is
-``mapaccum``-ed over the horizon inside one MX function, so the whole run is one C call.
+``(x0, t_grid, w, p)`` that returns every recorded signal at every step: the RK4 step, compiled
+with a C loop over the horizon (:func:`driver_source`), so the whole run is one C call.
 Per-step inputs ``w`` (noise samples, force bias noise) are held constant over each step.
 """
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -117,7 +119,7 @@ def rk4(f: ca.SX, t: ca.SX, z: ca.SX, h: float) -> ca.SX:
 
 
 INLINE_LIMIT = 5_000  # right-hand sides larger than this (instructions; a ship has ~600) are called, not inlined
-CHUNK = 1000  # steps per native call: mapaccum builds in 0.03 s for 10³ steps, 0.6 s for 10⁴
+CHUNK = 1000  # steps per virtual-machine call: mapaccum builds in 0.03 s for 10³ steps, 0.6 s for 10⁴
 
 
 class _Call:
@@ -136,9 +138,8 @@ class _Call:
         self.trigger()
 
 
-def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
-    """The RK4 step ``(X, t, w, p) -> (X⁺, y)`` and its ``CHUNK``-step accumulation
-    ``(X0, T, W, p) -> (X_end, Y)``, both symbolic."""
+def _step_function(spec: LoopSpec, dt: float) -> ca.Function:
+    """The RK4 step ``(X, t, w, p) -> (X⁺, y)``, symbolic."""
     p, w = spec.params.symbol(), spec.exo.symbol()
     y = ca.vertcat(*(expr for _, expr in spec.signals))
     n_x = spec.X.numel()
@@ -158,16 +159,16 @@ def _functions(spec: LoopSpec, dt: float) -> tuple[ca.Function, ca.Function]:
                                [ca.cse(ca.vertcat(held.value, held.controller_next))])(X, t, W, P)  # fmt: skip
             n_u, n_p = held.u.numel(), held.Xp.numel()
             x_next = ca.vertcat(_rk4_calls(plants, t, X[:n_p], dt, at_k[:n_u], W, P), at_k[n_u:])
-            return _chunked(spec, ca.Function(name, [X, t, W, P], [x_next, signals()]))
+            return ca.Function(name, [X, t, W, P], [x_next, signals()])
     else:
         rhs = ca.Function(f"elsync_{spec.name}_rhs", [spec.t, spec.X, w, p], [ca.cse(spec.rhs)])
         if rhs.n_instructions() > INLINE_LIMIT:
-            return _chunked(spec, ca.Function(name, [X, t, W, P], [_rk4_calls(rhs, t, X, dt, W, P), signals()]))
+            return ca.Function(name, [X, t, W, P], [_rk4_calls(rhs, t, X, dt, W, P), signals()])
     x_next = rk4(spec.rhs, spec.t, spec.X, dt) if spec.step is None else spec.step
     # one graph for the step and the recorded signals, common subexpressions merged: the
     # signals at t_k share most of their terms with the first RK4 stage
     both = ca.cse(ca.vertcat(x_next, y))
-    return _chunked(spec, ca.Function(name, [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]]))
+    return ca.Function(name, [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]])
 
 
 def _rk4_calls(f: ca.Function, t: ca.MX, z: ca.MX, h: float, *held: ca.MX) -> ca.MX:
@@ -180,8 +181,9 @@ def _rk4_calls(f: ca.Function, t: ca.MX, z: ca.MX, h: float, *held: ca.MX) -> ca
     return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _chunked(spec: LoopSpec, step: ca.Function) -> tuple[ca.Function, ca.Function]:
-    """The ``CHUNK``-step accumulation of ``step``, and ``step``."""
+def _chunked(spec: LoopSpec, step: ca.Function) -> ca.Function:
+    """The ``CHUNK``-step accumulation ``(X0, T, W, p) -> (X_end, Y)`` of ``step``: the horizon
+    in CasADi's virtual machine, where no compiler is (compiled loops use :func:`driver_source`)."""
     p, w = spec.params.symbol(), spec.exo.symbol()
     n_x = spec.X.numel()
     horizon = step.mapaccum("horizon", CHUNK)
@@ -190,39 +192,94 @@ def _chunked(spec: LoopSpec, step: ca.Function) -> tuple[ca.Function, ca.Functio
     W = ca.MX.sym("W", w.numel(), CHUNK)
     P = ca.MX.sym("P", p.numel())
     Xs, Y = horizon(X0, T, W, P)
-    chunk = ca.Function(f"elsync_{spec.name}_chunk", [X0, T, W, P], [Xs[:, -1], Y])
-    return chunk, step
+    return ca.Function(f"elsync_{spec.name}_chunk", [X0, T, W, P], [Xs[:, -1], Y])
 
 
-_compiled: dict[tuple, tuple[ca.Function, ca.Function, bool]] = {}
+def driver_source(step: ca.Function) -> str:
+    """C for the whole horizon, appended to the step's generated code:
+    ``NAME_run(x0, t, W, p, n, Y, x_end, iw, w)`` steps ``n`` times, writing each step's signals
+    straight into ``Y`` (``mapaccum``'s nested copies made a ship run 1.27× slower) and stopping
+    after the first non-finite state has been recorded. Returns the steps done, −1 on an error."""
+    name = step.name()
+    n_x, n_w, n_y = step.nnz_in(0), step.nnz_in(2), step.nnz_out(1)
+    return f"""
+CASADI_SYMBOL_EXPORT long long {name}_run(const casadi_real* x0, const casadi_real* t, const casadi_real* W,
+    const casadi_real* p, long long n, casadi_real* Y, casadi_real* x_end, casadi_int* iw, casadi_real* w) {{
+  const casadi_real* arg[{step.sz_arg()}];
+  casadi_real* res[{step.sz_res()}];
+  casadi_real xa[{n_x}], xb[{n_x}];
+  casadi_real *x = xa, *xn = xb, *swap;
+  long long k, i;
+  int bad;
+  for (i = 0; i < {n_x}; ++i) x[i] = x0[i];
+  for (k = 0; k < n; ++k) {{
+    bad = 0;
+    for (i = 0; i < {n_x}; ++i) bad |= !isfinite(x[i]);
+    arg[0] = x; arg[1] = t + k; arg[2] = W + k * {n_w}; arg[3] = p;
+    res[0] = xn; res[1] = Y + k * {n_y};
+    if ({name}(arg, res, iw, w, 0)) return -1;
+    swap = x; x = xn; xn = swap;
+    if (bad) {{ ++k; break; }}
+  }}
+  for (i = 0; i < {n_x}; ++i) x_end[i] = x[i];
+  return k;
+}}
+"""
+
+
+class _Driver:
+    """:func:`driver_source`'s function, called through ctypes on numpy buffers."""
+
+    def __init__(self, lib: Path, step: ca.Function) -> None:
+        self._lib = ctypes.CDLL(str(lib))
+        self.fun = getattr(self._lib, f"{step.name()}_run")
+        self.fun.restype = ctypes.c_longlong
+        self.fun.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_longlong] + [ctypes.c_void_p] * 4
+        self.sz_iw, self.sz_w = step.sz_iw(), step.sz_w()
+
+    def __call__(self, x0: np.ndarray, t: np.ndarray, w: np.ndarray, p: np.ndarray, y: np.ndarray) -> int:
+        x_end = np.empty_like(x0)
+        iw, work = np.zeros(self.sz_iw + 1, dtype=np.int64), np.zeros(self.sz_w + 1)
+        args = (x0, t, w, p)
+        k = self.fun(*(a.ctypes.data for a in args), t.size, y.ctypes.data, x_end.ctypes.data,
+                     iw.ctypes.data, work.ctypes.data)  # fmt: skip
+        if k < 0:
+            raise RuntimeError(f"{self.fun.__name__} failed")
+        return int(k)
+
+
+_compiled: dict[tuple, tuple[ca.Function, _Driver | None, ca.Function | None]] = {}
 
 
 class CompiledLoop:
     """A :class:`LoopSpec` compiled for a step ``dt``, run for ``steps`` steps.
 
-    The native code does ``CHUNK`` steps a call (and single steps for the rest), so it does not
-    depend on the horizon: one compile serves every ``t_end``, and a run that becomes
-    non-finite stops at the end of that chunk."""
+    Compiled, the whole horizon is one native call (:func:`driver_source`) that stops after the
+    first non-finite state; in the virtual machine the step is ``mapaccum``-ed over ``CHUNK``
+    steps a call, and a run stops at the end of the chunk that became non-finite. Neither
+    depends on the horizon: one compile serves every ``t_end``."""
 
     def __init__(self, spec: LoopSpec, dt: float, steps: int) -> None:
         self.spec, self.dt, self.steps = spec, dt, steps
         self.time = np.arange(steps + 1) * dt  # record t_0 … t_N
-        tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|chunk={CHUNK}"
+        tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|driver"
         key = (tag, jit_enabled())
         if key not in _compiled:
-            names = [f"elsync_{spec.name}_chunk", f"elsync_{spec.name}_step"]
-            cached = load_tagged(names, tag)  # building the mapaccum costs more than loading
+            cached = load_tagged([f"elsync_{spec.name}_step"], tag)  # building the step costs more than loading
             if cached is not None:
-                _compiled[key] = (*cached, True)
+                (step,), lib = cached
             else:
-                funs, native = compile_functions(list(_functions(spec, dt)), tag=tag)
-                _compiled[key] = (*funs, native)
-        self.chunk_function, self.step_function, self.compiled = _compiled[key]
+                step = _step_function(spec, dt)
+                (step,), lib = compile_functions([step], tag=tag, extra=driver_source(step))
+            driver = _Driver(lib, step) if lib is not None else None
+            _compiled[key] = (step, driver, None if driver else _chunked(spec, step))
+        self.step_function, self.driver, self.chunk_function = _compiled[key]
+        self.compiled = self.driver is not None
         self.n_y = int(self.step_function.nnz_out(1))
 
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
         """All recorded signals stacked, shape (n_signals_total, steps + 1). Stops after the
-        chunk in which a signal becomes non-finite; the rest is NaN."""
+        first non-finite state (the chunk, in the virtual machine); the rest is NaN."""
         n_rec, n_y = self.steps + 1, self.n_y
         x = np.array(x0, dtype=float).reshape(-1)
         p = np.ascontiguousarray(p, dtype=float).reshape(-1)
@@ -234,7 +291,10 @@ class CompiledLoop:
         if w.shape != (n_w, n_rec):
             raise InputError(f"w must have shape ({n_w}, {n_rec}), got {w.shape}")
         out = np.full(n_y * n_rec, np.nan)
-        w_flat = w.reshape(-1, order="F")
+        w_flat = np.ascontiguousarray(w.reshape(-1, order="F"))
+        if self.driver is not None:
+            self.driver(x, self.time, w_flat, p, out)
+            return out.reshape(n_y, n_rec, order="F")
         chunk, step = _Call(self.chunk_function), _Call(self.step_function)
         x_next = np.empty(n_x)
         k = 0
