@@ -389,5 +389,29 @@ def tune(
     console.print(f"wrote {out}; use it with `elsync run --gains {out}` or `elsync paper --gains {out}`")
 
 
+@app.command()
+def protocol(
+    parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.Kp",
+    scenario: Annotated[str, typer.Option(help="the nominal scenario")] = "robot/puma-nominal",
+    bracket: Annotated[str, typer.Option(help="LOW,HIGH: where to look for the gain")] = "100,1000",
+) -> None:
+    """The one-gain protocol: one dynamic gain by Brent's method so that both schemes' nominal
+    error regions have the same size (the Puma's shipped dynamic gains; the others come from
+    `elsync tune --objective protocol`, which also keeps Theorem 4's conditions)."""
+    from elsync.study import match_regions
+
+    try:
+        lo, hi = (float(v) for v in bracket.split(","))
+    except ValueError:
+        raise typer.BadParameter(f"--bracket must be LOW,HIGH, got {bracket!r}") from None
+    try:
+        r = match_regions(parameter, (lo, hi), scenario=scenario)
+    except (ElsyncError, ValueError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        raise typer.Exit(2) from None
+    console.print(f"kinematic nominal region {r['kinematic_region']:.5f} m; {r['parameter']} = {r['value']:.4f} "
+                  f"gives a dynamic region of {r['dynamic_region']:.5f} m")  # fmt: skip
+
+
 if __name__ == "__main__":  # pragma: no cover
     app()

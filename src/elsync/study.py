@@ -87,6 +87,27 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
         list(pool.map(_compile_one, jobs))
 
 
+def nominal_region(scheme: str, overrides: dict | None = None, scenario: str = "robot/puma-nominal") -> float:
+    """The scheme's nominal ``coordination_error_region`` (seed 0)."""
+    return run_metrics(load_scenario(scenario, overrides), scheme, 0)["coordination_error_region"]
+
+
+def match_regions(
+    parameter: str = "schemes.dynamic.gains.Kp", bracket: tuple[float, float] = (100.0, 1000.0), xtol: float = 1e-4,
+    scenario: str = "robot/puma-nominal",
+) -> dict:  # fmt: skip
+    """The one-gain protocol: the kinematic gains fixed, one dynamic gain (a scalar times I)
+    chosen by Brent's method so that the dynamic scheme's nominal error region has the size of
+    the kinematic one. The Puma's shipped dynamic gains come from it (no gains that pass
+    Theorem 4 were found for it; the others come from ``elsync tune --objective protocol``)."""
+    from scipy.optimize import brentq
+
+    target = nominal_region("kinematic", scenario=scenario)
+    value = brentq(lambda v: nominal_region("dynamic", {parameter: v}, scenario) - target, *bracket, xtol=xtol)
+    return {"parameter": parameter, "value": value, "kinematic_region": target,
+            "dynamic_region": nominal_region("dynamic", {parameter: value}, scenario)}  # fmt: skip
+
+
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
     return out / "runs" / scenario.split("/", 1)[1] / scheme / f"seed-{seed}"
 

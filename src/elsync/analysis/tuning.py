@@ -114,10 +114,12 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
     from elsync.sim.run import run
 
     if goal not in ("optimum", "protocol"):
-        raise InputError(f"goal must be optimum or protocol, got {goal!r}")
+        raise InputError(f"goal: expected optimum or protocol, got {goal!r}")
     base = load_scenario(scenario)
     if scheme not in MATRIX_GAINS:
-        raise InputError(f"@scheme: expected one of {', '.join(MATRIX_GAINS)}, got {scheme!r}")
+        raise InputError(f"scheme: expected one of {', '.join(MATRIX_GAINS)}, got {scheme!r}")
+    if goal == "protocol" and scheme == "kinematic":
+        raise InputError("scheme: the protocol tunes another scheme to the kinematic one's region, not kinematic")
     names = list(MATRIX_GAINS[scheme])
     n = base.n if diagonal else 1
     shipped = {k: np.diag(v) for k, v in base.gains(scheme).items() if k in names}
