@@ -162,6 +162,15 @@ def test_baseline_rows_are_generated_from_the_numbers(study):
     # raw differences of noisy samples: a velocity estimate far noisier than either observer's
     v = next(r for r in diff if r["metric"] == "estimation_velocity_bound")
     assert v["x_kinematic"] > 20 and v["x_dynamic"] > 20
+    # the set-up sentence: the baselines' parameters from the scenario, the regions from the table
+    nominal = summary[(summary.scenario == "paper/nominal") & (summary.metric == "coordination_error_region")]
+    region = dict(zip(nominal.scheme, nominal["median"], strict=True))
+    assert f"highgain {region['highgain']:.4g}, derivative {region['derivative']:.4g}" in html
+    better = all(region[b] < min(region["kinematic"], region["dynamic"]) for b in ("highgain", "derivative"))
+    assert ("both baselines do better than the paper's schemes" in html) == better
+    hg, dv = NOMINAL.gains("highgain"), NOMINAL.gains("derivative")
+    assert f"high-gain observer (ε = {float(hg['eps']):g})" in html
+    assert f"(ω = {float(dv['omega']):g} rad/s, ζ = {float(dv['zeta']):g})" in html
 
 
 def test_wave_filter_effect_is_reported_from_the_numbers(study):
