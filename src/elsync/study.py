@@ -87,7 +87,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
         list(pool.map(_compile_one, jobs))
 
 
-def nominal_region(scheme: str, overrides: dict | None = None, scenario: str = "robot/puma-nominal") -> float:
+def nominal_region(scheme: str, scenario: str, overrides: dict | None = None) -> float:
     """The scheme's nominal ``coordination_error_region`` (seed 0)."""
     return run_metrics(load_scenario(scenario, overrides), scheme, 0)["coordination_error_region"]
 
@@ -102,10 +102,10 @@ def match_regions(
     Theorem 4 were found for it; the others come from ``elsync tune --objective protocol``)."""
     from scipy.optimize import brentq
 
-    target = nominal_region("kinematic", scenario=scenario)
-    value = brentq(lambda v: nominal_region("dynamic", {parameter: v}, scenario) - target, *bracket, xtol=xtol)
+    target = nominal_region("kinematic", scenario)
+    value = brentq(lambda v: nominal_region("dynamic", scenario, {parameter: v}) - target, *bracket, xtol=xtol)
     return {"parameter": parameter, "value": value, "kinematic_region": target,
-            "dynamic_region": nominal_region("dynamic", {parameter: value}, scenario)}  # fmt: skip
+            "dynamic_region": nominal_region("dynamic", scenario, {parameter: value})}  # fmt: skip
 
 
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:

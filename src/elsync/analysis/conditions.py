@@ -174,14 +174,9 @@ def kinematic_bound(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]],
     return UltimateBound(ratio * b / q, simulated, q, b, ratio, V_M)
 
 
-def envelope_from_run(sc: Scenario, scheme: str, samples: int = 200) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """The control model's M(x) and D(x, ẋ) at ``samples`` states the follower visits in the
-    scenario's own run with these gains."""
-    return _run_envelope(sc, scheme, samples)[0]
-
-
 def envelope_from_dataset(sc: Scenario, ds, samples: int = 200) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """:func:`envelope_from_run` from a run already made (``ds`` from :func:`elsync.run`)."""
+    """The control model's M(x) and D(x, ẋ) at ``samples`` states the follower visits in the run
+    ``ds`` (from :func:`elsync.run`) of the scenario with these gains."""
     from elsync.sim.assemble import make_plant
 
     model = make_plant(sc.control)
