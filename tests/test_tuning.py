@@ -70,14 +70,14 @@ def test_candidates_failing_the_conditions_rank_between_feasible_and_diverging()
 
 
 def test_tune_that_finds_nothing_feasible_says_so_and_keeps_the_closest(tmp_path):
-    """From the first protocol's dynamic gains (far outside Theorem 4), one generation finds no
-    passing candidate: exit 1, no gains file, the closest candidate written beside it."""
-    sc = tmp_path / "first.toml"
-    sc.write_text('extends = "paper/nominal"\nname = "first"\n[schemes.dynamic.gains]\n'
-                  "L1 = 2.0\nL2 = 2.0\nlam = 0.311\nKp = 2.0\nKd = 2.0\n")  # fmt: skip
+    """Started (`--set`) from the first protocol's dynamic gains, far outside Theorem 4, one
+    generation finds no passing candidate: exit 1, no gains file, the closest written beside it."""
+    first = {"L1": 2.0, "L2": 2.0, "lam": 0.311, "Kp": 2.0, "Kd": 2.0}
+    sets = [a for k, v in first.items() for a in ("--set", f"schemes.dynamic.gains.{k}={v}")]
     out = tmp_path / "gains.toml"
-    res = CliRunner().invoke(app, ["tune", str(sc), "--scheme", "dynamic", "--objective", "protocol",
-                                   "--generations", "1", "--out", str(out)])  # fmt: skip
+    res = CliRunner().invoke(app, ["tune", "paper/nominal", "--scheme", "dynamic", "--objective", "protocol",
+                                   "--generations", "1", "--out", str(out), *sets])  # fmt: skip
     assert res.exit_code == 1 and "no candidate passed" in res.output, res.output
+    assert "(41) L2_m" in res.output  # the start's failures, in the before row
     assert not out.exists() and set(gains_overrides(str(tmp_path / "gains-infeasible.toml"))) == {
-        f"schemes.dynamic.gains.{k}" for k in ("L1", "L2", "lam", "Kp", "Kd")}
+        f"schemes.dynamic.gains.{k}" for k in first}

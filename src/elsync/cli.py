@@ -342,6 +342,7 @@ def tune(
     generations: Annotated[int, typer.Option(min=1, help="CMA-ES generations")] = 15,
     diagonal: Annotated[bool, typer.Option("--diagonal", help="one gain per DOF instead of a scalar times I")] = False,
     seed: Annotated[int, typer.Option(help="CMA-ES seed")] = 0,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override (the start, e.g.)")] = None,
     out: Annotated[Path, typer.Option(help="where to write the gains TOML")] = Path("results/gains.toml"),
     no_check: Annotated[bool, typer.Option("--no-check", help="do not require the elsync check conditions")] = False,
 ) -> None:  # fmt: skip
@@ -352,6 +353,7 @@ def tune(
 
     from elsync.analysis.tuning import Weights, gains_toml
     from elsync.analysis.tuning import tune as run_tune
+    from elsync.scenario import load_scenario
 
     try:
         w = Weights(**{k: float(v) for k, v in (item.split("=") for item in weights.split(","))})
@@ -366,7 +368,8 @@ def tune(
             def advance(g: int, j: float) -> None:
                 bar.update(task, completed=g, description=f"CMA-ES best J = {j:.4f}")
 
-            r = run_tune(scenario, scheme, w, generations, seed=seed, check_conditions=not no_check,
+            sc = load_scenario(scenario, _parse_sets(set_))  # the search starts from its gains
+            r = run_tune(sc, scheme, w, generations, seed=seed, check_conditions=not no_check,
                          progress=advance, goal=objective, diagonal=diagonal)  # fmt: skip
     except ElsyncError as exc:
         _fail(exc)
