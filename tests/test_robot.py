@@ -84,6 +84,17 @@ def test_protocol_gives_equal_nominal_regions():
         assert d == pytest.approx(k, rel=0.01)
 
 
+def test_puma_dynamic_kp_is_what_the_one_gain_protocol_finds():
+    """The Puma keeps the one-gain protocol (`elsync protocol`, whose defaults are this case):
+    Brent's method on the dynamic Kp gives the shipped 270 and equal nominal regions."""
+    from elsync.study import match_regions
+
+    found = match_regions(xtol=0.5)
+    shipped = load_scenario("robot/puma-nominal").gains("dynamic")["Kp"][0, 0]
+    assert found["value"] == pytest.approx(shipped, abs=1.0)
+    assert found["dynamic_region"] == pytest.approx(found["kinematic_region"], rel=1e-3)
+
+
 def test_arm_controller_sees_only_the_leader_pose_and_its_own_joints():
     spec = coordination_spec(load_scenario("robot/planar-noise"), "dynamic")
     step = spec.helpers["follower_step"]

@@ -43,7 +43,7 @@ def test_bad_gains_file_refused(tmp_path):
 
 def test_protocol_tune_per_dof_keeps_the_conditions_and_writes_diagonal_gains(tmp_path):
     """`--objective protocol --diagonal` from the shipped (passing) dynamic gains: per-DOF gains
-    in the TOML, the objective not worse, every condition still holding, and the file usable."""
+    in the TOML, every condition still holding over the full check, and the file usable."""
     runner = CliRunner()
     out = tmp_path / "gains.toml"
     res = runner.invoke(app, ["tune", "paper/nominal", "--scheme", "dynamic", "--objective", "protocol",
