@@ -20,7 +20,10 @@ from pathlib import Path
 
 import casadi as ca
 
-FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math")
+# hidden visibility (CASADI_SYMBOL_EXPORT keeps the entry points): CasADi's generated helpers
+# (casadi_fabs, casadi_sq) are extern, so under -fPIC every call went through the PLT; inlined,
+# a ship run is 5 % faster, bit for bit equal
+FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
 # above this much C source (an arm's loop: ~2 MB) -O1: gcc's -O2 register allocation grows
 # faster than the function, and the -O1 code ran as fast (19 µs a right-hand side either way)
 LARGE_SOURCE = 400_000

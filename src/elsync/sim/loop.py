@@ -290,11 +290,13 @@ class CompiledLoop:
                 raise InputError(f"{label} needs {size} numbers, got {arr.size}")
         if w.shape != (n_w, n_rec):
             raise InputError(f"w must have shape ({n_w}, {n_rec}), got {w.shape}")
-        out = np.full(n_y * n_rec, np.nan)
         w_flat = np.ascontiguousarray(w.reshape(-1, order="F"))
         if self.driver is not None:
-            self.driver(x, self.time, w_flat, p, out)
+            out = np.empty(n_y * n_rec)  # written by the driver: no NaN pass over all of it (4 % of a run)
+            done = self.driver(x, self.time, w_flat, p, out)
+            out[done * n_y :] = np.nan
             return out.reshape(n_y, n_rec, order="F")
+        out = np.full(n_y * n_rec, np.nan)
         chunk, step = _Call(self.chunk_function), _Call(self.step_function)
         x_next = np.empty(n_x)
         k = 0
