@@ -8,8 +8,8 @@ calls the step 10⁴ times, each call's input depending on the previous call's o
 which the compiler may not fold), from the run's initial state:
 
 - ``step``: the step as elsync compiles it;
-- ``arithmetic only``: every ``sin`` and ``cos`` replaced by ``fabs`` and ``atan2`` by ``fmax``
-  (one instruction each): what the step's ~2 000 additions and multiplications cost alone;
+- ``arithmetic only``: every ``sin`` and ``cos`` replaced by ``fabs`` and ``atan2(a, b)`` by
+  ``a + b`` (one instruction each): what the step's ~2 000 additions and multiplications cost alone;
 - ``run``: elsync's compiled run (the horizon loop, the signals written out);
 - ``numpy loop``: :mod:`elsync.baselines.numpy_loop`, the ``elsync bench`` baseline.
 
@@ -61,9 +61,13 @@ CASADI_SYMBOL_EXPORT void {name}_repeat(const casadi_real* x0, const casadi_real
 """
 
 
-def arithmetic_only(source: str) -> str:
-    source = re.sub(r"=(sin|cos)\(", "=fabs(", source)
-    return re.sub(r"=atan2\(", "=fmax(", source)
+def arithmetic_only(source: str) -> tuple[str, int]:
+    """The source with its transcendental calls replaced, and how many were."""
+    source, n_trig = re.subn(r"=(sin|cos)\(", "=fabs(", source)
+    source, n_atan = re.subn(r"=atan2\((\w+),(\w+)\)", r"=(\1+\2)", source)
+    if re.search(r"\b(sin|cos|tan|atan2|exp|log|sqrt|pow)\(", source):
+        raise RuntimeError("a transcendental call is left in the step: extend arithmetic_only")
+    return source, n_trig + n_atan
 
 
 def build(source: str, path: Path) -> ctypes.CDLL:
@@ -79,8 +83,8 @@ def time_scheme(sc, scheme: str, repeats: int, numpy_repeats: int, tmp: Path) ->
     cg = ca.CodeGenerator("step.c", {"with_header": False})
     cg.add(step)
     source = cg.dump() + repeat_source(step)
-    libs = {"step": build(source, tmp / f"{scheme}.so"),
-            "arithmetic only": build(arithmetic_only(source), tmp / f"{scheme}_arith.so")}  # fmt: skip
+    arith, replaced = arithmetic_only(source)
+    libs = {"step": build(source, tmp / f"{scheme}.so"), "arithmetic only": build(arith, tmp / f"{scheme}_arith.so")}
     y = np.empty(step.nnz_out(1))
     iw, work = np.zeros(step.sz_iw() + 1, dtype=np.int64), np.zeros(step.sz_w() + 1)
     t, wk = np.zeros(1), np.zeros(max(1, step.nnz_in(2)))
@@ -98,6 +102,7 @@ def time_scheme(sc, scheme: str, repeats: int, numpy_repeats: int, tmp: Path) ->
     med = {k: statistics.median(v) for k, v in times.items()}
     med["numpy loop"] = statistics.median(_timed(partial(simulate_coordination, sc, scheme))
                                           for _ in range(numpy_repeats))  # fmt: skip
+    med["replaced"] = replaced
     return med
 
 
@@ -117,7 +122,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for scheme in ("kinematic", "dynamic"):
             med = time_scheme(sc, scheme, args.repeats, args.numpy_repeats, Path(tmp))
-            print(f"  {scheme} scheme")
+            print(f"  {scheme} scheme ({med['replaced']} transcendental calls a step)")
             for label in ("step", "arithmetic only", "run"):
                 print(f"    {label:<16} {med[label] * 1e3:9.2f} ms")
             n = med["numpy loop"]
