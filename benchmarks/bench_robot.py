@@ -3,7 +3,8 @@ both schemes, side by side in one process, medians of repeated runs.
 
     .venv/bin/python benchmarks/bench_robot.py [--repeats N] [--inlined] [--figure PATH]
 
-- elsync compiled: build + compile from an empty cache, then the run;
+- elsync compiled: build + compile from an empty cache, then the run (the leader's pass
+  included; "leader shared": a further run with the same leader, whose pass is reused);
 - the same loop in CasADi's virtual machine (no JIT);
 - a floor for any Python loop: the two arms alone (no observer, no controller, τ = 0), RK4 in a
   Python loop over Pinocchio's C++ forward dynamics (``aba``), four calls per arm per step;
@@ -26,6 +27,7 @@ from elsync.bench import fresh_compile, median_time
 from elsync.plants.arm import model_file
 from elsync.scenario import load_scenario
 from elsync.sim import loop as loop_module
+from elsync.sim.loop import clear_lead_runs
 from elsync.sim.run import prepare
 
 
@@ -70,6 +72,7 @@ def main() -> None:
         vm, _ = fresh_compile(sc, scheme, enabled=False)
         run_t, vm_t = [], []
         for i in range(args.repeats):  # interleaved, so both see the same machine load
+            clear_lead_runs()  # a whole run, the leader's pass included
             t0 = time.perf_counter()
             y = loop.simulate(X0, p, w)
             run_t.append(time.perf_counter() - t0)
@@ -78,7 +81,8 @@ def main() -> None:
                 y_vm = vm.simulate(X0, p, w)
                 vm_t.append(time.perf_counter() - t0)
         r = {"compile_s": compile_s, "elsync_s": statistics.median(run_t), "casadi_vm_s": statistics.median(vm_t),
-             "vm_agreement": float(np.abs(y - y_vm).max())}  # fmt: skip
+             "vm_agreement": float(np.abs(y - y_vm).max()),
+             "shared_s": median_time(lambda: loop.simulate(X0, p, w), args.repeats)}  # noqa: B023  # fmt: skip
         if args.inlined:
             old = loop_module.INLINE_LIMIT
             loop_module.INLINE_LIMIT = 10**9
@@ -86,7 +90,7 @@ def main() -> None:
                 inl, r["inlined_compile_s"] = fresh_compile(sc, scheme)
             finally:
                 loop_module.INLINE_LIMIT = old
-            r["inlined_s"] = median_time(lambda: inl.simulate(X0, p, w), args.repeats)  # noqa: B023
+            r["inlined_s"] = median_time(lambda: (clear_lead_runs(), inl.simulate(X0, p, w)), args.repeats)  # noqa: B023
         rows[scheme] = r
     floor = statistics.median(pinocchio_floor(sc, loop.steps) for _ in range(3))
     print(f"robot/puma-nominal: 10 s at 1 kHz ({loop.steps} RK4 steps), both arms 6-DOF, medians "
@@ -94,6 +98,8 @@ def main() -> None:
     for scheme, r in rows.items():
         print(f"  {scheme:9s} elsync compiled : {r['elsync_s'] * 1e3:8.1f} ms"
               f"   (build + compile {r['compile_s']:.1f} s)")  # fmt: skip
+        print(f"  {'':9s} leader shared   : {r['shared_s'] * 1e3:8.1f} ms   ×{r['shared_s'] / r['elsync_s']:.2f}"
+              "   (another seed or follower gain: the leader's pass reused)")
         print(f"  {'':9s} CasADi VM       : {r['casadi_vm_s'] * 1e3:8.1f} ms   ×{r['casadi_vm_s'] / r['elsync_s']:.0f}"
               f"   (max |Δ| {r['vm_agreement']:.1e})")  # fmt: skip
         if "inlined_s" in r:
@@ -110,9 +116,9 @@ def figure(rows: dict, floor: float, path: Path) -> None:
 
     labels, values, colors = [], [], []
     for scheme, r in rows.items():
-        labels += [f"{scheme}\nelsync compiled", f"{scheme}\nCasADi VM"]
-        values += [r["elsync_s"], r["casadi_vm_s"]]
-        colors += ["tab:blue", "tab:gray"]
+        labels += [f"{scheme}\nelsync compiled", f"{scheme}\nleader shared", f"{scheme}\nCasADi VM"]
+        values += [r["elsync_s"], r["shared_s"], r["casadi_vm_s"]]
+        colors += ["tab:blue", "tab:green", "tab:gray"]
         if "inlined_s" in r:
             labels.append(f"{scheme}\ninlined RK4")
             values.append(r["inlined_s"])
@@ -120,7 +126,7 @@ def figure(rows: dict, floor: float, path: Path) -> None:
     labels.append("arms alone (τ = 0)\nPython + Pinocchio")
     values.append(floor)
     colors.append("tab:orange")
-    fig, ax = plt.subplots(figsize=(9, 3.8), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(11, 3.8), constrained_layout=True)
     bars = ax.bar(range(len(values)), values, color=colors)
     for b, v in zip(bars, values, strict=True):
         ax.text(b.get_x() + b.get_width() / 2, v * 1.1, f"{v:.2f} s", ha="center", fontsize=8)

@@ -19,7 +19,7 @@ from elsync.scenario import load_scenario
 from elsync.sim import compile as jit
 from elsync.sim import loop as loop_module
 from elsync.sim.assemble import coordination_spec
-from elsync.sim.loop import CompiledLoop, horizon_steps
+from elsync.sim.loop import CompiledLoop, clear_lead_runs, horizon_steps
 from elsync.sim.run import prepare, run
 
 
@@ -86,8 +86,12 @@ def bench(scenario: str = "paper/nominal", repeats: int = 7, baseline_repeats: i
         vm, _ = fresh_compile(sc, scheme, enabled=False)
         loop, X0, p, w = prepare(sc, scheme, 0)
         r: dict = {"compile_s": compile_s, "compiled": bool(loop.compiled)}
-        r["elsync_s"] = median_time(lambda: loop.simulate(X0, p, w), repeats)  # noqa: B023
-        r["elsync_api_s"] = median_time(lambda: run(sc, scheme=scheme), repeats)  # noqa: B023
+        # a whole run, the leader's pass included; then a run of a Monte Carlo, whose leader
+        # pass an earlier run computed (loop._Split)
+        r["elsync_s"] = median_time(lambda: (clear_lead_runs(), loop.simulate(X0, p, w)), repeats)  # noqa: B023
+        loop.simulate(X0, p, w)
+        r["elsync_shared_leader_s"] = median_time(lambda: loop.simulate(X0, p, w), repeats)  # noqa: B023
+        r["elsync_api_s"] = median_time(lambda: (clear_lead_runs(), run(sc, scheme=scheme)), repeats)  # noqa: B023
         r["casadi_vm_s"] = median_time(lambda: vm.simulate(X0, p, w), baseline_repeats)  # noqa: B023
         r["numpy_loop_s"] = median_time(lambda: simulate_coordination(sc, scheme), baseline_repeats)  # noqa: B023
         if with_control:
@@ -95,7 +99,7 @@ def bench(scenario: str = "paper/nominal", repeats: int = 7, baseline_repeats: i
                 r["python_control_s"] = median_time(control_response(sc, scheme), 1)
             except ImportError:
                 r["python_control_s"] = None
-        for key in ("numpy_loop_s", "casadi_vm_s", "python_control_s", "elsync_api_s"):
+        for key in ("numpy_loop_s", "casadi_vm_s", "python_control_s", "elsync_api_s", "elsync_shared_leader_s"):
             if r.get(key) is not None:
                 r[f"ratio_{key[:-2]}"] = r[key] / r["elsync_s"]
         out[scheme] = r
@@ -109,6 +113,8 @@ def format_bench(result: dict) -> str:
         r = result[scheme]
         lines.append(f"  {scheme} scheme (compile {r['compile_s']:.2f} s, native={r['compiled']})")
         lines.append(f"    elsync compiled run       {r['elsync_s'] * 1e3:10.2f} ms")
+        lines.append(f"    same, leader pass shared  {r['elsync_shared_leader_s'] * 1e3:10.2f} ms   "
+                     f"{r['ratio_elsync_shared_leader']:8.2f}x   (another seed or follower gain)")  # fmt: skip
         lines.append(f"    elsync.run() incl. setup  {r['elsync_api_s'] * 1e3:10.2f} ms   "
                      f"{r['ratio_elsync_api']:8.1f}x")  # fmt: skip
         for key, label in (("casadi_vm", "CasADi VM (no JIT)"), ("numpy_loop", "numpy RK4 loop"),

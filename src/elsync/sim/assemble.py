@@ -27,7 +27,7 @@ from elsync.plants import ELPlant, cybership2
 from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
 from elsync.plants.vessel import rotation
 from elsync.scenario.schema import PlantConfig, Scenario
-from elsync.sim.loop import HeldStep, LoopSpec, Signal, rk4
+from elsync.sim.loop import HeldStep, LeadView, LoopSpec, Signal, rk4
 from elsync.sim.params import Slots
 
 SX = ca.SX
@@ -271,7 +271,10 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
             y = y + ca.if_else(ca.fabs(u) > w_level, w_mag * ca.sign(u), 0)
         return y
 
-    y_m = measure(leader_plat.output(xm), n.leader, "leader")
+    # what the rest of the loop reads of the leader: its output (an arm's pose), a symbol until
+    # the end, so that a compiled loop can compute it in the leader's own pass (LeadView)
+    lead_out = SX.sym("leader_output", N)
+    y_m = measure(lead_out, n.leader, "leader")
     x_out, xdot = plat.output(x), plat.output_velocity(x, v)
     y_f = measure(x_out, n.follower, "follower")
 
@@ -404,13 +407,22 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     X = ca.vertcat(Xp, obs_vec)
     rhs = ca.vertcat(ca.substitute(plant_rhs, tau_s, tau), measured_(obs_dot))
     plants_next = rk4(plant_rhs, t, Xp, sc.dt)  # one RK4 step of the plants under a held τ
+    lead_value = leader_plat.output(xm)
+
+    def resolve(expr: SX) -> SX:
+        return ca.substitute(expr, lead_out, lead_value)
+
+    view = LeadView(lead_out, lead_value, rhs, [expr for _, expr in signals])
+    signals = [(sig, resolve(expr)) for sig, expr in signals]
+    rhs, tau, y_m, y_target = (resolve(e) for e in (rhs, tau, y_m, y_target))
     step = held = None
     if sc.follower.sampled:
         # sampled-data controller at the step rate: τ computed at t_k and held, the observer
         # advanced by its own RK4 step with the t_k measurements held (what elsync.deploy.Follower
         # does), the plants by RK4 under the held τ
-        step = ca.vertcat(ca.substitute(plants_next, tau_s, tau), measured_(obs_next))
-        held = HeldStep(Xp, tau_s, plant_rhs, tau, measured_(obs_next))
+        obs_next_k = resolve(measured_(obs_next))
+        step = ca.vertcat(ca.substitute(plants_next, tau_s, tau), obs_next_k)
+        held = HeldStep(Xp, tau_s, plant_rhs, tau, obs_next_k)
     measurement = ca.Function("measure", [t, X, W.symbol(), P.symbol()], [y_m, y_target, *own_measured])
     follower_step = ca.Function("follower_step", [u_ym, *own, obs_vec, P.symbol()], [u_tau, obs_next],
                                 ["y_leader", *own_names, "state", "p"], ["tau", "state_next"])  # fmt: skip
@@ -422,7 +434,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     return LoopSpec(
         name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,
         states=states, rhs=rhs, signals=signals, params=P, exo=W, dof_names=units.dof_names,
-        joint_names=_joint_names(plat), step=step, held=held,
+        joint_names=_joint_names(plat), step=step, held=held, lead=("xm", "vm"), lead_view=view,
         helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme,
                  "follower_step": follower_step, "follower_init": follower_init,
                  "plant_step": ca.Function("plant_step", [t, Xp, tau_s, W.symbol(), P.symbol()], [plants_next]),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +52,20 @@ class HeldStep:
 
 
 @dataclass
+class LeadView:
+    """How the rest of a loop reads its leading states (:attr:`LoopSpec.lead`): through ``u``, a
+    symbol standing for ``value``, an expression of them (an arm leader's pose from its joints).
+    ``rhs`` and ``signals`` are the loop's right-hand side and recorded signals written in ``u``
+    (the loop's own are the same with ``value`` substituted), so that a compiled loop computes
+    ``value`` in the leader's own pass (:class:`_Split`)."""
+
+    u: ca.SX
+    value: ca.SX
+    rhs: ca.SX
+    signals: list[ca.SX]
+
+
+@dataclass
 class LoopSpec:
     """Everything a compiled loop is made of. ``rhs`` and each recorded expression are written
     in the symbols ``t``, ``X`` (the stacked state), ``params.symbol()`` and ``exo.symbol()``."""
@@ -70,6 +85,10 @@ class LoopSpec:
     step: ca.SX | None = None  # the next state, when the loop is not one RK4 step of ``rhs``
     joint_names: tuple[str, ...] = ()  # an arm's joints (the "joint" dimension)
     held: HeldStep | None = None  # what ``step`` is made of, for a sampled loop
+    # the leading states that form a system of their own (the leader: its right-hand side reads
+    # no other state and no per-step input): compiled loops step it apart, once per parameters
+    lead: tuple[str, ...] = ()
+    lead_view: LeadView | None = None  # the rest written in the leader's output (else in its states)
 
     def state_index(self, name: str) -> slice:
         offset = 0
@@ -103,19 +122,31 @@ def horizon_steps(t_end: float, dt: float) -> int:
     return steps
 
 
-def rk4(f: ca.SX, t: ca.SX, z: ca.SX, h: float) -> ca.SX:
+def rk4(f: ca.SX, t: ca.SX, z: ca.SX, h: float, given: tuple[ca.SX, list[ca.SX]] | None = None) -> ca.SX:
     """One classical Runge–Kutta step of ``ż = f(t, z)`` from ``t``: every other symbol in
-    ``f`` (parameters, per-step inputs, a held force) stays constant over the step."""
-    tz = ca.vertcat(t, z)
+    ``f`` (parameters, per-step inputs, a held force) stays constant over the step, except
+    ``given = (u, [u1, u2, u3, u4])``: ``u`` takes its own value at each stage (the states of a
+    system stepped apart, at its own RK4 stages)."""
+    return rk4_stages(f, t, z, h, given)[0]
 
-    def at(tt: ca.SX, zz: ca.SX) -> ca.SX:
-        return ca.substitute(f, tz, ca.vertcat(tt, zz))
 
-    k1 = f
-    k2 = at(t + h / 2, z + h / 2 * k1)
-    k3 = at(t + h / 2, z + h / 2 * k2)
-    k4 = at(t + h, z + h * k3)
-    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+def rk4_stages(f: ca.SX, t: ca.SX, z: ca.SX, h: float,
+               given: tuple[ca.SX, list[ca.SX]] | None = None) -> tuple[ca.SX, list[ca.SX]]:  # fmt: skip
+    """:func:`rk4`, and the four states its stages evaluate ``f`` at."""
+    u, values = given if given is not None else (ca.SX(0, 1), [ca.SX(0, 1)] * 4)
+    args = ca.vertcat(t, z, u)
+
+    def at(tt: ca.SX, zz: ca.SX, uu: ca.SX) -> ca.SX:
+        return ca.substitute(f, args, ca.vertcat(tt, zz, uu))
+
+    k1 = f if given is None else ca.substitute(f, u, values[0])
+    z2 = z + h / 2 * k1
+    k2 = at(t + h / 2, z2, values[1])
+    z3 = z + h / 2 * k2
+    k3 = at(t + h / 2, z3, values[2])
+    z4 = z + h * k3
+    k4 = at(t + h, z4, values[3])
+    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), [z, z2, z3, z4]
 
 
 INLINE_LIMIT = 5_000  # right-hand sides larger than this (instructions; a ship has ~600) are called, not inlined
@@ -158,12 +189,12 @@ def _step_function(spec: LoopSpec, dt: float) -> ca.Function:
             at_k = ca.Function(f"elsync_{spec.name}_held", [spec.X, spec.t, w, p],
                                [ca.cse(ca.vertcat(held.value, held.controller_next))])(X, t, W, P)  # fmt: skip
             n_u, n_p = held.u.numel(), held.Xp.numel()
-            x_next = ca.vertcat(_rk4_calls(plants, t, X[:n_p], dt, at_k[:n_u], W, P), at_k[n_u:])
+            x_next = ca.vertcat(_rk4_calls(plants, t, X[:n_p], dt, at_k[:n_u], W, P)[0], at_k[n_u:])
             return ca.Function(name, [X, t, W, P], [x_next, signals()])
     else:
         rhs = ca.Function(f"elsync_{spec.name}_rhs", [spec.t, spec.X, w, p], [ca.cse(spec.rhs)])
         if rhs.n_instructions() > INLINE_LIMIT:
-            return ca.Function(name, [X, t, W, P], [_rk4_calls(rhs, t, X, dt, W, P), signals()])
+            return ca.Function(name, [X, t, W, P], [_rk4_calls(rhs, t, X, dt, W, P)[0], signals()])
     x_next = rk4(spec.rhs, spec.t, spec.X, dt) if spec.step is None else spec.step
     # one graph for the step and the recorded signals, common subexpressions merged: the
     # signals at t_k share most of their terms with the first RK4 stage
@@ -171,14 +202,22 @@ def _step_function(spec: LoopSpec, dt: float) -> ca.Function:
     return ca.Function(name, [spec.X, spec.t, w, p], [both[:n_x], both[n_x:]])
 
 
-def _rk4_calls(f: ca.Function, t: ca.MX, z: ca.MX, h: float, *held: ca.MX) -> ca.MX:
-    """One RK4 step of ``ż = f(t, z, *held)`` by four calls to ``f`` (the ``held`` arguments
-    constant over the step): :func:`rk4` without inlining ``f``."""
-    k1 = f(t, z, *held)
-    k2 = f(t + h / 2, z + h / 2 * k1, *held)
-    k3 = f(t + h / 2, z + h / 2 * k2, *held)
-    k4 = f(t + h, z + h * k3, *held)
-    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+def _rk4_calls(f: ca.Function, t: ca.MX, z: ca.MX, h: float, *held: ca.MX,
+               given: list[ca.MX] | None = None) -> tuple[ca.MX, list[ca.MX]]:  # fmt: skip
+    """:func:`rk4_stages` of ``ż = f(t, z, [u_i,] *held)`` by four calls to ``f`` (the ``held``
+    arguments constant over the step, ``given`` one value a stage), not inlining ``f``."""
+
+    def call(tt: ca.MX, zz: ca.MX, i: int) -> ca.MX:
+        return f(tt, zz, *([] if given is None else [given[i]]), *held)
+
+    k1 = call(t, z, 0)
+    z2 = z + h / 2 * k1
+    k2 = call(t + h / 2, z2, 1)
+    z3 = z + h / 2 * k2
+    k3 = call(t + h / 2, z3, 2)
+    z4 = z + h * k3
+    k4 = call(t + h, z4, 3)
+    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), [z, z2, z3, z4]
 
 
 def _chunked(spec: LoopSpec, step: ca.Function) -> ca.Function:
@@ -197,17 +236,20 @@ def _chunked(spec: LoopSpec, step: ca.Function) -> ca.Function:
 
 def driver_source(step: ca.Function) -> str:
     """C for the whole horizon, appended to the step's generated code:
-    ``NAME_run(x0, t, W, p, n, Y, x_end, iw, w)`` steps ``n`` times, writing each step's signals
+    ``NAME_run(x0, t, W, p, n, Y, x_end, iw, w, S)`` steps ``n`` times, writing each step's signals
     straight into ``Y`` (``mapaccum``'s nested copies made a ship run 1.27× slower) and stopping
-    after the first non-finite state has been recorded. Returns the steps done, −1 on an error."""
+    after the first non-finite state has been recorded; ``S``: a second per-step input, for a
+    step with five inputs (:class:`_Split`'s ``rest``). Returns the steps done, −1 on an error."""
     name = step.name()
     n_x, n_w, n_y = step.nnz_in(0), step.nnz_in(2), step.nnz_out(1)
+    second = f"arg[4] = S + k * {step.nnz_in(4)};" if step.n_in() == 5 else ""
     return f"""
 CASADI_SYMBOL_EXPORT long long {name}_run(const casadi_real* x0, const casadi_real* t, const casadi_real* W,
-    const casadi_real* p, long long n, casadi_real* Y, casadi_real* x_end, casadi_int* iw, casadi_real* w) {{
+    const casadi_real* p, long long n, casadi_real* Y, casadi_real* x_end, casadi_int* iw, casadi_real* w,
+    const casadi_real* S) {{
   const casadi_real* arg[{step.sz_arg()}];
   casadi_real* res[{step.sz_res()}];
-  casadi_real xa[{n_x}], xb[{n_x}];
+  casadi_real xa[{max(n_x, 1)}], xb[{max(n_x, 1)}];
   casadi_real *x = xa, *xn = xb, *swap;
   long long k, i;
   int bad;
@@ -215,7 +257,7 @@ CASADI_SYMBOL_EXPORT long long {name}_run(const casadi_real* x0, const casadi_re
   for (k = 0; k < n; ++k) {{
     bad = 0;
     for (i = 0; i < {n_x}; ++i) bad |= !isfinite(x[i]);
-    arg[0] = x; arg[1] = t + k; arg[2] = W + k * {n_w}; arg[3] = p;
+    arg[0] = x; arg[1] = t + k; arg[2] = W + k * {n_w}; arg[3] = p; {second}
     res[0] = xn; res[1] = Y + k * {n_y};
     if ({name}(arg, res, iw, w, 0)) return -1;
     swap = x; x = xn; xn = swap;
@@ -234,70 +276,251 @@ class _Driver:
         self._lib = ctypes.CDLL(str(lib))
         self.fun = getattr(self._lib, f"{step.name()}_run")
         self.fun.restype = ctypes.c_longlong
-        self.fun.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_longlong] + [ctypes.c_void_p] * 4
+        self.fun.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_longlong] + [ctypes.c_void_p] * 5
         self.sz_iw, self.sz_w = step.sz_iw(), step.sz_w()
 
-    def __call__(self, x0: np.ndarray, t: np.ndarray, w: np.ndarray, p: np.ndarray, y: np.ndarray) -> int:
+    def __call__(self, x0: np.ndarray, t: np.ndarray, w: np.ndarray, p: np.ndarray, y: np.ndarray,
+                 s: np.ndarray | None = None) -> int:  # fmt: skip
         x_end = np.empty_like(x0)
         iw, work = np.zeros(self.sz_iw + 1, dtype=np.int64), np.zeros(self.sz_w + 1)
         args = (x0, t, w, p)
         k = self.fun(*(a.ctypes.data for a in args), t.size, y.ctypes.data, x_end.ctypes.data,
-                     iw.ctypes.data, work.ctypes.data)  # fmt: skip
+                     iw.ctypes.data, work.ctypes.data, None if s is None else s.ctypes.data)  # fmt: skip
         if k < 0:
             raise RuntimeError(f"{self.fun.__name__} failed")
         return int(k)
 
 
-_compiled: dict[tuple, tuple[ca.Function, _Driver | None, ca.Function | None]] = {}
+@dataclass(frozen=True)
+class _Split:
+    """A loop whose leading states (``spec.lead``, the leader) form a system of their own, run
+    as two compiled steps: ``lead (XL, t, w0, p) -> (XL⁺, s)`` steps that system alone, ``s``
+    being the states of it that the rest reads at each of the four RK4 stages, then its own
+    recorded signals; ``rest (XF, t, w, p, s) -> (XF⁺, y)`` steps the rest with those as per-step
+    inputs and records every signal (the leader's copied from ``s``). The same arithmetic as the
+    joint step, so the same numbers; the leader's pass depends only on ``p[plan.p_index]`` and its
+    initial state, so the runs of a Monte Carlo compute it once (:func:`_lead_pass`)."""
+
+    plan: _Plan
+    lead: _Driver
+    rest: _Driver
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How a loop splits (:class:`_Split`): ``n_lead`` leading states; ``own[i]``: signal i is
+    the leader's alone; the rest reads ``view.u[needed_u]`` and the leading states
+    ``needed_x``; ``p_index``: the parameters the leader's pass reads; ``n_s``: the numbers it
+    passes to the rest a step."""
+
+    view: LeadView
+    n_lead: int
+    own: tuple[bool, ...]
+    needed_u: tuple[int, ...]
+    needed_x: tuple[int, ...]
+    p_index: tuple[int, ...]
+    n_s: int
+
+
+def _reads(expr: ca.SX, v: ca.SX) -> tuple[set[int], set[int]]:
+    """Which entries of ``expr`` depend on which entries of the symbols ``v``: (rows, columns)
+    of its Jacobian's sparsity (one pass over the graph; ``depends_on`` element by element took
+    0.25 s on a Puma loop)."""
+    if expr.numel() == 0 or v.numel() == 0:
+        return set(), set()
+    sp = ca.jacobian_sparsity(expr, v)
+    return set(sp.row()), set(sp.get_col())
+
+
+def _split_plan(spec: LoopSpec) -> _Plan | None:
+    """The :class:`_Plan` of a loop, or None where it does not split (no ``lead``, a sampled
+    loop, or a leading block that reads the other states or the per-step inputs)."""
+    if not spec.lead or spec.step is not None or tuple(nm for nm, _ in spec.states[: len(spec.lead)]) != spec.lead:
+        return None
+    view = spec.lead_view or LeadView(ca.SX(0, 1), ca.SX(0, 1), spec.rhs, [expr for _, expr in spec.signals])
+    n_lead = sum(size for _, size in spec.states[: len(spec.lead)])
+    XL, XF = spec.X[:n_lead], spec.X[n_lead:]
+    others = ca.vertcat(XF, spec.exo.symbol())
+    if _reads(spec.rhs[:n_lead], others)[0]:
+        return None
+    rows, _ = _reads(ca.vertcat(*view.signals), others)
+    bounds = np.cumsum([0] + [e.numel() for e in view.signals])
+    own = tuple(not any(lo <= r < hi for r in rows) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True))
+    reads = ca.vertcat(view.rhs[n_lead:], *(expr for expr, o in zip(view.signals, own, strict=True) if not o))
+    needed_u = tuple(sorted(_reads(reads, view.u)[1]))
+    needed_x = tuple(sorted(_reads(reads, XL)[1]))
+    y_lead = [expr for (_, expr), o in zip(spec.signals, own, strict=True) if o]
+    p_index = tuple(sorted(_reads(ca.vertcat(spec.rhs[:n_lead], view.value, *y_lead), spec.params.symbol())[1]))
+    n_s = 4 * (len(needed_u) + len(needed_x)) + sum(e.numel() for e in y_lead)
+    return _Plan(view, n_lead, own, needed_u, needed_x, p_index, n_s)
+
+
+def _split_functions(spec: LoopSpec, dt: float, plan: _Plan) -> tuple[ca.Function, ca.Function]:
+    """The two steps of :class:`_Split`, symbolic."""
+    p, w, t = spec.params.symbol(), spec.exo.symbol(), spec.t
+    view, n_lead, own = plan.view, plan.n_lead, plan.own
+    XL, XF = spec.X[:n_lead], spec.X[n_lead:]
+    fL, fF = spec.rhs[:n_lead], view.rhs[n_lead:]
+    y_lead = ca.vertcat(*(expr for (_, expr), o in zip(spec.signals, own, strict=True) if o))
+    # what the rest reads of the leader, as symbols and as a function of the leading states
+    u = ca.vertcat(*(view.u[i] for i in plan.needed_u), *(XL[i] for i in plan.needed_x))
+    value = ca.Function("lead_value", [XL, p], [ca.vertcat(*(view.value[i] for i in plan.needed_u),
+                                                         *(XL[i] for i in plan.needed_x))])  # fmt: skip
+    m = u.numel()
+    S = ca.SX.sym("s", plan.n_s)
+    given = [S[i * m : (i + 1) * m] for i in range(4)]
+    rows, offset = [], 4 * m
+    for expr, o in zip(view.signals, own, strict=True):
+        if o:  # the leader's own signal, from its pass
+            rows.append(S[offset : offset + expr.numel()])
+            offset += expr.numel()
+        else:
+            rows.append(ca.substitute(expr, u, given[0]))
+    y = ca.vertcat(*rows)
+    w0 = ca.SX.sym("w0", 0)
+    names = f"elsync_{spec.name}_lead", f"elsync_{spec.name}_rest"
+    lead_rhs = ca.Function(f"{names[0]}_rhs", [t, XL, p], [ca.cse(fL)])
+    rest_rhs = ca.Function(f"{names[1]}_rhs", [t, XF, u, w, p], [ca.cse(fF)])
+    if lead_rhs.n_instructions() > INLINE_LIMIT:  # an arm: the stages call the right-hand side
+        XLm, Tm, W0m, Pm = ca.MX.sym("XL", n_lead), ca.MX.sym("t"), ca.MX.sym("w0", 0), ca.MX.sym("p", p.numel())
+        XL_next, stages = _rk4_calls(lead_rhs, Tm, XLm, dt, Pm)
+        own_y = ca.Function(f"{names[0]}_signals", [XL, t, p], [ca.cse(y_lead)])(XLm, Tm, Pm)
+        passed = ca.vertcat(*(value(z, Pm) for z in stages), own_y)
+        lead = ca.Function(names[0], [XLm, Tm, W0m, Pm], [XL_next, passed])
+    else:
+        XL_next, stages = rk4_stages(fL, t, XL, dt)
+        both = ca.cse(ca.vertcat(XL_next, *(value(z, p) for z in stages), y_lead))
+        lead = ca.Function(names[0], [XL, t, w0, p], [both[:n_lead], both[n_lead:]])
+    n_rest = XF.numel()
+    if rest_rhs.n_instructions() > INLINE_LIMIT:
+        XFm, Tm, Wm = ca.MX.sym("XF", n_rest), ca.MX.sym("t"), ca.MX.sym("w", w.numel())
+        Pm, Sm = ca.MX.sym("p", p.numel()), ca.MX.sym("s", S.numel())
+        given_m = [Sm[i * m : (i + 1) * m] for i in range(4)]
+        XF_next, _ = _rk4_calls(rest_rhs, Tm, XFm, dt, Wm, Pm, given=given_m)
+        y_m = ca.Function(f"{names[1]}_signals", [XF, t, w, p, S], [ca.cse(y)])(XFm, Tm, Wm, Pm, Sm)
+        rest = ca.Function(names[1], [XFm, Tm, Wm, Pm, Sm], [XF_next, y_m])
+    else:
+        both = ca.cse(ca.vertcat(rk4(fF, t, XF, dt, given=(u, given)), y))
+        rest = ca.Function(names[1], [XF, t, w, p, S], [both[:n_rest], both[n_rest:]])
+    return lead, rest
+
+
+@dataclass
+class _Native:
+    """A compiled structure: a :class:`_Split`, or the joint step with its horizon driver, or
+    (in the virtual machine) the joint step with its ``mapaccum`` chunk."""
+
+    split: _Split | None = None
+    step: ca.Function | None = None
+    driver: _Driver | None = None
+    chunk: ca.Function | None = None
+
+
+_compiled: dict[tuple, _Native] = {}
+
+
+def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
+    """Compile (or load, by ``tag``: building the steps costs more than loading) a structure."""
+    plan = _split_plan(spec) if jit_enabled() else None
+    if plan is not None:
+        names = [f"elsync_{spec.name}_lead", f"elsync_{spec.name}_rest"]
+        cached = load_tagged(names, f"{tag}|split")
+        if cached is not None:
+            (lead, rest), lib = cached
+        else:
+            lead, rest = _split_functions(spec, dt, plan)
+            extra = driver_source(lead) + driver_source(rest)
+            (lead, rest), lib = compile_functions([lead, rest], tag=f"{tag}|split", extra=extra)
+        if lib is not None:
+            return _Native(split=_Split(plan, _Driver(lib, lead), _Driver(lib, rest)))
+    cached = load_tagged([f"elsync_{spec.name}_step"], tag)
+    if cached is not None:
+        (step,), lib = cached
+    else:
+        step = _step_function(spec, dt)
+        (step,), lib = compile_functions([step], tag=tag, extra=driver_source(step))
+    if lib is not None:
+        return _Native(step=step, driver=_Driver(lib, step))
+    return _Native(step=step, chunk=_chunked(spec, step))
+
+
+# leader passes kept per process, the latest first (a 100 s ship run: 2.5 MB, a 20 s Puma: 6.7 MB)
+LEAD_BYTES = 128 << 20
+_lead_runs: OrderedDict[tuple, np.ndarray] = OrderedDict()
+
+
+def _lead_pass(tag: str, split: _Split, x0: np.ndarray, p: np.ndarray, time: np.ndarray) -> np.ndarray:
+    """The leader's pass of a split loop, computed once per structure, horizon, leader
+    parameters and initial state (its output is read-only)."""
+    key = (tag, time.size, p[list(split.plan.p_index)].tobytes(), x0.tobytes())
+    s = _lead_runs.get(key)
+    if s is None:
+        n_s = split.plan.n_s
+        s = np.empty(n_s * time.size)
+        done = split.lead(x0, time, np.empty(0), p, s)
+        s[done * n_s :] = np.nan  # a leader that diverged: the rest's inputs are NaN from there
+        s.flags.writeable = False
+        _lead_runs[key] = s
+        while sum(a.nbytes for a in _lead_runs.values()) > LEAD_BYTES:
+            _lead_runs.popitem(last=False)  # the oldest; a pass larger than the budget is not kept
+    else:
+        _lead_runs.move_to_end(key)
+    return s
+
+
+def clear_lead_runs() -> None:
+    """Forget every cached leader pass (what a first run of a scenario costs is then measured)."""
+    _lead_runs.clear()
 
 
 class CompiledLoop:
     """A :class:`LoopSpec` compiled for a step ``dt``, run for ``steps`` steps.
 
     Compiled, the whole horizon is one native call (:func:`driver_source`) that stops after the
-    first non-finite state; in the virtual machine the step is ``mapaccum``-ed over ``CHUNK``
-    steps a call, and a run stops at the end of the chunk that became non-finite. Neither
-    depends on the horizon: one compile serves every ``t_end``."""
+    first non-finite state; a loop with a leader of its own (``spec.lead``) is two such calls,
+    the leader's pass shared by every run with the same leader (:class:`_Split`). In the
+    virtual machine the step is ``mapaccum``-ed over ``CHUNK`` steps a call, and a run stops at
+    the end of the chunk that became non-finite. None depends on the horizon: one compile
+    serves every ``t_end``."""
 
     def __init__(self, spec: LoopSpec, dt: float, steps: int) -> None:
         self.spec, self.dt, self.steps = spec, dt, steps
         self.time = np.arange(steps + 1) * dt  # record t_0 … t_N
-        tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|driver"
-        key = (tag, jit_enabled())
+        self.tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|driver"
+        key = (self.tag, jit_enabled())
         if key not in _compiled:
-            cached = load_tagged([f"elsync_{spec.name}_step"], tag)  # building the step costs more than loading
-            if cached is not None:
-                (step,), lib = cached
-            else:
-                step = _step_function(spec, dt)
-                (step,), lib = compile_functions([step], tag=tag, extra=driver_source(step))
-            driver = _Driver(lib, step) if lib is not None else None
-            _compiled[key] = (step, driver, None if driver else _chunked(spec, step))
-        self.step_function, self.driver, self.chunk_function = _compiled[key]
-        self.compiled = self.driver is not None
-        self.n_y = int(self.step_function.nnz_out(1))
+            _compiled[key] = _native(spec, dt, self.tag)
+        self.native = _compiled[key]
+        self.compiled = self.native.chunk is None
+        self.n_x, self.n_p = spec.X.numel(), spec.params.symbol().numel()
+        self.n_w, self.n_y = spec.exo.symbol().numel(), sum(sig.size for sig, _ in spec.signals)
 
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
         """All recorded signals stacked, shape (n_signals_total, steps + 1). Stops after the
         first non-finite state (the chunk, in the virtual machine); the rest is NaN."""
-        n_rec, n_y = self.steps + 1, self.n_y
+        n_rec, n_y, n_x, n_w = self.steps + 1, self.n_y, self.n_x, self.n_w
         x = np.array(x0, dtype=float).reshape(-1)
         p = np.ascontiguousarray(p, dtype=float).reshape(-1)
         w = np.asfortranarray(w, dtype=float)
-        n_x, n_w = self.step_function.nnz_in(0), self.step_function.nnz_in(2)
-        for label, arr, size in (("x0", x, n_x), ("p", p, self.step_function.nnz_in(3))):
+        for label, arr, size in (("x0", x, n_x), ("p", p, self.n_p)):
             if arr.size != size:
                 raise InputError(f"{label} needs {size} numbers, got {arr.size}")
         if w.shape != (n_w, n_rec):
             raise InputError(f"w must have shape ({n_w}, {n_rec}), got {w.shape}")
         w_flat = np.ascontiguousarray(w.reshape(-1, order="F"))
-        if self.driver is not None:
+        nat = self.native
+        if nat.split is not None or nat.driver is not None:
             out = np.empty(n_y * n_rec)  # written by the driver: no NaN pass over all of it (4 % of a run)
-            done = self.driver(x, self.time, w_flat, p, out)
+            if nat.split is not None:
+                n_lead = nat.split.plan.n_lead
+                s = _lead_pass(self.tag, nat.split, x[:n_lead], p, self.time)
+                done = nat.split.rest(x[n_lead:], self.time, w_flat, p, out, s)
+            else:
+                done = nat.driver(x, self.time, w_flat, p, out)
             out[done * n_y :] = np.nan
             return out.reshape(n_y, n_rec, order="F")
         out = np.full(n_y * n_rec, np.nan)
-        chunk, step = _Call(self.chunk_function), _Call(self.step_function)
+        chunk, step = _Call(nat.chunk), _Call(nat.step)
         x_next = np.empty(n_x)
         k = 0
         while k + CHUNK <= n_rec:

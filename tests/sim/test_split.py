@@ -1,0 +1,101 @@
+"""A compiled coordination loop runs its leader in a pass of its own, shared by the runs with the
+same leader (``loop._Split``): the same numbers as the joint RK4 step, to the last bit."""
+
+import dataclasses
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+import elsync
+from elsync.errors import SimulationDiverged
+from elsync.scenario import load_scenario
+from elsync.sim import loop as loop_module
+from elsync.sim.run import prepare
+
+NOISY = {"noise.enabled": True, "disturbances.force.enabled": True, "disturbances.current.enabled": True,
+         "follower.separation": 1.5, "t_end": 5.0}  # fmt: skip
+
+
+def joint_twin(loop: loop_module.CompiledLoop) -> loop_module.CompiledLoop:
+    """The same loop compiled as one joint RK4 step (no leader pass)."""
+    twin = loop_module.CompiledLoop.__new__(loop_module.CompiledLoop)
+    twin.__dict__.update(loop.__dict__)
+    twin.native = loop_module._native(dataclasses.replace(loop.spec, lead=()), loop.dt, loop.tag)
+    assert twin.native.split is None and twin.native.driver is not None
+    return twin
+
+
+@pytest.mark.parametrize(("scenario", "overrides", "scheme"), [
+    ("paper/nominal", NOISY, "kinematic"),
+    ("paper/nominal", NOISY, "dynamic"),
+    ("robot/planar-noise", {"t_end": 2.0, "steady_window": [1.0, 2.0]}, "dynamic"),
+])  # fmt: skip
+def test_split_loop_equals_the_joint_step_bit_for_bit(scenario, overrides, scheme):
+    """Noise, wild points, force and current (per-step inputs and the rest's own terms), a
+    separation (a leader-side signal with a follower parameter), an arm (its leader read through
+    its pose): every signal at every step equal to the joint step's."""
+    sc = load_scenario(scenario, overrides)
+    loop, X0, p, w = prepare(sc, scheme, 3)
+    assert loop.native.split is not None
+    plan = loop.native.split.plan
+    assert plan.needed_u and not plan.needed_x  # the rest reads the leader's output only
+    y_split, y_joint = loop.simulate(X0, p, w), joint_twin(loop).simulate(X0, p, w)
+    assert np.isfinite(y_joint).all()
+    np.testing.assert_array_equal(y_split, y_joint)
+
+
+def test_the_leader_pass_reads_only_the_leaders_parameters():
+    sc = load_scenario("paper/nominal", {"follower.separation": 1.5})
+    loop, *_ = prepare(sc, "dynamic", 0)
+    slots = loop.spec.params._slots
+    read = {name for name, (off, size, _) in slots.items()
+            if any(off <= j < off + size for j in loop.native.split.plan.p_index)}  # fmt: skip
+    assert {"leader.controller.Kp", "reference.U", "follower.separation"} <= read
+    # the separation enters the leader-side coordination target; nothing of the follower else
+    assert all(n.startswith(("leader.", "reference.")) or n == "follower.separation" for n in read), read
+
+
+def test_runs_with_the_same_leader_share_its_pass():
+    loop_module.clear_lead_runs()
+    base = {"t_end": 5.0, "noise.enabled": True}
+    a = elsync.run("paper/nominal", scheme="kinematic", seed=1, **base)
+    b = elsync.run("paper/nominal", scheme="kinematic", seed=2, **base, **{"schemes.kinematic.gains.Kp": 30.0})
+    assert len(loop_module._lead_runs) == 1  # another seed and follower gain: the same leader
+    np.testing.assert_array_equal(a.leader_position.values, b.leader_position.values)
+    assert not np.array_equal(a.tau.values, b.tau.values)
+    c = elsync.run("paper/nominal", scheme="kinematic", seed=1, **base, **{"leader.controller.Kp": 2.0})
+    assert len(loop_module._lead_runs) == 2
+    assert not np.array_equal(a.leader_position.values, c.leader_position.values)
+    d = elsync.run("paper/nominal", scheme="kinematic", seed=1, **base, **{"leader.x0": [0.0, 0.5, 0.0]})
+    assert len(loop_module._lead_runs) == 3  # another initial state: another leader
+    assert not np.array_equal(a.leader_position.values, d.leader_position.values)
+    np.testing.assert_array_equal(a.tau.values, elsync.run("paper/nominal", scheme="kinematic", seed=1, **base).tau)
+    with pytest.raises(ValueError):  # nobody can write into a shared pass
+        next(iter(loop_module._lead_runs.values()))[0] = 0.0
+
+
+def test_a_diverging_leader_stops_the_run_where_the_joint_loop_does():
+    """A leader made unstable (its RK4 step cannot resolve Kp = 10⁶): the split loop and the
+    virtual machine's joint step stop at the same time, naming the same signal."""
+    found = []
+    for flag in ("1", "0"):
+        os.environ["ELSYNC_JIT"] = flag
+        try:
+            with pytest.raises(SimulationDiverged) as info, warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                elsync.run("paper/nominal", scheme="dynamic", t_end=5.0, **{"leader.controller.Kp": 1e6})
+        finally:
+            del os.environ["ELSYNC_JIT"]
+        found.append((info.value.time, str(info.value), info.value.partial.leader_position.values))
+    assert found[0][0] == found[1][0] and 0 < found[0][0] < 5 and found[0][1] == found[1][1]
+    assert "leader" in found[0][1]
+    np.testing.assert_array_equal(found[0][2], found[1][2])
+
+
+def test_leader_passes_beyond_the_memory_budget_are_not_kept(monkeypatch):
+    monkeypatch.setattr(loop_module, "LEAD_BYTES", 1000)  # less than one pass
+    loop_module.clear_lead_runs()
+    ds = elsync.run("paper/nominal", scheme="kinematic", t_end=5.0)
+    assert not loop_module._lead_runs and np.isfinite(ds.tau.values).all()
