@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import threading
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -295,11 +296,12 @@ class _Driver:
 class _Split:
     """A loop whose leading states (``spec.lead``, the leader) form a system of their own, run
     as two compiled steps: ``lead (XL, t, w0, p) -> (XL⁺, s)`` steps that system alone, ``s``
-    being the states of it that the rest reads at each of the four RK4 stages, then its own
-    recorded signals; ``rest (XF, t, w, p, s) -> (XF⁺, y)`` steps the rest with those as per-step
-    inputs and records every signal (the leader's copied from ``s``). The same arithmetic as the
-    joint step, so the same numbers; the leader's pass depends only on ``p[plan.p_index]`` and its
-    initial state, so the runs of a Monte Carlo compute it once (:func:`_lead_pass`)."""
+    being what the rest reads of it (its output, :class:`LeadView`) at each of the four RK4
+    stages, then its own recorded signals; ``rest (XF, t, w, p, s) -> (XF⁺, y)`` steps the rest
+    with those as per-step inputs and records every signal (the leader's copied from ``s``).
+    The same arithmetic as the joint step, so the same numbers; the leader's pass depends only
+    on ``p[plan.p_index]`` and its initial state, so the runs of a Monte Carlo compute it once
+    (:func:`_lead_pass`)."""
 
     plan: _Plan
     lead: _Driver
@@ -447,30 +449,34 @@ def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
 # leader passes kept per process, the latest first (a 100 s ship run: 2.5 MB, a 20 s Puma: 6.7 MB)
 LEAD_BYTES = 128 << 20
 _lead_runs: OrderedDict[tuple, np.ndarray] = OrderedDict()
+_lead_lock = threading.Lock()
 
 
-def _lead_pass(tag: str, split: _Split, x0: np.ndarray, p: np.ndarray, time: np.ndarray) -> np.ndarray:
+def _lead_pass(tag: str, split: _Split, x0: np.ndarray, p: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
     """The leader's pass of a split loop, computed once per structure, horizon, leader
     parameters and initial state (its output is read-only)."""
-    key = (tag, time.size, p[list(split.plan.p_index)].tobytes(), x0.tobytes())
-    s = _lead_runs.get(key)
-    if s is None:
-        n_s = split.plan.n_s
-        s = np.empty(n_s * time.size)
-        done = split.lead(x0, time, np.empty(0), p, s)
-        s[done * n_s :] = np.nan  # a leader that diverged: the rest's inputs are NaN from there
-        s.flags.writeable = False
+    key = (tag, t_grid.size, p[list(split.plan.p_index)].tobytes(), x0.tobytes())
+    with _lead_lock:
+        s = _lead_runs.get(key)
+        if s is not None:
+            _lead_runs.move_to_end(key)
+            return s
+    n_s = split.plan.n_s
+    s = np.empty(n_s * t_grid.size)
+    done = split.lead(x0, t_grid, np.empty(0), p, s)
+    s[done * n_s :] = np.nan  # a leader that diverged: the rest's inputs are NaN from there
+    s.flags.writeable = False
+    with _lead_lock:  # (a Dask worker may run several threads)
         _lead_runs[key] = s
-        while sum(a.nbytes for a in _lead_runs.values()) > LEAD_BYTES:
+        while _lead_runs and sum(a.nbytes for a in _lead_runs.values()) > LEAD_BYTES:
             _lead_runs.popitem(last=False)  # the oldest; a pass larger than the budget is not kept
-    else:
-        _lead_runs.move_to_end(key)
     return s
 
 
 def clear_lead_runs() -> None:
     """Forget every cached leader pass (what a first run of a scenario costs is then measured)."""
-    _lead_runs.clear()
+    with _lead_lock:
+        _lead_runs.clear()
 
 
 class CompiledLoop:
