@@ -50,23 +50,29 @@ def test_vm_and_native_code_agree():
     np.testing.assert_allclose(vm.tau.values, native.tau.values, rtol=0, atol=1e-10)
 
 
-def test_native_horizon_and_vm_chunks_stop_a_diverging_run_alike():
-    """The native horizon loop stops after the first non-finite state, the VM at the end of its
-    chunk: both report the same time and signal, with the same finite part."""
+@pytest.mark.parametrize(("overrides", "t_end", "before", "signal"), [
+    ({"follower.v0": [300.0, 0.0, 0.0]}, 20.0, 1.0, "tau"),  # cubic surge damping: non-finite within steps
+    ({"leader.controller.Kp": 1e6}, 5.0, 5.0, "leader_position"),  # beyond the leader's RK4 stability
+])  # fmt: skip
+def test_native_horizon_and_vm_chunks_stop_a_diverging_run_alike(overrides, t_end, before, signal):
+    """The native horizon loops (the leader's pass, then the rest) stop after the first
+    non-finite state, the VM's joint step at the end of its chunk: whether the follower or the
+    leader diverges, both report the same time and signal, with the same finite part."""
     import os
 
     from elsync.errors import SimulationDiverged
 
-    blow_up = {"follower.v0": [300.0, 0.0, 0.0]}  # cubic surge damping: non-finite within steps
     found = []
     for flag in ("1", "0"):
         os.environ["ELSYNC_JIT"] = flag
         try:
             with pytest.raises(SimulationDiverged) as info, warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                elsync.run("paper/nominal", scheme="dynamic", t_end=20.0, **blow_up)
+                elsync.run("paper/nominal", scheme="dynamic", t_end=t_end, **overrides)
         finally:
             del os.environ["ELSYNC_JIT"]
-        found.append((info.value.time, str(info.value), info.value.partial.tau.values))
-    assert found[0][0] == found[1][0] and 0 < found[0][0] < 1 and found[0][1] == found[1][1]
+        found.append((info.value.time, str(info.value), info.value.partial[signal].values))
+    assert found[0][0] == found[1][0] and 0 < found[0][0] < before and found[0][1] == found[1][1]
     np.testing.assert_array_equal(found[0][2], found[1][2])
+    if signal.startswith("leader"):
+        assert "leader" in found[0][1]

@@ -1,15 +1,13 @@
 """A compiled coordination loop runs its leader in a pass of its own, shared by the runs with the
-same leader (``loop._Split``): the same numbers as the joint RK4 step, to the last bit."""
+same leader (``loop._Split``): the same numbers as the joint RK4 step, to the last bit (a
+diverging leader: ``test_compile``)."""
 
 import dataclasses
-import os
-import warnings
 
 import numpy as np
 import pytest
 
 import elsync
-from elsync.errors import SimulationDiverged
 from elsync.scenario import load_scenario
 from elsync.sim import loop as loop_module
 from elsync.sim.run import prepare
@@ -74,24 +72,6 @@ def test_runs_with_the_same_leader_share_its_pass():
     np.testing.assert_array_equal(a.tau.values, elsync.run("paper/nominal", scheme="kinematic", seed=1, **base).tau)
     with pytest.raises(ValueError):  # nobody can write into a shared pass
         next(iter(loop_module._lead_runs.values()))[0] = 0.0
-
-
-def test_a_diverging_leader_stops_the_run_where_the_joint_loop_does():
-    """A leader made unstable (its RK4 step cannot resolve Kp = 10⁶): the split loop and the
-    virtual machine's joint step stop at the same time, naming the same signal."""
-    found = []
-    for flag in ("1", "0"):
-        os.environ["ELSYNC_JIT"] = flag
-        try:
-            with pytest.raises(SimulationDiverged) as info, warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                elsync.run("paper/nominal", scheme="dynamic", t_end=5.0, **{"leader.controller.Kp": 1e6})
-        finally:
-            del os.environ["ELSYNC_JIT"]
-        found.append((info.value.time, str(info.value), info.value.partial.leader_position.values))
-    assert found[0][0] == found[1][0] and 0 < found[0][0] < 5 and found[0][1] == found[1][1]
-    assert "leader" in found[0][1]
-    np.testing.assert_array_equal(found[0][2], found[1][2])
 
 
 def test_leader_passes_beyond_the_memory_budget_are_not_kept(monkeypatch):
