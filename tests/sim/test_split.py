@@ -47,9 +47,7 @@ def test_split_loop_equals_the_joint_step_bit_for_bit(scenario, overrides, schem
 def test_the_leader_pass_reads_only_the_leaders_parameters():
     sc = load_scenario("paper/nominal", {"follower.separation": 1.5})
     loop, *_ = prepare(sc, "dynamic", 0)
-    slots = loop.spec.params._slots
-    read = {name for name, (off, size, _) in slots.items()
-            if any(off <= j < off + size for j in loop.native.split.plan.p_index)}  # fmt: skip
+    read = set(loop.spec.params.names_of(loop.native.split.plan.p_index))
     assert {"leader.controller.Kp", "reference.U", "follower.separation"} <= read
     # the separation enters the leader-side coordination target; nothing of the follower else
     assert all(n.startswith(("leader.", "reference.")) or n == "follower.separation" for n in read), read
@@ -79,3 +77,19 @@ def test_leader_passes_beyond_the_memory_budget_are_not_kept(monkeypatch):
     loop_module.clear_lead_runs()
     ds = elsync.run("paper/nominal", scheme="kinematic", t_end=5.0)
     assert not loop_module._lead_runs and np.isfinite(ds.tau.values).all()
+
+
+def test_schemes_of_one_leader_share_its_pass():
+    """The kinematic, dynamic and baseline loops of one scenario step the same leader: one pass
+    serves them all, and each gives the numbers it gives alone."""
+    base = {"t_end": 5.0, "noise.enabled": True}
+    alone = {}
+    for scheme in ("kinematic", "dynamic", "highgain"):
+        loop_module.clear_lead_runs()
+        alone[scheme] = elsync.run("paper/nominal", scheme=scheme, seed=4, **base)
+    loop_module.clear_lead_runs()
+    for scheme in ("kinematic", "dynamic", "highgain"):
+        shared = elsync.run("paper/nominal", scheme=scheme, seed=4, **base)
+        for name in ("tau", "leader_position", "coordination_target", "leader_position_estimate"):
+            np.testing.assert_array_equal(shared[name].values, alone[scheme][name].values)
+    assert len(loop_module._lead_runs) == 1

@@ -435,6 +435,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         name=f"coord_{scheme_name}" + ("" if names is None else "_subset"), key=key, t=t, X=X,
         states=states, rhs=rhs, signals=signals, params=P, exo=W, dof_names=units.dof_names,
         joint_names=_joint_names(plat), step=step, held=held, lead=("xm", "vm"), lead_view=view,
+        lead_key=f"{leader_structure(sc)}|sep{int(sep is not None)}",
         helpers={"leader_init": _leader_init(P, start), "measure": measurement, "scheme": scheme,
                  "follower_step": follower_step, "follower_init": follower_init,
                  "plant_step": ca.Function("plant_step", [t, Xp, tau_s, W.symbol(), P.symbol()], [plants_next]),

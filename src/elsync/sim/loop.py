@@ -90,6 +90,7 @@ class LoopSpec:
     # no other state and no per-step input): compiled loops step it apart, once per parameters
     lead: tuple[str, ...] = ()
     lead_view: LeadView | None = None  # the rest written in the leader's output (else in its states)
+    lead_key: str = ""  # the leading block's own structure: loops that agree on it share its passes
 
     def state_index(self, name: str) -> slice:
         offset = 0
@@ -452,10 +453,10 @@ _lead_runs: OrderedDict[tuple, np.ndarray] = OrderedDict()
 _lead_lock = threading.Lock()
 
 
-def _lead_pass(tag: str, split: _Split, x0: np.ndarray, p: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
-    """The leader's pass of a split loop, computed once per structure, horizon, leader
-    parameters and initial state (its output is read-only)."""
-    key = (tag, t_grid.size, p[list(split.plan.p_index)].tobytes(), x0.tobytes())
+def _lead_pass(lead_key: tuple, split: _Split, x0: np.ndarray, p: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
+    """The leader's pass of a split loop, computed once per leader structure (``lead_key``),
+    horizon, leader parameters and initial state (its output is read-only)."""
+    key = (lead_key, t_grid.size, p[list(split.plan.p_index)].tobytes(), x0.tobytes())
     with _lead_lock:
         s = _lead_runs.get(key)
         if s is not None:
@@ -498,6 +499,13 @@ class CompiledLoop:
             _compiled[key] = _native(spec, dt, self.tag)
         self.native = _compiled[key]
         self.compiled = self.native.chunk is None
+        if self.native.split is not None:
+            # what the leader's pass is: the leader's structure and step, what it passes on (the
+            # same for every scheme, baseline or follower of one leader; else the loop's own tag)
+            plan = self.native.split.plan
+            own = tuple(sig.name for (sig, _), o in zip(spec.signals, plan.own, strict=True) if o)
+            read = spec.params.names_of(plan.p_index)
+            self.lead_key = (spec.lead_key or self.tag, repr(dt), own, read, plan.needed_u, plan.needed_x, plan.n_s)
         self.n_x, self.n_p = spec.X.numel(), spec.params.symbol().numel()
         self.n_w, self.n_y = spec.exo.symbol().numel(), sum(sig.size for sig, _ in spec.signals)
 
@@ -519,7 +527,7 @@ class CompiledLoop:
             out = np.empty(n_y * n_rec)  # written by the driver: no NaN pass over all of it (4 % of a run)
             if nat.split is not None:
                 n_lead = nat.split.plan.n_lead
-                s = _lead_pass(self.tag, nat.split, x[:n_lead], p, self.time)
+                s = _lead_pass(self.lead_key, nat.split, x[:n_lead], p, self.time)
                 done = nat.split.rest(x[n_lead:], self.time, w_flat, p, out, s)
             else:
                 done = nat.driver(x, self.time, w_flat, p, out)

@@ -53,6 +53,11 @@ class Slots:
     def names(self) -> list[str]:
         return list(self._slots)
 
+    def names_of(self, indices: tuple[int, ...]) -> tuple[str, ...]:
+        """The slots holding any of these entries of the stacked vector, in slot order."""
+        return tuple(name for name, (offset, size, _) in self._slots.items()
+                     if any(offset <= i < offset + size for i in indices))  # fmt: skip
+
     def symbol(self) -> ca.SX:
         """All slots stacked in one column, the function argument."""
         return ca.vertcat(*self._syms) if self._syms else ca.SX(0, 1)
