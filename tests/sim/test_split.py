@@ -12,7 +12,8 @@ from elsync.scenario import load_scenario
 from elsync.sim import loop as loop_module
 from elsync.sim.run import prepare
 
-NOISY = {"noise.enabled": True, "disturbances.force.enabled": True, "disturbances.current.enabled": True,
+NOISY = {"noise.enabled": True, "noise.wild_probability": 0.01, "disturbances.force.enabled": True,
+         "disturbances.current.enabled": True,
          "follower.separation": 1.5, "t_end": 5.0}  # fmt: skip
 
 
