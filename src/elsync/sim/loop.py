@@ -3,8 +3,10 @@
 A loop is described by a :class:`LoopSpec` (symbols, right-hand side, recorded signals, the
 parameter and per-step input slots). :func:`compiled_loop` turns it into a native function of
 ``(x0, t_grid, w, p)`` that returns every recorded signal at every step: the RK4 step, compiled
-with a C loop over the horizon (:func:`driver_source`), so the whole run is one C call.
-Per-step inputs ``w`` (noise samples, force bias noise) are held constant over each step.
+with a C loop over the horizon (:func:`driver_source`), so the whole run is one C call — two
+where the loop has a leader of its own, whose pass the runs with the same leader share
+(:class:`_Split`). Per-step inputs ``w`` (noise samples, force bias noise) are held constant
+over each step.
 """
 
 from __future__ import annotations
@@ -87,7 +89,7 @@ class LoopSpec:
     joint_names: tuple[str, ...] = ()  # an arm's joints (the "joint" dimension)
     held: HeldStep | None = None  # what ``step`` is made of, for a sampled loop
     # the leading states that form a system of their own (the leader: its right-hand side reads
-    # no other state and no per-step input): compiled loops step it apart, once per parameters
+    # no other state and no per-step input): compiled loops step it apart, once per leader
     lead: tuple[str, ...] = ()
     lead_view: LeadView | None = None  # the rest written in the leader's output (else in its states)
     lead_key: str = ""  # the leading block's own structure: loops that agree on it share its passes
