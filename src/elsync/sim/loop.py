@@ -507,7 +507,8 @@ class CompiledLoop:
             plan = self.native.split.plan
             own = tuple(sig.name for (sig, _), o in zip(spec.signals, plan.own, strict=True) if o)
             read = spec.params.names_of(plan.p_index)
-            self.lead_key = (spec.lead_key or self.tag, repr(dt), own, read, plan.needed_u, plan.needed_x, plan.n_s)
+            self.lead_key = (spec.lead_key or self.tag, repr(dt), INLINE_LIMIT, own, read, plan.needed_u,
+                             plan.needed_x, plan.n_s)  # fmt: skip
         self.n_x, self.n_p = spec.X.numel(), spec.params.symbol().numel()
         self.n_w, self.n_y = spec.exo.symbol().numel(), sum(sig.size for sig, _ in spec.signals)
 
