@@ -87,9 +87,8 @@ def bench(scenario: str = "paper/nominal", repeats: int = 7, baseline_repeats: i
         loop, X0, p, w = prepare(sc, scheme, 0)
         r: dict = {"compile_s": compile_s, "compiled": bool(loop.compiled)}
         # a whole run, the leader's pass included; then a run of a Monte Carlo, whose leader
-        # pass an earlier run computed (loop._Split)
+        # pass an earlier run computed (loop._Split; the last whole run left it)
         r["elsync_s"] = median_time(lambda: (clear_lead_runs(), loop.simulate(X0, p, w)), repeats)  # noqa: B023
-        loop.simulate(X0, p, w)
         r["elsync_shared_leader_s"] = median_time(lambda: loop.simulate(X0, p, w), repeats)  # noqa: B023
         r["elsync_api_s"] = median_time(lambda: (clear_lead_runs(), run(sc, scheme=scheme)), repeats)  # noqa: B023
         r["casadi_vm_s"] = median_time(lambda: vm.simulate(X0, p, w), baseline_repeats)  # noqa: B023

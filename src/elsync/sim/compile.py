@@ -95,8 +95,10 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None,
     source = cg.dump() + extra
     flags = FLAGS if len(source) < LARGE_SOURCE else ("-O1", *FLAGS[1:])
     digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
-    if digest in _memory:
-        return _memory[digest]
+    if digest in _memory:  # compiled in this process, maybe for another tag
+        compiled, lib = _memory[digest]
+        _store_tagged(lib, name, tag)
+        return compiled, lib
     lib = cache_dir() / f"{name}_{digest}.so"
     if not lib.exists():
         cc = _compiler()
@@ -121,12 +123,18 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None,
                 )
                 _warned = True
             return funs, None
-    if tag is not None:
-        tagged = tagged_library(name, tag)
-        if not tagged.exists():
-            tmp = tagged.with_suffix(f".{os.getpid()}.tmp")
-            shutil.copyfile(lib, tmp)
-            os.replace(tmp, tagged)
+    _store_tagged(lib, name, tag)
     compiled = [ca.external(f.name(), str(lib)) for f in funs]
     _memory[digest] = compiled, lib
     return compiled, lib
+
+
+def _store_tagged(lib: Path, name: str, tag: str | None) -> None:
+    """Keep ``lib`` under the structure ``tag`` too (atomically), for :func:`load_tagged`."""
+    if tag is None:
+        return
+    tagged = tagged_library(name, tag)
+    if not tagged.exists():
+        tmp = tagged.with_suffix(f".{os.getpid()}.tmp")
+        shutil.copyfile(lib, tmp)
+        os.replace(tmp, tagged)
