@@ -11,6 +11,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 
@@ -32,8 +33,10 @@ def median_time(fn: Callable[[], object], repeats: int) -> float:
     return statistics.median(times)
 
 
-def fresh_compile(sc, scheme: str, enabled: bool = True) -> tuple[CompiledLoop, float]:
-    """Build and compile the loop from nothing (empty disk cache, no in-process cache)."""
+def fresh_compile(sc, scheme: str, enabled: bool = True, split: bool = True) -> tuple[CompiledLoop, float]:
+    """Build and compile the loop from nothing (empty disk cache, no in-process cache);
+    ``split=False``: as one joint RK4 step, without the leader's own pass (the baseline of
+    :class:`~elsync.sim.loop._Split`)."""
     old = {k: os.environ.get(k) for k in ("ELSYNC_CACHE_DIR", "ELSYNC_JIT")}
     saved = dict(jit._memory), dict(loop_module._compiled)
     with tempfile.TemporaryDirectory() as tmp:
@@ -42,7 +45,8 @@ def fresh_compile(sc, scheme: str, enabled: bool = True) -> tuple[CompiledLoop, 
         loop_module._compiled.clear()
         try:
             t0 = time.perf_counter()
-            loop = CompiledLoop(coordination_spec(sc, scheme), sc.dt, horizon_steps(sc.t_end, sc.dt))
+            spec = coordination_spec(sc, scheme)
+            loop = CompiledLoop(spec if split else replace(spec, lead=()), sc.dt, horizon_steps(sc.t_end, sc.dt))
             return loop, time.perf_counter() - t0
         finally:
             jit._memory.update(saved[0])
@@ -84,12 +88,14 @@ def bench(scenario: str = "paper/nominal", repeats: int = 7, baseline_repeats: i
     for scheme in ("kinematic", "dynamic"):
         _, compile_s = fresh_compile(sc, scheme)
         vm, _ = fresh_compile(sc, scheme, enabled=False)
+        joint, _ = fresh_compile(sc, scheme, split=False)
         loop, X0, p, w = prepare(sc, scheme, 0)
         r: dict = {"compile_s": compile_s, "compiled": bool(loop.compiled)}
         # a whole run, the leader's pass included; then a run of a Monte Carlo, whose leader
         # pass an earlier run computed (loop._Split; the last whole run left it)
         r["elsync_s"] = median_time(lambda: (clear_lead_runs(), loop.simulate(X0, p, w)), repeats)  # noqa: B023
         r["elsync_shared_leader_s"] = median_time(lambda: loop.simulate(X0, p, w), repeats)  # noqa: B023
+        r["elsync_joint_s"] = median_time(lambda: joint.simulate(X0, p, w), repeats)  # noqa: B023
         r["elsync_api_s"] = median_time(lambda: (clear_lead_runs(), run(sc, scheme=scheme)), repeats)  # noqa: B023
         r["casadi_vm_s"] = median_time(lambda: vm.simulate(X0, p, w), baseline_repeats)  # noqa: B023
         r["numpy_loop_s"] = median_time(lambda: simulate_coordination(sc, scheme), baseline_repeats)  # noqa: B023
@@ -98,7 +104,8 @@ def bench(scenario: str = "paper/nominal", repeats: int = 7, baseline_repeats: i
                 r["python_control_s"] = median_time(control_response(sc, scheme), 1)
             except ImportError:
                 r["python_control_s"] = None
-        for key in ("numpy_loop_s", "casadi_vm_s", "python_control_s", "elsync_api_s", "elsync_shared_leader_s"):
+        for key in ("numpy_loop_s", "casadi_vm_s", "python_control_s", "elsync_api_s", "elsync_shared_leader_s",
+                    "elsync_joint_s"):
             if r.get(key) is not None:
                 r[f"ratio_{key[:-2]}"] = r[key] / r["elsync_s"]
         out[scheme] = r
@@ -114,6 +121,8 @@ def format_bench(result: dict) -> str:
         lines.append(f"    elsync compiled run       {r['elsync_s'] * 1e3:10.2f} ms")
         lines.append(f"    same, leader pass shared  {r['elsync_shared_leader_s'] * 1e3:10.2f} ms   "
                      f"{r['ratio_elsync_shared_leader']:8.2f}x   (another seed or follower gain)")  # fmt: skip
+        lines.append(f"    one joint step, no pass   {r['elsync_joint_s'] * 1e3:10.2f} ms   "
+                     f"{r['ratio_elsync_joint']:8.2f}x   (leader and follower in one RK4 step)")  # fmt: skip
         lines.append(f"    elsync.run() incl. setup  {r['elsync_api_s'] * 1e3:10.2f} ms   "
                      f"{r['ratio_elsync_api']:8.1f}x")  # fmt: skip
         for key, label in (("casadi_vm", "CasADi VM (no JIT)"), ("numpy_loop", "numpy RK4 loop"),
