@@ -4,7 +4,7 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV ?= .venv
 PY := $(VENV)/bin/python
 
-.PHONY: run test bench clean
+.PHONY: run test bench mutate clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -23,5 +23,10 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_leader.py
 	$(VENV)/bin/elsync bench
 
+# mutation testing of the equations (not part of CI): benchmarks/mutation.md
+mutate: $(VENV)/.installed
+	$(PY) -m pip install -q -e '.[test,mutate]'
+	$(PY) benchmarks/mutation.py
+
 clean:
-	rm -rf $(VENV) results
+	rm -rf $(VENV) results mutants

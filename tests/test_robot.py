@@ -23,6 +23,7 @@ def _error_norm(ds, start: float = 0.0) -> np.ndarray:
     return np.sqrt((e.sel(dof=pos) ** 2).sum("dof")).values
 
 
+@pytest.mark.mutation
 @pytest.mark.parametrize("name", ["robot/planar-nominal", "robot/puma-nominal"])
 def test_leader_error_obeys_its_linear_ode(name):
     """With its own exact model, the leader's operational-space computed torque makes the
@@ -95,6 +96,7 @@ def test_puma_dynamic_kp_is_what_the_one_gain_protocol_finds():
     assert found["dynamic_region"] == pytest.approx(found["kinematic_region"], rel=1e-3)
 
 
+@pytest.mark.mutation
 def test_arm_controller_sees_only_the_leader_pose_and_its_own_joints():
     spec = coordination_spec(load_scenario("robot/planar-noise"), "dynamic")
     step = spec.helpers["follower_step"]
@@ -106,6 +108,7 @@ def test_arm_controller_sees_only_the_leader_pose_and_its_own_joints():
     assert "xm" not in str(ca.symvar(tau))
 
 
+@pytest.mark.mutation
 def test_damped_inverse_carries_the_arms_through_the_stretched_singularity():
     """On a circle that leaves the workspace both arms stretch out (det J → 0): with damped
     least squares the loop runs through with bounded torques and records when the damping was

@@ -48,6 +48,7 @@ def test_scenarios_match_the_paper_equations():
     assert s.enabled and s.limits == [2.0, 1.5, 1.5]
 
 
+@pytest.mark.mutation
 def test_disturbance_signals_follow_their_equations():
     ds = elsync.run("paper/current", scheme="kinematic", t_end=20.0)
     t = ds.time.values
@@ -61,6 +62,7 @@ def test_disturbance_signals_follow_their_equations():
     assert abs(v.mean()) < 0.002 and v.std() == pytest.approx(0.02, rel=0.03)
 
 
+@pytest.mark.mutation
 @pytest.mark.parametrize("scheme", ["kinematic", "dynamic"])
 def test_saturation_limits_never_exceeded(scheme):
     # tighter than Section 4.5's (2, 1.5, 1.5), which the dynamic scheme's 1.3 N peaks never reach

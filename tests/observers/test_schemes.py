@@ -9,11 +9,14 @@ import elsync
 from elsync.analysis.metrics import coordination_metrics
 from elsync.scenario import load_scenario
 from elsync.sim.assemble import coordination_spec
+from tests.conftest import shared
+
+pytestmark = pytest.mark.mutation
 
 SCHEMES = ("kinematic", "dynamic")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared)
 def nominal():
     return {s: elsync.run("paper/nominal", scheme=s) for s in SCHEMES}
 
@@ -78,6 +81,40 @@ def test_closed_loop_identity_21_along_nominal_run(nominal):
         rhs = -M @ g["L1"] @ xm_dot[k]
         worst = max(worst, np.abs(lhs - rhs).max() / (1 + np.abs(rhs).max()))
     assert worst < 1e-6  # O(dt⁴) differences; a wrong sign or term gives O(1)
+
+
+def _central_difference(a: np.ndarray, dt: float) -> np.ndarray:
+    """Fourth-order central differences along time (the two samples at each end left zero)."""
+    d = np.zeros_like(a)
+    d[2:-2] = (-a[4:] + 8 * a[3:-1] - 8 * a[1:-3] + a[:-4]) / (12 * dt)
+    return d
+
+
+def test_observer_error_dynamics_35_along_nominal_run(nominal):
+    """The dynamic scheme's observer errors ẽ = e − ê, s̃ = s − ŝ (s = ė + Λ e from the true
+    leader velocity) obey, with the exact model, dẽ/dt = s̃ − (Λ + L1) ẽ and
+    ds̃/dt = Λ dẽ/dt − (M⁻¹Kp + L2) ẽ − ẍm: derived from (3), (32) and (33), checked on the
+    recorded signals with derivatives by central differences (every term of (33) and (32)
+    enters; C, D and g cancel only if the law and the observer use them alike)."""
+    ds = nominal["dynamic"]
+    g = load_scenario("paper/nominal").gains("dynamic")
+    p = elsync.plants.cybership2()
+    dt = float(ds.time[1] - ds.time[0])
+    x, xd = ds.follower_position.values, ds.follower_velocity.values
+    xm, xm_dot = ds.leader_position.values, ds.leader_velocity.values
+    e = x - xm
+    s = (xd - xm_dot) + e @ g["lam"].T
+    e_t, s_t = e - ds.e_hat.values, s - ds.s_hat.values
+    de, dst, xm_ddot = (_central_difference(a, dt) for a in (e_t, s_t, xm_dot))
+    L3 = g["lam"] + g["L1"]
+    worst_e = worst_s = 0.0
+    for k in range(100, len(ds.time) - 2, 37):
+        lhs_e, rhs_e = de[k], s_t[k] - L3 @ e_t[k]
+        rhs_s = g["lam"] @ de[k] - (np.linalg.solve(p.M(x[k]), g["Kp"]) + g["L2"]) @ e_t[k] - xm_ddot[k]
+        worst_e = max(worst_e, np.abs(lhs_e - rhs_e).max() / (1e-3 + np.abs(rhs_e).max()))
+        worst_s = max(worst_s, np.abs(dst[k] - rhs_s).max() / (1e-3 + np.abs(rhs_s).max()))
+    assert worst_e < 1e-5 and worst_s < 1e-5, (worst_e, worst_s)
+    assert np.abs(e_t[100:]).max() > 1e-3  # the observer errors are not trivially zero
 
 
 def test_dynamic_observer_estimates_converge_for_unaccelerated_leader():

@@ -11,7 +11,10 @@ import pytest
 from elsync.errors import InputError
 from elsync.plants import check_properties
 from elsync.plants.arm import (
+    OUTPUTS,
+    PUMA560_ARMATURE,
     PUMA560_DH,
+    PUMA560_FRICTION,
     Planar2Params,
     SingularityDamping,
     dh_urdf,
@@ -21,15 +24,21 @@ from elsync.plants.arm import (
     planar2_expressions,
     planar2_urdf,
     puma560,
+    rot_rpy,
+    rpy_of,
 )
-from elsync.sim.loop import rk4
+from elsync.sim.integrate import rk4
+from tests.conftest import shared
+
+pytestmark = pytest.mark.mutation
 
 pin = pytest.importorskip("pinocchio")
 
 
-def _random_urdf(rng: np.random.Generator, n: int) -> str:
+def _random_urdf(rng: np.random.Generator, n: int, massless: tuple[int, ...] = ()) -> str:
     """A serial arm with random joint origins, axes and inertias, a fixed joint inside the chain
-    and a body hanging off it by a fixed joint (what real URDFs have: flanges, sensors)."""
+    and a body hanging off it by a fixed joint (what real URDFs have: flanges, sensors); the
+    links in ``massless`` without an inertial."""
     def inertial() -> str:
         A = rng.normal(size=(3, 3))
         I = A @ A.T * 0.01 + 0.001 * np.eye(3)  # noqa: E741
@@ -49,7 +58,7 @@ def _random_urdf(rng: np.random.Generator, n: int) -> str:
         axis /= np.linalg.norm(axis)
         parts.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>{origin()}'
                      f'<axis xyz="{axis[0]} {axis[1]} {axis[2]}"/><limit lower="-3" upper="3" effort="1" velocity="1"/>'
-                     f'</joint><link name="l{i}">{inertial()}</link>')  # fmt: skip
+                     f'</joint><link name="l{i}">{"" if i in massless else inertial()}</link>')  # fmt: skip
         parent = f"l{i}"
         if i == 1:  # a flange inside the chain
             parts.append(f'<joint name="flange" type="fixed"><parent link="{parent}"/><child link="flange"/>'
@@ -68,18 +77,19 @@ def _pin_matrices(model, data, q, v):
     return M, pin.computeCoriolisMatrix(model, data, q, v), pin.computeGeneralizedGravity(model, data, q)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared)
 def random_arm(tmp_path_factory):
     path = tmp_path_factory.mktemp("urdf") / "random.urdf"
     path.write_text(_random_urdf(np.random.default_rng(7), 5))
     return path, from_urdf(path, "base", "tip", outputs=("x", "y", "z", "roll", "yaw"))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared)
 def puma():
     return puma560()
 
 
+@pytest.mark.oracle
 @pytest.mark.parametrize("which", ["puma560", "planar2", "random"])
 def test_joint_space_equals_pinocchio(which, puma, random_arm):
     if which == "random":
@@ -231,3 +241,165 @@ def test_smooth_friction_and_bad_input():
         from_urdf(model_file("puma560.urdf"), "base_link", "no_such_link")
     with pytest.raises(InputError, match="no file"):
         from_urdf("/nonexistent.urdf")
+
+
+@pytest.mark.parametrize("which", ["puma560", "planar2", "random", "massless link"])
+def test_newton_euler_equals_the_lagrangian_route(which, puma, random_arm, tmp_path):
+    """Two derivations of one model: the loops' ``Mq a`` and ``Cq y`` by recursive Newton–Euler
+    (with ``C y = ¼ [b(q̇ + y) − b(q̇ − y)]``) against ``Mq`` from the bodies' kinetic energy and
+    ``Cq`` from its Christoffel symbols; Newton–Euler at rest with gravity against ``∂V/∂q``;
+    ``J`` and ``J̇`` against differences of the pose."""
+    if which == "massless link":  # a link without mass inside the chain, others after it
+        path = tmp_path / "massless.urdf"
+        path.write_text(_random_urdf(np.random.default_rng(9), 4, massless=(1,)))
+        arm = from_urdf(path, "base", "tip", outputs=("x", "y", "z", "yaw"))
+    else:
+        arm = {"puma560": puma, "planar2": planar2(payload=0.3), "random": random_arm[1]}[which]
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        q, v, y = rng.uniform(-np.pi, np.pi, arm.n), rng.normal(size=arm.n), rng.normal(size=arm.n)
+        Q, V, Y = (ca.DM(a) for a in (q, v, y))
+        My = np.asarray(ca.evalf(arm.inertia_times(Q, Y))).ravel()
+        np.testing.assert_allclose(My, arm.M(q) @ y, rtol=1e-10, atol=1e-10)
+        Cy = np.asarray(ca.evalf(arm.coriolis_times(Q, V, Y))).ravel()
+        np.testing.assert_allclose(Cy, arm.C(q, v) @ y, rtol=1e-10, atol=1e-10)
+        z = ca.DM.zeros(arm.n)
+        g_ne = np.asarray(ca.evalf(arm.chain.rnea(Q, z, z, gravity=True))).ravel()
+        np.testing.assert_allclose(g_ne, arm.g(q), rtol=1e-10, atol=1e-10)
+        full = np.asarray(ca.evalf(arm.chain.rnea(Q, V, Y, gravity=True))).ravel()
+        np.testing.assert_allclose(full, arm.M(q) @ y - arm.armature * y + arm.C(q, v) @ v + arm.g(q),
+                                   rtol=1e-10, atol=1e-10)  # fmt: skip
+        h = 1e-6
+        J_fd = np.column_stack([(arm.pose(q + h * e) - arm.pose(q - h * e)) / (2 * h) for e in np.eye(arm.n)])
+        np.testing.assert_allclose(arm.jacobian(q), J_fd, atol=1e-7)
+        Jd_fd = (arm.jacobian(q + h * v) - arm.jacobian(q - h * v)) / (2 * h)
+        np.testing.assert_allclose(arm.jacobian_dot(q, v), Jd_fd, atol=1e-6)
+
+
+def test_damping_level_is_nakamura_hanafusa():
+    """``λ² = λmax² (1 − w/w0)²`` below ``w0``, 0 above; off (0) with ``w0 = 0``."""
+    d = SingularityDamping(lam_max=0.05, threshold=0.02)
+    for w, expected in ((0.0, 0.05**2), (0.005, 0.05**2 * 0.75**2), (0.015, 0.05**2 * 0.25**2), (0.02, 0.0),
+                        (0.03, 0.0)):  # fmt: skip
+        assert float(ca.evalf(d.lam2(ca.DM(w)))) == pytest.approx(expected, rel=1e-14, abs=1e-18)
+    assert float(ca.evalf(SingularityDamping(0.05, 0.0).lam2(ca.DM(0.0)))) == 0.0
+
+
+def _axis_rotation_expm(axis: np.ndarray, angle: float) -> np.ndarray:
+    from scipy.linalg import expm
+
+    k = axis / np.linalg.norm(axis)
+    return expm(angle * np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]]))
+
+
+def test_rotations_are_what_their_names_say():
+    """Rodrigues' formula is ``exp(θ [k]×)``; URDF's roll–pitch–yaw is ``Rz(y) Ry(p) Rx(r)``; and
+    ``rpy_of`` inverts it (pitch in (−π/2, π/2))."""
+    from elsync.plants.arm import axis_rotation
+
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        k, th = rng.normal(size=3), rng.uniform(-np.pi, np.pi)
+        k /= np.linalg.norm(k)
+        np.testing.assert_allclose(np.asarray(ca.evalf(axis_rotation(k, th))), _axis_rotation_expm(k, th), atol=1e-14)
+        r, p, y = rng.uniform(-3, 3), rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)
+        ex, ey, ez = np.eye(3)
+        R = _axis_rotation_expm(ez, y) @ _axis_rotation_expm(ey, p) @ _axis_rotation_expm(ex, r)
+        np.testing.assert_allclose(rot_rpy(r, p, y), R, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(ca.evalf(rpy_of(ca.DM(R)))).ravel(), [r, p, y], atol=1e-12)
+
+
+def test_mass_scale_payload_and_defaults():
+    """Scaling every mass and inertia scales Mq and gq alike (the model-error control models);
+    no friction unless given, and then the exact ``sgn``."""
+    base, heavy = planar2(), planar2(mass_scale=1.3)
+    q = np.array([0.4, -0.9])
+    np.testing.assert_allclose(heavy.M(q), 1.3 * base.M(q), rtol=1e-12)
+    np.testing.assert_allclose(heavy.g(q), 1.3 * base.g(q), rtol=1e-12)
+    assert base.Fv.tolist() == [0, 0] and base.Fs.tolist() == [0, 0] and base.friction_smoothing == 0.0
+    np.testing.assert_array_equal(base.D(q, np.ones(2)), np.zeros((2, 2)))
+    dry = planar2(friction=([0.0, 0.0], [0.5, 0.7]))
+    v = ca.DM([1e-6, -3.0])
+    np.testing.assert_array_equal(np.asarray(ca.evalf(dry.static_friction(v))).ravel(), [0.5, -0.7])
+    np.testing.assert_array_equal(np.asarray(ca.evalf(dry.friction(v))).ravel(), [0.5, -0.7])
+
+
+def test_shipped_arms_names_offsets_and_published_friction(puma):
+    """The Puma: its name, its motors' armature, the published friction with ``friction=True``;
+    roll–pitch–yaw relative to the tool pointing down, so that the working pose of
+    robot/puma-nominal has small angles (away from the ±π wrap); the planar arm's x, z outputs."""
+    assert puma.name == "puma560" and puma.outputs == OUTPUTS and puma.armature.tolist() == list(PUMA560_ARMATURE)
+    rough = puma560(friction=True)
+    assert rough.Fv.tolist() == list(PUMA560_FRICTION[0]) and rough.Fs.tolist() == list(PUMA560_FRICTION[1])
+    q = np.array([0.1, -1.0, 0.3, 0.1, -2.3, -3.0])  # robot/puma-nominal's x0
+    assert np.abs(puma.pose(q)[3:]).max() < 0.5
+    arm = planar2()
+    assert arm.name == "planar2" and arm.outputs == ("x", "z") and arm.source == "URDF planar2.urdf"
+    assert from_urdf(model_file("planar2.urdf"), outputs=("x", "z")).name == "planar2"
+
+
+def test_arm_labels_and_units(puma):
+    assert puma.signals.position_units == ("rad",) * 6 and puma.signals.velocity_units == ("rad/s",) * 6
+    assert puma.signals.force_units == ("N m",) * 6 and puma.christoffel is True
+    op = puma.operational
+    assert op.signals.dof_names == OUTPUTS and op.christoffel is False and op.name == "puma560-operational"
+    assert op.signals.position_units == ("m", "m", "m", "rad", "rad", "rad")
+    assert op.signals.velocity_units == ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+    assert op.signals.force_units == ("N", "N", "N", "N m", "N m", "N m")
+    assert op.source == puma.source and op.envelope == puma.envelope
+    assert puma.envelope.x_low == (-np.pi,) * 6 and puma.envelope.xdot_max == (1.5,) * 6
+    with pytest.raises(InputError, match="^q must be a 1-D array"):
+        puma.pose(np.zeros(5))
+    with pytest.raises(InputError, match="^q must be a 1-D array"):
+        puma.jacobian(np.zeros(5))
+    with pytest.raises(InputError, match="^qdot must be a 1-D array"):
+        puma.jacobian_dot(np.zeros(6), np.zeros(5))
+    with pytest.raises(InputError, match="^q must be a 1-D array"):
+        puma.jacobian_dot(np.zeros(5), np.zeros(6))
+
+
+def test_a_force_at_the_tool_does_the_work_of_its_joint_torques():
+    """``forward`` applies an operational force ``w`` as ``Jᵀ w``: by virtual work its power on
+    any joint motion is that of ``w`` on the tool's, ``q̇ᵀ Mq Δq̈ = (J q̇)ᵀ w``. The operational
+    model hands simulation to the arm, and maps velocities both ways."""
+    arm = planar2(friction=([0.2, 0.1], [0.3, 0.2]))
+    q, qd, tau, w = np.array([0.4, 1.1]), np.array([0.3, -0.5]), np.array([0.2, -0.1]), np.array([1.5, -0.7])
+    Q, QD, T = ca.DM(q), ca.DM(qd), ca.DM(tau)
+    _, a0 = arm.forward(Q, QD, T)
+    _, a1 = arm.forward(Q, QD, T, force=ca.DM(w))
+    dqdd = np.asarray(ca.evalf(a1 - a0)).ravel()
+    assert qd @ arm.M(q) @ dqdd == pytest.approx((arm.jacobian(q) @ qd) @ w, rel=1e-12)
+    _, a_op = arm.operational.forward(Q, QD, T, force=ca.DM(w))
+    np.testing.assert_array_equal(np.asarray(ca.evalf(a_op)), np.asarray(ca.evalf(a1)))
+    xd = arm.jacobian(q) @ qd
+    np.testing.assert_allclose(np.asarray(ca.evalf(arm.operational.native_velocity(Q, ca.DM(xd)))).ravel(), qd,
+                               rtol=1e-12)  # fmt: skip
+
+
+def test_chain_from_a_given_base_gravity_limits_and_inverse_kinematics(random_arm, puma):
+    """A chain from a link inside the tree has the joints below it only; gravity scales ``g``;
+    the URDF's effort limits are the arm's; inverse kinematics reaches the pose it is asked for."""
+    path, arm = random_arm
+    upper = from_urdf(path, "l1", "tip", outputs=("x", "y", "z"))
+    assert upper.n == arm.n - 2 and upper.chain.names == arm.chain.names[2:]
+    moon = from_urdf(model_file("planar2.urdf"), outputs=("x", "z"), gravity=(0.0, 0.0, -1.62))
+    q = np.array([0.3, 0.8])
+    np.testing.assert_allclose(moon.g(q), planar2().g(q) * 1.62 / 9.81, rtol=1e-12)
+    assert planar2().effort_limits == (100.0, 100.0)
+    q_target = np.array([0.1, -1.0, 0.3, 0.1, -2.3, -3.0])
+    q_found = puma.inverse_kinematics(puma.pose(q_target), q_target + 0.05)
+    np.testing.assert_allclose(puma.pose(q_found), puma.pose(q_target), atol=1e-10)
+
+
+def test_bad_outputs_and_friction_are_refused_by_name():
+    from elsync.plants.arm import Arm
+
+    with pytest.raises(InputError, match="outputs must be 2 distinct names"):
+        planar2(outputs=("x", "x"))
+    with pytest.raises(InputError, match="outputs must be 2 distinct names"):
+        planar2(outputs=("x", "q"))
+    with pytest.raises(InputError, match="armature must be a number or 2 numbers"):
+        planar2(armature=[1.0, 2.0, 3.0])
+    with pytest.raises(InputError, match=r"friction must be \(Fv, Fs\)"):
+        planar2(friction=([1.0, 2.0, 3.0], [0.0, 0.0]))
+    assert Arm("bare", planar2().chain, outputs=("x", "z")).source == ""

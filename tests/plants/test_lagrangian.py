@@ -7,6 +7,8 @@ from hypothesis import strategies as st
 from elsync.errors import InputError
 from elsync.plants import ELPlant, check_properties
 
+pytestmark = pytest.mark.mutation
+
 m1, m2, l1, lc1, lc2, I1, I2, G = 1.0, 0.8, 1.0, 0.5, 0.4, 0.1, 0.05, 9.81
 
 
@@ -90,3 +92,103 @@ def test_bad_plants_refused():
         ELPlant.from_expressions("b", 2, M=lambda q: ca.SX([[1, 0], [0, -1]]), C=lambda q, qd: ca.SX.zeros(2, 2))
     with pytest.raises(InputError, match="C must be an 2x2 matrix"):
         ELPlant.from_expressions("b", 2, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.zeros(3, 3))
+
+
+def _num(e) -> np.ndarray:
+    return np.asarray(ca.evalf(e), dtype=float).squeeze()
+
+
+def test_power_balance_of_the_forward_dynamics():
+    """Along ``M ẍ + C ẋ + D ẋ + g = τ + w`` the energy ``E = ½ ẋᵀ M ẋ + V`` changes at the
+    rate ``Ė = ẋᵀ (τ + w) − ẋᵀ D ẋ``, exactly (P2 makes ``ẋᵀ (½ Ṁ − C) ẋ`` vanish): checked on
+    the symbolic rates of a plant with configuration-dependent damping and gravity."""
+    c = lambda q: 0.4 + 0.3 * ca.cos(q[0])  # noqa: E731
+    p = ELPlant.from_lagrangian("arm2d", 2, inertia=arm_inertia, potential=arm_potential,
+                                dissipation=lambda q, qd: 0.5 * c(q) * ca.dot(qd, qd) + 0.1 * qd[1] ** 4)  # fmt: skip
+    q, qd, tau, w = (ca.SX.sym(s, 2) for s in ("q", "qd", "tau", "w"))
+    dq, dqd = p.forward(q, qd, tau, force=w)
+    E = 0.5 * ca.dot(qd, p.M(q) @ qd) + arm_potential(q)
+    E_dot = ca.jtimes(E, ca.vertcat(q, qd), ca.vertcat(dq, dqd))
+    expected = ca.dot(qd, tau + w) - ca.dot(qd, p.D(q, qd) @ qd)
+    f = ca.Function("f", [q, qd, tau, w], [E_dot, expected])
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        got, want = (float(v) for v in f(*rng.normal(size=(4, 2))))
+        assert got == pytest.approx(want, rel=1e-10, abs=1e-12)
+
+
+def test_from_expressions_takes_each_matrix_as_given_and_defaults_the_rest():
+    M = lambda x: ca.diag(ca.vertcat(2 + ca.sin(x[0]), 3.0))  # noqa: E731
+    C = lambda x, xd: ca.SX([[0, 0.1], [-0.1, 0]]) * xd[0]  # noqa: E731
+    D = lambda x, xd: ca.diag(ca.vertcat(1 + x[1] ** 2, 0.5 + xd[1] ** 2))  # noqa: E731
+    g = lambda x: ca.vertcat(ca.sin(x[0]), x[1] * x[0])  # noqa: E731
+    J = lambda x: ca.SX([[1, 0], [0, 1]]) * (1 + 0.1 * x[0])  # noqa: E731
+    p = ELPlant.from_expressions("given", 2, M=M, C=C, D=D, g=g, J=J, source="by hand")
+    x, xd = np.array([0.3, -0.7]), np.array([1.1, 0.4])
+    X, XD = ca.DM(x), ca.DM(xd)
+    np.testing.assert_allclose(p.M(x), _num(M(X)), atol=1e-15)
+    np.testing.assert_allclose(p.C(x, xd), _num(C(X, XD)), atol=1e-15)
+    np.testing.assert_allclose(p.D(x, xd), _num(D(X, XD)), atol=1e-15)
+    np.testing.assert_allclose(p.g(x), _num(g(X)), atol=1e-15)
+    np.testing.assert_allclose(p.J(x), _num(J(X)), atol=1e-15)
+    assert p.name == "given" and p.source == "by hand" and p.christoffel is False
+    bare = ELPlant.from_expressions("bare", 2, M=M, C=C)
+    np.testing.assert_array_equal(bare.D(x, xd), np.zeros((2, 2)))
+    np.testing.assert_array_equal(bare.g(x), np.zeros(2))
+    np.testing.assert_array_equal(bare.J(x), np.eye(2))
+    assert bare.source == "" and bare.signals.dof_names == ("q1", "q2")
+    assert bare.envelope.x_low == (-np.pi, -np.pi) and bare.envelope.x_high == (np.pi, np.pi)
+    assert bare.envelope.xdot_max == (2.0, 2.0)
+
+
+def test_from_lagrangian_defaults_and_configuration_dependent_dissipation():
+    """No potential: g = 0; no dissipation: D = 0; a dissipation ``F = ½ c(x) ẋ²`` gives
+    ``D = c(x)``; the secant ``D`` reproduces ``d(ẋ) − d(0)`` for a damping that is not odd."""
+    bare = ELPlant.from_lagrangian("free", 2, inertia=arm_inertia)
+    x, xd = np.array([0.3, -0.7]), np.array([1.1, 0.4])
+    np.testing.assert_array_equal(bare.g(x), np.zeros(2))
+    np.testing.assert_array_equal(bare.D(x, xd), np.zeros((2, 2)))
+    np.testing.assert_array_equal(bare.J(x), np.eye(2))
+    assert bare.name == "free" and bare.source == "" and bare.christoffel is True
+    p = ELPlant.from_lagrangian("c(x)", 1, inertia=lambda q: ca.SX.eye(1),
+                                dissipation=lambda q, qd: 0.5 * (1 + q[0] ** 2) * qd[0] ** 2
+                                + 0.2 * qd[0] ** 3)  # d = c(x) ẋ + 0.6 ẋ², not odd  # fmt: skip
+    for q, v in ((0.5, 1.3), (-1.0, -0.8)):
+        d = p.D([q], [v]) @ [v]
+        assert float(np.ravel(d)[0]) == pytest.approx((1 + q**2) * v + 0.6 * v**2, rel=1e-12)
+    J = ELPlant.from_lagrangian("J", 2, inertia=arm_inertia, J=lambda q: ca.diag(ca.vertcat(1, 1 + q[0])))
+    np.testing.assert_allclose(J.J(x), np.diag([1, 1.3]), atol=1e-15)
+
+
+def test_gravity_as_a_row_and_the_labels_of_bad_matrices():
+    """A potential force given as a row is a column vector all the same; each matrix of the
+    wrong shape is named in the refusal."""
+    p = ELPlant.from_expressions("row", 2, M=arm_inertia, C=lambda q, qd: ca.SX.zeros(2, 2),
+                                 g=lambda q: ca.horzcat(q[0], 2 * q[1]))  # fmt: skip
+    np.testing.assert_array_equal(p.g(np.array([1.0, 3.0])), [1.0, 6.0])
+    ok = {"M": arm_inertia, "C": lambda q, qd: ca.SX.zeros(2, 2)}
+    for label, bad in (("M", {"M": lambda q: ca.SX.eye(3)}), ("D", {"D": lambda q, qd: ca.SX.eye(3)}),
+                       ("J", {"J": lambda q: ca.SX.eye(3)})):  # fmt: skip
+        with pytest.raises(InputError, match=f"^{label} must be an 2x2 matrix"):
+            ELPlant.from_expressions("bad", 2, **(ok | bad))
+    with pytest.raises(InputError, match="^g must be a vector of length 2"):
+        ELPlant.from_expressions("bad", 2, **ok, g=lambda q: ca.SX.zeros(3, 1))
+    direct = ELPlant("direct", **{k: getattr(p, "_" + k) for k in ("M", "C", "D", "g", "J")}, christoffel=False,
+                     signals=p.signals, envelope=p.envelope)  # fmt: skip
+    assert direct.source == ""
+    with pytest.raises(InputError, match="^x must be a 1-D array of length 2"):
+        direct.D(np.zeros(3), np.zeros(2))
+    with pytest.raises(InputError, match="^xdot must be a 1-D array of length 2"):
+        direct.C(np.zeros(2), np.zeros(3))
+
+
+def test_envelope_samples_fill_their_box():
+    from elsync.plants.base import Envelope
+
+    env = Envelope(x_low=(-1.0, 2.0), x_high=(3.0, 2.5), xdot_max=(0.5, 4.0))
+    x, xd = env.sample(np.random.default_rng(0), 4000)
+    assert x.shape == (4000, 2) and xd.shape == (4000, 2)
+    np.testing.assert_allclose(x.min(0), [-1.0, 2.0], atol=0.01)
+    np.testing.assert_allclose(x.max(0), [3.0, 2.5], atol=0.01)
+    np.testing.assert_allclose(xd.min(0), [-0.5, -4.0], atol=0.02)
+    np.testing.assert_allclose(xd.max(0), [0.5, 4.0], atol=0.02)

@@ -10,6 +10,8 @@ from elsync.errors import InputError
 from elsync.plants import Cybership2Params, check_properties, cybership2
 from elsync.plants.vessel import rotation, skew_r
 
+pytestmark = pytest.mark.mutation
+
 # EQUATIONS.md, Skjetne, Smogeli and Fossen (2004)
 PUBLISHED = {
     "m": 23.8, "Iz": 1.76, "xg": 0.046, "X_udot": -2.0, "Y_vdot": -10.0, "Y_rdot": 0.0,
@@ -104,3 +106,104 @@ def test_non_finite_parameters_refused(value):
 def test_non_symmetric_inertia_refused():
     with pytest.raises(InputError, match="not symmetric"):
         cybership2(Cybership2Params(Y_rdot=-1.0))
+
+
+def _free_run(ship, x0, nu0, steps: int, h: float = 0.01, tau=None, current=None):
+    from elsync.sim.integrate import rk4
+
+    x, v, t = ca.SX.sym("x", 3), ca.SX.sym("v", 3), ca.SX.sym("t")
+    extra = {} if current is None else {"current": ca.DM(current), "current_rate": ca.DM.zeros(3)}
+    dx, dv = ship.forward(x, v, ca.DM.zeros(3) if tau is None else ca.DM(tau), **extra)
+    X = ca.vertcat(x, v)
+    traj = ca.Function("s", [X], [rk4(ca.vertcat(dx, dv), t, X, h)]).mapaccum(steps)(np.r_[x0, nu0])
+    return np.asarray(traj, dtype=float).T
+
+
+def test_free_undamped_vessel_keeps_its_momentum():
+    """Kirchhoff's equations: without damping or force, the earth-frame linear momentum
+    ``R (M ν)_{1,2}`` and the angular momentum about the origin ``(M ν)_3 + N p_E − E p_N`` are
+    constant. Checked with a cross-coupled added mass (``Y_ṙ = N_v̇ ≠ 0``, which Cybership II
+    does not have) so that every entry of ``C_RB`` and ``C_A`` counts."""
+    zero = {f: 0.0 for f in ("X_u", "X_absu_u", "X_uuu", "Y_v", "Y_absv_v", "Y_absr_v", "Y_r", "Y_absv_r",
+                             "Y_absr_r", "N_v", "N_absv_v", "N_absr_v", "N_r", "N_absv_r", "N_absr_r")}  # fmt: skip
+    ship = cybership2(Cybership2Params(Y_rdot=-0.7, N_vdot=-0.7, **zero))
+    traj = _free_run(ship, np.array([1.0, -2.0, 0.4]), np.array([0.4, -0.3, 0.5]), 1500)
+    M = ship.params.M_RB() + ship.params.M_A()
+    P = traj[:, 3:] @ M.T
+    psi = traj[:, 2]
+    pN, pE = np.cos(psi) * P[:, 0] - np.sin(psi) * P[:, 1], np.sin(psi) * P[:, 0] + np.cos(psi) * P[:, 1]
+    h = P[:, 2] + traj[:, 0] * pE - traj[:, 1] * pN
+    for q in (pN, pE, h):
+        assert np.ptp(q) < 1e-9 * (1 + np.abs(q).max()), np.ptp(q)
+    assert np.ptp(traj[:, 5]) > 0.05  # it does turn
+
+
+def test_a_uniform_current_carries_the_vessel_along():
+    """Galilean invariance of the relative-velocity model (Fossen's Property 8.1): in a constant,
+    irrotational current ``V_c`` the motion relative to the water is the motion without current,
+    so ``x(t) = x₀(t) + V_c t`` and ``ν(t) − Rᵀ V_c = ν₀(t)``, whatever the force."""
+    ship, Vc, tau = cybership2(), np.array([0.15, -0.1, 0.0]), np.array([0.5, 0.2, 0.05])
+    x0, nu0 = np.array([0.0, 0.0, 0.3]), np.array([0.3, 0.1, 0.2])
+    still = _free_run(ship, x0, nu0, 2000, tau=tau)
+    carried = _free_run(ship, x0, nu0 + np.asarray(rotation(0.3), float).T @ Vc, 2000, tau=tau, current=Vc)
+    t = 0.01 * np.arange(1, 2001)
+    np.testing.assert_allclose(carried[:, :3], still[:, :3] + np.outer(t, Vc), atol=1e-9)
+    psi = carried[:, 2]
+    nu_c = np.c_[np.cos(psi) * Vc[0] + np.sin(psi) * Vc[1], -np.sin(psi) * Vc[0] + np.cos(psi) * Vc[1], 0 * psi]
+    np.testing.assert_allclose(carried[:, 3:] - nu_c, still[:, 3:], atol=1e-9)
+    assert np.ptp(psi) > 0.5  # it turns, so the rotating current terms count
+
+
+def test_damping_force_is_the_sum_of_the_hydrodynamic_derivatives():
+    """``−d(ν)`` written by the derivatives' names (Fossen's notation: ``Y_|r|v`` multiplies
+    ``|r| v``): X = X_u u + X_|u|u |u|u + X_uuu u³, Y = Y_v v + Y_|v|v |v|v + Y_|r|v |r|v + Y_r r +
+    Y_|v|r |v|r + Y_|r|r |r|r, N likewise; the damping matrix times ν must give it."""
+    p = Cybership2Params()
+    for nu in (np.array([0.5, -0.2, 0.3]), np.array([-0.3, 0.4, -0.6]), np.array([1.2, 0.05, -0.1])):
+        u, v, r = nu
+        X = p.X_u * u + p.X_absu_u * abs(u) * u + p.X_uuu * u**3
+        Y = (p.Y_v * v + p.Y_absv_v * abs(v) * v + p.Y_absr_v * abs(r) * v + p.Y_r * r + p.Y_absv_r * abs(v) * r
+             + p.Y_absr_r * abs(r) * r)  # fmt: skip
+        N = (p.N_v * v + p.N_absv_v * abs(v) * v + p.N_absr_v * abs(r) * v + p.N_r * r + p.N_absv_r * abs(v) * r
+             + p.N_absr_r * abs(r) * r)  # fmt: skip
+        d = np.asarray(ca.evalf(p.D(ca.DM(nu)) @ ca.DM(nu))).ravel()
+        np.testing.assert_allclose(d, -np.array([X, Y, N]), rtol=1e-13)
+
+
+def test_force_enters_through_the_body_frame_and_power_is_frame_independent():
+    """An earth-frame force ``w`` acts as ``Rᵀ w`` on the body: ``(M_RB + M_A) Δν̇ = Rᵀ w``;
+    ``generalized_force`` and ``native_force`` are inverse rotations, and the power of a force
+    is the same in either frame (ẋᵀ τ* = νᵀ τ)."""
+    ship, x, nu = cybership2(), ca.DM([1.0, 2.0, 0.8]), ca.DM([0.3, -0.1, 0.2])
+    w, tau = np.array([0.4, -0.9, 0.1]), np.array([1.0, 0.5, -0.2])
+    R = np.asarray(rotation(0.8), float)
+    _, a0 = ship.forward(x, nu, ca.DM(tau))
+    _, a1 = ship.forward(x, nu, ca.DM(tau), force=ca.DM(w))
+    dnu = np.asarray(ca.evalf(a1 - a0)).ravel()
+    np.testing.assert_allclose((ship.params.M_RB() + ship.params.M_A()) @ dnu, R.T @ w, atol=1e-14)
+    tau_star = np.asarray(ca.evalf(ship.generalized_force(x, ca.DM(tau)))).ravel()
+    np.testing.assert_allclose(tau_star, R @ tau, atol=1e-15)
+    back = np.asarray(ca.evalf(ship.native_force(x, ca.DM(tau_star)))).ravel()
+    np.testing.assert_allclose(back, tau, atol=1e-15)
+    xdot = np.asarray(ca.evalf(ship.velocity(x, nu))).ravel()
+    assert xdot @ tau_star == pytest.approx(np.asarray(nu).ravel() @ tau, rel=1e-14)
+    np.testing.assert_allclose(np.asarray(ca.evalf(ship.native_velocity(x, ca.DM(xdot)))).ravel(),
+                               np.asarray(nu).ravel(), atol=1e-15)  # fmt: skip
+
+
+def test_model_labels():
+    """What results and the property checker read off a plant: name, source, DOF names and units,
+    whether C comes from Christoffel symbols (not for a vessel: Fossen's C), the sampled box."""
+    p = cybership2()
+    assert p.name == "cybership2" and "Skjetne" in p.source and p.christoffel is False
+    assert p.signals.dof_names == ("x", "y", "psi")
+    assert p.signals.position_units == ("m", "m", "rad") and p.signals.force_units == ("N", "N", "N m")
+    assert cybership2(inertia_scale=2.0).M(np.zeros(3)) == pytest.approx(2.0 * p.M(np.zeros(3)))
+    with pytest.raises(InputError, match="xdot must be a 1-D array"):
+        p.D(np.zeros(3), np.zeros(2))
+    with pytest.raises(InputError, match="^x must be a 1-D array"):
+        p.J(np.zeros(2))
+    with pytest.raises(InputError, match="^x must be a 1-D array"):
+        p.g(np.zeros(2))
+    with pytest.raises(InputError, match="^x must be a 1-D array"):
+        p.C(np.zeros(2), np.zeros(3))

@@ -3,13 +3,17 @@ import pytest
 
 import elsync
 from elsync.baselines.numpy_loop import simulate_leader as numpy_simulate
+from tests.conftest import shared
+
+pytestmark = pytest.mark.mutation
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope=shared)
 def leader_run():
     return elsync.run_leader("paper/nominal", t_end=20.0)
 
 
+@pytest.mark.oracle
 def test_compiled_leader_matches_independent_numpy_loop(leader_run):
     xs, nus = numpy_simulate(t_end=20.0, dt=0.01)
     np.testing.assert_allclose(leader_run.leader_position.values, xs, rtol=0, atol=1e-10)

@@ -6,6 +6,8 @@ from elsync.errors import InputError, SimulationDiverged
 from elsync.sim.loop import CompiledLoop, LoopSpec, Signal, horizon_steps
 from elsync.sim.params import Slots
 
+pytestmark = pytest.mark.mutation
+
 
 def oscillator_spec(name: str = "osc") -> LoopSpec:
     """ẍ = −ω² x with ω a parameter: x(t) = cos(ω t) from x(0) = 1, ẋ(0) = 0."""

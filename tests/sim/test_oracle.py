@@ -5,7 +5,10 @@ import elsync
 from elsync.baselines.numpy_loop import simulate_coordination as numpy_simulate
 from elsync.scenario import load_scenario
 
+pytestmark = pytest.mark.mutation
 
+
+@pytest.mark.oracle
 @pytest.mark.parametrize("scheme", ["kinematic", "dynamic"])
 def test_compiled_loop_matches_hand_written_numpy_loop(scheme):
     """The whole closed loop against an independent numpy transcription of the equations."""

@@ -49,7 +49,6 @@ class HighGainObserver:
             state_dot={"xi1": xi2 + 3 / g.eps * err, "xi2": xi3 + 3 / g.eps**2 * err, "xi3": err / g.eps**3},
             leader_position_estimate=xi1,
             leader_velocity_estimate=xi2,
-            internals={},
         )
 
 
@@ -74,7 +73,6 @@ class FilteredDerivative:
             state_dot={"yf": vf, "vf": af},
             leader_position_estimate=yf,
             leader_velocity_estimate=vf,
-            internals={},
         )
 
 
@@ -91,7 +89,7 @@ class BackwardDifference:
 
     @staticmethod
     def evaluate(
-        model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict, at: Expr | None = None, h: float = 0.01
+        model: ELPlant, g, y_leader: Expr, x: Expr, xdot: Expr, states: dict, at: Expr | None = None, *, h: float
     ) -> SchemeOutput:
         y1, y2 = states["y1"], states["y2"]
         v_hat = (y_leader - y1) / h
@@ -101,6 +99,5 @@ class BackwardDifference:
             state_dot={"y1": 0 * y1, "y2": 0 * y2},
             leader_position_estimate=y_leader,
             leader_velocity_estimate=v_hat,
-            internals={},
             state_next={"y1": y_leader, "y2": y1},
         )

@@ -31,7 +31,6 @@ class SchemeOutput:
     state_dot: dict[str, Expr]
     leader_position_estimate: Expr
     leader_velocity_estimate: Expr
-    internals: dict[str, Expr]
     state_next: dict[str, Expr] | None = None
 
 

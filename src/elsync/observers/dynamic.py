@@ -48,5 +48,4 @@ class DynamicObserver:
             state_dot={"e_hat": e_hat_dot, "s_hat": s_hat_dot},
             leader_position_estimate=x - e_hat,
             leader_velocity_estimate=y_dot + g.lam @ e_hat,
-            internals={"e_tilde": e_tilde},
         )

@@ -43,5 +43,4 @@ class KinematicObserver:
             state_dot={"xv": xv_dot, "z": ev},
             leader_position_estimate=xv,
             leader_velocity_estimate=xv_dot,
-            internals={"s": s, "e": e, "ev": ev},
         )

@@ -98,7 +98,7 @@ class Chain:
         out.append((R @ SX(self.tool[:3, :3]), p + R @ SX(self.tool[:3, 3])))
         return out
 
-    def rnea(self, q: SX, qd: SX, qdd: SX, gravity: bool = True) -> SX:
+    def rnea(self, q: SX, qd: SX, qdd: SX, *, gravity: bool) -> SX:
         """Recursive Newton–Euler: ``τ = Mq q̈ + Cq(q, q̇) q̇ + gq`` of the chain's bodies (``gq``
         only with ``gravity``; the motors' armature is the :class:`Arm`'s), in the base frame.
         O(n): what the loops use for ``Mq a`` and ``Cq y`` products."""
@@ -158,7 +158,7 @@ class Chain:
 
 # ---- URDF -----------------------------------------------------------------------------------
 def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
-                    gravity: Sequence[float] = GRAVITY) -> Chain:  # fmt: skip
+                    gravity: Sequence[float] = GRAVITY) -> Chain:  # fmt: skip  # pragma: no mutate block
     """The serial chain from ``base`` to ``tip`` of a URDF file (parsed by ``yourdfpy``). Fixed
     joints are merged into the body they hang from; bodies hanging by fixed joints off the chain
     (a gripper, a sensor) are included; any other movable joint is refused."""
@@ -246,6 +246,7 @@ def dh_urdf(name: str, table: Sequence[dict], base_link: str = "base_link", tool
     Iyz, Ixz]`` about it, both in DH frame i). URDF rotates a joint after its fixed origin, DH
     before it, so link i's URDF frame is DH frame i−1 turned by θ_i: joint i's origin is
     ``Tz(d) Tx(a) Rx(α)`` of row i−1 and link i's inertial sits at ``Tz(d) Tx(a) Rx(α)`` of row i."""
+    # pragma: no mutate block
     def fmt(v) -> str:
         return " ".join(repr(float(x)) for x in v)
 
@@ -309,7 +310,7 @@ PUMA560_FRICTION = (tuple(r["B"] * r["G"] ** 2 for r in PUMA560_DH),
                     tuple(0.5 * (abs(r["Tc"][0]) + abs(r["Tc"][1])) * abs(r["G"]) for r in PUMA560_DH))  # fmt: skip
 
 
-def model_file(name: str) -> Path:
+def model_file(name: str) -> Path:  # pragma: no mutate block
     """Path of a URDF shipped with elsync (``puma560.urdf``, ``planar2.urdf``)."""
     return Path(str(resources.files("elsync.plants").joinpath("models", name)))
 
@@ -352,9 +353,10 @@ class Arm(ELPlant):
         n = chain.n
         outputs = tuple(outputs)
         if len(outputs) != n or any(o not in OUTPUTS for o in outputs) or len(set(outputs)) != n:
+            # pragma: no mutate block
             raise InputError(f"outputs must be {n} distinct names among {', '.join(OUTPUTS)} (one per joint), "
                              f"got {list(outputs)}")  # fmt: skip
-        if payload < 0 or mass_scale <= 0:
+        if payload < 0 or mass_scale <= 0:  # pragma: no mutate block
             raise InputError("payload must be ≥ 0 and mass_scale > 0")
         bodies = [Body(b.joint, b.mass * mass_scale, b.com, b.inertia * mass_scale) for b in chain.bodies]
         if payload > 0:
@@ -368,7 +370,7 @@ class Arm(ELPlant):
             self.Fv, self.Fs = (np.broadcast_to(np.asarray(f, float), (n,)).copy() for f in (Fv, Fs))
         except ValueError:
             raise InputError(f"friction must be (Fv, Fs), each a number or {n} numbers, got {friction!r}") from None
-        if np.any(self.Fv < 0) or np.any(self.Fs < 0):
+        if np.any(self.Fv < 0) or np.any(self.Fs < 0):  # pragma: no mutate block
             raise InputError("friction coefficients must be ≥ 0")
         self.friction_smoothing = float(friction_smoothing)
         self._R0 = rot_rpy(*orientation_offset)
@@ -410,7 +412,7 @@ class Arm(ELPlant):
         self._frames = ca.Function("frames", [q], [ca.horzcat(*(pp for _, pp in frames))])
 
     @property
-    def effort_limits(self) -> tuple[float, ...]:
+    def effort_limits(self) -> tuple[float, ...]:  # pragma: no mutate block
         """The joints' torque limits [N m] from the URDF (``inf`` where it gives none)."""
         return self.chain.efforts or (np.inf,) * self.n
 
@@ -454,12 +456,13 @@ class Arm(ELPlant):
         """``J̇(q, q̇)``."""
         return self._call(self._jac_dot, (q, qdot), ("q", "qdot"))
 
-    def joint_positions(self, q) -> np.ndarray:
+    def joint_positions(self, q) -> np.ndarray:  # pragma: no mutate block
         """Origins of the joint frames and of the tool (3 × (n+1)), for drawing the arm."""
         return np.asarray(self._frames(np.asarray(q, float)), dtype=float)
 
     def inverse_kinematics(self, x: Sequence[float], q_guess: Sequence[float], tol: float = 1e-10) -> np.ndarray:
         """``q`` with ``f(q) = x`` by damped Newton iterations from ``q_guess``."""
+        # pragma: no mutate block
         q = np.asarray(q_guess, dtype=float).copy()
         target = np.asarray(x, dtype=float)
         for _ in range(200):
@@ -611,7 +614,7 @@ def planar2(**options) -> Arm:
     return from_urdf(model_file("planar2.urdf"), "base_link", "tool", name="planar2", **options)
 
 
-def planar2_urdf(p: Planar2Params = Planar2Params()) -> str:
+def planar2_urdf(p: Planar2Params = Planar2Params()) -> str:  # pragma: no mutate block
     """The URDF of :class:`Planar2Params` (the shipped ``planar2.urdf``)."""
     def link(name: str, m: float, lc: float, I: float) -> str:  # noqa: E741
         return (f'  <link name="{name}">\n    <inertial>\n      <origin xyz="{lc!r} 0 0" rpy="0 0 0"/>\n'

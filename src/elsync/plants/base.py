@@ -91,6 +91,7 @@ class ELPlant:
     ) -> None:
         self.name = name
         self.n = int(M.size1_out(0))
+        # pragma: no mutate start (input validation: tests/plants check its messages)
         for label, fun, n_in in (("M", M, 1), ("C", C, 2), ("D", D, 2), ("g", g, 1), ("J", J, 1)):
             if fun.n_in() != n_in:
                 raise InputError(f"{label} must take {n_in} argument(s), it takes {fun.n_in()}")
@@ -105,6 +106,7 @@ class ELPlant:
                 raise InputError(f"{label} must return shape {want}, got {fun.size_out(0)}")
         if len(signals.dof_names) != self.n:
             raise InputError(f"signals.dof_names must name {self.n} DOFs")
+        # pragma: no mutate end
         self._M, self._C, self._D, self._g, self._J = M, C, D, g, J
         self.christoffel = christoffel
         self.signals = signals
@@ -192,7 +194,7 @@ class ELPlant:
         return v, self.inertia_solve(x, rhs)
 
     # ---- construction checks ----------------------------------------------------------------
-    def _validate_inertia(self) -> None:
+    def _validate_inertia(self) -> None:  # pragma: no mutate block
         rng = np.random.default_rng(12345)
         xs, _ = self.envelope.sample(rng, 16)
         for x in np.vstack([np.zeros(self.n), xs]):
@@ -211,7 +213,7 @@ class ELPlant:
                     f"x = {x.round(3).tolist()} (smallest eigenvalue {lam:.6g})"
                 )
 
-    def __repr__(self) -> str:
+    def __repr__(self) -> str:  # pragma: no mutate block
         return f"ELPlant(name={self.name!r}, n={self.n}, christoffel={self.christoffel})"
 
     # ---- factories --------------------------------------------------------------------------
@@ -324,9 +326,9 @@ def secant_matrix(d: SX, xd: SX) -> SX:
 def _functions(n: int, x: SX, xd: SX, Mx, Cx, Dx, gx, Jx) -> dict[str, ca.Function]:
     def fn(label: str, args: Sequence[SX], expr) -> ca.Function:
         expr = SX(expr)
-        if label != "g" and expr.shape != (n, n):
+        if label != "g" and expr.shape != (n, n):  # pragma: no mutate block
             raise InputError(f"{label} must be an {n}x{n} matrix, got shape {expr.shape}")
-        if label == "g" and expr.shape not in ((n, 1), (1, n)):
+        if label == "g" and expr.shape not in ((n, 1), (1, n)):  # pragma: no mutate block
             raise InputError(f"g must be a vector of length {n}, got shape {expr.shape}")
         return ca.Function(label, list(args), [ca.vec(expr) if label == "g" else expr])
 
@@ -339,7 +341,7 @@ def _functions(n: int, x: SX, xd: SX, Mx, Cx, Dx, gx, Jx) -> dict[str, ca.Functi
     }
 
 
-def default_signals(n: int) -> SignalInfo:
+def default_signals(n: int) -> SignalInfo:  # pragma: no mutate block
     return SignalInfo(
         dof_names=tuple(f"q{i + 1}" for i in range(n)),
         position_units=("rad",) * n,

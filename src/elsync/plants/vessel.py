@@ -70,7 +70,7 @@ class Cybership2Params:
     N_absr_r: float = -0.750
     source: str = CYBERSHIP2_SOURCE
 
-    def __post_init__(self) -> None:
+    def __post_init__(self) -> None:  # pragma: no mutate block
         for f in dataclasses.fields(self):
             if f.name == "source":
                 continue
@@ -82,7 +82,7 @@ class Cybership2Params:
 
     def scaled_inertia(self, factor: float) -> Cybership2Params:
         """The parameters of ``M`` and ``C`` (mass, inertia, added mass) multiplied by ``factor``."""
-        if not math.isfinite(factor) or factor <= 0:
+        if not math.isfinite(factor) or factor <= 0:  # pragma: no mutate block
             raise InputError(f"inertia scale factor must be a positive number, got {factor!r}")
         return dataclasses.replace(self, **{k: getattr(self, k) * factor for k in _INERTIA_FIELDS})
 
@@ -244,7 +244,7 @@ def cybership2(
     only the linear damping. Both make the *control models* of the paper's Section 4.1.
     """
     p = params or Cybership2Params()
-    if damping not in ("full", "linear"):
+    if damping not in ("full", "linear"):  # pragma: no mutate block
         raise InputError(f"damping must be 'full' or 'linear', got {damping!r}")
     if inertia_scale != 1.0:
         p = p.scaled_inertia(inertia_scale)

@@ -20,14 +20,24 @@ import numpy as np
 from scipy.stats import norm
 
 from elsync._arrays import as_vector, gain_matrix, is_diagonal
+from elsync._caches import register
 from elsync.control.leader import computed_torque, path_reference, sine_reference
 from elsync.errors import InputError
 from elsync.observers import SCHEMES
 from elsync.plants import ELPlant, cybership2
 from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
-from elsync.plants.vessel import rotation
 from elsync.scenario.schema import PlantConfig, Scenario
-from elsync.sim.loop import HeldStep, LeadView, LoopSpec, Signal, rk4
+from elsync.sim.blocks import (
+    current,
+    force,
+    measure_position,
+    saturate,
+    separation_offset,
+    wave_filter_rates,
+    wild_points,
+)
+from elsync.sim.integrate import rk4
+from elsync.sim.loop import HeldStep, LeadView, LoopSpec, Signal
 from elsync.sim.params import Slots
 
 SX = ca.SX
@@ -72,6 +82,9 @@ def _make_plant(key: str) -> ELPlant:
     if cfg.model == "puma560":
         return puma560(**opts)
     return from_urdf(cfg.urdf, cfg.base, cfg.tip, outputs=tuple(cfg.outputs or OUTPUTS), **opts)
+
+
+register(_make_plant.cache_clear)
 
 
 @dataclass(frozen=True)
@@ -234,11 +247,6 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
     return vals
 
 
-def separation_offset(psi: SX, separation: SX) -> SX:
-    """The follower's station relative to the leader: ``R(ψ_m) [0, d, 0]ᵀ`` (d > 0: starboard)."""
-    return rotation(psi) @ ca.vertcat(0, separation, 0)
-
-
 def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | None = None) -> LoopSpec:
     """Leader, measurement, observer scheme, coordination controller, saturation, follower.
     ``names`` keeps only those recorded signals (all by default)."""
@@ -265,11 +273,8 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         # the white-noise samples are a per-step input only where noise is on
         if not (n.enabled and on):
             return pos
-        y = pos + amp * ca.sin(freq * t) + std * W.vector(f"noise.{who}", N)
-        if wild:
-            u = W.vector(f"wild.{who}", N)
-            y = y + ca.if_else(ca.fabs(u) > w_level, w_mag * ca.sign(u), 0)
-        return y
+        y = measure_position(pos, t, amp, freq, std, W.vector(f"noise.{who}", N))
+        return wild_points(y, W.vector(f"wild.{who}", N), w_level, w_mag) if wild else y
 
     # what the rest of the loop reads of the leader: its output (an arm's pose), a symbol until
     # the end, so that a compiled loop can compute it in the leader's own pass (LeadView)
@@ -305,7 +310,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         for label, u in (("leader", u_target), ("follower", u_yf)):
             z, v_ = SX.sym(f"wf_{label}_z", N), SX.sym(f"wf_{label}_v", N)
             filt[f"wf_{label}_z"], filt[f"wf_{label}_v"] = z, v_
-            filt_dot[f"wf_{label}_z"], filt_dot[f"wf_{label}_v"] = v_, om**2 * (u - z) - 2 * ze * om * v_
+            filt_dot[f"wf_{label}_z"], filt_dot[f"wf_{label}_v"] = wave_filter_rates(u, z, v_, om, ze)
         f_target, f_yf = filt["wf_leader_z"], filt["wf_follower_z"]
     cfg = getattr(sc.schemes, scheme_name).gains
     gains = SimpleNamespace(**{k: _gain(P, f"gains.{k}", getattr(cfg, k), N) for k in scheme.matrix_gains},
@@ -323,7 +328,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     u_tau = u_tau_cmd
     if sc.saturation.enabled:
         limits = P.vector("saturation.limits", N)
-        u_tau = ca.fmin(ca.fmax(u_tau_cmd, -limits), limits)
+        u_tau = saturate(u_tau_cmd, limits)
     controller_states = [*scheme.state_names, *filt]
     obs = {**obs, **filt}
     obs_vec = ca.vertcat(*obs.values())
@@ -347,13 +352,12 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     if d.current.enabled:
         cb, ca_, cf = (P.vector("current.bias", N), P.vector("current.amplitude", N),
                        P.scalar("current.frequency"))  # fmt: skip
-        extra["current"] = cb + ca_ * ca.sin(cf * t)
-        extra["current_rate"] = ca_ * cf * ca.cos(cf * t)
+        extra["current"], extra["current_rate"] = current(t, cb, ca_, cf)
         dist_signals.append(_rec("current", units.velocity_units, "current V_c, earth frame", extra["current"]))
     if d.force.enabled:
         fb, fa, ff, fs = (P.vector("force.bias", N), P.vector("force.amplitude", N),
                           P.scalar("force.frequency"), P.scalar("force.std"))  # fmt: skip
-        extra["force"] = fb + fa * ca.sin(ff * t) + fs * W.vector("force.white", N)
+        extra["force"] = force(t, fb, fa, ff, fs, W.vector("force.white", N))
         where = "operational space, at the tool" if plat.arm else "earth frame"
         dist_signals.append(_rec("force", units.force_units, f"force disturbance w, {where}", extra["force"]))
     tau_s = SX.sym("tau", N)  # the plants see τ as an input: held over a step when sampled

@@ -20,6 +20,8 @@ from pathlib import Path
 
 import casadi as ca
 
+from elsync._caches import register
+
 # hidden visibility (CASADI_SYMBOL_EXPORT keeps the entry points): CasADi's generated helpers
 # (casadi_fabs, casadi_sq) are extern, so under -fPIC every call went through the PLT; inlined,
 # a ship run is 5 % faster, bit for bit equal
@@ -28,6 +30,7 @@ FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-fvisibility=hidden", "-D
 # faster than the function, and the -O1 code ran as fast (19 µs a right-hand side either way)
 LARGE_SOURCE = 400_000
 _memory: dict[str, tuple[list[ca.Function], Path]] = {}
+register(_memory.clear)
 _warned = False
 
 

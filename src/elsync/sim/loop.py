@@ -23,8 +23,10 @@ import casadi as ca
 import numpy as np
 import xarray as xr
 
+from elsync._caches import register
 from elsync.errors import InputError, SimulationDiverged
 from elsync.sim.compile import compile_functions, jit_enabled, load_tagged
+from elsync.sim.integrate import rk4, rk4_stages, rk4_tableau
 from elsync.sim.params import Slots
 
 
@@ -126,33 +128,6 @@ def horizon_steps(t_end: float, dt: float) -> int:
     return steps
 
 
-def rk4(f: ca.SX, t: ca.SX, z: ca.SX, h: float, given: tuple[ca.SX, list[ca.SX]] | None = None) -> ca.SX:
-    """One classical Runge–Kutta step of ``ż = f(t, z)`` from ``t``: every other symbol in
-    ``f`` (parameters, per-step inputs, a held force) stays constant over the step, except
-    ``given = (u, [u1, u2, u3, u4])``: ``u`` takes its own value at each stage (the states of a
-    system stepped apart, at its own RK4 stages)."""
-    return rk4_stages(f, t, z, h, given)[0]
-
-
-def rk4_stages(f: ca.SX, t: ca.SX, z: ca.SX, h: float,
-               given: tuple[ca.SX, list[ca.SX]] | None = None) -> tuple[ca.SX, list[ca.SX]]:  # fmt: skip
-    """:func:`rk4`, and the four states its stages evaluate ``f`` at."""
-    u, values = given if given is not None else (ca.SX(0, 1), [ca.SX(0, 1)] * 4)
-    args = ca.vertcat(t, z, u)
-
-    def at(tt: ca.SX, zz: ca.SX, uu: ca.SX) -> ca.SX:
-        return ca.substitute(f, args, ca.vertcat(tt, zz, uu))
-
-    k1 = f if given is None else ca.substitute(f, u, values[0])
-    z2 = z + h / 2 * k1
-    k2 = at(t + h / 2, z2, values[1])
-    z3 = z + h / 2 * k2
-    k3 = at(t + h / 2, z3, values[2])
-    z4 = z + h * k3
-    k4 = at(t + h, z4, values[3])
-    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), [z, z2, z3, z4]
-
-
 INLINE_LIMIT = 5_000  # right-hand sides larger than this (instructions; a ship has ~600) are called, not inlined
 CHUNK = 1000  # steps per virtual-machine call: mapaccum builds in 0.03 s for 10³ steps, 0.6 s for 10⁴
 
@@ -208,20 +183,14 @@ def _step_function(spec: LoopSpec, dt: float) -> ca.Function:
 
 def _rk4_calls(f: ca.Function, t: ca.MX, z: ca.MX, h: float, *held: ca.MX,
                given: list[ca.MX] | None = None) -> tuple[ca.MX, list[ca.MX]]:  # fmt: skip
-    """:func:`rk4_stages` of ``ż = f(t, z, [u_i,] *held)`` by four calls to ``f`` (the ``held``
-    arguments constant over the step, ``given`` one value a stage), not inlining ``f``."""
+    """:func:`~elsync.sim.integrate.rk4_stages` of ``ż = f(t, z, [u_i,] *held)`` by four calls to
+    ``f`` (the ``held`` arguments constant over the step, ``given`` one value a stage), not
+    inlining ``f``."""
 
-    def call(tt: ca.MX, zz: ca.MX, i: int) -> ca.MX:
+    def stage(i: int, tt: ca.MX, zz: ca.MX) -> ca.MX:
         return f(tt, zz, *([] if given is None else [given[i]]), *held)
 
-    k1 = call(t, z, 0)
-    z2 = z + h / 2 * k1
-    k2 = call(t + h / 2, z2, 1)
-    z3 = z + h / 2 * k2
-    k3 = call(t + h / 2, z3, 2)
-    z4 = z + h * k3
-    k4 = call(t + h, z4, 3)
-    return z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), [z, z2, z3, z4]
+    return rk4_tableau(stage, t, z, h)
 
 
 def _chunked(spec: LoopSpec, step: ca.Function) -> ca.Function:
@@ -422,6 +391,7 @@ class _Native:
 
 
 _compiled: dict[tuple, _Native] = {}
+register(_compiled.clear)
 
 
 def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
@@ -476,6 +446,7 @@ def _lead_pass(lead_key: tuple, split: _Split, x0: np.ndarray, p: np.ndarray, t_
     return s
 
 
+@register
 def clear_lead_runs() -> None:
     """Forget every cached leader pass (what a first run of a scenario costs is then measured)."""
     with _lead_lock:
@@ -622,6 +593,7 @@ class CompiledLoop:
 
 
 _cache: dict[tuple, CompiledLoop] = {}
+register(_cache.clear)
 
 
 def compiled_loop(key: str, builder: Callable[[], LoopSpec], dt: float, steps: int) -> CompiledLoop:

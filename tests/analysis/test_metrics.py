@@ -1,0 +1,90 @@
+"""The metrics against hand-made signals whose extremum sits on each edge of the steady window,
+just outside it, and on the DOF that is not a length."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from elsync.analysis.metrics import metrics_from_arrays, settling_time
+from elsync.scenario import load_scenario
+
+pytestmark = pytest.mark.mutation
+
+T = np.arange(0.0, 10.0 + 1e-9, 0.5)  # 21 samples; window [4, 8] holds 9 of them
+
+
+def _metrics(**signals: np.ndarray) -> dict:
+    sc = load_scenario("paper/nominal", {"t_end": 10.0, "steady_window": [4.0, 8.0]})
+    zero = np.zeros((T.size, 3))
+    v = {k: signals.get(k, zero) for k in ("follower_position", "coordination_target", "follower_velocity",
+                                            "coordination_target_velocity", "leader_position_estimate",
+                                            "leader_velocity_estimate", "tau")}  # fmt: skip
+    return metrics_from_arrays(v, T, ["x", "y", "psi"], "[m] [m] [rad]", sc, "kinematic", 3)
+
+
+def _spikes(values: dict[float, tuple[float, float, float]]) -> np.ndarray:
+    a = np.zeros((T.size, 3))
+    for t, row in values.items():
+        a[np.isclose(T, t)] = row
+    return a
+
+
+@pytest.mark.parametrize("edge", [4.0, 8.0])
+def test_bounds_include_both_edges_of_the_window_and_nothing_beyond(edge):
+    """The error peaks on one edge of the window; larger values lie one sample outside it on
+    either side (they must not count)."""
+    e = _spikes({3.5: (100, 100, 100), edge: (0.3, -0.2, 0.1), 8.5: (-50, 50, 50)})
+    target = np.full((T.size, 3), 7.0)  # errors are taken against the target, whatever it is
+    target_dot = np.full((T.size, 3), -0.4)
+    m = _metrics(follower_position=target + e, coordination_target=target, coordination_target_velocity=target_dot,
+                 follower_velocity=target_dot - 2 * e, leader_position_estimate=target + 3 * e,
+                 leader_velocity_estimate=target_dot + 4 * e, tau=5 * e)  # fmt: skip
+    assert m["coordination_error_bound"] == pytest.approx([0.3, 0.2, 0.1])
+    assert m["coordination_velocity_error_bound"] == pytest.approx([0.6, 0.4, 0.2])
+    assert m["estimation_position_bound"] == pytest.approx([0.9, 0.6, 0.3])
+    assert m["estimation_velocity_bound"] == pytest.approx([1.2, 0.8, 0.4])
+    # rms over the 9 window samples, one of them non-zero
+    assert m["coordination_error_rms"] == pytest.approx(np.array([0.3, 0.2, 0.1]) / 3)
+    # the force over the whole run, outside the window included
+    assert m["tau_peak"] == pytest.approx([500, 500, 500])
+    assert m["tau_rms"] == pytest.approx(np.sqrt((np.array([500, 500, 500]) ** 2 + np.array([250, 250, 250]) ** 2
+                                                  + np.array([1.5, 1.0, 0.5]) ** 2) / T.size))  # fmt: skip
+    # the region: Euclidean norm of the lengths (x, y) only, not the heading
+    assert m["coordination_error_region"] == pytest.approx(np.hypot(0.3, 0.2))
+    assert m["steady_window"] == [4.0, 8.0] and m["seed"] == 3 and m["dof"] == ["x", "y", "psi"]
+    assert m["scenario"] == "paper/nominal" and m["scheme"] == "kinematic"
+    assert m["gains"]["L1"] == load_scenario("paper/nominal").gains("kinematic")["L1"].tolist()
+
+
+def test_region_ignores_angles_and_takes_the_worst_instant():
+    e = _spikes({5.0: (0.3, 0.0, 9.0), 6.0: (0.0, 0.4, 0.0), 7.0: (0.25, 0.25, 0.0)})
+    m = _metrics(follower_position=e)
+    assert m["coordination_error_region"] == pytest.approx(0.4)
+    assert m["coordination_error_bound"] == pytest.approx([0.3, 0.4, 9.0])
+
+
+def test_settling_time_is_when_the_error_stays_within_twice_its_steady_maximum():
+    """‖e‖ decays from 1 and reaches its steady level 0.1 by t = 4: twice that, 0.2, is last
+    exceeded at t = 3, so it settles at 3.5 (the next sample)."""
+    norm = np.where(T < 4, 1.0 - 0.25 * T, 0.1)  # 1, 0.875, …, 0.25 at t = 3, 0.125 at 3.5
+    m = _metrics(follower_position=np.c_[-0.8 * norm, 0.6 * norm, 0 * T])  # a norm, whatever the signs
+    assert m["settling_time"] == pytest.approx(3.5)
+
+
+def test_settling_time_edges():
+    t = np.arange(5.0)
+    assert settling_time(t, np.array([3.0, 2.0, 1.0, 0.5, 0.5]), 1.0) == 2.0  # at the level counts as in
+    assert settling_time(t, np.array([3.0, 2.0, 1.5, 0.5, 0.5]), 1.0) == 3.0
+    assert settling_time(t, np.full(5, 0.5), 1.0) == 0.0  # never above: settled from the start
+    assert np.isnan(settling_time(t, np.array([0.5, 0.5, 0.5, 0.5, 2.0]), 1.0))  # above at the end: never
+    assert settling_time(t, np.array([2.0, 0.5, 0.5, 0.5, 0.5]), 1.0) == 1.0
+
+
+def test_metrics_of_a_run_name_its_dofs():
+    import elsync
+    from elsync.analysis.metrics import coordination_metrics
+
+    sc = load_scenario("paper/nominal", {"t_end": 2.0})
+    m = coordination_metrics(elsync.run(sc, scheme="dynamic"), sc, "dynamic", 0)
+    assert m["dof"] == ["x", "y", "psi"] and len(m["tau_peak"]) == 3
