@@ -32,6 +32,8 @@ ROOT = Path(__file__).resolve().parent.parent
 MUTMUT = [sys.executable, "-m", "mutmut"]
 KILLED = {1, 3, -11, -9, 24, -24, 36, 152, 255}  # failed, internal error, crashed, timed out
 STATUS = {0: "survived", 33: "no tests", 34: "skipped", 35: "suspicious", None: "not checked"}
+VERDICT = {1: "killed", 3: "killed", 36: "timeout", 24: "timeout", -24: "timeout", 152: "timeout", 255: "timeout",
+           -11: "crashed", -9: "crashed"}  # fmt: skip
 
 
 def _env() -> dict[str, str]:
@@ -74,20 +76,26 @@ def _diffs(names: list[str]) -> dict[str, tuple[str, str]]:
 _NAME = re.compile(r"""(Function|\.sym)\(["'][^"']*["']""")
 
 
+def _unstrict(line: str) -> str:
+    return re.sub(r",\s*\)", ")", re.sub(r",?\s*strict=(True|False|None)", "", line))
+
+
 def _equivalent_by_rule(before: str, after: str) -> str | None:
-    if _NAME.sub("NAME", before) == _NAME.sub("NAME", after) and before != after:
+    if before == after:  # nothing found to compare: no rule applies
+        return None
+    if _NAME.sub("NAME", before) == _NAME.sub("NAME", after):
         return "CasADi's name of a symbol or function: printed and code-generated, never computed with"
-    if re.sub(r",?\s*strict=(True|False|None)", "", before) == re.sub(r",?\s*strict=(True|False|None)", "", after):
+    if _unstrict(before) == _unstrict(after):
         return "the sequences zipped have equal lengths by construction: zip's strict flag changes nothing"
     return None
 
 
-def _oracle_kills(name: str) -> bool:
-    """Pass 2: the mutant against the oracle tests (mutmut's way: the trampoline reads
-    ``MUTANT_UNDER_TEST``, the mutated sources come first on the path)."""
+def _oracle_run(name: str) -> int:
+    """Pass 2: pytest's exit code for the mutant against the oracle tests (mutmut's way: the
+    trampoline reads ``MUTANT_UNDER_TEST``, the mutated sources come first on the path)."""
     env = {**_env(), "MUTANT_UNDER_TEST": name, "PYTHONPATH": str(ROOT / "mutants" / "src")}
     cmd = [sys.executable, "-m", "pytest", "-q", "-x", "-m", "oracle", "-p", "no:cacheprovider", "tests"]
-    return subprocess.run(cmd, cwd=ROOT / "mutants", env=env, capture_output=True).returncode != 0
+    return subprocess.run(cmd, cwd=ROOT / "mutants", env=env, capture_output=True).returncode
 
 
 def _module(name: str) -> str:
@@ -105,8 +113,14 @@ def main() -> int:
     with open(ROOT / "mutants" / "mutmut.log", "w") as log:  # its spinner, not for the terminal
         subprocess.run([*MUTMUT, "run", "--max-children", str(os.cpu_count() or 2)], cwd=ROOT, env=_env(),
                        stdout=log, stderr=subprocess.STDOUT, check=False)  # fmt: skip
-    pass1 = time.perf_counter() - start
     codes = _results()
+    if args.resume:  # the earlier survivors again, against the tests as they are now
+        again = [n for n, c in codes.items() if c not in KILLED]
+        with open(ROOT / "mutants" / "mutmut.log", "a") as log:
+            subprocess.run([*MUTMUT, "run", "--max-children", str(os.cpu_count() or 2), *again], cwd=ROOT,
+                           env=_env(), stdout=log, stderr=subprocess.STDOUT, check=False)  # fmt: skip
+        codes = _results()
+    pass1 = time.perf_counter() - start
     if not codes:
         print("mutmut produced no results", file=sys.stderr)
         return 2
@@ -124,9 +138,17 @@ def main() -> int:
             eq = {"reason": rule}
         rows.append({"name": n, "status": STATUS.get(codes[n], str(codes[n])), "before": before, "after": after,
                      "equivalent": eq})  # fmt: skip
+    missing = [r["name"] for r in rows if not r["after"]]
+    if missing:
+        print(f"no mutated line found for {len(missing)} survivors: {', '.join(missing[:5])}", file=sys.stderr)
+        return 2
     t2 = time.perf_counter()
+    clean = _oracle_run("none")
+    if clean != 0:
+        print(f"the oracle tests fail on the unmutated code (pytest exit {clean}): no oracle pass", file=sys.stderr)
+        return 2
     for i, r in enumerate(rows):
-        r["oracle"] = r["equivalent"] is None and _oracle_kills(r["name"])
+        r["oracle"] = r["equivalent"] is None and _oracle_run(r["name"]) == 1  # 1: a test failed
         print(f"\roracle pass: {i + 1}/{len(rows)}", end="", flush=True)
     print()
     pass2 = time.perf_counter() - t2
@@ -150,7 +172,9 @@ def main() -> int:
         "",
         f"- time: {pass1 / 60:.1f} min for mutmut ({os.cpu_count()} cores), {pass2 / 60:.1f} min for the oracle "
         "pass",
-        f"- mutants: {total}, of which {n_eq} equivalent; {counted} counted",
+        f"- mutants: {total}, of which {n_eq} equivalent; {counted} counted; mutmut's verdicts: "
+        + ", ".join(f"{k} {v}" for k, v in sorted(Counter(STATUS.get(c, VERDICT.get(c, str(c))) for c in codes.values())
+                                                    .items())),  # fmt: skip
         f"- killed without the oracle tests: {killed} of {counted} non-equivalent ({100 * killed / counted:.1f} %)",
         f"- killed with them: {killed_with} of {counted} non-equivalent ({100 * killed_with / counted:.1f} %)",
         "",

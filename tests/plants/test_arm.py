@@ -38,7 +38,8 @@ pin = pytest.importorskip("pinocchio")
 def _random_urdf(rng: np.random.Generator, n: int, massless: tuple[int, ...] = ()) -> str:
     """A serial arm with random joint origins, axes and inertias, a fixed joint inside the chain
     and a body hanging off it by a fixed joint (what real URDFs have: flanges, sensors); the
-    links in ``massless`` without an inertial."""
+    links in ``massless`` with an inertial of zero mass and inertia."""
+    zero = '<inertial><mass value="0"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/></inertial>'
     def inertial() -> str:
         A = rng.normal(size=(3, 3))
         I = A @ A.T * 0.01 + 0.001 * np.eye(3)  # noqa: E741
@@ -58,7 +59,7 @@ def _random_urdf(rng: np.random.Generator, n: int, massless: tuple[int, ...] = (
         axis /= np.linalg.norm(axis)
         parts.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>{origin()}'
                      f'<axis xyz="{axis[0]} {axis[1]} {axis[2]}"/><limit lower="-3" upper="3" effort="1" velocity="1"/>'
-                     f'</joint><link name="l{i}">{"" if i in massless else inertial()}</link>')  # fmt: skip
+                     f'</joint><link name="l{i}">{zero if i in massless else inertial()}</link>')  # fmt: skip
         parent = f"l{i}"
         if i == 1:  # a flange inside the chain
             parts.append(f'<joint name="flange" type="fixed"><parent link="{parent}"/><child link="flange"/>'
@@ -360,7 +361,8 @@ def test_arm_labels_and_units(puma):
 
 def test_a_force_at_the_tool_does_the_work_of_its_joint_torques():
     """``forward`` applies an operational force ``w`` as ``Jᵀ w``: by virtual work its power on
-    any joint motion is that of ``w`` on the tool's, ``q̇ᵀ Mq Δq̈ = (J q̇)ᵀ w``. The operational
+    every joint motion is that of ``w`` on the tool's, ``q̇ᵀ Mq Δq̈ = (J q̇)ᵀ w`` for all ``q̇``,
+    that is ``Mq Δq̈ = Jᵀ w``. The operational
     model hands simulation to the arm, and maps velocities both ways."""
     arm = planar2(friction=([0.2, 0.1], [0.3, 0.2]))
     q, qd, tau, w = np.array([0.4, 1.1]), np.array([0.3, -0.5]), np.array([0.2, -0.1]), np.array([1.5, -0.7])
@@ -368,12 +370,18 @@ def test_a_force_at_the_tool_does_the_work_of_its_joint_torques():
     _, a0 = arm.forward(Q, QD, T)
     _, a1 = arm.forward(Q, QD, T, force=ca.DM(w))
     dqdd = np.asarray(ca.evalf(a1 - a0)).ravel()
-    assert qd @ arm.M(q) @ dqdd == pytest.approx((arm.jacobian(q) @ qd) @ w, rel=1e-12)
+    np.testing.assert_allclose(arm.M(q) @ dqdd, arm.jacobian(q).T @ w, rtol=1e-12, atol=1e-12)  # for every q̇
     _, a_op = arm.operational.forward(Q, QD, T, force=ca.DM(w))
     np.testing.assert_array_equal(np.asarray(ca.evalf(a_op)), np.asarray(ca.evalf(a1)))
     xd = arm.jacobian(q) @ qd
     np.testing.assert_allclose(np.asarray(ca.evalf(arm.operational.native_velocity(Q, ca.DM(xd)))).ravel(), qd,
                                rtol=1e-12)  # fmt: skip
+    # viscous friction dissipates the same power in either space: ẋᵀ Dx ẋ = q̇ᵀ Fv q̇
+    Dx_xd = np.asarray(ca.evalf(arm.operational.damping_times(Q, ca.DM(xd), ca.DM(xd)))).ravel()
+    assert xd @ Dx_xd == pytest.approx(qd @ (arm.Fv * qd), rel=1e-12)
+    np.testing.assert_allclose(Dx_xd, arm.operational.D(q, xd) @ xd, rtol=1e-12)
+    # the drawing's last point is the tool: the pose's x, z
+    np.testing.assert_allclose(arm.joint_positions(q)[[0, 2], -1], arm.pose(q), atol=1e-15)
 
 
 def test_chain_from_a_given_base_gravity_limits_and_inverse_kinematics(random_arm, puma):

@@ -100,16 +100,17 @@ def _num(e) -> np.ndarray:
 
 def test_power_balance_of_the_forward_dynamics():
     """Along ``M ẍ + C ẋ + D ẋ + g = τ + w`` the energy ``E = ½ ẋᵀ M ẋ + V`` changes at the
-    rate ``Ė = ẋᵀ (τ + w) − ẋᵀ D ẋ``, exactly (P2 makes ``ẋᵀ (½ Ṁ − C) ẋ`` vanish): checked on
-    the symbolic rates of a plant with configuration-dependent damping and gravity."""
+    rate ``Ė = ẋᵀ (τ + w) − ẋᵀ d(ẋ)``, exactly (P2 makes ``ẋᵀ (½ Ṁ − C) ẋ`` vanish), with
+    ``d = ∂F/∂ẋ`` of the dissipation function itself: checked on the symbolic rates of a plant
+    with configuration-dependent damping and gravity."""
     c = lambda q: 0.4 + 0.3 * ca.cos(q[0])  # noqa: E731
-    p = ELPlant.from_lagrangian("arm2d", 2, inertia=arm_inertia, potential=arm_potential,
-                                dissipation=lambda q, qd: 0.5 * c(q) * ca.dot(qd, qd) + 0.1 * qd[1] ** 4)  # fmt: skip
+    F = lambda q, qd: 0.5 * c(q) * ca.dot(qd, qd) + 0.1 * qd[1] ** 4  # noqa: E731
+    p = ELPlant.from_lagrangian("arm2d", 2, inertia=arm_inertia, potential=arm_potential, dissipation=F)
     q, qd, tau, w = (ca.SX.sym(s, 2) for s in ("q", "qd", "tau", "w"))
     dq, dqd = p.forward(q, qd, tau, force=w)
     E = 0.5 * ca.dot(qd, p.M(q) @ qd) + arm_potential(q)
     E_dot = ca.jtimes(E, ca.vertcat(q, qd), ca.vertcat(dq, dqd))
-    expected = ca.dot(qd, tau + w) - ca.dot(qd, p.D(q, qd) @ qd)
+    expected = ca.dot(qd, tau + w) - ca.dot(qd, ca.gradient(F(q, qd), qd))  # d = ∂F/∂q̇, d(0) = 0
     f = ca.Function("f", [q, qd, tau, w], [E_dot, expected])
     rng = np.random.default_rng(2)
     for _ in range(10):
@@ -156,7 +157,9 @@ def test_from_lagrangian_defaults_and_configuration_dependent_dissipation():
     for q, v in ((0.5, 1.3), (-1.0, -0.8)):
         d = p.D([q], [v]) @ [v]
         assert float(np.ravel(d)[0]) == pytest.approx((1 + q**2) * v + 0.6 * v**2, rel=1e-12)
-    J = ELPlant.from_lagrangian("J", 2, inertia=arm_inertia, J=lambda q: ca.diag(ca.vertcat(1, 1 + q[0])))
+    J = ELPlant.from_lagrangian("J", 2, inertia=arm_inertia, J=lambda q: ca.diag(ca.vertcat(1, 1 + q[0])),
+                                source="textbook")  # fmt: skip
+    assert J.source == "textbook"
     np.testing.assert_allclose(J.J(x), np.diag([1, 1.3]), atol=1e-15)
 
 

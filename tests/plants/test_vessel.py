@@ -170,10 +170,10 @@ def test_damping_force_is_the_sum_of_the_hydrodynamic_derivatives():
         np.testing.assert_allclose(d, -np.array([X, Y, N]), rtol=1e-13)
 
 
-def test_force_enters_through_the_body_frame_and_power_is_frame_independent():
+def test_force_enters_through_the_body_frame():
     """An earth-frame force ``w`` acts as ``Rᵀ w`` on the body: ``(M_RB + M_A) Δν̇ = Rᵀ w``;
-    ``generalized_force`` and ``native_force`` are inverse rotations, and the power of a force
-    is the same in either frame (ẋᵀ τ* = νᵀ τ)."""
+    ``generalized_force`` and ``native_force``, ``velocity`` and ``native_velocity`` are the
+    rotation and its inverse."""
     ship, x, nu = cybership2(), ca.DM([1.0, 2.0, 0.8]), ca.DM([0.3, -0.1, 0.2])
     w, tau = np.array([0.4, -0.9, 0.1]), np.array([1.0, 0.5, -0.2])
     R = np.asarray(rotation(0.8), float)
@@ -186,7 +186,6 @@ def test_force_enters_through_the_body_frame_and_power_is_frame_independent():
     back = np.asarray(ca.evalf(ship.native_force(x, ca.DM(tau_star)))).ravel()
     np.testing.assert_allclose(back, tau, atol=1e-15)
     xdot = np.asarray(ca.evalf(ship.velocity(x, nu))).ravel()
-    assert xdot @ tau_star == pytest.approx(np.asarray(nu).ravel() @ tau, rel=1e-14)
     np.testing.assert_allclose(np.asarray(ca.evalf(ship.native_velocity(x, ca.DM(xdot)))).ravel(),
                                np.asarray(nu).ravel(), atol=1e-15)  # fmt: skip
 

@@ -412,7 +412,7 @@ class Arm(ELPlant):
         self._frames = ca.Function("frames", [q], [ca.horzcat(*(pp for _, pp in frames))])
 
     @property
-    def effort_limits(self) -> tuple[float, ...]:  # pragma: no mutate block
+    def effort_limits(self) -> tuple[float, ...]:
         """The joints' torque limits [N m] from the URDF (``inf`` where it gives none)."""
         return self.chain.efforts or (np.inf,) * self.n
 

@@ -29,10 +29,9 @@ from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping
 from elsync.scenario.schema import PlantConfig, Scenario
 from elsync.sim.blocks import (
     current,
-    force,
-    measure_position,
     saturate,
     separation_offset,
+    sine_and_noise,
     wave_filter_rates,
     wild_points,
 )
@@ -273,7 +272,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
         # the white-noise samples are a per-step input only where noise is on
         if not (n.enabled and on):
             return pos
-        y = measure_position(pos, t, amp, freq, std, W.vector(f"noise.{who}", N))
+        y = sine_and_noise(pos, t, amp, freq, std, W.vector(f"noise.{who}", N))  # eq. (64)
         return wild_points(y, W.vector(f"wild.{who}", N), w_level, w_mag) if wild else y
 
     # what the rest of the loop reads of the leader: its output (an arm's pose), a symbol until
@@ -357,7 +356,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     if d.force.enabled:
         fb, fa, ff, fs = (P.vector("force.bias", N), P.vector("force.amplitude", N),
                           P.scalar("force.frequency"), P.scalar("force.std"))  # fmt: skip
-        extra["force"] = force(t, fb, fa, ff, fs, W.vector("force.white", N))
+        extra["force"] = sine_and_noise(fb, t, fa, ff, fs, W.vector("force.white", N))  # eq. (63)
         where = "operational space, at the tool" if plat.arm else "earth frame"
         dist_signals.append(_rec("force", units.force_units, f"force disturbance w, {where}", extra["force"]))
     tau_s = SX.sym("tau", N)  # the plants see τ as an input: held over a step when sampled

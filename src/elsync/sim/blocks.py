@@ -16,10 +16,11 @@ from elsync.plants.vessel import rotation
 SX = ca.SX
 
 
-def measure_position(pos: SX, t: SX, amplitude: SX, frequency: SX, std: SX, white: SX) -> SX:
-    """Eq. (64): the position measured with wave-frequency motion and white noise,
-    ``y = x + a sin(ω t) + σ w`` (``w`` a standard normal sample, held over the step)."""
-    return pos + amplitude * ca.sin(frequency * t) + std * white
+def sine_and_noise(base: SX, t: SX, amplitude: SX, frequency: SX, std: SX, white: SX) -> SX:
+    """``base + a sin(ω t) + σ w``, ``w`` a standard normal sample held over the step: the
+    position measured with wave-frequency motion and white noise (eq. 64, ``base`` the true
+    position) and the force disturbance (eq. 63, ``base`` its bias)."""
+    return base + amplitude * ca.sin(frequency * t) + std * white
 
 
 def wild_points(y: SX, u: SX, level: SX, magnitude: SX) -> SX:
@@ -50,8 +51,3 @@ def current(t: SX, bias: SX, amplitude: SX, frequency: SX) -> tuple[SX, SX]:
     """The earth-frame current ``V_c = b + a sin(ω t)`` and its exact rate ``a ω cos(ω t)``."""
     return bias + amplitude * ca.sin(frequency * t), amplitude * frequency * ca.cos(frequency * t)
 
-
-def force(t: SX, bias: SX, amplitude: SX, frequency: SX, std: SX, white: SX) -> SX:
-    """The external force ``w = b + a sin(ω t) + σ n`` (``n`` a standard normal sample, held
-    over the step)."""
-    return bias + amplitude * ca.sin(frequency * t) + std * white
