@@ -62,7 +62,9 @@ def _diffs(names: list[str]) -> dict[str, tuple[str, str]]:
     for name in names:
         module, _, rest = name.partition(".x")
         path = ROOT / "mutants" / "src" / (module.replace(".", "/") + ".py")
-        funs = cache.setdefault(path, _functions(path))
+        if path not in cache:
+            cache[path] = _functions(path)
+        funs = cache[path]
         mutant = "x" + rest
         orig = funs.get(mutant.rsplit("__mutmut_", 1)[0] + "__mutmut_orig", [])
         lines = [ln for ln in difflib.unified_diff(orig, funs.get(mutant, []), lineterm="", n=0)
@@ -187,7 +189,7 @@ def main() -> int:
         "| mutant | status | original | mutated | killed by an oracle test | equivalent because |",
         "|---|---|---|---|---|---|",
         *(f"| `{r['name']}` | {r['status']} | `{_cell(r['before'])}` | `{_cell(r['after'])}` | "
-          f"{'yes' if r['oracle'] else 'no'} | {r['equivalent']['reason'] if r['equivalent'] else ''} |"
+          f"{'yes' if r['oracle'] else 'no'} | {_cell(r['equivalent']['reason'], None) if r['equivalent'] else ''} |"
           for r in rows),  # fmt: skip
         "",
     ]
@@ -200,8 +202,8 @@ def main() -> int:
     return 0
 
 
-def _cell(text: str) -> str:
-    return re.sub(r"\|", "\\|", text)[:110]
+def _cell(text: str, limit: int | None = 110) -> str:
+    return re.sub(r"\|", "\\|", text)[:limit]
 
 
 def _mutmut_version() -> str:
