@@ -49,7 +49,8 @@ def digest(name: str, scheme: str) -> str:
 
 def leader_digest(name: str) -> str:
     ds = elsync.run_leader(name, **SHORT)
-    return hashlib.sha256(b"".join(np.ascontiguousarray(ds[k].values).tobytes() for k in sorted(ds.data_vars))).hexdigest()
+    values = (np.ascontiguousarray(ds[k].values).tobytes() for k in sorted(ds.data_vars))
+    return hashlib.sha256(b"".join(values)).hexdigest()
 
 
 @pytest.mark.skipif(not jit_enabled(), reason="the digests are of the compiled path")
