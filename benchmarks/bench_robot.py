@@ -112,7 +112,7 @@ def main() -> None:
 
 
 def figure(rows: dict, floor: float, path: Path) -> None:
-    from elsync.report.figures import _save, plt
+    from elsync.report.figures import plt, save_figure
 
     labels, values, colors = [], [], []
     for scheme, r in rows.items():
@@ -134,7 +134,7 @@ def figure(rows: dict, floor: float, path: Path) -> None:
     ax.set(yscale="log", ylabel="wall time for 10 s simulated [s]",
            title="Two Puma 560s in closed loop, 10 s at 1 kHz (benchmarks/bench_robot.py)")  # fmt: skip
     ax.set_ylim(min(values) / 2, max(values) * 3)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 if __name__ == "__main__":

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
+from elsync.analysis.metrics import run_metrics
 from elsync.errors import SimulationDiverged
+from elsync.plants import make_plant
 from elsync.scenario import load_scenario
-from elsync.sim.assemble import coordination_spec, make_plant
-from elsync.sim.run import run, run_leader, run_metrics
+from elsync.sim.assemble import coordination_spec
+from elsync.sim.run import run, run_leader
 
 PLANAR = ("robot/planar-nominal", "robot/planar-noise", "robot/planar-model-error", "robot/planar-friction")
 

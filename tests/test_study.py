@@ -8,8 +8,9 @@ import pandas as pd
 import pytest
 
 import elsync
+from elsync.job import run_study
 from elsync.scenario import load_scenario
-from elsync.study import CASES, comparison, run_study
+from elsync.study import CASES, comparison
 
 NOMINAL = load_scenario("paper/nominal")
 
@@ -136,7 +137,7 @@ def test_shipped_gains_follow_the_protocol():
     """The protocol (`elsync tune paper/nominal --scheme dynamic --objective protocol
     --diagonal`): both schemes' nominal regions the same size, the dynamic heading error no
     larger than the kinematic one (the conditions: tests/test_conditions.py)."""
-    from elsync.sim.run import run_metrics
+    from elsync.analysis.metrics import run_metrics
 
     kin, dyn = run_metrics(NOMINAL, "kinematic"), run_metrics(NOMINAL, "dynamic")
     assert dyn["coordination_error_region"] == pytest.approx(kin["coordination_error_region"], rel=5e-3)
@@ -199,7 +200,7 @@ def test_wild_points_follow_their_definition():
 
 
 def test_robot_section_is_generated_from_the_numbers(study):
-    from elsync import robot
+    from elsync.study import robot
 
     out, _ = study
     records = [json.loads(p.read_text()) for p in (out / "runs").glob("planar-*/*/seed-*/metrics.json")]

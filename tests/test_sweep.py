@@ -13,9 +13,9 @@ import pytest
 from typer.testing import CliRunner
 
 import elsync
+from elsync.batch import parse_grid, run_batch
 from elsync.cli import app
 from elsync.errors import InputError
-from elsync.sim.batch import parse_grid, run_batch
 from elsync.sweep import Task, tasks_for
 
 ELSYNC = str(Path(sys.executable).with_name("elsync"))

@@ -4,11 +4,12 @@ A follower synchronizes to a leader of which only the position is measured, thro
 observer (a virtual system) or a dynamic, model-based error observer (Kyrkjebø).
 """
 
-__version__ = "0.1.0"
-
-from elsync.errors import ElsyncError, InputError, SimulationDiverged  # noqa: E402
-from elsync.scenario import Scenario, load_scenario, packaged_scenarios  # noqa: E402
-from elsync.sim import run, run_leader, save  # noqa: E402
+from elsync import schemes
+from elsync._version import __version__
+from elsync.analysis.metrics import coordination_metrics, run_metrics
+from elsync.errors import ElsyncError, InputError, SimulationDiverged
+from elsync.scenario import Scenario, load_scenario, packaged_scenarios
+from elsync.sim import run, run_leader, save
 
 __all__ = [
     "ElsyncError",
@@ -17,8 +18,11 @@ __all__ = [
     "SimulationDiverged",
     "__version__",
     "load_scenario",
+    "schemes",
     "packaged_scenarios",
+    "coordination_metrics",
     "run",
+    "run_metrics",
     "run_leader",
     "save",
 ]

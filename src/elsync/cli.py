@@ -17,6 +17,9 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Output coordination control of Euler–Lagrange systems.")  # fmt: skip
 console = Console()
 
+SCHEME_HELP = ("a registered scheme: kinematic, dynamic, a baseline (highgain, derivative, difference) or your own "
+               "(an elsync.schemes entry point, or a module named in ELSYNC_PLUGINS)")
+
 
 def _parse_sets(sets: list[str] | None) -> dict[str, str]:
     out = {}
@@ -91,7 +94,7 @@ def _metrics_table(m: dict) -> Table:
 @app.command()
 def run(
     scenario: Annotated[str, typer.Argument(help="packaged name (paper/nominal) or TOML path")],
-    scheme: Annotated[str, typer.Option(help="kinematic, dynamic, or a baseline: highgain, derivative")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     seed: Annotated[int, typer.Option(help="noise seed")] = 0,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results/run"),
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
@@ -126,7 +129,7 @@ def paper(
     """The paper's Section 4 study: six scenarios, both schemes, figures, table and report."""
     from rich.progress import Progress
 
-    from elsync.study import run_study, total_runs
+    from elsync.job import run_study, total_runs
 
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("paper study", total=total_runs(seeds))
@@ -144,7 +147,7 @@ def paper(
 def sweep(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     out: Annotated[Path, typer.Option(help="output folder (runs/, summary.csv, sweep.png)")],
-    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     seeds: Annotated[int, typer.Option(min=1, help="noise seeds per grid point")] = 1,
     grid: Annotated[list[str] | None, typer.Option(help="KEY=V1,V2,... (repeatable)")] = None,
     scheduler: Annotated[str | None, typer.Option(help="address of a running Dask scheduler")] = None,
@@ -153,8 +156,8 @@ def sweep(
     """Monte Carlo over seeds and a grid over any scenario field, on Dask; resumable."""
     from rich.progress import Progress
 
+    from elsync.batch import grid_points, parse_grid
     from elsync.scenario import load_scenario
-    from elsync.sim.batch import grid_points, parse_grid
     from elsync.sweep import sweep as run_sweep
 
     try:
@@ -217,7 +220,7 @@ def bench(
 def codegen(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     out: Annotated[Path, typer.Option(help="output folder")],
-    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
 ) -> None:
     """Dependency-free C of the follower's sampled-data controller (step, API header, example, Makefile)."""
@@ -235,7 +238,7 @@ def codegen(
 def serve_follower(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     port: Annotated[int, typer.Option(help="UDP port to listen on (127.0.0.1)")],
-    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
     idle_timeout: Annotated[float, typer.Option(help="stop after this many seconds without a packet")] = 3.0,
 ) -> None:
@@ -272,7 +275,7 @@ def serve_plant(
 @app.command("udp-loop")
 def udp_loop(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")] = "paper/nominal",
-    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     seconds: Annotated[float, typer.Option(help="how long to run, in real time")] = 10.0,
     rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
 ) -> None:
@@ -295,7 +298,7 @@ def _print_loop(stats) -> None:
 @app.command("check")
 def check_gains(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
-    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
     samples: Annotated[int, typer.Option(min=1, help="states of the envelope to sample")] = 200,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
@@ -309,6 +312,10 @@ def check_gains(
         conditions, bound = check_with_bound(sc, scheme, samples)
     except ElsyncError as exc:
         _fail(exc)
+    if conditions is None:
+        console.print(f"scheme {scheme!r} declares no conditions for its gains (elsync.schemes.Scheme.conditions): "
+                      "nothing to check")  # fmt: skip
+        return
     table = Table("condition", "", "margin (min eig)", "worst at", "change", title=f"{sc.name} · {scheme} scheme")
     for c in conditions:
         table.add_row(escape(c.name), "[green]holds[/green]" if c.holds else "[red]FAILS[/red]", f"{c.margin:.4g}",
@@ -335,7 +342,7 @@ def _short(v: float | list[float]) -> str:
 @app.command()
 def tune(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
-    scheme: Annotated[str, typer.Option(help="kinematic or dynamic")] = "kinematic",
+    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     objective: Annotated[str, typer.Option(help="optimum (weighted, under the actuator limits) or protocol (the "
                                                 "kinematic scheme's nominal region at the least force)")] = "optimum",
     weights: Annotated[str, typer.Option(help="region=W,estimation=W,effort=W")] = "region=1,estimation=0.5,effort=0.5",

@@ -226,7 +226,7 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     """Write dependency-free C for ``follower``: the CasADi-generated functions
     (``elsync_follower.c/.h``), a documented API (``elsync_follower_api.h/.c``), an example
     ``main.c`` and a ``Makefile``. Returns the files written."""
-    from elsync import __version__
+    from elsync._version import __version__
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -237,9 +237,9 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     cg.generate(str(out) + "/")
     sizes = {"sz_arg": max(step.sz_arg(), init.sz_arg()), "sz_res": max(step.sz_res(), init.sz_res()),
              "sz_iw": max(1, step.sz_iw(), init.sz_iw()), "sz_w": max(1, step.sz_w(), init.sz_w())}  # fmt: skip
-    from elsync.observers import SCHEMES
+    from elsync import schemes
 
-    state_names = ", ".join(f"{s}[{follower.n}]" for s in SCHEMES[follower.scheme].state_names)
+    state_names = ", ".join(f"{s}[{follower.n}]" for s in schemes.get(follower.scheme).state_names)
     a, b = step.name_in(1), step.name_in(2)  # the follower's own measurements
     if follower.scenario.is_arm:
         words = {"frame": "operational coordinates " + ", ".join(follower.dof_names) + "; joints in rad",

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from elsync.sim.batch import grid_points, metrics_dataset
+from elsync.batch import grid_points, metrics_dataset
 
 BATCH = 50  # runs per Dask task at most
 
@@ -77,8 +77,8 @@ def _tune_malloc() -> None:
 def execute(tasks: list[Task], out: str) -> list[str]:
     """Run tasks one after the other, writing each run's metrics as soon as it finishes (called
     on a worker; a batch of tasks per Dask task keeps the scheduler's overhead per run small)."""
+    from elsync.analysis.metrics import run_metrics
     from elsync.scenario import load_scenario
-    from elsync.sim.run import run_metrics
 
     _tune_malloc()
     scenarios: dict[tuple, Any] = {}
@@ -184,7 +184,7 @@ def summarize_sweep(records: list[dict], grid_keys: list[str]) -> pd.DataFrame:
 def sweep_figure(records: list[dict], grid_keys: list[str], path: Path) -> Path:
     """The error region against the first grid key (median and 5–95 % band over seeds), or its
     distribution over seeds when there is no grid."""
-    from elsync.report.figures import _save, plt
+    from elsync.report.figures import plt, save_figure
 
     region = np.array([r["coordination_error_region"] for r in records])
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
@@ -203,4 +203,4 @@ def sweep_figure(records: list[dict], grid_keys: list[str], path: Path) -> Path:
         ax.hist(region, bins=min(40, max(5, len(region) // 5)))
         ax.set(xlabel="coordination error region [m]", ylabel="runs")
     ax.set_title(f"{records[0]['scenario']} · {records[0]['scheme']} · {len(records)} runs")
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -17,7 +17,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from elsync.observers import SCHEMES, Gains
+from elsync import schemes
+from elsync.observers import Gains
 from elsync.plants.base import ELPlant
 from elsync.sim.integrate import rk4
 
@@ -48,7 +49,7 @@ def _plant() -> ELPlant:
 
 def _simulate(scheme: str, V, a, t_end: float = 40.0, h: float = 0.01, gains=GAINS) -> dict:
     """The closed loop stepped by RK4; returns the final values of time, states and outputs."""
-    plant, obs = _plant(), SCHEMES[scheme]
+    plant, obs = _plant(), schemes.get(scheme)
     t, x, v = ca.SX.sym("t"), ca.SX.sym("x", 2), ca.SX.sym("v", 2)
     S = {s: ca.SX.sym(s, 2) for s in obs.state_names}
     y = Y0 + np.asarray(V) * t + 0.5 * np.asarray(a) * t**2
@@ -169,7 +170,7 @@ def test_filtered_derivative_lags_by_two_zeta_over_omega():
 def test_backward_differences_of_a_quadratic():
     """For samples of ``y = ½ a t²``: ``(y_k − y_{k−1})/h = a (t_k − h/2)`` and
     ``(y_k − 2 y_{k−1} + y_{k−2})/h² = a``, exactly; the samples shift by one each step."""
-    obs, plant, h = SCHEMES["difference"], _plant(), 0.05
+    obs, plant, h = schemes.get("difference"), _plant(), 0.05
     a = np.array([0.4, -0.3])
     y = [0.5 * a * (k * h) ** 2 for k in range(4)]
     states = {"y1": ca.DM(y[1]), "y2": ca.DM(y[0])}
@@ -180,7 +181,7 @@ def test_backward_differences_of_a_quadratic():
     np.testing.assert_allclose(np.asarray(out.leader_position_estimate).ravel(), y[2], rtol=0)
     # â = a: the force is the high-gain observer's with the same estimates (both are (32) by
     # certainty equivalence), ξ2 = v̂ and ξ3 = a
-    hgo = SCHEMES["highgain"].evaluate(plant, SimpleNamespace(**vars(GAINS), eps=0.2), ca.DM(y[2]), ca.DM(X0),
+    hgo = schemes.get("highgain").evaluate(plant, SimpleNamespace(**vars(GAINS), eps=0.2), ca.DM(y[2]), ca.DM(X0),
                                        ca.DM.zeros(2), {"xi1": ca.DM(y[2]), "xi2": ca.DM(a * (2 * h - h / 2)),
                                                         "xi3": ca.DM(a)})  # fmt: skip
     np.testing.assert_allclose(np.asarray(ca.evalf(out.tau)).ravel(), np.asarray(ca.evalf(hgo.tau)).ravel(), rtol=1e-12)
@@ -190,7 +191,7 @@ def test_backward_differences_of_a_quadratic():
 
 def _state_matrix(scheme: str, gains) -> tuple[np.ndarray, list[str]]:
     """``∂(state rates)/∂(states)`` of a one-DOF estimator (its dynamics with the measurement fixed)."""
-    obs = SCHEMES[scheme]
+    obs = schemes.get(scheme)
     y, x, v = ca.SX.sym("y"), ca.SX.sym("x"), ca.SX.sym("v")
     S = {s: ca.SX.sym(s) for s in obs.state_names}
     plant = ELPlant.from_expressions("unit", 1, M=lambda q: ca.SX(1), C=lambda q, qd: ca.SX(0))
@@ -217,7 +218,7 @@ def test_every_scheme_starts_at_rest_on_the_first_measurement(scheme):
     """At t = 0 the estimate of the leader's position is its first measurement and every
     internal rate state is zero (the virtual system's integral, ŝ, the observers' velocity and
     acceleration states)."""
-    obs = SCHEMES[scheme]
+    obs = schemes.get(scheme)
     y0, xdot0 = np.array([0.0, -1.1]), np.array([0.2, 0.3])  # a zero coordinate, as a ship's start has
     init = {k: np.asarray(v, float).ravel() for k, v in obs.initial_state(y0, X0, xdot0).items()}
     gains = SimpleNamespace(**vars(GAINS), eps=0.2, omega=1.5, zeta=0.7)
@@ -243,7 +244,7 @@ def test_the_law_is_evaluated_at_the_configuration_it_is_given(scheme):
         "frozen", 2, M=lambda x: ca.SX(op.M(q0)), C=lambda x, xd: op.C(ca.DM(q0), xd),
         D=lambda x, xd: op.D(ca.DM(q0), xd), g=lambda x: ca.SX(op.g(q0)),
     )  # fmt: skip
-    obs = SCHEMES[scheme]
+    obs = schemes.get(scheme)
     x, xdot, y = ca.DM(op.arm.pose(q0)), ca.DM([0.1, -0.2]), ca.DM([0.75, 0.55])
     states = {k: ca.DM(np.full(2, 0.05 * (i + 1))) for i, k in enumerate(obs.state_names)}
     gains = SimpleNamespace(**vars(GAINS), eps=0.2, omega=1.5, zeta=0.7)

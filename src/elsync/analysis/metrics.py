@@ -6,10 +6,14 @@ separation when one is set): ``e = x − x_target``.
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 import xarray as xr
 
-from elsync.scenario.schema import Scenario
+from elsync.scenario.schema import Scenario, load_scenario
+from elsync.sim.run import _overrides, prepare
 
 PER_DOF = (
     "coordination_error_bound",
@@ -94,3 +98,13 @@ def error_region(e: np.ndarray, lengths: list[bool]) -> float:
     Euclidean norm of the DOFs measured in metres (``lengths``: x and y for a ship), so that
     metres and radians are not mixed."""
     return float(np.sqrt((e[:, lengths] ** 2).sum(axis=1)).max())
+
+
+def run_metrics(scenario: str | Path | Scenario, scheme: str = "kinematic", seed: int = 0, **overrides: Any) -> dict:
+    """The metrics of one run (the ``metrics.json`` schema) without building its dataset: the
+    path of batches and sweeps."""
+    sc = load_scenario(scenario, _overrides(overrides))
+    loop, X0, p, w = prepare(sc, scheme, seed, NEEDED)  # records only what the metrics use
+    y = loop.simulate(X0, p, w)
+    return metrics_from_arrays(loop.arrays(y, NEEDED), loop.time, list(loop.spec.dof_names),
+                               loop.units("follower_position"), sc, scheme, seed)  # fmt: skip

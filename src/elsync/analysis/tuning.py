@@ -30,8 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from elsync import schemes
 from elsync.errors import InputError, SimulationDiverged
-from elsync.scenario.schema import MATRIX_GAINS, Scenario, load_scenario
+from elsync.scenario.schema import Scenario, load_scenario
 
 STIFFNESS = 1.0  # the largest dt · λmax(M⁻¹ Kd) accepted
 # the envelope of `elsync check` (same samples), ε on every 5th point of its grid: what passes
@@ -47,7 +48,7 @@ class Weights:
 
 
 def _measures(sc: Scenario, scheme: str) -> tuple[float, float, float]:
-    from elsync.sim.run import run_metrics
+    from elsync.analysis.metrics import run_metrics
 
     m = run_metrics(sc, scheme=scheme)
     return _of(m)
@@ -92,7 +93,7 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
     info = {"region": region, "estimation": est, "effort": effort, "objective": j}
     if check_conditions:
         env = envelope_from_dataset(cand, ds, ENVELOPE_SAMPLES)
-        failed = [c for c in check_envelope(cand, scheme, env, EPSILONS[::5]) if not c.holds]
+        failed = [c for c in check_envelope(cand, scheme, env, EPSILONS[::5]) or () if not c.holds]
         k = stiffness(cand, scheme, env)
         if failed or k > STIFFNESS:
             stiff = [f"dt·λmax(M⁻¹Kd) = {k:.3g} > {STIFFNESS}"] if k > STIFFNESS else []
@@ -116,11 +117,9 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
     if goal not in ("optimum", "protocol"):
         raise InputError(f"goal: expected optimum or protocol, got {goal!r}")
     base = load_scenario(scenario)
-    if scheme not in MATRIX_GAINS:
-        raise InputError(f"scheme: expected one of {', '.join(MATRIX_GAINS)}, got {scheme!r}")
+    names = list(schemes.get(scheme).matrix_gains)
     if goal == "protocol" and scheme == "kinematic":
         raise InputError("scheme: the protocol tunes another scheme to the kinematic one's region, not kinematic")
-    names = list(MATRIX_GAINS[scheme])
     n = base.n if diagonal else 1
     shipped = {k: np.diag(v) for k, v in base.gains(scheme).items() if k in names}
     start = {k: (v.tolist() if diagonal else float(v.mean())) for k, v in shipped.items()}

@@ -14,7 +14,7 @@ paper's observers (certainty equivalence).
 
 from __future__ import annotations
 
-from elsync.observers.common import SchemeOutput, coordination_law
+from elsync.observers.common import Scheme, SchemeOutput, coordination_law
 from elsync.plants.base import ELPlant, Expr
 
 
@@ -28,11 +28,14 @@ def certainty_equivalence(
     return coordination_law(model, x if at is None else at, xdot, yr_dot, yr_ddot, xdot - yr_dot, e, g)
 
 
-class HighGainObserver:
+class HighGainObserver(Scheme):
+    """The high-gain observer baseline: coordination gains, and ε (triple pole at −1/ε)."""
+
     name = "highgain"
     state_names = ("xi1", "xi2", "xi3")
     matrix_gains = ("lam", "Kp", "Kd")
     scalar_gains = ("eps",)
+    scalar_defaults = {"eps": 0.1}
 
     @staticmethod
     def initial_state(y_leader0, x0, xdot0) -> dict:
@@ -52,11 +55,14 @@ class HighGainObserver:
         )
 
 
-class FilteredDerivative:
+class FilteredDerivative(Scheme):
+    """The filtered-derivative baseline: coordination gains, and the low-pass ω, ζ."""
+
     name = "derivative"
     state_names = ("yf", "vf")
     matrix_gains = ("lam", "Kp", "Kd")
     scalar_gains = ("omega", "zeta")
+    scalar_defaults = {"omega": 5.0, "zeta": 0.7}
 
     @staticmethod
     def initial_state(y_leader0, x0, xdot0) -> dict:
@@ -76,7 +82,10 @@ class FilteredDerivative:
         )
 
 
-class BackwardDifference:
+class BackwardDifference(Scheme):
+    """The backward-difference baseline (a discrete-time estimator: ``follower.sampled = true``):
+    the coordination gains only."""
+
     name = "difference"
     state_names = ("y1", "y2")  # the samples y_{k−1}, y_{k−2}
     matrix_gains = ("lam", "Kp", "Kd")

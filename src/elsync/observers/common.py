@@ -1,8 +1,11 @@
-"""What both observer schemes share: gains, the output record, and the coordination law."""
+"""What every scheme shares: the :class:`Scheme` contract, the gains, the output record, and the
+coordination law."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, ClassVar
 
 from elsync.plants.base import ELPlant, Expr
 
@@ -32,6 +35,72 @@ class SchemeOutput:
     leader_position_estimate: Expr
     leader_velocity_estimate: Expr
     state_next: dict[str, Expr] | None = None
+
+
+class Scheme:
+    """The contract of an observer scheme with its coordination controller: what a scheme must
+    declare and implement to run everywhere a packaged one does (scenario gains tables, runs,
+    batches, sweeps, the deployable follower, generated C). Subclass it and register an
+    instance with :func:`elsync.schemes.register` (or an ``elsync.schemes`` entry point).
+
+    Declarations (class attributes):
+
+    ``name``
+        The scheme's name: the key of its gains table ``[schemes.NAME.gains]`` and of
+        ``--scheme NAME``; lower case letters, digits and ``_``.
+    ``state_names``
+        The scheme's internal states, one vector of the coordination's dimension ``n`` each
+        (a virtual system's position, an error estimate, a filter's output, ...).
+    ``matrix_gains``
+        Gains that are symmetric positive definite ``n×n`` matrices (a scenario gives each as a
+        number, a diagonal or a full matrix); the scheme receives them as CasADi matrices.
+    ``scalar_gains``, ``scalar_defaults``
+        Positive scalar gains, and the defaults of those a scenario may leave out.
+    ``discrete``
+        False (default): a continuous-time scheme, ``state_dot`` integrated with the loop (or by
+        RK4 over each sample of a sampled controller). True: a discrete-time estimator updated by
+        ``state_next`` once a sample; it runs with ``follower.sampled = true`` only and its
+        ``evaluate`` receives the sample time as keyword ``h``.
+
+    Methods:
+
+    ``initial_state(y_leader0, x0, xdot0) -> dict``
+        Each state's value at t = 0 from the first measurements (CasADi expressions).
+    ``evaluate(model, g, y_leader, x, xdot, states, at=None, **kw) -> SchemeOutput``
+        The scheme at one instant, as CasADi expressions of its inputs: ``model`` the follower's
+        control model (an :class:`~elsync.plants.ELPlant`: ``inertia_times``, ``coriolis_times``,
+        ``damping_times``, ``g``, ``inertia_solve``, evaluated at ``at``), ``g`` the gains as
+        attributes, ``y_leader`` the measured leader position (shifted by the separation,
+        filtered where a wave filter is on: the scheme's only information about the leader),
+        ``x``, ``xdot`` the follower's own measured position and velocity in the coordination
+        coordinates, ``states`` the internal states by name. Must return ``tau`` (the generalized
+        force in the coordination coordinates), ``state_dot`` for every state (``state_next``
+        as well, for a discrete scheme) and the leader estimates.
+    ``conditions(gains, envelope, **kw) -> list[Condition] | None``
+        The scheme's sufficient conditions for its gains (``gains`` by name as numpy arrays)
+        over an ``envelope`` of ``(where, M, D)`` samples of the control model; None (the
+        default) where the scheme declares none: ``elsync check`` then says so.
+    """
+
+    name: ClassVar[str] = ""
+    state_names: ClassVar[tuple[str, ...]] = ()
+    matrix_gains: ClassVar[tuple[str, ...]] = ()
+    scalar_gains: ClassVar[tuple[str, ...]] = ()
+    scalar_defaults: ClassVar[Mapping[str, float]] = {}
+    discrete: ClassVar[bool] = False
+
+    def initial_state(self, y_leader0: Expr, x0: Expr, xdot0: Expr) -> dict[str, Expr]:
+        raise NotImplementedError(f"scheme {self.name!r} does not implement initial_state")
+
+    def evaluate(self, model: ELPlant, g: Any, y_leader: Expr, x: Expr, xdot: Expr, states: dict,
+                 at: Expr | None = None, **kw: Any) -> SchemeOutput:  # fmt: skip
+        raise NotImplementedError(f"scheme {self.name!r} does not implement evaluate")
+
+    def conditions(self, gains: dict, envelope: list, **kw: Any) -> list | None:
+        return None
+
+    def __repr__(self) -> str:  # pragma: no mutate
+        return f"<scheme {self.name}>"
 
 
 def coordination_law(

@@ -7,11 +7,12 @@ States: ``e_hat`` (``ê``, estimate of ``e = x − xm``) and ``s_hat`` (``ŝ``, 
 
 from __future__ import annotations
 
-from elsync.observers.common import Gains, SchemeOutput, coordination_law
+from elsync.observers import theorems
+from elsync.observers.common import Gains, Scheme, SchemeOutput, coordination_law
 from elsync.plants.base import ELPlant, Expr
 
 
-class DynamicObserver:
+class DynamicObserver(Scheme):
     """Error observer (33) + coordination law (32), leader estimates (38)."""
 
     name = "dynamic"
@@ -49,3 +50,8 @@ class DynamicObserver:
             leader_position_estimate=x - e_hat,
             leader_velocity_estimate=y_dot + g.lam @ e_hat,
         )
+
+    @staticmethod
+    def conditions(gains: dict, envelope: list, epsilons=theorems.EPSILONS, **kw) -> list[theorems.Condition]:
+        """Theorem 4: (41), and ``Q1β``, ``Q2``, ``Q3``, ``Q4`` positive definite for some ε > 1."""
+        return theorems.check_dynamic(gains, envelope, epsilons)

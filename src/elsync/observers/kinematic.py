@@ -6,11 +6,12 @@ States: ``xv`` (the virtual system's position, eq. 8) and ``z`` (the integral of
 
 from __future__ import annotations
 
-from elsync.observers.common import Gains, SchemeOutput, coordination_law
+from elsync.observers import theorems
+from elsync.observers.common import Gains, Scheme, SchemeOutput, coordination_law
 from elsync.plants.base import ELPlant, Expr
 
 
-class KinematicObserver:
+class KinematicObserver(Scheme):
     """Virtual system + coordination controller, eqs. (10)–(20)."""
 
     name = "kinematic"
@@ -44,3 +45,8 @@ class KinematicObserver:
             leader_position_estimate=xv,
             leader_velocity_estimate=xv_dot,
         )
+
+    @staticmethod
+    def conditions(gains: dict, envelope: list, **kw) -> list[theorems.Condition]:
+        """Theorem 1 (``L2_m > 1/4``) and Theorem 3 (``P``, ``Q`` positive definite)."""
+        return theorems.check_kinematic(gains, envelope)

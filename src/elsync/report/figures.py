@@ -30,7 +30,7 @@ def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
         ax_err.plot(ds.time, err.sel(dof=dof), color=COLORS.get(dof), label=LABELS.get(dof, dof))
     ax_err.set(xlabel="time [s]", ylabel="tracking error [m], [rad]", title="leader tracking error")
     ax_err.legend()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
@@ -53,10 +53,10 @@ def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
         axes[2].legend(ncol=6, fontsize=7)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-def _save(fig, path: str | Path) -> Path:
+def save_figure(fig, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

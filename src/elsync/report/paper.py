@@ -12,10 +12,11 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
-from elsync import __version__
-from elsync.report.figures import COLORS, LABELS, _save
+from elsync._version import __version__
+from elsync.report import robot
+from elsync.report.figures import COLORS, LABELS, save_figure
 from elsync.scenario import load_scenario
-from elsync.study import (
+from elsync.study.paper import (
     BASELINES,
     CASES,
     DIFFERENCE,
@@ -62,7 +63,7 @@ def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, 
                 ax.set_xlabel("time [s]")
     axes[0, 1].legend(ncol=3, loc="upper right", fontsize=8)
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def write_figures(first: dict, folder: Path, pool) -> dict:
@@ -176,8 +177,6 @@ def _filter_html(summary: pd.DataFrame) -> str:
 def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int,
                  overrides: dict | None = None, robots: tuple[list, dict] | None = None) -> Path:  # fmt: skip
     """The self-contained HTML report; ``robots``: the robot section's records and figures."""
-    from elsync import robot
-
     robot_html = robot.section_html(*robots, _img) if robots else ""
     summary = summary[summary.scenario.str.startswith("paper/")]
     main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
@@ -217,3 +216,22 @@ two; left the transient, right the steady state on its own scale.</p>{figs}
 </body></html>"""
     path.write_text(doc)
     return path
+
+
+def baseline_figure(first: dict, path: Path) -> Path:
+    """Leader-velocity estimate errors (x–y norm) of the four estimators on paper/noise, seed 0."""
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.2), constrained_layout=True)
+    for scheme in (*SCHEMES, *BASELINES):
+        ds = first[("paper/noise", scheme)]
+        err = (ds.leader_velocity_estimate - ds.coordination_target_velocity).sel(dof=["x", "y"])
+        norm = np.sqrt((err**2).sum("dof"))
+        part = norm.sel(time=slice(20, None))
+        ax.plot(part.time[::4], part[::4], lw=0.8, label=scheme)
+        e = (ds.follower_position - ds.coordination_target).sel(dof=["x", "y"], time=slice(20, None))
+        ax2.plot(e.time[::4], np.sqrt((e**2).sum("dof"))[::4], lw=0.9, label=scheme)
+    ax.set(yscale="log", xlabel="time [s]", ylabel="|leader velocity estimate error| (x, y) [m/s]",
+           title="paper/noise: velocity estimates")  # fmt: skip
+    ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="paper/noise: coordination error")
+    ax.legend(ncol=2)
+    ax2.legend(ncol=2)
+    return save_figure(fig, path)

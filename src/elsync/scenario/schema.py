@@ -10,104 +10,23 @@ names the field and what was expected.
 from __future__ import annotations
 
 import copy
-import math
 import tomllib
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
+from pydantic import ConfigDict, Field, PrivateAttr, ValidationError, create_model, model_validator
 
+from elsync import schemes
 from elsync._arrays import gain_matrix
+from elsync._fields import Finite, GainValue, Model, Vec, Vec3, VecOrScalar
 from elsync.errors import InputError
-
-N_DOF = 3  # the ship's degrees of freedom; an arm's come from its model (Scenario.n)
-SHIP_MODELS = ("cybership2",)
-ARM_MODELS = ("planar2", "puma560", "urdf")
+from elsync.plants.config import PlantConfig
+from elsync.plants.registry import make_plant, plant_dofs
 
 
-class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-def _finite(v: Any) -> Any:
-    if isinstance(v, float) and not math.isfinite(v):
-        raise ValueError("must be a finite number")
-    return v
-
-
-Finite = Annotated[float, BeforeValidator(_finite)]
-Vec3 = Annotated[list[Finite], Field(min_length=N_DOF, max_length=N_DOF)]
-Vec = Annotated[list[Finite], Field(min_length=1)]  # one entry per DOF (length checked against Scenario.n)
-VecOrScalar = Finite | Vec  # a scalar applies to every DOF
-GainValue = float | list[float] | list[list[float]]
-NonNeg = Annotated[Finite, Field(ge=0)]
-
-_ARM_FIELDS = ("payload", "friction_viscous", "friction_static", "friction_smoothing", "urdf", "base", "tip",
-               "outputs", "orientation_offset", "singular_damping", "singular_threshold",
-               "compensate_static_friction")  # fmt: skip
-
-
-class PlantConfig(_Model):
-    """A plant model.
-
-    Ships (``cybership2``): ``inertia_scale`` multiplies the parameters of M and C, ``damping`` is
-    ``full`` (linear + nonlinear) or ``linear``.
-
-    Arms (``planar2``, ``puma560``, ``urdf``): ``inertia_scale`` multiplies every link's mass and
-    inertia; ``payload`` is a point mass at the tool [kg]; friction ``Fv q̇ + Fs sgn(q̇)`` per joint
-    (``friction_viscous``, ``friction_static``: a number for every joint, a list, or
-    ``"published"`` for the Puma's own; ``friction_smoothing = w > 0`` uses ``tanh(q̇/w)``);
-    ``urdf``, ``base``, ``tip``, ``outputs``, ``orientation_offset`` describe a URDF arm; the
-    damped least-squares inverse starts below manipulability ``singular_threshold`` (0: off) with
-    damping up to ``singular_damping``. ``compensate_static_friction`` (control model only): add
-    the model's ``Fs sgn(q̇)`` to the command (Remark 2)."""
-
-    model: Literal["cybership2", "planar2", "puma560", "urdf"] = "cybership2"
-    inertia_scale: Annotated[Finite, Field(gt=0)] = 1.0
-    damping: Literal["full", "linear"] = "full"
-    payload: NonNeg = 0.0
-    friction_viscous: VecOrScalar | Literal["published"] = 0.0
-    friction_static: VecOrScalar | Literal["published"] = 0.0
-    friction_smoothing: NonNeg = 0.0
-    urdf: str | None = None
-    base: str | None = None
-    tip: str | None = None
-    outputs: list[str] | None = None
-    orientation_offset: Vec3 | None = None
-    singular_damping: NonNeg = 0.05
-    singular_threshold: NonNeg = 0.0
-    compensate_static_friction: bool = False
-
-    @property
-    def is_arm(self) -> bool:
-        return self.model in ARM_MODELS
-
-    @model_validator(mode="after")
-    def _fields_of_kind(self) -> PlantConfig:
-        defaults = PlantConfig.model_construct()
-        if self.is_arm:
-            if self.damping != "full":
-                raise ValueError(f"@damping: applies to ships; {self.model} has friction_viscous/friction_static")
-        else:
-            for key in _ARM_FIELDS:
-                if getattr(self, key) != getattr(defaults, key):
-                    raise ValueError(f"@{key}: applies to arms, not to the ship model {self.model}")
-        if self.model == "urdf" and not self.urdf:
-            raise ValueError("@urdf: model = 'urdf' needs urdf = PATH")
-        if self.model != "urdf" and any(getattr(self, k) is not None for k in ("urdf", "base", "tip", "outputs")):
-            raise ValueError(f"urdf, base, tip and outputs describe model = 'urdf', not {self.model}")
-        for key in ("friction_viscous", "friction_static"):
-            v = getattr(self, key)
-            if v == "published" and self.model != "puma560":
-                raise ValueError(f"@{key}: 'published' exists for puma560 only")
-            if not isinstance(v, str) and min(np.atleast_1d(v)) < 0:
-                raise ValueError(f"@{key}: must be ≥ 0")
-        return self
-
-
-class ReferenceConfig(_Model):
+class ReferenceConfig(Model):
     """The leader's reference: ``sine`` is the ship path ``N = U t, E = a sin(ϖ t)`` with the
     heading along the tangent (Section 4); ``hold`` keeps the leader at ``position``; for arms,
     ``circle`` and ``eight`` are workspace paths about ``center`` (a full pose, one entry per
@@ -125,12 +44,12 @@ class ReferenceConfig(_Model):
     omega: Annotated[Finite, Field(gt=0)] = 1.0
 
 
-class TrackingGains(_Model):
+class TrackingGains(Model):
     Kp: GainValue = 1.0
     Kd: GainValue = 2.0
 
 
-class LeaderConfig(_Model):
+class LeaderConfig(Model):
     plant: PlantConfig = PlantConfig()
     reference: ReferenceConfig = ReferenceConfig()
     controller: TrackingGains = TrackingGains()
@@ -141,7 +60,7 @@ class LeaderConfig(_Model):
     q_guess: Vec | None = None  # arms: where the inverse kinematics starts (default: the follower's x0)
 
 
-class FollowerConfig(_Model):
+class FollowerConfig(Model):
     plant: PlantConfig = PlantConfig()
     x0: Vec  # native: ship position, or arm joint angles
     v0: Vec | None = None  # native velocity; default zero
@@ -152,7 +71,7 @@ class FollowerConfig(_Model):
     sampled: bool = False
 
 
-class CurrentConfig(_Model):
+class CurrentConfig(Model):
     """Earth-frame current ``V_c(t) = bias + amplitude sin(frequency t)`` (eq. 62)."""
 
     enabled: bool = False
@@ -161,7 +80,7 @@ class CurrentConfig(_Model):
     frequency: Finite = 0.1
 
 
-class ForceConfig(_Model):
+class ForceConfig(Model):
     """Earth-frame force ``w(t) = bias + amplitude sin(frequency t) + w_b``, ``w_b`` white
     Gaussian sampled per step with standard deviation ``std`` (eq. 63); on an arm, a force in
     operational coordinates at the tool (``τq += Jᵀ w``)."""
@@ -173,12 +92,12 @@ class ForceConfig(_Model):
     std: Annotated[Finite, Field(ge=0)] = 0.05
 
 
-class DisturbanceConfig(_Model):
+class DisturbanceConfig(Model):
     current: CurrentConfig = CurrentConfig()
     force: ForceConfig = ForceConfig()
 
 
-class NoiseConfig(_Model):
+class NoiseConfig(Model):
     """Position measurements ``y = x + amplitude sin(frequency t) + v_y``, ``v_y`` Gaussian with
     standard deviation ``std``, sampled per step (eq. 64), on the leader and/or follower."""
 
@@ -197,7 +116,7 @@ class NoiseConfig(_Model):
 SHIP_LIMITS = (2.0, 1.5, 1.5)  # Section 4.5: surge N, sway N, yaw N m
 
 
-class SaturationConfig(_Model):
+class SaturationConfig(Model):
     """Symmetric limits on the follower's actuator force ``τ`` (a ship's body-frame surge N, sway
     N, yaw N m; an arm's joint torques N m). Default: the paper's 2, 1.5, 1.5 for a ship, the
     joints' effort limits of its URDF for an arm."""
@@ -206,7 +125,7 @@ class SaturationConfig(_Model):
     limits: Annotated[list[Annotated[Finite, Field(gt=0)]], Field(min_length=1)] | None = None
 
 
-class WaveFilterConfig(_Model):
+class WaveFilterConfig(Model):
     """The band-limiting filter Section 4.4 suggests: a second-order low-pass (natural frequency
     ``omega`` rad/s, damping ``zeta``) on both measured positions, inside the follower's controller."""
 
@@ -215,67 +134,60 @@ class WaveFilterConfig(_Model):
     zeta: Annotated[Finite, Field(gt=0)] = 0.7
 
 
-class SchemeGains(_Model):
-    L1: GainValue
-    L2: GainValue
-    lam: GainValue
-    Kp: GainValue
-    Kd: GainValue
+class SchemesConfig(Model):
+    """The ``[schemes.NAME.gains]`` tables, one per registered scheme the scenario gives gains for
+    (:mod:`elsync.schemes`); each table's fields are generated from the scheme's declared gains.
+    The paper's two schemes are required."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _tables(cls, data: Any) -> Any:
+        if isinstance(data, SchemesConfig):
+            return data
+        if not isinstance(data, dict):
+            raise ValueError(f"must be a table of schemes, got {type(data).__name__}")
+        for name in schemes.PAPER_SCHEMES:
+            if data.get(name) is None:
+                raise ValueError(f"@{name}: required")
+        known = schemes.names()
+        out = {}
+        for name, table in data.items():
+            if name not in known:
+                raise ValueError(f"@{name}: not a registered scheme (known: {', '.join(known)})")
+            if table is None:
+                continue
+            try:
+                out[name] = scheme_table(schemes.get(name)).model_validate(table)
+            except ValidationError as exc:
+                loc, msg = _error_parts(exc)
+                raise ValueError(f"@{name}.{loc}: {msg}") from None
+        return out
+
+    def tables(self) -> dict[str, Model]:
+        """Scheme name → its table (``table.gains``), in the scenario's order."""
+        return dict(self.__pydantic_extra__ or {})
 
 
-class SchemeConfig(_Model):
-    gains: SchemeGains
+def scheme_table(scheme: schemes.Scheme) -> type[Model]:
+    """The pydantic model of a scheme's ``[schemes.NAME]`` table, from its declared gains (built
+    once per scheme object)."""
+    key = (scheme.name, id(scheme))
+    if key not in _TABLES:
+        fields: dict[str, Any] = {k: (GainValue, ...) for k in scheme.matrix_gains}
+        for k in scheme.scalar_gains:
+            default = scheme.scalar_defaults.get(k, ...)
+            fields[k] = (Annotated[Finite, Field(gt=0)], default)
+        gains = create_model(f"{scheme.name}_gains", __base__=Model, __doc__=type(scheme).__doc__, **fields)
+        _TABLES[key] = create_model(f"{scheme.name}_table", __base__=Model, gains=(gains, ...))
+    return _TABLES[key]
 
 
-class HighGainGains(_Model):
-    """The high-gain observer baseline: coordination gains, and ε (triple pole at −1/ε)."""
-
-    lam: GainValue
-    Kp: GainValue
-    Kd: GainValue
-    eps: Annotated[Finite, Field(gt=0)] = 0.1
+_TABLES: dict[tuple, type[Model]] = {}
 
 
-class DerivativeGains(_Model):
-    """The filtered-derivative baseline: coordination gains, and the low-pass ω, ζ."""
-
-    lam: GainValue
-    Kp: GainValue
-    Kd: GainValue
-    omega: Annotated[Finite, Field(gt=0)] = 5.0
-    zeta: Annotated[Finite, Field(gt=0)] = 0.7
-
-
-class DifferenceGains(_Model):
-    """The backward-difference baseline (a discrete-time estimator: ``follower.sampled = true``):
-    the coordination gains only."""
-
-    lam: GainValue
-    Kp: GainValue
-    Kd: GainValue
-
-
-class DifferenceConfig(_Model):
-    gains: DifferenceGains
-
-
-class HighGainConfig(_Model):
-    gains: HighGainGains
-
-
-class DerivativeConfig(_Model):
-    gains: DerivativeGains
-
-
-class SchemesConfig(_Model):
-    kinematic: SchemeConfig
-    dynamic: SchemeConfig
-    highgain: HighGainConfig | None = None  # baselines (optional)
-    derivative: DerivativeConfig | None = None
-    difference: DifferenceConfig | None = None
-
-
-class Scenario(_Model):
+class Scenario(Model):
     name: str = "unnamed"
     description: str = ""
     t_end: Annotated[Finite, Field(gt=0)] = 100.0
@@ -308,9 +220,8 @@ class Scenario(_Model):
             raise ValueError(f"steady_window must satisfy 0 ≤ start < end ≤ t_end, got {[lo, hi]}")
         self._check_models()
         n = self.n
-        for scheme in SCHEME_NAMES:
-            cfg = getattr(self.schemes, scheme)
-            for key in MATRIX_GAINS[scheme] if cfg is not None else ():
+        for scheme, cfg in self.schemes.tables().items():
+            for key in schemes.get(scheme).matrix_gains:
                 gain_matrix(getattr(cfg.gains, key), n, f"schemes.{scheme}.gains.{key}")
         for key in ("Kp", "Kd"):
             gain_matrix(getattr(self.leader.controller, key), n, f"leader.controller.{key}")
@@ -379,8 +290,6 @@ class Scenario(_Model):
             return tuple(self.saturation.limits)
         if not self.is_arm:
             return SHIP_LIMITS
-        from elsync.sim.assemble import make_plant
-
         return tuple(make_plant(self.follower.plant).effort_limits)
 
     @property
@@ -399,40 +308,18 @@ class Scenario(_Model):
         """The scheme's gains: matrix gains as n×n matrices, scalar ones as 0-d arrays (copies;
         built once per scenario object)."""
         if scheme not in self._gains:
-            cfg = getattr(self.schemes, _scheme_name(scheme))
+            matrix = schemes.get(scheme).matrix_gains
+            cfg = self.schemes.tables().get(scheme)
             if cfg is None:
                 raise InputError(f"scenario {self.name} has no [schemes.{scheme}.gains] table")
             g = cfg.gains
-            out = {k: gain_matrix(getattr(g, k), self.n, f"schemes.{scheme}.gains.{k}") for k in MATRIX_GAINS[scheme]}
-            out.update({k: np.array(float(v)) for k, v in g.model_dump().items() if k not in MATRIX_GAINS[scheme]})
+            out = {k: gain_matrix(getattr(g, k), self.n, f"schemes.{scheme}.gains.{k}") for k in matrix}
+            out.update({k: np.array(float(v)) for k, v in g.model_dump().items() if k not in matrix})
             self._gains[scheme] = out
         return {k: v.copy() for k, v in self._gains[scheme].items()}
 
     def to_toml(self) -> str:
         return _dump_toml(self.model_dump(exclude_none=True))
-
-
-def plant_dofs(cfg: PlantConfig) -> int:
-    """Degrees of freedom of a plant model (a URDF arm's by loading it)."""
-    if not cfg.is_arm:
-        return N_DOF
-    if cfg.model == "urdf":
-        from elsync.sim.assemble import make_plant
-
-        return make_plant(cfg).n
-    return {"planar2": 2, "puma560": 6}[cfg.model]
-
-
-SCHEME_NAMES = ("kinematic", "dynamic", "highgain", "derivative", "difference")
-MATRIX_GAINS = {"kinematic": ("L1", "L2", "lam", "Kp", "Kd"), "dynamic": ("L1", "L2", "lam", "Kp", "Kd"),
-                "highgain": ("lam", "Kp", "Kd"), "derivative": ("lam", "Kp", "Kd"),
-                "difference": ("lam", "Kp", "Kd")}  # fmt: skip
-
-
-def _scheme_name(scheme: str) -> str:
-    if scheme not in SCHEME_NAMES:
-        raise InputError(f"scheme must be one of {', '.join(SCHEME_NAMES)}, got {scheme!r}")
-    return scheme
 
 
 # ---- loading --------------------------------------------------------------------------------
@@ -509,19 +396,29 @@ def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
     return out
 
 
-def _format_error(exc: ValidationError) -> str:
+def _error_parts(exc: ValidationError) -> tuple[str, str]:
+    """The first error of a validation as (dotted field, what is wrong)."""
     err = exc.errors()[0]
     loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith(("function-", "list[", "float")))
     msg = err["msg"]
     if err["type"] == "extra_forbidden":
-        return f"scenario field '{loc}' is not a known field"
+        return loc, "not a known field"
     if err["type"] == "missing":
-        return f"scenario field '{loc}' is required"
+        return loc, "required"
     if msg.startswith("Value error, "):
         msg = msg[len("Value error, ") :]
-    if msg.startswith("@"):  # a whole-scenario check that names its field: "@follower.x0: ..."
+    if msg.startswith("@"):  # a whole-table check that names its field: "@follower.x0: ..."
         field, _, msg = msg[1:].partition(": ")
         loc = ".".join(p for p in (loc, field) if p)
+    return loc, msg
+
+
+def _format_error(exc: ValidationError) -> str:
+    loc, msg = _error_parts(exc)
+    if msg == "not a known field":
+        return f"scenario field '{loc}' is not a known field"
+    if msg == "required":
+        return f"scenario field '{loc}' is required"
     if loc:
         return f"scenario field '{loc}': {msg}"
     return f"scenario: {msg}"

@@ -9,24 +9,18 @@ this on the assembled expressions).
 
 from __future__ import annotations
 
-import hashlib
-from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
 from scipy.stats import norm
 
+from elsync import schemes
 from elsync._arrays import as_vector, gain_matrix, is_diagonal
-from elsync._caches import register
 from elsync.control.leader import computed_torque, path_reference, sine_reference
 from elsync.errors import InputError
-from elsync.observers import SCHEMES
-from elsync.plants import ELPlant, cybership2
-from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
-from elsync.scenario.schema import PlantConfig, Scenario
+from elsync.plants.registry import Platform, make_plant, plant_key
+from elsync.scenario.schema import Scenario
 from elsync.sim.blocks import (
     current,
     saturate,
@@ -45,75 +39,6 @@ SX = ca.SX
 def _rec(name: str, units, description: str, expr: SX, dims: tuple[str, ...] = ("dof",)) -> tuple[Signal, SX]:
     """A recorded per-DOF signal (per joint with ``dims=("joint",)``)."""
     return Signal(name, expr.numel(), units, description, dims), expr
-
-
-def make_plant(cfg: PlantConfig) -> ELPlant:
-    """The plant of a scenario's plant table (built once per distinct table and URDF file)."""
-    return _make_plant(plant_key(cfg))
-
-
-def plant_key(cfg: PlantConfig) -> str:
-    """The plant table as structure: its fields, and for a URDF arm the file's content digest
-    (an edited file under the same path is another plant, not a stale compiled loop)."""
-    key = cfg.model_dump_json()
-    if cfg.model == "urdf":
-        path = Path(cfg.urdf)
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else "missing"
-        key += f"#urdf={digest}"
-    return key
-
-
-@lru_cache(maxsize=32)
-def _make_plant(key: str) -> ELPlant:
-    cfg = PlantConfig.model_validate_json(key.split("#urdf=")[0])
-    if not cfg.is_arm:
-        return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
-    published = dict(zip(("friction_viscous", "friction_static"), PUMA560_FRICTION, strict=True))
-    friction = tuple(published[k] if getattr(cfg, k) == "published" else getattr(cfg, k)
-                     for k in ("friction_viscous", "friction_static"))  # fmt: skip
-    opts = {"payload": cfg.payload, "mass_scale": cfg.inertia_scale, "friction": friction,
-            "friction_smoothing": cfg.friction_smoothing,
-            "damping": SingularityDamping(cfg.singular_damping, cfg.singular_threshold)}  # fmt: skip
-    if cfg.orientation_offset is not None:
-        opts["orientation_offset"] = tuple(cfg.orientation_offset)
-    if cfg.model == "planar2":
-        return planar2(**opts)
-    if cfg.model == "puma560":
-        return puma560(**opts)
-    return from_urdf(cfg.urdf, cfg.base, cfg.tip, outputs=tuple(cfg.outputs or OUTPUTS), **opts)
-
-
-register(_make_plant.cache_clear)
-
-
-@dataclass(frozen=True)
-class Platform:
-    """What a closed loop needs of a plant, ship or arm. ``plant`` is simulated in its native
-    coordinates (a ship's position and body velocity, an arm's joints); ``model`` is the
-    Euler–Lagrange model in the coordination coordinates, its methods evaluated at the native
-    position (for a ship the same object; for an arm its operational space)."""
-
-    plant: ELPlant
-    model: ELPlant
-
-    @classmethod
-    def of(cls, cfg: PlantConfig) -> Platform:
-        plant = make_plant(cfg)
-        return cls(plant, plant.operational if isinstance(plant, Arm) else plant)
-
-    @property
-    def arm(self) -> bool:
-        return isinstance(self.plant, Arm)
-
-    def output(self, q: SX) -> SX:
-        """Coordination coordinates from the native position (``x = f(q)`` for an arm)."""
-        return self.plant.pose(q) if self.arm else q
-
-    def output_velocity(self, q: SX, v: SX) -> SX:
-        return self.model.velocity(q, v)
-
-    def native_force(self, q: SX, tau: SX) -> SX:
-        return self.model.native_force(q, tau)
 
 
 def _gain(P: Slots, name: str, value, n: int) -> SX:
@@ -249,7 +174,7 @@ def coordination_values(sc: Scenario, scheme: str) -> dict:
 def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | None = None) -> LoopSpec:
     """Leader, measurement, observer scheme, coordination controller, saturation, follower.
     ``names`` keeps only those recorded signals (all by default)."""
-    scheme = SCHEMES[scheme_name]
+    scheme = schemes.get(scheme_name)
     P, W = Slots("parameters"), Slots("per-step inputs")
     t = SX.sym("t")
     N = sc.n
@@ -314,7 +239,7 @@ def coordination_spec(sc: Scenario, scheme_name: str, names: tuple[str, ...] | N
     cfg = getattr(sc.schemes, scheme_name).gains
     gains = SimpleNamespace(**{k: _gain(P, f"gains.{k}", getattr(cfg, k), N) for k in scheme.matrix_gains},
                             **{k: P.scalar(f"gains.{k}") for k in scheme.scalar_gains})  # fmt: skip
-    discrete = getattr(scheme, "discrete", False)
+    discrete = scheme.discrete
     if discrete and not sc.follower.sampled:
         raise InputError(f"scheme {scheme_name!r} is a discrete-time estimator: set follower.sampled = true")
     if discrete and sc.wave_filter.enabled:

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from elsync import __version__
+from elsync._version import __version__
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, load_scenario
 from elsync.sim.assemble import (
@@ -110,18 +110,6 @@ def run(
     loop, X0, p, w = prepare(sc, scheme, seed)
     y = loop.simulate(X0, p, w)
     return loop.dataset(y, _attrs(sc, scheme=scheme, seed=int(seed)))
-
-
-def run_metrics(scenario: str | Path | Scenario, scheme: str = "kinematic", seed: int = 0, **overrides: Any) -> dict:
-    """The metrics of one run (the ``metrics.json`` schema) without building its dataset: the
-    path of batches and sweeps."""
-    from elsync.analysis.metrics import NEEDED, metrics_from_arrays
-
-    sc = load_scenario(scenario, _overrides(overrides))
-    loop, X0, p, w = prepare(sc, scheme, seed, NEEDED)  # records only what the metrics use
-    y = loop.simulate(X0, p, w)
-    return metrics_from_arrays(loop.arrays(y, NEEDED), loop.time, list(loop.spec.dof_names),
-                               loop.units("follower_position"), sc, scheme, seed)  # fmt: skip
 
 
 def save(ds: xr.Dataset, path: str | Path) -> Path:

@@ -15,10 +15,10 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from elsync.analysis.metrics import PER_DOF, coordination_metrics
+from elsync.analysis.metrics import PER_DOF, coordination_metrics, run_metrics
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, load_scenario, parse_value
-from elsync.sim.run import run, run_metrics
+from elsync.sim.run import run
 
 SCALARS = ("settling_time", "coordination_error_region")
 

@@ -3,19 +3,14 @@ ones; per-run files, Figures 3–8, a summary table and a self-contained report.
 
 from __future__ import annotations
 
-import json
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from elsync import robot
-from elsync.analysis.metrics import PER_DOF, coordination_metrics
+from elsync.analysis.metrics import PER_DOF, run_metrics
 from elsync.scenario import load_scenario
-from elsync.sim.run import run, run_metrics, save
+from elsync.study import robot
 
 SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
 BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison
@@ -108,97 +103,6 @@ def match_regions(
             "dynamic_region": nominal_region("dynamic", scenario, {parameter: value})}  # fmt: skip
 
 
-def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
-    return out / "runs" / scenario.split("/", 1)[1] / scheme / f"seed-{seed}"
-
-
-def record_run(out: Path, sc, scheme: str, seed: int, pool, writes: list,
-               extra: Callable | None = None) -> tuple:  # fmt: skip
-    """One run and its files: ``result.nc`` (written by ``pool``, its future put in ``writes``)
-    and ``metrics.json`` (with ``extra(ds)`` added). Returns the dataset and the metrics."""
-    ds = run(sc, scheme=scheme, seed=seed)
-    d = run_dir(out, sc.name, scheme, seed)
-    d.mkdir(parents=True, exist_ok=True)
-    writes.append(pool.submit(save, ds, d / "result.nc"))
-    m = coordination_metrics(ds, sc, scheme, seed) | (extra(ds) if extra else {})
-    (d / "metrics.json").write_text(json.dumps(m, indent=2))
-    return ds, m
-
-
-def record_metrics(out: Path, sc, scheme: str, seed: int) -> dict:
-    """One run, metrics only (no signals kept): its ``metrics.json``. Returns the metrics."""
-    m = run_metrics(sc, scheme=scheme, seed=seed)
-    d = run_dir(out, sc.name, scheme, seed)
-    d.mkdir(parents=True, exist_ok=True)
-    (d / "metrics.json").write_text(json.dumps(m, indent=2))
-    return m
-
-
-def run_study(
-    out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
-    overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
-) -> dict:
-    """Run every case for both schemes and write runs, figures, summary and report under
-    ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every ship
-    scenario; ``arms``: the robot section's arms (``()``: none). Returns where everything went
-    and how long it took."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    from elsync.report.paper import write_figures, write_report
-
-    out = Path(out)
-    t0 = time.perf_counter()
-    precompile(overrides=overrides, arms=arms)
-    # netCDF files and figures are written by two helper processes while the runs go on: they
-    # took more time than the runs themselves
-    pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"))
-    writes = []
-    records, first = [], {}
-    for case in CASES:
-        sc = load_scenario(case.scenario, overrides)
-        schemes = SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ())
-        for scheme in schemes:
-            for seed in range(seeds if case.random else 1):
-                ds, m = record_run(out, sc, scheme, seed, pool, writes)
-                records.append(m)
-                if seed == 0:
-                    first[(case.scenario, scheme)] = ds
-                if progress:
-                    progress(f"{case.scenario} {scheme} seed {seed}")
-    for name, schemes in EXTRA.items():
-        sc = load_scenario(name, overrides)
-        for scheme in schemes:
-            for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
-                records.append(record_metrics(out, sc, scheme, seed))
-                if progress:
-                    progress(f"{name} {scheme} seed {seed}")
-    robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
-    records += robot_records
-    summary = summarize(records)
-    summary.to_csv(out / "summary.csv", index=False)
-    (out / "summary.md").write_text(summary_markdown(summary))
-    with pool:
-        figures = write_figures(first, out / "figures", pool)
-        figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
-        robot_figures = robot.write_figures(robot_first, out / "figures", pool, arms)
-        figures = {k: f.result() for k, f in figures.items()}
-        robot_figures = {k: f.result() for k, f in robot_figures.items()}
-        for w in writes:
-            w.result()
-    robots = (robot_records, robot_figures) if arms else None
-    report = write_report(out / "report.html", summary, figures, seeds, overrides, robots)
-    return {"runs": len(records), "out": str(out), "report": str(report),
-            "seconds": time.perf_counter() - t0}  # fmt: skip
-
-
-def total_runs(seeds: int, arms: tuple[str, ...] = robot.ARMS) -> int:
-    per_case = (len(SCHEMES) + (len(BASELINES) if c.scenario in BASELINE_CASES else 0) for c in CASES)
-    extra = sum(len(schemes) for schemes in EXTRA.values()) * seeds
-    ships = sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
-    return ships + extra + robot.total_runs(seeds, arms)
-
-
 def filter_comparison(summary: pd.DataFrame) -> list[dict]:
     """The wave filter's effect: each scheme's metrics on paper/noise-filtered over paper/noise."""
     out = []
@@ -223,27 +127,6 @@ def baseline_comparison(summary: pd.DataFrame, scenario: str = "paper/noise",
             ratios = {"x_kinematic": vals[b] / vals["kinematic"], "x_dynamic": vals[b] / vals["dynamic"]}
             out.append({"baseline": b, "metric": metric, "value": vals[b], "scenario": scenario, **ratios})
     return out
-
-
-def baseline_figure(first: dict, path: Path) -> Path:
-    """Leader-velocity estimate errors (x–y norm) of the four estimators on paper/noise, seed 0."""
-    from elsync.report.figures import _save, plt
-
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.2), constrained_layout=True)
-    for scheme in (*SCHEMES, *BASELINES):
-        ds = first[("paper/noise", scheme)]
-        err = (ds.leader_velocity_estimate - ds.coordination_target_velocity).sel(dof=["x", "y"])
-        norm = np.sqrt((err**2).sum("dof"))
-        part = norm.sel(time=slice(20, None))
-        ax.plot(part.time[::4], part[::4], lw=0.8, label=scheme)
-        e = (ds.follower_position - ds.coordination_target).sel(dof=["x", "y"], time=slice(20, None))
-        ax2.plot(e.time[::4], np.sqrt((e**2).sum("dof"))[::4], lw=0.9, label=scheme)
-    ax.set(yscale="log", xlabel="time [s]", ylabel="|leader velocity estimate error| (x, y) [m/s]",
-           title="paper/noise: velocity estimates")  # fmt: skip
-    ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="paper/noise: coordination error")
-    ax.legend(ncol=2)
-    ax2.legend(ncol=2)
-    return _save(fig, path)
 
 
 def summarize(records: list[dict]) -> pd.DataFrame:

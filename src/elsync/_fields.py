@@ -1,0 +1,29 @@
+"""Validated field types shared by the scenario tables (pydantic): finite numbers, per-DOF
+vectors, gain values. Every scenario table is a frozen model that refuses unknown fields."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any
+
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+
+N_DOF = 3  # the ship's degrees of freedom; an arm's come from its model (Scenario.n)
+
+
+class Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _finite(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        raise ValueError("must be a finite number")
+    return v
+
+
+Finite = Annotated[float, BeforeValidator(_finite)]
+Vec3 = Annotated[list[Finite], Field(min_length=N_DOF, max_length=N_DOF)]
+Vec = Annotated[list[Finite], Field(min_length=1)]  # one entry per DOF (length checked against Scenario.n)
+VecOrScalar = Finite | Vec  # a scalar applies to every DOF
+GainValue = float | list[float] | list[list[float]]
+NonNeg = Annotated[Finite, Field(ge=0)]

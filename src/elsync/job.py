@@ -1,0 +1,86 @@
+"""The main job, ``elsync paper``: the study's runs, its figures and its report."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from elsync.report import robot as robot_report
+from elsync.report.paper import baseline_figure, write_figures, write_report
+from elsync.scenario import load_scenario
+from elsync.study import robot
+from elsync.study.paper import (
+    BASELINE_CASES,
+    BASELINES,
+    CASES,
+    EXTRA,
+    SCHEMES,
+    precompile,
+    summarize,
+    summary_markdown,
+)
+from elsync.study.records import record_metrics, record_run
+
+
+def run_study(
+    out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
+    overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
+) -> dict:
+    """Run every case for both schemes and write runs, figures, summary and report under
+    ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every ship
+    scenario; ``arms``: the robot section's arms (``()``: none). Returns where everything went
+    and how long it took."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    out = Path(out)
+    t0 = time.perf_counter()
+    precompile(overrides=overrides, arms=arms)
+    # netCDF files and figures are written by two helper processes while the runs go on: they
+    # took more time than the runs themselves
+    pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"))
+    writes = []
+    records, first = [], {}
+    for case in CASES:
+        sc = load_scenario(case.scenario, overrides)
+        schemes = SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ())
+        for scheme in schemes:
+            for seed in range(seeds if case.random else 1):
+                ds, m = record_run(out, sc, scheme, seed, pool, writes)
+                records.append(m)
+                if seed == 0:
+                    first[(case.scenario, scheme)] = ds
+                if progress:
+                    progress(f"{case.scenario} {scheme} seed {seed}")
+    for name, schemes in EXTRA.items():
+        sc = load_scenario(name, overrides)
+        for scheme in schemes:
+            for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
+                records.append(record_metrics(out, sc, scheme, seed))
+                if progress:
+                    progress(f"{name} {scheme} seed {seed}")
+    robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
+    records += robot_records
+    summary = summarize(records)
+    summary.to_csv(out / "summary.csv", index=False)
+    (out / "summary.md").write_text(summary_markdown(summary))
+    with pool:
+        figures = write_figures(first, out / "figures", pool)
+        figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
+        robot_figures = robot_report.write_figures(robot_first, out / "figures", pool, arms)
+        figures = {k: f.result() for k, f in figures.items()}
+        robot_figures = {k: f.result() for k, f in robot_figures.items()}
+        for w in writes:
+            w.result()
+    robots = (robot_records, robot_figures) if arms else None
+    report = write_report(out / "report.html", summary, figures, seeds, overrides, robots)
+    return {"runs": len(records), "out": str(out), "report": str(report),
+            "seconds": time.perf_counter() - t0}  # fmt: skip
+
+
+def total_runs(seeds: int, arms: tuple[str, ...] = robot.ARMS) -> int:
+    per_case = (len(SCHEMES) + (len(BASELINES) if c.scenario in BASELINE_CASES else 0) for c in CASES)
+    extra = sum(len(schemes) for schemes in EXTRA.values()) * seeds
+    ships = sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
+    return ships + extra + robot.total_runs(seeds, arms)

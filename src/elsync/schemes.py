@@ -1,0 +1,195 @@
+"""The one registry of observer schemes: the paper's two, the baselines, and any a user brings.
+
+A scheme is a :class:`Scheme` (its contract is written there). Registered, it is usable
+everywhere a packaged one is: a scenario's ``[schemes.NAME.gains]`` table (validated against
+the scheme's declared gains), ``elsync.run(..., scheme=NAME)``, ``elsync run --scheme NAME``,
+batches, sweeps, :class:`elsync.deploy.Follower`, ``elsync codegen`` and ``elsync check``::
+
+    import elsync
+    from elsync.schemes import Scheme, SchemeOutput, register
+
+    class MyObserver(Scheme):
+        name = "mine"
+        state_names = ("xi",)
+        matrix_gains = ("lam", "Kp", "Kd", "L")
+        ...
+
+    register(MyObserver())
+
+A third-party package registers its schemes without an import by its users: an entry point in
+the group ``elsync.schemes`` naming a :class:`Scheme` instance, subclass, or a callable that
+returns one (``[project.entry-points."elsync.schemes"] mine = "mypkg.observers:MyObserver"``),
+loaded the first time the registry is read. So are the modules named in the environment
+variable ``ELSYNC_PLUGINS`` (comma-separated import names, each registering its schemes when
+imported): the way to reach a scheme of your own from the command line, or from the workers of a
+distributed sweep, without packaging it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import warnings
+from importlib.metadata import entry_points
+
+import casadi as ca
+
+from elsync.errors import InputError
+from elsync.observers import (
+    BackwardDifference,
+    DynamicObserver,
+    FilteredDerivative,
+    Gains,
+    HighGainObserver,
+    KinematicObserver,
+)
+from elsync.observers.baselines import certainty_equivalence
+from elsync.observers.common import Scheme, SchemeOutput, coordination_law
+from elsync.observers.theorems import Condition
+
+__all__ = [
+    "PAPER_SCHEMES",
+    "Condition",
+    "Gains",
+    "Scheme",
+    "SchemeOutput",
+    "certainty_equivalence",
+    "check_scheme",
+    "coordination_law",
+    "declares_conditions",
+    "get",
+    "names",
+    "register",
+    "unregister",
+]
+
+PAPER_SCHEMES = ("kinematic", "dynamic")
+_NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
+_registry: dict[str, Scheme] = {}
+_entry_points_loaded = False
+
+
+def register(scheme: Scheme, *, replace: bool = False) -> Scheme:
+    """Make ``scheme`` usable everywhere by its name; ``replace``: allow a new object under a name
+    already registered. The declarations are checked, and the scheme is evaluated once on a
+    symbolic 3-DOF ship (:func:`check_scheme`): a broken scheme fails here, naming what is
+    wrong, not deep inside a run. Returns the scheme."""
+    check_scheme(scheme)
+    if scheme.name in _registry and not replace and _registry[scheme.name] is not scheme:
+        raise InputError(f"a scheme named {scheme.name!r} is already registered; pass replace=True to replace it")
+    _registry[scheme.name] = scheme
+    return scheme
+
+
+def unregister(name: str) -> None:
+    """Forget a registered scheme (the packaged ones included)."""
+    _registry.pop(name, None)
+
+
+def get(name: str) -> Scheme:
+    """The registered scheme called ``name``; an unknown name is refused with the known ones."""
+    if not isinstance(name, str) or name not in _schemes():
+        raise InputError(f"scheme must be one of {', '.join(_schemes())}, got {name!r}")
+    return _registry[name]
+
+
+def names() -> tuple[str, ...]:
+    """Every registered scheme's name, the packaged ones first."""
+    return tuple(_schemes())
+
+
+def declares_conditions(scheme: Scheme) -> bool:
+    """Whether the scheme implements :meth:`Scheme.conditions` (its gains can be checked)."""
+    return type(scheme).conditions is not Scheme.conditions
+
+
+def _schemes() -> dict[str, Scheme]:
+    global _entry_points_loaded
+    if not _entry_points_loaded:
+        _entry_points_loaded = True
+        for ep in entry_points(group="elsync.schemes"):
+            try:
+                obj = ep.load()
+                obj = obj() if callable(obj) and not isinstance(obj, Scheme) else obj
+                register(obj)
+            except Exception as exc:  # a broken plug-in must not stop the packaged schemes
+                warnings.warn(f"elsync.schemes entry point {ep.name!r} ({ep.value}) not loaded: {exc}", stacklevel=2)
+        for module in filter(None, (m.strip() for m in os.environ.get("ELSYNC_PLUGINS", "").split(","))):
+            try:
+                importlib.import_module(module)
+            except ImportError as exc:
+                raise InputError(f"ELSYNC_PLUGINS: cannot import {module!r} ({exc})") from None
+    return _registry
+
+
+def _fail(scheme: object, what: str) -> InputError:
+    label = getattr(scheme, "name", None) or type(scheme).__name__
+    return InputError(f"scheme {label!r}: {what}")
+
+
+def _names(scheme: Scheme, field: str) -> tuple[str, ...]:
+    value = getattr(scheme, field)
+    if not isinstance(value, tuple | list) or not all(isinstance(v, str) and v.isidentifier() for v in value):
+        raise _fail(scheme, f"{field} must be a tuple of identifiers, got {value!r}")
+    if len(set(value)) != len(value):
+        raise _fail(scheme, f"{field} names a state or gain twice: {value!r}")
+    return tuple(value)
+
+
+def check_scheme(scheme: Scheme, n: int = 3) -> None:
+    """Check a scheme against the :class:`Scheme` contract: its declarations, then one symbolic
+    evaluation on Cybership II (``n = 3``): every state has a derivative (a discrete scheme: a
+    next value) of length ``n``, and ``tau`` and the leader estimates have length ``n``."""
+    if not isinstance(scheme, Scheme):
+        raise _fail(scheme, "must be an instance of a subclass of elsync.schemes.Scheme")
+    if not isinstance(scheme.name, str) or not _NAME.match(scheme.name):
+        raise _fail(scheme, f"name must be lower case letters, digits and _, starting with a letter, "
+                            f"got {scheme.name!r}")  # fmt: skip
+    states = _names(scheme, "state_names")
+    if not states:
+        raise _fail(scheme, "state_names is empty: a scheme has at least one internal state")
+    matrix, scalar = _names(scheme, "matrix_gains"), _names(scheme, "scalar_gains")
+    if set(matrix) & set(scalar):
+        raise _fail(scheme, f"gains declared both matrix and scalar: {sorted(set(matrix) & set(scalar))}")
+    extra = set(scheme.scalar_defaults) - set(scalar)
+    if extra:
+        raise _fail(scheme, f"scalar_defaults for undeclared scalar gains: {sorted(extra)}")
+    _check_evaluation(scheme, states, matrix, scalar, n)
+
+
+def _check_evaluation(scheme: Scheme, states: tuple[str, ...], matrix, scalar, n: int) -> None:
+    from types import SimpleNamespace
+
+    from elsync.plants import cybership2
+
+    model = cybership2()
+    y, x, xdot = ca.SX.sym("y", n), ca.SX.sym("x", n), ca.SX.sym("xdot", n)
+    g = SimpleNamespace(**{k: ca.diag(ca.SX.sym(k, n)) for k in matrix}, **{k: ca.SX.sym(k) for k in scalar})
+    try:
+        init = scheme.initial_state(y, x, xdot)
+        st = {s: ca.SX.sym(s, n) for s in states}
+        out = scheme.evaluate(model, g, y, x, xdot, st, at=x, **({"h": 0.01} if scheme.discrete else {}))
+    except Exception as exc:
+        raise _fail(scheme, f"evaluating it on a symbolic {n}-DOF ship failed: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(out, SchemeOutput):
+        raise _fail(scheme, f"evaluate must return a SchemeOutput, got {type(out).__name__}")
+    required = {"initial_state": init, "state_dot": out.state_dot}
+    if scheme.discrete:
+        required["state_next"] = out.state_next
+    for label, values in required.items():
+        if not isinstance(values, dict) or set(values) != set(states):
+            got = sorted(values) if isinstance(values, dict) else type(values).__name__
+            raise _fail(scheme, f"{label} must give every state of {states}, got {got}")
+        for s, v in values.items():
+            if ca.SX(v).numel() != n:
+                raise _fail(scheme, f"{label}[{s!r}] has {ca.SX(v).numel()} entries, expected {n}")
+    for label in ("tau", "leader_position_estimate", "leader_velocity_estimate"):
+        size = ca.SX(getattr(out, label)).numel()
+        if size != n:
+            raise _fail(scheme, f"{label} has {size} entries, expected {n}")
+
+
+for _scheme in (KinematicObserver(), DynamicObserver(), HighGainObserver(), FilteredDerivative(),
+                BackwardDifference()):  # fmt: skip
+    _registry[_scheme.name] = _scheme  # the packaged ones: trusted (their tests check them)

@@ -1,0 +1,135 @@
+"""The robot cases of ``elsync paper`` (Section 3.1, which the paper describes but does not
+simulate): two planar arms and two Puma 560s synchronized in operational space by both schemes,
+nominal and with measurement noise, a model error and joint friction, and the planar arms
+through a singular configuration. Runs, metrics and the table (the figures and the report's
+section: :mod:`elsync.report.robot`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import xarray as xr
+
+from elsync.scenario import load_scenario
+from elsync.study.records import record_metrics, record_run
+
+SCHEMES = ("dynamic", "kinematic")
+MAX_SEEDS = 5  # the noise cases' seeds: at most this many (a Puma run is 0.3 s, a ship's 10 ms)
+ARMS = ("planar", "puma")
+VARIANTS = ("nominal", "noise", "model-error", "friction")
+
+
+@dataclass(frozen=True)
+class RobotCase:
+    scenario: str
+    random: bool  # measurement noise: over seeds
+
+
+CASES = tuple(RobotCase(f"robot/{arm}-{v}", v == "noise") for arm in ARMS for v in VARIANTS) + (
+    RobotCase("robot/planar-singular", False),
+)
+
+
+def nominal_of(scenario: str) -> str:
+    """The nominal scenario a case is compared with (``robot/puma-noise`` → ``robot/puma-nominal``)."""
+    if scenario.startswith("robot/"):
+        return f"robot/{scenario.split('/')[1].split('-')[0]}-nominal"
+    return "paper/nominal"
+
+
+def cases(arms: tuple[str, ...] = ARMS) -> list[RobotCase]:
+    return [c for c in CASES if c.scenario.split("/")[1].split("-")[0] in arms]
+
+
+def total_runs(seeds: int, arms: tuple[str, ...] = ARMS) -> int:
+    return sum(len(SCHEMES) * (min(seeds, MAX_SEEDS) if c.random else 1) for c in cases(arms))
+
+
+def pairs(arms: tuple[str, ...] = ARMS) -> list[tuple[str, str]]:
+    """Every (scenario, scheme) loop of the section (for precompiling)."""
+    return [(c.scenario, s) for c in cases(arms) for s in SCHEMES]
+
+
+def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
+    """What the arms add to a run's metrics: the orientation error bound over the steady
+    ``window`` (6-DOF arms), how often the follower's damped inverse was on, and the smallest
+    manipulability met."""
+    lo, hi = window
+    out = {"dls_active_fraction": float((ds.dls_lambda2.values > 0).mean()),
+           "manipulability_min": float(ds.manipulability.min())}  # fmt: skip
+    angles = [d for d in ("roll", "pitch", "yaw") if d in ds.dof.values]
+    if angles:
+        e = (ds.follower_position - ds.coordination_target).sel(dof=angles, time=slice(lo - 1e-9, None))
+        out["orientation_error_bound"] = float(np.abs(e.sel(time=slice(None, hi))).max())
+    return out
+
+
+def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[str], None] | None = None,
+               arms: tuple[str, ...] = ARMS) -> tuple[list[dict], dict]:  # fmt: skip
+    """Every robot case of ``arms`` for both schemes, the noise cases over ``min(seeds,
+    MAX_SEEDS)`` seeds: ``runs/…/result.nc`` of seed 0 (written by ``pool``) and every
+    ``metrics.json``; returns the metric records and the seed-0 datasets."""
+    records, first = [], {}
+    for case in cases(arms):
+        sc = load_scenario(case.scenario)
+        for scheme in SCHEMES:
+            for seed in range(min(seeds, MAX_SEEDS) if case.random else 1):
+                if seed == 0:  # the figures' run, with its signals
+                    ds, m = record_run(out, sc, scheme, seed, pool, writes, lambda ds: extra_metrics(ds, sc.window))  # noqa: B023
+                    first[(case.scenario, scheme)] = ds
+                else:  # the other seeds feed the table: metrics only (a Puma run's signals are 30 MB)
+                    m = record_metrics(out, sc, scheme, seed)
+                records.append(m)
+                if progress:
+                    progress(f"{case.scenario} {scheme} seed {seed}")
+    return records, first
+
+
+# ---- the report's section -------------------------------------------------------------------
+def table(records: list[dict]) -> pd.DataFrame:
+    """One row per case and scheme: medians over seeds of the headline metrics, and the error
+    region as a multiple of the same scheme's nominal one."""
+    rows = []
+    for r in records:
+        if not r["scenario"].startswith("robot/"):
+            continue
+        pos = [i for i, d in enumerate(r["dof"]) if d in ("x", "y", "z")]
+        rows.append({"scenario": r["scenario"], "scheme": r["scheme"], "seed": r["seed"],
+                     "region_m": r["coordination_error_region"],
+                     "orientation_rad": r.get("orientation_error_bound", np.nan),
+                     "velocity_estimate_m_s": max(r["estimation_velocity_bound"][i] for i in pos),
+                     "settling_s": r["settling_time"], "tau_peak_Nm": max(r["tau_peak"]),
+                     "tau_rms_Nm": float(np.linalg.norm(r["tau_rms"])),
+                     "dls_active": r.get("dls_active_fraction", 0.0)})  # fmt: skip
+    df = pd.DataFrame(rows)
+    med = df.groupby(["scenario", "scheme"], sort=False).median(numeric_only=True).reset_index()
+    med["seeds"] = df.groupby(["scenario", "scheme"], sort=False).size().values
+    nominal = med.set_index(["scenario", "scheme"])["region_m"]
+    med["region_x_nominal"] = [r.region_m / nominal[(nominal_of(r.scenario), r.scheme)] for r in med.itertuples()]
+    return med.drop(columns="seed")
+
+
+def comparison(tab: pd.DataFrame) -> list[str]:
+    """Sentences generated from the table: per variant, which scheme's headline grew more over
+    its nominal value (the error region; for noise, as for the ship, the leader-velocity estimate)."""
+    out = []
+    indexed = tab.set_index(["scenario", "scheme"])
+    for arm in ARMS:
+        for v in VARIANTS[1:]:
+            name = f"robot/{arm}-{v}"
+            if (name, "kinematic") not in indexed.index:
+                continue
+            metric, label = (("velocity_estimate_m_s", "leader-velocity estimate bound") if v == "noise"
+                             else ("region_m", "error region"))  # fmt: skip
+            ratio = {s: indexed.loc[(name, s), metric] / indexed.loc[(nominal_of(name), s), metric] for s in SCHEMES}
+            k, d = ratio["kinematic"], ratio["dynamic"]
+            more = "dynamic" if d > k else "kinematic"
+            out.append(f"<b>{name}</b>: {label} × {k:.2f} of nominal (kinematic), × {d:.2f} (dynamic): the "
+                       f"<b>{more}</b> scheme is affected more, by a factor {max(k, d) / min(k, d):.2f}.")  # fmt: skip
+    return out
+
+
