@@ -35,8 +35,8 @@ import numpy as np
 from elsync.baselines.numpy_loop import simulate_coordination
 from elsync.scenario import load_scenario
 from elsync.sim.assemble import coordination_spec
-from elsync.sim.compile import FLAGS, _compiler
-from elsync.sim.loop import _step_function
+from elsync.sim.compile import FLAGS, compiler
+from elsync.sim.loop import step_function
 from elsync.sim.run import prepare
 
 STEPS = 10_000
@@ -72,14 +72,14 @@ def arithmetic_only(source: str) -> tuple[str, int]:
 
 def build(source: str, path: Path) -> ctypes.CDLL:
     path.with_suffix(".c").write_text(source)
-    subprocess.run([*(_compiler() or ["cc"]), *FLAGS, str(path.with_suffix(".c")), "-o", str(path), "-lm"], check=True)
+    subprocess.run([*(compiler() or ["cc"]), *FLAGS, str(path.with_suffix(".c")), "-o", str(path), "-lm"], check=True)
     return ctypes.CDLL(str(path))
 
 
 def time_scheme(sc, scheme: str, repeats: int, numpy_repeats: int, tmp: Path) -> dict[str, float]:
     """Median seconds of each variant for one scheme."""
     loop, x0, p, w = prepare(sc, scheme, 0)
-    step = _step_function(coordination_spec(sc, scheme), sc.dt)
+    step = step_function(coordination_spec(sc, scheme), sc.dt)
     cg = ca.CodeGenerator("step.c", {"with_header": False})
     cg.add(step)
     source = cg.dump() + repeat_source(step)

@@ -101,7 +101,7 @@ def test_puma_dynamic_kp_is_what_the_one_gain_protocol_finds():
 @pytest.mark.mutation
 def test_arm_controller_sees_only_the_leader_pose_and_its_own_joints():
     spec = coordination_spec(load_scenario("robot/planar-noise"), "dynamic")
-    step = spec.helpers["follower_step"]
+    step = spec.parts.followers[0].controller.step_function(spec.params.symbol())
     assert step.name_in()[:3] == ["y_leader", "q", "qdot"]
     # nothing of the leader's state enters τ but through its measured pose
     y = ca.SX.sym("y", 2)
@@ -156,10 +156,11 @@ def test_urdf_scenario_equals_the_packaged_model_and_eight_path():
 def test_gain_conditions_on_an_arm_use_its_operational_space_model():
     """`elsync check` on an arm samples Mx(q) at the joints the follower visits (not the joint-space
     M at the pose), and the kinematic bound holds there too."""
-    from elsync.analysis.conditions import _run_envelope, check_with_bound
+    from elsync.analysis.conditions import check_with_bound, envelope_from_dataset
 
     sc = load_scenario("robot/planar-nominal", {"t_end": 4.0, "steady_window": [2.0, 4.0]})
-    env, ds = _run_envelope(sc, "kinematic", 10)
+    ds = run(sc, scheme="kinematic")
+    env = envelope_from_dataset(sc, ds, 10)
     arm = make_plant(sc.control)
     q = ds.follower_joints.values[-1]
     np.testing.assert_allclose(env[-1][1], arm.operational.M(q), rtol=1e-12)
@@ -200,15 +201,15 @@ def test_deployed_follower_on_an_arm_reproduces_the_sampled_simulation(tmp_path)
 def test_an_edited_urdf_is_a_new_structure(tmp_path):
     """The compile cache keys a URDF arm by the file's content, not its path."""
     from elsync.plants.arm import model_file
-    from elsync.sim.assemble import coordination_structure
+    from elsync.sim.resolve import resolve
 
     path = tmp_path / "arm.urdf"
     path.write_text(model_file("planar2.urdf").read_text())
     sets = {f"{k}.{f}": v for k in ("leader.plant", "follower.plant", "control_model")
             for f, v in (("model", "urdf"), ("urdf", str(path)), ("outputs", ["x", "z"]))}  # fmt: skip
-    before = coordination_structure(load_scenario("robot/planar-nominal", sets), "dynamic")
+    before = resolve(load_scenario("robot/planar-nominal", sets), "dynamic").key
     path.write_text(path.read_text().replace('<mass value="1.0"/>', '<mass value="1.5"/>'))
-    after = coordination_structure(load_scenario("robot/planar-nominal", sets), "dynamic")
+    after = resolve(load_scenario("robot/planar-nominal", sets), "dynamic").key
     assert before != after
     assert make_plant(load_scenario("robot/planar-nominal", sets).follower.plant).M([0.1, 0.2])[1, 1] > 0
 
@@ -223,10 +224,10 @@ def test_sampled_loop_with_called_plant_stages_equals_the_inlined_one(monkeypatc
     sc = load_scenario("robot/planar-noise", {"t_end": 1.0, "steady_window": [0.5, 1.0], "follower.sampled": True})
     spec = coordination_spec(sc, "dynamic")
     inlined, _ = fresh_compile(sc, "dynamic")
-    size_inlined = loop_module._step_function(spec, sc.dt).n_instructions()
+    size_inlined = loop_module.step_function(spec, sc.dt).n_instructions()
     monkeypatch.setattr(loop_module, "INLINE_LIMIT", 0)
     called, _ = fresh_compile(sc, "dynamic")
-    size_called = loop_module._step_function(spec, sc.dt).n_instructions()
+    size_called = loop_module.step_function(spec, sc.dt).n_instructions()
     assert size_called < 100 < size_inlined  # a few calls, against the whole inlined step
     _, X0, p, w = prepare(sc, "dynamic", 3)
     np.testing.assert_allclose(called.simulate(X0, p, w), inlined.simulate(X0, p, w), rtol=1e-10, atol=1e-12)

@@ -80,24 +80,29 @@ def test_saturation_limits_never_exceeded(scheme):
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
-    return out, run_study(out, seeds=2, arms=("planar",))  # the Puma's loops are tested in test_robot
+    # the Puma's loops are tested in test_robot; a baseline as another scheme on every case
+    return out, run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"))
 
 
 def test_study_writes_every_output(study):
     out, result = study
     # ships: 4 cases × 2 schemes, 2 random cases × 2 seeds, baselines, filter, wild points; planar arms: 4 cases,
-    # noise over 2 seeds, both schemes
-    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2 + 3 * 2 + (4 + 2) * 2
+    # noise over 2 seeds, both schemes; the derivative baseline on the four other cases (force: 2 seeds); the
+    # two-sided replenishment
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2 + 3 * 2 + (4 + 2) * 2 + 5 + 1
     assert (out / "figures" / "baselines.png").exists()
     for case in CASES:
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
         assert (out / "figures" / f"{case.figure}.svg").exists()
     assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"]
+    assert set(json.loads((out / "runs/unrep-two-sided/own/seed-0/metrics.json").read_text())["followers"]) == {
+        "port", "starboard"}
     # metrics only: noise-filtered, noise-wild, noise-sampled, and the arms' noise seeds after the first
     extras = (2 + 4 + 3) * 2 + 2 * (2 - 1)
     assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras
     html = (out / "report.html").read_text()
-    assert html.count("data:image/png;base64,") == 7 + 2 and "src=\"http" not in html  # + planar, singular
+    assert html.count("data:image/png;base64,") == 7 + 3 and "src=\"http" not in html  # + planar, singular, 2-sided
+    assert "<h2>Other schemes</h2>" in html and "<h2>Two-sided replenishment</h2>" in html
     assert "Robot manipulators" in html and "robot/planar-model-error</b>" in html
     assert (out / "runs" / "planar-singular" / "dynamic" / "seed-0" / "result.nc").exists()
 

@@ -15,10 +15,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from elsync.baselines.numpy_loop import _rot, loop_blocks, simulate_coordination
+from elsync._caches import set_aside
+from elsync.baselines.numpy_loop import loop_blocks, rot, simulate_coordination
 from elsync.scenario import load_scenario
-from elsync.sim import compile as jit
-from elsync.sim import loop as loop_module
 from elsync.sim.assemble import coordination_spec
 from elsync.sim.loop import CompiledLoop, clear_lead_runs, horizon_steps
 from elsync.sim.run import prepare, run
@@ -38,19 +37,14 @@ def fresh_compile(sc, scheme: str, enabled: bool = True, split: bool = True) -> 
     ``split=False``: as one joint RK4 step, without the leader's own pass (the baseline of
     :class:`~elsync.sim.loop._Split`)."""
     old = {k: os.environ.get(k) for k in ("ELSYNC_CACHE_DIR", "ELSYNC_JIT")}
-    saved = dict(jit._memory), dict(loop_module._compiled)
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, set_aside():
         os.environ["ELSYNC_CACHE_DIR"], os.environ["ELSYNC_JIT"] = tmp, "1" if enabled else "0"
-        jit._memory.clear()
-        loop_module._compiled.clear()
         try:
             t0 = time.perf_counter()
             spec = coordination_spec(sc, scheme)
             loop = CompiledLoop(spec if split else replace(spec, lead=()), sc.dt, horizon_steps(sc.t_end, sc.dt))
             return loop, time.perf_counter() - t0
         finally:
-            jit._memory.update(saved[0])
-            loop_module._compiled.update(saved[1])
             for k, v in old.items():
                 if v is None:
                     os.environ.pop(k, None)
@@ -72,7 +66,7 @@ def control_response(sc, scheme: str) -> Callable[[], object]:
                     lambda t, x, u, params: controller(t, u[:3], u[3:6], u[6:], x)[0],
                     inputs=ins, outputs=[f"tau[{i}]" for i in range(3)], states=6, name="observer")  # fmt: skip
     plant = ct.nlsys(lambda t, x, u, params: follower(x[:3], x[3:], u),
-                     lambda t, x, u, params: np.concatenate([x[:3], _rot(x[2]) @ x[3:]]),
+                     lambda t, x, u, params: np.concatenate([x[:3], rot(x[2]) @ x[3:]]),
                      inputs=[f"tau[{i}]" for i in range(3)], outputs=ins[3:], states=6, name="follower")  # fmt: skip
     loop = ct.interconnect([lead, ctrl, plant], inplist=[], outlist=ins[3:6])
     T = np.arange(horizon_steps(sc.t_end, sc.dt) + 1) * sc.dt

@@ -81,8 +81,9 @@ def leader(
     console.print(f"wrote {nc} and {fig}")
 
 
-def _metrics_table(m: dict) -> Table:
-    table = Table("metric", *m["dof"], title=f"{m['scenario']} · {m['scheme']} · seed {m['seed']}")
+def _metrics_table(m: dict, follower: str = "") -> Table:
+    who = f" · {follower}" if follower else ""
+    table = Table("metric", *m["dof"], title=f"{m['scenario']}{who} · {m['scheme']} · seed {m['seed']}")
     from elsync.analysis.metrics import PER_DOF
 
     for key in PER_DOF:
@@ -94,15 +95,17 @@ def _metrics_table(m: dict) -> Table:
 @app.command()
 def run(
     scenario: Annotated[str, typer.Argument(help="packaged name (paper/nominal) or TOML path")],
-    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
+    scheme: Annotated[str | None, typer.Option(help=SCHEME_HELP + "; default kinematic, or for several "
+                                               "followers each its own")] = None,
     seed: Annotated[int, typer.Option(help="noise seed")] = 0,
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results/run"),
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
-    """One coordination run: writes OUT/result.nc, OUT/metrics.json and OUT/errors.png."""
-    from elsync.analysis.metrics import coordination_metrics
-    from elsync.report.figures import run_figure
+    """One coordination run: writes OUT/result.nc, OUT/metrics.json and OUT/errors.png (several
+    followers: metrics by follower, errors_NAME.png each and formation.png)."""
+    from elsync.analysis.metrics import coordination_metrics, follower_metrics
+    from elsync.report.figures import formation_figure, run_figure
     from elsync.scenario import load_scenario
     from elsync.sim.run import run as run_one
     from elsync.sim.run import save
@@ -113,9 +116,19 @@ def run(
     except ElsyncError as exc:
         _fail(exc, out)
     save(ds, out / "result.nc")
-    m = coordination_metrics(ds, sc, scheme, seed)
+    if "follower" in ds.dims:
+        per = follower_metrics(ds, sc, seed)
+        (out / "metrics.json").write_text(json.dumps({"followers": per}, indent=2))
+        for name, m in per.items():
+            run_figure(ds.sel(follower=name), out / f"errors_{name}.png", title=f"{sc.name} · {name} · {m['scheme']}")
+            console.print(_metrics_table(m, name))
+        formation_figure(ds, out / "formation.png", title=sc.name)
+        figures = ", ".join(f"errors_{n}.png" for n in per)
+        console.print(f"wrote {out}/result.nc, metrics.json, formation.png, {figures}")
+        return
+    m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed)
     (out / "metrics.json").write_text(json.dumps(m, indent=2))
-    run_figure(ds, out / "errors.png", title=f"{sc.name} · {scheme} scheme")
+    run_figure(ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme")
     console.print(_metrics_table(m))
     console.print(f"wrote {out}/result.nc, metrics.json, errors.png")
 
@@ -125,17 +138,26 @@ def paper(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
     seeds: Annotated[int, typer.Option(min=1, help="seeds of the random scenarios")] = 10,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
+    schemes: Annotated[str, typer.Option(help="comma-separated registered schemes; those beside kinematic and "
+                                         "dynamic run on every ship case too")] = "kinematic,dynamic",
 ) -> None:
     """The paper's Section 4 study: six scenarios, both schemes, figures, table and report."""
     from rich.progress import Progress
 
     from elsync.job import run_study, total_runs
+    from elsync.schemes import get
 
+    try:
+        chosen = tuple(s.strip() for s in schemes.split(",") if s.strip())
+        for s in chosen:
+            get(s)
+    except ElsyncError as exc:
+        _fail(exc, out)
     with Progress(console=console, transient=True) as bar:
-        task = bar.add_task("paper study", total=total_runs(seeds))
+        task = bar.add_task("paper study", total=total_runs(seeds, schemes=chosen))
         try:
-            result = run_study(out, seeds=seeds, overrides=_gains_file(gains), progress=lambda label: bar.update(
-                task, advance=1, description=label))  # fmt: skip
+            result = run_study(out, seeds=seeds, overrides=_gains_file(gains), schemes=chosen,
+                               progress=lambda label: bar.update(task, advance=1, description=label))  # fmt: skip
         except ElsyncError as exc:
             _fail(exc, out)
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
@@ -220,7 +242,8 @@ def bench(
 def codegen(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     out: Annotated[Path, typer.Option(help="output folder")],
-    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
+    scheme: Annotated[str | None, typer.Option(help=SCHEME_HELP)] = None,
+    follower: Annotated[str | None, typer.Option(help="one of the scenario's [[followers]] (default: first)")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
 ) -> None:
     """Dependency-free C of the follower's sampled-data controller (step, API header, example, Makefile)."""
@@ -228,7 +251,7 @@ def codegen(
     from elsync.deploy import codegen as write_c
 
     try:
-        files = write_c(Follower(scenario, scheme, **_parse_sets(set_)), out)
+        files = write_c(Follower(scenario, scheme, follower=follower, **_parse_sets(set_)), out)
     except ElsyncError as exc:
         _fail(exc)
     console.print(f"wrote {', '.join(f.name for f in files)} in {out}; build with `make -C {out}`")

@@ -19,16 +19,23 @@ import numpy as np
 
 from elsync.errors import ElsyncError, InputError
 from elsync.scenario import Scenario, load_scenario
-from elsync.sim.assemble import coordination_spec, coordination_values
+from elsync.scenario.schema import FollowerView, keyword_overrides
+from elsync.sim.parts import Context, controller
+from elsync.sim.resolve import controller_structure, controller_values
 
 
 class MeasurementDropout(ElsyncError, RuntimeError):
     """The leader measurement has been missing for more samples than allowed."""
 
 
-def _parameters(sc: Scenario, scheme: str) -> tuple[Any, np.ndarray]:
-    spec = coordination_spec(sc, scheme)
-    return spec, spec.params.pack(coordination_values(sc, scheme))
+def _controller(sc: Scenario, view: FollowerView) -> tuple[controller.Controller, ca.Function, ca.Function,
+                                                          np.ndarray]:  # fmt: skip
+    """A follower's controller built alone (no leader, no disturbances): its step and
+    initial-state functions and its parameter values."""
+    ctx = Context(ca.SX.sym("t"))
+    ctl = controller.build(controller_structure(sc, view), ctx, sc.n)
+    p = ctx.P.symbol()
+    return ctl, ctl.step_function(p), ctl.initial_function(p), ctx.P.pack(controller_values(sc, view))
 
 
 class Follower:
@@ -39,24 +46,30 @@ class Follower:
     ----------
     scenario, scheme:
         Where the gains, the control model, the separation, the actuator limits and ``dt`` come
-        from (a packaged name, a path or a :class:`~elsync.scenario.Scenario`), and which scheme.
+        from (a packaged name, a path or a :class:`~elsync.scenario.Scenario`), and which scheme
+        (None: the follower's own in a scenario of several, else ``kinematic``).
+    follower:
+        Which of a scenario's ``[[followers]]`` (by name; default the first).
     max_dropouts:
         How many consecutive samples the leader measurement may be missing (``None`` or NaN):
         the last one is held and :attr:`dropout` is set; one more and :meth:`step` raises.
     """
 
-    def __init__(self, scenario: str | Path | Scenario, scheme: str = "kinematic", *, max_dropouts: int = 10,
-                 **overrides: Any) -> None:  # fmt: skip
+    def __init__(self, scenario: str | Path | Scenario, scheme: str | None = None, *, follower: str | None = None,
+                 max_dropouts: int = 10, **overrides: Any) -> None:  # fmt: skip
         if not isinstance(max_dropouts, int) or max_dropouts < 0:
             raise InputError(f"max_dropouts must be a non-negative integer, got {max_dropouts!r}")
-        self.scenario = load_scenario(scenario, {k.replace("__", "."): v for k, v in overrides.items()})
-        self.scheme = scheme
-        spec, self._p = _parameters(self.scenario, scheme)
-        self._step = spec.helpers["follower_step"]
-        self._init = spec.helpers["follower_init"]
+        self.scenario = load_scenario(scenario, keyword_overrides(overrides))
+        views = self.scenario.follower_views(scheme)
+        names = [v.name for v in views]
+        if follower is not None and follower not in names:
+            raise InputError(f"follower must be one of {', '.join(names)}, got {follower!r}")
+        view = views[names.index(follower) if follower is not None else 0]
+        self.scheme, self.follower = view.scheme, view.name
+        self.controller, self._step, self._init, self._p = _controller(self.scenario, view)
         self.dt = self.scenario.dt
-        self.n = len(spec.dof_names)
-        self.dof_names = tuple(spec.dof_names)
+        self.dof_names = tuple(self.controller.platform.model.signals.dof_names)
+        self.n = len(self.dof_names)
         self.max_dropouts = max_dropouts
         self.reset()
 

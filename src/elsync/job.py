@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+from elsync.analysis.metrics import follower_metrics
 from elsync.report import robot as robot_report
+from elsync.report.figures import formation_figure
 from elsync.report.paper import baseline_figure, write_figures, write_report
 from elsync.scenario import load_scenario
+from elsync.sim.run import run, save
 from elsync.study import robot
 from elsync.study.paper import (
     BASELINE_CASES,
@@ -22,20 +26,27 @@ from elsync.study.paper import (
 )
 from elsync.study.records import record_metrics, record_run
 
+TWO_SIDED = "paper/unrep-two-sided"
+
 
 def run_study(
     out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
-    overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
+    overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS, schemes: tuple[str, ...] = (),
 ) -> dict:
     """Run every case for both schemes and write runs, figures, summary and report under
     ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every ship
-    scenario; ``arms``: the robot section's arms (``()``: none). Returns where everything went
-    and how long it took."""
+    scenario; ``arms``: the robot section's arms (``()``: none); ``schemes``: other registered
+    schemes run on every ship case beside the paper's two (their gains from the scenarios or
+    ``overrides``). Returns where everything went and how long it took."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     out = Path(out)
     t0 = time.perf_counter()
+    others = tuple(s for s in schemes if s not in SCHEMES)
+    for case in CASES:  # a scheme without gains is refused before anything runs
+        for scheme in others:
+            load_scenario(case.scenario, overrides).gains(scheme)
     precompile(overrides=overrides, arms=arms)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
@@ -44,8 +55,7 @@ def run_study(
     records, first = [], {}
     for case in CASES:
         sc = load_scenario(case.scenario, overrides)
-        schemes = SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ())
-        for scheme in schemes:
+        for scheme in dict.fromkeys(SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ()) + others):
             for seed in range(seeds if case.random else 1):
                 ds, m = record_run(out, sc, scheme, seed, pool, writes)
                 records.append(m)
@@ -53,6 +63,9 @@ def run_study(
                     first[(case.scenario, scheme)] = ds
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
+    two_sided = _two_sided(out, overrides, pool, writes)
+    if progress:
+        progress(f"{TWO_SIDED} seed 0")
     for name, schemes in EXTRA.items():
         sc = load_scenario(name, overrides)
         for scheme in schemes:
@@ -68,19 +81,35 @@ def run_study(
     with pool:
         figures = write_figures(first, out / "figures", pool)
         figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
+        figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
+                                           TWO_SIDED)  # fmt: skip
         robot_figures = robot_report.write_figures(robot_first, out / "figures", pool, arms)
         figures = {k: f.result() for k, f in figures.items()}
         robot_figures = {k: f.result() for k, f in robot_figures.items()}
         for w in writes:
             w.result()
     robots = (robot_records, robot_figures) if arms else None
-    report = write_report(out / "report.html", summary, figures, seeds, overrides, robots)
-    return {"runs": len(records), "out": str(out), "report": str(report),
+    report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1])
+    return {"runs": len(records) + 1, "out": str(out), "report": str(report),  # + the two-sided run
             "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
-def total_runs(seeds: int, arms: tuple[str, ...] = robot.ARMS) -> int:
-    per_case = (len(SCHEMES) + (len(BASELINES) if c.scenario in BASELINE_CASES else 0) for c in CASES)
+def _two_sided(out: Path, overrides: dict | None, pool, writes: list) -> tuple:
+    """The two-sided replenishment, each receiving ship its own scheme: its result and metrics."""
+    sc = load_scenario(TWO_SIDED, overrides)
+    ds = run(sc, seed=0)
+    folder = out / "runs" / "unrep-two-sided" / "own" / "seed-0"
+    folder.mkdir(parents=True, exist_ok=True)
+    writes.append(pool.submit(save, ds, folder / "result.nc"))
+    per = follower_metrics(ds, sc, 0)
+    (folder / "metrics.json").write_text(json.dumps({"followers": per}, indent=2))
+    return ds, per
+
+
+def total_runs(seeds: int, arms: tuple[str, ...] = robot.ARMS, schemes: tuple[str, ...] = ()) -> int:
+    others = tuple(s for s in schemes if s not in SCHEMES)
+    per_case = (len(dict.fromkeys(SCHEMES + (BASELINES if c.scenario in BASELINE_CASES else ()) + others))
+                for c in CASES)  # fmt: skip
     extra = sum(len(schemes) for schemes in EXTRA.values()) * seeds
     ships = sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
-    return ships + extra + robot.total_runs(seeds, arms)
+    return ships + extra + 1 + robot.total_runs(seeds, arms)  # + the two-sided replenishment

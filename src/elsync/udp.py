@@ -86,7 +86,7 @@ def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: fl
     loop, X0, p, w = prepare(sc, scheme, seed)
     spec = loop.spec
     n_plant = spec.state_index("v").stop
-    step, measure = spec.helpers["plant_step"], spec.helpers["plant_measure"]
+    step, measure = spec.parts.plant_step, spec.parts.plant_measure
     xp = X0[:n_plant].copy()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))

@@ -6,7 +6,6 @@ import pytest
 import elsync
 from elsync.sim import compile as jit
 from elsync.sim import loop as loop_module
-from elsync.sim.run import _cache_clear
 
 
 @pytest.fixture
@@ -16,14 +15,14 @@ def no_compiler(monkeypatch, tmp_path):
     saved = dict(jit._memory), dict(loop_module._compiled), jit._warned
     jit._memory.clear()
     loop_module._compiled.clear()
-    _cache_clear()
+    loop_module._cache.clear()
     jit._warned = False
     yield
     jit._memory.update(saved[0])
     loop_module._compiled.clear()
     loop_module._compiled.update(saved[1])
     jit._warned = saved[2]
-    _cache_clear()
+    loop_module._cache.clear()
 
 
 def test_without_a_compiler_runs_in_the_vm_after_one_warning(no_compiler):

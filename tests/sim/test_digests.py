@@ -23,15 +23,18 @@ HORIZON = 10.0
 SHORT = {"t_end": HORIZON, "steady_window": [HORIZON / 2, HORIZON]}
 
 
-def cases() -> list[tuple[str, str]]:
+def cases() -> list[tuple[str, str | None]]:
+    """Every packaged scenario with each scheme it has gains for; one of several followers also
+    with each follower's own (None)."""
     out = []
     for name in packaged_scenarios():
         sc = load_scenario(name)
         out += [(name, s) for s, cfg in sc.schemes.model_dump().items() if cfg is not None]
+        out += [(name, None)] if sc.followers else []
     return out
 
 
-def digest(name: str, scheme: str) -> str:
+def digest(name: str, scheme: str | None) -> str:
     """sha256 of every recorded signal and coordinate (name, dims, float64 bytes); a refused run
     is its message."""
     try:

@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from elsync.scenario.schema import Scenario, load_scenario
-from elsync.sim.run import _overrides, prepare
+from elsync.errors import InputError
+from elsync.scenario.schema import Scenario, keyword_overrides, load_scenario
+from elsync.sim.run import prepare
 
 PER_DOF = (
     "coordination_error_bound",
@@ -40,16 +41,17 @@ NEEDED = ("follower_position", "coordination_target", "follower_velocity", "coor
           "leader_position_estimate", "leader_velocity_estimate", "tau")
 
 
-def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int) -> dict:
-    """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order)."""
+def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int, gains: dict | None = None) -> dict:
+    """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order);
+    ``gains``: the scheme's (default: the scenario's table for it)."""
     arrays = {name: ds[name].values for name in NEEDED}
     units = ds.follower_position.attrs["units"]
-    return metrics_from_arrays(arrays, ds.time.values, ds.dof.values.tolist(), units, sc, scheme, seed)
+    return metrics_from_arrays(arrays, ds.time.values, ds.dof.values.tolist(), units, sc, scheme, seed, gains)
 
 
 def metrics_from_arrays(
     v: dict[str, np.ndarray], t: np.ndarray, dof: list[str], position_units: str, sc: Scenario, scheme: str,
-    seed: int,
+    seed: int, gains: dict | None = None,
 ) -> dict:
     """:func:`coordination_metrics` on plain arrays (time × dof), the path batches take
     without building a dataset (the xarray version took as long as the run itself)."""
@@ -74,11 +76,12 @@ def metrics_from_arrays(
     norm = np.sqrt((e_full**2).sum(axis=1))
     level = 2.0 * float(norm[steady].max())
     lengths = [u.strip("[]") == "m" for u in position_units.split()]
+    lengths = lengths if any(lengths) else [True] * len(lengths)  # no DOF in metres: all of them
     return {
         "scenario": sc.name,
         "scheme": scheme,
         "seed": int(seed),
-        "gains": {k: g.tolist() for k, g in sc.gains(scheme).items()},
+        "gains": {k: np.asarray(g).tolist() for k, g in (sc.gains(scheme) if gains is None else gains).items()},
         "steady_window": [lo, hi],
         "dof": dof,
         "coordination_error_bound": bound(e),
@@ -96,15 +99,31 @@ def metrics_from_arrays(
 def error_region(e: np.ndarray, lengths: list[bool]) -> float:
     """Radius of the region the position error ``e`` (time × dof) stays in: max over time of the
     Euclidean norm of the DOFs measured in metres (``lengths``: x and y for a ship), so that
-    metres and radians are not mixed."""
+    metres and radians are not mixed (a plant without a DOF in metres: all of them)."""
     return float(np.sqrt((e[:, lengths] ** 2).sum(axis=1)).max())
 
 
 def run_metrics(scenario: str | Path | Scenario, scheme: str = "kinematic", seed: int = 0, **overrides: Any) -> dict:
     """The metrics of one run (the ``metrics.json`` schema) without building its dataset: the
     path of batches and sweeps."""
-    sc = load_scenario(scenario, _overrides(overrides))
+    sc = load_scenario(scenario, keyword_overrides(overrides))
+    if sc.followers and len(sc.followers) > 1:
+        raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and tuning take "
+                         "scenarios of one (elsync.run and follower_metrics give each follower's metrics)")  # fmt: skip
     loop, X0, p, w = prepare(sc, scheme, seed, NEEDED)  # records only what the metrics use
     y = loop.simulate(X0, p, w)
     return metrics_from_arrays(loop.arrays(y, NEEDED), loop.time, list(loop.spec.dof_names),
                                loop.units("follower_position"), sc, scheme, seed)  # fmt: skip
+
+
+def follower_metrics(ds: xr.Dataset, sc: Scenario, seed: int = 0) -> dict[str, dict]:
+    """Each follower's metrics of a run of several (``ds`` with a ``follower`` dimension, from
+    :func:`elsync.run`), by follower name."""
+    views = {v.name: v for v in sc.follower_views(None)}
+    schemes = ds.attrs["scheme"].split(",")
+    out = {}
+    for name, scheme in zip(ds.follower.values.tolist(), schemes, strict=True):
+        view = views[name]
+        gains = view.gains if view.scheme == scheme else sc.gains(scheme)  # (a scheme for all: its table's)
+        out[name] = coordination_metrics(ds.sel(follower=name), sc, scheme, seed, gains) | {"follower": name}
+    return out

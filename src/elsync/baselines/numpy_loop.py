@@ -10,7 +10,7 @@ import numpy as np
 from elsync.plants.vessel import Cybership2Params
 
 
-def _rot(psi: float) -> np.ndarray:
+def rot(psi: float) -> np.ndarray:
     c, s = np.cos(psi), np.sin(psi)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
@@ -52,7 +52,7 @@ def simulate_leader(t_end: float = 100.0, dt: float = 0.01, U: float = 0.2, w: f
     Kd = 2 * np.eye(3) if Kd is None else Kd
 
     def f(t: float, x: np.ndarray, nu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        R = _rot(x[2])
+        R = rot(x[2])
         M, C, D = _body(p, nu)
         xdot = R @ nu
         # earth-fixed computed torque, then body force
@@ -63,7 +63,7 @@ def simulate_leader(t_end: float = 100.0, dt: float = 0.01, U: float = 0.2, w: f
 
     steps = round(t_end / dt)
     xd0, vd0, _ = reference(0.0, U, w, a)
-    x, nu = xd0.copy(), _rot(xd0[2]).T @ vd0
+    x, nu = xd0.copy(), rot(xd0[2]).T @ vd0
     xs, nus = np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
     for k in range(steps + 1):
         xs[k], nus[k] = x, nu
@@ -79,7 +79,7 @@ def simulate_leader(t_end: float = 100.0, dt: float = 0.01, U: float = 0.2, w: f
 
 def earth(p: Cybership2Params, x: np.ndarray, xdot: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """M*, C*, D* of the earth-fixed form."""
-    R = _rot(x[2])
+    R = rot(x[2])
     nu = R.T @ xdot
     M, C, D = _body(p, nu)
     return R @ M @ R.T, R @ (C - M @ _S(nu[2])) @ R.T, R @ D @ R.T
@@ -102,7 +102,7 @@ def loop_blocks(sc, scheme: str):
 
     def controller(t, xm, x, xdot, obs):
         o1, o2 = obs[:3], obs[3:]
-        R = _rot(x[2])
+        R = rot(x[2])
         if scheme == "kinematic":
             xv, z = o1, o2
             ev = xv - xm
@@ -123,11 +123,11 @@ def loop_blocks(sc, scheme: str):
 
     def follower(x, v, tau):
         Mb, Cb, Db = _body(p, v)
-        return np.concatenate([_rot(x[2]) @ v, np.linalg.solve(Mb, tau - Cb @ v - Db @ v)])
+        return np.concatenate([rot(x[2]) @ v, np.linalg.solve(Mb, tau - Cb @ v - Db @ v)])
 
     def leader(t, Xl):
         xm, vm = Xl[:3], Xl[3:]
-        Rm = _rot(xm[2])
+        Rm = rot(xm[2])
         xm_dot = Rm @ vm
         Mm, Cm, Dm = earth(p, xm, xm_dot)
         xd, vd, ad = reference(t, U, w, a)
@@ -135,7 +135,7 @@ def loop_blocks(sc, scheme: str):
         return follower(xm, vm, tau_m)
 
     xd0, vd0, _ = reference(0.0, U, w, a)
-    xm0, vm0 = xd0, _rot(xd0[2]).T @ vd0
+    xm0, vm0 = xd0, rot(xd0[2]).T @ vd0
     x0 = np.asarray(sc.follower.x0, dtype=float)
     v0 = np.zeros(3) if sc.follower.v0 is None else np.asarray(sc.follower.v0, dtype=float)
     obs0 = np.concatenate([xm0, np.zeros(3)] if scheme == "kinematic" else [x0 - xm0, np.zeros(3)])
@@ -148,7 +148,7 @@ def simulate_coordination(sc, scheme: str) -> dict[str, np.ndarray]:
 
     def f(t, X):
         xm, x, v = X[0:3], X[6:9], X[9:12]
-        xdot = _rot(x[2]) @ v
+        xdot = rot(x[2]) @ v
         tau, dobs = controller(t, xm, x, xdot, X[12:])
         return np.concatenate([leader(t, X[:6]), follower(x, v, tau), dobs]), tau
 

@@ -3,8 +3,7 @@
 from elsync.plants.arm import Arm, OperationalSpace, SingularityDamping, from_urdf, planar2, puma560
 from elsync.plants.base import ELPlant, Envelope, SignalInfo, christoffel_matrix
 from elsync.plants.checks import PropertyReport, check_properties
-from elsync.plants.config import PlantConfig
-from elsync.plants.registry import Platform, make_plant, plant_dofs
+from elsync.plants.registry import PlantConfig, Platform, make_plant, plant_dofs
 from elsync.plants.vessel import Cybership2Params, Vessel, cybership2
 
 __all__ = [

@@ -28,7 +28,7 @@ import casadi as ca
 import numpy as np
 
 from elsync.errors import InputError
-from elsync.plants.base import ELPlant, Envelope, Expr, SignalInfo, _functions, christoffel_matrix
+from elsync.plants.base import ELPlant, Envelope, Expr, SignalInfo, christoffel_matrix, plant_functions
 
 SX = ca.SX
 GRAVITY = (0.0, 0.0, -9.81)
@@ -382,7 +382,7 @@ class Arm(ELPlant):
         except ValueError:
             raise InputError(f"armature must be a number or {n} numbers, got {armature!r}") from None
         Mq = ca.simplify(Mq + SX(np.diag(self.armature)))
-        funs = _functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), SX(np.diag(self.Fv)),
+        funs = plant_functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), SX(np.diag(self.Fv)),
                           ca.gradient(V, q), SX.eye(n))  # fmt: skip
         units = {"x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad"}
         self.pose_signals = SignalInfo(
@@ -503,7 +503,7 @@ class OperationalSpace(ELPlant):
         Mx = Jinv.T @ Mq @ Jinv
         Cx = Jinv.T @ (arm.C(q, qd) - Mq @ Jinv @ arm.jacobian_dot(q, qd)) @ Jinv
         Dx = Jinv.T @ arm.D(q, qd) @ Jinv
-        funs = _functions(n, q, xd, Mx, Cx, Dx, Jinv.T @ arm.g(q), J)
+        funs = plant_functions(n, q, xd, Mx, Cx, Dx, Jinv.T @ arm.g(q), J)
         super().__init__(f"{arm.name}-operational", **funs, christoffel=False, signals=arm.pose_signals,
                          envelope=arm.envelope, source=arm.source)  # fmt: skip
         self._products = {

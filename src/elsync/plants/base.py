@@ -236,7 +236,7 @@ class ELPlant:
         """A plant from explicit expressions, each a function building a CasADi expression from
         the symbols ``x`` (and ``xdot``). Omitted ``D``, ``g`` are zero and ``J`` is ``I``."""
         x, xd = SX.sym("x", n), SX.sym("xdot", n)
-        funs = _functions(
+        funs = plant_functions(
             n,
             x,
             xd,
@@ -288,7 +288,7 @@ class ELPlant:
             Dx = secant_matrix(d, xd)
         else:
             Dx = SX.zeros(n, n)
-        funs = _functions(n, x, xd, Mx, Cx, Dx, gx, J(x) if J else SX.eye(n))
+        funs = plant_functions(n, x, xd, Mx, Cx, Dx, gx, J(x) if J else SX.eye(n))
         return cls(
             name,
             **funs,
@@ -323,7 +323,7 @@ def secant_matrix(d: SX, xd: SX) -> SX:
     return out
 
 
-def _functions(n: int, x: SX, xd: SX, Mx, Cx, Dx, gx, Jx) -> dict[str, ca.Function]:
+def plant_functions(n: int, x: SX, xd: SX, Mx, Cx, Dx, gx, Jx) -> dict[str, ca.Function]:
     def fn(label: str, args: Sequence[SX], expr) -> ca.Function:
         expr = SX(expr)
         if label != "g" and expr.shape != (n, n):  # pragma: no mutate block

@@ -1,5 +1,6 @@
-"""Plants by name: the scenario's plant table (:class:`~elsync.plants.config.PlantConfig`) made
-into a model, once per distinct table (and URDF file content) a process.
+"""Plants by name: the scenario's plant table (:class:`PlantConfig`: a packaged model, a URDF arm
+or a plant of your own by import path) made into a model, once per distinct table (and URDF
+file or plant module content) a process.
 
 :class:`Platform` is what a closed loop needs of a plant, ship or arm: the plant in its native
 coordinates and its Euler–Lagrange model in the coordination coordinates.
@@ -8,20 +9,160 @@ coordinates and its Euler–Lagrange model in the coordination coordinates.
 from __future__ import annotations
 
 import hashlib
+import importlib
+import inspect
+import json
+import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Annotated, Any, Literal
 
 import casadi as ca
+import numpy as np
+from pydantic import Field, model_validator
 
 from elsync._caches import register
+from elsync._fields import Finite, Model, NonNeg, Vec3, VecOrScalar
 from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
 from elsync.plants.base import ELPlant
-from elsync.plants.config import PlantConfig
 from elsync.plants.vessel import cybership2
+
+SHIP_MODELS = ("cybership2",)
+ARM_MODELS = ("planar2", "puma560", "urdf")
+PACKAGED_MODELS = SHIP_MODELS + ARM_MODELS
+
+_ARM_FIELDS = ("payload", "friction_viscous", "friction_static", "friction_smoothing", "urdf", "base", "tip",
+               "outputs", "orientation_offset", "singular_damping", "singular_threshold",
+               "compensate_static_friction")  # fmt: skip
+
+
+class PlantConfig(Model):
+    """A plant model.
+
+    Ships (``cybership2``): ``inertia_scale`` multiplies the parameters of M and C, ``damping`` is
+    ``full`` (linear + nonlinear) or ``linear``.
+
+    Arms (``planar2``, ``puma560``, ``urdf``): ``inertia_scale`` multiplies every link's mass and
+    inertia; ``payload`` is a point mass at the tool [kg]; friction ``Fv q̇ + Fs sgn(q̇)`` per joint
+    (``friction_viscous``, ``friction_static``: a number for every joint, a list, or
+    ``"published"`` for the Puma's own; ``friction_smoothing = w > 0`` uses ``tanh(q̇/w)``);
+    ``urdf``, ``base``, ``tip``, ``outputs``, ``orientation_offset`` describe a URDF arm; the
+    damped least-squares inverse starts below manipulability ``singular_threshold`` (0: off) with
+    damping up to ``singular_damping``. ``compensate_static_friction`` (control model only): add
+    the model's ``Fs sgn(q̇)`` to the command (Remark 2).
+
+    A plant of your own: ``model = "mypkg.ships:my_vessel"``, the import path of a callable that
+    returns an :class:`~elsync.plants.ELPlant` (for example built with
+    :meth:`~elsync.plants.ELPlant.from_lagrangian`) or an :class:`~elsync.plants.Arm`, called with
+    ``options`` as keyword arguments. A plant table may be given as that string alone
+    (``plant = "mypkg.ships:my_vessel"``). The module's source is part of the plant's identity:
+    an edited plant is a new compiled loop."""
+
+    model: str = "cybership2"
+    options: dict[str, Any] = {}
+    inertia_scale: Annotated[Finite, Field(gt=0)] = 1.0
+    damping: Literal["full", "linear"] = "full"
+    payload: NonNeg = 0.0
+    friction_viscous: VecOrScalar | Literal["published"] = 0.0
+    friction_static: VecOrScalar | Literal["published"] = 0.0
+    friction_smoothing: NonNeg = 0.0
+    urdf: str | None = None
+    base: str | None = None
+    tip: str | None = None
+    outputs: list[str] | None = None
+    orientation_offset: Vec3 | None = None
+    singular_damping: NonNeg = 0.05
+    singular_threshold: NonNeg = 0.0
+    compensate_static_friction: bool = False
+
+    @model_validator(mode="before")
+    @classmethod
+    def _shorthand(cls, data: Any) -> Any:
+        return {"model": data} if isinstance(data, str) else data
+
+    @property
+    def custom(self) -> bool:
+        """A plant of the user's own, by import path."""
+        return self.model not in PACKAGED_MODELS
+
+    @property
+    def is_arm(self) -> bool:
+        if self.custom:
+            return isinstance(_load_custom(self.model, self.options), Arm)
+        return self.model in ARM_MODELS
+
+    @model_validator(mode="after")
+    def _fields_of_kind(self) -> PlantConfig:
+        defaults = PlantConfig.model_construct()
+        if self.custom:
+            _load_custom(self.model, self.options)  # refuses a bad import path, naming it
+            for key in ("inertia_scale", "damping", *_ARM_FIELDS):
+                if getattr(self, key) != getattr(defaults, key):
+                    raise ValueError(f"@{key}: a plant of your own ({self.model}) takes its settings as options")
+            return self
+        if self.options:
+            raise ValueError(f"@options: for a plant of your own (model = 'module:callable'), not {self.model}")
+        if self.is_arm:
+            if self.damping != "full":
+                raise ValueError(f"@damping: applies to ships; {self.model} has friction_viscous/friction_static")
+        else:
+            for key in _ARM_FIELDS:
+                if getattr(self, key) != getattr(defaults, key):
+                    raise ValueError(f"@{key}: applies to arms, not to the ship model {self.model}")
+        if self.model == "urdf" and not self.urdf:
+            raise ValueError("@urdf: model = 'urdf' needs urdf = PATH")
+        if self.model != "urdf" and any(getattr(self, k) is not None for k in ("urdf", "base", "tip", "outputs")):
+            raise ValueError(f"urdf, base, tip and outputs describe model = 'urdf', not {self.model}")
+        for key in ("friction_viscous", "friction_static"):
+            v = getattr(self, key)
+            if v == "published" and self.model != "puma560":
+                raise ValueError(f"@{key}: 'published' exists for puma560 only")
+            if not isinstance(v, str) and min(np.atleast_1d(v)) < 0:
+                raise ValueError(f"@{key}: must be ≥ 0")
+        return self
+
 
 SX = ca.SX
 N_SHIP = 3
+
+
+@lru_cache(maxsize=32)
+def _load_custom_cached(path: str, options: str) -> ELPlant:
+    module_name, _, attr = path.partition(":")
+    if not module_name or not attr:
+        raise ValueError(f"@model: must be one of {', '.join(PACKAGED_MODELS)}, or the import path of a plant "
+                         f"of your own as 'module:callable', got {path!r}")  # fmt: skip
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"@model: cannot import {module_name!r} for the plant {path!r} ({exc})") from None
+    fn = getattr(module, attr, None)
+    if not callable(fn):
+        raise ValueError(f"@model: {module_name!r} has no callable {attr!r}")
+    try:
+        plant = fn(**json.loads(options))
+    except Exception as exc:
+        raise ValueError(f"@model: {path}({options}) failed: {type(exc).__name__}: {exc}") from None
+    if not isinstance(plant, ELPlant):
+        raise ValueError(f"@model: {path} must return an elsync.plants.ELPlant, got {type(plant).__name__}")
+    return plant
+
+
+def _load_custom(path: str, options: dict) -> ELPlant:
+    return _load_custom_cached(path, json.dumps(options, sort_keys=True))
+
+
+register(_load_custom_cached.cache_clear)
+
+
+def _module_digest(path: str) -> str:
+    """A digest of the source of a custom plant's module (its identity in the compile cache)."""
+    module = sys.modules.get(path.partition(":")[0])
+    try:
+        return hashlib.sha256(inspect.getsource(module).encode()).hexdigest()[:16]
+    except (OSError, TypeError):
+        return f"id{id(module)}"
 
 
 def make_plant(cfg: PlantConfig) -> ELPlant:
@@ -29,10 +170,43 @@ def make_plant(cfg: PlantConfig) -> ELPlant:
     return _make_plant(plant_key(cfg))
 
 
-def plant_key(cfg: PlantConfig) -> str:
-    """The plant table as structure: its fields, and for a URDF arm the file's content digest
-    (an edited file under the same path is another plant, not a stale compiled loop)."""
-    key = cfg.model_dump_json()
+def plant_from_key(key: str) -> ELPlant:
+    """The plant of a :func:`plant_key` (built once per key)."""
+    return _make_plant(key)
+
+
+def plant_key(cfg: PlantConfig, role: str = "both") -> str:
+    """The plant table as structure, in canonical form: its fields less those without effect
+    given the others and the plant's ``role``, and for a URDF arm the file's content digest
+    (an edited file under the same path is another plant, not a stale compiled loop).
+
+    Without effect: the friction smoothing without static friction, the damped inverse's
+    damping where it is off, an orientation offset without orientation outputs; for a plant
+    that is only simulated (``role="simulated"``, a follower's plant) its damped inverse, which
+    is never taken; for a control model only (``role="control"``) static friction and its
+    smoothing unless it compensates them (Remark 2: they are not part of its ``D``). A leader's
+    plant is both (``"both"``). ``tests/sim/test_structure.py`` holds this to the assembled loops:
+    the key changes exactly when the loop does."""
+    data = cfg.model_dump(mode="json")
+    if cfg.is_arm:
+        unset = PlantConfig.model_construct()
+
+        def drop(*keys: str) -> None:
+            data.update({k: getattr(unset, k) for k in keys})
+
+        static = cfg.friction_static
+        if role == "control" and not cfg.compensate_static_friction:
+            drop("friction_static", "friction_smoothing")
+        elif static != "published" and not np.any(np.atleast_1d(static)):
+            drop("friction_smoothing", "compensate_static_friction")
+        if cfg.singular_threshold == 0 or role == "simulated":
+            drop("singular_damping", "singular_threshold")
+        outputs = cfg.outputs or (("x", "z") if cfg.model == "planar2" else OUTPUTS)
+        if not {"roll", "pitch", "yaw"} & set(outputs):
+            data["orientation_offset"] = None
+    key = json.dumps(data, sort_keys=True)
+    if cfg.custom:
+        key += f"#source={_module_digest(cfg.model)}"
     if cfg.model == "urdf":
         path = Path(cfg.urdf)
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else "missing"
@@ -40,9 +214,16 @@ def plant_key(cfg: PlantConfig) -> str:
     return key
 
 
+def plant_config(key: str) -> PlantConfig:
+    """The (canonical) plant table of a :func:`plant_key`."""
+    return PlantConfig.model_validate_json(key.split("#")[0])
+
+
 @lru_cache(maxsize=32)
 def _make_plant(key: str) -> ELPlant:
-    cfg = PlantConfig.model_validate_json(key.split("#urdf=")[0])
+    cfg = plant_config(key)
+    if cfg.custom:
+        return _load_custom(cfg.model, cfg.options)
     if not cfg.is_arm:
         return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
     published = dict(zip(("friction_viscous", "friction_static"), PUMA560_FRICTION, strict=True))
@@ -75,7 +256,10 @@ class Platform:
 
     @classmethod
     def of(cls, cfg: PlantConfig) -> Platform:
-        plant = make_plant(cfg)
+        return cls.of_plant(make_plant(cfg))
+
+    @classmethod
+    def of_plant(cls, plant: ELPlant) -> Platform:
         return cls(plant, plant.operational if isinstance(plant, Arm) else plant)
 
     @property
@@ -97,8 +281,8 @@ class Platform:
 
 def plant_dofs(cfg: PlantConfig) -> int:
     """Degrees of freedom of a plant model (a URDF arm's by loading it)."""
+    if cfg.custom or cfg.model == "urdf":
+        return make_plant(cfg).n
     if not cfg.is_arm:
         return N_SHIP
-    if cfg.model == "urdf":
-        return make_plant(cfg).n
     return {"planar2": 2, "puma560": 6}[cfg.model]

@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import xarray as xr  # noqa: E402
 
 COLORS = {"x": "tab:blue", "y": "tab:green", "psi": "tab:red"}
@@ -52,6 +53,49 @@ def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
     if "joint" in ds.tau.dims:
         axes[2].legend(ncol=6, fontsize=7)
     axes[-1].set_xlabel("time [s]")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+HULL = ((0.63, 0.0), (0.4, 0.145), (-0.63, 0.145), (-0.63, -0.145), (0.4, -0.145))  # Cybership II: 1.26 × 0.29 m
+
+
+def _outline(ax, north: float, east: float, psi: float, color) -> None:
+    """A ship's hull at (north, east) with heading psi, on a chart turned a quarter (north to
+    the right, east down: a ship heading north has its port side up)."""
+    c, s = np.cos(psi), np.sin(psi)
+    pts = [(north + c * x - s * y, east + s * x + c * y) for x, y in HULL]
+    ax.add_patch(plt.Polygon(pts, closed=True, fill=False, ec=color, lw=0.8))
+
+
+def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: float = 20.0) -> Path:
+    """A run of several ships: their paths on a chart (north to the right, east down, equal axes)
+    with the hulls every ``every`` seconds, and each follower's position error norm (x, y)."""
+    fig, (ax, ax_e) = plt.subplots(2, 1, figsize=(12, 7.5), constrained_layout=True,
+                                   gridspec_kw={"height_ratios": [1.2, 1]})  # fmt: skip
+    times = ds.time.values
+    marks = [int(i) for i in np.searchsorted(times, np.arange(0.0, times[-1] + 1e-9, every))]
+    lead = ds.leader_position
+    ax.plot(lead.sel(dof="x"), lead.sel(dof="y"), color="k", lw=1.2, label="leader")
+    for k in marks:
+        _outline(ax, *lead.isel(time=k).values, "k")
+    for i, (name, scheme) in enumerate(zip(ds.follower.values, ds.attrs["scheme"].split(","), strict=True)):
+        color = f"C{i}"
+        pos = ds.follower_position.sel(follower=name)
+        ax.plot(pos.sel(dof="x"), pos.sel(dof="y"), color=color, lw=1, label=f"{name} ({scheme})")
+        tgt = ds.coordination_target.sel(follower=name)
+        ax.plot(tgt.sel(dof="x"), tgt.sel(dof="y"), color=color, lw=0.6, ls=":")
+        for k in marks:
+            _outline(ax, *pos.isel(time=k).values, color)
+        e = (pos - tgt).sel(dof=["x", "y"])
+        ax_e.semilogy(ds.time, np.sqrt((e**2).sum("dof")), color=color, lw=1, label=str(name))
+    ax.set(xlabel="north N [m]", ylabel="east E [m]", aspect="equal",
+           title=f"paths, hulls every {every:g} s (dotted: each follower's station beside the leader)")  # fmt: skip
+    ax.invert_yaxis()
+    ax.legend(fontsize=8, ncol=len(ds.follower) + 1, loc="upper left")
+    ax_e.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="coordination error")
+    ax_e.grid(alpha=0.3, which="both")
+    ax_e.legend(fontsize=8)
     fig.suptitle(title)
     return save_figure(fig, path)
 

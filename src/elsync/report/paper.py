@@ -27,6 +27,7 @@ from elsync.study.paper import (
     baseline_comparison,
     comparison,
     filter_comparison,
+    headline,
 )
 
 ROW_TITLE = {"dynamic": "Obs.-contr. error", "kinematic": "Virt. vehicle error"}
@@ -174,9 +175,41 @@ def _filter_html(summary: pd.DataFrame) -> str:
     return "<ul>" + "".join(items) + "</ul>"
 
 
+def _others_html(summary: pd.DataFrame, others: tuple[str, ...]) -> str:
+    """Other registered schemes beside the paper's two: the headline of every case."""
+    if not others:
+        return ""
+    rows = []
+    for case in CASES:
+        vals = {s: headline(summary, case.scenario, s, case.metric) for s in (*SCHEMES, *others)}
+        cells = "".join(f"<td>{vals[s][0]:.4g} (× {vals[s][1]:.2f})</td>" for s in (*SCHEMES, *others))
+        rows.append(f"<tr><th>{case.scenario}</th><td>{case.metric.replace('_', ' ')}</td>{cells}</tr>")
+    head = "".join(f"<th>{s}</th>" for s in (*SCHEMES, *others))
+    names = ", ".join(others)
+    return (f"<h2>Other schemes</h2><p>Registered schemes run on every case with the same protocol ({names};"
+            " elsync.schemes): each case's headline metric, its median over seeds and, in brackets, its ratio to the"
+            f" same scheme's nominal value.</p><table><tr><th>case</th><th>metric</th>{head}</tr>{''.join(rows)}"
+            "</table>")  # fmt: skip
+
+
+def _two_sided_html(per: dict | None) -> str:
+    if not per:
+        return ""
+    rows = "".join(f"<tr><th>{name}</th><td>{m['scheme']}</td><td>{m['coordination_error_region']:.4g}</td>"
+                   f"<td>{max(m['estimation_velocity_bound'][:2]):.4g}</td><td>{max(m['tau_peak']):.4g}</td>"
+                   f"<td>{m['settling_time']:.3g}</td></tr>" for name, m in per.items())  # fmt: skip
+    return ("<h2>Two-sided replenishment</h2><p>paper/unrep-two-sided: the supply ship of paper/nominal and two "
+            "receiving ships 0.6 m abeam (40 m at full scale), to port with the kinematic scheme and to starboard "
+            "with the dynamic one, each seeing only its own measurement of the supply ship (figure \"two_sided\"). "
+            "</p><table><tr><th>follower</th><th>scheme</th><th>error region [m]</th><th>leader-velocity estimate "
+            f"bound, x–y [m/s]</th><th>peak force [N]</th><th>settling [s]</th></tr>{rows}</table>")  # fmt: skip
+
+
 def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int,
-                 overrides: dict | None = None, robots: tuple[list, dict] | None = None) -> Path:  # fmt: skip
-    """The self-contained HTML report; ``robots``: the robot section's records and figures."""
+                 overrides: dict | None = None, robots: tuple[list, dict] | None = None,
+                 others: tuple[str, ...] = (), two_sided: dict | None = None) -> Path:  # fmt: skip
+    """The self-contained HTML report; ``robots``: the robot section's records and figures;
+    ``others``: other schemes run on every case; ``two_sided``: the two-sided run's metrics."""
     robot_html = robot.section_html(*robots, _img) if robots else ""
     summary = summary[summary.scenario.str.startswith("paper/")]
     main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
@@ -212,6 +245,8 @@ scenario file).</p>
 <h2>Table</h2>{table}<p>Every metric, per DOF, is in <code>summary.csv</code> and <code>summary.md</code>.</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
 two; left the transient, right the steady state on its own scale.</p>{figs}
+{_others_html(summary, others)}
+{_two_sided_html(two_sided)}
 {robot_html}
 </body></html>"""
     path.write_text(doc)

@@ -1,5 +1,15 @@
 """Scenarios: validated TOML descriptions of a run."""
 
-from elsync.scenario.schema import Scenario, load_scenario, packaged_scenarios
+from elsync.scenario.schema import (
+    FollowerView,
+    Scenario,
+    apply_overrides,
+    keyword_overrides,
+    load_scenario,
+    packaged_scenarios,
+    parse_value,
+    scheme_table,
+)
 
-__all__ = ["Scenario", "load_scenario", "packaged_scenarios"]
+__all__ = ["FollowerView", "Scenario", "apply_overrides", "keyword_overrides", "load_scenario",
+           "packaged_scenarios", "parse_value", "scheme_table"]  # fmt: skip

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -20,10 +21,10 @@ from pydantic import ConfigDict, Field, PrivateAttr, ValidationError, create_mod
 
 from elsync import schemes
 from elsync._arrays import gain_matrix
-from elsync._fields import Finite, GainValue, Model, Vec, Vec3, VecOrScalar
+from elsync._fields import N_DOF, Finite, GainValue, Model, Vec, Vec3, VecOrScalar
 from elsync.errors import InputError
-from elsync.plants.config import PlantConfig
-from elsync.plants.registry import make_plant, plant_dofs
+from elsync.plants.registry import PlantConfig, make_plant, plant_dofs
+from elsync.plants.vessel import Vessel
 
 
 class ReferenceConfig(Model):
@@ -69,6 +70,32 @@ class FollowerConfig(Model):
     # sampled-data controller at the step rate (measurements and τ held over each step), the
     # discretization elsync.deploy.Follower runs.
     sampled: bool = False
+
+
+class FollowerEntry(FollowerConfig):
+    """One of several followers (``[[followers]]``): its own table (plant, ``x0``, ``v0``,
+    separation, sampled) over the scenario's ``[follower]`` defaults, and optionally its own
+    control model (default: the scenario's ``control_model``, else its plant), scheme (default:
+    the run's ``--scheme``, else ``kinematic``) and gains for that scheme (default: the
+    scenario's ``[schemes.<scheme>.gains]``)."""
+
+    name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
+    scheme: str | None = None
+    control_model: PlantConfig | None = None
+    gains: dict[str, Any] | None = None
+
+
+@dataclass(frozen=True)
+class FollowerView:
+    """A follower as a run sees it: its name and index (its random streams), its table, its
+    control model, the scheme it runs and that scheme's gains (matrices)."""
+
+    name: str
+    index: int
+    table: FollowerConfig
+    control: PlantConfig
+    scheme: str
+    gains: dict[str, np.ndarray]
 
 
 class CurrentConfig(Model):
@@ -195,6 +222,7 @@ class Scenario(Model):
     steady_window: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
     leader: LeaderConfig = LeaderConfig()
     follower: FollowerConfig
+    followers: list[FollowerEntry] | None = None  # several followers; [follower] holds their defaults
     control_model: PlantConfig | None = None  # default: the follower's own plant
     disturbances: DisturbanceConfig = DisturbanceConfig()
     noise: NoiseConfig = NoiseConfig()
@@ -209,6 +237,22 @@ class Scenario(Model):
         if key not in self._memo:
             self._memo[key] = compute()
         return self._memo[key]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _entries(cls, data: Any) -> Any:
+        """``[[followers]]`` over the ``[follower]`` defaults; ``follower`` becomes the first."""
+        if not isinstance(data, dict) or not data.get("followers"):
+            return data
+        entries = data["followers"]
+        if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+            raise ValueError("@followers: must be an array of tables ([[followers]])")
+        base = data.get("follower") or {}
+        if not isinstance(base, dict):
+            return data
+        merged = [_merge(base, e) for e in entries]
+        own = set(FollowerEntry.model_fields) - set(FollowerConfig.model_fields)
+        return {**data, "followers": merged, "follower": {k: v for k, v in merged[0].items() if k not in own}}
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -237,6 +281,10 @@ class Scenario(Model):
             lengths |= {f"{table}.{k}": getattr(cfg, k) for k in ("friction_viscous", "friction_static")}
         if self.saturation.enabled and self.saturation.limits is not None:
             lengths["saturation.limits"] = self.saturation.limits
+        if self.followers:  # [follower] is the first of them
+            del lengths["follower.x0"], lengths["follower.v0"]
+        for i, e in enumerate(self.followers or ()):
+            lengths |= {f"followers.{i}.x0": e.x0, f"followers.{i}.v0": e.v0}
         for key, value in lengths.items():
             if isinstance(value, list) and len(value) != n:
                 raise ValueError(f"@{key}: must have {n} entries (one per DOF of {self.leader.plant.model}), "
@@ -247,10 +295,6 @@ class Scenario(Model):
         plants = {"leader.plant": self.leader.plant, "follower.plant": self.follower.plant,
                   "control_model": self.control}  # fmt: skip
         arm = self.leader.plant.is_arm
-        for key, cfg in plants.items():
-            if cfg.is_arm != arm:
-                raise ValueError(f"@{key}.model: {cfg.model} and leader.plant {self.leader.plant.model} must both "
-                                 "be ships or both arms")  # fmt: skip
         if self.follower.plant.compensate_static_friction or self.leader.plant.compensate_static_friction:
             raise ValueError("@control_model.compensate_static_friction: belongs to control_model (what the "
                              "controller compensates), not to a plant")
@@ -267,11 +311,58 @@ class Scenario(Model):
             if self.noise.enabled and self.noise.follower:
                 raise ValueError("@noise.follower: an arm's own pose comes from its joint encoders; "
                                  "set noise.follower = false")  # fmt: skip
-        elif r.kind in ("circle", "eight"):
+        elif r.kind in ("circle", "eight") and not self.leader.plant.custom:
             raise ValueError(f"@leader.reference.kind: {r.kind!r} is an arm's path; ships take 'sine' or 'hold'")
+        self._check_custom(plants)
+        if self.followers:
+            self._check_entries(arm)
+            for i, e in enumerate(self.followers):
+                plants |= {f"followers.{i}.plant": e.plant, f"followers.{i}.control_model": self._control_of(e)}
+        for key, cfg in plants.items():
+            if cfg.is_arm != arm:
+                raise ValueError(f"@{key}.model: {cfg.model} and leader.plant {self.leader.plant.model} must both "
+                                 "be ships or both arms")  # fmt: skip
         dims = {key: plant_dofs(cfg) for key, cfg in plants.items()}
         if len(set(dims.values())) != 1:
             raise ValueError(f"@follower.plant: the plants must have the same number of DOFs, got {dims}")
+
+    def _check_custom(self, plants: dict[str, PlantConfig]) -> None:
+        """What a plant of the user's own (not a ship, not an arm) can be given."""
+        if self.is_arm or not any(cfg.custom for cfg in plants.values()):
+            return
+        n, r = self.n, self.leader.reference
+        if r.kind == "sine" and n != N_DOF:
+            raise ValueError(f"@leader.reference.kind: 'sine' is the ship path (north, east, heading); a plant of "
+                             f"{n} DOFs takes 'circle', 'eight' or 'hold'")  # fmt: skip
+        if self.follower.separation != 0 and n != N_DOF:
+            raise ValueError("@follower.separation: a lateral station needs a heading (the third DOF of a ship)")
+        if self.disturbances.current.enabled and not all(isinstance(make_plant(c), Vessel) for c in plants.values()):
+            raise ValueError("@disturbances.current: applies to ships (elsync.plants.Vessel)")
+        if self.saturation.enabled and self.saturation.limits is None and n != N_DOF:
+            raise ValueError(f"@saturation.limits: required for a plant of your own ({n} actuators)")
+
+    def _check_entries(self, arm: bool) -> None:
+        names = [e.name for e in self.followers]
+        if len(set(names)) != len(names):
+            raise ValueError(f"@followers: every follower needs its own name, got {names}")
+        if len({e.sampled for e in self.followers}) > 1:
+            raise ValueError("@followers: either every follower's controller is sampled or none is")
+        for i, e in enumerate(self.followers):
+            if e.scheme is not None and e.scheme not in schemes.names():
+                raise ValueError(f"@followers.{i}.scheme: must be one of {', '.join(schemes.names())}, "
+                                 f"got {e.scheme!r}")  # fmt: skip
+            if e.gains is not None:
+                if e.scheme is None:
+                    raise ValueError(f"@followers.{i}.gains: name the scheme they are for (followers.{i}.scheme)")
+                try:
+                    table = scheme_table(schemes.get(e.scheme)).model_validate({"gains": e.gains})
+                except ValidationError as exc:
+                    loc, msg = _error_parts(exc)
+                    raise ValueError(f"@followers.{i}.{loc}: {msg}") from None
+                for key in schemes.get(e.scheme).matrix_gains:
+                    gain_matrix(getattr(table.gains, key), self.n, f"followers.{i}.gains.{key}")
+            if arm and e.separation != 0:
+                raise ValueError(f"@followers.{i}.separation: applies to ships")
 
     @property
     def n(self) -> int:
@@ -303,6 +394,31 @@ class Scenario(Model):
     @property
     def control(self) -> PlantConfig:
         return self.control_model or self.follower.plant
+
+    def _control_of(self, entry: FollowerEntry) -> PlantConfig:
+        return entry.control_model or self.control_model or entry.plant
+
+    def follower_views(self, scheme: str | None = None) -> list[FollowerView]:
+        """Every follower of a run with ``scheme`` (None: each its own, else ``kinematic``;
+        a scheme given sets every follower's): one for a scenario without ``[[followers]]``."""
+        if not self.followers:
+            name = scheme or "kinematic"
+            return [FollowerView("follower", 0, self.follower, self.control, name, self.gains(name))]
+        views = []
+        for i, e in enumerate(self.followers):
+            name = scheme or e.scheme or "kinematic"
+            own = e.gains is not None and name == e.scheme
+            gains = self._matrix_gains(name, e.gains, f"followers.{i}.gains") if own else self.gains(name)
+            table = FollowerConfig(**{k: getattr(e, k) for k in FollowerConfig.model_fields})
+            views.append(FollowerView(e.name, i, table, self._control_of(e), name, gains))
+        return views
+
+    def _matrix_gains(self, scheme: str, values: dict, field: str) -> dict[str, np.ndarray]:
+        matrix = schemes.get(scheme).matrix_gains
+        g = scheme_table(schemes.get(scheme)).model_validate({"gains": values}).gains
+        out = {k: gain_matrix(getattr(g, k), self.n, f"{field}.{k}") for k in matrix}
+        out.update({k: np.array(float(v)) for k, v in g.model_dump().items() if k not in matrix})
+        return out
 
     def gains(self, scheme: str) -> dict[str, np.ndarray]:
         """The scheme's gains: matrix gains as n×n matrices, scalar ones as 0-d arrays (copies;
@@ -379,6 +495,11 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+
+
+def keyword_overrides(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``schemes__kinematic__gains__L2=0.8`` and ``**{"schemes.kinematic.gains.L2": 0.8}`` alike."""
+    return {k.replace("__", "."): v for k, v in kwargs.items()}
 
 
 def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
@@ -467,4 +588,6 @@ def _toml_value(value: Any) -> str:
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table (an entry of [[followers]])
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items() if v is not None) + "}"
     return repr(float(value)) if isinstance(value, float) else str(value)

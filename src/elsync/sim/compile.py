@@ -20,7 +20,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from elsync._caches import register
+from elsync._caches import register_mapping
 
 # hidden visibility (CASADI_SYMBOL_EXPORT keeps the entry points): CasADi's generated helpers
 # (casadi_fabs, casadi_sq) are extern, so under -fPIC every call went through the PLT; inlined,
@@ -30,7 +30,7 @@ FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-fvisibility=hidden", "-D
 # faster than the function, and the -O1 code ran as fast (19 µs a right-hand side either way)
 LARGE_SOURCE = 400_000
 _memory: dict[str, tuple[list[ca.Function], Path]] = {}
-register(_memory.clear)
+register_mapping(_memory)
 _warned = False
 
 
@@ -47,7 +47,7 @@ def jit_enabled() -> bool:
     return os.environ.get("ELSYNC_JIT", "1") not in ("0", "false", "no")
 
 
-def _compiler() -> list[str] | None:
+def compiler() -> list[str] | None:
     cc = os.environ.get("CC", "cc")
     parts = shlex.split(cc)
     return parts if parts and shutil.which(parts[0]) else None
@@ -104,7 +104,7 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None,
         return compiled, lib
     lib = cache_dir() / f"{name}_{digest}.so"
     if not lib.exists():
-        cc = _compiler()
+        cc = compiler()
         try:
             if cc is None:
                 raise OSError("no C compiler found (set CC)")

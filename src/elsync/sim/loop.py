@@ -18,12 +18,13 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
 import xarray as xr
 
-from elsync._caches import register
+from elsync._caches import register, register_mapping
 from elsync.errors import InputError, SimulationDiverged
 from elsync.sim.compile import compile_functions, jit_enabled, load_tagged
 from elsync.sim.integrate import rk4, rk4_stages, rk4_tableau
@@ -33,13 +34,15 @@ from elsync.sim.params import Slots
 @dataclass(frozen=True)
 class Signal:
     """A recorded signal: ``dims`` is ``("dof",)`` for per-DOF vectors, ``("joint",)`` for an
-    arm's joint-space vectors, or ``()`` for scalars."""
+    arm's joint-space vectors, or ``()`` for scalars; ``follower``: whose it is, in a loop of
+    several followers (their signals of one name are stacked along a ``follower`` dimension)."""
 
     name: str
     size: int
     units: tuple[str, ...] | str
     description: str
     dims: tuple[str, ...] = ("dof",)
+    follower: str = ""
 
 
 @dataclass
@@ -86,7 +89,6 @@ class LoopSpec:
     exo: Slots
     dof_names: tuple[str, ...]
     attrs: dict = field(default_factory=dict)
-    helpers: dict = field(default_factory=dict)
     step: ca.SX | None = None  # the next state, when the loop is not one RK4 step of ``rhs``
     joint_names: tuple[str, ...] = ()  # an arm's joints (the "joint" dimension)
     held: HeldStep | None = None  # what ``step`` is made of, for a sampled loop
@@ -95,6 +97,9 @@ class LoopSpec:
     lead: tuple[str, ...] = ()
     lead_view: LeadView | None = None  # the rest written in the leader's output (else in its states)
     lead_key: str = ""  # the leading block's own structure: loops that agree on it share its passes
+    streams: dict[str, int] = field(default_factory=dict)  # per-step input slot -> its random stream
+    followers: tuple[str, ...] = ()  # the followers' names, in a loop of several
+    parts: Any = None  # the assembly's typed parts (elsync.sim.assemble.LoopParts)
 
     def state_index(self, name: str) -> slice:
         offset = 0
@@ -148,7 +153,7 @@ class _Call:
         self.trigger()
 
 
-def _step_function(spec: LoopSpec, dt: float) -> ca.Function:
+def step_function(spec: LoopSpec, dt: float) -> ca.Function:
     """The RK4 step ``(X, t, w, p) -> (X⁺, y)``, symbolic."""
     p, w = spec.params.symbol(), spec.exo.symbol()
     y = ca.vertcat(*(expr for _, expr in spec.signals))
@@ -391,7 +396,7 @@ class _Native:
 
 
 _compiled: dict[tuple, _Native] = {}
-register(_compiled.clear)
+register_mapping(_compiled)
 
 
 def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
@@ -412,7 +417,7 @@ def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
     if cached is not None:
         (step,), lib = cached
     else:
-        step = _step_function(spec, dt)
+        step = step_function(spec, dt)
         (step,), lib = compile_functions([step], tag=tag, extra=driver_source(step))
     if lib is not None:
         return _Native(step=step, driver=_Driver(lib, step))
@@ -565,35 +570,36 @@ class CompiledLoop:
         raise IndexError(row)
 
     def _to_dataset(self, y: np.ndarray, attrs: dict) -> xr.Dataset:
-        data = {}
+        blocks: dict[str, list[tuple[Signal, np.ndarray]]] = {}
         offset = 0
         for sig, _ in self.spec.signals:
-            block = y[offset : offset + sig.size]
+            blocks.setdefault(sig.name, []).append((sig, y[offset : offset + sig.size]))
             offset += sig.size
-            units = sig.units if isinstance(sig.units, str) else " ".join(
-                f"[{u}]" for u in sig.units
-            )
-            if sig.dims:
-                data[sig.name] = (("time", *sig.dims), block.T, {"units": units,
-                                                                 "description": sig.description})
+        followers = list(self.spec.followers)
+        data = {}
+        for name, parts in blocks.items():
+            sig = parts[0][0]
+            units = sig.units if isinstance(sig.units, str) else " ".join(f"[{u}]" for u in sig.units)
+            meta = {"units": units, "description": sig.description}
+            if sig.follower and [s.follower for s, _ in parts] == followers:  # one per follower: stacked
+                values = np.stack([b.T if sig.dims else b[0] for _, b in parts])
+                data[name] = (("follower", "time", *sig.dims), values, meta)
             else:
-                data[sig.name] = (("time",), block[0], {"units": units,
-                                                        "description": sig.description})
+                for s, block in parts:
+                    key = name if not s.follower else f"{s.follower}_{name}"
+                    data[key] = (("time", *sig.dims), block.T if sig.dims else block[0], meta)
         coords = {"time": ("time", self.time[: y.shape[1]], {"units": "s"}),
                   "dof": ("dof", list(self.spec.dof_names))}
         if self.spec.joint_names:
             coords["joint"] = ("joint", list(self.spec.joint_names))
-        ds = xr.Dataset(
-            data,
-            coords=coords,
-            attrs={**self.spec.attrs, **attrs, "dt": self.dt,
-                   "compiled": int(self.compiled)},
-        )  # fmt: skip
-        return ds
+        if followers:
+            coords["follower"] = ("follower", followers)
+        meta = {**self.spec.attrs, **attrs, "dt": self.dt, "compiled": int(self.compiled)}
+        return xr.Dataset(data, coords=coords, attrs=meta)
 
 
 _cache: dict[tuple, CompiledLoop] = {}
-register(_cache.clear)
+register_mapping(_cache)
 
 
 def compiled_loop(key: str, builder: Callable[[], LoopSpec], dt: float, steps: int) -> CompiledLoop:

@@ -23,12 +23,13 @@ class Slots:
         self._syms: list[ca.SX] = []
         self._size = 0
 
-    def vector(self, name: str, n: int) -> ca.SX:
-        """A vector slot of length ``n``."""
-        return self._add(name, n, (n,))
+    def vector(self, name: str, n: int, *, shared: bool = False) -> ca.SX:
+        """A vector slot of length ``n``; ``shared``: the slot's symbol if it exists already
+        (one value read by several parts, such as a current every follower is in)."""
+        return self._add(name, n, (n,), shared)
 
-    def scalar(self, name: str) -> ca.SX:
-        return self._add(name, 1, ())
+    def scalar(self, name: str, *, shared: bool = False) -> ca.SX:
+        return self._add(name, 1, (), shared)
 
     def gain(self, name: str, n: int, diagonal: bool) -> ca.SX:
         """An n×n gain: its diagonal as ``n`` numbers, or all ``n²`` entries."""
@@ -36,8 +37,10 @@ class Slots:
             return ca.diag(self._add(name, n, ("diag", n)))
         return ca.reshape(self._add(name, n * n, (n, n)), n, n)
 
-    def _add(self, name: str, size: int, shape: tuple) -> ca.SX:
+    def _add(self, name: str, size: int, shape: tuple, shared: bool = False) -> ca.SX:
         if name in self._slots:
+            if shared and self._slots[name][1:] == (size, shape):
+                return self._syms[list(self._slots).index(name)]
             raise ValueError(f"slot {name!r} defined twice in {self.label}")
         sym = ca.SX.sym(name.replace(".", "_"), size)
         self._slots[name] = (self._size, size, shape)
@@ -83,9 +86,12 @@ class Slots:
 
     def pack_steps(self, values: Mapping[str, np.ndarray], steps: int) -> np.ndarray:
         """Per-step inputs: each slot's value is an array (steps, size); returns (size, steps),
-        laid out column by column (Fortran order, what the native code reads, so no copy)."""
-        out = np.zeros((steps, self._size)).T
+        laid out column by column (Fortran order, what the native code reads, so no copy). A slot
+        without a value is an error (never zeros)."""
+        missing = [k for k in self._slots if k not in values]
+        if missing:
+            raise InputError(f"{self.label}: no samples for {', '.join(missing)}")
+        out = np.empty((steps, self._size)).T
         for name, (offset, size, _) in self._slots.items():
-            if name in values:
-                out[offset : offset + size] = np.asarray(values[name], dtype=float).reshape(steps, size).T
+            out[offset : offset + size] = np.asarray(values[name], dtype=float).reshape(steps, size).T
         return out

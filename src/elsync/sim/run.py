@@ -10,43 +10,25 @@ import xarray as xr
 
 from elsync._version import __version__
 from elsync.errors import InputError
-from elsync.scenario.schema import Scenario, load_scenario
-from elsync.sim.assemble import (
-    coordination_spec,
-    coordination_structure,
-    coordination_values,
-    initial_leader,
-    leader_spec,
-    leader_structure,
-    leader_values,
-)
+from elsync.scenario.schema import Scenario, keyword_overrides, load_scenario
+from elsync.sim.assemble import build_loop, initial_leader, leader_spec
 from elsync.sim.loop import CompiledLoop, compiled_loop, horizon_steps
-
-EXO_STREAMS = ("noise.leader", "noise.follower", "force.white", "wild.leader", "wild.follower")
-
-
-def _cache_clear() -> None:
-    """Forget every compiled loop of this process (tests of the compile path use it)."""
-    from elsync.sim import loop
-
-    loop._cache.clear()
+from elsync.sim.parts import STREAMS
+from elsync.sim.resolve import LoopStructure, leader_structure, leader_values, loop_values, resolve
 
 
-def _overrides(kwargs: dict[str, Any]) -> dict[str, Any]:
-    """``schemes__kinematic__gains__L2=0.8`` and ``**{"schemes.kinematic.gains.L2": 0.8}`` alike."""
-    return {k.replace("__", "."): v for k, v in kwargs.items()}
-
-
-def exogenous_samples(seed: int, steps: int, names: list[str] | None = None, n: int = 3) -> dict[str, np.ndarray]:
-    """Per-step standard normal samples of the named streams (all by default). Each stream has
-    its own generator, seeded with ``(seed, stream index)``: the same seed gives a stream the
-    same numbers whatever else is switched on, and streams nobody uses are not drawn. ``n``:
-    the number of DOFs."""
+def exogenous_samples(seed: int, steps: int, streams: dict[str, int] | None = None,
+                      n: int = 3) -> dict[str, np.ndarray]:  # fmt: skip
+    """Per-step standard normal samples of the declared streams (slot name → stream index, as
+    the loop's parts declare them; default: the first follower's :data:`~elsync.sim.parts.STREAMS`).
+    Each stream has its own generator, seeded with ``(seed, stream index)``: the same seed gives
+    a stream the same numbers whatever else is switched on, and streams nobody uses are not
+    drawn. ``n``: the number of DOFs."""
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
-    wanted = EXO_STREAMS if names is None else [s for s in EXO_STREAMS if s in names]
-    return {name: np.random.default_rng([int(seed), EXO_STREAMS.index(name)]).standard_normal((steps + 1, n))
-            for name in wanted}  # fmt: skip
+    streams = {name: i for i, name in enumerate(STREAMS)} if streams is None else streams
+    return {name: np.random.default_rng([int(seed), index]).standard_normal((steps + 1, n))
+            for name, index in streams.items()}  # fmt: skip
 
 
 def _attrs(sc: Scenario, **extra: Any) -> dict:
@@ -55,9 +37,10 @@ def _attrs(sc: Scenario, **extra: Any) -> dict:
 
 def run_leader(scenario: str | Path | Scenario, **overrides: Any) -> xr.Dataset:
     """The leader ship alone under its tracking controller."""
-    sc = load_scenario(scenario, _overrides(overrides))
+    sc = load_scenario(scenario, keyword_overrides(overrides))
     steps = horizon_steps(sc.t_end, sc.dt)
-    loop = compiled_loop(leader_structure(sc), lambda: leader_spec(sc), sc.dt, steps)
+    cfg = LoopStructure(leader_structure(sc), (), sc.n, float(sc.dt))
+    loop = compiled_loop(repr(cfg.leader), lambda: leader_spec(cfg), sc.dt, steps)
     p = loop.spec.params.pack(leader_values(sc))
     xm0, vm0 = initial_leader(loop.spec, sc, p)
     x0 = loop.spec.pack_state({"xm": xm0, "vm": vm0})
@@ -65,51 +48,58 @@ def run_leader(scenario: str | Path | Scenario, **overrides: Any) -> xr.Dataset:
     return loop.dataset(y, _attrs(sc, run="leader"))
 
 
-def coordination_loop(sc: Scenario, scheme: str, names: tuple[str, ...] | None = None) -> CompiledLoop:
+def coordination_loop(sc: Scenario, scheme: str | None = None, names: tuple[str, ...] | None = None) -> CompiledLoop:
     """The compiled closed loop of a scenario and scheme (cached per structure), recording
     only the signals ``names`` when given."""
-    sc.gains(scheme)  # refuses an unknown scheme, or one the scenario has no gains for
     steps = horizon_steps(sc.t_end, sc.dt)
-    key = sc.memo(("structure", scheme), lambda: coordination_structure(sc, scheme))
-    key += "" if names is None else "|" + ",".join(names)
-    return compiled_loop(key, lambda: coordination_spec(sc, scheme, names), sc.dt, steps)
+    cfg = sc.memo(("structure", scheme, names), lambda: resolve(sc, scheme, names))
+    return compiled_loop(cfg.key, lambda: build_loop(cfg), sc.dt, steps)
 
 
 def prepare(
-    sc: Scenario, scheme: str, seed: int, names: tuple[str, ...] | None = None
+    sc: Scenario, scheme: str | None, seed: int, names: tuple[str, ...] | None = None
 ) -> tuple[CompiledLoop, np.ndarray, np.ndarray, np.ndarray]:
     """Compiled loop, initial state, parameters and per-step inputs of one run."""
     loop = coordination_loop(sc, scheme, names)
     spec = loop.spec
-    p = spec.params.pack(sc.memo(("values", scheme), lambda: coordination_values(sc, scheme)))
+    p = spec.params.pack(sc.memo(("values", scheme), lambda: loop_values(sc, scheme)))
     n = sc.n
-    w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps, spec.exo.names, n), loop.steps + 1)
+    w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps, spec.streams, n), loop.steps + 1)
     xm0, vm0 = initial_leader(spec, sc, p)
-    x0 = np.asarray(sc.follower.x0, dtype=float)
-    v0 = np.zeros(n) if sc.follower.v0 is None else np.asarray(sc.follower.v0, dtype=float)
-    plants = {"xm": xm0, "vm": vm0, "x": x0, "v": v0}
-    controller = [name for name, _ in spec.states if name not in plants]
-    X0 = spec.pack_state({**plants, **{s: np.zeros(n) for s in controller}})
-    y_m, _, own_p, own_v = spec.helpers["measure"](0.0, X0, w[:, 0], p)
-    state0 = np.asarray(spec.helpers["follower_init"](y_m, own_p, own_v, p), dtype=float).reshape(-1)
-    obs0 = {s: state0[i * n : (i + 1) * n] for i, s in enumerate(controller)}
-    return loop, spec.pack_state({**plants, **obs0}), p, w
+    values = {"xm": xm0, "vm": vm0}
+    for fp, view in zip(spec.parts.followers, sc.follower_views(scheme), strict=True):
+        x0 = np.asarray(view.table.x0, dtype=float)
+        v0 = np.zeros(n) if view.table.v0 is None else np.asarray(view.table.v0, dtype=float)
+        values |= {fp.states[0]: x0, fp.states[1]: v0} | {s: np.zeros(n) for s in fp.states[2:]}
+    X0 = spec.pack_state(values)
+    for fp in spec.parts.followers:  # each controller starts from its first measurements
+        measured = fp.measure(0.0, X0, w[:, 0], p)
+        state0 = np.asarray(fp.controller.initial_function(spec.params.symbol())(*measured, p), dtype=float)
+        values |= {s: state0.reshape(-1)[i * n : (i + 1) * n] for i, s in enumerate(fp.states[2:])}
+    return loop, spec.pack_state(values), p, w
 
 
 def run(
-    scenario: str | Path | Scenario, scheme: str = "kinematic", seed: int = 0, **overrides: Any
+    scenario: str | Path | Scenario, scheme: str | None = None, seed: int = 0, **overrides: Any
 ) -> xr.Dataset:
     """One coordination run: ``elsync.run("paper/nominal", scheme="dynamic", seed=3, t_end=50)``.
 
-    Nested fields are overridden with ``**{"schemes.kinematic.gains.L2": 0.8}`` or
-    ``schemes__kinematic__gains__L2=0.8``. Returns the signals as an ``xarray.Dataset``
-    (dims ``time``, ``dof``); raises :class:`~elsync.errors.SimulationDiverged` (with the
-    finite part of the run) when a signal becomes non-finite.
+    ``scheme``: a registered scheme (:mod:`elsync.schemes`); None: ``kinematic``, or in a
+    scenario of several followers each its own. Nested fields are overridden with
+    ``**{"schemes.kinematic.gains.L2": 0.8}`` or ``schemes__kinematic__gains__L2=0.8``. Returns the
+    signals as an ``xarray.Dataset`` (dims ``time``, ``dof``, and ``follower`` for several
+    followers); raises :class:`~elsync.errors.SimulationDiverged` (with the finite part of the
+    run) when a signal becomes non-finite.
     """
-    sc = load_scenario(scenario, _overrides(overrides))
+    sc = load_scenario(scenario, keyword_overrides(overrides))
     loop, X0, p, w = prepare(sc, scheme, seed)
     y = loop.simulate(X0, p, w)
-    return loop.dataset(y, _attrs(sc, scheme=scheme, seed=int(seed)))
+    return loop.dataset(y, _attrs(sc, scheme=scheme_label(sc, scheme), seed=int(seed)))
+
+
+def scheme_label(sc: Scenario, scheme: str | None) -> str:
+    """The scheme a run used: its name, or the followers' in order (comma-separated)."""
+    return ",".join(v.scheme for v in sc.follower_views(scheme))
 
 
 def save(ds: xr.Dataset, path: str | Path) -> Path:

@@ -1,0 +1,184 @@
+"""A scenario and scheme resolved once: the loop's structure as a frozen, typed configuration
+(:class:`LoopStructure`) and its numbers by parameter slot (:func:`loop_values`).
+
+The assembly (:mod:`elsync.sim.assemble`) and its parts read the structure only from the
+configuration, never from the scenario, so the configuration *is* the compile-cache key: a
+structural choice the assembly makes is a field here or it cannot be made. Everything else a
+scenario says is a number in a parameter slot, and one compiled loop serves every value of it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtri
+
+from elsync import schemes
+from elsync._arrays import as_vector, gain_matrix, is_diagonal
+from elsync.plants.registry import plant_key
+from elsync.scenario.schema import FollowerView, Scenario
+
+
+def _layout(values: dict, n: int) -> tuple[tuple[str, bool], ...]:
+    """Each matrix gain's name and whether it is diagonal (n numbers in its slot, else n²)."""
+    return tuple((k, is_diagonal(gain_matrix(v, n, k))) for k, v in values.items())
+
+
+@dataclass(frozen=True)
+class LeaderStructure:
+    """The leader block: its plant, the kind of reference, its tracking gains' layout."""
+
+    plant: str
+    reference: str
+    gains: tuple[tuple[str, bool], ...]
+
+
+@dataclass(frozen=True)
+class ControllerStructure:
+    """The follower's controller: what :class:`~elsync.sim.parts.controller.Controller` is built
+    from, alone (``elsync.deploy``) or inside a loop. ``scheme_source`` fingerprints a scheme
+    defined outside the package (its module's source), so that an edited scheme is a new loop;
+    ``dt`` is the sample time of a sampled controller (the observer's RK4 step, a discrete
+    scheme's ``h``)."""
+
+    scheme: str
+    scheme_source: str
+    gains: tuple[tuple[str, bool], ...]
+    scalar_gains: tuple[str, ...]
+    plant: str
+    arm: bool
+    separation: bool  # a zero separation is structure: its rotation would cost trig per stage
+    wave_filter: bool
+    saturation: bool
+    sampled: bool
+    dt: float
+
+
+@dataclass(frozen=True)
+class FollowerStructure:
+    """One follower: its plant, its controller, the measurements it takes and the disturbances
+    on it. ``index`` numbers its random streams (0: the streams of a one-follower scenario)."""
+
+    name: str
+    index: int
+    plant: str
+    controller: ControllerStructure
+    noise_leader: bool
+    noise_follower: bool
+    wild: bool
+    current: bool
+    force: bool
+
+
+@dataclass(frozen=True)
+class LoopStructure:
+    """The whole closed loop's structure. ``signals``: the recorded signals kept (None: all)."""
+
+    leader: LeaderStructure
+    followers: tuple[FollowerStructure, ...]
+    n: int
+    dt: float
+    signals: tuple[str, ...] | None = None
+
+    @property
+    def key(self) -> str:
+        """The configuration as text: the compile cache's key on disk."""
+        return repr(self)
+
+    @property
+    def lead_key(self) -> str:
+        """What the leader's pass is made of (loops that agree on it share its passes)."""
+        return repr((self.leader, tuple(f.controller.separation for f in self.followers)))
+
+
+def scheme_source(scheme: schemes.Scheme) -> str:
+    """A digest of a scheme's module source where it lives outside elsync (the package's own
+    source is in every compiled tag already); without a readable source, the object's identity."""
+    module = type(scheme).__module__
+    if module.startswith("elsync."):
+        return ""
+    try:
+        return hashlib.sha256(inspect.getsource(sys.modules[module]).encode()).hexdigest()[:16]
+    except (OSError, TypeError, KeyError):
+        return f"id{id(scheme)}"
+
+
+def leader_structure(sc: Scenario) -> LeaderStructure:
+    return LeaderStructure(plant_key(sc.leader.plant), sc.leader.reference.kind,
+                        _layout(sc.leader.controller.model_dump(), sc.n))  # fmt: skip
+
+
+def controller_structure(sc: Scenario, view: FollowerView) -> ControllerStructure:
+    s = schemes.get(view.scheme)
+    return ControllerStructure(
+        scheme=view.scheme, scheme_source=scheme_source(s),
+        gains=tuple((k, is_diagonal(view.gains[k])) for k in s.matrix_gains), scalar_gains=tuple(s.scalar_gains),
+        plant=plant_key(view.control, "control"), arm=sc.is_arm, separation=view.table.separation != 0,
+        wave_filter=sc.wave_filter.enabled, saturation=sc.saturation.enabled, sampled=view.table.sampled, dt=sc.dt,
+    )  # fmt: skip
+
+
+def resolve(sc: Scenario, scheme: str | None = None, signals: tuple[str, ...] | None = None) -> LoopStructure:
+    """The structure of the closed loop of ``sc`` run with ``scheme`` (None: each follower its
+    own, see :meth:`~elsync.scenario.Scenario.follower_views`)."""
+    n, d = sc.noise, sc.disturbances
+    followers = tuple(FollowerStructure(
+        name=v.name, index=v.index, plant=plant_key(v.table.plant, "simulated"),
+        controller=controller_structure(sc, v),
+        noise_leader=n.enabled and n.leader, noise_follower=n.enabled and n.follower,
+        wild=n.enabled and n.wild_probability > 0, current=d.current.enabled, force=d.force.enabled,
+    ) for v in sc.follower_views(scheme))  # fmt: skip
+    return LoopStructure(leader_structure(sc), followers, sc.n, float(sc.dt), signals)
+
+
+def _vec(value, n: int, field: str) -> np.ndarray:
+    """A per-DOF vector field (a scalar applies to every DOF)."""
+    return np.full(n, float(value)) if np.isscalar(value) else as_vector(value, n, field)
+
+
+def leader_values(sc: Scenario) -> dict:
+    r, n = sc.leader.reference, sc.n
+    return {"reference.U": r.U, "reference.varpi": r.varpi, "reference.amplitude": r.amplitude,
+            "reference.position": np.zeros(n) if r.position is None else r.position,
+            "reference.center": np.zeros(n) if r.center is None else r.center,
+            "reference.radius": r.radius, "reference.omega": r.omega,
+            "leader.controller.Kp": gain_matrix(sc.leader.controller.Kp, n, "Kp"),
+            "leader.controller.Kd": gain_matrix(sc.leader.controller.Kd, n, "Kd")}  # fmt: skip
+
+
+def controller_values(sc: Scenario, view: FollowerView, prefix: str = "") -> dict:
+    """The numbers of a controller's slots: its gains, separation, wave filter and limits."""
+    vals = {f"gains.{k}": v for k, v in view.gains.items()}
+    vals.update({"follower.separation": view.table.separation, "saturation.limits": sc.saturation_limits,
+                 "wave_filter.omega": sc.wave_filter.omega, "wave_filter.zeta": sc.wave_filter.zeta})  # fmt: skip
+    return {prefix + k: v for k, v in vals.items()}
+
+
+def slot_prefix(views: list[FollowerView]) -> list[str]:
+    """Each follower's prefix of its controller's slots (none for a single follower)."""
+    return [f"followers.{v.name}." if len(views) > 1 else "" for v in views]
+
+
+def loop_values(sc: Scenario, scheme: str | None = None) -> dict:
+    """The numbers of every parameter slot of the loop, by slot name (unused ones are ignored)."""
+    views = sc.follower_views(scheme)
+    vals = leader_values(sc)
+    for view, prefix in zip(views, slot_prefix(views), strict=True):
+        vals |= controller_values(sc, view, prefix)
+    d, n, k = sc.disturbances, sc.noise, sc.n
+    vals.update({
+        "current.bias": d.current.bias, "current.amplitude": d.current.amplitude,
+        "current.frequency": d.current.frequency,
+        "force.bias": d.force.bias, "force.amplitude": _vec(d.force.amplitude, len(d.force.bias), "force.amplitude"),
+        "force.frequency": d.force.frequency, "force.std": d.force.std,
+        "noise.amplitude": _vec(n.amplitude, k, "noise.amplitude"), "noise.frequency": n.frequency,
+        "noise.std": n.std,
+        # a wild point where a standard normal sample exceeds the two-sided quantile of p
+        "noise.wild_threshold": float(-ndtri(n.wild_probability / 2)) if n.wild_probability > 0 else np.inf,
+        "noise.wild_magnitude": n.wild_magnitude,
+    })  # fmt: skip
+    return vals
