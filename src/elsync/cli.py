@@ -162,6 +162,7 @@ def paper(
             _fail(exc, out)
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
                   f"(ships), robot_planar.png, robot_puma.png, robot_singular.png (arms), baselines.png, "
+                  f"two_sided.png, "
                   f"{out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
 
 
