@@ -126,7 +126,7 @@ def run(
         figures = ", ".join(f"errors_{n}.png" for n in per)
         console.print(f"wrote {out}/result.nc, metrics.json, formation.png, {figures}")
         return
-    m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed)
+    m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
     (out / "metrics.json").write_text(json.dumps(m, indent=2))
     run_figure(ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme")
     console.print(_metrics_table(m))

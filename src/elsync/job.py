@@ -66,9 +66,9 @@ def run_study(
     two_sided = _two_sided(out, overrides, pool, writes)
     if progress:
         progress(f"{TWO_SIDED} seed 0")
-    for name, schemes in EXTRA.items():
+    for name, extra in EXTRA.items():
         sc = load_scenario(name, overrides)
-        for scheme in schemes:
+        for scheme in extra:
             for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
                 records.append(record_metrics(out, sc, scheme, seed))
                 if progress:
@@ -110,6 +110,6 @@ def total_runs(seeds: int, arms: tuple[str, ...] = robot.ARMS, schemes: tuple[st
     others = tuple(s for s in schemes if s not in SCHEMES)
     per_case = (len(dict.fromkeys(SCHEMES + (BASELINES if c.scenario in BASELINE_CASES else ()) + others))
                 for c in CASES)  # fmt: skip
-    extra = sum(len(schemes) for schemes in EXTRA.values()) * seeds
+    extra = sum(len(runs) for runs in EXTRA.values()) * seeds
     ships = sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
     return ships + extra + 1 + robot.total_runs(seeds, arms)  # + the two-sided replenishment

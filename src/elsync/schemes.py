@@ -35,6 +35,7 @@ from importlib.metadata import entry_points
 
 import casadi as ca
 
+from elsync._fingerprint import expression_digest, held, source_digest
 from elsync.errors import InputError
 from elsync.observers import (
     BackwardDifference,
@@ -58,6 +59,7 @@ __all__ = [
     "check_scheme",
     "coordination_law",
     "declares_conditions",
+    "fingerprint",
     "get",
     "names",
     "register",
@@ -158,18 +160,25 @@ def check_scheme(scheme: Scheme, n: int = 3) -> None:
     _check_evaluation(scheme, states, matrix, scalar, n)
 
 
-def _check_evaluation(scheme: Scheme, states: tuple[str, ...], matrix, scalar, n: int) -> None:
+def _on_a_ship(scheme: Scheme, n: int) -> tuple[list[ca.SX], dict, SchemeOutput]:
+    """The scheme evaluated on a symbolic Cybership II: its inputs, initial state and output."""
     from types import SimpleNamespace
 
     from elsync.plants import cybership2
 
-    model = cybership2()
     y, x, xdot = ca.SX.sym("y", n), ca.SX.sym("x", n), ca.SX.sym("xdot", n)
-    g = SimpleNamespace(**{k: ca.diag(ca.SX.sym(k, n)) for k in matrix}, **{k: ca.SX.sym(k) for k in scalar})
+    matrix = {k: ca.SX.sym(k, n) for k in scheme.matrix_gains}
+    scalar = {k: ca.SX.sym(k) for k in scheme.scalar_gains}
+    g = SimpleNamespace(**{k: ca.diag(s) for k, s in matrix.items()}, **scalar)
+    st = {s: ca.SX.sym(s, n) for s in scheme.state_names}
+    init = scheme.initial_state(y, x, xdot)
+    out = scheme.evaluate(cybership2(), g, y, x, xdot, st, at=x, **({"h": 0.01} if scheme.discrete else {}))
+    return [y, x, xdot, *matrix.values(), *scalar.values(), *st.values()], init, out
+
+
+def _check_evaluation(scheme: Scheme, states: tuple[str, ...], matrix, scalar, n: int) -> None:
     try:
-        init = scheme.initial_state(y, x, xdot)
-        st = {s: ca.SX.sym(s, n) for s in states}
-        out = scheme.evaluate(model, g, y, x, xdot, st, at=x, **({"h": 0.01} if scheme.discrete else {}))
+        _, init, out = _on_a_ship(scheme, n)
     except Exception as exc:
         raise _fail(scheme, f"evaluating it on a symbolic {n}-DOF ship failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(out, SchemeOutput):
@@ -188,6 +197,23 @@ def _check_evaluation(scheme: Scheme, states: tuple[str, ...], matrix, scalar, n
         size = ca.SX(getattr(out, label)).numel()
         if size != n:
             raise _fail(scheme, f"{label} has {size} entries, expected {n}")
+
+
+def fingerprint(scheme: Scheme) -> str:
+    """A scheme defined outside elsync as structure: its module's source and its expressions on a
+    symbolic ship (constructor arguments and imported constants included); "" for the packaged
+    ones (the package's own source is in every compiled tag already)."""
+    module = type(scheme).__module__
+    if module.startswith("elsync."):
+        return ""
+
+    def compute() -> str:
+        inputs, init, out = _on_a_ship(scheme, 3)
+        outputs = [ca.SX(v) for v in (out.tau, out.leader_position_estimate, out.leader_velocity_estimate,
+                                      *out.state_dot.values(), *(out.state_next or {}).values(), *init.values())]
+        return source_digest(module) + expression_digest(inputs, outputs)
+
+    return held(scheme, compute)
 
 
 for _scheme in (KinematicObserver(), DynamicObserver(), HighGainObserver(), FilteredDerivative(),

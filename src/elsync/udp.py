@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elsync.errors import InputError
 from elsync.scenario import load_scenario
 from elsync.sim.run import coordination_loop, prepare
 
@@ -45,12 +46,18 @@ class LoopStats:
     error_region_last_half: float = 0.0
 
 
+def _one_follower(sc) -> None:
+    if sc.followers and len(sc.followers) > 1:
+        raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; the UDP loop runs one")
+
+
 def serve_follower(scenario: str, scheme: str, port: int, rate: float, idle_timeout: float = 3.0,
                    host: str = "127.0.0.1") -> dict:  # fmt: skip
     """Answer every measurement packet with τ from :class:`~elsync.deploy.Follower`."""
     from elsync.deploy import Follower
 
     follower = Follower(scenario, scheme, dt=1.0 / rate)
+    _one_follower(follower.scenario)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     sock.settimeout(idle_timeout)
@@ -83,6 +90,7 @@ def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: fl
               seed: int = 0, record: Path | None = None) -> LoopStats:  # fmt: skip
     """Simulate leader and follower ships in real time, exchanging packets with the follower."""
     sc = load_scenario(scenario, {"dt": 1.0 / rate, "t_end": seconds})
+    _one_follower(sc)
     loop, X0, p, w = prepare(sc, scheme, seed)
     spec = loop.spec
     n_plant = spec.state_index("v").stop

@@ -64,3 +64,14 @@ def test_the_example_plant_runs_both_schemes_outside_the_repository(tmp_path):
     gravity_error = 0.1 * 9.81 * 0.05 / 4.0  # Δm g l / Kp [rad]
     for r in regions.values():
         assert 0.3 * gravity_error < float(r) < 3 * gravity_error
+
+
+def test_a_station_needs_a_heading_on_every_follower(on_path):
+    pan_tilt = {"leader.plant": "custom_plant:pan_tilt", "leader.reference.kind": "hold", "leader.x0": [0.0, 0.0],
+                "follower.plant": "custom_plant:pan_tilt", "control_model": {"model": "custom_plant:pan_tilt"},
+                "leader.controller": {"Kp": 1.0, "Kd": 1.0}}  # fmt: skip
+    gains = {"schemes.kinematic.gains": {k: 1.0 for k in ("L1", "L2", "lam", "Kp", "Kd")},
+             "schemes.dynamic.gains": {k: 1.0 for k in ("L1", "L2", "lam", "Kp", "Kd")}}  # fmt: skip
+    with pytest.raises(InputError, match="'followers.1.separation': a lateral station needs a heading"):
+        elsync.load_scenario("paper/nominal", {**pan_tilt, **gains, "followers": [
+            {"name": "a", "x0": [0.0, 0.0]}, {"name": "b", "x0": [0.1, 0.0], "separation": 0.5}]})  # fmt: skip

@@ -174,3 +174,32 @@ def test_the_baselines_use_only_the_public_api():
     assert imports <= {"__future__", "elsync.observers.common", "elsync.plants.base"}
     assert all(isinstance(schemes.get(n), Scheme) for n in ("highgain", "derivative", "difference"))
     assert ca.SX  # (casadi is what a scheme's expressions are made of)
+
+
+def test_a_scheme_is_its_expressions_not_only_its_source():
+    """Two objects of one class with another constructor argument are two loops (else the
+    second would run the first one's compiled code)."""
+    from elsync.sim.resolve import resolve
+
+    class Scaled(Tracker):
+        name = "scaled_test"
+
+        def __init__(self, alpha: float) -> None:
+            self.alpha = alpha
+
+        def evaluate(self, model, g, y_leader, x, xdot, states, at=None, **kw):
+            v = self.alpha * (y_leader - states["yf"])
+            return SchemeOutput(certainty_equivalence(model, g, y_leader, x, xdot, v, 0 * v, at), {"yf": v},
+                                states["yf"], v)  # fmt: skip
+
+    sc_gains = {"schemes.scaled_test.gains": {"lam": 1.0, "Kp": 20.0, "Kd": 20.0}}
+    try:
+        schemes.register(Scaled(1.0))
+        sc = elsync.load_scenario("paper/nominal", sc_gains)
+        first = resolve(sc, "scaled_test")
+        assert resolve(sc, "scaled_test") == first
+        schemes.register(Scaled(50.0), replace=True)
+        sc = elsync.load_scenario("paper/nominal", sc_gains)
+        assert resolve(sc, "scaled_test") != first
+    finally:
+        schemes.unregister("scaled_test")

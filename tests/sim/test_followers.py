@@ -137,3 +137,53 @@ def test_the_scenario_with_followers_reads_back_from_its_toml(tmp_path):
     path.write_text(sc.to_toml())
     again = elsync.load_scenario(path)
     assert again.followers == sc.followers and again.follower == sc.follower
+
+
+def test_reloading_keeps_each_followers_own_fields(tmp_path):
+    """A follower without a field takes the [follower] default once, never another follower's."""
+    sets = {"follower": {"x0": [0, 0, 0]}, "followers": [
+        {"name": "a", "x0": [-1, -1, 0], "v0": [0.3, 0, 0], "separation": -0.6},
+        {"name": "b", "x0": [-1, 1, 0], "separation": 0.6}]}  # fmt: skip
+    sc = elsync.load_scenario("paper/nominal", sets)
+    path = tmp_path / "s.toml"
+    path.write_text(sc.to_toml())
+    for again in (sc, elsync.load_scenario(sc, {"t_end": 50.0}), elsync.load_scenario(path)):
+        assert [e.v0 for e in again.followers] == [[0.3, 0.0, 0.0], None]
+    with pytest.raises(InputError, match="every follower of \\[\\[followers\\]\\] sets x0; set followers.<i>.x0"):
+        elsync.load_scenario(sc, {"follower.x0": [0, 0, 0]})
+    moved = elsync.load_scenario(sc, {"followers.1.separation": 0.9})
+    assert [e.separation for e in moved.followers] == [-0.6, 0.9]
+
+
+def test_each_follower_has_its_own_actuator_limits(tmp_path):
+    from elsync.plants.arm import model_file
+    from elsync.sim.resolve import loop_values
+
+    weak = tmp_path / "weak.urdf"
+    weak.write_text(model_file("planar2.urdf").read_text().replace('effort="100"', 'effort="5"'))
+    urdf = {"model": "urdf", "urdf": str(weak), "base": "base_link", "tip": "tool", "outputs": ["x", "z"]}
+    sc = elsync.load_scenario("robot/planar-nominal", {"saturation.enabled": True, "followers": [
+        {"name": "strong", "x0": [0.4, 0.9]}, {"name": "weak", "x0": [0.4, 0.9], "plant": urdf}]})  # fmt: skip
+    vals = loop_values(sc)
+    assert vals["followers.strong.saturation.limits"] == (100.0, 100.0)
+    assert vals["followers.weak.saturation.limits"] == (5.0, 5.0)
+    ds = elsync.run(sc, t_end=1.0, steady_window=[0.5, 1.0])
+    assert float(abs(ds.tau.sel(follower="weak")).max()) <= 5.0 < float(abs(ds.tau.sel(follower="strong")).max())
+
+
+def test_a_single_entry_reports_the_gains_it_ran_with():
+    sc = elsync.load_scenario("paper/nominal", {"t_end": 5.0, "steady_window": [1.0, 5.0], "followers": [
+        {"name": "a", "x0": [-1, -1, 0], "scheme": "kinematic",
+         "gains": {"L1": 0.9, "L2": 0.5, "lam": 1.0, "Kp": 20.0, "Kd": 20.0}}]})  # fmt: skip
+    m = elsync.run_metrics(sc)
+    assert m["gains"]["L1"][0][0] == 0.9 and m["scheme"] == "kinematic"
+
+
+def test_one_follower_only_where_one_is_meant():
+    from elsync.analysis.conditions import check_with_bound
+    from elsync.udp import run_plant
+
+    with pytest.raises(InputError, match="has 2 followers; the gain conditions are checked for one"):
+        check_with_bound(elsync.load_scenario(TWO), "kinematic")
+    with pytest.raises(InputError, match="has 2 followers; the UDP loop runs one"):
+        run_plant(TWO, "kinematic", ("127.0.0.1", 9), 0.1, 100.0)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from elsync import schemes
+from elsync.errors import InputError
 from elsync.observers.theorems import (
     EPSILONS,
     Condition,
@@ -66,6 +67,9 @@ def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[lis
     """:func:`check`, and where the theory gives one (the kinematic scheme, Q > 0) its ultimate
     bound beside the simulated error. The dynamic scheme's bound (49) is garbled in the paper's
     text and not derived here."""
+    if sc.followers and len(sc.followers) > 1:
+        raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; the gain conditions are checked "
+                         "for one (a scenario of that follower alone)")  # fmt: skip
     g = sc.gains(scheme)
     if not schemes.declares_conditions(schemes.get(scheme)):
         return None, None

@@ -103,17 +103,18 @@ def error_region(e: np.ndarray, lengths: list[bool]) -> float:
     return float(np.sqrt((e[:, lengths] ** 2).sum(axis=1)).max())
 
 
-def run_metrics(scenario: str | Path | Scenario, scheme: str = "kinematic", seed: int = 0, **overrides: Any) -> dict:
+def run_metrics(scenario: str | Path | Scenario, scheme: str | None = None, seed: int = 0, **overrides: Any) -> dict:
     """The metrics of one run (the ``metrics.json`` schema) without building its dataset: the
     path of batches and sweeps."""
     sc = load_scenario(scenario, keyword_overrides(overrides))
     if sc.followers and len(sc.followers) > 1:
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and tuning take "
                          "scenarios of one (elsync.run and follower_metrics give each follower's metrics)")  # fmt: skip
+    (view,) = sc.follower_views(scheme)
     loop, X0, p, w = prepare(sc, scheme, seed, NEEDED)  # records only what the metrics use
     y = loop.simulate(X0, p, w)
     return metrics_from_arrays(loop.arrays(y, NEEDED), loop.time, list(loop.spec.dof_names),
-                               loop.units("follower_position"), sc, scheme, seed)  # fmt: skip
+                               loop.units("follower_position"), sc, view.scheme, seed, view.gains)  # fmt: skip
 
 
 def follower_metrics(ds: xr.Dataset, sc: Scenario, seed: int = 0) -> dict[str, dict]:

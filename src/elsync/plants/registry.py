@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib
-import inspect
 import json
-import sys
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -24,6 +22,7 @@ from pydantic import Field, model_validator
 
 from elsync._caches import register
 from elsync._fields import Finite, Model, NonNeg, Vec3, VecOrScalar
+from elsync._fingerprint import expression_digest, held, source_digest
 from elsync.plants.arm import OUTPUTS, PUMA560_FRICTION, Arm, SingularityDamping, from_urdf, planar2, puma560
 from elsync.plants.base import ELPlant
 from elsync.plants.vessel import cybership2
@@ -156,13 +155,20 @@ def _load_custom(path: str, options: dict) -> ELPlant:
 register(_load_custom_cached.cache_clear)
 
 
-def _module_digest(path: str) -> str:
-    """A digest of the source of a custom plant's module (its identity in the compile cache)."""
-    module = sys.modules.get(path.partition(":")[0])
-    try:
-        return hashlib.sha256(inspect.getsource(module).encode()).hexdigest()[:16]
-    except (OSError, TypeError):
-        return f"id{id(module)}"
+def _custom_digest(cfg: PlantConfig) -> str:
+    """A plant of the user's own as structure: its module's source and the expressions of its
+    model (M, C, D, g, J and the forward dynamics; an arm's pose and Jacobian too)."""
+    plant = _load_custom(cfg.model, cfg.options)
+
+    def compute() -> str:
+        n = plant.n
+        x, v, tau = SX.sym("x", n), SX.sym("v", n), SX.sym("tau", n)
+        outs = [plant.M(x), plant.C(x, v), plant.D(x, v), plant.g(x), plant.J(x), *plant.forward(x, v, tau)]
+        if isinstance(plant, Arm):
+            outs += [plant.pose(x), plant.jacobian(x)]
+        return source_digest(cfg.model.partition(":")[0]) + expression_digest([x, v, tau], outs)
+
+    return held(plant, compute)
 
 
 def make_plant(cfg: PlantConfig) -> ELPlant:
@@ -206,7 +212,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
             data["orientation_offset"] = None
     key = json.dumps(data, sort_keys=True)
     if cfg.custom:
-        key += f"#source={_module_digest(cfg.model)}"
+        key += f"#source={_custom_digest(cfg)}"
     if cfg.model == "urdf":
         path = Path(cfg.urdf)
         digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path.is_file() else "missing"
@@ -255,10 +261,6 @@ class Platform:
     model: ELPlant
 
     @classmethod
-    def of(cls, cfg: PlantConfig) -> Platform:
-        return cls.of_plant(make_plant(cfg))
-
-    @classmethod
     def of_plant(cls, plant: ELPlant) -> Platform:
         return cls(plant, plant.operational if isinstance(plant, Arm) else plant)
 
@@ -275,8 +277,6 @@ class Platform:
 
     def native_force(self, q: SX, tau: SX) -> SX:
         return self.model.native_force(q, tau)
-
-
 
 
 def plant_dofs(cfg: PlantConfig) -> int:

@@ -75,9 +75,9 @@ class FollowerConfig(Model):
 class FollowerEntry(FollowerConfig):
     """One of several followers (``[[followers]]``): its own table (plant, ``x0``, ``v0``,
     separation, sampled) over the scenario's ``[follower]`` defaults, and optionally its own
-    control model (default: the scenario's ``control_model``, else its plant), scheme (default:
-    the run's ``--scheme``, else ``kinematic``) and gains for that scheme (default: the
-    scenario's ``[schemes.<scheme>.gains]``)."""
+    control model (default: the scenario's ``control_model``, else its plant), scheme (default
+    ``kinematic``; a scheme given to the run, ``--scheme``, replaces every follower's) and gains
+    for its scheme (default and for another scheme: the scenario's ``[schemes.<scheme>.gains]``)."""
 
     name: Annotated[str, Field(pattern=r"^[a-z][a-z0-9_]*$")]
     scheme: str | None = None
@@ -200,18 +200,19 @@ class SchemesConfig(Model):
 def scheme_table(scheme: schemes.Scheme) -> type[Model]:
     """The pydantic model of a scheme's ``[schemes.NAME]`` table, from its declared gains (built
     once per scheme object)."""
-    key = (scheme.name, id(scheme))
-    if key not in _TABLES:
+    cached = _TABLES.get(scheme.name)
+    if cached is None or cached[0] is not scheme:
         fields: dict[str, Any] = {k: (GainValue, ...) for k in scheme.matrix_gains}
         for k in scheme.scalar_gains:
             default = scheme.scalar_defaults.get(k, ...)
             fields[k] = (Annotated[Finite, Field(gt=0)], default)
         gains = create_model(f"{scheme.name}_gains", __base__=Model, __doc__=type(scheme).__doc__, **fields)
-        _TABLES[key] = create_model(f"{scheme.name}_table", __base__=Model, gains=(gains, ...))
-    return _TABLES[key]
+        cached = _TABLES[scheme.name] = (scheme, create_model(f"{scheme.name}_table", __base__=Model,
+                                                               gains=(gains, ...)))  # fmt: skip
+    return cached[1]
 
 
-_TABLES: dict[tuple, type[Model]] = {}
+_TABLES: dict[str, tuple[schemes.Scheme, type[Model]]] = {}  # name → (the scheme object, its table)
 
 
 class Scenario(Model):
@@ -250,9 +251,9 @@ class Scenario(Model):
         base = data.get("follower") or {}
         if not isinstance(base, dict):
             return data
-        merged = [_merge(base, e) for e in entries]
-        own = set(FollowerEntry.model_fields) - set(FollowerConfig.model_fields)
-        return {**data, "followers": merged, "follower": {k: v for k, v in merged[0].items() if k not in own}}
+        merged = [_over_defaults(base, e) for e in entries]
+        first = {k: v for k, v in merged[0].items() if k in FollowerConfig.model_fields}
+        return {**data, "followers": merged, "follower": first}
 
     @model_validator(mode="after")
     def _check(self) -> Scenario:
@@ -285,6 +286,9 @@ class Scenario(Model):
             del lengths["follower.x0"], lengths["follower.v0"]
         for i, e in enumerate(self.followers or ()):
             lengths |= {f"followers.{i}.x0": e.x0, f"followers.{i}.v0": e.v0}
+            for table, cfg in ((f"followers.{i}.plant", e.plant),
+                               (f"followers.{i}.control_model", self._control_of(e))):  # fmt: skip
+                lengths |= {f"{table}.{k}": getattr(cfg, k) for k in ("friction_viscous", "friction_static")}
         for key, value in lengths.items():
             if isinstance(value, list) and len(value) != n:
                 raise ValueError(f"@{key}: must have {n} entries (one per DOF of {self.leader.plant.model}), "
@@ -295,9 +299,12 @@ class Scenario(Model):
         plants = {"leader.plant": self.leader.plant, "follower.plant": self.follower.plant,
                   "control_model": self.control}  # fmt: skip
         arm = self.leader.plant.is_arm
-        if self.follower.plant.compensate_static_friction or self.leader.plant.compensate_static_friction:
-            raise ValueError("@control_model.compensate_static_friction: belongs to control_model (what the "
-                             "controller compensates), not to a plant")
+        simulated = [("leader.plant", self.leader.plant)]
+        simulated += [(f"{k}.plant", t.plant) for k, t in self._follower_tables()]
+        for key, cfg in simulated:
+            if cfg.compensate_static_friction:
+                raise ValueError(f"@{key}.compensate_static_friction: belongs to control_model (what the "
+                                 "controller compensates), not to a plant")  # fmt: skip
         r = self.leader.reference
         if arm:
             if r.kind in ("circle", "eight") and r.center is None:
@@ -326,6 +333,12 @@ class Scenario(Model):
         if len(set(dims.values())) != 1:
             raise ValueError(f"@follower.plant: the plants must have the same number of DOFs, got {dims}")
 
+    def _follower_tables(self) -> list[tuple[str, FollowerConfig]]:
+        """Every follower's table with its field name (``follower`` or ``followers.i``)."""
+        if not self.followers:
+            return [("follower", self.follower)]
+        return [(f"followers.{i}", e) for i, e in enumerate(self.followers)]
+
     def _check_custom(self, plants: dict[str, PlantConfig]) -> None:
         """What a plant of the user's own (not a ship, not an arm) can be given."""
         if self.is_arm or not any(cfg.custom for cfg in plants.values()):
@@ -334,12 +347,16 @@ class Scenario(Model):
         if r.kind == "sine" and n != N_DOF:
             raise ValueError(f"@leader.reference.kind: 'sine' is the ship path (north, east, heading); a plant of "
                              f"{n} DOFs takes 'circle', 'eight' or 'hold'")  # fmt: skip
-        if self.follower.separation != 0 and n != N_DOF:
-            raise ValueError("@follower.separation: a lateral station needs a heading (the third DOF of a ship)")
+        for key, table in self._follower_tables():
+            if table.separation != 0 and n != N_DOF:
+                raise ValueError(f"@{key}.separation: a lateral station needs a heading (the third DOF of a ship)")
         if self.disturbances.current.enabled and not all(isinstance(make_plant(c), Vessel) for c in plants.values()):
             raise ValueError("@disturbances.current: applies to ships (elsync.plants.Vessel)")
-        if self.saturation.enabled and self.saturation.limits is None and n != N_DOF:
-            raise ValueError(f"@saturation.limits: required for a plant of your own ({n} actuators)")
+        custom = [cfg for cfg in plants.values() if cfg.custom]
+        if self.saturation.enabled and self.saturation.limits is None and any(
+                getattr(make_plant(cfg), "effort_limits", None) is None for cfg in custom):
+            raise ValueError(f"@saturation.limits: required for a plant of your own without effort_limits "
+                             f"({n} actuators)")  # fmt: skip
 
     def _check_entries(self, arm: bool) -> None:
         names = [e.name for e in self.followers]
@@ -375,13 +392,20 @@ class Scenario(Model):
 
     @property
     def saturation_limits(self) -> tuple[float, ...]:
-        """The follower's actuator limits: as given, else the ship's (Section 4.5) or the arm's
-        joint effort limits from its URDF."""
+        """The (first) follower's actuator limits (:meth:`limits_of`)."""
+        return self.limits_of(self.follower.plant)
+
+    def limits_of(self, plant: PlantConfig) -> tuple[float, ...]:
+        """A follower's actuator limits: as given, else the ship's (Section 4.5) or the arm's
+        joint effort limits from its URDF (a plant of your own: its ``effort_limits``)."""
         if self.saturation.limits is not None:
             return tuple(self.saturation.limits)
-        if not self.is_arm:
-            return SHIP_LIMITS
-        return tuple(make_plant(self.follower.plant).effort_limits)
+        if plant.custom or self.is_arm:
+            limits = getattr(make_plant(plant), "effort_limits", None)
+            if limits is None:
+                raise InputError(f"saturation.limits: required for the plant {plant.model} (it has no effort_limits)")
+            return tuple(limits)
+        return SHIP_LIMITS
 
     @property
     def window(self) -> tuple[float, float]:
@@ -434,8 +458,16 @@ class Scenario(Model):
             self._gains[scheme] = out
         return {k: v.copy() for k, v in self._gains[scheme].items()}
 
+    def data(self) -> dict:
+        """The scenario as the table it validates from (what ``to_toml`` writes): with several
+        followers, each entry complete and no ``[follower]`` defaults (they are in the entries)."""
+        data = self.model_dump(exclude_none=True)
+        if self.followers:
+            del data["follower"]
+        return data
+
     def to_toml(self) -> str:
-        return _dump_toml(self.model_dump(exclude_none=True))
+        return _dump_toml(self.data())
 
 
 # ---- loading --------------------------------------------------------------------------------
@@ -452,6 +484,22 @@ def packaged_scenarios() -> dict[str, str]:
                 data = tomllib.loads(entry.read_text())
                 out[f"{package}/{entry.name[:-5]}"] = data.get("description", "")
     return out
+
+
+def _over_defaults(base: dict, entry: dict) -> dict:
+    """A ``[[followers]]`` entry over the ``[follower]`` defaults: a plant or control model of
+    another model replaces the default's table whole (its fields belong to the other model)."""
+    out = _merge(base, entry)
+    for key in ("plant", "control_model"):
+        mine, theirs = entry.get(key), base.get(key)
+        if mine is not None and theirs is not None and _model_of(mine) != _model_of(theirs):
+            out[key] = mine
+    return out
+
+
+def _model_of(table: Any) -> Any:
+    """The ``model`` of a plant table (or of its string shorthand)."""
+    return table if isinstance(table, str) else table.get("model", "cybership2") if isinstance(table, dict) else None
 
 
 def _merge(base: dict, top: dict) -> dict:
@@ -503,18 +551,47 @@ def keyword_overrides(kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
-    """``data`` with each dotted ``key = value`` set (nested tables created as needed)."""
+    """``data`` with each dotted ``key = value`` set (nested tables created as needed; an entry
+    of an array of tables by its index, ``followers.1.x0``)."""
     out = copy.deepcopy(data)
     for key, value in overrides.items():
         parts = key.split(".")
         node = out
         for part in parts[:-1]:
-            child = node.setdefault(part, {})
-            if not isinstance(child, dict):
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise InputError(f"override {key!r}: {part!r} is not an entry of the {len(node)} there")
+                child = node[int(part)]
+            else:
+                child = node.setdefault(part, {})
+            if not isinstance(child, dict | list):
                 raise InputError(f"override {key!r}: {part!r} is not a table")
             node = child
+        if isinstance(node, list):
+            raise InputError(f"override {key!r}: name a field of an entry (followers.0.x0)")
         node[parts[-1]] = parse_value(value) if isinstance(value, str) else value
+        _check_defaults_override(out, key)
     return out
+
+
+def _check_defaults_override(data: dict, key: str) -> None:
+    """A ``follower.*`` override where every ``[[followers]]`` entry sets that field would change
+    nothing: refuse it, naming the entries' field."""
+    entries = data.get("followers")
+    if not key.startswith("follower.") or not isinstance(entries, list) or not entries:
+        return
+    path = key.split(".")[1:]
+
+    def sets(entry: Any) -> bool:
+        for part in path:
+            if not isinstance(entry, dict) or part not in entry:
+                return False
+            entry = entry[part]
+        return True
+
+    if all(sets(e) for e in entries):
+        raise InputError(f"override {key!r}: every follower of [[followers]] sets {'.'.join(path)}; set "
+                         f"followers.<i>.{'.'.join(path)}")  # fmt: skip
 
 
 def _error_parts(exc: ValidationError) -> tuple[str, str]:
@@ -558,7 +635,7 @@ def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | Non
     if isinstance(source, Scenario):
         if not overrides:
             return source  # already validated, and immutable
-        data, label = source.model_dump(exclude_none=True), source.name
+        data, label = source.data(), source.name
     else:
         data, label = _read(source)
     data.setdefault("name", label)

@@ -9,9 +9,6 @@ scenario says is a number in a parameter slot, and one compiled loop serves ever
 
 from __future__ import annotations
 
-import hashlib
-import inspect
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,7 +38,7 @@ class LeaderStructure:
 class ControllerStructure:
     """The follower's controller: what :class:`~elsync.sim.parts.controller.Controller` is built
     from, alone (``elsync.deploy``) or inside a loop. ``scheme_source`` fingerprints a scheme
-    defined outside the package (its module's source), so that an edited scheme is a new loop;
+    defined outside the package (:func:`elsync.schemes.fingerprint`): an edited one is a new loop;
     ``dt`` is the sample time of a sampled controller (the observer's RK4 step, a discrete
     scheme's ``h``)."""
 
@@ -95,18 +92,6 @@ class LoopStructure:
         return repr((self.leader, tuple(f.controller.separation for f in self.followers)))
 
 
-def scheme_source(scheme: schemes.Scheme) -> str:
-    """A digest of a scheme's module source where it lives outside elsync (the package's own
-    source is in every compiled tag already); without a readable source, the object's identity."""
-    module = type(scheme).__module__
-    if module.startswith("elsync."):
-        return ""
-    try:
-        return hashlib.sha256(inspect.getsource(sys.modules[module]).encode()).hexdigest()[:16]
-    except (OSError, TypeError, KeyError):
-        return f"id{id(scheme)}"
-
-
 def leader_structure(sc: Scenario) -> LeaderStructure:
     return LeaderStructure(plant_key(sc.leader.plant), sc.leader.reference.kind,
                         _layout(sc.leader.controller.model_dump(), sc.n))  # fmt: skip
@@ -115,7 +100,7 @@ def leader_structure(sc: Scenario) -> LeaderStructure:
 def controller_structure(sc: Scenario, view: FollowerView) -> ControllerStructure:
     s = schemes.get(view.scheme)
     return ControllerStructure(
-        scheme=view.scheme, scheme_source=scheme_source(s),
+        scheme=view.scheme, scheme_source=schemes.fingerprint(s),
         gains=tuple((k, is_diagonal(view.gains[k])) for k in s.matrix_gains), scalar_gains=tuple(s.scalar_gains),
         plant=plant_key(view.control, "control"), arm=sc.is_arm, separation=view.table.separation != 0,
         wave_filter=sc.wave_filter.enabled, saturation=sc.saturation.enabled, sampled=view.table.sampled, dt=sc.dt,
@@ -153,7 +138,8 @@ def leader_values(sc: Scenario) -> dict:
 def controller_values(sc: Scenario, view: FollowerView, prefix: str = "") -> dict:
     """The numbers of a controller's slots: its gains, separation, wave filter and limits."""
     vals = {f"gains.{k}": v for k, v in view.gains.items()}
-    vals.update({"follower.separation": view.table.separation, "saturation.limits": sc.saturation_limits,
+    limits = sc.limits_of(view.table.plant) if sc.saturation.enabled else ()  # (no slot without saturation)
+    vals.update({"follower.separation": view.table.separation, "saturation.limits": limits,
                  "wave_filter.omega": sc.wave_filter.omega, "wave_filter.zeta": sc.wave_filter.zeta})  # fmt: skip
     return {prefix + k: v for k, v in vals.items()}
 
