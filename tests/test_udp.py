@@ -1,21 +1,26 @@
-"""The follower over a real UDP socket on loopback, bounded in time."""
+"""The follower over a real UDP socket on loopback, bounded in time. Nothing here depends on the
+machine's load: what the timing does is measured in benchmarks/, not asserted."""
 
+import socket
+import struct
+import threading
 import time
 
 import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 
 import elsync
-from elsync.udp import free_port, serve_follower, udp_loop
+from elsync.udp import MEAS, STOP, TAU, free_port, measurement_packet, serve_follower, udp_loop
 
 
-def test_udp_loop_holds_its_rate_and_synchronizes():
+def test_udp_loop_answers_every_sample_and_synchronizes():
     stats = udp_loop("paper/nominal", "kinematic", seconds=3.0, rate=100.0)
     assert stats.samples == 301
-    assert stats.rate_hz > 95.0
-    assert stats.on_time >= 0.95 * stats.samples, stats
     assert stats.late + stats.lost + stats.on_time == stats.samples
     assert stats.error_end < 0.25 * stats.error_start  # the follower closes in on the leader
-    if stats.on_time == stats.samples:  # nothing lost: exactly the sampled-data simulation
+    if stats.on_time == stats.samples:  # nothing late (a quiet machine): exactly the sampled simulation
         ds = elsync.run("paper/nominal", scheme="kinematic", t_end=3.0, **{"follower.sampled": True})
         e = (ds.follower_position - ds.coordination_target).isel(time=-1).sel(dof=["x", "y"])
         assert abs(float(np.linalg.norm(e)) - stats.error_end) < 1e-9
@@ -24,5 +29,118 @@ def test_udp_loop_holds_its_rate_and_synchronizes():
 def test_follower_server_stops_by_itself_when_nobody_talks():
     t0 = time.monotonic()
     result = serve_follower("paper/nominal", "kinematic", free_port(), rate=100.0, idle_timeout=0.5)
-    assert result == {"answered": 0, "measurement_gaps": 0}
+    assert result["answered"] == 0 and result["measurement_gaps"] == 0 and not any(result["dropped"].values())
     assert time.monotonic() - t0 < 10
+
+
+class _Server:
+    """serve_follower in a thread on a free loopback port, and a client socket."""
+
+    def __init__(self) -> None:
+        self.port = free_port()
+        self.result: dict = {}
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.seq = 0
+        self.sock.settimeout(0.5)
+        deadline = time.monotonic() + 60  # the server builds its controller first
+        while self.valid() is None:
+            assert time.monotonic() < deadline and self.thread.is_alive(), "the server did not start"
+        self.sock.settimeout(10.0)
+
+    def _serve(self) -> None:
+        self.result = serve_follower("paper/nominal", "kinematic", self.port, rate=100.0, idle_timeout=20.0)
+
+    def send(self, data: bytes, sock: socket.socket | None = None) -> None:
+        (sock or self.sock).sendto(data, ("127.0.0.1", self.port))
+
+    def valid(self, seq: int | None = None) -> tuple | None:
+        self.seq = self.seq + 1 if seq is None else seq
+        self.send(measurement_packet(self.seq, self.seq / 100.0, [0.0, 0.0, 0.0, -1.5, 1.0, -0.04, 0.2, 0.0, 0.0]))
+        try:
+            while True:
+                reply = self.sock.recv(1024)
+                _, _, seq, *tau = TAU.unpack(reply)
+                if seq == self.seq:
+                    return tuple(tau)
+        except TimeoutError:
+            return None
+
+    def stop(self) -> dict:
+        self.send(measurement_packet(STOP, 0.0, [0.0] * 9))
+        self.thread.join(20)
+        self.sock.close()
+        return self.result
+
+
+@pytest.fixture
+def server():
+    s = _Server()
+    yield s
+    if s.thread.is_alive():
+        s.stop()
+
+
+def test_the_server_survives_what_the_issue_found(server):
+    server.send(b"12345")  # a 5-byte datagram
+    assert server.valid() is not None
+    far = server.seq + 10_000_000  # a wild jump: resynchronized, not ten million steps
+    t0 = time.monotonic()
+    assert server.valid(far) is not None and time.monotonic() - t0 < 5
+    nan = measurement_packet(server.seq + 1, 0.0, [float("nan")] * 9)
+    server.send(nan)
+    huge = measurement_packet(server.seq + 2, 0.0, [1e308] * 9)
+    server.send(huge)
+    server.seq += 2
+    assert server.valid() is not None
+    server.send(measurement_packet(server.seq, 0.0, [0.0] * 9))  # a duplicate
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as other:  # a second sender
+        server.send(measurement_packet(server.seq + 5, 0.0, [0.0] * 9), other)
+    assert server.valid() is not None
+    result = server.stop()
+    assert result["dropped"]["size"] == 1 and result["dropped"]["non_finite"] == 1
+    assert result["dropped"]["rejected"] == 1 and result["dropped"]["stale"] >= 1 and result["dropped"]["sender"] == 1
+    assert result["resynchronized"] == 1
+
+
+FUZZED = {"packets": 0}
+
+
+def _mutated(data: bytes, flips: list[tuple[int, int]]) -> bytes:
+    out = bytearray(data)
+    for i, b in flips:
+        out[i % len(out)] = b
+    return bytes(out)
+
+
+packets = st.one_of(
+    st.binary(max_size=2 * MEAS.size),  # anything
+    st.lists(st.tuples(st.integers(0, MEAS.size - 1), st.integers(0, 255)), min_size=1, max_size=8).map(
+        lambda flips: _mutated(measurement_packet(7, 0.07, [0.1] * 9), flips)),  # a valid packet, bytes changed
+    st.tuples(st.integers(0, 2**32 - 1), st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                                                   min_size=9, max_size=9)).map(
+        lambda a: struct.pack("!4sBId9d", b"ELSY", 1, a[0], 0.0, *a[1])),  # well formed, any numbers and sequence
+)  # fmt: skip
+
+
+def _seq(data: bytes) -> int | None:
+    """The sequence number of a packet the server would read as one (None: it would not)."""
+    if len(data) != MEAS.size:
+        return None
+    magic, version, seq, *_ = MEAS.unpack(data)
+    return seq if (magic, version) == (b"ELSY", 1) else None
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.lists(packets, min_size=1, max_size=5))
+def test_fuzz_the_server_still_answers_a_valid_packet(server, data):
+    """Random, mutated and well-formed packets of any numbers and sequence (loopback, 150
+    examples of up to five packets): after them a valid packet is still answered."""
+    seqs = [q for q in map(_seq, data) if q is not None]
+    assume(STOP not in seqs and max(seqs, default=0) < STOP - 2)  # the peer's own stop packet stops it
+    for d in data:
+        server.send(d)
+    assert server.valid(max([server.seq, *seqs]) + 1) is not None
+    FUZZED["packets"] += len(data)

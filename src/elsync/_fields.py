@@ -16,6 +16,8 @@ class Model(BaseModel):
 
 
 def _finite(v: Any) -> Any:
+    if isinstance(v, bool):  # (a bool is an int to Python; never a number here)
+        raise ValueError(f"must be a number, got {str(v).lower()}")
     if isinstance(v, float) and not math.isfinite(v):
         raise ValueError("must be a finite number")
     return v
@@ -25,5 +27,5 @@ Finite = Annotated[float, BeforeValidator(_finite)]
 Vec3 = Annotated[list[Finite], Field(min_length=N_DOF, max_length=N_DOF)]
 Vec = Annotated[list[Finite], Field(min_length=1)]  # one entry per DOF (length checked against Scenario.n)
 VecOrScalar = Finite | Vec  # a scalar applies to every DOF
-GainValue = float | list[float] | list[list[float]]
+GainValue = Finite | list[Finite] | list[list[Finite]]
 NonNeg = Annotated[Finite, Field(ge=0)]

@@ -30,6 +30,8 @@ def parse_grid(items: Iterable[str]) -> dict[str, list[Any]]:
         key, sep, values = item.partition("=")
         if not sep or not key.strip() or not values.strip():
             raise InputError(f"--grid expects KEY=V1,V2,..., got {item!r}")
+        if key.strip() in grid:
+            raise InputError(f"--grid {key.strip()} given twice (one --grid per key, its values comma-separated)")
         grid[key.strip()] = [parse_value(v.strip()) for v in values.split(",")]
     return grid
 
@@ -66,7 +68,11 @@ def run_batch(
 
     With ``signals=True`` every run's signals are added as ``(run, time, dof)`` variables.
     """
+    if isinstance(seeds, bool) or (isinstance(seeds, int) and seeds < 1):
+        raise InputError(f"seeds must be a positive count or a list of seeds, got {seeds!r}")
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    if not seed_list:
+        raise InputError("seeds: the list of seeds is empty")
     points = grid_points(grid)
     records, full = [], []
     total, done = len(points) * len(seed_list), 0

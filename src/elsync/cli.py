@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Annotated, NoReturn
 
@@ -10,12 +11,74 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
+from typer.core import TyperGroup
 
-from elsync.errors import ElsyncError, SimulationDiverged
+from elsync._files import write_json, write_text
+from elsync.errors import ElsyncError, InputError, SimulationDiverged
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_show_locals=False,
-                  help="Output coordination control of Euler–Lagrange systems.")  # fmt: skip
 console = Console()
+# typer ships its own click: its usage errors (bad options) are click's to print
+_ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+_DEBUG = {"on": os.environ.get("ELSYNC_DEBUG", "") not in ("", "0")}
+
+
+def _sentence(exc: BaseException) -> str:
+    """One sentence for an error elsync did not raise itself."""
+    if isinstance(exc, UnicodeDecodeError):
+        return f"a file is not UTF-8 text ({exc.reason} at byte {exc.start})"
+    if isinstance(exc, OSError) and exc.filename is not None:
+        return f"{exc.filename}: {exc.strerror or exc}"
+    if isinstance(exc, MemoryError):
+        return "not enough memory for this run (a shorter t_end or a longer dt needs less)"
+    return f"{type(exc).__name__}: {exc}"
+
+
+class _Guarded(TyperGroup):
+    """Every command's errors as one sentence and an exit code, never a traceback (``--debug``
+    or ``ELSYNC_DEBUG=1`` shows it): 2 for bad input or a failed run, 130 for an interrupt."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except (typer.Exit, typer.Abort, _ClickException):
+            raise
+        except KeyboardInterrupt:
+            console.print("[red]interrupted[/red]: what was complete is on disk, nothing half-written")
+            raise typer.Exit(130) from None
+        except ElsyncError as exc:
+            if _DEBUG["on"]:
+                raise
+            console.print(f"[red]error:[/red] {escape(str(exc))}")
+            raise typer.Exit(2) from None
+        except Exception as exc:
+            if _DEBUG["on"]:
+                raise
+            console.print(f"[red]error:[/red] {escape(_sentence(exc))} (elsync --debug … shows where)")
+            raise typer.Exit(2) from None
+
+
+app = typer.Typer(cls=_Guarded, add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Output coordination control of Euler–Lagrange systems.")  # fmt: skip
+
+
+@app.callback()
+def _options(debug: Annotated[bool, typer.Option("--debug", help="show the traceback of an error")] = False) -> None:
+    _DEBUG["on"] = debug or os.environ.get("ELSYNC_DEBUG", "") not in ("", "0")
+
+
+def _out_dir(out: Path, option: str = "--out") -> Path:
+    """An output folder, created and probed for writing before any work is done."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{option}: {out} is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".elsync-write-probe"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise InputError(f"{option}: cannot write in {out} ({exc.strerror or exc})") from None
+    return out
 
 SCHEME_HELP = ("a registered scheme: kinematic, dynamic, a baseline (highgain, derivative, difference) or your own "
                "(an elsync.schemes entry point, or a module named in ELSYNC_PLUGINS)")
@@ -24,9 +87,11 @@ SCHEME_HELP = ("a registered scheme: kinematic, dynamic, a baseline (highgain, d
 def _parse_sets(sets: list[str] | None) -> dict[str, str]:
     out = {}
     for item in sets or []:
-        if "=" not in item:
-            raise typer.BadParameter(f"--set expects KEY=VALUE, got {item!r}")
-        key, value = item.split("=", 1)
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise InputError(f"--set expects KEY=VALUE with a scenario field as KEY, got {item!r}")
+        if key.strip() in out:
+            raise InputError(f"--set {key.strip()} given twice")
         out[key.strip()] = value.strip()
     return out
 
@@ -37,13 +102,28 @@ def _gains_file(path: Path | None) -> dict:
     return {} if path is None else gains_overrides(str(path))
 
 
+RUN_FILES = ("result.nc", "metrics.json", "errors.png", "errors.svg", "formation.png", "formation.svg")
+
+
+def _clear(out: Path, names: tuple[str, ...]) -> None:
+    """Remove an earlier run's files that the new one does not write again (no stale results)."""
+    for name in names:
+        (out / name).unlink(missing_ok=True)
+    for pattern in ("errors_*.png", "errors_*.svg") if "errors.png" in names else ():
+        for path in out.glob(pattern):
+            path.unlink()
+
+
 def _fail(exc: ElsyncError, out: Path | None = None) -> NoReturn:
+    if _DEBUG["on"]:
+        raise exc
     if isinstance(exc, SimulationDiverged) and exc.partial is not None and out is not None:
         from elsync.sim.run import save
 
+        _clear(out, RUN_FILES)  # an earlier run's complete results would read as this one's
         path = save(exc.partial, out / "result.partial.nc")
         console.print(f"[yellow]the run up to t = {exc.time:.6g} s is saved in {path}[/yellow]")
-    console.print(f"[red]error:[/red] {exc}")
+    console.print(f"[red]error:[/red] {escape(str(exc))}")
     raise typer.Exit(2)
 
 
@@ -68,7 +148,7 @@ def leader(
     from elsync.report.figures import leader_figure
     from elsync.sim.run import run_leader, save
 
-    target = out / "leader"
+    target = _out_dir(out / "leader")
     try:
         ds = run_leader(scenario, **_parse_sets(set_))
     except ElsyncError as exc:
@@ -110,15 +190,17 @@ def run(
     from elsync.sim.run import run as run_one
     from elsync.sim.run import save
 
+    _out_dir(out)
     try:
         sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
         ds = run_one(sc, scheme=scheme, seed=seed)
     except ElsyncError as exc:
         _fail(exc, out)
+    _clear(out, ("result.partial.nc", *RUN_FILES))
     save(ds, out / "result.nc")
     if "follower" in ds.dims:
         per = follower_metrics(ds, sc, seed)
-        (out / "metrics.json").write_text(json.dumps({"followers": per}, indent=2))
+        write_json(out / "metrics.json", {"followers": per})
         for name, m in per.items():
             run_figure(ds.sel(follower=name), out / f"errors_{name}.png", title=f"{sc.name} · {name} · {m['scheme']}")
             console.print(_metrics_table(m, name))
@@ -127,7 +209,7 @@ def run(
         console.print(f"wrote {out}/result.nc, metrics.json, formation.png, {figures}")
         return
     m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
-    (out / "metrics.json").write_text(json.dumps(m, indent=2))
+    write_json(out / "metrics.json", m)
     run_figure(ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme")
     console.print(_metrics_table(m))
     console.print(f"wrote {out}/result.nc, metrics.json, errors.png")
@@ -147,6 +229,7 @@ def paper(
     from elsync.job import run_study, total_runs
     from elsync.schemes import get
 
+    _out_dir(out)
     try:
         chosen = tuple(s.strip() for s in schemes.split(",") if s.strip())
         for s in chosen:
@@ -160,6 +243,8 @@ def paper(
                                progress=lambda label: bar.update(task, advance=1, description=label))  # fmt: skip
         except ElsyncError as exc:
             _fail(exc, out)
+    if result["resumed"]:
+        console.print(f"resumed: {result['resumed']} runs already done were read back, not run again")
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
                   f"(ships), robot_planar.png, robot_puma.png, robot_singular.png (arms), baselines.png, "
                   f"two_sided.png, "
@@ -175,14 +260,17 @@ def sweep(
     grid: Annotated[list[str] | None, typer.Option(help="KEY=V1,V2,... (repeatable)")] = None,
     scheduler: Annotated[str | None, typer.Option(help="address of a running Dask scheduler")] = None,
     workers: Annotated[int, typer.Option(min=1, help="local worker processes")] = 2,
+    retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
 ) -> None:
-    """Monte Carlo over seeds and a grid over any scenario field, on Dask; resumable."""
+    """Monte Carlo over seeds and a grid over any scenario field, on Dask; resumable. A run that
+    fails is recorded with its reason (runs/<id>/failed.json, failures.csv) and the sweep goes on."""
     from rich.progress import Progress
 
     from elsync.batch import grid_points, parse_grid
     from elsync.scenario import load_scenario
     from elsync.sweep import sweep as run_sweep
 
+    _out_dir(out)
     try:
         parsed = parse_grid(grid or [])
         for point in grid_points(parsed):  # refuse a bad grid before starting any worker
@@ -193,11 +281,21 @@ def sweep(
                 bar.update(task, completed=i, total=n)
 
             result = run_sweep(scenario, scheme, out, seeds=seeds, grid=parsed, scheduler=scheduler,
-                               workers=workers, progress=advance)  # fmt: skip
+                               workers=workers, progress=advance, retry_failed=retry_failed)  # fmt: skip
     except ElsyncError as exc:
         _fail(exc)
-    console.print(f"{result['total']} runs: {result['ran']} ran, {result['skipped']} skipped (already done) → "
-                  f"{out}/runs, {result['summary']}, {result['figure']}")  # fmt: skip
+    if result["damaged"]:
+        console.print(f"[yellow]{len(result['damaged'])} unreadable metrics.json run again:[/yellow] "
+                      + ", ".join(result["damaged"]))
+    console.print(f"{result['total']} runs: {result['ran']} ran, {result['skipped']} skipped (already done or failed "
+                  f"before), {result['finished']} finished, {len(result['failures'])} failed → {out}/runs, "
+                  f"{result['summary'] or 'no summary (no run finished)'}, "
+                  f"{result['figure'] or 'no figure'}")  # fmt: skip
+    for run_id, f in result["failures"].items():
+        point = ", ".join(f"{k}={v}" for k, v in f["overrides"].items()) or "no grid"
+        console.print(f"  failed: {run_id} (seed {f['seed']}, {escape(point)}): {escape(f['reason'])}")
+    if result["failures"] and not retry_failed:
+        console.print(f"  (a rerun skips them; --retry-failed runs them again; all in {out}/failures.csv)")
 
 
 @app.command()
@@ -211,9 +309,17 @@ def replay(
 
     record = run_dir / "metrics.json"
     if not record.is_file():
-        console.print(f"[red]error:[/red] {record} does not exist: RUN_DIR must be a sweep's runs/<run-id> folder")
-        raise typer.Exit(2)
-    rec = json.loads(record.read_text())
+        raise InputError(f"{record} does not exist: RUN_DIR must be a sweep's runs/<run-id> folder")
+    try:
+        rec = json.loads(record.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{record} is not a run record ({exc})") from None
+    missing = [k for k in ("run_id", "scenario_source", "scheme", "seed", "overrides") if not isinstance(rec, dict)
+               or k not in rec]  # fmt: skip
+    if missing:
+        raise InputError(f"{record} is not a sweep's run record (no {', '.join(missing)}): `elsync replay` re-runs "
+                         "a sweep's runs/<run-id> folder")  # fmt: skip
+    _out_dir(out or run_dir)
     try:
         ds = run_one(rec["scenario_source"], scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
     except ElsyncError as exc:
@@ -251,6 +357,7 @@ def codegen(
     from elsync.deploy import Follower
     from elsync.deploy import codegen as write_c
 
+    _out_dir(out)
     try:
         files = write_c(Follower(scenario, scheme, follower=follower, **_parse_sets(set_)), out)
     except ElsyncError as exc:
@@ -262,7 +369,7 @@ def codegen(
 def serve_follower(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     port: Annotated[int, typer.Option(help="UDP port to listen on (127.0.0.1)")],
-    scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
+    scheme: Annotated[str | None, typer.Option(help=SCHEME_HELP)] = None,
     rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
     idle_timeout: Annotated[float, typer.Option(help="stop after this many seconds without a packet")] = 3.0,
 ) -> None:
@@ -273,7 +380,9 @@ def serve_follower(
         result = serve(scenario, scheme, port, rate, idle_timeout)
     except ElsyncError as exc:
         _fail(exc)
-    console.print(f"follower: answered {result['answered']} packets, {result['measurement_gaps']} gaps held")
+    drops = ", ".join(f"{n} {why}" for why, n in result["dropped"].items() if n) or "none"
+    console.print(f"follower: answered {result['answered']} packets, {result['measurement_gaps']} gaps held, "
+                  f"{result['resynchronized']} resynchronized; dropped: {drops}")  # fmt: skip
 
 
 @app.command("serve-plant")
@@ -392,6 +501,9 @@ def tune(
         raise typer.BadParameter(f"--weights expects region=W,estimation=W,effort=W, got {weights!r}") from None
     if objective not in ("optimum", "protocol"):
         raise typer.BadParameter(f"--objective must be optimum or protocol, got {objective!r}")
+    if out.exists() and out.is_dir():
+        raise InputError(f"--out: {out} is a folder; name the gains file to write")
+    _out_dir(out.parent)
     try:
         with Progress(console=console, transient=True) as bar:
             task = bar.add_task("CMA-ES", total=generations)
@@ -415,11 +527,11 @@ def tune(
     out.parent.mkdir(parents=True, exist_ok=True)
     if "fails" in r["after"] or r["after"].get("diverged"):
         closest = out.with_name(f"{out.stem}-infeasible.toml")  # the search is not lost
-        closest.write_text(gains_toml(scheme, r["after"]["gains"]))
+        write_text(closest, gains_toml(scheme, r["after"]["gains"]))
         console.print(f"[red]no candidate passed the conditions in {generations} generations[/red] "
                       f"(more --generations, another --seed, or --no-check); the closest is in {closest}")  # fmt: skip
         raise typer.Exit(1)
-    out.write_text(gains_toml(scheme, r["after"]["gains"]))
+    write_text(out, gains_toml(scheme, r["after"]["gains"]))
     console.print(f"wrote {out}; use it with `elsync run --gains {out}` or `elsync paper --gains {out}`")
 
 

@@ -10,6 +10,7 @@ CasADi function (``follower_step`` of :mod:`elsync.sim.assemble`), so the equati
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from elsync._files import write_text
 from elsync.errors import ElsyncError, InputError
 from elsync.scenario import Scenario, load_scenario
 from elsync.scenario.schema import FollowerView, keyword_overrides
@@ -57,7 +59,7 @@ class Follower:
 
     def __init__(self, scenario: str | Path | Scenario, scheme: str | None = None, *, follower: str | None = None,
                  max_dropouts: int = 10, **overrides: Any) -> None:  # fmt: skip
-        if not isinstance(max_dropouts, int) or max_dropouts < 0:
+        if isinstance(max_dropouts, bool) or not isinstance(max_dropouts, int) or max_dropouts < 0:
             raise InputError(f"max_dropouts must be a non-negative integer, got {max_dropouts!r}")
         self.scenario = load_scenario(scenario, keyword_overrides(overrides))
         views = self.scenario.follower_views(scheme)
@@ -82,7 +84,10 @@ class Follower:
         self.dropout = False
 
     def _vector(self, value: Sequence[float] | np.ndarray, field: str) -> np.ndarray:
-        arr = np.asarray(value, dtype=float)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"{field} must be a vector of {self.n} numbers, got {value!r}") from None
         if arr.shape != (self.n,):
             raise InputError(f"{field} must be a vector of length {self.n}, got shape {arr.shape}")
         return arr
@@ -94,8 +99,9 @@ class Follower:
         x, xdot = self._vector(x, "x"), self._vector(xdot, "xdot")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xdot))):
             raise InputError(f"follower state at t = {t} is not finite: x = {x.tolist()}, xdot = {xdot.tolist()}")
-        if not (isinstance(t, int | float) and math.isfinite(t)):
+        if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
             raise InputError(f"t must be a finite time in seconds, got {t!r}")
+        t = float(t)
         if self._t is not None and abs(t - self._t - self.dt) > 1e-9 * max(1.0, abs(t)):
             raise InputError(f"step called at t = {t} s, expected t = {self._t + self.dt} s (sample time {self.dt} s)")
         y = None if y_leader is None else self._vector(y_leader, "y_leader")
@@ -109,12 +115,14 @@ class Follower:
             y, self.dropout = self._last_y, True
         else:
             self.dropouts, self.dropout = 0, False
-        if self._x is None:
-            self._x = np.asarray(self._init(y, x, xdot, self._p), dtype=float).reshape(-1)
-        tau, x_next = self._step(y, x, xdot, self._x, self._p)
-        self._x = np.asarray(x_next, dtype=float).reshape(-1)
-        self._last_y, self._t = y, float(t)
-        return np.asarray(tau, dtype=float).reshape(-1)
+        state = self._x if self._x is not None else np.asarray(self._init(y, x, xdot, self._p), dtype=float).ravel()
+        tau, x_next = self._step(y, x, xdot, state, self._p)
+        tau, x_next = np.asarray(tau, dtype=float).reshape(-1), np.asarray(x_next, dtype=float).reshape(-1)
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(x_next))):  # the observer is left as it was
+            raise InputError(f"at t = {t} s the controller's force is not finite for y_leader = {y.tolist()}, "
+                             f"x = {x.tolist()}, xdot = {xdot.tolist()}: far outside any state it can handle")
+        self._x, self._last_y, self._t = x_next, y, t
+        return tau
 
     def state(self) -> dict:
         """Everything :meth:`restore` needs to continue exactly from here."""
@@ -123,9 +131,30 @@ class Follower:
         return {"observer": copy, "last_y": last, "t": self._t, "dropouts": self.dropouts}
 
     def restore(self, state: dict) -> None:
-        self._x = None if state["observer"] is None else np.array(state["observer"], dtype=float)
-        self._last_y = None if state["last_y"] is None else np.array(state["last_y"], dtype=float)
-        self._t, self.dropouts = state["t"], int(state["dropouts"])
+        """Continue from a :meth:`state` (each field checked: a wrong one is refused, naming it)."""
+        keys = ("observer", "last_y", "t", "dropouts")
+        if not isinstance(state, dict) or set(state) != set(keys):
+            raise InputError(f"state must be what Follower.state() returns, a dict of {', '.join(keys)}")
+
+        def vector(key: str, size: int) -> np.ndarray | None:
+            if state[key] is None:
+                return None
+            try:
+                arr = np.array(state[key], dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise InputError(f"state[{key!r}] must be {size} numbers or None") from None
+            if arr.size != size or not np.all(np.isfinite(arr)):
+                raise InputError(f"state[{key!r}] must be {size} finite numbers, got {arr.size}")
+            return arr
+
+        observer, last = vector("observer", self._step.nnz_in(3)), vector("last_y", self.n)  # (in 3: the state)
+        t, dropouts = state["t"], state["dropouts"]
+        if t is not None and (isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t)):
+            raise InputError(f"state['t'] must be a finite time or None, got {t!r}")
+        if isinstance(dropouts, bool) or not isinstance(dropouts, numbers.Integral) or dropouts < 0:
+            raise InputError(f"state['dropouts'] must be a non-negative integer, got {dropouts!r}")
+        self._x, self._last_y = observer, last
+        self._t, self.dropouts = None if t is None else float(t), int(dropouts)
 
     def baked_functions(self) -> tuple[ca.Function, ca.Function]:
         """The step and initial-state functions with this follower's numbers as constants
@@ -275,5 +304,5 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
         "Makefile": _MAKEFILE,
     }
     for name, text in files.items():
-        (out / name).write_text(text)
+        write_text(out / name, text)
     return [out / n for n in ("elsync_follower.c", "elsync_follower.h", *files)]

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+from elsync._files import write_json, write_text
 from elsync.analysis.metrics import follower_metrics
 from elsync.report import robot as robot_report
 from elsync.report.figures import formation_figure
@@ -24,7 +24,7 @@ from elsync.study.paper import (
     summarize,
     summary_markdown,
 )
-from elsync.study.records import record_metrics, record_run
+from elsync.study.records import REUSED, ignore_interrupts, record_metrics, record_run
 
 TWO_SIDED = "paper/unrep-two-sided"
 
@@ -50,7 +50,8 @@ def run_study(
     precompile(overrides=overrides, arms=arms)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
-    pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"))
+    pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
+    REUSED.clear()
     writes = []
     records, first = [], {}
     for case in CASES:
@@ -77,7 +78,7 @@ def run_study(
     records += robot_records
     summary = summarize(records)
     summary.to_csv(out / "summary.csv", index=False)
-    (out / "summary.md").write_text(summary_markdown(summary))
+    write_text(out / "summary.md", summary_markdown(summary))
     with pool:
         figures = write_figures(first, out / "figures", pool)
         figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
@@ -90,7 +91,7 @@ def run_study(
             w.result()
     robots = (robot_records, robot_figures) if arms else None
     report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1])
-    return {"runs": len(records) + 1, "out": str(out), "report": str(report),  # + the two-sided run
+    return {"runs": len(records) + 1, "resumed": len(REUSED), "out": str(out), "report": str(report),  # + 2-sided
             "seconds": time.perf_counter() - t0}  # fmt: skip
 
 
@@ -102,7 +103,7 @@ def _two_sided(out: Path, overrides: dict | None, pool, writes: list) -> tuple:
     folder.mkdir(parents=True, exist_ok=True)
     writes.append(pool.submit(save, ds, folder / "result.nc"))
     per = follower_metrics(ds, sc, 0)
-    (folder / "metrics.json").write_text(json.dumps({"followers": per}, indent=2))
+    write_json(folder / "metrics.json", {"followers": per})
     return ds, per
 
 

@@ -3,8 +3,11 @@
 Each run is a task (scenario, scheme, seed, overrides) with a stable run-id. The worker that
 runs it writes ``DIR/runs/<run-id>/metrics.json`` atomically as soon as it finishes, so a sweep
 killed at any moment loses nothing finished; running the same command again skips the runs
-already on disk. Each worker compiles its own closed loops (through the shared disk cache on
-one machine); nothing compiled is shipped.
+already on disk. A run that fails (it diverges, or its grid point is refused) is recorded as
+``DIR/runs/<run-id>/failed.json`` with its reason: the sweep finishes, its summary counts and
+names the failures, and a rerun does not retry them unless asked (``retry_failed``). Each worker
+compiles its own closed loops (through the shared disk cache on one machine); nothing compiled
+is shipped.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from elsync._files import write_json
 from elsync.batch import grid_points, metrics_dataset
 
 BATCH = 50  # runs per Dask task at most
@@ -46,10 +50,7 @@ def tasks_for(scenario: str, scheme: str, seeds: int, grid: Mapping[str, Sequenc
 
 
 def write_json_atomic(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    write_json(path, data)
 
 
 _malloc_tuned = False
@@ -86,13 +87,20 @@ def execute(tasks: list[Task], out: str) -> list[str]:
     for task in tasks:
         overrides = dict(task.overrides)
         key = (task.scenario, task.overrides)
-        if key not in scenarios:
-            scenarios[key] = load_scenario(task.scenario, overrides)
-        sc = scenarios[key]
-        m = run_metrics(sc, scheme=task.scheme, seed=task.seed)
-        m.update({"run_id": task.run_id, "scenario_source": task.scenario, "overrides": overrides,
-                  "worker_pid": os.getpid()})  # fmt: skip
-        write_json_atomic(Path(out) / "runs" / task.run_id / "metrics.json", m)
+        folder = Path(out) / "runs" / task.run_id
+        ident = {"run_id": task.run_id, "scenario_source": task.scenario, "scheme": task.scheme, "seed": task.seed,
+                 "overrides": overrides}  # fmt: skip
+        try:
+            if key not in scenarios:
+                scenarios[key] = load_scenario(task.scenario, overrides)
+            m = run_metrics(scenarios[key], scheme=task.scheme, seed=task.seed)
+        except Exception as exc:  # a failed run is a record of its own, not the end of the sweep
+            write_json_atomic(folder / "failed.json", ident | {"reason": f"{type(exc).__name__}: {exc}",
+                                                               "worker_pid": os.getpid()})  # fmt: skip
+            done.append(task.run_id)
+            continue
+        (folder / "failed.json").unlink(missing_ok=True)  # (a retried failure that now ran)
+        write_json_atomic(folder / "metrics.json", m | ident | {"worker_pid": os.getpid()})
         done.append(task.run_id)
     return done
 
@@ -103,8 +111,24 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
+def _record(path: Path) -> dict | None:
+    """A run's record, or None where it is missing or not readable (a damaged file: run again)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
 def finished(out: Path) -> set[str]:
-    return {p.parent.name for p in (out / "runs").glob("*/metrics.json")}
+    """The runs with a readable metrics record."""
+    return {p.parent.name for p in (out / "runs").glob("*/metrics.json") if _record(p) is not None}
+
+
+def failed(out: Path) -> dict[str, dict]:
+    """The runs recorded as failed, by run-id."""
+    found = {p.parent.name: _record(p) for p in (out / "runs").glob("*/failed.json")}
+    return {k: v for k, v in found.items() if v is not None}
 
 
 def client_for(scheduler: str | None, workers: int):
@@ -113,7 +137,12 @@ def client_for(scheduler: str | None, workers: int):
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler), None
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            from elsync.errors import InputError
+
+            raise InputError(f"--scheduler {scheduler}: no Dask scheduler answered within 10 s ({exc})") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                            dashboard_address=None, host="127.0.0.1")  # fmt: skip
     return Client(cluster), cluster
@@ -128,14 +157,19 @@ def sweep(
     scheduler: str | None = None,
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
+    retry_failed: bool = False,
 ) -> dict:
-    """Run every task not already on disk under ``out``; then write the summary and figure."""
+    """Run every task not already on disk under ``out`` (nor recorded as failed, unless
+    ``retry_failed``); then write the summary and figure of the runs that finished, and name
+    the failures (``failures``: run-id → reason; also ``DIR/failures.csv``)."""
     from distributed import as_completed
 
     t0 = time.perf_counter()
     out = Path(out)
     tasks = tasks_for(scenario, scheme, seeds, grid)
-    done = finished(out)
+    done = finished(out) | (set() if retry_failed else set(failed(out)))
+    damaged = [t.run_id for t in tasks if (out / "runs" / t.run_id / "metrics.json").exists()
+               and t.run_id not in done]  # fmt: skip
     todo = [t for t in tasks if t.run_id not in done]
     skipped = len(tasks) - len(todo)
     worker_rss: list[float] = []
@@ -157,12 +191,20 @@ def sweep(
             if cluster is not None:
                 cluster.close()
     t1 = time.perf_counter()
-    records = [json.loads((out / "runs" / t.run_id / "metrics.json").read_text()) for t in tasks]
-    summary = summarize_sweep(records, list(grid or {}))
-    summary.to_csv(out / "summary.csv", index=False)
-    figure = sweep_figure(records, list(grid or {}), out / "sweep.png")
-    return {"total": len(tasks), "ran": len(todo), "skipped": skipped, "summary": str(out / "summary.csv"),
-            "figure": str(figure), "client_peak_rss_mb": _peak_rss_mb(),
+    records = [r for t in tasks if (r := _record(out / "runs" / t.run_id / "metrics.json")) is not None]
+    ids = {t.run_id for t in tasks}
+    failures = {k: {"seed": v.get("seed"), "overrides": v.get("overrides", {}), "reason": v.get("reason", "")}
+                for k, v in failed(out).items() if k in ids}  # fmt: skip
+    pd.DataFrame([{"run_id": k, **v} for k, v in failures.items()],
+                 columns=["run_id", "seed", "overrides", "reason"]).to_csv(out / "failures.csv", index=False)
+    summary_path, figure = out / "summary.csv", None
+    if records:
+        summarize_sweep(records, list(grid or {})).to_csv(summary_path, index=False)
+        figure = sweep_figure(records, list(grid or {}), out / "sweep.png")
+    return {"total": len(tasks), "ran": len(todo), "skipped": skipped,
+            "summary": str(summary_path) if records else None, "figure": str(figure) if figure else None,
+            "failures": failures, "damaged": damaged,
+            "finished": len(records), "client_peak_rss_mb": _peak_rss_mb(),
             "run_s": t1 - t0, "summary_s": time.perf_counter() - t1,
             "worker_peak_rss_mb": max(worker_rss, default=0.0)}  # fmt: skip
 

@@ -1,17 +1,25 @@
 """The deployable follower under real timing: a plant-simulator process and a controller
 process exchanging measurements and forces over UDP at a fixed rate.
 
-Packets (network byte order): plant → follower ``!Id9d`` = sequence number, t, measured leader
-position, measured follower position, follower velocity; follower → plant ``!I3d`` = the same
-sequence number and τ. The plant waits for sample k's τ until 80 % of the period has passed:
-later it counts as *late* (and is used for the next step only if nothing newer came), never is
-*lost*; either way the last τ is held. Both ends stop by themselves: the plant after its
-horizon, the follower on a stop packet or after a silence of ``idle_timeout`` seconds.
+Packets (network byte order): plant → follower ``!4sBId9d`` = ``b"ELSY"``, version 1, sequence
+number, t, measured leader position, measured follower position, follower velocity; follower →
+plant ``!4sBI3d`` = the same header, sequence number and τ. The plant waits for sample k's τ
+until 80 % of the period has passed: later it counts as *late* (and is used for the next step
+only if nothing newer came), never is *lost*; either way the last τ is held. Both ends stop by
+themselves: the plant after its horizon, the follower on a stop packet or after a silence of
+``idle_timeout`` seconds.
+
+The follower survives anything a network delivers. A packet is dropped, and counted by reason,
+when it has the wrong size or header, comes from another sender than the first valid one, is not
+newer than the last one answered (a duplicate, reordered or replayed packet), holds a value that
+is not finite, or makes the controller's force non-finite (a state far outside any it can
+handle). Missing samples up to ``MAX_CATCH_UP`` are stepped through with the new measurement
+held; a larger jump (a restarted plant, or a hostile one) restarts the observer from the new
+measurement instead of stepping through it (*resynchronized*).
 """
 
 from __future__ import annotations
 
-import json
 import socket
 import struct
 import subprocess
@@ -22,13 +30,37 @@ from pathlib import Path
 
 import numpy as np
 
+from elsync._files import write_json
 from elsync.errors import InputError
 from elsync.scenario import load_scenario
 from elsync.sim.run import coordination_loop, prepare
 
-MEAS = struct.Struct("!Id9d")
-TAU = struct.Struct("!I3d")
+MAGIC, VERSION = b"ELSY", 1
+MEAS = struct.Struct("!4sBId9d")
+TAU = struct.Struct("!4sBI3d")
 STOP = 0xFFFFFFFF
+MAX_CATCH_UP = 100  # missing samples stepped through at most (1 s at 100 Hz); more: resynchronize
+DROPS = ("size", "header", "sender", "stale", "non_finite", "rejected")
+
+
+def measurement_packet(seq: int, t: float, values) -> bytes:
+    return MEAS.pack(MAGIC, VERSION, seq, t, *values)
+
+
+def tau_packet(seq: int, tau) -> bytes:
+    return TAU.pack(MAGIC, VERSION, seq, *tau)
+
+
+def _port(port: int, option: str = "--port") -> int:
+    if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
+        raise InputError(f"{option} must be a port number from 1 to 65535, got {port!r}")
+    return port
+
+
+def _positive(value: float, option: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (0 < value < float("inf")):
+        raise InputError(f"{option} must be a positive number, got {value!r}")
+    return float(value)
 
 
 @dataclass
@@ -51,44 +83,87 @@ def _one_follower(sc) -> None:
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; the UDP loop runs one")
 
 
-def serve_follower(scenario: str, scheme: str, port: int, rate: float, idle_timeout: float = 3.0,
+def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, idle_timeout: float = 3.0,
                    host: str = "127.0.0.1") -> dict:  # fmt: skip
-    """Answer every measurement packet with τ from :class:`~elsync.deploy.Follower`."""
+    """Answer every valid measurement packet with τ from :class:`~elsync.deploy.Follower`; drop
+    the others, counting why (``dropped``), and keep serving."""
     from elsync.deploy import Follower
 
+    _port(port)
+    _positive(rate, "--rate")
+    _positive(idle_timeout, "--idle-timeout")
     follower = Follower(scenario, scheme, dt=1.0 / rate)
     _one_follower(follower.scenario)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind((host, port))
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise InputError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
     sock.settimeout(idle_timeout)
-    answered, gaps, last_seq = 0, 0, None
+    answered, gaps, resyncs, last_seq, peer = 0, 0, 0, None, None
+    dropped = dict.fromkeys(DROPS, 0)
     try:
         while True:
             try:
-                data, addr = sock.recvfrom(1024)
+                data, addr = sock.recvfrom(4096)
             except TimeoutError:
                 break
-            seq, t, *vals = MEAS.unpack(data)
+            except OSError:  # (an ICMP error from an earlier reply: nothing to do with this packet)
+                continue
+            if len(data) != MEAS.size:
+                dropped["size"] += 1
+                continue
+            magic, version, seq, t, *vals = MEAS.unpack(data)
+            if magic != MAGIC or version != VERSION:
+                dropped["header"] += 1
+                continue
+            if peer is not None and addr != peer:
+                dropped["sender"] += 1
+                continue
             if seq == STOP:
                 break
             if last_seq is not None and seq <= last_seq:
-                continue  # a stale duplicate
-            y, x, xdot = np.array(vals[0:3]), np.array(vals[3:6]), np.array(vals[6:9])
-            if last_seq is not None:
-                for missing in range(last_seq + 1, seq):  # lost measurements: hold the new ones
-                    follower.step(missing / rate, y, x, xdot)
-                    gaps += 1
-            tau = follower.step(seq / rate, y, x, xdot)
-            sock.sendto(TAU.pack(seq, *tau), addr)
-            answered, last_seq = answered + 1, seq
+                dropped["stale"] += 1  # a duplicate, reordered or replayed packet
+                continue
+            values = np.array(vals)
+            if not (np.all(np.isfinite(values)) and np.isfinite(t)):
+                dropped["non_finite"] += 1
+                continue
+            y, x, xdot = values[0:3], values[3:6], values[6:9]
+            try:
+                if last_seq is not None and seq - last_seq - 1 > MAX_CATCH_UP:
+                    follower.reset()  # a jump: start over from this measurement, do not step through it
+                    resyncs += 1
+                elif last_seq is not None:
+                    for missing in range(last_seq + 1, seq):  # lost measurements: hold the new ones
+                        follower.step(missing / rate, y, x, xdot)
+                        gaps += 1
+                tau = follower.step(seq / rate, y, x, xdot)
+            except InputError:
+                dropped["rejected"] += 1
+                follower.reset()  # the catch-up may have moved its state: start over from the next one
+                last_seq = seq
+                continue
+            sock.sendto(tau_packet(seq, tau), addr)
+            answered, last_seq, peer = answered + 1, seq, addr
     finally:
         sock.close()
-    return {"answered": answered, "measurement_gaps": gaps}
+    return {"answered": answered, "measurement_gaps": gaps, "resynchronized": resyncs, "dropped": dropped}
 
 
 def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: float, rate: float,
               seed: int = 0, record: Path | None = None) -> LoopStats:  # fmt: skip
     """Simulate leader and follower ships in real time, exchanging packets with the follower."""
+    _positive(rate, "--rate")
+    _positive(seconds, "--seconds")
+    if abs(seconds * rate - round(seconds * rate)) > 1e-9 * max(1.0, seconds * rate):
+        raise InputError(f"--seconds {seconds:g} is not a whole number of samples at --rate {rate:g} Hz")
+    _port(follower[1], "--follower port")
+    try:
+        socket.getaddrinfo(follower[0], follower[1], socket.AF_INET, socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        raise InputError(f"--follower: unknown host {follower[0]!r} ({exc.strerror})") from None
     sc = load_scenario(scenario, {"dt": 1.0 / rate, "t_end": seconds})
     _one_follower(sc)
     loop, X0, p, w = prepare(sc, scheme, seed)
@@ -113,7 +188,7 @@ def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: fl
         t = k * period
         y_m, y_f, xdot, target = (np.asarray(a, dtype=float).reshape(-1) for a in measure(t, xp, w[:, k], p))
         errors[k] = float(np.linalg.norm((xp[6:9] - target)[:2]))
-        sock.sendto(MEAS.pack(k, t, *y_m, *y_f, *xdot), follower)
+        sock.sendto(measurement_packet(k, t, [*y_m, *y_f, *xdot]), follower)
         deadline = tick + 0.8 * period
         got = False
         while not got:
@@ -122,9 +197,14 @@ def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: fl
                 break
             sock.settimeout(remaining)
             try:
-                seq, *vals = TAU.unpack(sock.recv(1024))
+                reply = sock.recv(1024)
             except TimeoutError:
                 break
+            if len(reply) != TAU.size:
+                continue
+            magic, version, seq, *vals = TAU.unpack(reply)
+            if magic != MAGIC or version != VERSION:
+                continue
             if seq == k:
                 tau, got = np.array(vals), True
             elif seq < k:
@@ -136,14 +216,14 @@ def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: fl
         if time.perf_counter() > tick + period:
             stats.overruns += 1
     stats.wall_s = time.perf_counter() - start
-    sock.sendto(MEAS.pack(STOP, 0.0, *([0.0] * 9)), follower)
+    sock.sendto(measurement_packet(STOP, 0.0, [0.0] * 9), follower)
     sock.close()
     stats.lost = stats.samples - stats.on_time - stats.late
     stats.rate_hz = stats.samples / stats.wall_s
     stats.error_start, stats.error_end = float(errors[0]), float(errors[-1])
     stats.error_region_last_half = float(errors[steps // 2 :].max())
     if record is not None:
-        record.write_text(json.dumps(asdict(stats), indent=2))
+        write_json(record, asdict(stats))
     return stats
 
 
@@ -155,6 +235,8 @@ def free_port() -> int:
 
 def udp_loop(scenario: str, scheme: str, seconds: float, rate: float, seed: int = 0) -> LoopStats:
     """Start ``elsync serve-follower`` as a process, run the plant here, stop both."""
+    _positive(rate, "--rate")
+    _positive(seconds, "--seconds")
     port = free_port()
     coordination_loop(load_scenario(scenario, {"dt": 1.0 / rate, "t_end": seconds}), scheme)  # compile first
     cmd = [sys.executable, "-m", "elsync.cli", "serve-follower", scenario, "--scheme", scheme,

@@ -179,12 +179,22 @@ def gains_overrides(path: str) -> dict[str, object]:
     from elsync.errors import InputError
 
     try:
-        data = tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise InputError(f"gains file {path}: {exc}") from None
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"gains file {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"gains file {path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise InputError(f"gains file {path}: {exc.strerror or exc}") from None
     out = {}
-    for scheme, table in data.get("schemes", {}).items():
-        for key, value in table.get("gains", {}).items():
+    tables = data.get("schemes", {})
+    if not isinstance(tables, dict):
+        raise InputError(f"gains file {path}: 'schemes' must be tables [schemes.<scheme>.gains], got {tables!r}")
+    for scheme, table in tables.items():
+        gains = table.get("gains", {}) if isinstance(table, dict) else None
+        if not isinstance(gains, dict):
+            raise InputError(f"gains file {path}: schemes.{scheme} must hold a table [schemes.{scheme}.gains]")
+        for key, value in gains.items():
             out[f"schemes.{scheme}.gains.{key}"] = value
     if not out:
         raise InputError(f"gains file {path} has no [schemes.<scheme>.gains] table")

@@ -167,10 +167,16 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
     path = Path(path)
     if not path.is_file():
         raise InputError(f"urdf: no file {str(path)!r}")
+    from lxml import etree
+
+    try:
+        etree.parse(str(path))  # the XML first: yourdfpy reports broken XML by a KeyError of an attribute
+    except (etree.XMLSyntaxError, OSError) as exc:
+        raise InputError(f"urdf: {path} is not well-formed XML ({exc})") from None
     try:
         robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False)
     except Exception as exc:  # noqa: BLE001 - the parser's own errors are many and untyped
-        raise InputError(f"urdf: {path} could not be parsed: {exc}") from None
+        raise InputError(f"urdf: {path} is not a URDF robot yourdfpy can read ({type(exc).__name__}: {exc})") from None
     joints = robot.joint_map
     parent_joint = {j.child: j for j in joints.values()}
     links = set(robot.link_map)
@@ -206,7 +212,10 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
             names.append(j.name)
             origins.append(origin)
             efforts.append(float(j.limit.effort) if j.limit is not None and j.limit.effort else np.inf)
-            axes.append(np.asarray(j.axis, dtype=float) / np.linalg.norm(j.axis))
+            axis = np.asarray(j.axis, dtype=float)
+            if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) == 0:
+                raise InputError(f"urdf: joint {j.name!r} of {path.name} has no direction (axis {axis.tolist()})")
+            axes.append(axis / np.linalg.norm(axis))
             frame_of[j.child] = (len(names) - 1, np.eye(4))
         elif j.type == "fixed":
             frame_of[j.child] = (k, origin)
@@ -233,8 +242,12 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
         inertial = robot.link_map[name].inertial
         if inertial is None or inertial.mass is None:
             continue
+        if not inertial.mass >= 0:
+            raise InputError(f"urdf: link {name!r} of {path.name} has the mass {inertial.mass} (a mass is ≥ 0)")
         To = T @ (inertial.origin if inertial.origin is not None else np.eye(4))
         Ic = np.asarray(inertial.inertia if inertial.inertia is not None else np.zeros((3, 3)), dtype=float)
+        if np.linalg.eigvalsh(0.5 * (Ic + Ic.T)).min() < -1e-12 * max(1.0, np.abs(Ic).max()):
+            raise InputError(f"urdf: link {name!r} of {path.name} has an inertia that is not positive semidefinite")
         bodies.append(Body(k, float(inertial.mass), To[:3, 3].copy(), To[:3, :3] @ Ic @ To[:3, :3].T))
     return Chain(tuple(names), tuple(origins), tuple(axes), tuple(bodies), tool, np.asarray(gravity, float),
                  tuple(efforts))

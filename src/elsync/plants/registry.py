@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal
 
 import casadi as ca
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, StrictBool, model_validator
 
 from elsync._caches import register
 from elsync._fields import Finite, Model, NonNeg, Vec3, VecOrScalar
@@ -73,7 +73,7 @@ class PlantConfig(Model):
     orientation_offset: Vec3 | None = None
     singular_damping: NonNeg = 0.05
     singular_threshold: NonNeg = 0.0
-    compensate_static_friction: bool = False
+    compensate_static_friction: StrictBool = False
 
     @model_validator(mode="before")
     @classmethod

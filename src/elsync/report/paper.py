@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import xarray as xr
 
+from elsync._files import write_text
 from elsync._version import __version__
 from elsync.report import robot
 from elsync.report.figures import COLORS, LABELS, save_figure
@@ -249,7 +250,7 @@ two; left the transient, right the steady state on its own scale.</p>{figs}
 {_two_sided_html(two_sided)}
 {robot_html}
 </body></html>"""
-    path.write_text(doc)
+    write_text(path, doc)
     return path
 
 

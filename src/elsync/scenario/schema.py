@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import ConfigDict, Field, PrivateAttr, ValidationError, create_model, model_validator
+from pydantic import ConfigDict, Field, PrivateAttr, StrictBool, ValidationError, create_model, model_validator
 
 from elsync import schemes
 from elsync._arrays import gain_matrix
@@ -69,7 +69,7 @@ class FollowerConfig(Model):
     # False: the controller is part of the continuous closed loop (the paper's setting). True: a
     # sampled-data controller at the step rate (measurements and τ held over each step), the
     # discretization elsync.deploy.Follower runs.
-    sampled: bool = False
+    sampled: StrictBool = False
 
 
 class FollowerEntry(FollowerConfig):
@@ -101,7 +101,7 @@ class FollowerView:
 class CurrentConfig(Model):
     """Earth-frame current ``V_c(t) = bias + amplitude sin(frequency t)`` (eq. 62)."""
 
-    enabled: bool = False
+    enabled: StrictBool = False
     bias: Vec3 = [0.0, -0.2, 0.0]
     amplitude: Vec3 = [-0.1, -0.1, -0.1]
     frequency: Finite = 0.1
@@ -112,7 +112,7 @@ class ForceConfig(Model):
     Gaussian sampled per step with standard deviation ``std`` (eq. 63); on an arm, a force in
     operational coordinates at the tool (``τq += Jᵀ w``)."""
 
-    enabled: bool = False
+    enabled: StrictBool = False
     bias: Vec = [0.0, 0.1, 0.0]
     amplitude: VecOrScalar = 0.05
     frequency: Finite = 0.1
@@ -128,12 +128,12 @@ class NoiseConfig(Model):
     """Position measurements ``y = x + amplitude sin(frequency t) + v_y``, ``v_y`` Gaussian with
     standard deviation ``std``, sampled per step (eq. 64), on the leader and/or follower."""
 
-    enabled: bool = False
+    enabled: StrictBool = False
     amplitude: VecOrScalar = 0.01
     frequency: Finite = 1.0
     std: Annotated[Finite, Field(ge=0)] = 0.02
-    leader: bool = True
-    follower: bool = True
+    leader: StrictBool = True
+    follower: StrictBool = True
     # wild points (outliers): each component of each sample is, with this probability, off by
     # ± wild_magnitude (drawn per step, like the noise)
     wild_probability: Annotated[Finite, Field(ge=0, lt=1)] = 0.0
@@ -148,7 +148,7 @@ class SaturationConfig(Model):
     N, yaw N m; an arm's joint torques N m). Default: the paper's 2, 1.5, 1.5 for a ship, the
     joints' effort limits of its URDF for an arm."""
 
-    enabled: bool = False
+    enabled: StrictBool = False
     limits: Annotated[list[Annotated[Finite, Field(gt=0)]], Field(min_length=1)] | None = None
 
 
@@ -156,7 +156,7 @@ class WaveFilterConfig(Model):
     """The band-limiting filter Section 4.4 suggests: a second-order low-pass (natural frequency
     ``omega`` rad/s, damping ``zeta``) on both measured positions, inside the follower's controller."""
 
-    enabled: bool = False
+    enabled: StrictBool = False
     omega: Annotated[Finite, Field(gt=0)] = 5.0
     zeta: Annotated[Finite, Field(gt=0)] = 0.7
 
@@ -329,7 +329,12 @@ class Scenario(Model):
             if cfg.is_arm != arm:
                 raise ValueError(f"@{key}.model: {cfg.model} and leader.plant {self.leader.plant.model} must both "
                                  "be ships or both arms")  # fmt: skip
-        dims = {key: plant_dofs(cfg) for key, cfg in plants.items()}
+        dims = {}
+        for key, cfg in plants.items():
+            try:
+                dims[key] = plant_dofs(cfg)
+            except InputError as exc:  # building the plant failed: name the table it came from
+                raise ValueError(f"@{key}: {exc}") from None
         if len(set(dims.values())) != 1:
             raise ValueError(f"@follower.plant: the plants must have the same number of DOFs, got {dims}")
 
@@ -514,8 +519,13 @@ def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
     data, label = _read_one(source)
     base = data.pop("extends", None)
     if base is not None:
+        if not isinstance(base, str) or not base:
+            raise InputError(f"scenario {label}: 'extends' must name a scenario (a packaged name or a TOML path), "
+                             f"got {base!r}")  # fmt: skip
         if depth > 8:
             raise InputError(f"scenario {label}: 'extends' chain too deep")
+        if base.split("/")[0] not in PACKAGES and not Path(base).is_absolute() and Path(label).is_file():
+            base = str(Path(label).parent / base)  # a relative path: from the file's own folder
         data = _merge(_read(base, depth + 1)[0], data)
     return data, label
 
@@ -528,20 +538,29 @@ def _read_one(source: str | Path) -> tuple[dict, str]:
             known = ", ".join(packaged_scenarios())
             raise InputError(f"no packaged scenario named {text_source!r}; known: {known}")
         return tomllib.loads(entry.read_text()), text_source
+    if not isinstance(source, str | Path):
+        raise InputError(f"scenario must be a packaged name, a TOML path or a Scenario, got {source!r}")
     path = Path(source)
     if not path.is_file():
         raise InputError(f"scenario {text_source!r} is neither a packaged name nor a file")
     try:
-        return tomllib.loads(path.read_text()), str(path)
+        return tomllib.loads(path.read_text(encoding="utf-8")), str(path)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"scenario file {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"scenario file {path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise InputError(f"scenario file {path}: {exc.strerror or exc}") from None
 
 
 def parse_value(text: str) -> Any:
-    """A ``--set`` value: TOML syntax (numbers, booleans, lists, quoted strings), else a string."""
+    """A ``--set`` value: TOML syntax (numbers, booleans, lists, tables, quoted strings), else a
+    bare string; a list or table that is not valid TOML is refused with the parser's reason."""
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except tomllib.TOMLDecodeError as exc:
+        if text.lstrip().startswith(("[", "{", '"', "'")):
+            raise InputError(f"value {text!r} is not valid TOML ({exc})") from None
         return text
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+import os
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -119,6 +120,21 @@ class LoopSpec:
                 raise InputError(f"initial state {nm} must have length {size}, got {arr.size}")
             parts.append(arr)
         return np.concatenate(parts)
+
+
+def check_memory(spec: LoopSpec, dt: float, steps: int) -> None:
+    """Refuse a horizon whose recorded signals and per-step inputs would not fit in half of this
+    machine's memory, with the size it would need (before anything is compiled or allocated)."""
+    per_step = sum(sig.size for sig, _ in spec.signals) + spec.exo.size + spec.X.numel() + 1
+    need = 8.0 * per_step * (steps + 1)
+    try:
+        have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # (not a POSIX system)
+        have = 16 << 30
+    if need > 0.5 * have:
+        raise InputError(f"t_end / dt: {steps} steps of dt = {dt} s ({steps * dt:g} s) would need "
+                         f"{need / 2**30:.1f} GiB for the {per_step} numbers recorded a step, more than half of "
+                         f"this machine's {have / 2**30:.1f} GiB: shorten t_end or lengthen dt")  # fmt: skip
 
 
 def horizon_steps(t_end: float, dt: float) -> int:
@@ -469,6 +485,7 @@ class CompiledLoop:
     serves every ``t_end``."""
 
     def __init__(self, spec: LoopSpec, dt: float, steps: int) -> None:
+        check_memory(spec, dt, steps)
         self.spec, self.dt, self.steps = spec, dt, steps
         self.time = np.arange(steps + 1) * dt  # record t_0 … t_N
         self.tag = f"{spec.key}|{spec.params.structure()}|{spec.exo.structure()}|dt={dt!r}|driver"

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from elsync._files import atomic
 from elsync._version import __version__
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, keyword_overrides, load_scenario
@@ -24,7 +25,7 @@ def exogenous_samples(seed: int, steps: int, streams: dict[str, int] | None = No
     Each stream has its own generator, seeded with ``(seed, stream index)``: the same seed gives
     a stream the same numbers whatever else is switched on, and streams nobody uses are not
     drawn. ``n``: the number of DOFs."""
-    if not isinstance(seed, int | np.integer) or seed < 0:
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     streams = {name: i for i, name in enumerate(STREAMS)} if streams is None else streams
     return {name: np.random.default_rng([int(seed), index]).standard_normal((steps + 1, n))
@@ -104,9 +105,6 @@ def scheme_label(sc: Scenario, scheme: str | None) -> str:
 
 def save(ds: xr.Dataset, path: str | Path) -> Path:
     """Write a dataset as netCDF (h5netcdf engine), atomically."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    ds.to_netcdf(tmp, engine="h5netcdf")
-    tmp.replace(path)
-    return path
+    with atomic(path) as tmp:
+        ds.to_netcdf(tmp, engine="h5netcdf")
+    return Path(path)

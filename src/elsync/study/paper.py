@@ -11,6 +11,7 @@ import pandas as pd
 from elsync.analysis.metrics import PER_DOF, run_metrics
 from elsync.scenario import load_scenario
 from elsync.study import robot
+from elsync.study.records import ignore_interrupts
 
 SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
 BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison
@@ -78,7 +79,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     # the arms' loops first (the Puma's take ~8 s each, the ships' under 1 s): the longest jobs
     # start first, the short ones fill in; the ships' gains file does not apply to arms
     jobs = [(c, s, {}) for c, s in robot.pairs(arms)] + [(c, s, overrides or {}) for c, s in pairs]
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts) as pool:
         list(pool.map(_compile_one, jobs))
 
 

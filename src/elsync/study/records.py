@@ -1,37 +1,84 @@
 """A study's run records: ``runs/<case>/<scheme>/seed-<k>/`` with ``result.nc`` and
-``metrics.json``."""
+``metrics.json``. A study resumes: a run whose record on disk was made from the same scenario,
+scheme, seed and elsync is read back instead of run again (``REUSED`` counts them)."""
 
 from __future__ import annotations
 
+import hashlib
 import json
+import signal
 from collections.abc import Callable
 from pathlib import Path
 
+import xarray as xr
+
+from elsync._files import write_json
+from elsync._version import __version__
 from elsync.analysis.metrics import coordination_metrics, run_metrics
 from elsync.sim.run import run, save
+
+REUSED: list[Path] = []  # the run folders the study read back, this process
+
+
+def ignore_interrupts() -> None:
+    """For the study's helper processes: an interrupt is the main process's to report."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
     return out / "runs" / scenario.split("/", 1)[1] / scheme / f"seed-{seed}"
 
 
+def run_key(sc, scheme: str, seed: int) -> str:
+    """What a record was made from: the resolved scenario, the scheme, the seed, elsync's version."""
+    return hashlib.sha256(f"{sc.to_toml()}|{scheme}|{seed}|{__version__}".encode()).hexdigest()[:16]
+
+
+def _done(d: Path, key: str, signals: bool) -> dict | None:
+    """The metrics of a finished record made from ``key`` (and its ``result.nc``, with ``signals``)."""
+    try:
+        m = json.loads((d / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(m, dict) or m.get("run_key") != key or (signals and not (d / "result.nc").is_file()):
+        return None
+    return m
+
+
 def record_run(out: Path, sc, scheme: str, seed: int, pool, writes: list,
                extra: Callable | None = None) -> tuple:  # fmt: skip
     """One run and its files: ``result.nc`` (written by ``pool``, its future put in ``writes``)
-    and ``metrics.json`` (with ``extra(ds)`` added). Returns the dataset and the metrics."""
+    and ``metrics.json`` (with ``extra(ds)`` added, written after the signals so that a record
+    means a complete run). Returns the dataset and the metrics."""
+    d, key = run_dir(out, sc.name, scheme, seed), run_key(sc, scheme, seed)
+    m = _done(d, key, signals=True)
+    if m is not None:
+        try:
+            ds = xr.load_dataset(d / "result.nc", engine="h5netcdf")
+            REUSED.append(d)
+            return ds, m
+        except (OSError, ValueError):
+            pass  # a damaged file: run again
     ds = run(sc, scheme=scheme, seed=seed)
-    d = run_dir(out, sc.name, scheme, seed)
     d.mkdir(parents=True, exist_ok=True)
-    writes.append(pool.submit(save, ds, d / "result.nc"))
-    m = coordination_metrics(ds, sc, scheme, seed) | (extra(ds) if extra else {})
-    (d / "metrics.json").write_text(json.dumps(m, indent=2))
+    m = coordination_metrics(ds, sc, scheme, seed) | (extra(ds) if extra else {}) | {"run_key": key}
+    writes.append(pool.submit(_save_then_record, ds, d, m))
     return ds, m
+
+
+def _save_then_record(ds, d: Path, m: dict) -> None:
+    save(ds, d / "result.nc")
+    write_json(d / "metrics.json", m)
 
 
 def record_metrics(out: Path, sc, scheme: str, seed: int) -> dict:
     """One run, metrics only (no signals kept): its ``metrics.json``. Returns the metrics."""
-    m = run_metrics(sc, scheme=scheme, seed=seed)
-    d = run_dir(out, sc.name, scheme, seed)
+    d, key = run_dir(out, sc.name, scheme, seed), run_key(sc, scheme, seed)
+    m = _done(d, key, signals=False)
+    if m is not None:
+        REUSED.append(d)
+        return m
+    m = run_metrics(sc, scheme=scheme, seed=seed) | {"run_key": key}
     d.mkdir(parents=True, exist_ok=True)
-    (d / "metrics.json").write_text(json.dumps(m, indent=2))
+    write_json(d / "metrics.json", m)
     return m

@@ -1,0 +1,257 @@
+"""Every bad input of issue 16, and the ones found since: one sentence naming the field, file,
+option or packet and what was expected; exit code 2 (1 for a failed check, 130 for an
+interrupt); never a traceback (``--debug`` shows it)."""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import elsync
+from elsync.cli import app
+from elsync.errors import InputError
+
+runner = CliRunner()
+SHORT = ["--set", "t_end=2", "--set", "steady_window=[1, 2]"]
+
+
+def _files(tmp: Path) -> dict[str, Path]:
+    """The bad files the table refers to, as {name: path}."""
+    (tmp / "a_file").write_text("not a folder")
+    (tmp / "latin1.toml").write_bytes('name = "café"\n'.encode("latin-1"))
+    (tmp / "extends5.toml").write_text("extends = 5\n")
+    (tmp / "gains5.toml").write_text("schemes = 5\n")
+    (tmp / "gains_empty.toml").write_text("[other]\nx = 1\n")
+    (tmp / "gains_latin1.toml").write_bytes("[schemes.kinematic.gains]\nKp = 1 # é\n".encode("latin-1"))
+    (tmp / "bad.json").mkdir()
+    (tmp / "bad.json" / "metrics.json").write_text('{"run_id": ')
+    (tmp / "runfolder").mkdir()
+    (tmp / "runfolder" / "metrics.json").write_text(json.dumps({"scenario": "paper/nominal", "scheme": "kinematic"}))
+    base = tmp / "sub"
+    base.mkdir()
+    (base / "base.toml").write_text('extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n')
+    (base / "child.toml").write_text('extends = "base.toml"\n')  # relative to its own folder
+    return {p.name: p for p in tmp.iterdir()}
+
+
+def _busy_port() -> tuple[socket.socket, int]:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    return s, s.getsockname()[1]
+
+
+# (id, arguments with {file} placeholders, exit code, what the message must say)
+CLI = [
+    ("out-is-a-file", ["run", "paper/nominal", "--out", "{a_file}", *SHORT], 2, "--out: {a_file} is a file"),
+    ("out-unwritable", ["run", "paper/nominal", "--out", "/proc/elsync-out", *SHORT], 2, "--out: cannot write in"),
+    ("leader-out-unwritable", ["leader", "--out", "/proc/elsync-out"], 2, "--out: cannot write in"),
+    ("codegen-out-file", ["codegen", "paper/nominal", "--out", "{a_file}"], 2, "is a file, not a folder"),
+    ("sweep-out-file", ["sweep", "paper/nominal", "--out", "{a_file}"], 2, "is a file, not a folder"),
+    ("paper-out-file", ["paper", "--out", "{a_file}"], 2, "is a file, not a folder"),
+    ("tune-out-folder", ["tune", "paper/nominal", "--out", "{sub}"], 2, "is a folder; name the gains file"),
+    ("scenario-not-utf8", ["run", "{latin1.toml}", "--out", "{tmp}/r"], 2, "is not UTF-8 text"),
+    ("extends-5", ["run", "{extends5.toml}", "--out", "{tmp}/r"], 2, "'extends' must name a scenario"),
+    ("gains-schemes-5", ["run", "paper/nominal", "--gains", "{gains5.toml}", "--out", "{tmp}/r"], 2,
+     "'schemes' must be tables"),
+    ("gains-no-table", ["run", "paper/nominal", "--gains", "{gains_empty.toml}", "--out", "{tmp}/r"], 2,
+     "has no [schemes.<scheme>.gains] table"),
+    ("gains-not-utf8", ["run", "paper/nominal", "--gains", "{gains_latin1.toml}", "--out", "{tmp}/r"], 2,
+     "is not UTF-8 text"),
+    ("replay-bad-json", ["replay", "{bad.json}"], 2, "is not a run record"),
+    ("replay-run-folder", ["replay", "{runfolder}"], 2, "is not a sweep's run record (no run_id, scenario_source"),
+    ("replay-no-record", ["replay", "{sub}"], 2, "RUN_DIR must be a sweep's runs/<run-id> folder"),
+    ("codegen-scheme-foo", ["codegen", "paper/nominal", "--scheme", "foo", "--out", "{tmp}/c"], 2,
+     "scheme must be one of kinematic, dynamic"),
+    ("run-scheme-foo", ["run", "paper/nominal", "--scheme", "foo", "--out", "{tmp}/r", *SHORT], 2,
+     "scheme must be one of"),
+    ("t_end-1e9", ["run", "paper/nominal", "--set", "t_end=1e9", "--out", "{tmp}/r"], 2, "GiB"),
+    ("dt-1e-9", ["run", "paper/nominal", "--set", "dt=1e-9", "--out", "{tmp}/r"], 2, "would need"),
+    ("t_end-true", ["run", "paper/nominal", "--set", "t_end=true", "--out", "{tmp}/r"], 2,
+     "'t_end': must be a number, got true"),
+    ("enabled-yes", ["run", "paper/nominal", "--set", "saturation.enabled=yes", "--out", "{tmp}/r"], 2,
+     "'saturation.enabled': Input should be a valid boolean"),
+    ("gain-nan", ["run", "paper/nominal", "--set", "schemes.kinematic.gains.Kp=nan", "--out", "{tmp}/r"], 2,
+     "'schemes.kinematic.gains.Kp': must be a finite number"),
+    ("set-no-key", ["run", "paper/nominal", "--set", "=5", "--out", "{tmp}/r"], 2, "--set expects KEY=VALUE"),
+    ("set-twice", ["run", "paper/nominal", "--set", "t_end=5", "--set", "t_end=6", "--out", "{tmp}/r"], 2,
+     "--set t_end given twice"),
+    ("set-bad-toml", ["run", "paper/nominal", "--set", "schemes.kinematic.gains.Kp=[1,2", "--out", "{tmp}/r"], 2,
+     "is not valid TOML"),
+    ("grid-key-twice", ["sweep", "paper/nominal", "--out", "{tmp}/s", "--grid", "t_end=5,10", "--grid", "t_end=20"],
+     2, "--grid t_end given twice"),
+    ("grid-bad", ["sweep", "paper/nominal", "--out", "{tmp}/s", "--grid", "t_end"], 2, "--grid expects KEY=V1,V2"),
+    ("field-unknown", ["run", "paper/nominal", "--set", "noise.sdt=1", "--out", "{tmp}/r"], 2,
+     "'noise.sdt' is not a known field"),
+    ("port-70000", ["serve-follower", "paper/nominal", "--port", "70000"], 2, "--port must be a port number"),
+    ("port-minus-1", ["serve-follower", "paper/nominal", "--port", "-1"], 2, "--port must be a port number"),
+    ("rate-0", ["serve-follower", "paper/nominal", "--port", "9999", "--rate", "0"], 2,
+     "--rate must be a positive number"),
+    ("idle-timeout-minus-1", ["serve-follower", "paper/nominal", "--port", "9999", "--idle-timeout", "-1"], 2,
+     "--idle-timeout must be a positive number"),
+    ("port-in-use", ["serve-follower", "paper/nominal", "--port", "{busy_port}", "--idle-timeout", "0.2"], 2,
+     "cannot listen on 127.0.0.1:{busy_port}"),
+    ("unknown-host", ["serve-plant", "paper/nominal", "--follower", "no-such-host.invalid:9000", "--seconds", "1"], 2,
+     "unknown host 'no-such-host.invalid'"),
+    ("plant-rate-0", ["serve-plant", "paper/nominal", "--follower", "127.0.0.1:9000", "--rate", "0"], 2,
+     "--rate must be a positive number"),
+    ("plant-seconds", ["serve-plant", "paper/nominal", "--follower", "127.0.0.1:9000", "--seconds", "0.0015"], 2,
+     "--seconds 0.0015 is not a whole number of samples"),
+    ("udp-loop-rate-0", ["udp-loop", "paper/nominal", "--rate", "0"], 2, "--rate must be a positive number"),
+    ("check-two-followers", ["check", "paper/unrep-two-sided"], 2, "has 2 followers"),
+    ("paper-scheme-foo", ["paper", "--out", "{tmp}/p", "--schemes", "kinematic,foo"], 2, "scheme must be one of"),
+    ("follower-override-no-effect", ["run", "paper/unrep-two-sided", "--set", "follower.x0=[0,0,0]",
+                                     "--out", "{tmp}/r"], 2, "every follower of [[followers]] sets x0"),
+    ("followers-index", ["run", "paper/unrep-two-sided", "--set", "followers.7.x0=[0,0,0]", "--out", "{tmp}/r"], 2,
+     "'followers.7.x0': '7' is not an entry of the 2 there"),
+    ("scenario-missing", ["run", "nope/nothing", "--out", "{tmp}/r"], 2, "is neither a packaged name nor a file"),
+]  # fmt: skip
+
+
+@pytest.fixture
+def files(tmp_path):
+    return _files(tmp_path) | {"tmp": tmp_path}
+
+
+def _fill(items: list[str], values: dict) -> list[str]:
+    return [s.format(**{k.replace(".", "_"): v for k, v in values.items()}) for s in items]
+
+
+def _norm(text: str) -> str:
+    return " ".join(text.split())
+
+
+@pytest.mark.parametrize(("case", "args", "code", "says"), CLI, ids=[c[0] for c in CLI])
+def test_the_command_line_refuses_in_one_sentence(files, case, args, code, says):
+    busy, port = _busy_port()
+    try:
+        values = {**{k: str(v) for k, v in files.items()}, "busy_port": str(port)}
+        keyed = {k.replace(".", "_"): v for k, v in values.items()}
+        args = [a.replace("{latin1.toml}", "{latin1_toml}").replace("{extends5.toml}", "{extends5_toml}")
+                .replace("{gains5.toml}", "{gains5_toml}").replace("{gains_empty.toml}", "{gains_empty_toml}")
+                .replace("{gains_latin1.toml}", "{gains_latin1_toml}").replace("{bad.json}", "{bad_json}")
+                .format(**keyed) for a in args]  # fmt: skip
+        res = runner.invoke(app, args)
+    finally:
+        busy.close()
+    assert res.exception is None or isinstance(res.exception, SystemExit), f"{case}: {res.exception!r}"
+    assert "Traceback" not in res.output
+    assert res.exit_code == code, res.output
+    assert _norm(says.format(**keyed)) in _norm(res.output), res.output
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    from elsync import cli
+
+    try:
+        res = runner.invoke(app, ["--debug", "run", "paper/nominal", "--set", "t_end=true", "--out", str(tmp_path)])
+    finally:
+        cli._DEBUG["on"] = False
+    assert isinstance(res.exception, InputError)
+
+
+def test_an_interrupt_is_one_line_and_130(tmp_path, monkeypatch):
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sys.modules["elsync.sim.run"], "run", interrupted)
+    res = runner.invoke(app, ["run", "paper/nominal", "--out", str(tmp_path)])
+    assert res.exit_code == 130 and "interrupted" in res.output and "Traceback" not in res.output
+
+
+def test_an_unexpected_error_is_one_sentence(tmp_path, monkeypatch):
+    def broken(*a, **k):
+        raise ZeroDivisionError("something deep")
+
+    monkeypatch.setattr(sys.modules["elsync.sim.run"], "run", broken)
+    res = runner.invoke(app, ["run", "paper/nominal", "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "ZeroDivisionError: something deep" in res.output and "--debug" in res.output
+
+
+def test_a_relative_extends_is_read_from_the_files_own_folder(files, monkeypatch, tmp_path):
+    monkeypatch.chdir("/")
+    sc = elsync.load_scenario(files["sub"] / "child.toml")
+    assert sc.t_end == 2.0
+
+
+# the Python API: (id, call, what the InputError says)
+def _follower():
+    return elsync.Follower("paper/nominal", "kinematic")
+
+
+API = [
+    ("run-None", lambda: elsync.run(None), "scenario must be a packaged name, a TOML path or a Scenario, got None"),
+    ("run-123", lambda: elsync.run(123), "got 123"),
+    ("follower-scheme-foo", lambda: elsync.Follower("paper/nominal", "foo"), "scheme must be one of"),
+    ("follower-string-y", lambda: _follower().step(0.0, "abc", [0, 0, 0], [0, 0, 0]), "y_leader must be a vector"),
+    ("follower-string-x", lambda: _follower().step(0.0, [0, 0, 0], "x", [0, 0, 0]), "x must be a vector"),
+    ("restore-empty", lambda: _follower().restore({}), "state must be what Follower.state() returns"),
+    ("restore-short", lambda: _follower().restore({"observer": [1.0, 2.0], "last_y": None, "t": None,
+                                                   "dropouts": 0}), "state['observer'] must be 6 finite numbers"),
+    ("restore-bool", lambda: _follower().restore({"observer": None, "last_y": None, "t": None, "dropouts": True}),
+     "state['dropouts'] must be a non-negative integer"),
+    ("seed-True", lambda: elsync.run("paper/nominal", seed=True, t_end=1.0), "seed must be a non-negative integer"),
+    ("max-dropouts-True", lambda: elsync.Follower("paper/nominal", "kinematic", max_dropouts=True),
+     "max_dropouts must be a non-negative integer"),
+    ("batch-0-seeds", lambda: elsync.run_batch("paper/nominal", seeds=0), "seeds must be a positive count"),
+    ("batch-no-seeds", lambda: elsync.run_batch("paper/nominal", seeds=[]), "the list of seeds is empty"),
+    ("t-bool", lambda: _follower().step(True, [0, 0, 0], [0, 0, 0], [0, 0, 0]), "t must be a finite time"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("case", "call", "says"), API, ids=[c[0] for c in API])
+def test_the_api_refuses_in_one_sentence(case, call, says):
+    with pytest.raises(InputError) as info:
+        call()
+    assert says in str(info.value)
+
+
+def test_the_follower_takes_numpy_times_and_survives_a_huge_state():
+    f = _follower()
+    tau = f.step(np.float32(0.0), [0.0, 0.0, 0.0], [-1.5, 1.0, -0.04], [0.2, 0.0, 0.0])
+    assert np.all(np.isfinite(tau))
+    saved = f.state()
+    with pytest.raises(InputError, match="the controller's force is not finite"):
+        f.step(0.01, [1e308] * 3, [1e308] * 3, [1e308] * 3)
+    assert np.array_equal(f.state()["observer"], saved["observer"])  # the observer left as it was
+    assert np.all(np.isfinite(f.step(0.01, [0.0, 0.0, 0.0], [-1.5, 1.0, -0.04], [0.2, 0.0, 0.0])))
+
+
+def test_a_damaged_sweep_record_is_run_again(tmp_path):
+    from elsync.sweep import sweep
+
+    out = tmp_path / "s"
+    sweep("paper/nominal", "kinematic", out, seeds=2, grid={"t_end": [2.0]}, workers=1)
+    record = next((out / "runs").glob("*/metrics.json"))
+    record.write_text(record.read_text()[:20])  # truncated
+    again = sweep("paper/nominal", "kinematic", out, seeds=2, grid={"t_end": [2.0]}, workers=1)
+    assert again["damaged"] == [record.parent.name] and again["ran"] == 1 and again["finished"] == 2
+
+
+URDF = [
+    ("not-xml", lambda s: "<robot><link name=", "is not well-formed XML"),
+    ("zero-axis", lambda s: re.sub(r'<axis xyz="[^"]*"/>', '<axis xyz="0 0 0"/>', s, count=1),
+     "joint 'joint1' of zero-axis.urdf has no direction"),
+    ("negative-mass", lambda s: re.sub(r'<mass value="[^"]*"/>', '<mass value="-1.0"/>', s, count=1),
+     "link 'link1' of negative-mass.urdf has the mass -1.0"),
+    ("no-such-base", lambda s: s, "base: no link 'nope' in no-such-base.urdf; links: base_link"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("case", "edit", "says"), URDF, ids=[c[0] for c in URDF])
+def test_a_bad_urdf_names_the_joint_or_link(tmp_path, case, edit, says):
+    from elsync.plants.arm import model_file
+
+    path = tmp_path / f"{case}.urdf"
+    path.write_text(edit(model_file("planar2.urdf").read_text()))
+    plant = {"model": "urdf", "urdf": str(path), "base": "nope" if case == "no-such-base" else "base_link",
+             "tip": "tool", "outputs": ["x", "z"]}  # fmt: skip
+    with pytest.raises(InputError) as info:
+        elsync.load_scenario("robot/planar-nominal", {"follower.plant": plant})
+    assert "scenario field 'follower.plant'" in str(info.value) and says in str(info.value)
