@@ -28,7 +28,12 @@ def _files(tmp: Path) -> dict[str, Path]:
     (tmp / "latin1.toml").write_bytes('name = "café"\n'.encode("latin-1"))
     (tmp / "extends5.toml").write_text("extends = 5\n")
     (tmp / "gains5.toml").write_text("schemes = 5\n")
-    (tmp / "gains_empty.toml").write_text("[other]\nx = 1\n")
+    (tmp / "gains_empty.toml").write_text("# no table\n")
+    (tmp / "gains_extra.toml").write_text("[schemes.kinematic.gains]\nKp = 1.0\n[other]\nx = 1\n")
+    (tmp / "cycle.toml").write_text('extends = "cycle.toml"\n')
+    (tmp / "badoverrides").mkdir()
+    (tmp / "badoverrides" / "metrics.json").write_text(json.dumps({"run_id": "x", "scenario_source": "paper/nominal",
+                                                                  "scheme": "kinematic", "seed": 0, "overrides": [1]}))
     (tmp / "gains_latin1.toml").write_bytes("[schemes.kinematic.gains]\nKp = 1 # é\n".encode("latin-1"))
     (tmp / "bad.json").mkdir()
     (tmp / "bad.json" / "metrics.json").write_text('{"run_id": ')
@@ -111,6 +116,29 @@ CLI = [
     ("followers-index", ["run", "paper/unrep-two-sided", "--set", "followers.7.x0=[0,0,0]", "--out", "{tmp}/r"], 2,
      "'followers.7.x0': '7' is not an entry of the 2 there"),
     ("scenario-missing", ["run", "nope/nothing", "--out", "{tmp}/r"], 2, "is neither a packaged name nor a file"),
+    ("window-without-samples", ["run", "paper/nominal", "--set", "t_end=2", "--set", "steady_window=[1.001,1.002]",
+                                "--out", "{tmp}/r"], 2, "'steady_window': [1.001, 1.002] holds no sample"),
+    ("sweep-two-followers", ["sweep", "paper/unrep-two-sided", "--out", "{tmp}/s"], 2, "has 2 followers"),
+    ("tune-weights-nan", ["tune", "paper/nominal", "--weights", "region=nan,estimation=0.5,effort=0.5",
+                          "--out", "{tmp}/g.toml"], 2, "--weights expects"),
+    ("tune-weights-twice", ["tune", "paper/nominal", "--weights", "region=1,region=5", "--out", "{tmp}/g.toml"], 2,
+     "each once"),
+    ("paper-schemes-empty", ["paper", "--out", "{tmp}/p", "--schemes", ""], 2, "--schemes expects"),
+    ("gains-extra-table", ["run", "paper/nominal", "--gains", "{gains_extra_toml}", "--out", "{tmp}/r"], 2,
+     "only [schemes.<scheme>.gains] tables belong here"),
+    ("protocol-bracket", ["protocol", "--bracket", "-10,-1"], 2, "--bracket must be LOW,HIGH with 0 < LOW < HIGH"),
+    ("replay-overrides-list", ["replay", "{badoverrides}"], 2, "overrides as a table"),
+    ("scheme-table-false", ["run", "paper/nominal", "--set", "schemes.highgain=false", "--out", "{tmp}/r"], 2,
+     "'schemes.highgain': must be a table [schemes.highgain.gains], got False"),
+    ("first-entry-named", ["run", "paper/unrep-two-sided", "--set", "followers.0.v0=[nan,0,0]", "--out", "{tmp}/r"],
+     2, "'followers.0.v0"),
+    ("followers-empty", ["run", "paper/unrep-two-sided", "--set", "followers=[]", "--out", "{tmp}/r"], 2,
+     "'followers'"),
+    ("noise-frequency-negative", ["run", "paper/nominal", "--set", "noise.frequency=-1", "--out", "{tmp}/r"], 2,
+     "'noise.frequency': Input should be greater than or equal to 0"),
+    ("quoted-number", ["run", "paper/nominal", "--set", 't_end="2"', "--out", "{tmp}/r"], 2,
+     "'t_end': must be a number, got the string '2'"),
+    ("extends-cycle", ["run", "{cycle_toml}", "--out", "{tmp}/r"], 2, "'extends' chain too deep (a cycle"),
 ]  # fmt: skip
 
 
@@ -134,6 +162,7 @@ def test_the_command_line_refuses_in_one_sentence(files, case, args, code, says)
         values = {**{k: str(v) for k, v in files.items()}, "busy_port": str(port)}
         keyed = {k.replace(".", "_"): v for k, v in values.items()}
         args = [a.replace("{latin1.toml}", "{latin1_toml}").replace("{extends5.toml}", "{extends5_toml}")
+                .replace("{gains_extra.toml}", "{gains_extra_toml}").replace("{cycle.toml}", "{cycle_toml}")
                 .replace("{gains5.toml}", "{gains5_toml}").replace("{gains_empty.toml}", "{gains_empty_toml}")
                 .replace("{gains_latin1.toml}", "{gains_latin1_toml}").replace("{bad.json}", "{bad_json}")
                 .format(**keyed) for a in args]  # fmt: skip
@@ -192,11 +221,42 @@ API = [
     ("follower-string-y", lambda: _follower().step(0.0, "abc", [0, 0, 0], [0, 0, 0]), "y_leader must be a vector"),
     ("follower-string-x", lambda: _follower().step(0.0, [0, 0, 0], "x", [0, 0, 0]), "x must be a vector"),
     ("restore-empty", lambda: _follower().restore({}), "state must be what Follower.state() returns"),
-    ("restore-short", lambda: _follower().restore({"observer": [1.0, 2.0], "last_y": None, "t": None,
-                                                   "dropouts": 0}), "state['observer'] must be 6 finite numbers"),
-    ("restore-bool", lambda: _follower().restore({"observer": None, "last_y": None, "t": None, "dropouts": True}),
-     "state['dropouts'] must be a non-negative integer"),
-    ("seed-True", lambda: elsync.run("paper/nominal", seed=True, t_end=1.0), "seed must be a non-negative integer"),
+    ("restore-short", lambda: (f := _follower()).restore({**f.state(), "observer": [1.0, 2.0]}),
+     "state['observer'] must be 6 numbers, got 2"),
+    ("restore-nan", lambda: (f := _follower()).restore({**f.state(), "observer": [float("nan")] * 6}),
+     "state['observer'] must be finite"),
+    ("restore-strings", lambda: (f := _follower()).restore({**f.state(), "last_y": ["1", "2", "3"]}),
+     "state['last_y'] must be 3 numbers or None"),
+    ("restore-bool", lambda: (f := _follower()).restore({**f.state(), "dropouts": True}),
+     "state['dropouts'] must be an integer from 0 to max_dropouts = 10"),
+    ("restore-too-many-dropouts", lambda: (f := _follower()).restore({**f.state(), "dropouts": 10**6}),
+     "state['dropouts'] must be an integer from 0 to max_dropouts"),
+    ("restore-other-scheme", lambda: elsync.Follower("paper/nominal", "dynamic").restore(_follower().state()),
+     "a state of another controller"),
+    ("step-strings", lambda: _follower().step(0.0, ["1", "2", "3"], [0, 0, 0], [0, 0, 0]), "y_leader must be a vector"),
+    ("step-bools", lambda: _follower().step(0.0, [True, False, True], [0, 0, 0], [0, 0, 0]),
+     "y_leader must be a vector"),
+    ("seed-2**64", lambda: elsync.run("paper/nominal", seed=2**64, t_end=1.0), "seed must be an integer from 0"),
+    ("scheme-list", lambda: elsync.run("paper/nominal", scheme=["kinematic"], t_end=1.0), "scheme must be one of"),
+    ("overrides-list", lambda: elsync.load_scenario("paper/nominal", [("t_end", 2)]), "overrides must be a mapping"),
+    ("override-int-key", lambda: elsync.load_scenario("paper/nominal", {5: 2}), "a field is named by a dotted string"),
+    ("grid-list", lambda: elsync.run_batch("paper/nominal", "kinematic", seeds=1, grid=[1, 2]),
+     "grid must map scenario fields"),
+    ("grid-scalar", lambda: elsync.run_batch("paper/nominal", "kinematic", seeds=1, grid={"t_end": 2.0}),
+     "grid['t_end'] must be a list of values"),
+    ("grid-empty", lambda: elsync.run_batch("paper/nominal", "kinematic", seeds=1, grid={"t_end": []}),
+     "grid['t_end'] is empty"),
+    ("seeds-twice", lambda: elsync.run_batch("paper/nominal", seeds=[1, 1]), "has a seed twice"),
+    ("separation-np-nan", lambda: elsync.load_scenario("paper/nominal", {"follower.separation": np.float32("nan")}),
+     "'follower.separation': must be a finite number"),
+    ("x0-np-nan", lambda: elsync.load_scenario("paper/nominal", {"follower.x0": np.array([np.nan, 0, 0])}),
+     "must be a finite number"),
+    ("decimal-nan", lambda: elsync.load_scenario("paper/nominal", {"follower.separation": __import__("decimal")
+                                                                   .Decimal("NaN")}), "must be a finite number"),
+    ("string-nan", lambda: elsync.load_scenario("paper/nominal", {"follower.separation": '"nan"'}),
+     "got the string 'nan'"),
+    ("seed-True", lambda: elsync.run("paper/nominal", seed=True, t_end=1.0),
+     "seed must be an integer from 0 to 2**63 - 1, got True"),
     ("max-dropouts-True", lambda: elsync.Follower("paper/nominal", "kinematic", max_dropouts=True),
      "max_dropouts must be a non-negative integer"),
     ("batch-0-seeds", lambda: elsync.run_batch("paper/nominal", seeds=0), "seeds must be a positive count"),

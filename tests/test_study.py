@@ -219,3 +219,22 @@ def test_robot_section_is_generated_from_the_numbers(study):
     assert tab[tab.scenario == "robot/planar-noise"].seeds.tolist() == [2, 2]
     singular = tab[(tab.scenario == "robot/planar-singular") & (tab.scheme == "dynamic")].iloc[0]
     assert 0 < singular.dls_active < 1
+
+
+def test_a_study_with_failing_runs_records_them_and_finishes(tmp_path):
+    """Gains that make every dynamic ship run diverge: the study goes on without those runs,
+    records each as failed.json with its reason, lists them in the report, and a rerun reads
+    everything back (the failures not retried unless asked)."""
+    out = tmp_path / "paper"
+    bad = {"schemes.dynamic.gains.Kp": 1e12}
+    result = run_study(out, seeds=1, arms=(), overrides=bad)
+    failed = dict(result["failed"])
+    assert failed and all("dynamic" in d or "unrep-two-sided" in d for d in failed)
+    assert all("SimulationDiverged" in reason for reason in failed.values())
+    assert all((out / d / "failed.json").is_file() for d in failed if "unrep" not in d)
+    html = (out / "report.html").read_text()
+    assert "<h2>Failed runs</h2>" in html and (out / "summary.csv").is_file()
+    assert (out / "figures" / "fig3.png").exists() is False  # needs both schemes' runs
+    again = run_study(out, seeds=1, arms=(), overrides=bad)
+    assert any("unrep-two-sided" in d for d in failed)  # its starboard follower runs the dynamic scheme
+    assert again["resumed"] == result["runs"] and dict(again["failed"]).keys() == failed.keys()

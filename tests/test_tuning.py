@@ -37,6 +37,9 @@ def test_tune_improves_the_objective_and_the_tuned_gains_pass_check(tmp_path):
 def test_bad_gains_file_refused(tmp_path):
     bad = tmp_path / "g.toml"
     bad.write_text("x = 1\n")
+    with pytest.raises(InputError, match=r"only \[schemes.<scheme>.gains\] tables belong here, not \['x'\]"):
+        gains_overrides(str(bad))
+    bad.write_text("# nothing\n")
     with pytest.raises(InputError, match=r"has no \[schemes.<scheme>.gains\] table"):
         gains_overrides(str(bad))
 

@@ -3,7 +3,9 @@ vectors, gain values. Every scenario table is a frozen model that refuses unknow
 
 from __future__ import annotations
 
+import decimal
 import math
+import numbers
 from typing import Annotated, Any
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
@@ -18,8 +20,16 @@ class Model(BaseModel):
 def _finite(v: Any) -> Any:
     if isinstance(v, bool):  # (a bool is an int to Python; never a number here)
         raise ValueError(f"must be a number, got {str(v).lower()}")
-    if isinstance(v, float) and not math.isfinite(v):
-        raise ValueError("must be a finite number")
+    if isinstance(v, str | bytes):  # ("2" or "nan" in quotes: a string, not a number)
+        raise ValueError(f"must be a number, got the string {v!r}")
+    if isinstance(v, numbers.Number | decimal.Decimal) and not isinstance(v, numbers.Integral):
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"must be a real number, got {v!r}") from None
+        if not math.isfinite(f):
+            raise ValueError("must be a finite number")
+        return f
     return v
 
 

@@ -32,7 +32,14 @@ def parse_grid(items: Iterable[str]) -> dict[str, list[Any]]:
             raise InputError(f"--grid expects KEY=V1,V2,..., got {item!r}")
         if key.strip() in grid:
             raise InputError(f"--grid {key.strip()} given twice (one --grid per key, its values comma-separated)")
-        grid[key.strip()] = [parse_value(v.strip()) for v in values.split(",")]
+        text = values.strip()
+        if text.startswith("[") and text.endswith("]"):  # a TOML array: the values may be lists themselves
+            parsed = parse_value(text)
+            if not isinstance(parsed, list) or not parsed:
+                raise InputError(f"--grid {key.strip()}: {text!r} is not a non-empty TOML array of values")
+            grid[key.strip()] = parsed
+        else:
+            grid[key.strip()] = [parse_value(v.strip()) for v in values.split(",")]
     return grid
 
 
@@ -40,6 +47,13 @@ def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
     """Every combination of the grid's values (one empty point when there is no grid)."""
     if not grid:
         return [{}]
+    if not isinstance(grid, Mapping):
+        raise InputError(f"grid must map scenario fields to lists of values, got {grid!r}")
+    for key, values in grid.items():
+        if not isinstance(key, str) or isinstance(values, str | bytes) or not isinstance(values, Sequence):
+            raise InputError(f"grid[{key!r}] must be a list of values, got {values!r}")
+        if not values:
+            raise InputError(f"grid[{key!r}] is empty: give at least one value")
     keys = list(grid)
     return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(grid[k] for k in keys))]
 
@@ -73,6 +87,8 @@ def run_batch(
     seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
     if not seed_list:
         raise InputError("seeds: the list of seeds is empty")
+    if len(set(seed_list)) != len(seed_list):
+        raise InputError(f"seeds: {seed_list} has a seed twice (the same run, not another sample)")
     points = grid_points(grid)
     records, full = [], []
     total, done = len(points) * len(seed_list), 0

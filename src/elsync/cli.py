@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 from typing import Annotated, NoReturn
@@ -48,12 +49,12 @@ class _Guarded(TyperGroup):
         except ElsyncError as exc:
             if _DEBUG["on"]:
                 raise
-            console.print(f"[red]error:[/red] {escape(str(exc))}")
+            console.print(f"[red]error:[/red] {escape(str(exc))}", soft_wrap=True)  # (paths copy whole)
             raise typer.Exit(2) from None
         except Exception as exc:
             if _DEBUG["on"]:
                 raise
-            console.print(f"[red]error:[/red] {escape(_sentence(exc))} (elsync --debug … shows where)")
+            console.print(f"[red]error:[/red] {escape(_sentence(exc))} (elsync --debug … shows where)", soft_wrap=True)
             raise typer.Exit(2) from None
 
 
@@ -71,6 +72,8 @@ def _out_dir(out: Path, option: str = "--out") -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{option}: {out} is a file, not a folder")
+    if out.is_symlink() and not out.exists():
+        raise InputError(f"{option}: {out} is a link to {os.readlink(out)}, which does not exist")
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".elsync-write-probe"
@@ -123,7 +126,7 @@ def _fail(exc: ElsyncError, out: Path | None = None) -> NoReturn:
         _clear(out, RUN_FILES)  # an earlier run's complete results would read as this one's
         path = save(exc.partial, out / "result.partial.nc")
         console.print(f"[yellow]the run up to t = {exc.time:.6g} s is saved in {path}[/yellow]")
-    console.print(f"[red]error:[/red] {escape(str(exc))}")
+    console.print(f"[red]error:[/red] {escape(str(exc))}", soft_wrap=True)
     raise typer.Exit(2)
 
 
@@ -222,6 +225,7 @@ def paper(
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
     schemes: Annotated[str, typer.Option(help="comma-separated registered schemes; those beside kinematic and "
                                          "dynamic run on every ship case too")] = "kinematic,dynamic",
+    retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
 ) -> None:
     """The paper's Section 4 study: six scenarios, both schemes, figures, table and report."""
     from rich.progress import Progress
@@ -232,6 +236,8 @@ def paper(
     _out_dir(out)
     try:
         chosen = tuple(s.strip() for s in schemes.split(",") if s.strip())
+        if not chosen:
+            raise InputError(f"--schemes expects registered scheme names, comma-separated, got {schemes!r}")
         for s in chosen:
             get(s)
     except ElsyncError as exc:
@@ -240,11 +246,17 @@ def paper(
         task = bar.add_task("paper study", total=total_runs(seeds, schemes=chosen))
         try:
             result = run_study(out, seeds=seeds, overrides=_gains_file(gains), schemes=chosen,
+                               retry_failed=retry_failed,
                                progress=lambda label: bar.update(task, advance=1, description=label))  # fmt: skip
         except ElsyncError as exc:
             _fail(exc, out)
     if result["resumed"]:
         console.print(f"resumed: {result['resumed']} runs already done were read back, not run again")
+    for folder, reason in result["failed"]:
+        console.print(f"[yellow]failed:[/yellow] {folder}: {escape(reason)}", soft_wrap=True)
+    if result["failed"]:
+        console.print(f"{len(result['failed'])} runs failed, left out of the table and figures (recorded as "
+                      "failed.json; --retry-failed runs them again)")
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
                   f"(ships), robot_planar.png, robot_puma.png, robot_singular.png (arms), baselines.png, "
                   f"two_sided.png, "
@@ -257,7 +269,8 @@ def sweep(
     out: Annotated[Path, typer.Option(help="output folder (runs/, summary.csv, sweep.png)")],
     scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     seeds: Annotated[int, typer.Option(min=1, help="noise seeds per grid point")] = 1,
-    grid: Annotated[list[str] | None, typer.Option(help="KEY=V1,V2,... (repeatable)")] = None,
+    grid: Annotated[list[str] | None, typer.Option(help="KEY=V1,V2,... or KEY=[V1, V2] (a TOML array, for "
+                                                          "vector values); repeatable")] = None,
     scheduler: Annotated[str | None, typer.Option(help="address of a running Dask scheduler")] = None,
     workers: Annotated[int, typer.Option(min=1, help="local worker processes")] = 2,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
@@ -316,6 +329,8 @@ def replay(
         raise InputError(f"{record} is not a run record ({exc})") from None
     missing = [k for k in ("run_id", "scenario_source", "scheme", "seed", "overrides") if not isinstance(rec, dict)
                or k not in rec]  # fmt: skip
+    if not missing and not isinstance(rec["overrides"], dict):
+        missing = ["overrides as a table"]
     if missing:
         raise InputError(f"{record} is not a sweep's run record (no {', '.join(missing)}): `elsync replay` re-runs "
                          "a sweep's runs/<run-id> folder")  # fmt: skip
@@ -496,9 +511,14 @@ def tune(
     from elsync.scenario import load_scenario
 
     try:
-        w = Weights(**{k: float(v) for k, v in (item.split("=") for item in weights.split(","))})
+        pairs = [item.split("=") for item in weights.split(",")]
+        values = {k.strip(): float(v) for k, v in pairs}
+        if len(values) != len(pairs) or not all(math.isfinite(v) and v >= 0 for v in values.values()):
+            raise ValueError
+        w = Weights(**values)
     except (TypeError, ValueError):
-        raise typer.BadParameter(f"--weights expects region=W,estimation=W,effort=W, got {weights!r}") from None
+        raise InputError(f"--weights expects region=W,estimation=W,effort=W, each once, each a finite number ≥ 0, "
+                         f"got {weights!r}") from None
     if objective not in ("optimum", "protocol"):
         raise typer.BadParameter(f"--objective must be optimum or protocol, got {objective!r}")
     if out.exists() and out.is_dir():
@@ -550,11 +570,15 @@ def protocol(
         lo, hi = (float(v) for v in bracket.split(","))
     except ValueError:
         raise typer.BadParameter(f"--bracket must be LOW,HIGH, got {bracket!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+        raise InputError(f"--bracket must be LOW,HIGH with 0 < LOW < HIGH, got {bracket!r}")
     try:
         r = match_regions(parameter, (lo, hi), scenario=scenario)
-    except (ElsyncError, ValueError) as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        raise typer.Exit(2) from None
+    except ValueError as exc:
+        if isinstance(exc, ElsyncError):
+            raise
+        raise InputError(f"--bracket {bracket}: the two schemes' regions do not cross between {lo:g} and {hi:g} "
+                         f"({exc}); widen or move it") from None
     console.print(f"kinematic nominal region {r['kinematic_region']:.5f} m; {r['parameter']} = {r['value']:.4f} "
                   f"gives a dynamic region of {r['dynamic_region']:.5f} m")  # fmt: skip
 

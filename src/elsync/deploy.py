@@ -84,10 +84,10 @@ class Follower:
         self.dropout = False
 
     def _vector(self, value: Sequence[float] | np.ndarray, field: str) -> np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError(f"{field} must be a vector of {self.n} numbers, got {value!r}") from None
+        raw = np.asarray(value)
+        if raw.dtype.kind not in "iuf":  # (strings, booleans and objects are not measurements)
+            raise InputError(f"{field} must be a vector of {self.n} numbers, got {value!r}")
+        arr = raw.astype(float)
         if arr.shape != (self.n,):
             raise InputError(f"{field} must be a vector of length {self.n}, got shape {arr.shape}")
         return arr
@@ -128,31 +128,43 @@ class Follower:
         """Everything :meth:`restore` needs to continue exactly from here."""
         copy = None if self._x is None else self._x.copy()
         last = None if self._last_y is None else self._last_y.copy()
-        return {"observer": copy, "last_y": last, "t": self._t, "dropouts": self.dropouts}
+        return {"observer": copy, "last_y": last, "t": self._t, "dropouts": self.dropouts,
+                "controller": self._signature()}
+
+    def _signature(self) -> str:
+        """Which controller a state belongs to: the scheme, its states and the follower."""
+        return f"{self.scheme}:{','.join(s for s, _ in self.controller.states)}:{self.follower}"
 
     def restore(self, state: dict) -> None:
         """Continue from a :meth:`state` (each field checked: a wrong one is refused, naming it)."""
-        keys = ("observer", "last_y", "t", "dropouts")
+        keys = ("observer", "last_y", "t", "dropouts", "controller")
         if not isinstance(state, dict) or set(state) != set(keys):
             raise InputError(f"state must be what Follower.state() returns, a dict of {', '.join(keys)}")
+        if state["controller"] != self._signature():
+            raise InputError(f"state['controller'] is {state['controller']!r}, a state of another controller than "
+                             f"this one ({self._signature()})")  # fmt: skip
 
         def vector(key: str, size: int) -> np.ndarray | None:
             if state[key] is None:
                 return None
-            try:
-                arr = np.array(state[key], dtype=float).reshape(-1)
-            except (TypeError, ValueError):
-                raise InputError(f"state[{key!r}] must be {size} numbers or None") from None
-            if arr.size != size or not np.all(np.isfinite(arr)):
-                raise InputError(f"state[{key!r}] must be {size} finite numbers, got {arr.size}")
+            raw = np.asarray(state[key])
+            if raw.dtype.kind not in "iuf":
+                raise InputError(f"state[{key!r}] must be {size} numbers or None, got {state[key]!r}")
+            arr = raw.astype(float).reshape(-1)
+            if arr.size != size:
+                raise InputError(f"state[{key!r}] must be {size} numbers, got {arr.size}")
+            if not np.all(np.isfinite(arr)):
+                raise InputError(f"state[{key!r}] must be finite, got {arr.tolist()}")
             return arr
 
         observer, last = vector("observer", self._step.nnz_in(3)), vector("last_y", self.n)  # (in 3: the state)
         t, dropouts = state["t"], state["dropouts"]
         if t is not None and (isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t)):
             raise InputError(f"state['t'] must be a finite time or None, got {t!r}")
-        if isinstance(dropouts, bool) or not isinstance(dropouts, numbers.Integral) or dropouts < 0:
-            raise InputError(f"state['dropouts'] must be a non-negative integer, got {dropouts!r}")
+        if (isinstance(dropouts, bool) or not isinstance(dropouts, numbers.Integral)
+                or not 0 <= dropouts <= self.max_dropouts):  # fmt: skip
+            raise InputError(f"state['dropouts'] must be an integer from 0 to max_dropouts = {self.max_dropouts}, "
+                             f"got {dropouts!r}")
         self._x, self._last_y = observer, last
         self._t, self.dropouts = None if t is None else float(t), int(dropouts)
 

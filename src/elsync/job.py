@@ -8,6 +8,7 @@ from pathlib import Path
 
 from elsync._files import write_json, write_text
 from elsync.analysis.metrics import follower_metrics
+from elsync.errors import ElsyncError
 from elsync.report import robot as robot_report
 from elsync.report.figures import formation_figure
 from elsync.report.paper import baseline_figure, write_figures, write_report
@@ -24,7 +25,7 @@ from elsync.study.paper import (
     summarize,
     summary_markdown,
 )
-from elsync.study.records import REUSED, ignore_interrupts, record_metrics, record_run
+from elsync.study.records import FAILED, RETRY_FAILED, REUSED, ignore_interrupts, record_metrics, record_run
 
 TWO_SIDED = "paper/unrep-two-sided"
 
@@ -32,6 +33,7 @@ TWO_SIDED = "paper/unrep-two-sided"
 def run_study(
     out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
     overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS, schemes: tuple[str, ...] = (),
+    retry_failed: bool = False,
 ) -> dict:
     """Run every case for both schemes and write runs, figures, summary and report under
     ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every ship
@@ -52,6 +54,8 @@ def run_study(
     # took more time than the runs themselves
     pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
     REUSED.clear()
+    FAILED.clear()
+    RETRY_FAILED["on"] = retry_failed
     writes = []
     records, first = [], {}
     for case in CASES:
@@ -59,6 +63,8 @@ def run_study(
         for scheme in dict.fromkeys(SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ()) + others):
             for seed in range(seeds if case.random else 1):
                 ds, m = record_run(out, sc, scheme, seed, pool, writes)
+                if m is None:  # failed: recorded, and the study goes on without it
+                    continue
                 records.append(m)
                 if seed == 0:
                     first[(case.scenario, scheme)] = ds
@@ -71,7 +77,8 @@ def run_study(
         sc = load_scenario(name, overrides)
         for scheme in extra:
             for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
-                records.append(record_metrics(out, sc, scheme, seed))
+                if (m := record_metrics(out, sc, scheme, seed)) is not None:
+                    records.append(m)
                 if progress:
                     progress(f"{name} {scheme} seed {seed}")
     robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
@@ -82,24 +89,39 @@ def run_study(
     with pool:
         figures = write_figures(first, out / "figures", pool)
         figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
-        figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
-                                           TWO_SIDED)  # fmt: skip
+        if two_sided[0] is not None:
+            figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
+                                               TWO_SIDED)  # fmt: skip
         robot_figures = robot_report.write_figures(robot_first, out / "figures", pool, arms)
-        figures = {k: f.result() for k, f in figures.items()}
-        robot_figures = {k: f.result() for k, f in robot_figures.items()}
+        figures = {k: _result(f) for k, f in figures.items()}
+        robot_figures = {k: p for k, f in robot_figures.items() if (p := _result(f)) is not None}
         for w in writes:
             w.result()
     robots = (robot_records, robot_figures) if arms else None
-    report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1])
-    return {"runs": len(records) + 1, "resumed": len(REUSED), "out": str(out), "report": str(report),  # + 2-sided
-            "seconds": time.perf_counter() - t0}  # fmt: skip
+    failed = [(str(d.relative_to(out)), reason) for d, reason in FAILED]
+    report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1],
+                          failed)  # fmt: skip
+    return {"runs": len(records) + (two_sided[0] is not None), "resumed": len(REUSED), "failed": failed,
+            "out": str(out), "report": str(report), "seconds": time.perf_counter() - t0}
+
+
+def _result(future):
+    """A figure's path, or None where it needs a run that failed."""
+    try:
+        return future.result()
+    except KeyError:
+        return None
 
 
 def _two_sided(out: Path, overrides: dict | None, pool, writes: list) -> tuple:
     """The two-sided replenishment, each receiving ship its own scheme: its result and metrics."""
     sc = load_scenario(TWO_SIDED, overrides)
-    ds = run(sc, seed=0)
     folder = out / "runs" / "unrep-two-sided" / "own" / "seed-0"
+    try:
+        ds = run(sc, seed=0)
+    except ElsyncError as exc:
+        FAILED.append((folder, f"{type(exc).__name__}: {exc}"))
+        return None, None
     folder.mkdir(parents=True, exist_ok=True)
     writes.append(pool.submit(save, ds, folder / "result.nc"))
     per = follower_metrics(ds, sc, 0)

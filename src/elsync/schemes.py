@@ -152,6 +152,9 @@ def check_scheme(scheme: Scheme, n: int = 3) -> None:
     if not states:
         raise _fail(scheme, "state_names is empty: a scheme has at least one internal state")
     matrix, scalar = _names(scheme, "matrix_gains"), _names(scheme, "scalar_gains")
+    reserved = [k for k in (*matrix, *scalar) if k.startswith(("model_", "_"))]
+    if reserved:
+        raise _fail(scheme, f"gain names may not start with 'model_' or '_' (the scenario schema's own): {reserved}")
     if set(matrix) & set(scalar):
         raise _fail(scheme, f"gains declared both matrix and scalar: {sorted(set(matrix) & set(scalar))}")
     extra = set(scheme.scalar_defaults) - set(scalar)

@@ -164,8 +164,14 @@ def sweep(
     the failures (``failures``: run-id → reason; also ``DIR/failures.csv``)."""
     from distributed import as_completed
 
+    from elsync.errors import InputError
+    from elsync.scenario import load_scenario
+
     t0 = time.perf_counter()
     out = Path(out)
+    sc = load_scenario(scenario)
+    if sc.followers and len(sc.followers) > 1:
+        raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; a sweep takes scenarios of one")
     tasks = tasks_for(scenario, scheme, seeds, grid)
     done = finished(out) | (set() if retry_failed else set(failed(out)))
     damaged = [t.run_id for t in tasks if (out / "runs" / t.run_id / "metrics.json").exists()

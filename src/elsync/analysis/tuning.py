@@ -187,6 +187,9 @@ def gains_overrides(path: str) -> dict[str, object]:
     except OSError as exc:
         raise InputError(f"gains file {path}: {exc.strerror or exc}") from None
     out = {}
+    unknown = sorted(set(data) - {"schemes"})
+    if unknown:
+        raise InputError(f"gains file {path}: only [schemes.<scheme>.gains] tables belong here, not {unknown}")
     tables = data.get("schemes", {})
     if not isinstance(tables, dict):
         raise InputError(f"gains file {path}: 'schemes' must be tables [schemes.<scheme>.gains], got {tables!r}")

@@ -73,6 +73,8 @@ def write_figures(first: dict, folder: Path, pool) -> dict:
     their paths by figure name."""
     out = {}
     for case in CASES:
+        if not all((case.scenario, s) in first for s in SCHEMES):
+            continue  # a run of the figure failed (the report lists it)
         runs = {s: first[(case.scenario, s)] for s in SCHEMES}
         title = f"{case.figure.replace('fig', 'Figure ')}: {case.scenario} (seed 0)"
         out[case.figure] = pool.submit(paper_figure, runs, folder / f"{case.figure}.png", case.transient_end, title)
@@ -206,12 +208,32 @@ def _two_sided_html(per: dict | None) -> str:
             f"bound, x–y [m/s]</th><th>peak force [N]</th><th>settling [s]</th></tr>{rows}</table>")  # fmt: skip
 
 
+def _safe(section, *args) -> str:
+    """A section of the report, or a line saying it is missing where its runs failed."""
+    try:
+        return section(*args)
+    except (KeyError, ValueError, IndexError) as exc:
+        return f"<p><i>(this section needs runs that failed: {html.escape(str(exc))})</i></p>"
+
+
+def _failed_html(failed: list[tuple[str, str]]) -> str:
+    if not failed:
+        return ""
+    items = "".join(f"<li><code>{html.escape(d)}</code>: {html.escape(reason)}</li>" for d, reason in failed)
+    return (f"<h2>Failed runs</h2><p>{len(failed)} runs failed and are left out of the table and the figures "
+            f"(each recorded as failed.json in its folder; <code>elsync paper --retry-failed</code> runs them "
+            f"again):</p><ul>{items}</ul>")
+
+
 def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int,
                  overrides: dict | None = None, robots: tuple[list, dict] | None = None,
-                 others: tuple[str, ...] = (), two_sided: dict | None = None) -> Path:  # fmt: skip
+                 others: tuple[str, ...] = (), two_sided: dict | None = None,
+                 failed: list[tuple[str, str]] | None = None) -> Path:  # fmt: skip
     """The self-contained HTML report; ``robots``: the robot section's records and figures;
-    ``others``: other schemes run on every case; ``two_sided``: the two-sided run's metrics."""
-    robot_html = robot.section_html(*robots, _img) if robots else ""
+    ``others``: other schemes run on every case; ``two_sided``: the two-sided run's metrics;
+    ``failed``: the runs that failed (folder, reason)."""
+    robot_html = _safe(robot.section_html, *robots, _img) if robots else ""
+    figures = {k: p for k, p in figures.items() if p is not None}
     summary = summary[summary.scenario.str.startswith("paper/")]
     main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
                                         "estimation_velocity_bound", "tau_peak", "settling_time"])]  # fmt: skip
@@ -234,19 +256,20 @@ to a region of about the same size in the nominal case){" — here overridden by
 {_gains_table(overrides)}
 <h2>Comparison</h2><p>Generated from the measured numbers: the headline is the named metric — the x–y error region,
 or for per-DOF metrics its worst position DOF (x or y) — as a median over seeds, and its ratio to the same scheme's
-nominal value.</p>{_comparison_html(summary)}
-<h2>Baselines</h2><p>{_baselines_intro(summary, overrides)}</p>
-{_baselines_html(summary)}
+nominal value.</p>{_safe(_comparison_html, summary)}
+<h2>Baselines</h2><p>{_safe(_baselines_intro, summary, overrides)}</p>
+{_safe(_baselines_html, summary)}
 <h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: {FILTERED} is
 paper/noise with a second-order low-pass (ω = {wave.omega:g} rad/s, ζ = {wave.zeta:g}) on both measured
 positions, inside the follower's controller. Medians over seeds, worst of x and y, paper/noise → filtered:</p>
-{_filter_html(summary)}
+{_safe(_filter_html, summary)}
 <p>Its lag limits the cut-off: lower ones destabilize the loops with these gains, the dynamic one first (see the
 scenario file).</p>
 <h2>Table</h2>{table}<p>Every metric, per DOF, is in <code>summary.csv</code> and <code>summary.md</code>.</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
 two; left the transient, right the steady state on its own scale.</p>{figs}
-{_others_html(summary, others)}
+{_safe(_others_html, summary, others)}
+{_failed_html(failed or [])}
 {_two_sided_html(two_sided)}
 {robot_html}
 </body></html>"""

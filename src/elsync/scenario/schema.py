@@ -10,7 +10,9 @@ names the field and what was expected.
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -21,7 +23,7 @@ from pydantic import ConfigDict, Field, PrivateAttr, StrictBool, ValidationError
 
 from elsync import schemes
 from elsync._arrays import gain_matrix
-from elsync._fields import N_DOF, Finite, GainValue, Model, Vec, Vec3, VecOrScalar
+from elsync._fields import N_DOF, Finite, GainValue, Model, NonNeg, Vec, Vec3, VecOrScalar
 from elsync.errors import InputError
 from elsync.plants.registry import PlantConfig, make_plant, plant_dofs
 from elsync.plants.vessel import Vessel
@@ -104,7 +106,7 @@ class CurrentConfig(Model):
     enabled: StrictBool = False
     bias: Vec3 = [0.0, -0.2, 0.0]
     amplitude: Vec3 = [-0.1, -0.1, -0.1]
-    frequency: Finite = 0.1
+    frequency: NonNeg = 0.1
 
 
 class ForceConfig(Model):
@@ -115,7 +117,7 @@ class ForceConfig(Model):
     enabled: StrictBool = False
     bias: Vec = [0.0, 0.1, 0.0]
     amplitude: VecOrScalar = 0.05
-    frequency: Finite = 0.1
+    frequency: NonNeg = 0.1
     std: Annotated[Finite, Field(ge=0)] = 0.05
 
 
@@ -130,7 +132,7 @@ class NoiseConfig(Model):
 
     enabled: StrictBool = False
     amplitude: VecOrScalar = 0.01
-    frequency: Finite = 1.0
+    frequency: NonNeg = 1.0
     std: Annotated[Finite, Field(ge=0)] = 0.02
     leader: StrictBool = True
     follower: StrictBool = True
@@ -185,11 +187,13 @@ class SchemesConfig(Model):
                 raise ValueError(f"@{name}: not a registered scheme (known: {', '.join(known)})")
             if table is None:
                 continue
+            if not isinstance(table, dict | Model):
+                raise ValueError(f"@{name}: must be a table [schemes.{name}.gains], got {table!r}")
             try:
                 out[name] = scheme_table(schemes.get(name)).model_validate(table)
             except ValidationError as exc:
                 loc, msg = _error_parts(exc)
-                raise ValueError(f"@{name}.{loc}: {msg}") from None
+                raise ValueError(f"@{'.'.join(p for p in (name, loc) if p)}: {msg}") from None
         return out
 
     def tables(self) -> dict[str, Model]:
@@ -223,7 +227,7 @@ class Scenario(Model):
     steady_window: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
     leader: LeaderConfig = LeaderConfig()
     follower: FollowerConfig
-    followers: list[FollowerEntry] | None = None  # several followers; [follower] holds their defaults
+    followers: Annotated[list[FollowerEntry], Field(min_length=1)] | None = None  # [follower]: their defaults
     control_model: PlantConfig | None = None  # default: the follower's own plant
     disturbances: DisturbanceConfig = DisturbanceConfig()
     noise: NoiseConfig = NoiseConfig()
@@ -262,7 +266,9 @@ class Scenario(Model):
             raise ValueError(f"t_end = {self.t_end} s is not a whole number of steps of dt = {self.dt} s")
         lo, hi = self.window
         if not 0 <= lo < hi <= self.t_end:
-            raise ValueError(f"steady_window must satisfy 0 ≤ start < end ≤ t_end, got {[lo, hi]}")
+            raise ValueError(f"@steady_window: must satisfy 0 ≤ start < end ≤ t_end, got {[lo, hi]}")
+        if math.floor(hi / self.dt + 1e-9) < math.ceil(lo / self.dt - 1e-9):
+            raise ValueError(f"@steady_window: {[lo, hi]} holds no sample of dt = {self.dt} s")
         self._check_models()
         n = self.n
         for scheme, cfg in self.schemes.tables().items():
@@ -523,7 +529,7 @@ def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
             raise InputError(f"scenario {label}: 'extends' must name a scenario (a packaged name or a TOML path), "
                              f"got {base!r}")  # fmt: skip
         if depth > 8:
-            raise InputError(f"scenario {label}: 'extends' chain too deep")
+            raise InputError(f"scenario {label}: 'extends' chain too deep (a cycle, or more than 8 levels)")
         if base.split("/")[0] not in PACKAGES and not Path(base).is_absolute() and Path(label).is_file():
             base = str(Path(label).parent / base)  # a relative path: from the file's own folder
         data = _merge(_read(base, depth + 1)[0], data)
@@ -572,8 +578,12 @@ def keyword_overrides(kwargs: dict[str, Any]) -> dict[str, Any]:
 def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
     """``data`` with each dotted ``key = value`` set (nested tables created as needed; an entry
     of an array of tables by its index, ``followers.1.x0``)."""
+    if not isinstance(overrides, Mapping):
+        raise InputError(f"overrides must be a mapping of dotted field names to values, got {overrides!r}")
     out = copy.deepcopy(data)
     for key, value in overrides.items():
+        if not isinstance(key, str) or not key or any(not p for p in key.split(".")):
+            raise InputError(f"override {key!r}: a field is named by a dotted string (schemes.kinematic.gains.Kp)")
         parts = key.split(".")
         node = out
         for part in parts[:-1]:
@@ -645,7 +655,11 @@ def validate(data: dict) -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        raise InputError(_format_error(exc)) from None
+        message = _format_error(exc)
+        if isinstance(data, dict) and data.get("followers"):  # [follower] is the first entry over its defaults
+            message = message.replace("scenario field 'follower.", "scenario field 'followers.0.")
+            message = message.replace("scenario field 'follower'", "scenario field 'followers.0'")
+        raise InputError(message) from None
 
 
 def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | None = None) -> Scenario:

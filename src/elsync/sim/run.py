@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from elsync import schemes
 from elsync._files import atomic
 from elsync._version import __version__
 from elsync.errors import InputError
@@ -25,8 +26,8 @@ def exogenous_samples(seed: int, steps: int, streams: dict[str, int] | None = No
     Each stream has its own generator, seeded with ``(seed, stream index)``: the same seed gives
     a stream the same numbers whatever else is switched on, and streams nobody uses are not
     drawn. ``n``: the number of DOFs."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
+        raise InputError(f"seed must be an integer from 0 to 2**63 - 1, got {seed!r}")
     streams = {name: i for i, name in enumerate(STREAMS)} if streams is None else streams
     return {name: np.random.default_rng([int(seed), index]).standard_normal((steps + 1, n))
             for name, index in streams.items()}  # fmt: skip
@@ -52,6 +53,8 @@ def run_leader(scenario: str | Path | Scenario, **overrides: Any) -> xr.Dataset:
 def coordination_loop(sc: Scenario, scheme: str | None = None, names: tuple[str, ...] | None = None) -> CompiledLoop:
     """The compiled closed loop of a scenario and scheme (cached per structure), recording
     only the signals ``names`` when given."""
+    if scheme is not None:
+        schemes.get(scheme)  # a scheme that is not a registered name is refused here, by name
     steps = horizon_steps(sc.t_end, sc.dt)
     cfg = sc.memo(("structure", scheme, names), lambda: resolve(sc, scheme, names))
     return compiled_loop(cfg.key, lambda: build_loop(cfg), sc.dt, steps)

@@ -1,6 +1,8 @@
 """A study's run records: ``runs/<case>/<scheme>/seed-<k>/`` with ``result.nc`` and
 ``metrics.json``. A study resumes: a run whose record on disk was made from the same scenario,
-scheme, seed and elsync is read back instead of run again (``REUSED`` counts them)."""
+scheme, seed and elsync is read back instead of run again (``REUSED`` counts them). A run that
+fails (it diverges, or is refused) is recorded as ``failed.json`` with its reason (``FAILED``);
+the study goes on without it, and a rerun does not retry it unless asked."""
 
 from __future__ import annotations
 
@@ -15,9 +17,27 @@ import xarray as xr
 from elsync._files import write_json
 from elsync._version import __version__
 from elsync.analysis.metrics import coordination_metrics, run_metrics
+from elsync.errors import ElsyncError
 from elsync.sim.run import run, save
 
 REUSED: list[Path] = []  # the run folders the study read back, this process
+FAILED: list[tuple[Path, str]] = []  # the run folders that failed, with the reason
+RETRY_FAILED = {"on": False}
+
+
+def _failure(d: Path, key: str) -> str | None:
+    """The reason of a failure recorded from ``key`` (None: none, or retrying failures)."""
+    try:
+        f = json.loads((d / "failed.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return f.get("reason") if isinstance(f, dict) and f.get("run_key") == key and not RETRY_FAILED["on"] else None
+
+
+def _fail(d: Path, key: str, exc: Exception) -> None:
+    reason = f"{type(exc).__name__}: {exc}"
+    write_json(d / "failed.json", {"run_key": key, "reason": reason})
+    FAILED.append((d, reason))
 
 
 def ignore_interrupts() -> None:
@@ -59,8 +79,16 @@ def record_run(out: Path, sc, scheme: str, seed: int, pool, writes: list,
             return ds, m
         except (OSError, ValueError):
             pass  # a damaged file: run again
-    ds = run(sc, scheme=scheme, seed=seed)
+    if (reason := _failure(d, key)) is not None:
+        FAILED.append((d, reason))
+        return None, None
     d.mkdir(parents=True, exist_ok=True)
+    try:
+        ds = run(sc, scheme=scheme, seed=seed)
+    except ElsyncError as exc:
+        _fail(d, key, exc)
+        return None, None
+    (d / "failed.json").unlink(missing_ok=True)
     m = coordination_metrics(ds, sc, scheme, seed) | (extra(ds) if extra else {}) | {"run_key": key}
     writes.append(pool.submit(_save_then_record, ds, d, m))
     return ds, m
@@ -78,7 +106,15 @@ def record_metrics(out: Path, sc, scheme: str, seed: int) -> dict:
     if m is not None:
         REUSED.append(d)
         return m
-    m = run_metrics(sc, scheme=scheme, seed=seed) | {"run_key": key}
+    if (reason := _failure(d, key)) is not None:
+        FAILED.append((d, reason))
+        return None
     d.mkdir(parents=True, exist_ok=True)
+    try:
+        m = run_metrics(sc, scheme=scheme, seed=seed) | {"run_key": key}
+    except ElsyncError as exc:
+        _fail(d, key, exc)
+        return None
+    (d / "failed.json").unlink(missing_ok=True)
     write_json(d / "metrics.json", m)
     return m

@@ -80,10 +80,12 @@ def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[st
             for seed in range(min(seeds, MAX_SEEDS) if case.random else 1):
                 if seed == 0:  # the figures' run, with its signals
                     ds, m = record_run(out, sc, scheme, seed, pool, writes, lambda ds: extra_metrics(ds, sc.window))  # noqa: B023
-                    first[(case.scenario, scheme)] = ds
+                    if ds is not None:
+                        first[(case.scenario, scheme)] = ds
                 else:  # the other seeds feed the table: metrics only (a Puma run's signals are 30 MB)
                     m = record_metrics(out, sc, scheme, seed)
-                records.append(m)
+                if m is not None:
+                    records.append(m)
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
     return records, first
