@@ -4,7 +4,7 @@ side in one run: the same measurements in alternating subprocesses, medians of t
     git worktree add /tmp/base 7432d86
     .venv/bin/python benchmarks/bench_versions.py --base /tmp/base [--rounds 5]
 
-Per version: a 100 s ship run (paper/nominal) compiled, with its leader's pass and with the pass
+Per version: ``import elsync``; a 100 s ship run (paper/nominal) compiled, with its leader's pass and with the pass
 shared (another seed), ``elsync.run()`` with its setup, the build and compile of the loop from an
 empty cache; a 10 s Puma run (robot/puma-nominal, 10⁴ RK4 steps at 1 kHz). Both versions run in
 the same interpreter and virtual environment, each from its own ``src`` first on the path.
@@ -25,7 +25,9 @@ HERE = Path(__file__).resolve().parents[1]
 
 PROBE = r"""
 import json, os, statistics, sys, tempfile, time
+t_import = time.perf_counter()
 import elsync
+t_import = time.perf_counter() - t_import
 from elsync.sim.loop import clear_lead_runs
 from elsync.sim.run import prepare
 
@@ -35,7 +37,7 @@ def median(fn, n):
         t0 = time.perf_counter(); fn(); out.append(time.perf_counter() - t0)
     return statistics.median(out)
 
-res = {"version_src": elsync.__file__}
+res = {"version_src": elsync.__file__, "import_s": t_import}
 for scheme in ("kinematic", "dynamic"):
     t0 = time.perf_counter()
     sc = elsync.load_scenario("paper/nominal")

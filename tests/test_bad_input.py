@@ -315,3 +315,54 @@ def test_a_bad_urdf_names_the_joint_or_link(tmp_path, case, edit, says):
     with pytest.raises(InputError) as info:
         elsync.load_scenario("robot/planar-nominal", {"follower.plant": plant})
     assert "scenario field 'follower.plant'" in str(info.value) and says in str(info.value)
+
+
+def test_a_relative_extends_falls_back_to_the_working_directory(tmp_path, monkeypatch):
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "base.toml").write_text(
+        'extends = "paper/nominal"\nt_end = 3.0\nsteady_window = [1.0, 3.0]\n')
+    (tmp_path / "configs" / "child.toml").write_text('extends = "configs/base.toml"\n')  # from the working directory
+    monkeypatch.chdir(tmp_path)
+    assert elsync.load_scenario("configs/child.toml").t_end == 3.0
+
+
+def test_a_diverging_replay_keeps_the_sweeps_record_and_a_run_keeps_other_files(tmp_path):
+    folder = tmp_path / "runs" / "kinematic-s0-x"
+    folder.mkdir(parents=True)
+    record = {"run_id": "kinematic-s0-x", "scenario_source": "paper/nominal", "scheme": "kinematic", "seed": 0,
+              "overrides": {"schemes.kinematic.gains.Kp": 1e12, "t_end": 2.0, "steady_window": [1.0, 2.0]}}
+    (folder / "metrics.json").write_text(json.dumps(record))
+    res = runner.invoke(app, ["replay", str(folder)])
+    assert res.exit_code == 2 and (folder / "metrics.json").is_file() and (folder / "result.partial.nc").is_file()
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "errors_draft.png").write_text("mine")
+    res = runner.invoke(app, ["run", "paper/nominal", "--out", str(out), *SHORT])
+    assert res.exit_code == 0 and (out / "errors_draft.png").read_text() == "mine"
+
+
+def test_a_sweep_failure_is_run_again_once_its_scenario_changed(tmp_path):
+    from elsync.sweep import sweep
+
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n'
+                        '[schemes.kinematic.gains]\nKp = 1e12\n')  # fmt: skip
+    first = sweep(str(scenario), "kinematic", tmp_path / "sw", workers=1)
+    assert len(first["failures"]) == 1
+    assert sweep(str(scenario), "kinematic", tmp_path / "sw", workers=1)["ran"] == 0  # not retried
+    scenario.write_text(scenario.read_text().replace("1e12", "20.0"))  # fixed
+    fixed = sweep(str(scenario), "kinematic", tmp_path / "sw", workers=1)
+    assert fixed["ran"] == 1 and fixed["finished"] == 1 and not fixed["failures"]
+
+
+def test_a_refused_step_changes_nothing():
+    f = elsync.Follower("paper/nominal", "kinematic", max_dropouts=2)
+    f.step(0.0, [0.0, 0.0, 0.0], [-1.5, 1.0, -0.04], [0.2, 0.0, 0.0])
+    before = f.state()
+    for _ in range(3):  # the same refused sample, retried
+        with pytest.raises(InputError):
+            f.step(0.01, None, [1e308] * 3, [1e308] * 3)
+    after = f.state()
+    assert all(np.array_equal(after[k], before[k]) for k in ("observer", "last_y")) and after["t"] == before["t"]
+    assert f.dropouts == 0
+    f.restore(f.state())  # what state() gives, restore() takes

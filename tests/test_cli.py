@@ -76,3 +76,16 @@ def test_arm_run_and_arm_input_errors(tmp_path):
     res = runner.invoke(app, ["run", "paper/nominal", "--out", str(tmp_path / "bad"),
                               "--set", "follower.plant.payload=1"])  # fmt: skip
     assert res.exit_code == 2 and "'follower.plant.payload': applies to arms" in " ".join(res.output.split())
+
+
+def test_import_elsync_leaves_the_heavy_libraries_to_where_they_are_used():
+    """`import elsync` (benchmarks/bench_versions.py: import_s) loads neither
+    xarray, scipy, pandas, matplotlib nor Dask: they come with the first dataset, metric table,
+    figure or sweep."""
+    import subprocess
+    import sys
+
+    code = ("import sys, elsync; print(' '.join(m for m in ('xarray', 'scipy', 'pandas', 'matplotlib', 'dask', "
+            "'distributed') if m in sys.modules))")  # fmt: skip
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -144,3 +144,33 @@ def test_fuzz_the_server_still_answers_a_valid_packet(server, data):
         server.send(d)
     assert server.valid(max([server.seq, *seqs]) + 1) is not None
     FUZZED["packets"] += len(data)
+
+
+def test_a_missing_leader_position_is_held_and_a_jump_back_resynchronizes(server):
+    """A NaN leader position is a dropout (the last one held, answered), not a dropped packet;
+    a packet far behind the last one (a restarted plant) restarts the observer instead of
+    being stale forever."""
+    server.send(measurement_packet(server.seq + 1, 0.0, [float("nan")] * 3 + [-1.5, 1.0, -0.04, 0.2, 0.0, 0.0]))
+    server.seq += 1
+    reply = server.sock.recv(1024)
+    assert TAU.unpack(reply)[2] == server.seq  # answered, with the last leader position held
+    server.seq = 2**32 - 2  # one hostile packet far ahead ...
+    assert server.valid(server.seq) is not None
+    assert server.valid(1) is not None  # ... and the plant, restarted, is served again
+    result = server.stop()
+    assert result["resynchronized"] == 2 and result["dropped"]["non_finite"] == 0
+
+
+def test_junk_does_not_keep_the_server_alive():
+    port = free_port()
+    done = {}
+    thread = threading.Thread(target=lambda: done.update(serve_follower("paper/nominal", "kinematic", port,
+                                                                        rate=100.0, idle_timeout=1.0)))  # fmt: skip
+    thread.start()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        t0 = time.monotonic()
+        while thread.is_alive() and time.monotonic() - t0 < 30:
+            s.sendto(b"junk", ("127.0.0.1", port))
+            time.sleep(0.2)
+    thread.join(5)
+    assert not thread.is_alive() and done["answered"] == 0 and done["dropped"]["size"] > 0

@@ -49,6 +49,7 @@ def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
         return [{}]
     if not isinstance(grid, Mapping):
         raise InputError(f"grid must map scenario fields to lists of values, got {grid!r}")
+    grid = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in grid.items()}
     for key, values in grid.items():
         if not isinstance(key, str) or isinstance(values, str | bytes) or not isinstance(values, Sequence):
             raise InputError(f"grid[{key!r}] must be a list of values, got {values!r}")

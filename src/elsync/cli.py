@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import tempfile
 from pathlib import Path
 from typing import Annotated, NoReturn
 
@@ -76,9 +77,8 @@ def _out_dir(out: Path, option: str = "--out") -> Path:
         raise InputError(f"{option}: {out} is a link to {os.readlink(out)}, which does not exist")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        probe = out / ".elsync-write-probe"
-        probe.write_bytes(b"")
-        probe.unlink()
+        with tempfile.TemporaryFile(dir=out):
+            pass
     except OSError as exc:
         raise InputError(f"{option}: cannot write in {out} ({exc.strerror or exc})") from None
     return out
@@ -109,21 +109,25 @@ RUN_FILES = ("result.nc", "metrics.json", "errors.png", "errors.svg", "formation
 
 
 def _clear(out: Path, names: tuple[str, ...]) -> None:
-    """Remove an earlier run's files that the new one does not write again (no stale results)."""
+    """Remove an earlier run's files that the new one does not write again (no stale results):
+    these names, and where ``metrics.json`` goes the per-follower figures its record names."""
+    if "metrics.json" in names:
+        try:
+            earlier = json.loads((out / "metrics.json").read_text()).get("followers", {})
+        except (OSError, ValueError, AttributeError):
+            earlier = {}
+        names += tuple(f"errors_{f}.{ext}" for f in earlier for ext in ("png", "svg"))
     for name in names:
         (out / name).unlink(missing_ok=True)
-    for pattern in ("errors_*.png", "errors_*.svg") if "errors.png" in names else ():
-        for path in out.glob(pattern):
-            path.unlink()
 
 
-def _fail(exc: ElsyncError, out: Path | None = None) -> NoReturn:
+def _fail(exc: ElsyncError, out: Path | None = None, clear: tuple[str, ...] = RUN_FILES) -> NoReturn:
     if _DEBUG["on"]:
         raise exc
     if isinstance(exc, SimulationDiverged) and exc.partial is not None and out is not None:
         from elsync.sim.run import save
 
-        _clear(out, RUN_FILES)  # an earlier run's complete results would read as this one's
+        _clear(out, clear)  # an earlier run's complete results would read as this one's
         path = save(exc.partial, out / "result.partial.nc")
         console.print(f"[yellow]the run up to t = {exc.time:.6g} s is saved in {path}[/yellow]")
     console.print(f"[red]error:[/red] {escape(str(exc))}", soft_wrap=True)
@@ -338,7 +342,7 @@ def replay(
     try:
         ds = run_one(rec["scenario_source"], scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
     except ElsyncError as exc:
-        _fail(exc, out or run_dir)
+        _fail(exc, out or run_dir, clear=("result.nc",))  # (the sweep's record stays)
     path = save(ds, (out or run_dir) / "result.nc")
     console.print(f"replayed {rec['run_id']} → {path}")
 

@@ -108,20 +108,21 @@ class Follower:
         if y is None or not np.all(np.isfinite(y)):
             if self._last_y is None:
                 raise MeasurementDropout(f"no leader measurement at t = {t} s and none before it to hold")
-            self.dropouts += 1
-            if self.dropouts > self.max_dropouts:
-                raise MeasurementDropout(f"leader measurement missing for {self.dropouts} consecutive samples "
+            dropouts = self.dropouts + 1
+            if dropouts > self.max_dropouts:
+                raise MeasurementDropout(f"leader measurement missing for {dropouts} consecutive samples "
                                          f"at t = {t} s (limit {self.max_dropouts})")  # fmt: skip
-            y, self.dropout = self._last_y, True
+            y, dropout = self._last_y, True
         else:
-            self.dropouts, self.dropout = 0, False
+            dropouts, dropout = 0, False
         state = self._x if self._x is not None else np.asarray(self._init(y, x, xdot, self._p), dtype=float).ravel()
         tau, x_next = self._step(y, x, xdot, state, self._p)
         tau, x_next = np.asarray(tau, dtype=float).reshape(-1), np.asarray(x_next, dtype=float).reshape(-1)
         if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(x_next))):  # the observer is left as it was
             raise InputError(f"at t = {t} s the controller's force is not finite for y_leader = {y.tolist()}, "
                              f"x = {x.tolist()}, xdot = {xdot.tolist()}: far outside any state it can handle")
-        self._x, self._last_y, self._t = x_next, y, t
+        self._x, self._last_y, self._t = x_next, y, t  # (a refused step changes nothing)
+        self.dropouts, self.dropout = dropouts, dropout
         return tau
 
     def state(self) -> dict:

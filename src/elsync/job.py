@@ -6,7 +6,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from elsync._files import write_json, write_text
+from elsync._files import atomic, write_json, write_text
 from elsync.analysis.metrics import follower_metrics
 from elsync.errors import ElsyncError
 from elsync.report import robot as robot_report
@@ -84,7 +84,8 @@ def run_study(
     robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
     records += robot_records
     summary = summarize(records)
-    summary.to_csv(out / "summary.csv", index=False)
+    with atomic(out / "summary.csv") as tmp:
+        summary.to_csv(tmp, index=False)
     write_text(out / "summary.md", summary_markdown(summary))
     with pool:
         figures = write_figures(first, out / "figures", pool)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from elsync._files import write_json
+from elsync._files import atomic, write_json
 from elsync.batch import grid_points, metrics_dataset
 
 BATCH = 50  # runs per Dask task at most
@@ -47,10 +47,6 @@ class Task:
 def tasks_for(scenario: str, scheme: str, seeds: int, grid: Mapping[str, Sequence[Any]] | None) -> list[Task]:
     return [Task(scenario, scheme, seed, tuple(sorted(point.items())))
             for point in grid_points(grid) for seed in range(seeds)]  # fmt: skip
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    write_json(path, data)
 
 
 _malloc_tuned = False
@@ -95,12 +91,12 @@ def execute(tasks: list[Task], out: str) -> list[str]:
                 scenarios[key] = load_scenario(task.scenario, overrides)
             m = run_metrics(scenarios[key], scheme=task.scheme, seed=task.seed)
         except Exception as exc:  # a failed run is a record of its own, not the end of the sweep
-            write_json_atomic(folder / "failed.json", ident | {"reason": f"{type(exc).__name__}: {exc}",
-                                                               "worker_pid": os.getpid()})  # fmt: skip
+            write_json(folder / "failed.json", ident | {"reason": f"{type(exc).__name__}: {exc}",
+                                                        "content": content_key(task), "worker_pid": os.getpid()})
             done.append(task.run_id)
             continue
         (folder / "failed.json").unlink(missing_ok=True)  # (a retried failure that now ran)
-        write_json_atomic(folder / "metrics.json", m | ident | {"worker_pid": os.getpid()})
+        write_json(folder / "metrics.json", m | ident | {"worker_pid": os.getpid()})
         done.append(task.run_id)
     return done
 
@@ -129,6 +125,19 @@ def failed(out: Path) -> dict[str, dict]:
     """The runs recorded as failed, by run-id."""
     found = {p.parent.name: _record(p) for p in (out / "runs").glob("*/failed.json")}
     return {k: v for k, v in found.items() if v is not None}
+
+
+def content_key(task: Task) -> str:
+    """What a run is made of beyond its id (which names the scenario by its source): the resolved
+    scenario's text and elsync's source. A failure recorded from other content is run again."""
+    from elsync.scenario import load_scenario
+    from elsync.sim.compile import package_digest
+
+    try:
+        text = load_scenario(task.scenario, dict(task.overrides)).to_toml()
+    except Exception as exc:  # (refused: its reason is the content)
+        text = f"refused: {exc}"
+    return hashlib.sha256(f"{text}|{package_digest()}".encode()).hexdigest()[:16]
 
 
 def client_for(scheduler: str | None, workers: int):
@@ -173,7 +182,10 @@ def sweep(
     if sc.followers and len(sc.followers) > 1:
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; a sweep takes scenarios of one")
     tasks = tasks_for(scenario, scheme, seeds, grid)
-    done = finished(out) | (set() if retry_failed else set(failed(out)))
+    recorded = failed(out)
+    by_id = {t.run_id: t for t in tasks}
+    still = {k for k, v in recorded.items() if k in by_id and v.get("content") == content_key(by_id[k])}
+    done = finished(out) | (set() if retry_failed else still)
     damaged = [t.run_id for t in tasks if (out / "runs" / t.run_id / "metrics.json").exists()
                and t.run_id not in done]  # fmt: skip
     todo = [t for t in tasks if t.run_id not in done]
@@ -201,12 +213,17 @@ def sweep(
     ids = {t.run_id for t in tasks}
     failures = {k: {"seed": v.get("seed"), "overrides": v.get("overrides", {}), "reason": v.get("reason", "")}
                 for k, v in failed(out).items() if k in ids}  # fmt: skip
-    pd.DataFrame([{"run_id": k, **v} for k, v in failures.items()],
-                 columns=["run_id", "seed", "overrides", "reason"]).to_csv(out / "failures.csv", index=False)
+    with atomic(out / "failures.csv") as tmp:
+        pd.DataFrame([{"run_id": k, **v} for k, v in failures.items()],
+                     columns=["run_id", "seed", "overrides", "reason"]).to_csv(tmp, index=False)
     summary_path, figure = out / "summary.csv", None
     if records:
-        summarize_sweep(records, list(grid or {})).to_csv(summary_path, index=False)
+        with atomic(summary_path) as tmp:
+            summarize_sweep(records, list(grid or {})).to_csv(tmp, index=False)
         figure = sweep_figure(records, list(grid or {}), out / "sweep.png")
+    else:  # no run finished: an earlier sweep's summary would read as this one's
+        for stale in (summary_path, out / "sweep.png", out / "sweep.svg"):
+            stale.unlink(missing_ok=True)
     return {"total": len(tasks), "ran": len(todo), "skipped": skipped,
             "summary": str(summary_path) if records else None, "figure": str(figure) if figure else None,
             "failures": failures, "damaged": damaged,

@@ -10,12 +10,16 @@ themselves: the plant after its horizon, the follower on a stop packet or after 
 ``idle_timeout`` seconds.
 
 The follower survives anything a network delivers. A packet is dropped, and counted by reason,
-when it has the wrong size or header, comes from another sender than the first valid one, is not
-newer than the last one answered (a duplicate, reordered or replayed packet), holds a value that
-is not finite, or makes the controller's force non-finite (a state far outside any it can
-handle). Missing samples up to ``MAX_CATCH_UP`` are stepped through with the new measurement
-held; a larger jump (a restarted plant, or a hostile one) restarts the observer from the new
-measurement instead of stepping through it (*resynchronized*).
+when it has the wrong size or header, comes from another sender than the one it serves, is not
+newer than the last one answered (a duplicate, reordered or replayed packet), holds a follower
+state or time that is not finite, or that the controller refuses (a state far outside any it can
+handle, a leader measurement missing for longer than ``max_dropouts``). A missing (NaN) leader
+position is a dropout: the last one is held. Missing samples up to ``MAX_CATCH_UP`` are stepped
+through with the new measurement held; a larger jump, forward or back (a restarted plant, or a
+hostile one), restarts the observer from the new measurement (*resynchronized*). The sender
+served is the first valid one, and another one once it has been silent for ``MAX_CATCH_UP``
+samples. The server stops on the served sender's stop packet, or when no valid packet has come
+for ``idle_timeout`` seconds (junk does not keep it alive).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from elsync._files import write_json
-from elsync.errors import InputError
+from elsync.errors import ElsyncError, InputError
 from elsync.scenario import load_scenario
 from elsync.sim.run import coordination_loop, prepare
 
@@ -100,11 +104,15 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
     except OSError as exc:
         sock.close()
         raise InputError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
-    sock.settimeout(idle_timeout)
     answered, gaps, resyncs, last_seq, peer = 0, 0, 0, None, None
     dropped = dict.fromkeys(DROPS, 0)
+    last_valid = time.monotonic()
     try:
         while True:
+            remaining = idle_timeout - (time.monotonic() - last_valid)
+            if remaining <= 0:
+                break
+            sock.settimeout(remaining)
             try:
                 data, addr = sock.recvfrom(4096)
             except TimeoutError:
@@ -119,34 +127,40 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
                 dropped["header"] += 1
                 continue
             if peer is not None and addr != peer:
-                dropped["sender"] += 1
-                continue
+                if time.monotonic() - last_valid < MAX_CATCH_UP / rate:
+                    dropped["sender"] += 1
+                    continue
+                peer, last_seq = None, None  # the one served is gone: serve this one, from scratch
+                follower.reset()
             if seq == STOP:
-                break
-            if last_seq is not None and seq <= last_seq:
+                if peer is not None:
+                    break
+                dropped["sender"] += 1  # (a stop from nobody served)
+                continue
+            if last_seq is not None and last_seq - MAX_CATCH_UP <= seq <= last_seq:
                 dropped["stale"] += 1  # a duplicate, reordered or replayed packet
                 continue
             values = np.array(vals)
-            if not (np.all(np.isfinite(values)) and np.isfinite(t)):
+            if not (np.all(np.isfinite(values[3:])) and np.isfinite(t)):
                 dropped["non_finite"] += 1
                 continue
-            y, x, xdot = values[0:3], values[3:6], values[6:9]
+            y, x, xdot = values[0:3], values[3:6], values[6:9]  # a NaN leader position is a dropout
             try:
-                if last_seq is not None and seq - last_seq - 1 > MAX_CATCH_UP:
+                if last_seq is not None and not 0 <= seq - last_seq - 1 <= MAX_CATCH_UP:
                     follower.reset()  # a jump: start over from this measurement, do not step through it
                     resyncs += 1
                 elif last_seq is not None:
                     for missing in range(last_seq + 1, seq):  # lost measurements: hold the new ones
                         follower.step(missing / rate, y, x, xdot)
                         gaps += 1
-                tau = follower.step(seq / rate, y, x, xdot)
-            except InputError:
+                tau = follower.step(seq / rate, None if not np.all(np.isfinite(y)) else y, x, xdot)
+            except ElsyncError:
                 dropped["rejected"] += 1
                 follower.reset()  # the catch-up may have moved its state: start over from the next one
                 last_seq = seq
                 continue
             sock.sendto(tau_packet(seq, tau), addr)
-            answered, last_seq, peer = answered + 1, seq, addr
+            answered, last_seq, peer, last_valid = answered + 1, seq, addr, time.monotonic()
     finally:
         sock.close()
     return {"answered": answered, "measurement_gaps": gaps, "resynchronized": resyncs, "dropped": dropped}

@@ -7,14 +7,16 @@ separation when one is set): ``e = x − x_target``.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, keyword_overrides, load_scenario
 from elsync.sim.run import prepare
+
+if TYPE_CHECKING:  # (xarray costs 0.3 s to import: where a dataset is built)
+    import xarray as xr
 
 PER_DOF = (
     "coordination_error_bound",

@@ -32,7 +32,7 @@ import numpy as np
 
 from elsync import schemes
 from elsync.errors import InputError, SimulationDiverged
-from elsync.scenario.schema import Scenario, load_scenario
+from elsync.scenario.schema import Scenario, load_scenario, read_toml
 
 STIFFNESS = 1.0  # the largest dt · λmax(M⁻¹ Kd) accepted
 # the envelope of `elsync check` (same samples), ε on every 5th point of its grid: what passes
@@ -173,19 +173,10 @@ def gains_toml(scheme: str, gains: dict[str, float | list[float]]) -> str:
 
 def gains_overrides(path: str) -> dict[str, object]:
     """A gains TOML file (as ``elsync tune`` writes) as scenario overrides."""
-    import tomllib
-    from pathlib import Path
 
     from elsync.errors import InputError
 
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"gains file {path} is not valid TOML: {exc}") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"gains file {path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    except OSError as exc:
-        raise InputError(f"gains file {path}: {exc.strerror or exc}") from None
+    data = read_toml(path, "gains file")
     out = {}
     unknown = sorted(set(data) - {"schemes"})
     if unknown:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import matplotlib
 
+from elsync._files import atomic
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
@@ -101,10 +103,14 @@ def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: f
 
 
 def save_figure(fig, path: str | Path) -> Path:
+    """A figure as PNG (and SVG beside it), each file written atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    if path.suffix == ".png":
-        fig.savefig(path.with_suffix(".svg"))
-    plt.close(fig)
+    try:
+        with atomic(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+        if path.suffix == ".png":
+            with atomic(path.with_suffix(".svg")) as tmp:
+                fig.savefig(tmp, format="svg")
+    finally:
+        plt.close(fig)
     return path

@@ -531,7 +531,8 @@ def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
         if depth > 8:
             raise InputError(f"scenario {label}: 'extends' chain too deep (a cycle, or more than 8 levels)")
         if base.split("/")[0] not in PACKAGES and not Path(base).is_absolute() and Path(label).is_file():
-            base = str(Path(label).parent / base)  # a relative path: from the file's own folder
+            beside = Path(label).parent / base  # a relative path: from the file's own folder first,
+            base = str(beside) if beside.is_file() else base  # then from the working directory
         data = _merge(_read(base, depth + 1)[0], data)
     return data, label
 
@@ -549,14 +550,19 @@ def _read_one(source: str | Path) -> tuple[dict, str]:
     path = Path(source)
     if not path.is_file():
         raise InputError(f"scenario {text_source!r} is neither a packaged name nor a file")
+    return read_toml(path, "scenario file"), str(path)
+
+
+def read_toml(path: str | Path, what: str) -> dict:
+    """A TOML file's table; a file that is not UTF-8 TOML is refused in one sentence naming it."""
     try:
-        return tomllib.loads(path.read_text(encoding="utf-8")), str(path)
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"scenario file {path} is not valid TOML: {exc}") from None
+        raise InputError(f"{what} {path} is not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
-        raise InputError(f"scenario file {path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+        raise InputError(f"{what} {path} is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except OSError as exc:
-        raise InputError(f"scenario file {path}: {exc.strerror or exc}") from None
+        raise InputError(f"{what} {path}: {exc.strerror or exc}") from None
 
 
 def parse_value(text: str) -> Any:
@@ -598,6 +604,8 @@ def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
             node = child
         if isinstance(node, list):
             raise InputError(f"override {key!r}: name a field of an entry (followers.0.x0)")
+        if isinstance(value, np.ndarray | np.generic):  # (numpy arrays and scalars: plain Python values)
+            value = value.tolist()
         node[parts[-1]] = parse_value(value) if isinstance(value, str) else value
         _check_defaults_override(out, key)
     return out

@@ -56,6 +56,11 @@ def compiler() -> list[str] | None:
 _source_digest: str | None = None
 
 
+def package_digest() -> str:
+    """elsync's own source (and CasADi's version), hashed: what a result was computed by."""
+    return _package_digest()
+
+
 def _package_digest() -> str:
     """Hash of elsync's own source: a structure tag is only valid for the code that built it."""
     global _source_digest

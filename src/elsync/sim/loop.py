@@ -19,17 +19,19 @@ from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
-import xarray as xr
 
 from elsync._caches import register, register_mapping
 from elsync.errors import InputError, SimulationDiverged
 from elsync.sim.compile import compile_functions, jit_enabled, load_tagged
 from elsync.sim.integrate import rk4, rk4_stages, rk4_tableau
 from elsync.sim.params import Slots
+
+if TYPE_CHECKING:  # (xarray costs 0.3 s to import: where a dataset is built)
+    import xarray as xr
 
 
 @dataclass(frozen=True)
@@ -612,7 +614,9 @@ class CompiledLoop:
         if followers:
             coords["follower"] = ("follower", followers)
         meta = {**self.spec.attrs, **attrs, "dt": self.dt, "compiled": int(self.compiled)}
-        return xr.Dataset(data, coords=coords, attrs=meta)
+        import xarray
+
+        return xarray.Dataset(data, coords=coords, attrs=meta)
 
 
 _cache: dict[tuple, CompiledLoop] = {}

@@ -10,9 +10,9 @@ scenario says is a number in a parameter slot, and one compiled loop serves ever
 from __future__ import annotations
 
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
-from scipy.special import ndtri
 
 from elsync import schemes
 from elsync._arrays import as_vector, gain_matrix, is_diagonal
@@ -164,7 +164,7 @@ def loop_values(sc: Scenario, scheme: str | None = None) -> dict:
         "noise.amplitude": _vec(n.amplitude, k, "noise.amplitude"), "noise.frequency": n.frequency,
         "noise.std": n.std,
         # a wild point where a standard normal sample exceeds the two-sided quantile of p
-        "noise.wild_threshold": float(-ndtri(n.wild_probability / 2)) if n.wild_probability > 0 else np.inf,
+        "noise.wild_threshold": -NormalDist().inv_cdf(n.wild_probability / 2) if n.wild_probability > 0 else np.inf,
         "noise.wild_magnitude": n.wild_magnitude,
     })  # fmt: skip
     return vals

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import xarray as xr
 
 from elsync import schemes
 from elsync._files import atomic
@@ -17,6 +16,9 @@ from elsync.sim.assemble import build_loop, initial_leader, leader_spec
 from elsync.sim.loop import CompiledLoop, compiled_loop, horizon_steps
 from elsync.sim.parts import STREAMS
 from elsync.sim.resolve import LoopStructure, leader_structure, leader_values, loop_values, resolve
+
+if TYPE_CHECKING:  # (xarray costs 0.3 s to import: where a dataset is built)
+    import xarray as xr
 
 
 def exogenous_samples(seed: int, steps: int, streams: dict[str, int] | None = None,

@@ -18,6 +18,8 @@ from elsync._files import write_json
 from elsync._version import __version__
 from elsync.analysis.metrics import coordination_metrics, run_metrics
 from elsync.errors import ElsyncError
+from elsync.sim.compile import package_digest
+from elsync.sim.resolve import resolve
 from elsync.sim.run import run, save
 
 REUSED: list[Path] = []  # the run folders the study read back, this process
@@ -50,8 +52,12 @@ def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
 
 
 def run_key(sc, scheme: str, seed: int) -> str:
-    """What a record was made from: the resolved scenario, the scheme, the seed, elsync's version."""
-    return hashlib.sha256(f"{sc.to_toml()}|{scheme}|{seed}|{__version__}".encode()).hexdigest()[:16]
+    """What a record was made from: the resolved scenario, the scheme, the seed, and the code: the
+    loop's structure (with the fingerprints of schemes and plants of the user's own) and elsync's
+    source."""
+    structure = resolve(sc, scheme).key
+    text = f"{sc.to_toml()}|{scheme}|{seed}|{__version__}|{package_digest()}|{structure}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _done(d: Path, key: str, signals: bool) -> dict | None:
