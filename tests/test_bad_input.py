@@ -262,6 +262,8 @@ API = [
     ("batch-0-seeds", lambda: elsync.run_batch("paper/nominal", seeds=0), "seeds must be a positive count"),
     ("batch-no-seeds", lambda: elsync.run_batch("paper/nominal", seeds=[]), "the list of seeds is empty"),
     ("t-bool", lambda: _follower().step(True, [0, 0, 0], [0, 0, 0], [0, 0, 0]), "t must be a finite time"),
+    ("model-file-unknown", lambda: __import__("elsync.plants.arm", fromlist=["model_file"]).model_file("my_arm.urdf"),
+     "no shipped URDF named 'my_arm.urdf'; shipped: planar2.urdf, puma560.urdf"),
 ]  # fmt: skip
 
 

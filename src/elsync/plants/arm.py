@@ -324,8 +324,13 @@ PUMA560_FRICTION = (tuple(r["B"] * r["G"] ** 2 for r in PUMA560_DH),
 
 
 def model_file(name: str) -> Path:  # pragma: no mutate block
-    """Path of a URDF shipped with elsync (``puma560.urdf``, ``planar2.urdf``)."""
-    return Path(str(resources.files("elsync.plants").joinpath("models", name)))
+    """Path of a URDF shipped with elsync (``puma560`` or ``puma560.urdf``, ``planar2``)."""
+    folder = resources.files("elsync.plants").joinpath("models")
+    shipped = sorted(p.name for p in folder.iterdir() if p.name.endswith(".urdf"))
+    file = name if name.endswith(".urdf") else f"{name}.urdf"
+    if file not in shipped:
+        raise InputError(f"no shipped URDF named {name!r}; shipped: {', '.join(shipped)}")
+    return Path(str(folder.joinpath(file)))
 
 
 # ---- the plant ------------------------------------------------------------------------------
