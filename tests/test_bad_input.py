@@ -52,7 +52,7 @@ def _busy_port() -> tuple[socket.socket, int]:
     return s, s.getsockname()[1]
 
 
-# (id, arguments with {file} placeholders, exit code, what the message must say)
+# (id, arguments with {file} placeholders (the file's name, "_" for "."), exit code, what the message must say)
 CLI = [
     ("out-is-a-file", ["run", "paper/nominal", "--out", "{a_file}", *SHORT], 2, "--out: {a_file} is a file"),
     ("out-unwritable", ["run", "paper/nominal", "--out", "/proc/elsync-out", *SHORT], 2, "--out: cannot write in"),
@@ -61,15 +61,15 @@ CLI = [
     ("sweep-out-file", ["sweep", "paper/nominal", "--out", "{a_file}"], 2, "is a file, not a folder"),
     ("paper-out-file", ["paper", "--out", "{a_file}"], 2, "is a file, not a folder"),
     ("tune-out-folder", ["tune", "paper/nominal", "--out", "{sub}"], 2, "is a folder; name the gains file"),
-    ("scenario-not-utf8", ["run", "{latin1.toml}", "--out", "{tmp}/r"], 2, "is not UTF-8 text"),
-    ("extends-5", ["run", "{extends5.toml}", "--out", "{tmp}/r"], 2, "'extends' must name a scenario"),
-    ("gains-schemes-5", ["run", "paper/nominal", "--gains", "{gains5.toml}", "--out", "{tmp}/r"], 2,
+    ("scenario-not-utf8", ["run", "{latin1_toml}", "--out", "{tmp}/r"], 2, "is not UTF-8 text"),
+    ("extends-5", ["run", "{extends5_toml}", "--out", "{tmp}/r"], 2, "'extends' must name a scenario"),
+    ("gains-schemes-5", ["run", "paper/nominal", "--gains", "{gains5_toml}", "--out", "{tmp}/r"], 2,
      "'schemes' must be tables"),
-    ("gains-no-table", ["run", "paper/nominal", "--gains", "{gains_empty.toml}", "--out", "{tmp}/r"], 2,
+    ("gains-no-table", ["run", "paper/nominal", "--gains", "{gains_empty_toml}", "--out", "{tmp}/r"], 2,
      "has no [schemes.<scheme>.gains] table"),
-    ("gains-not-utf8", ["run", "paper/nominal", "--gains", "{gains_latin1.toml}", "--out", "{tmp}/r"], 2,
+    ("gains-not-utf8", ["run", "paper/nominal", "--gains", "{gains_latin1_toml}", "--out", "{tmp}/r"], 2,
      "is not UTF-8 text"),
-    ("replay-bad-json", ["replay", "{bad.json}"], 2, "is not a run record"),
+    ("replay-bad-json", ["replay", "{bad_json}"], 2, "is not a run record"),
     ("replay-run-folder", ["replay", "{runfolder}"], 2, "is not a sweep's run record (no run_id, scenario_source"),
     ("replay-no-record", ["replay", "{sub}"], 2, "RUN_DIR must be a sweep's runs/<run-id> folder"),
     ("codegen-scheme-foo", ["codegen", "paper/nominal", "--scheme", "foo", "--out", "{tmp}/c"], 2,
@@ -147,10 +147,6 @@ def files(tmp_path):
     return _files(tmp_path) | {"tmp": tmp_path}
 
 
-def _fill(items: list[str], values: dict) -> list[str]:
-    return [s.format(**{k.replace(".", "_"): v for k, v in values.items()}) for s in items]
-
-
 def _norm(text: str) -> str:
     return " ".join(text.split())
 
@@ -161,11 +157,7 @@ def test_the_command_line_refuses_in_one_sentence(files, case, args, code, says)
     try:
         values = {**{k: str(v) for k, v in files.items()}, "busy_port": str(port)}
         keyed = {k.replace(".", "_"): v for k, v in values.items()}
-        args = [a.replace("{latin1.toml}", "{latin1_toml}").replace("{extends5.toml}", "{extends5_toml}")
-                .replace("{gains_extra.toml}", "{gains_extra_toml}").replace("{cycle.toml}", "{cycle_toml}")
-                .replace("{gains5.toml}", "{gains5_toml}").replace("{gains_empty.toml}", "{gains_empty_toml}")
-                .replace("{gains_latin1.toml}", "{gains_latin1_toml}").replace("{bad.json}", "{bad_json}")
-                .format(**keyed) for a in args]  # fmt: skip
+        args = [a.format(**keyed) for a in args]
         res = runner.invoke(app, args)
     finally:
         busy.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -9,6 +11,11 @@ import numpy as np
 from elsync.errors import InputError
 
 ArrayLike = float | Sequence[float] | Sequence[Sequence[float]] | np.ndarray
+
+
+def is_finite_real(value: object) -> bool:
+    """A finite real number (numpy's included), and not a boolean (an int to Python)."""
+    return not isinstance(value, bool | np.bool_) and isinstance(value, numbers.Real) and math.isfinite(value)
 
 
 def as_vector(value: ArrayLike, n: int, field: str) -> np.ndarray:

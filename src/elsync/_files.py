@@ -48,3 +48,13 @@ def write_text(path: str | Path, text: str) -> Path:
 
 def write_json(path: str | Path, data: object) -> Path:
     return write_text(path, json.dumps(data, indent=2))
+
+
+def read_record(path: str | Path) -> dict | None:
+    """A JSON record (a table), or None where it is missing or not readable: a damaged record is
+    a run to do again, not an error."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None

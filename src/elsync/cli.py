@@ -15,13 +15,13 @@ from rich.markup import escape
 from rich.table import Table
 from typer.core import TyperGroup
 
-from elsync._files import write_json, write_text
+from elsync._files import read_record, write_json, write_text
 from elsync.errors import ElsyncError, InputError, SimulationDiverged
 
 console = Console()
 # typer ships its own click: its usage errors (bad options) are click's to print
 _ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
-_DEBUG = {"on": os.environ.get("ELSYNC_DEBUG", "") not in ("", "0")}
+_DEBUG = {"on": False}  # set by the app's --debug option (or ELSYNC_DEBUG) on every invocation
 
 
 def _sentence(exc: BaseException) -> str:
@@ -112,26 +112,22 @@ def _clear(out: Path, names: tuple[str, ...]) -> None:
     """Remove an earlier run's files that the new one does not write again (no stale results):
     these names, and where ``metrics.json`` goes the per-follower figures its record names."""
     if "metrics.json" in names:
-        try:
-            earlier = json.loads((out / "metrics.json").read_text()).get("followers", {})
-        except (OSError, ValueError, AttributeError):
-            earlier = {}
+        earlier = (read_record(out / "metrics.json") or {}).get("followers", {})
         names += tuple(f"errors_{f}.{ext}" for f in earlier for ext in ("png", "svg"))
     for name in names:
         (out / name).unlink(missing_ok=True)
 
 
-def _fail(exc: ElsyncError, out: Path | None = None, clear: tuple[str, ...] = RUN_FILES) -> NoReturn:
-    if _DEBUG["on"]:
-        raise exc
-    if isinstance(exc, SimulationDiverged) and exc.partial is not None and out is not None:
+def _fail(exc: ElsyncError, out: Path, clear: tuple[str, ...] = RUN_FILES) -> NoReturn:
+    """Keep what a diverged run computed (``out/result.partial.nc``), then leave the error to
+    the guard (:class:`_Guarded`) to report."""
+    if isinstance(exc, SimulationDiverged) and exc.partial is not None:
         from elsync.sim.run import save
 
         _clear(out, clear)  # an earlier run's complete results would read as this one's
         path = save(exc.partial, out / "result.partial.nc")
         console.print(f"[yellow]the run up to t = {exc.time:.6g} s is saved in {path}[/yellow]")
-    console.print(f"[red]error:[/red] {escape(str(exc))}", soft_wrap=True)
-    raise typer.Exit(2)
+    raise exc
 
 
 @app.command()
@@ -238,14 +234,11 @@ def paper(
     from elsync.schemes import get
 
     _out_dir(out)
-    try:
-        chosen = tuple(s.strip() for s in schemes.split(",") if s.strip())
-        if not chosen:
-            raise InputError(f"--schemes expects registered scheme names, comma-separated, got {schemes!r}")
-        for s in chosen:
-            get(s)
-    except ElsyncError as exc:
-        _fail(exc, out)
+    chosen = tuple(s.strip() for s in schemes.split(",") if s.strip())
+    if not chosen:
+        raise InputError(f"--schemes expects registered scheme names, comma-separated, got {schemes!r}")
+    for s in chosen:
+        get(s)
     with Progress(console=console, transient=True) as bar:
         task = bar.add_task("paper study", total=total_runs(seeds, schemes=chosen))
         try:
@@ -288,19 +281,16 @@ def sweep(
     from elsync.sweep import sweep as run_sweep
 
     _out_dir(out)
-    try:
-        parsed = parse_grid(grid or [])
-        for point in grid_points(parsed):  # refuse a bad grid before starting any worker
-            load_scenario(scenario, point).gains(scheme)
-        with Progress(console=console, transient=True) as bar:
-            task = bar.add_task(f"sweep {scenario} {scheme}", total=None)
-            def advance(i: int, n: int) -> None:
-                bar.update(task, completed=i, total=n)
+    parsed = parse_grid(grid or [])
+    for point in grid_points(parsed):  # refuse a bad grid before starting any worker
+        load_scenario(scenario, point).gains(scheme)
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task(f"sweep {scenario} {scheme}", total=None)
+        def advance(i: int, n: int) -> None:
+            bar.update(task, completed=i, total=n)
 
-            result = run_sweep(scenario, scheme, out, seeds=seeds, grid=parsed, scheduler=scheduler,
-                               workers=workers, progress=advance, retry_failed=retry_failed)  # fmt: skip
-    except ElsyncError as exc:
-        _fail(exc)
+        result = run_sweep(scenario, scheme, out, seeds=seeds, grid=parsed, scheduler=scheduler,
+                           workers=workers, progress=advance, retry_failed=retry_failed)  # fmt: skip
     if result["damaged"]:
         console.print(f"[yellow]{len(result['damaged'])} unreadable metrics.json run again:[/yellow] "
                       + ", ".join(result["damaged"]))
@@ -357,10 +347,7 @@ def bench(
     from elsync.bench import bench as run_bench
     from elsync.bench import format_bench
 
-    try:
-        result = run_bench(scenario, repeats=repeats)
-    except ElsyncError as exc:
-        _fail(exc)
+    result = run_bench(scenario, repeats=repeats)
     print(json.dumps(result, indent=2) if json_out else format_bench(result))
 
 
@@ -377,10 +364,7 @@ def codegen(
     from elsync.deploy import codegen as write_c
 
     _out_dir(out)
-    try:
-        files = write_c(Follower(scenario, scheme, follower=follower, **_parse_sets(set_)), out)
-    except ElsyncError as exc:
-        _fail(exc)
+    files = write_c(Follower(scenario, scheme, follower=follower, **_parse_sets(set_)), out)
     console.print(f"wrote {', '.join(f.name for f in files)} in {out}; build with `make -C {out}`")
 
 
@@ -395,10 +379,7 @@ def serve_follower(
     """The follower's controller as a UDP server: measurement packets in, τ packets out."""
     from elsync.udp import serve_follower as serve
 
-    try:
-        result = serve(scenario, scheme, port, rate, idle_timeout)
-    except ElsyncError as exc:
-        _fail(exc)
+    result = serve(scenario, scheme, port, rate, idle_timeout)
     drops = ", ".join(f"{n} {why}" for why, n in result["dropped"].items() if n) or "none"
     console.print(f"follower: answered {result['answered']} packets, {result['measurement_gaps']} gaps held, "
                   f"{result['resynchronized']} resynchronized; dropped: {drops}")  # fmt: skip
@@ -418,10 +399,7 @@ def serve_plant(
     host, _, port = follower.rpartition(":")
     if not port.isdigit():
         raise typer.BadParameter(f"--follower expects HOST:PORT, got {follower!r}")
-    try:
-        _print_loop(run_plant(scenario, scheme, (host or "127.0.0.1", int(port)), seconds, rate))
-    except ElsyncError as exc:
-        _fail(exc)
+    _print_loop(run_plant(scenario, scheme, (host or "127.0.0.1", int(port)), seconds, rate))
 
 
 @app.command("udp-loop")
@@ -434,10 +412,7 @@ def udp_loop(
     """Start serve-follower as a process and run the plant against it over UDP on loopback."""
     from elsync.udp import udp_loop as run_loop
 
-    try:
-        _print_loop(run_loop(scenario, scheme, seconds, rate))
-    except ElsyncError as exc:
-        _fail(exc)
+    _print_loop(run_loop(scenario, scheme, seconds, rate))
 
 
 def _print_loop(stats) -> None:
@@ -459,11 +434,8 @@ def check_gains(
     from elsync.analysis.conditions import check_with_bound
     from elsync.scenario import load_scenario
 
-    try:
-        sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
-        conditions, bound = check_with_bound(sc, scheme, samples)
-    except ElsyncError as exc:
-        _fail(exc)
+    sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
+    conditions, bound = check_with_bound(sc, scheme, samples)
     if conditions is None:
         console.print(f"scheme {scheme!r} declares no conditions for its gains (elsync.schemes.Scheme.conditions): "
                       "nothing to check")  # fmt: skip
@@ -528,18 +500,15 @@ def tune(
     if out.exists() and out.is_dir():
         raise InputError(f"--out: {out} is a folder; name the gains file to write")
     _out_dir(out.parent)
-    try:
-        with Progress(console=console, transient=True) as bar:
-            task = bar.add_task("CMA-ES", total=generations)
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("CMA-ES", total=generations)
 
-            def advance(g: int, j: float) -> None:
-                bar.update(task, completed=g, description=f"CMA-ES best J = {j:.4f}")
+        def advance(g: int, j: float) -> None:
+            bar.update(task, completed=g, description=f"CMA-ES best J = {j:.4f}")
 
-            sc = load_scenario(scenario, _parse_sets(set_))  # the search starts from its gains
-            r = run_tune(sc, scheme, w, generations, seed=seed, check_conditions=not no_check,
-                         progress=advance, goal=objective, diagonal=diagonal)  # fmt: skip
-    except ElsyncError as exc:
-        _fail(exc)
+        sc = load_scenario(scenario, _parse_sets(set_))  # the search starts from its gains
+        r = run_tune(sc, scheme, w, generations, seed=seed, check_conditions=not no_check,
+                     progress=advance, goal=objective, diagonal=diagonal)  # fmt: skip
     table = Table("", "objective", "region [m]", "v̂ bound [m/s]", "τ rms [N]", "conditions", "gains")
     for label in ("before", "after"):
         x = r[label]

@@ -9,7 +9,6 @@ CasADi function (``follower_step`` of :mod:`elsync.sim.assemble`), so the equati
 
 from __future__ import annotations
 
-import math
 import numbers
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,6 +17,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from elsync._arrays import is_finite_real
 from elsync._files import write_text
 from elsync.errors import ElsyncError, InputError
 from elsync.scenario import Scenario, load_scenario
@@ -99,7 +99,7 @@ class Follower:
         x, xdot = self._vector(x, "x"), self._vector(xdot, "xdot")
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xdot))):
             raise InputError(f"follower state at t = {t} is not finite: x = {x.tolist()}, xdot = {xdot.tolist()}")
-        if isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t):
+        if not is_finite_real(t):
             raise InputError(f"t must be a finite time in seconds, got {t!r}")
         t = float(t)
         if self._t is not None and abs(t - self._t - self.dt) > 1e-9 * max(1.0, abs(t)):
@@ -160,7 +160,7 @@ class Follower:
 
         observer, last = vector("observer", self._step.nnz_in(3)), vector("last_y", self.n)  # (in 3: the state)
         t, dropouts = state["t"], state["dropouts"]
-        if t is not None and (isinstance(t, bool) or not isinstance(t, numbers.Real) or not math.isfinite(t)):
+        if t is not None and not is_finite_real(t):
             raise InputError(f"state['t'] must be a finite time or None, got {t!r}")
         if (isinstance(dropouts, bool) or not isinstance(dropouts, numbers.Integral)
                 or not 0 <= dropouts <= self.max_dropouts):  # fmt: skip

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from elsync._files import atomic, write_json
+from elsync._files import atomic, read_record, write_json
 from elsync.batch import grid_points, metrics_dataset
 
 BATCH = 50  # runs per Dask task at most
@@ -107,23 +107,14 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def _record(path: Path) -> dict | None:
-    """A run's record, or None where it is missing or not readable (a damaged file: run again)."""
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-    return data if isinstance(data, dict) else None
-
-
 def finished(out: Path) -> set[str]:
     """The runs with a readable metrics record."""
-    return {p.parent.name for p in (out / "runs").glob("*/metrics.json") if _record(p) is not None}
+    return {p.parent.name for p in (out / "runs").glob("*/metrics.json") if read_record(p) is not None}
 
 
 def failed(out: Path) -> dict[str, dict]:
     """The runs recorded as failed, by run-id."""
-    found = {p.parent.name: _record(p) for p in (out / "runs").glob("*/failed.json")}
+    found = {p.parent.name: read_record(p) for p in (out / "runs").glob("*/failed.json")}
     return {k: v for k, v in found.items() if v is not None}
 
 
@@ -209,7 +200,7 @@ def sweep(
             if cluster is not None:
                 cluster.close()
     t1 = time.perf_counter()
-    records = [r for t in tasks if (r := _record(out / "runs" / t.run_id / "metrics.json")) is not None]
+    records = [r for t in tasks if (r := read_record(out / "runs" / t.run_id / "metrics.json")) is not None]
     ids = {t.run_id for t in tasks}
     failures = {k: {"seed": v.get("seed"), "overrides": v.get("overrides", {}), "reason": v.get("reason", "")}
                 for k, v in failed(out).items() if k in ids}  # fmt: skip

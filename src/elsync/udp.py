@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from elsync._arrays import is_finite_real
 from elsync._files import write_json
 from elsync.errors import ElsyncError, InputError
 from elsync.scenario import load_scenario
@@ -62,7 +63,7 @@ def _port(port: int, option: str = "--port") -> int:
 
 
 def _positive(value: float, option: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not (0 < value < float("inf")):
+    if not is_finite_real(value) or value <= 0:
         raise InputError(f"{option} must be a positive number, got {value!r}")
     return float(value)
 

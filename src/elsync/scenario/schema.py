@@ -448,9 +448,12 @@ class Scenario(Model):
             views.append(FollowerView(e.name, i, table, self._control_of(e), name, gains))
         return views
 
-    def _matrix_gains(self, scheme: str, values: dict, field: str) -> dict[str, np.ndarray]:
+    def _matrix_gains(self, scheme: str, values: dict | Model, field: str) -> dict[str, np.ndarray]:
+        """A gains table (validated against the scheme's, where given as a dict) as arrays: matrix
+        gains n×n, scalar ones 0-d."""
         matrix = schemes.get(scheme).matrix_gains
-        g = scheme_table(schemes.get(scheme)).model_validate({"gains": values}).gains
+        g = values if isinstance(values, Model) else scheme_table(schemes.get(scheme)).model_validate(
+            {"gains": values}).gains  # fmt: skip
         out = {k: gain_matrix(getattr(g, k), self.n, f"{field}.{k}") for k in matrix}
         out.update({k: np.array(float(v)) for k, v in g.model_dump().items() if k not in matrix})
         return out
@@ -459,14 +462,11 @@ class Scenario(Model):
         """The scheme's gains: matrix gains as n×n matrices, scalar ones as 0-d arrays (copies;
         built once per scenario object)."""
         if scheme not in self._gains:
-            matrix = schemes.get(scheme).matrix_gains
+            schemes.get(scheme)  # an unknown scheme is refused by name
             cfg = self.schemes.tables().get(scheme)
             if cfg is None:
                 raise InputError(f"scenario {self.name} has no [schemes.{scheme}.gains] table")
-            g = cfg.gains
-            out = {k: gain_matrix(getattr(g, k), self.n, f"schemes.{scheme}.gains.{k}") for k in matrix}
-            out.update({k: np.array(float(v)) for k, v in g.model_dump().items() if k not in matrix})
-            self._gains[scheme] = out
+            self._gains[scheme] = self._matrix_gains(scheme, cfg.gains, f"schemes.{scheme}.gains")
         return {k: v.copy() for k, v in self._gains[scheme].items()}
 
     def data(self) -> dict:

@@ -7,14 +7,13 @@ the study goes on without it, and a rerun does not retry it unless asked."""
 from __future__ import annotations
 
 import hashlib
-import json
 import signal
 from collections.abc import Callable
 from pathlib import Path
 
 import xarray as xr
 
-from elsync._files import write_json
+from elsync._files import read_record, write_json
 from elsync._version import __version__
 from elsync.analysis.metrics import coordination_metrics, run_metrics
 from elsync.errors import ElsyncError
@@ -29,11 +28,8 @@ RETRY_FAILED = {"on": False}
 
 def _failure(d: Path, key: str) -> str | None:
     """The reason of a failure recorded from ``key`` (None: none, or retrying failures)."""
-    try:
-        f = json.loads((d / "failed.json").read_text())
-    except (OSError, ValueError):
-        return None
-    return f.get("reason") if isinstance(f, dict) and f.get("run_key") == key and not RETRY_FAILED["on"] else None
+    f = read_record(d / "failed.json")
+    return f.get("reason") if f is not None and f.get("run_key") == key and not RETRY_FAILED["on"] else None
 
 
 def _fail(d: Path, key: str, exc: Exception) -> None:
@@ -62,11 +58,8 @@ def run_key(sc, scheme: str, seed: int) -> str:
 
 def _done(d: Path, key: str, signals: bool) -> dict | None:
     """The metrics of a finished record made from ``key`` (and its ``result.nc``, with ``signals``)."""
-    try:
-        m = json.loads((d / "metrics.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(m, dict) or m.get("run_key") != key or (signals and not (d / "result.nc").is_file()):
+    m = read_record(d / "metrics.json")
+    if m is None or m.get("run_key") != key or (signals and not (d / "result.nc").is_file()):
         return None
     return m
 
