@@ -96,14 +96,17 @@ def test_batched_dynamic_check_equals_the_matrices_built_point_by_point():
         assert conds[name].margin == pytest.approx(best[key], rel=1e-9, abs=1e-12)
 
 
-def test_check_passes_the_shipped_dynamic_gains_and_names_Kd_when_too_small():
-    """The shipped dynamic gains (`elsync tune … --objective protocol --diagonal`, see
-    paper/nominal.toml) pass every condition of Theorem 4; with Kd = 2 (the first protocol's
-    value) Q3 fails, and Q2 too, since Cybership II's sym(D) is indefinite."""
+def test_check_passes_the_theorem4_dynamic_gains_and_names_Kd_when_too_small():
+    """paper/theorem4's dynamic gains (`elsync tune … --objective protocol --diagonal`, see its
+    file) pass every condition of Theorem 4, the headline ones of paper/nominal do not (they were
+    chosen from the gain space, not for the theorem); with Kd = 2 (the first protocol's value)
+    Q3 fails, and Q2 too, since Cybership II's sym(D) is indefinite."""
     runner = CliRunner()
-    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "dynamic"])
+    res = runner.invoke(app, ["check", "paper/theorem4", "--scheme", "dynamic"])
     assert res.exit_code == 0 and "every condition holds" in res.output, res.output
-    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--set", "schemes.dynamic.gains.Kd=2"])
+    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "dynamic"])
+    assert res.exit_code == 1 and "fails:" in res.output, res.output
+    res = runner.invoke(app, ["check", "paper/theorem4", "--scheme", "dynamic", "--set", "schemes.dynamic.gains.Kd=2"])
     assert res.exit_code == 1
     assert "Q3 (change Kd" in res.output and "Q2 (change Kd" in res.output
 

@@ -130,6 +130,11 @@ def test_findings_match_the_regions_and_judge_every_matched_pair(small):
     assert set(saved["threshold_sensitivity"]) == {"SIMILAR", "SLIGHT", "SEVERE", "WORSE"}
     assert {r["scenario"] for r in saved["explanations"]["model-error"]} == {"paper/model-error"}
     assert len(saved["explanations"]["current"]) == 4 * 2 and len(saved["explanations"]["model-error"]) == 3 * 2
+    assert len(saved["explanations"]["force"]) == 5 * 2
+    if (h := saved["headline"]) is not None:  # the rule's pick is one of the table's candidates
+        row = table[table.pair_id == h["pair_id"]].iloc[0]
+        assert row.dynamic_step_stiffness <= 1 and row.runs_failed == 0
+        assert h["gains"]["kinematic"]["Kp"] == pytest.approx([row["kinematic.Kp"] * 20.0] * 3)
 
 
 def test_a_pair_replays_through_elsync_run_to_the_same_metrics(small, tmp_path):
@@ -201,16 +206,16 @@ def test_the_match_bisects_towards_the_stability_edge(edge, matched, tmp_path, m
     before the edge, and says the loop diverges where it does not."""
     import elsync.findings as engine
 
-    def region(scheme, overrides):
+    def nominal(scheme, overrides):
         if scheme == "kinematic":
-            return 0.2
+            return {"coordination_error_region": 0.2}
         c = overrides["schemes.dynamic.gains.L1"][0] / base_l1
-        return math.inf if np.log10(c) >= edge else 0.5 * 10 ** (-1.6 * np.log10(c))
+        return None if np.log10(c) >= edge else {"coordination_error_region": 0.5 * 10 ** (-1.6 * np.log10(c))}
 
     from elsync.scenario import load_scenario
 
-    base_l1 = np.diag(load_scenario("paper/nominal").gains("dynamic")["L1"])[0]
-    monkeypatch.setattr(engine, "_region", region)
+    base_l1 = np.diag(load_scenario("paper/theorem4").gains("dynamic")["L1"])[0]
+    monkeypatch.setattr(engine, "_nominal", nominal)
     ones = dict.fromkeys(("L1", "L2", "lam", "Kp", "Kd"), 1.0)
     pair = Pair(0, ones, ones)
     m = engine._match(pair, str(tmp_path))
@@ -219,3 +224,63 @@ def test_the_match_bisects_towards_the_stability_edge(edge, matched, tmp_path, m
     else:
         assert "unmatched" in m and "diverges from" in m["unmatched"]
     assert json.loads((tmp_path / "pairs" / pair.pair_id / "match.json").read_text()) == m
+
+
+def _table(**columns) -> pd.DataFrame:
+    n = len(next(iter(columns.values())))
+    base = {"pair_id": [f"p{i}" for i in range(n)], "unmatched": [""] * n, "runs_failed": [0] * n,
+            "at_stability_edge": [False] * n, "dynamic_step_stiffness": [0.5] * n,
+            "nominal.kinematic.coordination_error_region": [0.1] * n}  # fmt: skip
+    return pd.DataFrame(base | columns)
+
+
+def test_the_headline_rule_prefers_a_dynamic_follower_within_the_limits_then_precision():
+    """Of the valid pairs: those whose dynamic force stays within the limits, the most precise of
+    them; none within: the least dynamic force; a pair that is too stiff for the step, failed a
+    run or diverged somewhere is never picked."""
+    from elsync.study.findings import choose_headline
+
+    t = _table(**{"force_x_limits.kinematic": [30.0, 40.0, 50.0, 20.0], "force_x_limits.dynamic": [0.9, 0.5, 3.0, 0.8],
+                  "kinematic_region": [0.2, 0.3, 0.05, 0.1]})  # fmt: skip
+    t.loc[3, "dynamic_step_stiffness"] = 1.5  # the most precise within the limits, but too stiff for the step
+    h = choose_headline(t)
+    assert h["pair_id"] == "p0" and h["dynamic_within_limits"] == 2 and h["candidates"] == 3
+    t.loc[0, "nominal.kinematic.coordination_error_region"] = math.inf
+    assert choose_headline(t)["pair_id"] == "p1"
+    t["force_x_limits.dynamic"] = [2.0, 4.0, 2.0, 1.0]  # none within: the least dynamic force, then precision
+    assert choose_headline(t)["pair_id"] == "p2"
+    t["runs_failed"] = 1
+    assert choose_headline(t) is None
+
+
+def test_the_settling_protocol_matches_the_settling_time_into_the_kinematic_band(tmp_path, monkeypatch):
+    """``--protocol settling``: the common scale at which the dynamic scheme's settling time into
+    twice the kinematic nominal region equals the kinematic one's (settling curves made up here:
+    the dynamic one settles in 12 / c s into any band); a family that never gets that fast before
+    it diverges is recorded as unmatched, with its settling times."""
+    import elsync.findings as engine
+    from elsync.analysis.metrics import SETTLING_LEVELS
+    from elsync.scenario import load_scenario
+
+    base_l1 = np.diag(load_scenario("paper/theorem4").gains("dynamic")["L1"])[0]
+
+    def nominal(scheme, overrides):
+        if scheme == "kinematic":
+            return {"coordination_error_region": 0.1, "settling_curve": [3.0] * len(SETTLING_LEVELS)}
+        c = overrides["schemes.dynamic.gains.L1"][0] / base_l1
+        if c > limit:
+            return None
+        return {"coordination_error_region": 0.1 / c, "settling_curve": [12.0 / c] * len(SETTLING_LEVELS)}
+
+    monkeypatch.setattr(engine, "_nominal", nominal)
+    ones = dict.fromkeys(("L1", "L2", "lam", "Kp", "Kd"), 1.0)
+    limit = 100.0
+    m = engine._match(Pair(0, ones, ones), str(tmp_path / "a"), "settling")
+    assert m["protocol"] == "settling" and m["scale"] == pytest.approx(4.0, rel=1e-3)
+    assert m["dynamic_settling"] == pytest.approx(3.0, rel=1e-3)
+    assert m["dynamic_region"] == pytest.approx(0.025, rel=1e-3)
+    limit = 2.0  # diverges before it settles in 3 s
+    m = engine._match(Pair(0, ones, ones), str(tmp_path / "b"), "settling")
+    assert "unmatched" in m and "settling time 3" in m["unmatched"] and "diverges from" in m["unmatched"]
+    paper = engine._match(Pair(0, ones, ones), str(tmp_path / "b"), "paper")  # another protocol: matched again
+    assert paper["protocol"] == "paper" and paper["content"] != m["content"]

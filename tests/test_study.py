@@ -66,7 +66,7 @@ def test_disturbance_signals_follow_their_equations():
 @pytest.mark.mutation
 @pytest.mark.parametrize("scheme", ["kinematic", "dynamic"])
 def test_saturation_limits_never_exceeded(scheme):
-    # tighter than Section 4.5's (2, 1.5, 1.5), which the dynamic scheme's 1.3 N peaks never reach
+    # tighter than Section 4.5's (2, 1.5, 1.5), within which the dynamic scheme's nominal peaks stay
     limits = np.array([0.5, 0.5, 0.1])
     ds = elsync.run("paper/saturation", scheme=scheme, t_end=30.0, **{"saturation.limits": limits.tolist()})
     assert np.all(np.abs(ds.tau.values) <= limits)
@@ -89,18 +89,20 @@ def test_study_writes_every_output(study):
     out, result = study
     # ships: 4 cases × 2 schemes, 2 random cases × 2 seeds, baselines, filter, wild points; planar arms: 4 cases,
     # noise over 2 seeds, both schemes; the derivative baseline on the four other cases (force: 2 seeds); the
-    # two-sided replenishment
-    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2 + 3 * 2 + (4 + 2) * 2 + 5 + 1
+    # two-sided replenishment; the six cases again with the Theorem-4 gains, metrics only
+    theorem4 = 2 * (4 + 2 * 2)
+    assert result["runs"] == 4 * 2 + 2 * 2 * 2 + 2 * 1 + 2 * 2 + 2 * 2 + 4 * 2 + 3 * 2 + (4 + 2) * 2 + 5 + 1 + theorem4
     assert (out / "figures" / "baselines.png").exists()
     for case in CASES:
         assert (out / "figures" / f"{case.figure}.png").stat().st_size > 50_000
         assert (out / "figures" / f"{case.figure}.svg").exists()
-    assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"]
+    assert len(list((out / "runs").glob("*/*/seed-*/metrics.json"))) == result["runs"] - theorem4
+    assert len(list((out / "theorem4" / "runs").glob("*/*/seed-*/metrics.json"))) == theorem4
     assert set(json.loads((out / "runs/unrep-two-sided/own/seed-0/metrics.json").read_text())["followers"]) == {
         "port", "starboard"}
     # metrics only: noise-filtered, noise-wild, noise-sampled, and the arms' noise seeds after the first
     extras = (2 + 4 + 3) * 2 + 2 * (2 - 1)
-    assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras
+    assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras - theorem4
     html = (out / "report.html").read_text()
     # the ships' 7 and: planar, singular, two-sided, findings
     assert html.count("data:image/png;base64,") == 7 + 4 and "src=\"http" not in html
@@ -156,15 +158,64 @@ def test_each_verdict_is_set_beside_its_share_of_the_gain_space(study):
         assert f"Rule: {c['rule']}" in html.replace("&#x27;", "'")
 
 
+def test_the_theorem4_verdicts_stand_beside_the_headline_ones(study):
+    """The six cases run again with paper/theorem4's gains (their own records), each verdict in
+    the report after the headline one, and both in what `elsync paper` prints."""
+    from elsync.study.paper import summarize
+
+    out, result = study
+    records = [json.loads(p.read_text()) for p in (out / "theorem4" / "runs").glob("*/*/seed-*/metrics.json")]
+    t4 = load_scenario("paper/theorem4")
+    for r in records:
+        scheme = r["scheme"]
+        assert r["gains"] == {g: np.asarray(v).tolist() for g, v in t4.gains(scheme).items()}
+    beside = comparison(summarize(records))
+    html = (out / "report.html").read_text().replace("&#x27;", "'")
+    for c in beside:
+        assert f"With the Theorem-4 gains (paper/theorem4): {c['note']} → " in html
+    assert [(v["scenario"], v["agrees"], v["theorem4"]) for v in result["verdicts"]] == [
+        (h["case"].scenario, h["agrees"], c["agrees"]) for h, c in
+        zip(comparison(pd.read_csv(out / "summary.csv")), beside, strict=True)]  # fmt: skip
+
+
 def test_shipped_gains_follow_the_protocol():
-    """The protocol (`elsync tune paper/nominal --scheme dynamic --objective protocol
-    --diagonal`): both schemes' nominal regions the same size, the dynamic heading error no
-    larger than the kinematic one (the conditions: tests/test_conditions.py)."""
+    """Both gain sets by the protocol: equal nominal regions (the headline's matched by Brent's
+    method in `elsync findings`; paper/theorem4's by `elsync tune paper/nominal --scheme dynamic
+    --objective protocol --diagonal`, with the dynamic heading error no larger than the
+    kinematic one; the conditions: tests/test_conditions.py)."""
     from elsync.analysis.metrics import run_metrics
 
     kin, dyn = run_metrics(NOMINAL, "kinematic"), run_metrics(NOMINAL, "dynamic")
+    assert dyn["coordination_error_region"] == pytest.approx(kin["coordination_error_region"], rel=1e-3)
+    t4 = load_scenario("paper/theorem4")
+    kin, dyn = run_metrics(t4, "kinematic"), run_metrics(t4, "dynamic")
     assert dyn["coordination_error_region"] == pytest.approx(kin["coordination_error_region"], rel=5e-3)
     assert dyn["coordination_error_bound"][2] <= kin["coordination_error_bound"][2] * 1.001
+
+
+def test_the_headline_gains_meet_their_written_reason():
+    """What HEADLINE_RULE asks of the pair paper/nominal ships: the kinematic gains pass
+    Theorems 1 and 3, the dynamic observer's fastest mode is resolved by the step, the dynamic
+    follower's nominal force stays within the actuator limits, the kinematic one's does not:
+    its first command in the x–y plane is about (Kp + Kd lam) e(0) (within 0.7–1.5 ×: the
+    feedforward of ẏv = −lam e, coupled through yaw, adds to it), the reason no pair's can."""
+    from elsync.analysis.conditions import check_envelope
+    from elsync.analysis.metrics import run_metrics
+    from elsync.analysis.tuning import stiffness
+    from elsync.findings import centre_envelope
+    from elsync.study.findings import STEP_STIFFNESS
+
+    assert all(c.holds for c in check_envelope(NOMINAL, "kinematic", centre_envelope()))
+    assert stiffness(NOMINAL, "dynamic", centre_envelope()) <= STEP_STIFFNESS
+    limits = np.asarray(load_scenario("paper/saturation").saturation_limits)
+    assert np.all(np.asarray(run_metrics(NOMINAL, "dynamic")["tau_peak"]) <= limits)
+    ds = elsync.run(NOMINAL, scheme="kinematic", t_end=1.0)
+    g = NOMINAL.gains("kinematic")
+    e0 = NOMINAL.follower.x0 - ds.leader_position_measured.values[0]
+    stiff = -(g["Kp"] + g["Kd"] @ g["lam"]) @ e0  # (at t = 0: xv on the leader, so ẋv = 0)
+    first = ds.tau_command.values[0][:2]
+    assert 0.7 < np.linalg.norm(first) / np.linalg.norm(stiff[:2]) < 1.5 and first @ stiff[:2] > 0
+    assert np.abs(first).max() > 10 * limits.max()
 
 
 def test_baseline_rows_are_generated_from_the_numbers(study):

@@ -11,7 +11,7 @@ from elsync.errors import InputError
 def test_tune_improves_the_objective_and_the_tuned_gains_pass_check(tmp_path):
     runner = CliRunner()
     out = tmp_path / "gains.toml"
-    res = runner.invoke(app, ["tune", "paper/nominal", "--scheme", "kinematic", "--generations", "4",
+    res = runner.invoke(app, ["tune", "paper/theorem4", "--scheme", "kinematic", "--generations", "4",
                               "--out", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     overrides = gains_overrides(str(out))
@@ -19,17 +19,17 @@ def test_tune_improves_the_objective_and_the_tuned_gains_pass_check(tmp_path):
     from elsync.analysis.tuning import Weights, _measures, evaluate
     from elsync.scenario import load_scenario
 
-    limited = load_scenario("paper/nominal", {"saturation.enabled": True})
+    limited = load_scenario("paper/theorem4", {"saturation.enabled": True})
     ref = _measures(limited, "kinematic")
     shipped = {"L1": 0.6, "L2": 0.5, "lam": 1.0, "Kp": 20.0, "Kd": 20.0}
     tuned = {k.rsplit(".", 1)[1]: v for k, v in overrides.items()}
     before, _ = evaluate(limited, "kinematic", shipped, ref, Weights())
     after, info = evaluate(limited, "kinematic", tuned, ref, Weights())
     assert before == pytest.approx(2.0) and after < before and "fails" not in info
-    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "kinematic", "--samples", "30",
+    res = runner.invoke(app, ["check", "paper/theorem4", "--scheme", "kinematic", "--samples", "30",
                               "--gains", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
-    res = runner.invoke(app, ["run", "paper/nominal", "--gains", str(out), "--out", str(tmp_path / "run"),
+    res = runner.invoke(app, ["run", "paper/theorem4", "--gains", str(out), "--out", str(tmp_path / "run"),
                               "--set", "t_end=30"])  # fmt: skip
     assert res.exit_code == 0, res.output
 
@@ -49,12 +49,12 @@ def test_protocol_tune_per_dof_keeps_the_conditions_and_writes_diagonal_gains(tm
     in the TOML, every condition still holding over the full check, and the file usable."""
     runner = CliRunner()
     out = tmp_path / "gains.toml"
-    res = runner.invoke(app, ["tune", "paper/nominal", "--scheme", "dynamic", "--objective", "protocol",
+    res = runner.invoke(app, ["tune", "paper/theorem4", "--scheme", "dynamic", "--objective", "protocol",
                               "--diagonal", "--generations", "2", "--out", str(out)])  # fmt: skip
     assert res.exit_code == 0, res.output
     overrides = gains_overrides(str(out))
     assert all(isinstance(v, list) and len(v) == 3 for v in overrides.values())
-    res = runner.invoke(app, ["check", "paper/nominal", "--scheme", "dynamic", "--gains", str(out)])
+    res = runner.invoke(app, ["check", "paper/theorem4", "--scheme", "dynamic", "--gains", str(out)])
     assert res.exit_code == 0 and "every condition holds" in res.output, res.output
 
 
@@ -64,7 +64,7 @@ def test_candidates_failing_the_conditions_rank_between_feasible_and_diverging()
     from elsync.analysis.tuning import Weights, _measures, evaluate
     from elsync.scenario import load_scenario
 
-    sc = load_scenario("paper/nominal")
+    sc = load_scenario("paper/theorem4")
     ref = _measures(sc, "dynamic")
     first = {"L1": 2.0, "L2": 2.0, "lam": 0.311, "Kp": 2.0, "Kd": 2.0}  # the first protocol's gains
     j, info = evaluate(sc, "dynamic", first, ref, Weights())
@@ -78,7 +78,7 @@ def test_tune_that_finds_nothing_feasible_says_so_and_keeps_the_closest(tmp_path
     first = {"L1": 2.0, "L2": 2.0, "lam": 0.311, "Kp": 2.0, "Kd": 2.0}
     sets = [a for k, v in first.items() for a in ("--set", f"schemes.dynamic.gains.{k}={v}")]
     out = tmp_path / "gains.toml"
-    res = CliRunner().invoke(app, ["tune", "paper/nominal", "--scheme", "dynamic", "--objective", "protocol",
+    res = CliRunner().invoke(app, ["tune", "paper/theorem4", "--scheme", "dynamic", "--objective", "protocol",
                                    "--generations", "1", "--out", str(out), *sets])  # fmt: skip
     assert res.exit_code == 1 and "no candidate passed" in res.output, res.output
     assert "(41) L2_m" in res.output  # the start's failures, in the before row

@@ -289,6 +289,11 @@ def paper(
     if result["failed"]:
         console.print(f"{len(result['failed'])} runs failed, left out of the table and figures (recorded as "
                       "failed.json; --retry-failed runs them again)")
+    said = {True: "agrees with the paper", False: "disagrees with the paper", None: "the rule does not apply"}
+    for v in result["verdicts"]:
+        share = f"; holds on {100 * v['share']:.0f} % of {v['pairs']} gain pairs" if v["share"] is not None else ""
+        console.print(f"  {v['scenario']}: {said[v['agrees']]}{share} (with the Theorem-4 gains: "
+                      f"{said[v['theorem4']]})")  # fmt: skip
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
                   "(ships), robot_planar.png, robot_puma.png, robot_saturation.png, robot_singular.png (arms), "
                   "baselines.png, two_sided.png, "
@@ -345,14 +350,16 @@ def findings(
     out: Annotated[Path, typer.Option(help="output folder (runs/, pairs/, pairs.csv, findings.json, findings.png)")],
     samples: Annotated[int, typer.Option(min=1, help="gain pairs to draw")] = 200,
     seeds: Annotated[int, typer.Option(min=1, help="seeds of the random cases (force, noise)")] = 5,
-    protocol: Annotated[str, typer.Option(help="how the dynamic gains are matched: paper")] = "paper",
+    protocol: Annotated[str, typer.Option(help="what the dynamic gains' common scale matches: paper (the nominal "
+                                          "error region) or settling (the nominal settling time)")] = "paper",
     seed: Annotated[int, typer.Option(min=0, help="seed of the gain draws")] = 0,
     scheduler: Annotated[str | None, typer.Option(help="address of a running Dask scheduler")] = None,
     workers: Annotated[int, typer.Option(min=1, help="local worker processes")] = 2,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
 ) -> None:
     """The paper's Section 4 findings across the gain space: gain pairs drawn by the paper's
-    protocol, each finding judged on each pair by its written rule. Resumable, on Dask.
+    protocol (or --protocol settling), each finding judged on each pair by its written rule; the
+    headline pair by its written rule in findings.json. Resumable, on Dask.
 
     Example: elsync findings --samples 200 --seeds 5 --out findings"""
     from rich.progress import Progress
@@ -375,6 +382,10 @@ def findings(
                   f"{answer['runs']} to judge and explain ({answer['ran']} run now), {answer['run_s']:.1f} s "
                   f"({runs / max(answer['run_s'], 1e-9):.0f} runs/s, drawing included), judged in "
                   f"{answer['judge_s']:.1f} s → {out}/pairs.csv, findings.json, {answer['figure']}")  # fmt: skip
+    if (h := answer.get("headline")) is not None:
+        console.print(f"headline pair: {h['pair_id']} (region {h['region']:.4g} m; nominal force peaks × "
+                      f"{h['force_x_limits']['kinematic']:.3g} kinematic, × {h['force_x_limits']['dynamic']:.3g} "
+                      "dynamic of the limits; its gains in findings.json → headline)")  # fmt: skip
     for scenario, f in answer["findings"].items():
         lo, hi = f["interval95"]
         share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f} %]" if f["pairs"] else "n/a"

@@ -27,6 +27,7 @@ its protocol and judges each of the six findings on each pair by the written rul
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -41,9 +42,11 @@ import pandas as pd
 
 from elsync._files import atomic, read_record, write_json
 from elsync.errors import InputError
+from elsync.study.findings import choose_headline
 from elsync.sweep import Task, client_for, pending, run_tasks
 
 NOMINAL = "paper/nominal"
+CENTRE = "paper/theorem4"  # the gains the pairs are drawn around (those that pass Theorems 1, 3 and 4)
 SCENARIOS = ("paper/nominal", "paper/model-error", "paper/current", "paper/force", "paper/noise", "paper/saturation")
 RANDOM = ("paper/force", "paper/noise")  # their runs over seeds
 KINEMATIC = ("L1", "L2", "lam", "Kp", "Kd")
@@ -52,7 +55,10 @@ BOX = (1 / 3, 3.0)  # each drawn gain: the shipped value times a factor log-unif
 MATCH_RANGE = (-2.0, 2.0)  # log10 of the dynamic gains' common scale searched by the match
 MATCH_STEP = 0.5  # the scan's step in log10 c before Brent's method
 EDGE_BISECTIONS = 6  # steps towards the stability edge where the scan jumps from too large to diverging
-PROTOCOLS = {"paper": "equal nominal error regions"}
+PROTOCOLS = {  # what the dynamic gains' common scale matches to the kinematic nominal run
+    "paper": "equal nominal error regions",
+    "settling": "equal nominal settling times (into twice the kinematic nominal error region)",
+}
 Z95 = 1.959963984540054  # the normal quantile of a two-sided 95 % interval
 
 
@@ -75,7 +81,7 @@ class Pair:
         times the common ``scale``)."""
         from elsync.scenario import load_scenario
 
-        base = load_scenario(NOMINAL).gains(scheme)
+        base = load_scenario(CENTRE).gains(scheme)
         factors = self.kinematic if scheme == "kinematic" else {g: f * scale for g, f in self.dynamic.items()}
         return {f"schemes.{scheme}.gains.{g}": (np.diag(base[g]) * f).tolist() for g, f in factors.items()}
 
@@ -85,15 +91,25 @@ def _log_uniform(rng: np.random.Generator, names: tuple[str, ...]) -> dict[str, 
     return {g: float(np.exp(rng.uniform(lo, hi))) for g in names}
 
 
-def draw_pairs(samples: int, seed: int = 0) -> tuple[list[Pair], int]:
-    """``samples`` pairs whose kinematic gains meet Theorems 1 and 3 over the shipped gains'
-    nominal envelope, and how many draws were refused on the way."""
-    from elsync.analysis.conditions import check_envelope, envelope_from_dataset
+@functools.cache
+def centre_envelope() -> list:
+    """The control model's M and D over the states of paper/theorem4's kinematic nominal run:
+    where Theorems 1 and 3 are checked for every draw, and the step's stiffness measured."""
+    from elsync.analysis.conditions import envelope_from_dataset
     from elsync.scenario import load_scenario
     from elsync.sim.run import run
 
-    sc = load_scenario(NOMINAL)
-    envelope = envelope_from_dataset(sc, run(sc, scheme="kinematic"), samples=100)
+    sc = load_scenario(CENTRE)
+    return envelope_from_dataset(sc, run(sc, scheme="kinematic"), samples=100)
+
+
+def draw_pairs(samples: int, seed: int = 0) -> tuple[list[Pair], int]:
+    """``samples`` pairs whose kinematic gains meet Theorems 1 and 3 over paper/theorem4's
+    nominal envelope, and how many draws were refused on the way."""
+    from elsync.analysis.conditions import check_envelope
+    from elsync.scenario import load_scenario
+
+    envelope = centre_envelope()
     rng = np.random.default_rng(seed)
     pairs, refused = [], 0
     while len(pairs) < samples:
@@ -109,49 +125,75 @@ def draw_pairs(samples: int, seed: int = 0) -> tuple[list[Pair], int]:
     return pairs, refused
 
 
-def _region(scheme: str, overrides: dict) -> float:
-    """The nominal error region with these gains (inf where the run diverges)."""
+def _nominal(scheme: str, overrides: dict) -> dict | None:
+    """The nominal run's metrics with these gains (None where the run diverges)."""
     from elsync.analysis.metrics import run_metrics
     from elsync.errors import SimulationDiverged
 
     try:
-        region = run_metrics(NOMINAL, scheme, 0, **overrides)["coordination_error_region"]
+        return run_metrics(NOMINAL, scheme, 0, **overrides)
     except SimulationDiverged:
+        return None
+
+
+def _finite(value: float) -> float:
+    return value if math.isfinite(value) else math.inf
+
+
+def _measure(protocol: str, metrics: dict | None, band: float) -> float:
+    """What the protocol matches, from one nominal run (inf where it diverges or never gets
+    there): ``paper``, its error region; ``settling``, its settling time into ``band``."""
+    from elsync.analysis.metrics import settling_at
+
+    if metrics is None:
         return math.inf
-    return region if math.isfinite(region) else math.inf
+    if protocol == "settling":
+        return _finite(settling_at(metrics["settling_curve"], band))
+    return _finite(metrics["coordination_error_region"])
 
 
-def match_pair(pair: Pair, out: str) -> dict:
+def match_pair(pair: Pair, out: str, protocol: str = "paper") -> dict:
     """:func:`_match` on a worker; a match that fails is recorded as unmatched with its reason
     (the pair left out), not the end of the answer."""
     try:
-        return _match(pair, out)
+        return _match(pair, out, protocol)
     except Exception as exc:  # noqa: BLE001 - every failure of one pair's match is that pair's
         return {"pair_id": pair.pair_id, "unmatched": f"the match failed: {type(exc).__name__}: {exc}"}
 
 
-def _match(pair: Pair, out: str) -> dict:
+def _match(pair: Pair, out: str, protocol: str = "paper") -> dict:
     """The protocol's match for one pair (on a worker): the dynamic gains' common scale that
-    gives the kinematic nominal region, by a scan of :data:`MATCH_RANGE` for the first place the
-    region falls through it (a diverging run counts as too large) and Brent's method there;
-    written to ``DIR/pairs/<pair-id>/match.json`` (read back if there)."""
+    gives the kinematic nominal run's value of what the protocol matches (:func:`_measure`), by a
+    scan of :data:`MATCH_RANGE` for the first place the dynamic value falls through it (a
+    diverging run counts as too large) and Brent's method there; written to
+    ``DIR/pairs/<pair-id>/match.json`` (read back if there, and made by the same protocol)."""
     from scipy.optimize import brentq
 
     path = Path(out) / "pairs" / pair.pair_id / "match.json"
-    content = match_content(pair)
+    content = match_content(pair, protocol)
     if (done := read_record(path)) is not None and done.get("content") == content:
         return done
     evaluations = [0]
-    target = _region("kinematic", pair.overrides("kinematic"))
-    record: dict[str, Any] = {"pair_id": pair.pair_id, "kinematic_region": target, "content": content}
+    kinematic = _nominal("kinematic", pair.overrides("kinematic"))
+    region = _measure("paper", kinematic, math.nan)
+    band = 2.0 * region  # the settling band: twice the kinematic nominal region, its own settling level
+    target = _measure(protocol, kinematic, band)
+    record: dict[str, Any] = {"pair_id": pair.pair_id, "protocol": protocol, "kinematic_region": region,
+                              "content": content}  # fmt: skip
+    if protocol == "settling":
+        record["kinematic_settling"] = target
     if not math.isfinite(target):
-        record["unmatched"] = "the kinematic nominal run diverges"
+        record["unmatched"] = ("the kinematic nominal run diverges" if kinematic is None else
+                               "the kinematic nominal run does not settle")  # fmt: skip
         write_json(path, record)
         return record
+    regions: dict[float, float] = {}
 
     def gap(log_c: float) -> float:
         evaluations[0] += 1
-        return _region("dynamic", pair.overrides("dynamic", 10.0**log_c)) - target
+        metrics = _nominal("dynamic", pair.overrides("dynamic", 10.0**log_c))
+        regions[log_c] = _measure("paper", metrics, band)
+        return _measure(protocol, metrics, band) - target
 
     grid = list(np.arange(MATCH_RANGE[0], MATCH_RANGE[1] + 1e-9, MATCH_STEP))
     gaps = [gap(v) for v in grid]
@@ -176,29 +218,33 @@ def _match(pair: Pair, out: str) -> dict:
     cross = [i for i in range(len(grid) - 1) if gaps[i] > 0 >= gaps[i + 1]]  # the region shrinks as c grows
     if not cross:
         edge_note = f"; the loop diverges from 10^{hi:.3g}" if edge is not None else ""
+        what = "settling time" if protocol == "settling" else "region"
         record["unmatched"] = (f"no scale in 10^{MATCH_RANGE[0]:g}..10^{MATCH_RANGE[1]:g} gives the kinematic "
-                               f"region {target:.4g} (dynamic regions {[round(g + target, 4) for g in gaps]}"
+                               f"{what} {target:.4g} (dynamic {what}s {[round(g + target, 4) for g in gaps]}"
                                f"{edge_note})")
         record["runs"] = 1 + evaluations[0]
         write_json(path, record)
         return record
     i = cross[0]
     log_c = brentq(gap, grid[i], grid[i + 1], xtol=1e-4)
-    record.update({"scale": 10.0**log_c, "dynamic_region": gap(log_c) + target,
+    last = gap(log_c) + target
+    record.update({"scale": 10.0**log_c, "dynamic_region": regions[log_c],
+                   **({"dynamic_settling": last} if protocol == "settling" else {}),
                    "at_stability_edge": bool(edge is not None and grid[i] >= edge_lo), "runs": 1 + evaluations[0]})
     write_json(path, record)
     return record
 
 
-def match_content(pair: Pair) -> str:
-    """What a match is made of beyond the pair's factors: the shipped gains they multiply, the
-    search's settings and elsync's source (a match.json from other content is redone)."""
+def match_content(pair: Pair, protocol: str = "paper") -> str:
+    """What a match is made of beyond the pair's factors: the protocol, the shipped gains they
+    multiply, the search's settings and elsync's source (a match.json from other content is
+    redone)."""
     from elsync.scenario import load_scenario
     from elsync.sim.compile import package_digest
 
-    base = {s: {g: np.diag(v).tolist() for g, v in load_scenario(NOMINAL).gains(s).items()}
+    base = {s: {g: np.diag(v).tolist() for g, v in load_scenario(CENTRE).gains(s).items()}
             for s in ("kinematic", "dynamic")}  # fmt: skip
-    key = json.dumps([base, MATCH_RANGE, MATCH_STEP, EDGE_BISECTIONS, package_digest()], sort_keys=True)
+    key = json.dumps([protocol, base, MATCH_RANGE, MATCH_STEP, EDGE_BISECTIONS, package_digest()], sort_keys=True)
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -241,7 +287,18 @@ MODEL_ERROR_PARTS = {
     "M and C +50 % alone (full damping)": {"control_model.damping": "full"},
     "the damping linear only alone (exact M and C)": {"control_model.inertia_scale": 1.0},
 }
-EXPLAINED_CASES = {"paper/current": CURRENT_PARTS, "paper/model-error": MODEL_ERROR_PARTS}
+# paper/force's force (eq. 63: bias [0, 0.1, 0] N, sine amplitude 0.05 at 0.1 rad/s, white noise
+# 0.05 N) taken apart, and ten times as strong: does the kinematic scheme feel it at all
+FORCE_PARTS = {
+    "the whole force": {},
+    "its bias alone": {"disturbances.force.amplitude": (0.0, 0.0, 0.0), "disturbances.force.std": 0.0},
+    "its slow sine alone": {"disturbances.force.bias": (0.0, 0.0, 0.0), "disturbances.force.std": 0.0},
+    "its white noise alone": {"disturbances.force.bias": (0.0, 0.0, 0.0),
+                              "disturbances.force.amplitude": (0.0, 0.0, 0.0)},
+    "the whole force ten times": {"disturbances.force.bias": (0.0, 1.0, 0.0),
+                                  "disturbances.force.amplitude": (0.5, 0.5, 0.5), "disturbances.force.std": 0.5},
+}  # fmt: skip
+EXPLAINED_CASES = {"paper/current": CURRENT_PARTS, "paper/model-error": MODEL_ERROR_PARTS, "paper/force": FORCE_PARTS}
 EXPLAINED = 12  # matched pairs (the first ones) the explanation runs on, beside the shipped gains
 
 
@@ -384,7 +441,7 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         if start:
             start()
         pairs, refused = draw_pairs(samples, seed)
-        futures = client.map(match_pair, pairs, out=str(out.resolve()), pure=False)
+        futures = client.map(match_pair, pairs, out=str(out.resolve()), protocol=protocol, pure=False)
         matches = []
         for i, fut in enumerate(futures):
             matches.append(fut.result())
@@ -407,12 +464,18 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     t1 = time.perf_counter()
     limits = load_scenario("paper/saturation").saturation_limits
     rows, verdicts, summaries = [], {s: [] for s in SCENARIOS}, []
+    from elsync.analysis.tuning import stiffness
+
     for pair, match in zip(pairs, matches, strict=True):
+        scale = match.get("scale")
+        step = (stiffness(load_scenario(NOMINAL, pair.overrides("dynamic", scale)), "dynamic", centre_envelope())
+                if scale is not None else math.nan)  # fmt: skip
         row = {"pair_id": pair.pair_id, **{f"kinematic.{g}": f for g, f in pair.kinematic.items()},
                **{f"dynamic_shape.{g}": f for g, f in pair.dynamic.items()},
                "dynamic.scale": match.get("scale", math.nan),
                **{f"dynamic.{g}": f * match.get("scale", math.nan) for g, f in pair.dynamic.items()},
                "kinematic_region": match.get("kinematic_region"), "dynamic_region": match.get("dynamic_region"),
+               "at_stability_edge": match.get("at_stability_edge"), "dynamic_step_stiffness": step,
                "unmatched": match.get("unmatched", "")}  # fmt: skip
         if "scale" in match:
             pair_tasks = own[pair.pair_id]
@@ -430,10 +493,16 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     answer["match_runs"] = int(sum(m.get("runs", 0) for m in matches))
     answer["package"] = package_digest()
     answer["threshold_sensitivity"] = _threshold_sensitivity(summaries, limits)
+    if (chosen := choose_headline(table)) is not None:
+        pair = next(p for p in pairs if p.pair_id == chosen["pair_id"])
+        scale = float(table.loc[table.pair_id == pair.pair_id, "dynamic.scale"].iloc[0])
+        chosen["gains"] = {scheme: {k.rsplit(".", 1)[1]: v for k, v in pair.overrides(scheme, scale).items()}
+                           for scheme in ("kinematic", "dynamic")}  # fmt: skip
+    answer["headline"] = chosen
     explained = explain(explaining, out)
-    answer["explanations"] = {"current": [r for r in explained if r["scenario"] == "paper/current"],
-                              "model-error": [r for r in explained if r["scenario"] == "paper/model-error"],
-                              "saturation": explain_saturation(table)}  # fmt: skip
+    answer["explanations"] = {name: [r for r in explained if r["scenario"] == f"paper/{name}"]
+                              for name in ("current", "model-error", "force")}  # fmt: skip
+    answer["explanations"]["saturation"] = explain_saturation(table)
     write_json(out / "findings.json", answer)
     from elsync.report.findings import findings_figure
 

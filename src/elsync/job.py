@@ -22,9 +22,11 @@ from elsync.study.paper import (
     CASES,
     EXTRA,
     SCHEMES,
+    comparison,
     precompile,
     summarize,
     summary_markdown,
+    theorem4_overrides,
 )
 from elsync.study.records import FAILED, RETRY_FAILED, REUSED, ignore_interrupts, record_metrics, record_run
 
@@ -86,6 +88,7 @@ def run_study(
                     records.append(m)
                 if progress:
                     progress(f"{name} {scheme} seed {seed}")
+    beside = _theorem4(out, seeds, progress)
     robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
     records += robot_records
     summary = summarize(records)
@@ -106,10 +109,37 @@ def run_study(
     robots = (robot_records, robot_figures) if arms else None
     failed = [(str(d.relative_to(out)), reason) for d, reason in FAILED]
     gain_space = _findings(out, findings_samples, findings_dir, min(seeds, 2), progress)
+    beside_summary = summarize(beside) if beside else None
     report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1],
-                          failed, gain_space)  # fmt: skip
-    return {"runs": len(records) + (two_sided[0] is not None), "resumed": len(REUSED), "failed": failed,
-            "out": str(out), "report": str(report), "seconds": time.perf_counter() - t0}
+                          failed, gain_space, beside_summary)  # fmt: skip
+    return {"runs": len(records) + len(beside) + (two_sided[0] is not None), "resumed": len(REUSED),
+            "failed": failed, "out": str(out), "report": str(report), "seconds": time.perf_counter() - t0,
+            "verdicts": verdicts(summary, beside_summary, gain_space)}  # fmt: skip
+
+
+def _theorem4(out: Path, seeds: int, progress: Callable[[str], None] | None) -> list[dict]:
+    """The six cases again with the gains of paper/theorem4 (those that pass Theorems 1, 3 and
+    4), metrics only, under ``out/theorem4``: their verdicts go beside the headline gains'."""
+    t4, records = theorem4_overrides(), []
+    for case in CASES:
+        sc = load_scenario(case.scenario, t4)
+        for scheme in SCHEMES:
+            for seed in range(seeds if case.random else 1):
+                if (m := record_metrics(out / "theorem4", sc, scheme, seed)) is not None:
+                    records.append(m)
+                if progress:
+                    progress(f"{case.scenario} {scheme} seed {seed} (Theorem-4 gains)")
+    return records
+
+
+def verdicts(summary, beside, gain_space: dict | None) -> list[dict]:
+    """Per disturbance case: the verdict with the headline gains, with the Theorem-4 gains, and
+    the share of the gain space on which the rule holds (None where not known)."""
+    t4 = {c["case"].scenario: c["agrees"] for c in comparison(beside)} if beside is not None else {}
+    space = (gain_space or {}).get("findings", {})
+    return [{"scenario": c["case"].scenario, "agrees": c["agrees"], "theorem4": t4.get(c["case"].scenario),
+             "share": (f["fraction"] if (f := space.get(c["case"].scenario)) and f["pairs"] else None),
+             "pairs": f["pairs"] if f else 0} for c in comparison(summary)]  # fmt: skip
 
 
 def _findings(out: Path, samples: int, folder: str | Path | None, seeds: int,
@@ -167,4 +197,5 @@ def total_runs(seeds: int, arms: tuple[str, ...] = robot.ARMS, schemes: tuple[st
                 for c in CASES)  # fmt: skip
     extra = sum(len(runs) for runs in EXTRA.values()) * seeds
     ships = sum(n * (seeds if c.random else 1) for n, c in zip(per_case, CASES, strict=True))
-    return ships + extra + 1 + robot.total_runs(seeds, arms)  # + the two-sided replenishment
+    theorem4 = len(SCHEMES) * sum(seeds if c.random else 1 for c in CASES)  # the cases again, Theorem-4 gains
+    return ships + extra + theorem4 + 1 + robot.total_runs(seeds, arms)  # + the two-sided replenishment

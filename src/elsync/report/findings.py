@@ -19,7 +19,7 @@ def _label(gain: str) -> str:
     scheme, name = gain.split(".")
     if name == "scale":
         return "dynamic gains' common scale c"
-    return f"{scheme} {name} (× shipped)"  # (the dynamic ones with the common scale in)
+    return f"{scheme} {name} (× paper/theorem4's)"  # (the dynamic ones with the common scale in)
 
 
 def _top_two(sensitivity: dict[str, float]) -> list[str]:
@@ -30,9 +30,11 @@ def _top_two(sensitivity: dict[str, float]) -> list[str]:
 
 def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
     """One panel per finding: each pair at its two gains the verdict depends on most (largest
-    |Spearman ρ|), green where the finding holds, red where it fails, grey where it does not apply."""
+    |Spearman ρ|), green where the finding holds, red where it fails, grey where it does not apply;
+    the headline pair (paper/nominal's gains) ringed."""
     items = list(answer["findings"].items())
     table = table[table["unmatched"].fillna("") == ""]  # the protocol's pairs only
+    chosen = table[table["pair_id"] == (answer.get("headline") or {}).get("pair_id")]
     fig, axes = plt.subplots(2, 3, figsize=(14, 8.5), constrained_layout=True)
     for ax, (scenario, f) in zip(axes.flat, items, strict=False):
         gx, gy = _top_two(f["sensitivity"])
@@ -44,9 +46,14 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
             if sel.any():
                 ax.scatter(table.loc[sel, gx], table.loc[sel, gy], s=14, color=color, alpha=0.8,
                            label=f"{label} ({int(sel.sum())})", edgecolors="none")  # fmt: skip
+        if not chosen.empty:
+            ax.scatter(chosen[gx], chosen[gy], s=90, facecolors="none", edgecolors="k", linewidths=1.2,
+                       label="headline pair")  # fmt: skip
         lo, hi = f["interval95"]
         share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f}]" if f["pairs"] else "n/a"
-        rho = ", ".join(f"ρ={f['sensitivity'].get(g, math.nan):.2f}" for g in (gx, gy))
+        rho = (", ".join(f"|ρ| = {f['sensitivity'][g]:.2f}" for g in (gx, gy))
+               if all(math.isfinite(f["sensitivity"].get(g, math.nan)) for g in (gx, gy))
+               else "the verdict does not vary: no sensitivity")  # fmt: skip
         ax.set(xscale="log", yscale="log", xlabel=_label(gx), ylabel=_label(gy),
                title=f"{scenario}{' (reconstructed)' if f['reconstructed'] else ''}: holds {share}\n{rho}")  # fmt: skip
         ax.title.set_fontsize(9)
@@ -55,7 +62,8 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
             axis.set_major_formatter(FormatStrFormatter("%g"))
             axis.set_minor_formatter(NullFormatter())
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7, loc="best")
+        if ax.get_legend_handles_labels()[0]:  # (no matched pair: nothing to label)
+            ax.legend(fontsize=7, loc="best")
     for ax in list(axes.flat)[len(items):]:
         ax.set_visible(False)
     fig.suptitle(f"The paper's findings on {answer['matched']} gain pairs of the protocol, "
@@ -82,15 +90,23 @@ def section_html(answer: dict, figure: Path | None, img: Callable[[Path], str]) 
                     f"<td>{html.escape(f['rule'])}</td><td>{share}</td><td>{f['not_applicable']}</td><td>{top}</td>"
                     f"<td>{thresholds}</td></tr>")
     figure_html = img(figure) if figure is not None else ""
+    if (h := answer.get("headline")) is not None:
+        figure_html += (f"<p>The headline pair by its rule ({html.escape(h['rule'])}): <b>{h['pair_id']}</b>, ringed "
+                        f"in the figure, one of {h['candidates']} candidates, {h['dynamic_within_limits']} of them "
+                        f"with the dynamic follower within the limits; region {h['region']:.4g} m, nominal force peaks "
+                        f"× {h['force_x_limits']['kinematic']:.3g} (kinematic) and × "
+                        f"{h['force_x_limits']['dynamic']:.3g} (dynamic) of the limits. paper/nominal ships the pair "
+                        "of the 200-pair run.</p>")  # fmt: skip
     figure_html += _explanations_html(answer.get("explanations", {}))
     return f"""<h2>The findings across the gain space</h2>
 <p><code>elsync findings</code> drew {answer['samples']} gain pairs by the protocol
-({html.escape(answer['protocol_text'])}): each kinematic gain the shipped one times a factor log-uniform in
+({html.escape(answer['protocol_text'])}): each kinematic gain paper/theorem4's (the gains that pass Theorems 1,
+3 and 4) times a factor log-uniform in
 {answer['box'][0]:.3g}–{answer['box'][1]:.3g} (draws failing Theorems 1 and 3 drawn again:
 {answer['refused_draws']}), the dynamic ones likewise (the family's shape), then all five times one common
 scale found by Brent's method for the same nominal error region ({answer['matched']} pairs matched); each finding
-judged on every pair by its rule, {answer['seeds']} seeds for the random cases; the gains drawn about the shipped
-ones (a gains file of <code>elsync paper</code> does not move them). Sensitivity: |Spearman ρ| of the
+judged on every pair by its rule, {answer['seeds']} seeds for the random cases; the gains drawn about
+paper/theorem4's (a gains file of <code>elsync paper</code> does not move them). Sensitivity: |Spearman ρ| of the
 verdict with each gain factor.</p>
 <table><tr><th>case</th><th>the paper</th><th>rule</th><th>holds on</th><th>not applicable</th>
 <th>turns on (|ρ| above its 95 % noise level)</th><th>share with one threshold moved</th></tr>{''.join(rows)}</table>
@@ -101,7 +117,9 @@ def _explanations_html(explained: dict) -> str:
     """Why: the current taken apart, and saturation against the nominal force peak."""
     parts = []
     titles = {"current": ("Why the current hurts the dynamic scheme, measured", "paper/current's current (eq. 62)"),
-              "model-error": ("The model error taken apart", "paper/model-error's two errors of the control model")}
+              "model-error": ("The model error taken apart", "paper/model-error's two errors of the control model"),
+              "force": ("Why the force finding fails: the kinematic scheme hardly feels the force",
+                        "paper/force's force (eq. 63)")}  # fmt: skip
     for key, (title, what) in titles.items():
         if not (rows := explained.get(key)):
             continue
@@ -109,7 +127,8 @@ def _explanations_html(explained: dict) -> str:
                        f"<td>× {r['pairs_median']:.3g} ({r['pairs_min']:.3g}–{r['pairs_max']:.3g}, {r['pairs']} pairs)"
                        "</td></tr>" for r in rows)  # fmt: skip
         parts.append(f"<h3>{title}</h3><p>{what} taken apart, each part run alone; the error region as a multiple "
-                     "of the same gains' nominal one, with the shipped gains and over the first matched pairs:</p>"
+                     "of the same gains' nominal one (seed 0), with the shipped (headline) gains and over the first "
+                     "matched pairs:</p>"
                      "<table><tr><th>part</th><th>scheme</th><th>shipped gains</th><th>pairs: median (range)</th></tr>"
                      f"{body}</table>")  # fmt: skip
     if sat := explained.get("saturation"):

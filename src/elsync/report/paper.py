@@ -18,6 +18,7 @@ from elsync.report import findings as findings_report
 from elsync.report import robot
 from elsync.report.figures import COLORS, LABELS, save_figure
 from elsync.scenario import load_scenario
+from elsync.study.findings import HEADLINE_RULE
 from elsync.study.paper import (
     BASELINES,
     CASES,
@@ -156,9 +157,14 @@ def _scenario_block(name: str) -> str:
     return html.escape("; ".join(parts) or "no disturbance, exact control model")
 
 
-def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None) -> str:
+_VERDICT = {True: "<span class=ok>agrees with the paper</span>", None: "<span>the rule does not apply</span>",
+            False: "<span class=bad>disagrees with the paper</span>"}  # fmt: skip
+
+
+def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None, beside: pd.DataFrame | None = None) -> str:
     items = []
     space = (gain_space or {}).get("findings", {})
+    theorem4 = {c["case"].scenario: c for c in comparison(beside)} if beside is not None else {}
     for c in comparison(summary):
         case, vals = c["case"], c["values"]
         metric = case.metric.replace("_", " ")
@@ -167,8 +173,7 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None) -> s
                     + (f"the <b>{c['more']}</b> scheme is affected more, by a factor {c['factor']:.2f}."
                        if math.isfinite(c["factor"]) else "which one is affected more cannot be said (a ratio is "
                        "missing or unbounded)."))  # fmt: skip
-        verdict = {True: "<span class=ok>agrees with the paper</span>", None: "<span>the rule does not apply</span>",
-                   False: "<span class=bad>disagrees with the paper</span>"}[c["agrees"]]  # fmt: skip
+        verdict = _VERDICT[c["agrees"]]
         quote = html.escape(case.statement) + (" [reconstructed: the paper's text is cut off here]"
                                                if c["reconstructed"] else "")  # fmt: skip
         share = ""
@@ -179,6 +184,8 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None) -> s
                      "where the rule applies).")  # fmt: skip
         elif f:
             share = " Across the gain space: no pair it applies to."
+        if (t := theorem4.get(case.scenario)) is not None:
+            share += f" With the Theorem-4 gains (paper/theorem4): {html.escape(t['note'])} → {_VERDICT[t['agrees']]}."
         items.append(f"<li><b>{case.scenario}</b> — measured: {measured} The paper: “{quote}” Rule: "
                      f"{html.escape(c['rule'])} ({html.escape(c['note'])}) → {verdict}.{share}</li>")  # fmt: skip
     return "<ul>" + "".join(items) + "</ul>"
@@ -246,11 +253,13 @@ def _failed_html(failed: list[tuple[str, str]]) -> str:
 def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], seeds: int,
                  overrides: dict | None = None, robots: tuple[list, dict] | None = None,
                  others: tuple[str, ...] = (), two_sided: dict | None = None,
-                 failed: list[tuple[str, str]] | None = None, gain_space: dict | None = None) -> Path:  # fmt: skip
+                 failed: list[tuple[str, str]] | None = None, gain_space: dict | None = None,
+                 beside: pd.DataFrame | None = None) -> Path:  # fmt: skip
     """The self-contained HTML report; ``robots``: the robot section's records and figures;
     ``others``: other schemes run on every case; ``two_sided``: the two-sided run's metrics;
     ``failed``: the runs that failed (folder, reason); ``gain_space``: what ``elsync findings``
-    found (findings.json's content), set beside each verdict and in a section of its own."""
+    found (findings.json's content), set beside each verdict and in a section of its own;
+    ``beside``: the summary of the cases run with the Theorem-4 gains, their verdicts beside."""
     robot_html = _safe(robot.section_html, *robots, _img) if robots else ""
     figure = gain_space.get("figure") if gain_space else None
     space_html = (_safe(findings_report.section_html, gain_space, Path(figure) if figure and Path(figure).exists()
@@ -274,13 +283,17 @@ Random scenarios (force, noise) over {seeds} seeds; medians and 5–95 % ranges 
 leader.</p>
 <h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
-to a region of about the same size in the nominal case){" — here overridden by a gains file" if overrides else ""}.</p>
+to a region of about the same size in the nominal case){" — here overridden by a gains file" if overrides else ""}.
+The shipped set is not tuned by hand: it is one pair of <code>elsync findings --samples 200 --seeds 5</code>,
+chosen by a written rule, {html.escape(HEADLINE_RULE)} (the scenario file paper/nominal.toml names the pair).
+The gains that pass Theorem 4's sufficient conditions are kept as paper/theorem4; every verdict below is followed
+by the same rule's verdict with them.</p>
 {_gains_table(overrides)}
 <h2>Comparison</h2><p>Generated from the measured numbers: the headline is the named metric — the x–y error region,
 or for per-DOF metrics its worst position DOF (x or y) — as a median over seeds, and its ratio to the same scheme's
 nominal value. Each verdict comes from the written rule beside it; where <code>elsync findings</code> ran, the
 share of the gain space (pairs drawn by the same protocol) on which the rule holds follows it.</p>
-{_safe(_comparison_html, summary, gain_space)}
+{_safe(_comparison_html, summary, gain_space, beside)}
 <h2>Baselines</h2><p>{_safe(_baselines_intro, summary, overrides)}</p>
 {_safe(_baselines_html, summary)}
 <h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: {FILTERED} is

@@ -188,3 +188,41 @@ def _saturation(vals, summary, over, th):
 
 _JUDGES = {"paper/nominal": _nominal, "paper/model-error": _model_error, "paper/current": _current,
            "paper/force": _force, "paper/noise": _noise, "paper/saturation": _saturation}  # fmt: skip
+
+
+HEADLINE_RULE = (
+    "the pair a ship could best use: of the matched pairs (not at the dynamic loop's stability edge, every run "
+    "finished, every scenario's error finite for both schemes, the dynamic observer's fastest mode resolved by the "
+    "step, dt lambda_max(M^-1 Kd) <= 1, as the Theorem-4 gains were tuned), those whose dynamic follower stays "
+    "within the actuator limits in the nominal case (or, if none does, those with the least dynamic force peak "
+    "over the limits), and of those the one with the smallest nominal error region, the precision a replenishment "
+    "needs. No pair has the kinematic follower within the limits: its initial force is about (Kp + Kd lam) e(0), "
+    "the virtual system starting on the leader, while its region shrinks as M L1 |dxm/dt| / (Kp + Kd lam), with "
+    "L1 > 1/2 by Theorem 3"
+)
+STEP_STIFFNESS = 1.0  # dt · λmax(M⁻¹Kd) at most: the dynamic observer's fastest mode resolved by the step
+
+
+def choose_headline(table: pd.DataFrame) -> dict | None:
+    """The pair picked by :data:`HEADLINE_RULE` from ``pairs.csv``'s table (None: no candidate)."""
+    if "force_x_limits.kinematic" not in table:
+        return None
+    ok = (table["unmatched"].fillna("") == "") & (table["runs_failed"] == 0) & (table["at_stability_edge"] != True)  # noqa: E712
+    ok &= table["dynamic_step_stiffness"] <= STEP_STIFFNESS
+    for scenario in (r.scenario for r in RULES):
+        for scheme in ("kinematic", "dynamic"):
+            column = f"{scenario.split('/')[1]}.{scheme}.coordination_error_region"
+            if column in table:
+                ok &= np.isfinite(table[column].astype(float))
+    candidates = table[ok]
+    if candidates.empty:
+        return None
+    force = candidates["force_x_limits.dynamic"]
+    pool = candidates[force <= max(1.0, force.min())]
+    row = pool.loc[pool["kinematic_region"].astype(float).idxmin()]
+    return {"pair_id": row["pair_id"], "rule": HEADLINE_RULE, "candidates": len(candidates),
+            "dynamic_within_limits": int((force <= 1.0).sum()),
+            "force_x_limits": {s: float(row[f"force_x_limits.{s}"]) for s in ("kinematic", "dynamic")},
+            "region": float(row["kinematic_region"]), "dynamic_step_stiffness": float(row["dynamic_step_stiffness"]),
+            "verdicts": {s.split("/")[1]: (None if pd.isna(v := row.get(f"{s.split('/')[1]}.holds")) else bool(v))
+                         for s in (r.scenario for r in RULES)}}  # fmt: skip

@@ -36,6 +36,15 @@ class PaperCase:
     transient_end: float = 20.0  # split of the figure's two columns
 
 
+THEOREM4 = "paper/theorem4"  # the gains that pass Theorems 1, 3 and 4, whose verdicts go beside the headline's
+
+
+def theorem4_overrides() -> dict:
+    """Both schemes' gains of paper/theorem4, as overrides for any paper/* scenario."""
+    sc = load_scenario(THEOREM4)
+    return {f"schemes.{s}.gains.{g}": np.diag(v).tolist() for s in SCHEMES for g, v in sc.gains(s).items()}
+
+
 POSITION = "coordination_error_region"
 COMMON_BAND = "settling_time_common_band"  # a run's settling time in its nominal run's band
 VELOCITY = "coordination_velocity_error_bound"
