@@ -131,10 +131,10 @@ def test_findings_match_the_regions_and_judge_every_matched_pair(small):
     assert {r["scenario"] for r in saved["explanations"]["model-error"]} == {"paper/model-error"}
     assert len(saved["explanations"]["current"]) == 4 * 2 and len(saved["explanations"]["model-error"]) == 3 * 2
     assert len(saved["explanations"]["force"]) == 5 * 2
-    if (h := saved["headline"]) is not None:  # the rule's pick is one of the table's candidates
-        row = table[table.pair_id == h["pair_id"]].iloc[0]
-        assert row.dynamic_step_stiffness <= 1 and row.runs_failed == 0
-        assert h["gains"]["kinematic"]["Kp"] == pytest.approx([row["kinematic.Kp"] * 20.0] * 3)
+    h = saved["headline"]  # the rule's pick is one of the table's candidates, with its gains
+    row = table[table.pair_id == h["pair_id"]].iloc[0]
+    assert row.dynamic_step_stiffness <= 1 and row.runs_failed == 0 and h["shipped"] is False
+    assert h["gains"]["kinematic"]["Kp"] == pytest.approx([row["kinematic.Kp"] * 20.0] * 3)
 
 
 def test_a_pair_replays_through_elsync_run_to_the_same_metrics(small, tmp_path):
@@ -178,6 +178,13 @@ def test_bad_findings_input_is_one_sentence_and_writes_nothing(args, message, tm
     res = runner.invoke(app, ["findings", "--out", str(out), *args])
     assert res.exit_code == 2 and message in res.output and "Traceback" not in res.output, res.output
     assert not out.exists()
+
+
+def test_a_folder_of_another_protocol_is_refused_before_any_work(tmp_path):
+    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "settling", "findings": {}}))
+    res = runner.invoke(app, ["findings", "--out", str(tmp_path), "--protocol", "paper", "--samples", "1"])
+    assert res.exit_code == 2 and "holds the findings of --protocol settling" in res.output, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["findings.json"]
 
 
 def test_the_rules_summary_equals_the_study_s(small):
@@ -240,47 +247,84 @@ def test_the_headline_rule_prefers_a_dynamic_follower_within_the_limits_then_pre
     run or diverged somewhere is never picked."""
     from elsync.study.findings import choose_headline
 
-    t = _table(**{"force_x_limits.kinematic": [30.0, 40.0, 50.0, 20.0], "force_x_limits.dynamic": [0.9, 0.5, 3.0, 0.8],
-                  "kinematic_region": [0.2, 0.3, 0.05, 0.1]})  # fmt: skip
-    t.loc[3, "dynamic_step_stiffness"] = 1.5  # the most precise within the limits, but too stiff for the step
+    t = _table(**{"force_x_limits.kinematic": [30.0, 40.0, 50.0, 20.0, 9.0, 9.0, 9.0],
+                  "force_x_limits.dynamic": [0.9, 0.5, 3.0, 0.8, 0.1, 0.1, 0.1],
+                  "kinematic_region": [0.2, 0.3, 0.05, 0.1, 0.01, 0.01, 0.01]})  # fmt: skip
+    # the most precise within the limits, each left out for one reason: too stiff for the step (NaN
+    # too), unmatched, at the stability edge
+    t.loc[3, "dynamic_step_stiffness"] = 1.5
+    t.loc[4, "dynamic_step_stiffness"] = math.nan
+    t.loc[5, "unmatched"] = "no scale gives the kinematic region"
+    t.loc[6, "at_stability_edge"] = True
     h = choose_headline(t)
     assert h["pair_id"] == "p0" and h["dynamic_within_limits"] == 2 and h["candidates"] == 3
-    t.loc[0, "nominal.kinematic.coordination_error_region"] = math.inf
+    t.loc[0, "nominal.kinematic.coordination_error_region"] = math.inf  # a case diverged
     assert choose_headline(t)["pair_id"] == "p1"
-    t["force_x_limits.dynamic"] = [2.0, 4.0, 2.0, 1.0]  # none within: the least dynamic force, then precision
+    t.loc[0, "nominal.kinematic.coordination_error_region"] = 0.1
+    t["force_x_limits.dynamic"] = [2.0, 4.0, 2.0, 1.0, 0.1, 0.1, 0.1]  # none within: the least force, then precision
     assert choose_headline(t)["pair_id"] == "p2"
+    t["force_x_limits.dynamic"] = math.nan
+    assert choose_headline(t) is None
     t["runs_failed"] = 1
     assert choose_headline(t) is None
 
 
+def test_paper_nominal_ships_the_headline_pair_of_the_200_pair_run():
+    """The headline gains are pair p0050 of ``elsync findings --samples 200 --seeds 5`` (seed 0):
+    drawn again and matched again, bit for bit (the rest of what the rule asked is
+    tests/test_study.py's test_the_headline_gains_meet_their_written_reason)."""
+    import tempfile
+
+    from elsync.findings import _match, draw_pairs
+    from elsync.scenario import load_scenario
+
+    pair = draw_pairs(51, seed=0)[0][50]
+    assert pair.pair_id == "p0050-c27f661763"
+    with tempfile.TemporaryDirectory() as out:
+        scale = _match(pair, out, "paper")["scale"]
+    shipped = load_scenario("paper/nominal")
+    for scheme in ("kinematic", "dynamic"):
+        for key, value in pair.overrides(scheme, scale).items():
+            assert np.diag(shipped.gains(scheme)[key.rsplit(".", 1)[1]]).tolist() == value, key
+
+
 def test_the_settling_protocol_matches_the_settling_time_into_the_kinematic_band(tmp_path, monkeypatch):
     """``--protocol settling``: the common scale at which the dynamic scheme's settling time into
-    twice the kinematic nominal region equals the kinematic one's (settling curves made up here:
-    the dynamic one settles in 12 / c s into any band); a family that never gets that fast before
-    it diverges is recorded as unmatched, with its settling times."""
+    twice the kinematic nominal region (0.2 m here) equals the kinematic one's, 3 s. Made-up
+    settling curves: the dynamic run settles in 12 / c s into any band at or above its region
+    0.4 / c m and never into a tighter one (below c = 2 it never gets into 0.2 m: too slow, not
+    diverged). A family that diverges before it is fast enough is unmatched, saying where it
+    diverges; a settling time that jumps across the target is no match either."""
     import elsync.findings as engine
     from elsync.analysis.metrics import SETTLING_LEVELS
     from elsync.scenario import load_scenario
 
     base_l1 = np.diag(load_scenario("paper/theorem4").gains("dynamic")["L1"])[0]
 
+    def curve(region, time):
+        return [time if level >= region else math.nan for level in SETTLING_LEVELS]
+
     def nominal(scheme, overrides):
         if scheme == "kinematic":
-            return {"coordination_error_region": 0.1, "settling_curve": [3.0] * len(SETTLING_LEVELS)}
+            return {"coordination_error_region": 0.1, "settling_curve": curve(0.1, 3.0)}
         c = overrides["schemes.dynamic.gains.L1"][0] / base_l1
         if c > limit:
             return None
-        return {"coordination_error_region": 0.1 / c, "settling_curve": [12.0 / c] * len(SETTLING_LEVELS)}
+        return {"coordination_error_region": 0.4 / c, "settling_curve": curve(0.4 / c, settle(c))}
 
     monkeypatch.setattr(engine, "_nominal", nominal)
     ones = dict.fromkeys(("L1", "L2", "lam", "Kp", "Kd"), 1.0)
-    limit = 100.0
+    limit, settle = 100.0, lambda c: 12.0 / c
     m = engine._match(Pair(0, ones, ones), str(tmp_path / "a"), "settling")
     assert m["protocol"] == "settling" and m["scale"] == pytest.approx(4.0, rel=1e-3)
     assert m["dynamic_settling"] == pytest.approx(3.0, rel=1e-3)
-    assert m["dynamic_region"] == pytest.approx(0.025, rel=1e-3)
-    limit = 2.0  # diverges before it settles in 3 s
+    assert m["dynamic_region"] == pytest.approx(0.1, rel=1e-3) and not m["at_stability_edge"]
+    limit = 3.0  # diverges (from c = 3) before it settles in 3 s; below c = 2 it never settles
     m = engine._match(Pair(0, ones, ones), str(tmp_path / "b"), "settling")
-    assert "unmatched" in m and "settling time 3" in m["unmatched"] and "diverges from" in m["unmatched"]
+    assert "unmatched" in m and "settling time 3" in m["unmatched"] and "diverges from 10^0.48" in m["unmatched"]
+    assert "inf" in m["unmatched"] and "'diverges'" in m["unmatched"]  # too slow and diverged, told apart
+    limit, settle = 100.0, lambda c: 6.0 if c < 4.0 else 2.0
+    m = engine._match(Pair(0, ones, ones), str(tmp_path / "c"), "settling")
+    assert "jumps across the kinematic settling time 3" in m["unmatched"]
     paper = engine._match(Pair(0, ones, ones), str(tmp_path / "b"), "paper")  # another protocol: matched again
     assert paper["protocol"] == "paper" and paper["content"] != m["content"]

@@ -160,7 +160,7 @@ def test_each_verdict_is_set_beside_its_share_of_the_gain_space(study):
 
 def test_the_theorem4_verdicts_stand_beside_the_headline_ones(study):
     """The six cases run again with paper/theorem4's gains (their own records), each verdict in
-    the report after the headline one, and both in what `elsync paper` prints."""
+    the report after the headline one, and both in the verdicts `elsync paper` prints."""
     from elsync.study.paper import summarize
 
     out, result = study

@@ -289,7 +289,8 @@ def paper(
     if result["failed"]:
         console.print(f"{len(result['failed'])} runs failed, left out of the table and figures (recorded as "
                       "failed.json; --retry-failed runs them again)")
-    said = {True: "agrees with the paper", False: "disagrees with the paper", None: "the rule does not apply"}
+    said = {True: "agrees with the paper", False: "disagrees with the paper", None: "the rule does not apply",
+            "not run": "not run"}  # fmt: skip
     for v in result["verdicts"]:
         share = f"; holds on {100 * v['share']:.0f} % of {v['pairs']} gain pairs" if v["share"] is not None else ""
         console.print(f"  {v['scenario']}: {said[v['agrees']]}{share} (with the Theorem-4 gains: "
@@ -297,7 +298,7 @@ def paper(
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
                   "(ships), robot_planar.png, robot_puma.png, robot_saturation.png, robot_singular.png (arms), "
                   "baselines.png, two_sided.png, "
-                  f"{out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
+                  f"{out}/theorem4/runs, {out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
 
 
 @app.command()

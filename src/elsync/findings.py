@@ -4,25 +4,29 @@ The paper compares the schemes with one hand-tuned gain pair. This draws many pa
 its protocol and judges each of the six findings on each pair by the written rules of
 :mod:`elsync.study.findings`:
 
-1. **Kinematic gains**, log-uniform: each of ``L1, L2, lam, Kp, Kd`` is the shipped value
-   (paper/nominal) times a factor in :data:`BOX`; a draw that fails a condition of Theorems 1
-   and 3 over the shipped gains' nominal envelope is drawn again.
+1. **Kinematic gains**, log-uniform: each of ``L1, L2, lam, Kp, Kd`` is paper/theorem4's value
+   (the gains that pass Theorems 1, 3 and 4) times a factor in :data:`BOX`; a draw that fails a
+   condition of Theorems 1 and 3 over paper/theorem4's nominal envelope is drawn again.
 2. **Dynamic gains**, a documented family matched on one scale: each of ``L1, L2, lam, Kp, Kd``
-   is the shipped (Theorem-4) value times a factor log-uniform in :data:`BOX` (the family's
-   shape) and times one common scale ``c``, found by Brent's method (on ``log10 c`` in
-   :data:`MATCH_RANGE`) so that the dynamic scheme's nominal error region equals the kinematic
-   one's: the paper's "tuned to converge to a bounded region of about the same size". The common
-   scale, not ``Kp`` alone: with the shipped gains ``Kp`` from × 0.01 to × 100 moves the region
-   by 30 %, while all five together move it from 3.0 m (× 0.01) to 0.023 m (× 3), monotonically,
-   before the loop diverges (× 10). Pairs without such a ``c`` are recorded as unmatched.
+   is paper/theorem4's value times a factor log-uniform in :data:`BOX` (the family's shape) and
+   times one common scale ``c``, found by Brent's method (on ``log10 c`` in :data:`MATCH_RANGE`)
+   so that the dynamic scheme's nominal run matches the kinematic one's in what the protocol
+   (:data:`PROTOCOLS`) compares: ``paper``, the error region, the paper's "tuned to converge to
+   a bounded region of about the same size"; ``settling``, the settling time into twice the
+   kinematic region, for the transient the paper leaves free. The common scale, not ``Kp``
+   alone: with the Theorem-4 gains ``Kp`` from × 0.01 to × 100 moves the region by 30 %, while
+   all five together move it from 3.0 m (× 0.01) to 0.023 m (× 3), monotonically, before the
+   loop diverges (× 10). Pairs without such a ``c`` are recorded as unmatched, with the reason.
 3. **Runs**: the six Section 4 scenarios for both schemes, the random ones (force, noise) over
    ``seeds`` seeds, on the sweep engine (Dask; each run's record ``DIR/runs/<run-id>/metrics.json``,
    replayable with ``elsync replay``); a rerun skips what is on disk (the matches too, in
    ``DIR/pairs/<pair-id>/match.json``).
 4. **The answer**: ``DIR/pairs.csv`` (per pair: its gains, regions, force peaks against the
-   limits, each finding's verdict and the numbers behind it), ``DIR/findings.json`` (per finding:
-   the share of pairs where it holds with a 95 % Wilson interval, and the sensitivity of the verdict
-   to each gain) and ``DIR/findings.png``.
+   limits, the dynamic observer's step stiffness, each finding's verdict and the numbers behind
+   it), ``DIR/findings.json`` (per finding: the share of pairs where it holds with a 95 % Wilson
+   interval, and the sensitivity of the verdict to each gain; the measured explanations; the
+   headline pair by :data:`~elsync.study.findings.HEADLINE_RULE`, whose gains paper/nominal
+   ships) and ``DIR/findings.png``.
 """
 
 from __future__ import annotations
@@ -51,10 +55,11 @@ SCENARIOS = ("paper/nominal", "paper/model-error", "paper/current", "paper/force
 RANDOM = ("paper/force", "paper/noise")  # their runs over seeds
 KINEMATIC = ("L1", "L2", "lam", "Kp", "Kd")
 DYNAMIC = ("L1", "L2", "lam", "Kp", "Kd")  # the dynamic family's shape: each drawn, then all scaled by c
-BOX = (1 / 3, 3.0)  # each drawn gain: the shipped value times a factor log-uniform in this range
+BOX = (1 / 3, 3.0)  # each drawn gain: paper/theorem4's value times a factor log-uniform in this range
 MATCH_RANGE = (-2.0, 2.0)  # log10 of the dynamic gains' common scale searched by the match
 MATCH_STEP = 0.5  # the scan's step in log10 c before Brent's method
 EDGE_BISECTIONS = 6  # steps towards the stability edge where the scan jumps from too large to diverging
+MATCH_TOLERANCE = 0.02  # a match's value at most this far from the target, relative (a jump is no match)
 PROTOCOLS = {  # what the dynamic gains' common scale matches to the kinematic nominal run
     "paper": "equal nominal error regions",
     "settling": "equal nominal settling times (into twice the kinematic nominal error region)",
@@ -64,8 +69,8 @@ Z95 = 1.959963984540054  # the normal quantile of a two-sided 95 % interval
 
 @dataclass(frozen=True)
 class Pair:
-    """One drawn gain pair: the factors on the shipped gains (the dynamic ones before the common
-    scale the match finds)."""
+    """One drawn gain pair: the factors on paper/theorem4's gains (the dynamic ones before the
+    common scale the match finds)."""
 
     index: int
     kinematic: dict[str, float]
@@ -136,6 +141,19 @@ def _nominal(scheme: str, overrides: dict) -> dict | None:
         return None
 
 
+def _theorems_own_run(pair: Pair) -> bool | None:
+    """Whether the pair's kinematic gains meet Theorems 1 and 3 over the envelope of their own
+    nominal run too (the draw checks paper/theorem4's; None where the run diverges)."""
+    from elsync.analysis.conditions import check
+    from elsync.errors import SimulationDiverged
+    from elsync.scenario import load_scenario
+
+    try:
+        return all(c.holds for c in check(load_scenario(NOMINAL, pair.overrides("kinematic")), "kinematic", 100))
+    except SimulationDiverged:
+        return None
+
+
 def _finite(value: float) -> float:
     return value if math.isfinite(value) else math.inf
 
@@ -164,8 +182,10 @@ def match_pair(pair: Pair, out: str, protocol: str = "paper") -> dict:
 def _match(pair: Pair, out: str, protocol: str = "paper") -> dict:
     """The protocol's match for one pair (on a worker): the dynamic gains' common scale that
     gives the kinematic nominal run's value of what the protocol matches (:func:`_measure`), by a
-    scan of :data:`MATCH_RANGE` for the first place the dynamic value falls through it (a
-    diverging run counts as too large) and Brent's method there; written to
+    scan of :data:`MATCH_RANGE` for the first place the dynamic value falls through it (a run
+    that diverges, or never gets into the band, counts as too large) and Brent's method there;
+    a crossing that lands on a jump (a settling time steps where an overshoot crosses the band)
+    farther than :data:`MATCH_TOLERANCE` from the target is no match. Written to
     ``DIR/pairs/<pair-id>/match.json`` (read back if there, and made by the same protocol)."""
     from scipy.optimize import brentq
 
@@ -173,40 +193,44 @@ def _match(pair: Pair, out: str, protocol: str = "paper") -> dict:
     content = match_content(pair, protocol)
     if (done := read_record(path)) is not None and done.get("content") == content:
         return done
-    evaluations = [0]
     kinematic = _nominal("kinematic", pair.overrides("kinematic"))
     region = _measure("paper", kinematic, math.nan)
     band = 2.0 * region  # the settling band: twice the kinematic nominal region, its own settling level
     target = _measure(protocol, kinematic, band)
+    what = "settling time" if protocol == "settling" else "region"
     record: dict[str, Any] = {"pair_id": pair.pair_id, "protocol": protocol, "kinematic_region": region,
-                              "content": content}  # fmt: skip
+                              "theorems_own_run": _theorems_own_run(pair), "content": content}  # fmt: skip
     if protocol == "settling":
         record["kinematic_settling"] = target
     if not math.isfinite(target):
-        record["unmatched"] = ("the kinematic nominal run diverges" if kinematic is None else
+        record["unmatched"] = ("the kinematic nominal run diverges" if not math.isfinite(region) else
                                "the kinematic nominal run does not settle")  # fmt: skip
         write_json(path, record)
         return record
     regions: dict[float, float] = {}
+    diverged: dict[float, bool] = {}
+    calls = [0]
 
     def gap(log_c: float) -> float:
-        evaluations[0] += 1
+        calls[0] += 1
         metrics = _nominal("dynamic", pair.overrides("dynamic", 10.0**log_c))
         regions[log_c] = _measure("paper", metrics, band)
+        diverged[log_c] = not math.isfinite(regions[log_c])
         return _measure(protocol, metrics, band) - target
 
     grid = list(np.arange(MATCH_RANGE[0], MATCH_RANGE[1] + 1e-9, MATCH_STEP))
     gaps = [gap(v) for v in grid]
-    # where the region is still too large and the next step diverges, the loop may get down to the
+    # where the value is still too large and the next step diverges, the loop may get down to the
     # target just before its stability edge: bisect towards that edge (a few runs more)
-    edge = next((i for i in range(len(grid) - 1) if 0 < gaps[i] < math.inf and gaps[i + 1] == math.inf), None)
+    edge = next((i for i in range(len(grid) - 1) if gaps[i] > 0 and not diverged[grid[i]] and diverged[grid[i + 1]]),
+                None)  # fmt: skip
     if edge is not None:
         lo, hi = grid[edge], grid[edge + 1]
         edge_lo = lo
         for _ in range(EDGE_BISECTIONS):
             mid = 0.5 * (lo + hi)
             g = gap(mid)
-            if g == math.inf:
+            if diverged[mid]:
                 hi = mid
                 continue
             grid.append(mid)
@@ -215,36 +239,42 @@ def _match(pair: Pair, out: str, protocol: str = "paper") -> dict:
                 break
             lo = mid
         grid, gaps = (list(v) for v in zip(*sorted(zip(grid, gaps, strict=True)), strict=True))
-    cross = [i for i in range(len(grid) - 1) if gaps[i] > 0 >= gaps[i + 1]]  # the region shrinks as c grows
-    if not cross:
-        edge_note = f"; the loop diverges from 10^{hi:.3g}" if edge is not None else ""
-        what = "settling time" if protocol == "settling" else "region"
-        record["unmatched"] = (f"no scale in 10^{MATCH_RANGE[0]:g}..10^{MATCH_RANGE[1]:g} gives the kinematic "
-                               f"{what} {target:.4g} (dynamic {what}s {[round(g + target, 4) for g in gaps]}"
-                               f"{edge_note})")
-        record["runs"] = 1 + evaluations[0]
+    cross = [i for i in range(len(grid) - 1) if gaps[i] > 0 >= gaps[i + 1]]  # the value falls as c grows
+    if cross:
+        i = cross[0]
+        log_c = brentq(gap, grid[i], grid[i + 1], xtol=1e-4)
+        last = gap(log_c) + target
+        record["runs"] = 1 + calls[0]
+        if abs(last - target) <= MATCH_TOLERANCE * target:
+            record.update({"scale": 10.0**log_c, "dynamic_region": regions[log_c],
+                           **({"dynamic_settling": last} if protocol == "settling" else {}),
+                           "at_stability_edge": bool(edge is not None and grid[i] >= edge_lo)})  # fmt: skip
+            write_json(path, record)
+            return record
+        record["unmatched"] = (f"the dynamic {what} jumps across the kinematic {what} {target:.4g} at the scale "
+                               f"10^{log_c:.4g} ({last:.4g} there)")  # fmt: skip
         write_json(path, record)
         return record
-    i = cross[0]
-    log_c = brentq(gap, grid[i], grid[i + 1], xtol=1e-4)
-    last = gap(log_c) + target
-    record.update({"scale": 10.0**log_c, "dynamic_region": regions[log_c],
-                   **({"dynamic_settling": last} if protocol == "settling" else {}),
-                   "at_stability_edge": bool(edge is not None and grid[i] >= edge_lo), "runs": 1 + evaluations[0]})
+    record["runs"] = 1 + calls[0]
+    values = ["diverges" if diverged[v] else round(g + target, 4) for v, g in zip(grid, gaps, strict=True)]
+    edge_note = f"; the loop diverges from 10^{hi:.3g}" if edge is not None else ""
+    record["unmatched"] = (f"no scale in 10^{MATCH_RANGE[0]:g}..10^{MATCH_RANGE[1]:g} gives the kinematic "
+                           f"{what} {target:.4g} (dynamic {what}s {values}{edge_note})")  # fmt: skip
     write_json(path, record)
     return record
 
 
 def match_content(pair: Pair, protocol: str = "paper") -> str:
-    """What a match is made of beyond the pair's factors: the protocol, the shipped gains they
-    multiply, the search's settings and elsync's source (a match.json from other content is
+    """What a match is made of beyond the pair's factors: the protocol, the paper/theorem4 gains
+    they multiply, the search's settings and elsync's source (a match.json from other content is
     redone)."""
     from elsync.scenario import load_scenario
     from elsync.sim.compile import package_digest
 
     base = {s: {g: np.diag(v).tolist() for g, v in load_scenario(CENTRE).gains(s).items()}
             for s in ("kinematic", "dynamic")}  # fmt: skip
-    key = json.dumps([protocol, base, MATCH_RANGE, MATCH_STEP, EDGE_BISECTIONS, package_digest()], sort_keys=True)
+    key = json.dumps([protocol, base, MATCH_RANGE, MATCH_STEP, EDGE_BISECTIONS, MATCH_TOLERANCE, package_digest()],
+                     sort_keys=True)  # fmt: skip
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -432,6 +462,9 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
 
     out = Path(out)
     earlier = read_record(out / "findings.json")
+    if earlier is not None and earlier.get("protocol") not in (None, protocol):
+        raise InputError(f"--out: {out} holds the findings of --protocol {earlier['protocol']}; give another folder "
+                         f"for --protocol {protocol} (each would overwrite the other's matches)")  # fmt: skip
     if earlier is not None and earlier.get("package") not in (None, package_digest()):
         raise InputError(f"--out: {out} holds the runs of another elsync (its source has changed since): their "
                          "records would be read as this one's; give a new folder")  # fmt: skip
@@ -476,6 +509,7 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
                **{f"dynamic.{g}": f * match.get("scale", math.nan) for g, f in pair.dynamic.items()},
                "kinematic_region": match.get("kinematic_region"), "dynamic_region": match.get("dynamic_region"),
                "at_stability_edge": match.get("at_stability_edge"), "dynamic_step_stiffness": step,
+               "kinematic_theorems_own_run": match.get("theorems_own_run"),
                "unmatched": match.get("unmatched", "")}  # fmt: skip
         if "scale" in match:
             pair_tasks = own[pair.pair_id]
@@ -498,6 +532,9 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         scale = float(table.loc[table.pair_id == pair.pair_id, "dynamic.scale"].iloc[0])
         chosen["gains"] = {scheme: {k.rsplit(".", 1)[1]: v for k, v in pair.overrides(scheme, scale).items()}
                            for scheme in ("kinematic", "dynamic")}  # fmt: skip
+        shipped = load_scenario(NOMINAL)  # are paper/nominal's gains this pair's?
+        chosen["shipped"] = all(np.diag(shipped.gains(s)[g]).tolist() == v for s, gs in chosen["gains"].items()
+                                for g, v in gs.items())  # fmt: skip
     answer["headline"] = chosen
     explained = explain(explaining, out)
     answer["explanations"] = {name: [r for r in explained if r["scenario"] == f"paper/{name}"]
@@ -537,7 +574,8 @@ def _answer(table: pd.DataFrame, verdicts: dict, samples: int, seeds: int, seed:
     out = {"protocol": protocol, "protocol_text": PROTOCOLS[protocol], "samples": samples, "seeds": seeds,
            "seed": seed, "box": list(BOX), "match_range_log10": list(MATCH_RANGE), "refused_draws": refused,
            "matched": int((table["unmatched"] == "").sum()), "limits": list(limits), "findings": {},
-           "unmatched_at_stability_edge": int(table["unmatched"].str.contains("diverges from").sum())}  # fmt: skip
+           "unmatched_at_stability_edge": int(table["unmatched"].str.contains("diverges from").sum()),
+           "theorems_fail_on_own_run": int((table["kinematic_theorems_own_run"] == False).sum())}  # noqa: E712  # fmt: skip
     for scenario, vs in verdicts.items():
         applicable = [v for v in vs if v is not None]
         n, holds = len(applicable), sum(bool(v) for v in applicable)

@@ -45,8 +45,9 @@ def run_study(
     schemes run on every ship case beside the paper's two (their gains from the scenarios or
     ``overrides``). Each headline verdict is set beside the share of the gain space that agrees
     with it: ``findings_dir`` an earlier ``elsync findings`` folder to read, or else
-    ``findings_samples`` pairs drawn and run here (into ``out/findings``; 0: none). Returns where
-    everything went and how long it took."""
+    ``findings_samples`` pairs drawn and run here (into ``out/findings``; 0: none). The six cases
+    run again with paper/theorem4's gains (under ``out/theorem4``), their verdicts beside. Returns
+    where everything went, how long it took and the verdicts (:func:`verdicts`)."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -88,7 +89,7 @@ def run_study(
                     records.append(m)
                 if progress:
                     progress(f"{name} {scheme} seed {seed}")
-    beside = _theorem4(out, seeds, progress)
+    beside = _theorem4(out, seeds, progress, overrides)
     robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
     records += robot_records
     summary = summarize(records)
@@ -117,10 +118,11 @@ def run_study(
             "verdicts": verdicts(summary, beside_summary, gain_space)}  # fmt: skip
 
 
-def _theorem4(out: Path, seeds: int, progress: Callable[[str], None] | None) -> list[dict]:
+def _theorem4(out: Path, seeds: int, progress: Callable[[str], None] | None, overrides: dict | None) -> list[dict]:
     """The six cases again with the gains of paper/theorem4 (those that pass Theorems 1, 3 and
-    4), metrics only, under ``out/theorem4``: their verdicts go beside the headline gains'."""
-    t4, records = theorem4_overrides(), []
+    4) over ``overrides``, metrics only, under ``out/theorem4``: their verdicts go beside the
+    headline gains'."""
+    t4, records = {**(overrides or {}), **theorem4_overrides()}, []
     for case in CASES:
         sc = load_scenario(case.scenario, t4)
         for scheme in SCHEMES:
@@ -134,10 +136,12 @@ def _theorem4(out: Path, seeds: int, progress: Callable[[str], None] | None) -> 
 
 def verdicts(summary, beside, gain_space: dict | None) -> list[dict]:
     """Per disturbance case: the verdict with the headline gains, with the Theorem-4 gains, and
-    the share of the gain space on which the rule holds (None where not known)."""
-    t4 = {c["case"].scenario: c["agrees"] for c in comparison(beside)} if beside is not None else {}
+    the share of the gain space on which the rule holds (None where not known; the Theorem-4
+    verdict "not run" where none of those runs finished)."""
+    t4 = {c["case"].scenario: c["agrees"] for c in comparison(beside)} if beside is not None else None
     space = (gain_space or {}).get("findings", {})
-    return [{"scenario": c["case"].scenario, "agrees": c["agrees"], "theorem4": t4.get(c["case"].scenario),
+    return [{"scenario": c["case"].scenario, "agrees": c["agrees"],
+             "theorem4": t4.get(c["case"].scenario) if t4 is not None else "not run",
              "share": (f["fraction"] if (f := space.get(c["case"].scenario)) and f["pairs"] else None),
              "pairs": f["pairs"] if f else 0} for c in comparison(summary)]  # fmt: skip
 

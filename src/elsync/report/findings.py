@@ -31,7 +31,7 @@ def _top_two(sensitivity: dict[str, float]) -> list[str]:
 def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
     """One panel per finding: each pair at its two gains the verdict depends on most (largest
     |Spearman ρ|), green where the finding holds, red where it fails, grey where it does not apply;
-    the headline pair (paper/nominal's gains) ringed."""
+    the pair the headline rule picks in this run ringed."""
     items = list(answer["findings"].items())
     table = table[table["unmatched"].fillna("") == ""]  # the protocol's pairs only
     chosen = table[table["pair_id"] == (answer.get("headline") or {}).get("pair_id")]
@@ -48,7 +48,7 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
                            label=f"{label} ({int(sel.sum())})", edgecolors="none")  # fmt: skip
         if not chosen.empty:
             ax.scatter(chosen[gx], chosen[gy], s=90, facecolors="none", edgecolors="k", linewidths=1.2,
-                       label="headline pair")  # fmt: skip
+                       label="the headline rule's pick" + (" (shipped)" if answer["headline"].get("shipped") else ""))
         lo, hi = f["interval95"]
         share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f}]" if f["pairs"] else "n/a"
         rho = (", ".join(f"|ρ| = {f['sensitivity'][g]:.2f}" for g in (gx, gy))
@@ -91,12 +91,14 @@ def section_html(answer: dict, figure: Path | None, img: Callable[[Path], str]) 
                     f"<td>{thresholds}</td></tr>")
     figure_html = img(figure) if figure is not None else ""
     if (h := answer.get("headline")) is not None:
-        figure_html += (f"<p>The headline pair by its rule ({html.escape(h['rule'])}): <b>{h['pair_id']}</b>, ringed "
-                        f"in the figure, one of {h['candidates']} candidates, {h['dynamic_within_limits']} of them "
+        shipped = ("paper/nominal's gains are this pair's." if h.get("shipped") else
+                   "paper/nominal ships another pair: the rule's pick of <code>elsync findings --samples 200 --seeds "
+                   "5</code> (its file names it).")  # fmt: skip
+        figure_html += (f"<p>The headline rule ({html.escape(h['rule'])}) picks <b>{h['pair_id']}</b> here, ringed "
+                        f"in the figure, of {h['candidates']} candidates, {h['dynamic_within_limits']} of them "
                         f"with the dynamic follower within the limits; region {h['region']:.4g} m, nominal force peaks "
                         f"× {h['force_x_limits']['kinematic']:.3g} (kinematic) and × "
-                        f"{h['force_x_limits']['dynamic']:.3g} (dynamic) of the limits. paper/nominal ships the pair "
-                        "of the 200-pair run.</p>")  # fmt: skip
+                        f"{h['force_x_limits']['dynamic']:.3g} (dynamic) of the limits. {shipped}</p>")  # fmt: skip
     figure_html += _explanations_html(answer.get("explanations", {}))
     return f"""<h2>The findings across the gain space</h2>
 <p><code>elsync findings</code> drew {answer['samples']} gain pairs by the protocol
@@ -104,7 +106,8 @@ def section_html(answer: dict, figure: Path | None, img: Callable[[Path], str]) 
 3 and 4) times a factor log-uniform in
 {answer['box'][0]:.3g}–{answer['box'][1]:.3g} (draws failing Theorems 1 and 3 drawn again:
 {answer['refused_draws']}), the dynamic ones likewise (the family's shape), then all five times one common
-scale found by Brent's method for the same nominal error region ({answer['matched']} pairs matched); each finding
+scale found by Brent's method for the protocol ({html.escape(answer['protocol_text'])}; {answer['matched']} pairs
+matched); each finding
 judged on every pair by its rule, {answer['seeds']} seeds for the random cases; the gains drawn about
 paper/theorem4's (a gains file of <code>elsync paper</code> does not move them). Sensitivity: |Spearman ρ| of the
 verdict with each gain factor.</p>
@@ -118,8 +121,7 @@ def _explanations_html(explained: dict) -> str:
     parts = []
     titles = {"current": ("Why the current hurts the dynamic scheme, measured", "paper/current's current (eq. 62)"),
               "model-error": ("The model error taken apart", "paper/model-error's two errors of the control model"),
-              "force": ("Why the force finding fails: the kinematic scheme hardly feels the force",
-                        "paper/force's force (eq. 63)")}  # fmt: skip
+              "force": ("The force taken apart, and ten times as strong", "paper/force's force (eq. 63)")}
     for key, (title, what) in titles.items():
         if not (rows := explained.get(key)):
             continue

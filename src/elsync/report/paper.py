@@ -284,10 +284,10 @@ leader.</p>
 <h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
 to a region of about the same size in the nominal case){" — here overridden by a gains file" if overrides else ""}.
-The shipped set is not tuned by hand: it is one pair of <code>elsync findings --samples 200 --seeds 5</code>,
-chosen by a written rule, {html.escape(HEADLINE_RULE)} (the scenario file paper/nominal.toml names the pair).
-The gains that pass Theorem 4's sufficient conditions are kept as paper/theorem4; every verdict below is followed
-by the same rule's verdict with them.</p>
+{"" if overrides else "The shipped set is not tuned by hand: it is one pair of <code>elsync findings --samples 200 "
+ "--seeds 5</code>, chosen by a written rule, " + html.escape(HEADLINE_RULE) + " (the scenario file "
+ "paper/nominal.toml names the pair). "}The gains that pass Theorem 4's sufficient conditions are kept as
+paper/theorem4; every verdict below is followed by the same rule's verdict with them.</p>
 {_gains_table(overrides)}
 <h2>Comparison</h2><p>Generated from the measured numbers: the headline is the named metric — the x–y error region,
 or for per-DOF metrics its worst position DOF (x or y) — as a median over seeds, and its ratio to the same scheme's

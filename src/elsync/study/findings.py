@@ -196,15 +196,16 @@ HEADLINE_RULE = (
     "step, dt lambda_max(M^-1 Kd) <= 1, as the Theorem-4 gains were tuned), those whose dynamic follower stays "
     "within the actuator limits in the nominal case (or, if none does, those with the least dynamic force peak "
     "over the limits), and of those the one with the smallest nominal error region, the precision a replenishment "
-    "needs. No pair has the kinematic follower within the limits: its initial force is about (Kp + Kd lam) e(0), "
-    "the virtual system starting on the leader, while its region shrinks as M L1 |dxm/dt| / (Kp + Kd lam), with "
-    "L1 > 1/2 by Theorem 3"
+    "needs"
 )
 STEP_STIFFNESS = 1.0  # dt · λmax(M⁻¹Kd) at most: the dynamic observer's fastest mode resolved by the step
 
 
 def choose_headline(table: pd.DataFrame) -> dict | None:
-    """The pair picked by :data:`HEADLINE_RULE` from ``pairs.csv``'s table (None: no candidate)."""
+    """The pair picked by :data:`HEADLINE_RULE` from ``pairs.csv``'s table (None: no candidate).
+    Why the kinematic follower's force is not asked to be within the limits: no pair's is, its
+    first command being about (Kp + Kd lam) e(0) with the virtual system starting on the leader,
+    while its region shrinks only as M L1 |dxm/dt| / (Kp + Kd lam) with L1 > 1/2 (Theorem 3)."""
     if "force_x_limits.kinematic" not in table:
         return None
     ok = (table["unmatched"].fillna("") == "") & (table["runs_failed"] == 0) & (table["at_stability_edge"] != True)  # noqa: E712
@@ -217,7 +218,9 @@ def choose_headline(table: pd.DataFrame) -> dict | None:
     candidates = table[ok]
     if candidates.empty:
         return None
-    force = candidates["force_x_limits.dynamic"]
+    force = candidates["force_x_limits.dynamic"].astype(float)
+    if not force.notna().any():
+        return None
     pool = candidates[force <= max(1.0, force.min())]
     row = pool.loc[pool["kinematic_region"].astype(float).idxmin()]
     return {"pair_id": row["pair_id"], "rule": HEADLINE_RULE, "candidates": len(candidates),
