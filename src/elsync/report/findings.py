@@ -134,11 +134,14 @@ def _explanations_html(explained: dict) -> str:
                      "<table><tr><th>part</th><th>scheme</th><th>shipped gains</th><th>pairs: median (range)</th></tr>"
                      f"{body}</table>")  # fmt: skip
     if sat := explained.get("saturation"):
+        def side(n: int, ratio: float, where: str) -> str:
+            return f"{n} pairs {where} (median ratio × {ratio:.3g})" if n else f"no pair {where}"
+
         items = "".join(
             f"<li>{scheme}: over {v['pairs']} pairs, rank correlation of the settling-time ratio with the nominal "
-            f"force peak over the limits ρ = {v['spearman']:.2f}; {v['within_limits']} pairs within the limits "
-            f"(median ratio × {v['median_ratio_within']:.3g}), the others beyond them "
-            f"(× {v['median_ratio_beyond']:.3g})</li>"
+            f"force peak over the limits ρ = {v['spearman']:.2f}; "
+            f"{side(v['within_limits'], v['median_ratio_within'], 'within the limits')}, "
+            f"{side(v['pairs'] - v['within_limits'], v['median_ratio_beyond'], 'beyond them')}</li>"
             for scheme, v in sat.items())  # fmt: skip
         parts.append("<h3>Saturation against the nominal force peak</h3><p>How much the limits lengthen the "
                      f"transient, against how far the nominal run's force exceeds them:</p><ul>{items}</ul>")
