@@ -104,8 +104,11 @@ def test_study_writes_every_output(study):
     extras = (2 + 4 + 3) * 2 + 2 * (2 - 1)
     assert len(list((out / "runs").glob("*/*/seed-*/result.nc"))) == result["runs"] - extras - theorem4
     html = (out / "report.html").read_text()
-    # the ships' 7 and: planar, singular, two-sided, findings
-    assert html.count("data:image/png;base64,") == 7 + 4 and "src=\"http" not in html
+    # the ships' 7, each case's paths and forces, and: planar, singular, two-sided, findings
+    assert html.count("data:image/png;base64,") == 7 + 6 + 4 and "src=\"http" not in html
+    for case in CASES:
+        assert (out / "figures" / f"paths_{case.figure}.png").stat().st_size > 50_000
+        assert f"{case.scenario}: paths and forces</h3>" in html
     assert "<h2>Other schemes</h2>" in html and "<h2>Two-sided replenishment</h2>" in html
     assert "Robot manipulators" in html and "robot/planar-model-error</b>" in html
     assert (out / "runs" / "planar-singular" / "dynamic" / "seed-0" / "result.nc").exists()

@@ -12,23 +12,25 @@ implementation.
 from elsync import plants, schemes
 from elsync._caches import clear_caches
 from elsync._version import __version__
-from elsync.analysis.metrics import coordination_metrics, follower_metrics, run_metrics
+from elsync.analysis.metrics import coordination_metrics, follower_metrics, metrics, run_metrics
 from elsync.errors import ElsyncError, InputError, SimulationDiverged
 from elsync.scenario import Scenario, load_scenario, packaged_scenarios
 from elsync.sim import run, run_leader, save
 
 _LAZY = {"Follower": ("elsync.deploy", "Follower"), "codegen": ("elsync.deploy", "codegen"),
          "run_batch": ("elsync.batch", "run_batch"), "sweep": ("elsync.sweep", "sweep"),
-         "check": ("elsync.analysis.conditions", "check")}  # fmt: skip
+         "check": ("elsync.analysis.conditions", "check"), "plot": ("elsync.plot", None)}  # fmt: skip
 
 
 def __getattr__(name: str):
-    """The deployable follower, batches, sweeps and the gain check, imported on first use."""
+    """The deployable follower, batches, sweeps, the gain check and the figures (``elsync.plot``),
+    imported on first use."""
     if name in _LAZY:
         import importlib
 
         module, attr = _LAZY[name]
-        return getattr(importlib.import_module(module), attr)
+        loaded = importlib.import_module(module)
+        return loaded if attr is None else getattr(loaded, attr)
     raise AttributeError(f"module 'elsync' has no attribute {name!r}")
 
 
@@ -45,8 +47,10 @@ __all__ = [
     "coordination_metrics",
     "follower_metrics",
     "load_scenario",
+    "metrics",
     "packaged_scenarios",
     "plants",
+    "plot",
     "run",
     "run_batch",
     "run_leader",

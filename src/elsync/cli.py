@@ -107,7 +107,8 @@ def _gains_file(path: Path | None) -> dict:
     return {} if path is None else gains_overrides(str(path))
 
 
-RUN_FILES = ("result.nc", "metrics.json", "errors.png", "errors.svg", "formation.png", "formation.svg")
+RUN_FILES = ("result.nc", "metrics.json", "animation.gif", "animation.mp4",
+             *(f"{name}.{ext}" for name in ("errors", "formation", "trajectory", "forces") for ext in ("png", "svg")))
 
 
 def _clear(out: Path, names: tuple[str, ...]) -> None:
@@ -213,8 +214,12 @@ def run(
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
-    """One coordination run: writes OUT/result.nc, OUT/metrics.json and OUT/errors.png (several
-    followers: metrics by follower, errors_NAME.png each and formation.png)."""
+    """One coordination run: writes OUT/result.nc, OUT/metrics.json, OUT/errors.png,
+    OUT/trajectory.png (the paths, a ship's hulls at scale) and OUT/forces.png (the actuator
+    limits shaded where the scenario has them); several followers: metrics by follower,
+    errors_NAME.png each and formation.png besides.
+
+    Example: elsync run paper/nominal --scheme dynamic --out results/nominal-dynamic"""
     from elsync.analysis.metrics import coordination_metrics, follower_metrics
     from elsync.report.figures import formation_figure, run_figure
     from elsync.scenario import load_scenario
@@ -232,18 +237,28 @@ def run(
     if "follower" in ds.dims:
         per = follower_metrics(ds, sc, seed)
         write_json(out / "metrics.json", {"followers": per})
+        _run_figures(ds, out, sc.name)
         for name, m in per.items():
             run_figure(ds.sel(follower=name), out / f"errors_{name}.png", title=f"{sc.name} · {name} · {m['scheme']}")
             console.print(_metrics_table(m, name))
         formation_figure(ds, out / "formation.png", title=sc.name)
         figures = ", ".join(f"errors_{n}.png" for n in per)
-        console.print(f"wrote {out}/result.nc, metrics.json, formation.png, {figures}")
+        console.print(f"wrote {out}/result.nc, metrics.json, trajectory.png, forces.png, formation.png, {figures}")
         return
     m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
     write_json(out / "metrics.json", m)
+    _run_figures(ds, out, sc.name)
     run_figure(ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme")
     console.print(_metrics_table(m))
-    console.print(f"wrote {out}/result.nc, metrics.json, errors.png")
+    console.print(f"wrote {out}/result.nc, metrics.json, errors.png, trajectory.png, forces.png")
+
+
+def _run_figures(ds, out: Path, title: str) -> None:
+    """A run's paths and forces (after its data and metrics: a figure that fails loses neither)."""
+    from elsync.report.figures import forces_figure, save_figure, trajectory_figure
+
+    save_figure(trajectory_figure(ds, title=title), out / "trajectory.png")
+    save_figure(forces_figure(ds, title=title), out / "forces.png")
 
 
 @app.command()
@@ -423,6 +438,36 @@ def replay(
         _fail(exc, out or run_dir, clear=("result.nc",))  # (the sweep's record stays)
     path = save(ds, (out or run_dir) / "result.nc")
     console.print(f"replayed {rec['run_id']} → {path}")
+
+
+@app.command()
+def animate(
+    run_dir: Annotated[Path, typer.Argument(help="a run's folder (its result.nc), as elsync run writes it")],
+    out: Annotated[Path | None, typer.Option(help="FILE.gif, or FILE.mp4 where ffmpeg is installed "
+                                             "(default: RUN_DIR/animation.gif)")] = None,
+    frames: Annotated[int, typer.Option(min=2, help="instants shown, spread evenly over the run")] = 120,
+    fps: Annotated[float, typer.Option(min=0.1, help="frames per second")] = 12.0,
+) -> None:
+    """A run as an animation: the ships moving on the chart with their hulls at scale and their
+    wakes, or the arms moving over the leader's tool path.
+
+    Example: elsync run paper/nominal --out results/nominal && elsync animate results/nominal"""
+    import xarray as xr
+
+    from elsync.report.animate import write_animation
+
+    source = run_dir / "result.nc"
+    if not source.is_file():
+        raise InputError(f"{source} does not exist: RUN_DIR must be a folder elsync run wrote (its result.nc)")
+    try:
+        ds = xr.load_dataset(source, engine="h5netcdf")
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{source} is not a run's result.nc ({exc})") from None
+    target = out or run_dir / "animation.gif"
+    with console.status(f"drawing up to {frames} frames → {target}"):
+        path = write_animation(ds, target, frames, fps)
+    shown = min(frames, ds.sizes.get("time", 0))
+    console.print(f"wrote {path} ({shown} frames at {fps:g} fps, {path.stat().st_size / 1e6:.1f} MB)")
 
 
 @app.command()

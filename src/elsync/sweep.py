@@ -257,10 +257,11 @@ def summarize_sweep(records: list[dict], grid_keys: list[str]) -> pd.DataFrame:
 def sweep_figure(records: list[dict], grid_keys: list[str], path: Path) -> Path:
     """The error region against the first grid key (median and 5–95 % band over seeds), or its
     distribution over seeds when there is no grid."""
-    from elsync.report.figures import plt, save_figure
+    from elsync.report.figures import new_figure, save_figure
 
     region = np.array([r["coordination_error_region"] for r in records])
-    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    fig = new_figure(figsize=(7, 4.5))
+    ax = fig.subplots()
     if grid_keys:
         key = grid_keys[0]
         xs = np.array([r["overrides"][key] for r in records], dtype=float)

@@ -200,3 +200,25 @@ def follower_metrics(ds: xr.Dataset, sc: Scenario, seed: int = 0) -> dict[str, d
         gains = view.gains if view.scheme == scheme else sc.gains(scheme)  # (a scheme for all: its table's)
         out[name] = coordination_metrics(ds.sel(follower=name), sc, scheme, seed, gains) | {"follower": name}
     return out
+
+
+def metrics(ds: xr.Dataset) -> dict:
+    """The metrics of a run from its dataset alone (one of :func:`elsync.run`, or its
+    ``result.nc`` loaded with xarray): its scenario, scheme and seed are in its attributes. The
+    ``metrics.json`` schema (a run of several followers: each one's, by name, under
+    ``"followers"``)."""
+    import tomllib
+
+    from elsync.scenario.schema import validate
+
+    missing = [k for k in ("scenario", "scheme", "seed") if k not in ds.attrs]
+    if missing:
+        raise InputError(f"metrics: the dataset has no {', '.join(missing)} attribute: it is not a run of elsync.run "
+                         "(or its result.nc)")  # fmt: skip
+    sc = validate(tomllib.loads(ds.attrs["scenario"]))
+    if "follower" in ds.dims:
+        return {"followers": follower_metrics(ds, sc, int(ds.attrs["seed"]))}
+    if ds.sizes.get("time", 0) < 2:
+        raise InputError(f"metrics: the run has {ds.sizes.get('time', 0)} samples; it needs two at least")
+    scheme = ds.attrs["scheme"]
+    return coordination_metrics(ds, sc, scheme, int(ds.attrs["seed"]), sc.follower_views(scheme)[0].gains)

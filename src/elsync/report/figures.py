@@ -1,17 +1,23 @@
-"""Figures (matplotlib, Agg backend: no display needed)."""
+"""Figures (matplotlib figures made without pyplot: no display needed, and the user's backend
+and pyplot state left alone)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import xarray as xr
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon
 
 from elsync._files import atomic
+from elsync.errors import InputError
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import xarray as xr  # noqa: E402
+
+def new_figure(**kw) -> Figure:
+    """A figure of its own (not registered with pyplot: nothing to close, no backend chosen),
+    laid out with constrained layout."""
+    return Figure(layout="constrained", **kw)
 
 COLORS = {"x": "tab:blue", "y": "tab:green", "psi": "tab:red"}
 LABELS = {"x": "x", "y": "y", "psi": "ψ"}
@@ -19,7 +25,8 @@ LABELS = {"x": "x", "y": "y", "psi": "ψ"}
 
 def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
     """The leader's path in the plane and its tracking error over time."""
-    fig, (ax_path, ax_err) = plt.subplots(1, 2, figsize=(11, 4), constrained_layout=True)
+    fig = new_figure(figsize=(11, 4))
+    (ax_path, ax_err) = fig.subplots(1, 2)
     ship = "psi" in ds.dof.values
     # a ship's path as a chart (east right, north up); an arm's in the plane of its first two coordinates
     a, b = ("y", "x") if ship else tuple(ds.dof.values[:2])
@@ -37,8 +44,19 @@ def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
 
 
 def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
-    """Coordination errors (position, velocity) and the commanded force of one run."""
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True, constrained_layout=True)
+    """:func:`errors_figure` written to ``path`` (PNG and SVG)."""
+    return save_figure(errors_figure(ds, title), path)
+
+
+def errors_figure(ds: xr.Dataset, title: str = ""):
+    """Coordination errors (position, velocity) and the commanded force of one run (of one
+    follower: ``ds.sel(follower=NAME)`` of a run of several)."""
+    if "follower" in ds.dims:
+        raise InputError(f"errors: the run has {ds.sizes['follower']} followers "
+                         f"({', '.join(map(str, ds.follower.values))}); draw one, ds.sel(follower=NAME)")  # fmt: skip
+    _runs(ds)  # (a coordination run, two samples at least)
+    fig = new_figure(figsize=(9, 8))
+    axes = fig.subplots(3, 1, sharex=True)
     e = ds.follower_position - ds.coordination_target
     ev = ds.follower_velocity - ds.coordination_target_velocity
     force = "τ (body) [N], [N m]" if "psi" in ds.dof.values else "τ (joints) [N m]"
@@ -56,7 +74,7 @@ def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
         axes[2].legend(ncol=6, fontsize=7)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
-    return save_figure(fig, path)
+    return fig
 
 
 HULL = ((0.63, 0.0), (0.4, 0.145), (-0.63, 0.145), (-0.63, -0.145), (0.4, -0.145))  # Cybership II: 1.26 × 0.29 m
@@ -67,34 +85,105 @@ def _outline(ax, north: float, east: float, psi: float, color) -> None:
     the right, east down: a ship heading north has its port side up)."""
     c, s = np.cos(psi), np.sin(psi)
     pts = [(north + c * x - s * y, east + s * x + c * y) for x, y in HULL]
-    ax.add_patch(plt.Polygon(pts, closed=True, fill=False, ec=color, lw=0.8))
+    ax.add_patch(Polygon(pts, closed=True, fill=False, ec=color, lw=0.8))
+
+
+def _runs(runs) -> dict[str, xr.Dataset]:
+    """One dataset, or several of the same leader by label, as ``{label: dataset}`` with one
+    follower each (a dataset of several followers: one entry per follower, its label first where
+    several datasets are given)."""
+    single = isinstance(runs, xr.Dataset)
+    if single:
+        runs = {runs.attrs.get("scheme", "follower"): runs}
+    if not runs:
+        raise InputError("figures: no run to draw")
+    out = {}
+    for label, ds in runs.items():
+        missing = [v for v in ("follower_position", "coordination_target", "leader_position", "tau") if v not in ds]
+        if missing:
+            raise InputError(f"figures: {label!r} is not a coordination run of elsync.run (no {', '.join(missing)})")
+        if ds.sizes.get("time", 0) < 2:
+            raise InputError(f"figures: the run {label!r} has {ds.sizes.get('time', 0)} samples; it needs two at least")
+        if "follower" in ds.dims:
+            schemes = ds.attrs.get("scheme", "").split(",")
+            for i, name in enumerate(ds.follower.values):
+                scheme = schemes[i] if len(schemes) == ds.sizes["follower"] else ""
+                own = f"{name} ({scheme})" if scheme else str(name)
+                out[own if single or len(runs) == 1 else f"{label}: {own}"] = ds.sel(follower=name)
+        else:
+            out[str(label)] = ds
+    return out
+
+
+def draw_chart(ax, runs: dict[str, xr.Dataset], every: float, t_end: float | None) -> None:
+    """The leader's and each follower's path with hulls every ``every`` seconds (ships, on a
+    chart turned a quarter: north to the right, east down; equal axes) or the paths in the
+    plane of the first two coordinates (arms), each follower's target dotted."""
+    first = next(iter(runs.values()))
+    ship = "psi" in first.dof.values
+    a, b = ("x", "y") if ship else tuple(first.dof.values[:2])
+    window = {"time": slice(None, t_end)} if t_end is not None else {}
+    times = first.time.sel(**window).values
+    marks = [int(i) for i in np.searchsorted(times, np.arange(times[0], times[-1] + 1e-9, every))] if ship else []
+    lead = first.leader_position.sel(**window)
+    ax.plot(lead.sel(dof=a), lead.sel(dof=b), color="k", lw=1.2, label="leader")
+    for k in marks:
+        _outline(ax, *lead.isel(time=k).values, "k")
+    for i, (label, ds) in enumerate(runs.items()):
+        color = f"C{i}"
+        pos, tgt = ds.follower_position.sel(**window), ds.coordination_target.sel(**window)
+        ax.plot(pos.sel(dof=a), pos.sel(dof=b), color=color, lw=1, label=label)
+        if not np.allclose(tgt.values, lead.values):  # a separation: the station beside the leader
+            ax.plot(tgt.sel(dof=a), tgt.sel(dof=b), color=color, lw=0.6, ls=":")
+        for k in marks:
+            _outline(ax, *pos.isel(time=k).values, color)
+        ax.plot(*(pos.sel(dof=d).values[0] for d in (a, b)), "o", color=color, ms=4)
+    ax.plot(*(lead.sel(dof=d).values[0] for d in (a, b)), "ko", ms=4)
+    if ship:
+        ax.set(xlabel="north N [m]", ylabel="east E [m]")
+        ax.invert_yaxis()
+    else:
+        ax.set(xlabel=f"{a} [m]", ylabel=f"{b} [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=len(runs) + 1, loc="best")
+
+
+def trajectory_figure(runs, every: float = 10.0, t_end: float | None = None, title: str = ""):
+    """The paths of a run (or of several runs of the same leader, ``{label: dataset}``): the
+    leader and the followers, a ship's hull drawn at scale every ``every`` seconds, dots at the
+    start, each follower's station dotted where it keeps a separation; up to ``t_end``."""
+    if not every > 0:
+        raise InputError(f"trajectory: every must be a positive number of seconds (got {every})")
+    runs = _runs(runs)
+    first = next(iter(runs.values()))
+    end = float(first.time[-1]) if t_end is None else min(t_end, float(first.time[-1]))
+    lead = first.leader_position.sel(time=slice(None, end))
+    ship = "psi" in first.dof.values
+    a, b = ("x", "y") if ship else tuple(first.dof.values[:2])
+    spans = [float(np.ptp(np.concatenate([lead.sel(dof=d).values] + [ds.follower_position.sel(
+        time=slice(None, end), dof=d).values for ds in runs.values()]))) + 1.0 for d in (a, b)]  # fmt: skip
+    width = 12.0 if ship else 7.5  # (a ship's path is long and narrow, an arm's circle round)
+    height = float(np.clip(width * spans[1] / spans[0], 2.5, 7.0)) + 0.8
+    fig = new_figure(figsize=(width, height))
+    ax = fig.subplots()
+    draw_chart(ax, runs, every, end)
+    hulls = f", hulls every {every:g} s at scale" if ship else ""
+    ax.set_title(f"{title + ': ' if title else ''}paths over 0–{end:g} s{hulls} (dots: the start)", fontsize=10)
+    return fig
 
 
 def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: float = 20.0) -> Path:
     """A run of several ships: their paths on a chart (north to the right, east down, equal axes)
     with the hulls every ``every`` seconds, and each follower's position error norm (x, y)."""
-    fig, (ax, ax_e) = plt.subplots(2, 1, figsize=(12, 7.5), constrained_layout=True,
-                                   gridspec_kw={"height_ratios": [1.2, 1]})  # fmt: skip
-    times = ds.time.values
-    marks = [int(i) for i in np.searchsorted(times, np.arange(0.0, times[-1] + 1e-9, every))]
-    lead = ds.leader_position
-    ax.plot(lead.sel(dof="x"), lead.sel(dof="y"), color="k", lw=1.2, label="leader")
-    for k in marks:
-        _outline(ax, *lead.isel(time=k).values, "k")
-    for i, (name, scheme) in enumerate(zip(ds.follower.values, ds.attrs["scheme"].split(","), strict=True)):
-        color = f"C{i}"
-        pos = ds.follower_position.sel(follower=name)
-        ax.plot(pos.sel(dof="x"), pos.sel(dof="y"), color=color, lw=1, label=f"{name} ({scheme})")
-        tgt = ds.coordination_target.sel(follower=name)
-        ax.plot(tgt.sel(dof="x"), tgt.sel(dof="y"), color=color, lw=0.6, ls=":")
-        for k in marks:
-            _outline(ax, *pos.isel(time=k).values, color)
-        e = (pos - tgt).sel(dof=["x", "y"])
-        ax_e.semilogy(ds.time, np.sqrt((e**2).sum("dof")), color=color, lw=1, label=str(name))
-    ax.set(xlabel="north N [m]", ylabel="east E [m]", aspect="equal",
-           title=f"paths, hulls every {every:g} s (dotted: each follower's station beside the leader)")  # fmt: skip
-    ax.invert_yaxis()
-    ax.legend(fontsize=8, ncol=len(ds.follower) + 1, loc="upper left")
+    fig = new_figure(figsize=(12, 7.5))
+    (ax, ax_e) = fig.subplots(2, 1, gridspec_kw={"height_ratios": [1.2, 1]})  # fmt: skip
+    runs = _runs(ds)
+    draw_chart(ax, runs, every, None)
+    ax.set_title(f"paths, hulls every {every:g} s (dotted: each follower's station beside the leader)")
+    for i, (label, one) in enumerate(runs.items()):
+        e = (one.follower_position - one.coordination_target).sel(dof=["x", "y"])
+        ax_e.semilogy(one.time, np.sqrt((e**2).sum("dof")), color=f"C{i}", lw=1, label=label)
     ax_e.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="coordination error")
     ax_e.grid(alpha=0.3, which="both")
     ax_e.legend(fontsize=8)
@@ -102,15 +191,79 @@ def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: f
     return save_figure(fig, path)
 
 
-def save_figure(fig, path: str | Path) -> Path:
+def forces_figure(runs, limits=None, t_end: float | None = None, title: str = ""):
+    """The follower's force over time, per DOF (or joint): the command before saturation thin,
+    what the actuators gave thick, the actuator limits ``±limits`` shaded (default: the run's
+    own saturation limits, if it has any), on a scale linear within them and logarithmic beyond
+    (where a command exceeds them five times over); several runs of the same case as
+    ``{label: dataset}``; up to ``t_end``."""
+    runs = _runs(runs)
+    first = next(iter(runs.values()))
+    n = first.tau.shape[-1]
+    fig = new_figure(figsize=(10, 1.9 * n + 0.6))
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)
+    draw_forces(list(axes[:, 0]), runs, limits, t_end)
+    frame = "body frame" if "psi" in first.dof.values else "joints"
+    fig.suptitle(f"{title + ': ' if title else ''}the follower's force ({frame}): thick what the actuators "
+                 "gave, thin the command before saturation", fontsize=10)  # fmt: skip
+    return fig
+
+
+def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: float | None = None) -> None:
+    """:func:`forces_figure`'s panels, one per force component, on ``axes``."""
+    first = next(iter(runs.values()))
+    dim = first.tau.dims[-1]
+    names = list(first.tau[dim].values)
+    if limits is None and first.attrs.get("scenario"):  # the run's own: as given, or its plant's
+        import tomllib
+
+        from elsync.scenario.schema import validate
+
+        sc = validate(tomllib.loads(first.attrs["scenario"]))
+        limits = sc.saturation_limits if sc.saturation.enabled else None
+    if limits is not None:
+        limits = np.broadcast_to(np.asarray(limits, dtype=float), np.shape(limits) or (len(names),))
+        if limits.shape != (len(names),) or not np.all(limits > 0):
+            raise InputError(f"forces: limits must be {len(names)} positive numbers, one per force component "
+                             f"({', '.join(map(str, names))}), or one for all; got {limits.tolist()}")  # fmt: skip
+    ship = "psi" in first.dof.values
+    units = {"x": "surge [N]", "y": "sway [N]", "psi": "yaw [N m]"}
+    window = {"time": slice(None, t_end)}
+    for ax, name in zip(axes, names, strict=True):
+        lim = float(limits[names.index(name)]) if limits is not None else None
+        peaks = []
+        for i, (label, ds) in enumerate(runs.items()):
+            color = f"C{i}"
+            command = ds.tau_command.sel({dim: name}).sel(**window)
+            peak = float(np.abs(command).max())  # (over what is drawn)
+            peaks.append(peak)
+            over = f", {peak / lim:.3g} × the limit" if lim else ""
+            ax.plot(command.time, command, color=color, lw=0.6, alpha=0.6)
+            ax.plot(command.time, ds.tau.sel({dim: name}).sel(**window), color=color, lw=1.2,
+                    label=f"{label} (peak {peak:.3g}{over})")  # fmt: skip
+        if lim is not None:
+            ax.axhspan(-lim, lim, color="0.85", zorder=0, label=f"±{lim:g}: the actuators' limits")
+            ax.axhline(lim, color="0.4", lw=0.6)
+            ax.axhline(-lim, color="0.4", lw=0.6)
+            if max(peaks) > 5 * lim:
+                lo, hi = ax.get_ylim()
+                ax.set_yscale("symlog", linthresh=lim)
+                ax.set_ylim(min(lo, -lim) * (1.6 if lo < -lim else 1.2), max(hi, lim) * (1.6 if hi > lim else 1.2))
+        ax.set_ylabel(units.get(name, f"{name} [N m]") if ship else f"{name} [N m]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time [s]")
+
+
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     """A figure as PNG (and SVG beside it), each file written atomically."""
     path = Path(path)
     try:
         with atomic(path) as tmp:
-            fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+            fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
         if path.suffix == ".png":
             with atomic(path.with_suffix(".svg")) as tmp:
                 fig.savefig(tmp, format="svg")
     finally:
-        plt.close(fig)
+        fig.clear()  # (its memory freed now, not when the last reference goes)
     return path

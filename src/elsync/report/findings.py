@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.ticker import FormatStrFormatter, LogLocator, NullFormatter
 
-from elsync.report.figures import plt, save_figure
+from elsync.report.figures import new_figure, save_figure
 
 
 def _label(gain: str) -> str:
@@ -35,7 +35,8 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
     items = list(answer["findings"].items())
     table = table[table["unmatched"].fillna("") == ""]  # the protocol's pairs only
     chosen = table[table["pair_id"] == (answer.get("headline") or {}).get("pair_id")]
-    fig, axes = plt.subplots(2, 3, figsize=(14, 8.5), constrained_layout=True)
+    fig = new_figure(figsize=(14, 8.5))
+    axes = fig.subplots(2, 3)
     for ax, (scenario, f) in zip(axes.flat, items, strict=False):
         gx, gy = _top_two(f["sensitivity"])
         column = f"{scenario.split('/')[1]}.holds"

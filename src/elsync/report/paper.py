@@ -7,7 +7,6 @@ import html
 import math
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import xarray as xr
@@ -16,7 +15,7 @@ from elsync._files import write_text
 from elsync._version import __version__
 from elsync.report import findings as findings_report
 from elsync.report import robot
-from elsync.report.figures import COLORS, LABELS, save_figure
+from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, save_figure
 from elsync.scenario import load_scenario
 from elsync.study.findings import HEADLINE_RULE
 from elsync.study.paper import (
@@ -39,8 +38,8 @@ ROW_TITLE = {"dynamic": "Obs.-contr. error", "kinematic": "Virt. vehicle error"}
 def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, title: str) -> Path:
     """Rows: dynamic position, dynamic velocity, kinematic position, kinematic velocity errors;
     columns: the transient (0 to ``transient_end``) and the steady state, each with its scale."""
-    fig, axes = plt.subplots(4, 2, figsize=(11, 11), constrained_layout=True,
-                             gridspec_kw={"width_ratios": [1, 1.6]})  # fmt: skip
+    fig = new_figure(figsize=(11, 11))
+    axes = fig.subplots(4, 2, gridspec_kw={"width_ratios": [1, 1.6]})  # fmt: skip
     for r, (scheme, kind) in enumerate((s, k) for s in SCHEMES for k in ("position", "velocity")):
         ds = runs[scheme]
         if kind == "position":
@@ -70,16 +69,36 @@ def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, 
     return save_figure(fig, path)
 
 
+OVERVIEW_END = 40.0  # the paths and forces of the report's overviews: the transient and the start of the steady state
+
+
+def overview_figure(runs: dict[str, xr.Dataset], path: Path, limits, title: str, t_end: float = OVERVIEW_END) -> Path:
+    """One case's paths (hulls at scale every 5 s) above its forces per DOF against Section
+    4.5's actuator limits, both schemes, over 0–``t_end`` s."""
+    fig = new_figure(figsize=(11, 8.5))
+    grid = fig.add_gridspec(4, 1, height_ratios=[1.6, 1, 1, 1])
+    draw_chart(fig.add_subplot(grid[0]), runs, 5.0, t_end)
+    first = fig.add_subplot(grid[1])
+    axes = [first] + [fig.add_subplot(grid[i], sharex=first) for i in (2, 3)]
+    draw_forces(axes, runs, limits, t_end)
+    fig.suptitle(f"{title}: paths (hulls every 5 s at scale) and forces (thick: what the actuators gave; thin: "
+                 "the command)", fontsize=10)  # fmt: skip
+    return save_figure(fig, path, dpi=90)
+
+
 def write_figures(first: dict, folder: Path, pool) -> dict:
-    """Figures 3–8, each rendered by ``pool`` (a ``concurrent.futures`` executor): futures of
-    their paths by figure name."""
+    """Figures 3–8 and each case's paths and forces (``paths_figN``), each rendered by ``pool``
+    (a ``concurrent.futures`` executor): futures of their paths by figure name."""
     out = {}
+    limits = load_scenario("paper/saturation").saturation_limits
     for case in CASES:
         if not all((case.scenario, s) in first for s in SCHEMES):
             continue  # a run of the figure failed (the report lists it)
         runs = {s: first[(case.scenario, s)] for s in SCHEMES}
         title = f"{case.figure.replace('fig', 'Figure ')}: {case.scenario} (seed 0)"
         out[case.figure] = pool.submit(paper_figure, runs, folder / f"{case.figure}.png", case.transient_end, title)
+        out[f"paths_{case.figure}"] = pool.submit(overview_figure, runs, folder / f"paths_{case.figure}.png", limits,
+                                                  f"{case.scenario} (seed 0)")  # fmt: skip
     return out
 
 
@@ -271,7 +290,13 @@ def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], se
     table = main.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—")
     scen = "".join(f"<tr><th>{c.scenario}</th><td>{c.figure}</td><td>{_scenario_block(c.scenario)}</td></tr>"
                    for c in CASES)  # fmt: skip
-    figs = "".join(f"<h3>{k}</h3>{_img(p)}" for k, p in figures.items())
+    headings = {c.figure: f"{c.figure.replace('fig', 'Figure ')}, {c.scenario}: the errors over time" for c in CASES}
+    headings |= {f"paths_{c.figure}": f"{c.scenario}: paths and forces" for c in CASES}
+    headings |= {"baselines": "Baselines: the same law fed by generic estimators",
+                 "two_sided": "Two-sided replenishment: paths and errors"}  # fmt: skip
+    order = [k for c in CASES for k in (c.figure, f"paths_{c.figure}")]
+    figs = "".join(f"<h3>{html.escape(headings.get(k, k))}</h3>{_img(figures[k])}"
+                   for k in [*(k for k in order if k in figures), *(k for k in figures if k not in order)])  # fmt: skip
     nominal, wave = load_scenario("paper/nominal", overrides), load_scenario(FILTERED).wave_filter
     doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>elsync: the paper's comparison</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}
@@ -306,7 +331,9 @@ scenario file).</p>
 run's metrics.json, or a ratio without a nominal value). Every metric, per DOF, is in <code>summary.csv</code> and
 <code>summary.md</code>.</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
-two; left the transient, right the steady state on its own scale.</p>{figs}
+two; left the transient, right the steady state on its own scale. After each, the same case's paths (the leader and
+both followers, the hulls at scale) and the followers' forces against Cybership II's actuator limits (Section 4.5's,
+shaded; the scale logarithmic beyond them), over the first {OVERVIEW_END:g} s.</p>{figs}
 {_safe(_others_html, summary, others)}
 {_failed_html(failed or [])}
 {space_html}
@@ -319,7 +346,8 @@ two; left the transient, right the steady state on its own scale.</p>{figs}
 
 def baseline_figure(first: dict, path: Path) -> Path:
     """Leader-velocity estimate errors (x–y norm) of the four estimators on paper/noise, seed 0."""
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.2), constrained_layout=True)
+    fig = new_figure(figsize=(12, 4.2))
+    (ax, ax2) = fig.subplots(1, 2)
     for scheme in (*SCHEMES, *BASELINES):
         ds = first[("paper/noise", scheme)]
         err = (ds.leader_velocity_estimate - ds.coordination_target_velocity).sel(dof=["x", "y"])

@@ -10,7 +10,7 @@ import numpy as np
 import xarray as xr
 
 from elsync.plants import make_plant
-from elsync.report.figures import plt, save_figure
+from elsync.report.figures import new_figure, save_figure
 from elsync.scenario import load_scenario
 from elsync.study.robot import ARMS, CASES, MAX_SEEDS, SCHEMES, cases, comparison, table
 
@@ -30,8 +30,8 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
     sc = load_scenario(nominal)
     plant = make_plant(sc.follower.plant)
     a, b = (0, 1)  # the path's plane: the first two operational coordinates
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 5), constrained_layout=True,
-                                  gridspec_kw={"width_ratios": [1, 1.5]})  # fmt: skip
+    fig = new_figure(figsize=(13, 5))
+    (ax, ax2) = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.5]})  # fmt: skip
     ref = first[(nominal, "kinematic")].leader_reference
     ax.plot(ref.isel(dof=a), ref.isel(dof=b), color="0.5", lw=3, alpha=0.4, label="leader's path (its reference)")
     for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
@@ -65,7 +65,8 @@ def singular_figure(first: dict, path: Path) -> Path:
     """robot/planar-singular: manipulability, the damping λ² of the follower's model (and the
     share of the run it is on) and the torques."""
 
-    fig, axes = plt.subplots(3, 1, figsize=(11, 8), sharex=True, constrained_layout=True)
+    fig = new_figure(figsize=(11, 8))
+    axes = fig.subplots(3, 1, sharex=True)
     for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
         ds = first[("robot/planar-singular", scheme)]
         axes[0].plot(ds.time, ds.manipulability, style, lw=0.9, label=f"follower |det J|, {scheme}")
@@ -94,7 +95,8 @@ def saturation_figure(first: dict, path: Path, scenario: str = "robot/puma-satur
     commands (dashed) and what the joint gets (solid), the region beyond the limit shaded."""
     limits = load_scenario(scenario).saturation_limits
     joints = first[(scenario, SCHEMES[0])].joint.values
-    fig, axes = plt.subplots(2, 3, figsize=(13, 6.5), sharex=True, constrained_layout=True)
+    fig = new_figure(figsize=(13, 6.5))
+    axes = fig.subplots(2, 3, sharex=True)
     for j, (ax, name, lim) in enumerate(zip(axes.flat, joints, limits, strict=False)):
         peak = lim
         for scheme, color in zip(SCHEMES, ("C0", "C3"), strict=True):

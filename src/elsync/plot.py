@@ -1,0 +1,62 @@
+"""Figures of a run, as matplotlib figures (the ones ``elsync run`` writes and the report shows).
+
+    import elsync
+    k = elsync.run("paper/nominal", scheme="kinematic")
+    d = elsync.run("paper/nominal", scheme="dynamic")
+    elsync.plot.trajectory({"kinematic": k, "dynamic": d}, t_end=30).savefig("paths.png")
+    elsync.plot.forces(k, limits=[2, 1.5, 1.5])       # Section 4.5's limits shaded
+    elsync.plot.errors(k)
+    elsync.plot.animation(k).save("nominal.gif", writer="pillow")   # the ships moving (a FuncAnimation)
+
+Each takes a dataset of :func:`elsync.run` (or, for ``trajectory`` and ``forces``, several runs
+of the same leader as ``{label: dataset}``; there a dataset of several followers draws each) and
+returns a :class:`matplotlib.figure.Figure` of its own, made without pyplot: no display needed,
+the user's backend and pyplot's figures left alone; save it, or show it as a notebook cell's
+value. Bad input (not a run, a run of one sample, limits of the wrong length) is refused with
+an :class:`~elsync.errors.InputError` naming what was expected.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import xarray as xr
+from matplotlib.figure import Figure
+
+from elsync.report.animate import animation as _animation
+from elsync.report.figures import errors_figure, forces_figure, trajectory_figure
+
+Runs = xr.Dataset | Mapping[str, xr.Dataset]
+
+
+def errors(ds: xr.Dataset, title: str = "") -> Figure:
+    """The coordination errors (position, velocity: follower minus its target) and the force
+    over time, per DOF, of one follower (``ds.sel(follower=NAME)`` of a run of several)."""
+    return errors_figure(ds, title)
+
+
+def trajectory(runs: Runs, every: float = 10.0, t_end: float | None = None, title: str = "") -> Figure:
+    """The paths: the leader and the follower(s) on equal axes, a ship's hull at scale every
+    ``every`` seconds (a chart turned a quarter: north to the right, east down), a dot at each
+    start, a follower's station beside the leader dotted where it keeps a separation; an arm's in
+    the plane of its first two coordinates; up to ``t_end`` seconds."""
+    return trajectory_figure(runs, every, t_end, title)
+
+
+def forces(runs: Runs, limits: Sequence[float] | None = None, t_end: float | None = None, title: str = "") -> Figure:
+    """The follower's force per DOF (a ship's, body frame) or joint (an arm's): what the
+    actuators gave, and the command before saturation; ``±limits`` shaded (default: the run's
+    own actuator limits, if its scenario has them), the scale logarithmic beyond them where a
+    command exceeds them five times over."""
+    return forces_figure(runs, limits, t_end, title)
+
+
+def animation(ds: xr.Dataset, frames: int = 120, fps: float = 12.0):
+    """The run as a :class:`matplotlib.animation.FuncAnimation` of ``frames`` instants at
+    ``fps``: a ship's hull at scale moving on the chart with its last 15 s of path, or the arms
+    (leader and follower, each in its own base frame) moving over the leader's tool path
+    (``elsync animate`` writes it as a GIF)."""
+    return _animation(ds, frames, fps)
+
+
+__all__ = ["animation", "errors", "forces", "trajectory"]

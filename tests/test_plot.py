@@ -1,0 +1,182 @@
+"""The public figures (elsync.plot) and metrics (elsync.metrics) of a run: what they draw is the
+run's data, and the metrics of a dataset are those of the run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import xarray as xr
+from matplotlib.patches import Polygon
+
+import elsync
+from elsync.errors import InputError
+from elsync.report.figures import HULL
+
+shared = "module"
+
+
+@pytest.fixture(scope=shared)
+def ships():
+    return {s: elsync.run("paper/nominal", scheme=s, t_end=20.0) for s in ("kinematic", "dynamic")}
+
+
+def test_metrics_of_a_dataset_are_the_run_s_own_and_survive_its_file(ships, tmp_path):
+    ds = ships["dynamic"]
+    m = elsync.metrics(ds)
+    ref = elsync.run_metrics("paper/nominal", "dynamic", 0, t_end=20.0)
+    for key in ("coordination_error_region", "tau_rms", "estimation_velocity_bound", "settling_time"):
+        assert m[key] == ref[key]
+    elsync.save(ds, tmp_path / "r.nc")
+    again = elsync.metrics(xr.load_dataset(tmp_path / "r.nc", engine="h5netcdf"))
+    assert again["coordination_error_region"] == m["coordination_error_region"]
+    with pytest.raises(InputError, match="no scenario, scheme, seed attribute"):
+        elsync.metrics(ds.drop_attrs())
+
+
+def test_trajectory_draws_the_paths_and_each_hull_at_scale(ships):
+    fig = elsync.plot.trajectory(ships, every=5.0)
+    ax = fig.axes[0]
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    lead = ships["kinematic"].leader_position
+    np.testing.assert_array_equal(lines["leader"].get_xdata(), lead.sel(dof="x").values)  # north to the right
+    np.testing.assert_array_equal(lines["dynamic"].get_ydata(), ships["dynamic"].follower_position.sel(dof="y").values)
+    hulls = [p for p in ax.patches if isinstance(p, Polygon)]
+    assert len(hulls) == 3 * 5  # leader and two followers, at 0, 5, 10, 15, 20 s
+    first = hulls[0].get_xy()[: len(HULL)]  # (the path is closed: its first point again at the end)
+    n, e, psi = lead.isel(time=0).values
+    length = max(x for x, _ in HULL) - min(x for x, _ in HULL)
+    assert np.ptp((first[:, 0] - n) * np.cos(psi) + (first[:, 1] - e) * np.sin(psi)) == pytest.approx(length)
+    assert ax.get_aspect() == 1.0 and ax.yaxis_inverted()  # equal axes, east down
+
+
+def test_forces_shade_the_limits_and_go_logarithmic_beyond_them(ships):
+    fig = elsync.plot.forces(ships, limits=[2.0, 1.5, 1.5])
+    axes = fig.axes
+    assert len(axes) == 3
+    k = ships["kinematic"]
+    sway = axes[1]
+    assert sway.get_yscale() == "symlog"  # the kinematic command is tens of times the limit
+    labels = [t.get_text() for t in sway.get_legend().get_texts()]
+    peak = float(np.abs(k.tau_command.sel(dof="y")).max())
+    assert f"kinematic (peak {peak:.3g}, {peak / 1.5:.3g} × the limit)" in labels
+    assert "±1.5: the actuators' limits" in labels
+    plain = elsync.plot.forces(k)  # paper/nominal has no limits: nothing shaded, a linear scale
+    assert all(ax.get_yscale() == "linear" and not ax.patches for ax in plain.axes)
+
+
+def test_errors_figure_is_the_run_s_errors(ships):
+    ds = ships["kinematic"]
+    fig = elsync.plot.errors(ds)
+    x = fig.axes[0].get_lines()[0]
+    np.testing.assert_array_equal(x.get_ydata(), (ds.follower_position - ds.coordination_target).sel(dof="x").values)
+
+
+def test_an_arm_s_trajectory_is_in_its_plane_without_hulls():
+    ds = elsync.run("robot/planar-nominal", scheme="kinematic")
+    ax = elsync.plot.trajectory(ds).axes[0]
+    assert not ax.patches and ax.get_xlabel() == "x [m]"
+    assert len(elsync.plot.forces(ds).axes) == ds.tau.shape[-1]
+
+
+def test_the_animation_moves_each_hull_along_its_path(ships):
+    """Frame 3 of 5: each hull's bow 0.63 m ahead of its ship along its heading (north to the
+    right, east down), its stern 0.63 m behind, at the sample the frame shows."""
+    from elsync.report.animate import scene
+
+    ds = ships["dynamic"]
+    fig, index, draw = scene(ds, frames=5)
+    k = int(index[3])
+    draw(k)
+    assert k == round(3 / 4 * (ds.sizes["time"] - 1))
+    hulls = fig.axes[0].patches
+    for hull, pose in ((hulls[0], ds.leader_position), (hulls[1], ds.follower_position)):
+        n, e, psi = pose.isel(time=k).values
+        xy = hull.get_xy()[: len(HULL)]
+        along = (xy[:, 0] - n) * np.cos(psi) + (xy[:, 1] - e) * np.sin(psi)
+        across = -(xy[:, 0] - n) * np.sin(psi) + (xy[:, 1] - e) * np.cos(psi)
+        assert along.max() == pytest.approx(0.63) and along.min() == pytest.approx(-0.63)
+        assert xy[np.argmax(along), :] == pytest.approx([n + 0.63 * np.cos(psi), e + 0.63 * np.sin(psi)])
+        assert np.abs(across).max() == pytest.approx(0.145)
+    assert fig.axes[0].yaxis_inverted()
+
+
+def test_elsync_animate_writes_a_gif_and_refuses_what_it_cannot(ships, tmp_path):
+    from PIL import Image
+    from typer.testing import CliRunner
+
+    from elsync.cli import app
+
+    elsync.save(ships["kinematic"], tmp_path / "result.nc")
+    runner = CliRunner()
+    res = runner.invoke(app, ["animate", str(tmp_path), "--frames", "3"])
+    assert res.exit_code == 0, res.output
+    assert Image.open(tmp_path / "animation.gif").n_frames == 3
+    assert not list(tmp_path.glob(".*partial*"))
+    for args, message in ((["--out", str(tmp_path / "a.png")], "must end in .gif or .mp4"),
+                          ([], "does not exist")):  # fmt: skip
+        where = tmp_path if args else tmp_path / "nothing"
+        res = runner.invoke(app, ["animate", str(where), *args])
+        assert res.exit_code == 2 and message in res.output and "Traceback" not in res.output, res.output
+    leader = tmp_path / "leader"
+    leader.mkdir()
+    elsync.save(elsync.run_leader("paper/nominal", t_end=5.0), leader / "result.nc")  # a leader's run alone
+    res = runner.invoke(app, ["animate", str(leader)])
+    assert res.exit_code == 2 and "no follower to draw" in res.output, res.output
+
+
+def test_an_arm_s_animation_draws_its_links_from_its_joints_and_replays_alike():
+    from elsync.plants import make_plant
+    from elsync.report.animate import scene
+    from elsync.scenario import load_scenario
+
+    ds = elsync.run("robot/planar-nominal", scheme="dynamic")
+    fig, index, draw = scene(ds, frames=4)
+    lines = {line.get_label(): line for line in fig.axes[0].get_lines()}
+    arm = make_plant(load_scenario("robot/planar-nominal").follower.plant)
+    traces = []
+    for _ in range(2):  # drawn twice (a second save, a looped playback): the same frames
+        for k in index:
+            draw(int(k))
+        traces.append(fig.axes[0].get_lines()[4].get_xydata().copy())  # the follower's tool trace
+    np.testing.assert_array_equal(*traces)
+    draw(int(index[2]))
+    p = arm.joint_positions(ds.follower_joints.isel(time=int(index[2])).values)
+    np.testing.assert_allclose(lines["dynamic"].get_xdata(), p[0])  # the x–z plane of the leader's circle
+    np.testing.assert_allclose(lines["dynamic"].get_ydata(), p[2])
+
+
+def test_forces_default_to_the_run_s_own_limits_and_refuse_bad_ones(ships):
+    from elsync.scenario.schema import SHIP_LIMITS
+
+    ds = elsync.run("paper/nominal", scheme="dynamic", t_end=20.0, **{"saturation.enabled": True})
+    axes = elsync.plot.forces(ds).axes  # limits not given in the scenario: the ship's, Section 4.5's
+    spans = [ax.patches[0] for ax in axes]  # (axhspan: a rectangle from -limit to +limit)
+    assert [r.get_y() + r.get_height() for r in spans] == pytest.approx(list(SHIP_LIMITS))
+    assert [r.get_y() for r in spans] == pytest.approx([-v for v in SHIP_LIMITS])
+    with pytest.raises(InputError, match="limits must be 3 positive numbers"):
+        elsync.plot.forces(ds, limits=[1.0, 2.0])
+    with pytest.raises(InputError, match="limits must be 3 positive numbers"):
+        elsync.plot.forces(ds, limits=[1.0, 0.0, 1.0])
+    with pytest.raises(InputError, match="every must be a positive"):
+        elsync.plot.trajectory(ds, every=0)
+
+
+def test_several_followers_each_drawn_and_their_metrics_as_metrics_json_has_them(tmp_path):
+    from typer.testing import CliRunner
+
+    from elsync.cli import app
+
+    two = elsync.run("paper/unrep-two-sided", t_end=10.0)
+    labels = [line.get_label() for line in elsync.plot.trajectory(two).axes[0].get_lines()]
+    assert {"port (kinematic)", "starboard (dynamic)"} <= set(labels)
+    both = elsync.plot.trajectory({"a": two, "b": two}).axes[0].get_lines()
+    assert {"a: port (kinematic)", "b: starboard (dynamic)"} <= {line.get_label() for line in both}
+    with pytest.raises(InputError, match=r"2 followers \(port, starboard\); draw one"):
+        elsync.plot.errors(two)
+    res = CliRunner().invoke(app, ["run", "paper/unrep-two-sided", "--set", "t_end=10", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    import json
+
+    assert elsync.metrics(two)["followers"]["port"]["coordination_error_region"] == json.loads(
+        (tmp_path / "metrics.json").read_text())["followers"]["port"]["coordination_error_region"]  # fmt: skip
+    assert (tmp_path / "trajectory.png").stat().st_size > 10_000 and (tmp_path / "forces.png").exists()
