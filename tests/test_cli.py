@@ -89,3 +89,28 @@ def test_import_elsync_leaves_the_heavy_libraries_to_where_they_are_used():
             "'distributed') if m in sys.modules))")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_version_and_every_help_in_words_with_an_example():
+    """``--version``; every command's help has an example and value hints as words (N, FILE,
+    KEY=VALUE), never a Python type; ``scenarios`` is sorted by family."""
+    import re
+
+    import typer
+
+    from elsync import __version__
+
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == f"elsync {__version__}"
+    commands = typer.main.get_command(app).commands
+    assert len(commands) >= 16
+    for name in ["", *commands]:
+        res = runner.invoke(app, [*([name] if name else []), "--help"], terminal_width=200)
+        assert res.exit_code == 0, (name, res.output)
+        assert "Example:" in res.output, name
+        assert not re.search(r"<(int|float|str|bool|path|list\[)", res.output), (name, res.output)
+    res = runner.invoke(app, ["run", "--help"], terminal_width=200)
+    assert "KEY=VALUE" in res.output and "SCENARIO" in res.output and "FILE" in res.output
+    listed = re.findall(r"^\s+((?:paper|robot)/[\w-]+)\s", runner.invoke(app, ["scenarios"], terminal_width=200).output,
+                        re.M)  # fmt: skip
+    assert listed == sorted(listed) and "paper/theorem4" in listed and "robot/puma-nominal" in listed

@@ -109,7 +109,7 @@ def test_study_writes_every_output(study):
     for case in CASES:
         assert (out / "figures" / f"paths_{case.figure}.png").stat().st_size > 50_000
         assert f"{case.scenario}: paths and forces</h3>" in html
-    assert "<h2>Other schemes</h2>" in html and "<h2>Two-sided replenishment</h2>" in html
+    assert ">Other schemes</h2>" in html and ">Two-sided replenishment</h2>" in html
     assert "Robot manipulators" in html and "robot/planar-model-error</b>" in html
     assert (out / "runs" / "planar-singular" / "dynamic" / "seed-0" / "result.nc").exists()
 
@@ -152,7 +152,7 @@ def test_each_verdict_is_set_beside_its_share_of_the_gain_space(study):
     out, _ = study
     answer = json.loads((out / "findings" / "findings.json").read_text())
     html = (out / "report.html").read_text()
-    assert "<h2>The findings across the gain space</h2>" in html and "[reconstructed" in html
+    assert ">The findings across the gain space</h2>" in html and "[reconstructed" in html
     for scenario, f in answer["findings"].items():
         if scenario != "paper/nominal" and f["pairs"]:
             assert f"the rule holds on <b>{100 * f['fraction']:.0f} %</b> of {f['pairs']} pairs" in html
@@ -308,8 +308,30 @@ def test_a_study_with_failing_runs_records_them_and_finishes(tmp_path):
     assert all("SimulationDiverged" in reason for reason in failed.values())
     assert all((out / d / "failed.json").is_file() for d in failed if "unrep" not in d)
     html = (out / "report.html").read_text()
-    assert "<h2>Failed runs</h2>" in html and (out / "summary.csv").is_file()
+    assert ">Failed runs</h2>" in html and (out / "summary.csv").is_file()
     assert (out / "figures" / "fig3.png").exists() is False  # needs both schemes' runs
     again = run_study(out, seeds=1, arms=(), overrides=bad, findings_samples=0)
     assert any("unrep-two-sided" in d for d in failed)  # its starboard follower runs the dynamic scheme
     assert again["resumed"] == result["runs"] and dict(again["failed"]).keys() == failed.keys()
+
+
+def test_the_report_names_the_paper_has_contents_and_explains_the_kinematic_offset(study):
+    """The report cites the paper, dates itself and lists its sections (each linked); the
+    kinematic scheme's steady x error is what eq. (21) predicts, e ≈ M L1 U / (Kp + Kd Λ)
+    (its leader-velocity drive against the controller's stiffness), to 10 %."""
+    import re
+
+    out, _ = study
+    html = (out / "report.html").read_text()
+    assert "Kyrkjebø" in html and "Modeling, Identification and Control" in html and "UTC" in html
+    sections = re.findall(r'<h2 id="([^"]+)">', html)
+    assert len(sections) >= 10 and all(f'href="#{s}"' in html for s in sections)
+    summary = pd.read_csv(out / "summary.csv")
+    x = summary[(summary.scenario == "paper/nominal") & (summary.scheme == "kinematic")
+                & (summary.metric == "coordination_error_bound") & (summary.dof == "x")]["median"].iloc[0]  # fmt: skip
+    g = NOMINAL.gains("kinematic")
+    mass = 23.8 + 2.0  # Cybership II: m − X_u̇
+    predicted = mass * g["L1"][0, 0] * NOMINAL.leader.reference.U / (g["Kp"][0, 0] + g["Kd"][0, 0] * g["lam"][0, 0])
+    assert x == pytest.approx(predicted, rel=0.1)
+    assert f"that is {predicted:.3g} m, against the steady x error bound measured, {x:.3g} m" in html
+    assert "<details><summary>Every metric" in html and "<th>unit</th>" in html

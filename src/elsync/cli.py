@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import shlex
+import sys
 import tempfile
 from pathlib import Path
 from typing import Annotated, NoReturn
@@ -37,9 +39,50 @@ def _sentence(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}"
 
 
+# what an option's value is, in words (typer would print the Python type: <int>, <list[str]>)
+_WORDS = {"scenario": "SCENARIO", "scheme": "SCHEME", "schemes": "A,B,…", "set_": "KEY=VALUE", "grid": "KEY=V1,V2,…",
+          "gains": "FILE", "out": "DIR", "run_dir": "DIR", "findings": "DIR", "scheduler": "tcp://HOST:PORT",
+          "bracket": "LOW,HIGH", "weights": "NAME=W,…", "follower": "NAME", "parameter": "KEY",
+          "objective": "optimum|protocol", "protocol": "paper|settling"}  # fmt: skip
+_TYPES = {"int": "N", "float": "X", "Path": "PATH", "str": "TEXT"}
+
+
+def _in_words(param) -> None:
+    """An option's value hint as a word (``N``, ``FILE``, ``KEY=VALUE``), a flag's as none."""
+    if param.param_type_name == "argument":  # its name in capitals says it (SCENARIO, RUN_DIR): no type beside
+        param.metavar = param.metavar or param.name.upper()
+        param.display_type_rich = lambda ctx: None
+        return
+    if param.metavar is not None:
+        return
+    if getattr(param, "is_flag", False):
+        param.metavar = ""
+        return
+    kind = str(param.bare_type()).removeprefix("list[").removesuffix("]") if hasattr(param, "bare_type") else ""
+    param.metavar = _WORDS.get(param.name) or _TYPES.get(kind)
+
+
 class _Guarded(TyperGroup):
     """Every command's errors as one sentence and an exit code, never a traceback (``--debug``
-    or ``ELSYNC_DEBUG=1`` shows it): 2 for bad input or a failed run, 130 for an interrupt."""
+    or ``ELSYNC_DEBUG=1`` shows it): 2 for bad input or a failed run, 130 for an interrupt.
+    Every option's value hint in words."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        for command in [self, *self.commands.values()]:
+            for param in command.params:
+                _in_words(param)
+            command.get_help_option = self._wordless_help(command.get_help_option)
+
+    @staticmethod
+    def _wordless_help(make):
+        def get_help_option(ctx):
+            option = make(ctx)
+            if option is not None:
+                option.metavar = ""
+            return option
+
+        return get_help_option
 
     def invoke(self, ctx):
         try:
@@ -61,12 +104,27 @@ class _Guarded(TyperGroup):
             raise typer.Exit(2) from None
 
 
-app = typer.Typer(cls=_Guarded, add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Output coordination control of Euler–Lagrange systems.")  # fmt: skip
+app = typer.Typer(cls=_Guarded, add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from elsync._version import __version__
+
+        console.print(f"elsync {__version__}")
+        raise typer.Exit()
 
 
 @app.callback()
-def _options(debug: Annotated[bool, typer.Option("--debug", help="show the traceback of an error")] = False) -> None:
+def _options(
+    debug: Annotated[bool, typer.Option("--debug", help="show the traceback of an error")] = False,
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="print elsync's version and exit")] = False,
+) -> None:
+    """Output coordination control of Euler–Lagrange systems: a follower synchronized to a leader
+    it only measures, through the kinematic or the dynamic observer (Kyrkjebø).
+
+    Example: elsync paper --out results    (the paper's study: report, figures, table)"""
     _DEBUG["on"] = debug or os.environ.get("ELSYNC_DEBUG", "") not in ("", "0")
 
 
@@ -135,12 +193,19 @@ def _fail(exc: ElsyncError, out: Path, clear: tuple[str, ...] = RUN_FILES) -> No
 
 @app.command()
 def scenarios() -> None:
-    """List the packaged scenarios."""
+    """List the packaged scenarios, by family, each with its description on a line.
+
+    Example: elsync scenarios"""
     from elsync.scenario import packaged_scenarios
 
-    table = Table("scenario", "description")
-    for name, desc in packaged_scenarios().items():
-        table.add_row(name, desc)
+    table = Table("scenario", "what it is", box=box.SIMPLE_HEAD)
+    family = None
+    for name, desc in sorted(packaged_scenarios().items()):
+        if name.split("/")[0] != family:
+            family = name.split("/")[0]
+            table.add_row(f"[bold]{family}/[/bold]", "[bold]" + {"paper": "the paper's Section 4: Cybership II ships",
+                          "robot": "Section 3.1: robot manipulators"}.get(family, "") + "[/bold]")  # fmt: skip
+        table.add_row(f"  {name}", desc if len(desc) <= 100 else desc[:99].rsplit(" ", 1)[0] + " …")
     console.print(table)
 
 
@@ -150,7 +215,9 @@ def leader(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results"),
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
 ) -> None:
-    """Simulate the leader ship alone under its tracking controller."""
+    """Simulate the leader alone under its tracking controller (its path and tracking error).
+
+    Example: elsync leader paper/nominal --out results/leader"""
     from elsync.report.figures import leader_figure
     from elsync.sim.run import run_leader, save
 
@@ -275,7 +342,9 @@ def paper(
                                                   "here for those shares (0: none)")] = 24,
 ) -> None:
     """The paper's Section 4 study: six scenarios, both schemes, figures, table and report; each
-    headline verdict beside the share of the gain space that agrees with it."""
+    headline verdict beside the share of the gain space that agrees with it.
+
+    Example: elsync paper --out results --seeds 10"""
     from rich.progress import Progress
 
     from elsync.job import run_study, total_runs
@@ -294,6 +363,7 @@ def paper(
         try:
             result = run_study(out, seeds=seeds, overrides=_gains_file(gains), schemes=chosen,
                                retry_failed=retry_failed, findings_samples=findings_samples, findings_dir=findings,
+                               command=shlex.join(["elsync", *sys.argv[1:]]),
                                progress=lambda label: bar.update(task, advance=1, description=label))  # fmt: skip
         except ElsyncError as exc:
             _fail(exc, out)
@@ -329,7 +399,9 @@ def sweep(
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
 ) -> None:
     """Monte Carlo over seeds and a grid over any scenario field, on Dask; resumable. A run that
-    fails is recorded with its reason (runs/<id>/failed.json, failures.csv) and the sweep goes on."""
+    fails is recorded with its reason (runs/<id>/failed.json, failures.csv) and the sweep goes on.
+
+    Example: elsync sweep paper/noise --seeds 20 --grid schemes.kinematic.gains.Kp=10,20,40 --out sw"""
     from rich.progress import Progress
 
     from elsync.batch import grid_points, parse_grid
@@ -413,7 +485,9 @@ def replay(
     run_dir: Annotated[Path, typer.Argument(help="a sweep's runs/<run-id> folder")],
     out: Annotated[Path | None, typer.Option(help="where to write result.nc (default: run_dir)")] = None,
 ) -> None:
-    """Re-run one sweep run from its record (scenario, scheme, seed, overrides)."""
+    """Re-run one sweep run from its record (scenario, scheme, seed, overrides).
+
+    Example: elsync replay sw/runs/kinematic-0123abcd"""
     from elsync.sim.run import run as run_one
     from elsync.sim.run import save
 
@@ -443,7 +517,7 @@ def replay(
 @app.command()
 def animate(
     run_dir: Annotated[Path, typer.Argument(help="a run's folder (its result.nc), as elsync run writes it")],
-    out: Annotated[Path | None, typer.Option(help="FILE.gif, or FILE.mp4 where ffmpeg is installed "
+    out: Annotated[Path | None, typer.Option(metavar="FILE", help="FILE.gif, or FILE.mp4 where ffmpeg is installed "
                                              "(default: RUN_DIR/animation.gif)")] = None,
     frames: Annotated[int, typer.Option(min=2, help="instants shown, spread evenly over the run")] = 120,
     fps: Annotated[float, typer.Option(min=0.1, help="frames per second")] = 12.0,
@@ -472,11 +546,13 @@ def animate(
 
 @app.command()
 def bench(
+    scenario: Annotated[str, typer.Argument(help="scenario to time")] = "paper/nominal",
     json_out: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     repeats: Annotated[int, typer.Option(min=1, help="repeats of the elsync runs")] = 7,
-    scenario: Annotated[str, typer.Option(help="scenario to time")] = "paper/nominal",
 ) -> None:
-    """Time elsync's compiled run against a numpy loop, python-control and CasADi's VM."""
+    """Time elsync's compiled run against a numpy loop, python-control and CasADi's VM.
+
+    Example: elsync bench paper/nominal --repeats 5"""
     from elsync.bench import bench as run_bench
     from elsync.bench import format_bench
 
@@ -492,7 +568,9 @@ def codegen(
     follower: Annotated[str | None, typer.Option(help="one of the scenario's [[followers]] (default: first)")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
 ) -> None:
-    """Dependency-free C of the follower's sampled-data controller (step, API header, example, Makefile)."""
+    """Dependency-free C of the follower's sampled-data controller (step, API header, example, Makefile).
+
+    Example: elsync codegen paper/nominal-sampled --scheme dynamic --out results/c"""
     from elsync.deploy import Follower
     from elsync.deploy import codegen as write_c
 
@@ -509,7 +587,9 @@ def serve_follower(
     rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
     idle_timeout: Annotated[float, typer.Option(help="stop after this many seconds without a packet")] = 3.0,
 ) -> None:
-    """The follower's controller as a UDP server: measurement packets in, τ packets out."""
+    """The follower's controller as a UDP server: measurement packets in, τ packets out.
+
+    Example: elsync serve-follower paper/nominal --scheme dynamic --port 9870"""
     from elsync.udp import serve_follower as serve
 
     result = serve(scenario, scheme, port, rate, idle_timeout)
@@ -521,12 +601,14 @@ def serve_follower(
 @app.command("serve-plant")
 def serve_plant(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
-    follower: Annotated[str, typer.Option(help="HOST:PORT of a running serve-follower")],
+    follower: Annotated[str, typer.Option(metavar="HOST:PORT", help="HOST:PORT of a running serve-follower")],
     scheme: Annotated[str, typer.Option(help="scheme (for the scenario's initial state and gains)")] = "kinematic",
     seconds: Annotated[float, typer.Option(help="how long to run, in real time")] = 10.0,
     rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
 ) -> None:
-    """Simulate the ships in real time and exchange packets with a serve-follower."""
+    """Simulate the ships in real time and exchange packets with a serve-follower.
+
+    Example: elsync serve-plant paper/nominal --follower 127.0.0.1:9870 --seconds 10"""
     from elsync.udp import run_plant
 
     host, _, port = follower.rpartition(":")
@@ -542,7 +624,9 @@ def udp_loop(
     seconds: Annotated[float, typer.Option(help="how long to run, in real time")] = 10.0,
     rate: Annotated[float, typer.Option(help="sample rate [Hz]")] = 100.0,
 ) -> None:
-    """Start serve-follower as a process and run the plant against it over UDP on loopback."""
+    """Start serve-follower as a process and run the plant against it over UDP on loopback.
+
+    Example: elsync udp-loop paper/nominal --scheme dynamic --seconds 10 --rate 100"""
     from elsync.udp import udp_loop as run_loop
 
     _print_loop(run_loop(scenario, scheme, seconds, rate))
@@ -563,7 +647,9 @@ def check_gains(
     samples: Annotated[int, typer.Option(min=1, help="states of the envelope to sample")] = 200,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
-    """The paper's sufficient gain conditions over the operating envelope; exit 1 if any fails."""
+    """The paper's sufficient gain conditions over the operating envelope; exit 1 if any fails.
+
+    Example: elsync check paper/theorem4 --scheme dynamic"""
     from elsync.analysis.conditions import check_with_bound
     from elsync.scenario import load_scenario
 
@@ -612,7 +698,9 @@ def tune(
 ) -> None:  # fmt: skip
     """Tune the gains by CMA-ES under the gain conditions of `elsync check`: a weighted
     objective under the actuator limits, or the paper's protocol. Writes a gains TOML for
-    `--gains`."""
+    `--gains`.
+
+    Example: elsync tune paper/nominal --scheme kinematic --generations 20 --out results/gains.toml"""
     from rich.progress import Progress
 
     from elsync.analysis.tuning import Weights, gains_toml
@@ -663,13 +751,15 @@ def tune(
 
 @app.command()
 def protocol(
+    scenario: Annotated[str, typer.Argument(help="the nominal scenario")] = "robot/puma-nominal",
     parameter: Annotated[str, typer.Option(help="the dynamic gain to tune (scalar × I)")] = "schemes.dynamic.gains.Kp",
-    scenario: Annotated[str, typer.Option(help="the nominal scenario")] = "robot/puma-nominal",
     bracket: Annotated[str, typer.Option(help="LOW,HIGH: where to look for the gain")] = "100,1000",
 ) -> None:
     """The one-gain protocol: one dynamic gain by Brent's method so that both schemes' nominal
     error regions have the same size (the Puma's shipped dynamic gains; the others come from
-    `elsync tune --objective protocol`, which also keeps Theorem 4's conditions)."""
+    `elsync tune --objective protocol`, which also keeps Theorem 4's conditions).
+
+    Example: elsync protocol robot/puma-nominal --bracket 100,1000"""
     from elsync.study import match_regions
 
     try:

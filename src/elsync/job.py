@@ -38,6 +38,7 @@ def run_study(
     out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
     overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS, schemes: tuple[str, ...] = (),
     retry_failed: bool = False, findings_samples: int = FINDINGS_SAMPLES, findings_dir: str | Path | None = None,
+    command: str | None = None,
 ) -> dict:
     """Run every case for both schemes and write runs, figures, summary and report under
     ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every ship
@@ -47,7 +48,8 @@ def run_study(
     with it: ``findings_dir`` an earlier ``elsync findings`` folder to read, or else
     ``findings_samples`` pairs drawn and run here (into ``out/findings``; 0: none). The six cases
     run again with paper/theorem4's gains (under ``out/theorem4``), their verdicts beside. Returns
-    where everything went, how long it took and the verdicts (:func:`verdicts`)."""
+    where everything went, how long it took and the verdicts (:func:`verdicts`); ``command``: the
+    command line the report names."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
@@ -112,7 +114,7 @@ def run_study(
     gain_space = _findings(out, findings_samples, findings_dir, min(seeds, 2), progress)
     beside_summary = summarize(beside) if beside else None
     report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1],
-                          failed, gain_space, beside_summary)  # fmt: skip
+                          failed, gain_space, beside_summary, command)  # fmt: skip
     return {"runs": len(records) + len(beside) + (two_sided[0] is not None), "resumed": len(REUSED),
             "failed": failed, "out": str(out), "report": str(report), "seconds": time.perf_counter() - t0,
             "verdicts": verdicts(summary, beside_summary, gain_space)}  # fmt: skip

@@ -273,21 +273,22 @@ def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], se
                  overrides: dict | None = None, robots: tuple[list, dict] | None = None,
                  others: tuple[str, ...] = (), two_sided: dict | None = None,
                  failed: list[tuple[str, str]] | None = None, gain_space: dict | None = None,
-                 beside: pd.DataFrame | None = None) -> Path:  # fmt: skip
+                 beside: pd.DataFrame | None = None, command: str | None = None, made: str | None = None,
+                 ) -> Path:  # fmt: skip
     """The self-contained HTML report; ``robots``: the robot section's records and figures;
     ``others``: other schemes run on every case; ``two_sided``: the two-sided run's metrics;
     ``failed``: the runs that failed (folder, reason); ``gain_space``: what ``elsync findings``
     found (findings.json's content), set beside each verdict and in a section of its own;
-    ``beside``: the summary of the cases run with the Theorem-4 gains, their verdicts beside."""
+    ``beside``: the summary of the cases run with the Theorem-4 gains, their verdicts beside;
+    ``command``: the command line that made it; ``made``: when (default: now)."""
     robot_html = _safe(robot.section_html, *robots, _img) if robots else ""
     figure = gain_space.get("figure") if gain_space else None
     space_html = (_safe(findings_report.section_html, gain_space, Path(figure) if figure and Path(figure).exists()
                         else None, _img) if gain_space else "")  # fmt: skip
     figures = {k: p for k, p in figures.items() if p is not None}
     summary = summary[summary.scenario.str.startswith("paper/")]
-    main = summary[summary.metric.isin(["coordination_error_bound", "coordination_velocity_error_bound",
-                                        "estimation_velocity_bound", "tau_peak", "settling_time"])]  # fmt: skip
-    table = main.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—")
+    table = _table_html(summary[summary.metric.isin(COMPARED)])
+    full = _table_html(summary)
     scen = "".join(f"<tr><th>{c.scenario}</th><td>{c.figure}</td><td>{_scenario_block(c.scenario)}</td></tr>"
                    for c in CASES)  # fmt: skip
     headings = {c.figure: f"{c.figure.replace('fig', 'Figure ')}, {c.scenario}: the errors over time" for c in CASES}
@@ -302,10 +303,13 @@ def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], se
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}
 table{{border-collapse:collapse;font-size:13px}} td,th{{border:1px solid #ccc;padding:3px 6px}}
 .ok{{color:#070}} .bad{{color:#b00;font-weight:bold}}</style></head><body>
-<h1>Kinematic vs dynamic observers: Section 4 reproduced</h1>
-<p>elsync {__version__}. Cybership II leader and follower, RK4 at dt = {nominal.dt:g} s over {nominal.t_end:g} s.
-Random scenarios (force, noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus
-leader.</p>
+<h1>Kinematic vs dynamic observers for output coordination control: Section 4 reproduced</h1>
+<p>Reproducing and testing E. Kyrkjebø, “Dynamic and kinematic observers for output coordination control of
+Euler–Lagrange systems: a comparison and applications”, <i>Modeling, Identification and Control</i> (MIC), 2015.
+Made by elsync {__version__} on {html.escape(made or _now())}{_command_html(command)}.
+Cybership II leader and follower, RK4 at dt = {nominal.dt:g} s over {nominal.t_end:g} s. Random scenarios (force,
+noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus leader (or its station).</p>
+{TOC}
 <h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
 to a region of about the same size in the nominal case){" — here overridden by a gains file" if overrides else ""}.
@@ -327,9 +331,12 @@ positions, inside the follower's controller. Medians over seeds, worst of x and 
 {_safe(_filter_html, summary)}
 <p>Its lag limits the cut-off: lower ones destabilize the loops with these gains, the dynamic one first (see the
 scenario file).</p>
-<h2>Table</h2>{table}<p>—: no number (a settling time where the error does not settle, with its reason in the
-run's metrics.json, or a ratio without a nominal value). Every metric, per DOF, is in <code>summary.csv</code> and
-<code>summary.md</code>.</p>
+<h2>Table</h2><p>The metrics the comparison reads, per case, scheme and DOF (units per row; the region is the
+x–y one, in metres, the settling time in seconds).</p>{table}<p>—: no number (a settling time where the error does
+not settle, with its reason in the run's metrics.json, or a ratio without a nominal value).</p>
+<details><summary>Every metric (as <code>summary.csv</code> and <code>summary.md</code> have them)</summary>{full}
+</details>
+<h2>The kinematic scheme's steady error</h2><p>{_safe(_offset_html, summary, overrides)}</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
 two; left the transient, right the steady state on its own scale. After each, the same case's paths (the leader and
 both followers, the hulls at scale) and the followers' forces against Cybership II's actuator limits (Section 4.5's,
@@ -340,8 +347,84 @@ shaded; the scale logarithmic beyond them), over the first {OVERVIEW_END:g} s.</
 {_two_sided_html(two_sided)}
 {robot_html}
 </body></html>"""
-    write_text(path, doc)
+    write_text(path, _with_contents(doc))
     return path
+
+
+COMPARED = ("coordination_error_region", "coordination_error_bound", "coordination_velocity_error_bound",
+            "estimation_velocity_bound", "tau_peak", "tau_rms", "settling_time", "settling_time_common_band")
+_UNITS = {"coordination_error": ("m", "rad"), "coordination_velocity": ("m/s", "rad/s"),
+          "estimation_position": ("m", "rad"), "estimation_velocity": ("m/s", "rad/s"), "tau": ("N", "N m")}
+TOC = "<!--contents-->"
+
+
+def _unit(metric: str, dof: str) -> str:
+    """A row's unit: a ship's x, y in metres (newtons for forces), ψ in radians (newton metres)."""
+    if metric.startswith(("settling", "orientation_settling")):
+        return "s"
+    if metric == "coordination_error_region":
+        return "m"
+    if metric == "saturated_fraction":
+        return ""
+    kind = next((v for k, v in _UNITS.items() if metric.startswith(k)), ("", ""))
+    return kind[1] if dof == "psi" else kind[0]
+
+
+def _table_html(rows: pd.DataFrame) -> str:
+    rows = rows.copy()
+    rows.insert(4, "unit", [_unit(m, d) for m, d in zip(rows.metric, rows.dof, strict=True)])
+    return rows.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—")
+
+
+def _command_html(command: str | None) -> str:
+    return f" with <code>{html.escape(command)}</code>" if command else ""
+
+
+def _now() -> str:
+    import datetime
+
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+
+
+def _with_contents(doc: str) -> str:
+    """The report with an id on each section heading and their list where :data:`TOC` stands."""
+    import re
+
+    entries = []
+
+    def anchor(m: re.Match) -> str:
+        title = m.group(1)
+        slug = re.sub(r"[^a-z0-9]+", "-", re.sub(r"<[^>]+>", "", title).lower()).strip("-")
+        entries.append(f'<li><a href="#{slug}">{title}</a></li>')
+        return f'<h2 id="{slug}">{title}</h2>'
+
+    doc = re.sub(r"<h2>(.*?)</h2>", anchor, doc)
+    return doc.replace(TOC, f"<nav><b>Contents</b><ol>{''.join(entries)}</ol></nav>", 1)
+
+
+def _offset_html(summary: pd.DataFrame, overrides: dict | None) -> str:
+    """Why the kinematic follower keeps a steady error (the constant x offset of its figures):
+    eq. (21) is driven by −M L1 J(xm) νm, so with the leader at a steady speed the error settles
+    where Kp e + Kd Λ e balances it, e ≈ −M L1 ẋm / (Kp + Kd Λ); predicted against measured."""
+    from elsync.plants import make_plant
+
+    sc = load_scenario("paper/nominal", overrides)
+    g = sc.gains("kinematic")
+    mass = float(make_plant(sc.control).M(np.zeros(3))[0, 0])  # surge, heading 0
+    speed = float(sc.leader.reference.U)
+    stiffness = float(g["Kp"][0, 0] + g["Kd"][0, 0] * g["lam"][0, 0])
+    predicted = mass * float(g["L1"][0, 0]) * speed / stiffness
+    measured = headline(summary, "paper/nominal", "kinematic", "coordination_error_bound")
+    x = summary[(summary.scenario == "paper/nominal") & (summary.scheme == "kinematic")
+                & (summary.metric == "coordination_error_bound") & (summary.dof == "x")]["median"]  # fmt: skip
+    shown = f"{float(x.iloc[0]):.3g} m" if len(x) else f"{measured[0]:.3g} m (worst of x, y)"
+    return (f"Its closed loop (21) is driven by −M L1 J(xm) νm: while the leader moves at its steady speed, the error "
+            f"settles where the controller's stiffness Kp + Kd Λ balances that push, e ≈ −M L1 ẋm / (Kp + Kd Λ). In "
+            f"x (surge: M = {mass:.3g} kg, L1 = {float(g['L1'][0, 0]):.3g}, ẋm ≈ U = {speed:g} m/s, Kp + Kd Λ = "
+            f"{stiffness:.3g} N/m) that is {predicted:.3g} m, against the steady x error bound measured, {shown}: "
+            "the constant x offset of the kinematic rows of the figures is this, not a bias of the observer. The "
+            "dynamic scheme's closed loop has no such term: Theorem 4 ties its ultimate bound to the leader's "
+            "acceleration instead.")  # fmt: skip
 
 
 def baseline_figure(first: dict, path: Path) -> Path:
