@@ -180,3 +180,20 @@ def test_several_followers_each_drawn_and_their_metrics_as_metrics_json_has_them
     assert elsync.metrics(two)["followers"]["port"]["coordination_error_region"] == json.loads(
         (tmp_path / "metrics.json").read_text())["followers"]["port"]["coordination_error_region"]  # fmt: skip
     assert (tmp_path / "trajectory.png").stat().st_size > 10_000 and (tmp_path / "forces.png").exists()
+
+
+def test_the_paper_s_figure_panels_each_on_their_own_scale_with_units(ships):
+    """Figures 3–8: each of the 8 panels spans its own data (no fixed ±2 flattening the velocity
+    rows), is labelled with its unit and its scheme, and draws the run's errors."""
+    from elsync.report.paper import paper_panels
+
+    fig = paper_panels(ships, 10.0, "Figure 3")
+    assert len(fig.axes) == 8
+    for ax in fig.axes:
+        top = max(float(np.abs(line.get_ydata()).max()) for line in ax.get_lines())
+        assert ax.get_ylim()[1] == pytest.approx(1.15 * top)
+        assert "[m" in ax.get_ylabel() and "scheme" in ax.get_title()
+    k = ships["kinematic"]
+    x = fig.axes[4].get_lines()[0]  # kinematic position, transient: x
+    np.testing.assert_array_equal(x.get_ydata(), (k.follower_position - k.coordination_target).sel(
+        dof="x", time=slice(0.0, 10.0)).values)  # fmt: skip

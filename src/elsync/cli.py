@@ -693,7 +693,7 @@ def tune(
     diagonal: Annotated[bool, typer.Option("--diagonal", help="one gain per DOF instead of a scalar times I")] = False,
     seed: Annotated[int, typer.Option(help="CMA-ES seed")] = 0,
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override (the start, e.g.)")] = None,
-    out: Annotated[Path, typer.Option(help="where to write the gains TOML")] = Path("results/gains.toml"),
+    out: Annotated[Path, typer.Option(metavar="FILE", help="the gains TOML to write")] = Path("results/gains.toml"),
     no_check: Annotated[bool, typer.Option("--no-check", help="do not require the elsync check conditions")] = False,
 ) -> None:  # fmt: skip
     """Tune the gains by CMA-ES under the gain conditions of `elsync check`: a weighted

@@ -32,12 +32,19 @@ from elsync.study.paper import (
     headline,
 )
 
-ROW_TITLE = {"dynamic": "Obs.-contr. error", "kinematic": "Virt. vehicle error"}
+# the rows the paper labels "Obs.-contr. error" and "Virt. vehicle error", by their scheme
+ROW_TITLE = {"dynamic": "dynamic scheme", "kinematic": "kinematic scheme"}
 
 
 def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, title: str) -> Path:
-    """Rows: dynamic position, dynamic velocity, kinematic position, kinematic velocity errors;
-    columns: the transient (0 to ``transient_end``) and the steady state, each with its scale."""
+    """:func:`paper_panels` written to ``path``."""
+    return save_figure(paper_panels(runs, transient_end, title), path)
+
+
+def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str):
+    """The paper's Figures 3–8 layout. Rows: dynamic position, dynamic velocity, kinematic
+    position, kinematic velocity errors; columns: the transient (0 to ``transient_end``) and the
+    steady state; every panel on its own scale, with its unit."""
     fig = new_figure(figsize=(11, 11))
     axes = fig.subplots(4, 2, gridspec_kw={"width_ratios": [1, 1.6]})  # fmt: skip
     for r, (scheme, kind) in enumerate((s, k) for s in SCHEMES for k in ("position", "velocity")):
@@ -54,19 +61,17 @@ def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, 
                 ax.plot(shown.time, shown.sel(dof=dof), color=COLORS[dof], lw=0.9, label=LABELS[dof])
             ax.set_xlim(*window)
             ax.grid(alpha=0.3)
-            if c == 0:
-                lim = max(2.0, math.ceil(float(np.abs(part).max())))
-                ax.set_ylim(-lim, lim)
-                ax.set_ylabel(f"{ROW_TITLE[scheme]}\n{kind} {unit}")
-            else:
-                lim = float(np.abs(part).max()) * 1.15 or 1.0
-                ax.set_ylim(-lim, lim)
-            ax.set_title(f"{scheme} · {kind}" + ("" if c == 0 else " (steady state)"), fontsize=9)
+            # each panel on its own scale: the paper's ±2 flattens the velocity rows
+            lim = float(np.abs(part).max()) * 1.15 or 1.0
+            ax.set_ylim(-lim, lim)
+            ax.set_ylabel(f"{ROW_TITLE[scheme]}\n{kind} {unit}" if c == 0 else f"{kind} {unit}", fontsize=8)
+            ax.set_title(f"{scheme} scheme · {kind} error" + (f" · transient, 0–{transient_end:g} s" if c == 0
+                         else " · steady state"), fontsize=9)  # fmt: skip
             if r == 3:
                 ax.set_xlabel("time [s]")
     axes[0, 1].legend(ncol=3, loc="upper right", fontsize=8)
-    fig.suptitle(title)
-    return save_figure(fig, path)
+    fig.suptitle(f"{title}: the errors, follower minus its target (the leader), x, y [m] and ψ [rad]")
+    return fig
 
 
 OVERVIEW_END = 40.0  # the paths and forces of the report's overviews: the transient and the start of the steady state
