@@ -114,3 +114,27 @@ def test_version_and_every_help_in_words_with_an_example():
     listed = re.findall(r"^\s+((?:paper|robot)/[\w-]+)\s", runner.invoke(app, ["scenarios"], terminal_width=200).output,
                         re.M)  # fmt: skip
     assert listed == sorted(listed) and "paper/theorem4" in listed and "robot/puma-nominal" in listed
+
+
+def test_progress_off_a_terminal_is_one_line_per_phase_and_none_with_quiet(capsys, tmp_path):
+    from elsync import cli
+
+    labels = ["building and compiling the closed loops (or loading them): 1 of 3",
+              "building and compiling the closed loops (or loading them): 3 of 3",
+              "paper/nominal kinematic seed 0", "paper/nominal kinematic seed 1", "paper/nominal dynamic seed 0",
+              "drawing the figures and writing the runs' files: 1 of 2"]  # fmt: skip
+    for kind in (cli._Lines, cli._Silent):
+        with kind() as bar:
+            task = bar.add_task("paper study", total=5)
+            for label in labels:
+                bar.update(task, advance=1, description=label)
+        lines = capsys.readouterr().out.splitlines()
+        if kind is cli._Silent:
+            assert lines == []
+        else:
+            assert lines == ["paper study (5 steps)", "building and compiling the closed loops (or loading them)",
+                             "paper/nominal kinematic", "paper/nominal dynamic",
+                             "drawing the figures and writing the runs' files"]  # fmt: skip
+    (tmp_path / "a-file").write_text("")
+    res = runner.invoke(app, ["--quiet", "run", "paper/nominal", "--out", str(tmp_path / "a-file" / "run")])
+    assert res.exit_code == 2 and "error" in res.output  # quiet keeps the errors

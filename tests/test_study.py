@@ -81,8 +81,10 @@ def test_saturation_limits_never_exceeded(scheme):
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
     # the Puma's loops are tested in test_robot; a baseline as another scheme on every case
-    return out, run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"),
-                          findings_samples=3)  # fmt: skip
+    statuses: list[str] = []
+    result = run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"),
+                       findings_samples=3, status=statuses.append)  # fmt: skip
+    return out, result | {"statuses": statuses}
 
 
 def test_study_writes_every_output(study):
@@ -335,3 +337,16 @@ def test_the_report_names_the_paper_has_contents_and_explains_the_kinematic_offs
     assert x == pytest.approx(predicted, rel=0.1)
     assert f"that is {predicted:.3g} m, against the steady x error bound measured, {x:.3g} m" in html
     assert "<details><summary>Every metric" in html and "<th>unit</th>" in html
+
+
+def test_the_study_tells_what_it_does_where_no_run_advances(study):
+    """Compiling, drawing and writing, and the findings each say how far they are (the bar sat
+    at 0 % while compiling and at 100 % while writing)."""
+    import re
+
+    statuses = study[1]["statuses"]
+    for phase in ("building and compiling the closed loops", "drawing the figures and writing", "findings over 3"):
+        told = [s for s in statuses if s.startswith(phase)]
+        assert told, phase
+        done, total = map(int, re.search(r"(\d+) of (\d+)$", told[-1]).groups())
+        assert done == total > 0 or phase.startswith("findings"), told[-1]

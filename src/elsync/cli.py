@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shlex
 import sys
 import tempfile
@@ -107,6 +108,57 @@ class _Guarded(TyperGroup):
 app = typer.Typer(cls=_Guarded, add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False)
 
 
+_QUIET = {"on": False}  # set by the app's --quiet option
+
+
+class _Lines:
+    """Progress where there is no terminal to redraw (a log, a pipe, CI): one line per phase,
+    the phase being what a label says before its first colon (or the whole label), with a bar's
+    count where it has one; the same calls as :class:`rich.progress.Progress`."""
+
+    def __init__(self) -> None:
+        self.phase: str | None = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def add_task(self, description: str, total: float | None = None, **_) -> int:
+        self._say(description, total)
+        return 0
+
+    def update(self, task: int, description: str | None = None, total: float | None = None, **_) -> None:
+        if description is not None:
+            self._say(description, total)
+
+    def _say(self, label: str, total: float | None) -> None:
+        phase = label.split(":", 1)[0] if ":" in label else re.sub(r" seed \d+.*$", "", label)
+        if phase != self.phase:
+            self.phase = phase
+            console.print(f"{phase}{f' ({total:g} steps)' if total else ''}", soft_wrap=True)
+
+
+class _Silent(_Lines):
+    """``--quiet``: no progress at all (errors and the results still said)."""
+
+    def _say(self, label: str, total: float | None) -> None:
+        return None
+
+
+def _progress():
+    """The progress display: a live bar on a terminal, one line per phase elsewhere, none with
+    ``--quiet``."""
+    from rich.progress import Progress
+
+    if _QUIET["on"]:
+        return _Silent()
+    if not console.is_terminal:
+        return _Lines()
+    return Progress(console=console, transient=True)
+
+
 def _version(value: bool) -> None:
     if value:
         from elsync._version import __version__
@@ -120,12 +172,15 @@ def _options(
     debug: Annotated[bool, typer.Option("--debug", help="show the traceback of an error")] = False,
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
                                           help="print elsync's version and exit")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", help="no progress display (results and errors still said)")]
+    = False,
 ) -> None:
     """Output coordination control of Euler–Lagrange systems: a follower synchronized to a leader
     it only measures, through the kinematic or the dynamic observer (Kyrkjebø).
 
     Example: elsync paper --out results    (the paper's study: report, figures, table)"""
     _DEBUG["on"] = debug or os.environ.get("ELSYNC_DEBUG", "") not in ("", "0")
+    _QUIET["on"] = quiet
 
 
 def _out_dir(out: Path, option: str = "--out") -> Path:
@@ -345,7 +400,6 @@ def paper(
     headline verdict beside the share of the gain space that agrees with it.
 
     Example: elsync paper --out results --seeds 10"""
-    from rich.progress import Progress
 
     from elsync.job import run_study, total_runs
     from elsync.schemes import get
@@ -358,12 +412,14 @@ def paper(
         get(s)
     if findings is not None and not (findings / "findings.json").is_file():
         raise InputError(f"--findings: {findings} holds no findings.json (the folder an `elsync findings --out` wrote)")
-    with Progress(console=console, transient=True) as bar:
-        task = bar.add_task("paper study", total=total_runs(seeds, schemes=chosen))
+    with _progress() as bar:
+        shares = findings is not None or findings_samples > 0  # (one step more: the gain space's shares)
+        task = bar.add_task("paper study", total=total_runs(seeds, schemes=chosen) + shares)
         try:
             result = run_study(out, seeds=seeds, overrides=_gains_file(gains), schemes=chosen,
                                retry_failed=retry_failed, findings_samples=findings_samples, findings_dir=findings,
                                command=shlex.join(["elsync", *sys.argv[1:]]),
+                               status=lambda label: bar.update(task, description=label),
                                progress=lambda label: bar.update(task, advance=1, description=label))  # fmt: skip
         except ElsyncError as exc:
             _fail(exc, out)
@@ -402,7 +458,6 @@ def sweep(
     fails is recorded with its reason (runs/<id>/failed.json, failures.csv) and the sweep goes on.
 
     Example: elsync sweep paper/noise --seeds 20 --grid schemes.kinematic.gains.Kp=10,20,40 --out sw"""
-    from rich.progress import Progress
 
     from elsync.batch import grid_points, parse_grid
     from elsync.scenario import load_scenario
@@ -412,7 +467,7 @@ def sweep(
     parsed = parse_grid(grid or [])
     for point in grid_points(parsed):  # refuse a bad grid before starting any worker
         load_scenario(scenario, point).gains(scheme)
-    with Progress(console=console, transient=True) as bar:
+    with _progress() as bar:
         task = bar.add_task(f"sweep {scenario} {scheme}", total=None)
         def advance(i: int, n: int) -> None:
             bar.update(task, completed=i, total=n)
@@ -450,11 +505,10 @@ def findings(
     headline pair by its written rule in findings.json. Resumable, on Dask.
 
     Example: elsync findings --samples 200 --seeds 5 --out findings"""
-    from rich.progress import Progress
 
     from elsync.findings import findings as run_findings  # (it refuses a protocol it has not, before any work)
 
-    with Progress(console=console, transient=True) as bar:
+    with _progress() as bar:
         task = bar.add_task("findings", total=None)
 
         def advance(stage: str, i: int, n: int) -> None:
@@ -701,7 +755,6 @@ def tune(
     `--gains`.
 
     Example: elsync tune paper/nominal --scheme kinematic --generations 20 --out results/gains.toml"""
-    from rich.progress import Progress
 
     from elsync.analysis.tuning import Weights, gains_toml
     from elsync.analysis.tuning import tune as run_tune
@@ -721,7 +774,7 @@ def tune(
     if out.exists() and out.is_dir():
         raise InputError(f"--out: {out} is a folder; name the gains file to write")
     _out_dir(out.parent)
-    with Progress(console=console, transient=True) as bar:
+    with _progress() as bar:
         task = bar.add_task("CMA-ES", total=generations)
 
         def advance(g: int, j: float) -> None:

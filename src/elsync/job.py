@@ -38,7 +38,7 @@ def run_study(
     out: str | Path, seeds: int = 10, progress: Callable[[str], None] | None = None,
     overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS, schemes: tuple[str, ...] = (),
     retry_failed: bool = False, findings_samples: int = FINDINGS_SAMPLES, findings_dir: str | Path | None = None,
-    command: str | None = None,
+    command: str | None = None, status: Callable[[str], None] | None = None,
 ) -> dict:
     """Run every case for both schemes and write runs, figures, summary and report under
     ``out``; ``overrides`` (for example the gains of ``elsync tune``) apply to every ship
@@ -49,9 +49,10 @@ def run_study(
     ``findings_samples`` pairs drawn and run here (into ``out/findings``; 0: none). The six cases
     run again with paper/theorem4's gains (under ``out/theorem4``), their verdicts beside. Returns
     where everything went, how long it took and the verdicts (:func:`verdicts`); ``command``: the
-    command line the report names."""
+    command line the report names; ``status(label)``: what is being done where no run advances
+    (compiling, drawing, the findings)."""
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     out = Path(out)
     t0 = time.perf_counter()
@@ -59,7 +60,7 @@ def run_study(
     for case in CASES:  # a scheme without gains is refused before anything runs
         for scheme in others:
             load_scenario(case.scenario, overrides).gains(scheme)
-    precompile(overrides=overrides, arms=arms)
+    precompile(overrides=overrides, arms=arms, status=status)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
     pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
@@ -105,13 +106,17 @@ def run_study(
             figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
                                                TWO_SIDED)  # fmt: skip
         robot_figures = robot_report.write_figures(robot_first, out / "figures", pool, arms)
+        pending = [*figures.values(), *robot_figures.values(), *writes]
+        for done, _ in enumerate(as_completed(pending), 1):  # (a failed one is told apart below)
+            if status:
+                status(f"drawing the figures and writing the runs' files: {done} of {len(pending)}")
         figures = {k: _result(f) for k, f in figures.items()}
         robot_figures = {k: p for k, f in robot_figures.items() if (p := _result(f)) is not None}
         for w in writes:
             w.result()
     robots = (robot_records, robot_figures) if arms else None
     failed = [(str(d.relative_to(out)), reason) for d, reason in FAILED]
-    gain_space = _findings(out, findings_samples, findings_dir, min(seeds, 2), progress)
+    gain_space = _findings(out, findings_samples, findings_dir, min(seeds, 2), progress, status)
     beside_summary = summarize(beside) if beside else None
     report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1],
                           failed, gain_space, beside_summary, command)  # fmt: skip
@@ -149,7 +154,8 @@ def verdicts(summary, beside, gain_space: dict | None) -> list[dict]:
 
 
 def _findings(out: Path, samples: int, folder: str | Path | None, seeds: int,
-              progress: Callable[[str], None] | None) -> dict | None:  # fmt: skip
+              progress: Callable[[str], None] | None, status: Callable[[str], None] | None = None,
+              ) -> dict | None:  # fmt: skip
     """The gain-space answer the report sets beside its verdicts (None: none asked for)."""
     from elsync.findings import findings
     from elsync.sim.compile import package_digest
@@ -160,6 +166,8 @@ def _findings(out: Path, samples: int, folder: str | Path | None, seeds: int,
         if answer is None or "findings" not in answer:
             raise InputError(f"--findings: {path} is not the findings.json of an `elsync findings` run")
         answer.setdefault("figure", str(Path(folder) / "findings.png"))
+        if progress:
+            progress(f"findings: read from {folder}")
         return answer
     if samples <= 0:
         return None
@@ -167,7 +175,8 @@ def _findings(out: Path, samples: int, folder: str | Path | None, seeds: int,
     earlier = read_record(own / "findings.json")
     if earlier is not None and earlier.get("package") != package_digest():  # the study's own folder: redone
         shutil.rmtree(own)
-    answer = findings(samples, seeds, own, workers=2)
+    told = (lambda stage, i, n: status(f"findings over {samples} gain pairs: {stage} {i} of {n}")) if status else None
+    answer = findings(samples, seeds, own, workers=2, progress=told)
     if progress:
         progress(f"findings: {samples} gain pairs")
     return answer

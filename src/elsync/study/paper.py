@@ -3,6 +3,7 @@ ones; per-run files, Figures 3–8, a summary table and a self-contained report.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,11 +74,12 @@ def _compile_one(job: tuple[str, str, dict]) -> None:
     coordination_loop(load_scenario(job[0], job[2]), job[1])
 
 
-def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS) -> None:
+def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
+               status: Callable[[str], None] | None = None) -> None:  # fmt: skip
     """Build and compile every closed loop of the study in ``workers`` processes, into the disk
     cache (the runs then load them); compiling is most of a cold study's time."""
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from elsync.sim.compile import jit_enabled
 
@@ -90,7 +92,11 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     # start first, the short ones fill in; the ships' gains file does not apply to arms
     jobs = [(c, s, {}) for c, s in robot.pairs(arms)] + [(c, s, overrides or {}) for c, s in pairs]
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts) as pool:
-        list(pool.map(_compile_one, jobs))
+        futures = [pool.submit(_compile_one, job) for job in jobs]
+        for done, future in enumerate(as_completed(futures), 1):
+            future.result()
+            if status:
+                status(f"building and compiling the closed loops (or loading them): {done} of {len(jobs)}")
 
 
 def nominal_region(scheme: str, scenario: str, overrides: dict | None = None) -> float:
