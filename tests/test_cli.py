@@ -133,8 +133,7 @@ def test_progress_off_a_terminal_is_one_line_per_phase_and_none_with_quiet(capsy
             assert lines == []
         else:
             assert lines == ["paper study (5 steps)", "building and compiling the closed loops (or loading them)",
-                             "paper/nominal kinematic", "paper/nominal dynamic",
-                             "drawing the figures and writing the runs' files"]  # fmt: skip
+                             "paper/… runs", "drawing the figures and writing the runs' files"]  # fmt: skip
     (tmp_path / "a-file").write_text("")
     res = runner.invoke(app, ["--quiet", "run", "paper/nominal", "--out", str(tmp_path / "a-file" / "run")])
     assert res.exit_code == 2 and "error" in res.output  # quiet keeps the errors

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import shlex
 import sys
 import tempfile
@@ -134,7 +133,13 @@ class _Lines:
             self._say(description, total)
 
     def _say(self, label: str, total: float | None) -> None:
-        phase = label.split(":", 1)[0] if ":" in label else re.sub(r" seed \d+.*$", "", label)
+        first = label.split(" ", 1)[0]
+        if ":" in label:
+            phase = label.split(":", 1)[0]
+        elif "/" in first:  # a run ("paper/nominal kinematic seed 0"): the runs of its family
+            phase = f"{first.split('/')[0]}/… runs"
+        else:
+            phase = label
         if phase != self.phase:
             self.phase = phase
             console.print(f"{phase}{f' ({total:g} steps)' if total else ''}", soft_wrap=True)
