@@ -202,20 +202,27 @@ def follower_metrics(ds: xr.Dataset, sc: Scenario, seed: int = 0) -> dict[str, d
     return out
 
 
-def metrics(ds: xr.Dataset) -> dict:
-    """The metrics of a run from its dataset alone (one of :func:`elsync.run`, or its
-    ``result.nc`` loaded with xarray): its scenario, scheme and seed are in its attributes. The
-    ``metrics.json`` schema (a run of several followers: each one's, by name, under
-    ``"followers"``)."""
+def run_scenario(ds: xr.Dataset, what: str = "metrics") -> Scenario:
+    """The resolved scenario a run of :func:`elsync.run` (or its ``result.nc``) was made from,
+    read back from its attributes; ``what`` names the caller in the sentence that refuses a
+    dataset without them."""
     import tomllib
 
     from elsync.scenario.schema import validate
 
     missing = [k for k in ("scenario", "scheme", "seed") if k not in ds.attrs]
     if missing:
-        raise InputError(f"metrics: the dataset has no {', '.join(missing)} attribute: it is not a run of elsync.run "
+        raise InputError(f"{what}: the dataset has no {', '.join(missing)} attribute: it is not a run of elsync.run "
                          "(or its result.nc)")  # fmt: skip
-    sc = validate(tomllib.loads(ds.attrs["scenario"]))
+    return validate(tomllib.loads(ds.attrs["scenario"]))
+
+
+def metrics(ds: xr.Dataset) -> dict:
+    """The metrics of a run from its dataset alone (one of :func:`elsync.run`, or its
+    ``result.nc`` loaded with xarray): its scenario, scheme and seed are in its attributes. The
+    ``metrics.json`` schema (a run of several followers: each one's, by name, under
+    ``"followers"``)."""
+    sc = run_scenario(ds)
     if "follower" in ds.dims:
         return {"followers": follower_metrics(ds, sc, int(ds.attrs["seed"]))}
     if ds.sizes.get("time", 0) < 2:

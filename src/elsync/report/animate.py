@@ -3,7 +3,6 @@ leader's circle (``elsync animate``, :func:`elsync.plot.animation`)."""
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -12,15 +11,10 @@ from matplotlib.animation import FuncAnimation, PillowWriter, writers
 from matplotlib.patches import Polygon
 
 from elsync.errors import InputError
-from elsync.report.figures import HULL, _runs, new_figure
+from elsync.report.figures import _runs, hull, new_figure
 
 FRAMES = 120  # frames of an animation by default, whatever the run's length
 WAKE = 15.0  # seconds of a ship's path drawn behind it
-
-
-def _hull(north: float, east: float, psi: float) -> np.ndarray:
-    c, s = np.cos(psi), np.sin(psi)
-    return np.array([(north + c * x - s * y, east + s * x + c * y) for x, y in HULL])
 
 
 def scene(ds: xr.Dataset, frames: int = FRAMES):
@@ -82,19 +76,19 @@ def _ships(ax, runs: dict[str, xr.Dataset], times: np.ndarray):
     for i, (name, path) in enumerate(paths.items()):
         color = "k" if name == "leader" else f"C{i - 1}"
         (wake,) = ax.plot([], [], color=color, lw=1.2, label=name)
-        hull = Polygon(_hull(*path[0]), closed=True, fill=True, fc=color, ec=color, alpha=0.35)
-        ax.add_patch(hull)
-        artists.append((path, wake, hull))
+        patch = Polygon(hull(*path[0]), closed=True, fill=True, fc=color, ec=color, alpha=0.35)
+        ax.add_patch(patch)
+        artists.append((path, wake, patch))
     ax.legend(fontsize=8, loc="upper right", ncol=len(paths))
     ax.set_title(f"paths over 0–{times[-1]:g} s: each ship's hull at scale and its last {WAKE:g} s", fontsize=10)
 
     def update(k: int):
         out = []
-        for path, wake, hull in artists:
+        for path, wake, patch in artists:
             tail = path[max(0, k - wake_steps) : k + 1]
             wake.set_data(tail[:, 0], tail[:, 1])
-            hull.set_xy(_hull(*path[k]))
-            out += [wake, hull]
+            patch.set_xy(hull(*path[k]))
+            out += [wake, patch]
         return out
 
     return update
@@ -103,13 +97,13 @@ def _ships(ax, runs: dict[str, xr.Dataset], times: np.ndarray):
 def _arms(ax, runs: dict[str, xr.Dataset], first: xr.Dataset, index: np.ndarray):
     """The leader's and the followers' arms, each in its own base frame, projected on the plane
     of the leader's tool path (the two axes it spans most), over that path."""
+    from elsync.analysis.metrics import run_scenario
     from elsync.plants import make_plant
-    from elsync.scenario.schema import validate
 
     if "follower_joints" not in first or "leader_joints" not in first:
         raise InputError("animate: the run records no joint angles (leader_joints, follower_joints): an arm's run "
                          "of this elsync draws its arms, a ship's its hulls")  # fmt: skip
-    sc = validate(tomllib.loads(first.attrs["scenario"]))
+    sc = run_scenario(first, "animate")
     leader_arm, follower_arm = make_plant(sc.leader.plant), make_plant(sc.follower.plant)
     shapes = {"leader": (leader_arm, first.leader_joints.values)}
     shapes |= {k: (follower_arm, ds.follower_joints.values) for k, ds in runs.items()}

@@ -80,12 +80,16 @@ def errors_figure(ds: xr.Dataset, title: str = ""):
 HULL = ((0.63, 0.0), (0.4, 0.145), (-0.63, 0.145), (-0.63, -0.145), (0.4, -0.145))  # Cybership II: 1.26 × 0.29 m
 
 
-def _outline(ax, north: float, east: float, psi: float, color) -> None:
-    """A ship's hull at (north, east) with heading psi, on a chart turned a quarter (north to
-    the right, east down: a ship heading north has its port side up)."""
+def hull(north: float, east: float, psi: float) -> np.ndarray:
+    """The corners of a ship's hull at (north, east) with heading psi, as (north, east) points:
+    on a chart turned a quarter (north to the right, east down) a ship heading north has its
+    port side up."""
     c, s = np.cos(psi), np.sin(psi)
-    pts = [(north + c * x - s * y, east + s * x + c * y) for x, y in HULL]
-    ax.add_patch(Polygon(pts, closed=True, fill=False, ec=color, lw=0.8))
+    return np.array([(north + c * x - s * y, east + s * x + c * y) for x, y in HULL])
+
+
+def _outline(ax, north: float, east: float, psi: float, color) -> None:
+    ax.add_patch(Polygon(hull(north, east, psi), closed=True, fill=False, ec=color, lw=0.8))
 
 
 def _runs(runs) -> dict[str, xr.Dataset]:
@@ -215,11 +219,9 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
     dim = first.tau.dims[-1]
     names = list(first.tau[dim].values)
     if limits is None and first.attrs.get("scenario"):  # the run's own: as given, or its plant's
-        import tomllib
+        from elsync.analysis.metrics import run_scenario
 
-        from elsync.scenario.schema import validate
-
-        sc = validate(tomllib.loads(first.attrs["scenario"]))
+        sc = run_scenario(first, "forces")
         limits = sc.saturation_limits if sc.saturation.enabled else None
     if limits is not None:
         limits = np.broadcast_to(np.asarray(limits, dtype=float), np.shape(limits) or (len(names),))
