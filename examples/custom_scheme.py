@@ -38,6 +38,7 @@ class LevantDifferentiator(Scheme):
 
     name = "levant"
     state_names = ("z0", "z1", "z2")
+    state_kinds = {"z0": "position", "z1": "velocity", "z2": "acceleration"}  # their units in result.nc
     matrix_gains = ("lam", "Kp", "Kd")
     scalar_gains = ("L",)
     scalar_defaults = {"L": 0.05}

@@ -295,6 +295,14 @@ URDF = [
     ("negative-mass", lambda s: re.sub(r'<mass value="[^"]*"/>', '<mass value="-1.0"/>', s, count=1),
      "link 'link1' of negative-mass.urdf has the mass -1.0"),
     ("no-such-base", lambda s: s, "base: no link 'nope' in no-such-base.urdf; links: base_link"),
+    ("not-a-number", lambda s: re.sub(r'<mass value="[^"]*"/>', '<mass value="heavy"/>', s, count=1),
+     "link 'link1' of not-a-number.urdf: value='heavy' is not a number"),
+    ("short-origin", lambda s: re.sub(r'<origin xyz="[^"]*"', '<origin xyz="0 0"', s, count=1),
+     "of short-origin.urdf: xyz='0 0' is not 3 numbers"),
+    ("not-a-robot", lambda s: s.replace("<robot", "<model").replace("</robot>", "</model>"),
+     "is not a URDF robot (its root element is <model>, not <robot>)"),
+    ("no-parent", lambda s: s.replace('<parent link="base_link"/>', '<parent link="nowhere"/>', 1),
+     "joint 'joint1' of no-parent.urdf: its <parent link=…> is 'nowhere', not one of its links"),
 ]  # fmt: skip
 
 

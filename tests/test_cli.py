@@ -4,6 +4,7 @@ import xarray as xr
 from typer.testing import CliRunner
 
 from elsync.cli import app
+from elsync.sim.cf import per_dof
 
 runner = CliRunner()
 
@@ -22,7 +23,7 @@ def test_run_writes_result_and_metrics(tmp_path):
     ds = xr.open_dataset(out / "result.nc", engine="h5netcdf")
     for var in ("leader_position", "leader_velocity", "follower_position", "follower_velocity",
                 "leader_position_estimate", "leader_velocity_estimate", "tau", "e_hat", "s_hat"):
-        assert ds[var].dims == ("time", "dof"), var
+        assert per_dof(ds, var).dims == ("time", "dof"), var
     assert ds.attrs["scheme"] == "dynamic" and ds.attrs["seed"] == 3
     assert 't_end = 30.0' in ds.attrs["scenario"] and ds.attrs["elsync_version"]
     assert (out / "errors.png").stat().st_size > 10_000
@@ -59,8 +60,8 @@ def test_arm_run_and_arm_input_errors(tmp_path):
     assert res.exit_code == 0, res.output
     ds = xr.open_dataset(out / "result.nc", engine="h5netcdf")
     assert list(ds.dof.values) == ["x", "z"] and list(ds.joint.values) == ["joint1", "joint2"]
-    assert ds.tau.dims == ("time", "joint") and ds.follower_joints.dims == ("time", "joint")
-    assert ds.follower_position.attrs["units"] == "[m] [m]" and (out / "errors.png").exists()
+    assert per_dof(ds, "tau").dims == ("time", "joint") and ds.follower_joints.dims == ("time", "joint")
+    assert ds.follower_position.attrs["units"] == "m" and (out / "errors.png").exists()
     for setting, message in (
         ("follower.x0=[0.1, 0.2, 0.3]", "scenario field 'follower.x0': must have 2 entries"),
         ("noise.enabled=true", "noise.follower"),

@@ -10,14 +10,16 @@ import pytest
 import elsync
 from elsync.deploy import Follower, MeasurementDropout, codegen
 from elsync.errors import InputError
+from elsync.sim.cf import per_dof
 
 
 @pytest.fixture(scope="module", params=["kinematic", "dynamic"])
 def recorded(request):
     scheme = request.param
     ds = elsync.run("paper/nominal", scheme=scheme, t_end=30.0, **{"follower.sampled": True})
-    rows = list(zip(ds.time.values, ds.leader_position_measured.values, ds.follower_position_measured.values,
-                    ds.follower_velocity.values, strict=True))  # fmt: skip
+    rows = list(zip(ds.time.values, per_dof(ds, "leader_position_measured").values,
+                    per_dof(ds, "follower_position_measured").values,
+                    per_dof(ds, "follower_velocity").values, strict=True))  # fmt: skip
     return scheme, ds, rows
 
 
@@ -25,13 +27,13 @@ def test_step_reproduces_the_simulated_tau(recorded):
     scheme, ds, rows = recorded
     f = Follower("paper/nominal", scheme, t_end=30.0)
     taus = np.array([f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows])
-    np.testing.assert_allclose(taus, ds.tau.values, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(taus, per_dof(ds, "tau").values, rtol=0, atol=1e-12)
 
 
 def test_sampled_loop_stays_close_to_the_continuous_one(recorded):
     scheme, ds, _ = recorded
     cont = elsync.run("paper/nominal", scheme=scheme, t_end=30.0)
-    assert float(np.abs(cont.follower_position - ds.follower_position).max()) < 0.02
+    assert float(np.abs(per_dof(cont, "follower_position") - per_dof(ds, "follower_position")).max()) < 0.02
 
 
 def test_state_restore_continues_exactly(recorded):

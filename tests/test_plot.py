@@ -11,6 +11,7 @@ from matplotlib.patches import Polygon
 import elsync
 from elsync.errors import InputError
 from elsync.report.figures import HULL
+from elsync.sim.cf import per_dof
 
 shared = "module"
 
@@ -37,9 +38,10 @@ def test_trajectory_draws_the_paths_and_each_hull_at_scale(ships):
     fig = elsync.plot.trajectory(ships, every=5.0)
     ax = fig.axes[0]
     lines = {line.get_label(): line for line in ax.get_lines()}
-    lead = ships["kinematic"].leader_position
+    lead = per_dof(ships["kinematic"], "leader_position")
     np.testing.assert_array_equal(lines["leader"].get_xdata(), lead.sel(dof="x").values)  # north to the right
-    np.testing.assert_array_equal(lines["dynamic"].get_ydata(), ships["dynamic"].follower_position.sel(dof="y").values)
+    dynamic = per_dof(ships["dynamic"], "follower_position")
+    np.testing.assert_array_equal(lines["dynamic"].get_ydata(), dynamic.sel(dof="y").values)
     hulls = [p for p in ax.patches if isinstance(p, Polygon)]
     assert len(hulls) == 3 * 5  # leader and two followers, at 0, 5, 10, 15, 20 s
     first = hulls[0].get_xy()[: len(HULL)]  # (the path is closed: its first point again at the end)
@@ -57,7 +59,7 @@ def test_forces_shade_the_limits_and_go_logarithmic_beyond_them(ships):
     sway = axes[1]
     assert sway.get_yscale() == "symlog"  # the kinematic command is tens of times the limit
     labels = [t.get_text() for t in sway.get_legend().get_texts()]
-    peak = float(np.abs(k.tau_command.sel(dof="y")).max())
+    peak = float(np.abs(per_dof(k, "tau_command").sel(dof="y")).max())
     assert f"kinematic (peak {peak:.3g}, {peak / 1.5:.3g} × the limit)" in labels
     assert "±1.5: the actuators' limits" in labels
     plain = elsync.plot.forces(k)  # paper/nominal has no limits: nothing shaded, a linear scale
@@ -68,14 +70,15 @@ def test_errors_figure_is_the_run_s_errors(ships):
     ds = ships["kinematic"]
     fig = elsync.plot.errors(ds)
     x = fig.axes[0].get_lines()[0]
-    np.testing.assert_array_equal(x.get_ydata(), (ds.follower_position - ds.coordination_target).sel(dof="x").values)
+    e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
+    np.testing.assert_array_equal(x.get_ydata(), e.sel(dof="x").values)
 
 
 def test_an_arm_s_trajectory_is_in_its_plane_without_hulls():
     ds = elsync.run("robot/planar-nominal", scheme="kinematic")
     ax = elsync.plot.trajectory(ds).axes[0]
     assert not ax.patches and ax.get_xlabel() == "x [m]"
-    assert len(elsync.plot.forces(ds).axes) == ds.tau.shape[-1]
+    assert len(elsync.plot.forces(ds).axes) == per_dof(ds, "tau").shape[-1]
 
 
 def test_the_animation_moves_each_hull_along_its_path(ships):
@@ -89,7 +92,7 @@ def test_the_animation_moves_each_hull_along_its_path(ships):
     draw(k)
     assert k == round(3 / 4 * (ds.sizes["time"] - 1))
     hulls = fig.axes[0].patches
-    for hull, pose in ((hulls[0], ds.leader_position), (hulls[1], ds.follower_position)):
+    for hull, pose in ((hulls[0], per_dof(ds, "leader_position")), (hulls[1], per_dof(ds, "follower_position"))):
         n, e, psi = pose.isel(time=k).values
         xy = hull.get_xy()[: len(HULL)]
         along = (xy[:, 0] - n) * np.cos(psi) + (xy[:, 1] - e) * np.sin(psi)
@@ -195,5 +198,5 @@ def test_the_paper_s_figure_panels_each_on_their_own_scale_with_units(ships):
         assert "[m" in ax.get_ylabel() and "scheme" in ax.get_title()
     k = ships["kinematic"]
     x = fig.axes[4].get_lines()[0]  # kinematic position, transient: x
-    np.testing.assert_array_equal(x.get_ydata(), (k.follower_position - k.coordination_target).sel(
-        dof="x", time=slice(0.0, 10.0)).values)  # fmt: skip
+    e = per_dof(k, "follower_position") - per_dof(k, "coordination_target")
+    np.testing.assert_array_equal(x.get_ydata(), e.sel(dof="x", time=slice(0.0, 10.0)).values)

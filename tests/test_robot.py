@@ -14,6 +14,7 @@ from elsync.errors import SimulationDiverged
 from elsync.plants import make_plant
 from elsync.scenario import load_scenario
 from elsync.sim.assemble import coordination_spec
+from elsync.sim.cf import per_dof
 from elsync.sim.run import run, run_leader
 from tests.conftest import shared
 
@@ -21,8 +22,9 @@ PLANAR = ("robot/planar-nominal", "robot/planar-noise", "robot/planar-model-erro
 
 
 def _error_norm(ds, start: float = 0.0) -> np.ndarray:
-    e = (ds.follower_position - ds.coordination_target).sel(time=slice(start, None))
-    pos = [d for d, u in zip(ds.dof.values, ds.follower_position.attrs["units"].split(), strict=True) if u == "[m]"]
+    e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(time=slice(start, None))
+    units = per_dof(ds, "follower_position").attrs["dof_units"]
+    pos = [d for d, u in zip(ds.dof.values, units, strict=True) if u == "m"]
     return np.sqrt((e.sel(dof=pos) ** 2).sum("dof")).values
 
 
@@ -38,7 +40,7 @@ def test_leader_error_obeys_its_linear_ode(name):
     q_on = arm.inverse_kinematics(x_start, sc.leader.q_guess or sc.follower.x0)
     q0 = q_on + 0.02  # off the path, at rest
     ds = run_leader(sc, **{"leader.x0": q0.tolist(), "leader.v0": [0.0] * sc.n})
-    e = (ds.leader_position - ds.leader_reference).values
+    e = (per_dof(ds, "leader_position") - per_dof(ds, "leader_reference")).values
     r = sc.leader.reference
     e_dot0 = -np.r_[0.0, r.radius * r.omega, np.zeros(sc.n - 2)]  # at rest: ė(0) = −ẋ_d(0) of the circle
     Kp, Kd = sc.leader.controller.Kp, sc.leader.controller.Kd
@@ -75,7 +77,8 @@ def test_both_schemes_synchronize_the_pumas(scheme):
     err, steady = _error_norm(ds), _error_norm(ds, 6.0)
     assert err[0] > 0.05 and steady.max() < 0.03, steady.max()
     # orientation held too (rad)
-    rot = np.abs((ds.follower_position - ds.coordination_target).sel(dof=["roll", "pitch", "yaw"], time=slice(6, None)))
+    e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
+    rot = np.abs(e.sel(dof=["roll", "pitch", "yaw"], time=slice(6, None)))
     assert float(rot.max()) < 0.01
 
 
@@ -123,9 +126,9 @@ def test_damped_model_carries_both_arms_through_the_band():
         ds = run("robot/planar-singular", scheme=scheme)
         q2 = ds.leader_joints.sel(joint="joint2").values
         assert (0.25 * np.abs(np.sin(q2))).min() < arm.dls.threshold / 2  # deep in the damped band
-        miss = np.sqrt(((ds.leader_position - ds.leader_reference) ** 2).sum("dof")).values
+        miss = np.sqrt(((per_dof(ds, "leader_position") - per_dof(ds, "leader_reference")) ** 2).sum("dof")).values
         assert miss.max() < 2e-3
-        assert np.abs(ds.tau.values).max() < 100 and np.abs(ds.leader_tau.values).max() < 100
+        assert np.abs(per_dof(ds, "tau").values).max() < 100 and np.abs(per_dof(ds, "leader_tau").values).max() < 100
         active = ds.dls_lambda2.values > 0
         assert 0.05 < active.mean() < 0.5, active.mean()  # the damping came on, and off again
         assert np.all(ds.dls_lambda2.values[active] <= arm.dls.lam_max**2 + 1e-15)
@@ -149,12 +152,12 @@ def test_urdf_scenario_equals_the_packaged_model_and_eight_path():
     b = run_metrics("robot/planar-nominal", "dynamic", **short, **urdf)
     assert a["coordination_error_region"] == b["coordination_error_region"]
     ds = run_leader("robot/planar-nominal", **short, **{"leader.reference.kind": "eight"})
-    ref = ds.leader_reference.values
+    ref = per_dof(ds, "leader_reference").values
     c = np.asarray(load_scenario("robot/planar-nominal").leader.reference.center)
     t = ds.time.values
     np.testing.assert_allclose(ref[:, 0], c[0] + 0.15 * np.sin(t), atol=1e-12)
     np.testing.assert_allclose(ref[:, 1], c[1] + 0.075 * np.sin(2 * t), atol=1e-12)
-    assert np.abs(ds.leader_position.values - ref).max() < 1e-6  # exact model: stays on its path
+    assert np.abs(per_dof(ds, "leader_position").values - ref).max() < 1e-6  # exact model: stays on its path
 
 
 def test_gain_conditions_on_an_arm_use_its_operational_space_model():
@@ -183,13 +186,13 @@ def test_deployed_follower_on_an_arm_reproduces_the_sampled_simulation(tmp_path)
     short = {"t_end": 0.5, "steady_window": [0.25, 0.5], "follower.sampled": True}
     ds = run("robot/planar-noise", scheme="dynamic", seed=2, **short)
     f = Follower(load_scenario("robot/planar-noise", short), "dynamic")
-    y, q = ds.leader_position_measured.values, ds.follower_joints.values
+    y, q = per_dof(ds, "leader_position_measured").values, ds.follower_joints.values
     arm = make_plant(load_scenario("robot/planar-noise").follower.plant)
     rows = []
     for k in range(ds.sizes["time"] - 1):
-        qd = np.linalg.solve(arm.jacobian(q[k]), ds.follower_velocity.values[k])  # the recorded rates
+        qd = np.linalg.solve(arm.jacobian(q[k]), per_dof(ds, "follower_velocity").values[k])  # the recorded rates
         tau = f.step(float(ds.time[k]), y[k], q[k], qd)
-        np.testing.assert_allclose(tau, ds.tau.values[k], rtol=1e-8, atol=1e-8)
+        np.testing.assert_allclose(tau, per_dof(ds, "tau").values[k], rtol=1e-8, atol=1e-8)
         rows.append((float(ds.time[k]), y[k], q[k], qd, tau))
     if shutil.which("cc") is None:
         return
@@ -273,7 +276,8 @@ def _recorded(singular: dict, scheme: str):
     step, and the follower's recorded pose, velocity and joints."""
     ds = singular[scheme]
     sc = load_scenario("robot/planar-singular")
-    signals = (ds.follower_position.values, ds.follower_velocity.values, ds.follower_joints.values)
+    signals = (per_dof(ds, "follower_position").values, per_dof(ds, "follower_velocity").values,
+               ds.follower_joints.values)  # fmt: skip
     return ds, sc.gains(scheme), make_plant(sc.follower.plant).operational, float(ds.time[1] - ds.time[0]), signals
 
 
@@ -291,10 +295,10 @@ def test_identity_21_inside_the_damped_band(singular):
     the damped model's error on the arm's motion (τx = J⁻ᵀ τq, ẍ by differences): δ vanishes
     outside the band (the model is exact there) and not inside it, and (21) holds with it."""
     ds, g, op, dt, (x, xd, q) = _recorded(singular, "kinematic")
-    xm_dot = ds.leader_velocity.values
-    ev = ds.xv.values - ds.leader_position.values
-    xv_dot = -(ev @ g["L1"].T) - ds.z.values @ g["L2"].T
-    e = x - ds.xv.values
+    xm_dot = per_dof(ds, "leader_velocity").values
+    ev = per_dof(ds, "xv").values - per_dof(ds, "leader_position").values
+    xv_dot = -(ev @ g["L1"].T) - per_dof(ds, "z").values @ g["L2"].T
+    e = x - per_dof(ds, "xv").values
     s = xd - (xv_dot - e @ g["lam"].T)
     s_dot, x_ddot = _d(s, dt), _d(xd, dt)
     inside, outside = _samples(ds)
@@ -302,7 +306,7 @@ def test_identity_21_inside_the_damped_band(singular):
     worst, delta_in, delta_out = 0.0, 0.0, 0.0
     for k in np.concatenate([inside, outside]):
         J, Mx, C, D, gx = _model_at(op, q[k], xd[k], float(ds.dls_lambda2.values.ravel()[k]))
-        tau_x = np.linalg.solve(J.T, ds.tau.values[k])
+        tau_x = np.linalg.solve(J.T, per_dof(ds, "tau").values[k])
         delta = tau_x - (Mx @ x_ddot[k] + (C + D) @ xd[k] + gx)
         lhs = Mx @ s_dot[k] + (C + D + g["Kd"]) @ s[k] + g["Kp"] @ e[k]
         rhs = -Mx @ g["L1"] @ xm_dot[k] - delta
@@ -323,10 +327,10 @@ def test_observer_error_dynamics_35_inside_the_damped_band(singular):
     damped model's error δ (as in the (21) test): (33) and (32) on one model, the observer's
     Mx⁻¹ the inverse of the law's Mx, in the band and out of it."""
     ds, g, op, dt, (x, xd, q) = _recorded(singular, "dynamic")
-    xm, xm_dot = ds.leader_position.values, ds.leader_velocity.values
+    xm, xm_dot = per_dof(ds, "leader_position").values, per_dof(ds, "leader_velocity").values
     e = x - xm
     s = (xd - xm_dot) + e @ g["lam"].T
-    e_t, s_t = e - ds.e_hat.values, s - ds.s_hat.values
+    e_t, s_t = e - per_dof(ds, "e_hat").values, s - per_dof(ds, "s_hat").values
     de, dst, xm_ddot, x_ddot = (_d(a, dt) for a in (e_t, s_t, xm_dot, xd))
     L3 = g["lam"] + g["L1"]
     inside, outside = _samples(ds)
@@ -336,7 +340,7 @@ def test_observer_error_dynamics_35_inside_the_damped_band(singular):
         J, Mx, C, D, gx = _model_at(op, q[k], xd[k], float(ds.dls_lambda2.values.ravel()[k]))
         if np.linalg.cond(J) > 1e3:
             continue  # τx = J⁻ᵀ τq is lost to rounding right at the stretched configuration
-        tau_x = np.linalg.solve(J.T, ds.tau.values[k])
+        tau_x = np.linalg.solve(J.T, per_dof(ds, "tau").values[k])
         delta = tau_x - (Mx @ x_ddot[k] + (C + D) @ xd[k] + gx)
         rhs_e = s_t[k] - L3 @ e_t[k]
         rhs_s = g["lam"] @ de[k] - np.linalg.solve(Mx, g["Kp"] @ e_t[k] + delta) - g["L2"] @ e_t[k] - xm_ddot[k]
@@ -357,7 +361,7 @@ def test_puma_saturation_clips_at_the_published_limits(tmp_path):
     first, records = {}, []
     for scheme in ("kinematic", "dynamic"):
         ds = run("robot/puma-saturation", scheme=scheme, **short)
-        assert np.all(np.abs(ds.tau.values) <= limits + 1e-12)
+        assert np.all(np.abs(per_dof(ds, "tau").values) <= limits + 1e-12)
         first[("robot/puma-saturation", scheme)] = ds
         for name in ("robot/puma-saturation", "robot/puma-nominal"):
             records.append(run_metrics(name, scheme, **short))

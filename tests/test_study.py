@@ -10,6 +10,7 @@ import pytest
 import elsync
 from elsync.job import run_study
 from elsync.scenario import load_scenario
+from elsync.sim.cf import per_dof
 from elsync.study import CASES, comparison
 
 NOMINAL = load_scenario("paper/nominal")
@@ -54,12 +55,13 @@ def test_disturbance_signals_follow_their_equations():
     ds = elsync.run("paper/current", scheme="kinematic", t_end=20.0)
     t = ds.time.values
     expected = np.array([0, -0.2, 0]) - np.outer(np.sin(0.1 * t), [0.1, 0.1, 0.1])
-    np.testing.assert_allclose(ds.current.values, expected, atol=1e-14)
+    np.testing.assert_allclose(per_dof(ds, "current").values, expected, atol=1e-14)
     ds = elsync.run("paper/force", scheme="kinematic", t_end=100.0, seed=4)
-    white = ds.force.values - (np.array([0, 0.1, 0]) + np.outer(np.sin(0.1 * ds.time.values), [0.05] * 3))
+    white = per_dof(ds, "force").values - (np.array([0, 0.1, 0]) + np.outer(np.sin(0.1 * ds.time.values), [0.05] * 3))
     assert abs(white.mean()) < 0.005 and white.std() == pytest.approx(0.05, rel=0.03)
     ds = elsync.run("paper/noise", scheme="dynamic", t_end=100.0, seed=4)
-    v = (ds.leader_position_measured - ds.leader_position).values - np.outer(np.sin(ds.time.values), [0.01] * 3)
+    v = (per_dof(ds, "leader_position_measured") - per_dof(ds, "leader_position")).values
+    v = v - np.outer(np.sin(ds.time.values), [0.01] * 3)
     assert abs(v.mean()) < 0.002 and v.std() == pytest.approx(0.02, rel=0.03)
 
 
@@ -69,12 +71,12 @@ def test_saturation_limits_never_exceeded(scheme):
     # tighter than Section 4.5's (2, 1.5, 1.5), within which the dynamic scheme's nominal peaks stay
     limits = np.array([0.5, 0.5, 0.1])
     ds = elsync.run("paper/saturation", scheme=scheme, t_end=30.0, **{"saturation.limits": limits.tolist()})
-    assert np.all(np.abs(ds.tau.values) <= limits)
-    over = np.abs(ds.tau_command.values) > limits
+    assert np.all(np.abs(per_dof(ds, "tau").values) <= limits)
+    over = np.abs(per_dof(ds, "tau_command").values) > limits
     assert over.any()  # the limits are active
-    clipped = np.sign(ds.tau_command.values) * limits
-    np.testing.assert_array_equal(ds.tau.values[over], np.broadcast_to(clipped, over.shape)[over])
-    np.testing.assert_array_equal(ds.tau.values[~over], ds.tau_command.values[~over])
+    clipped = np.sign(per_dof(ds, "tau_command").values) * limits
+    np.testing.assert_array_equal(per_dof(ds, "tau").values[over], np.broadcast_to(clipped, over.shape)[over])
+    np.testing.assert_array_equal(per_dof(ds, "tau").values[~over], per_dof(ds, "tau_command").values[~over])
 
 
 @pytest.fixture(scope="module")
@@ -216,9 +218,9 @@ def test_the_headline_gains_meet_their_written_reason():
     assert np.all(np.asarray(run_metrics(NOMINAL, "dynamic")["tau_peak"]) <= limits)
     ds = elsync.run(NOMINAL, scheme="kinematic", t_end=1.0)
     g = NOMINAL.gains("kinematic")
-    e0 = NOMINAL.follower.x0 - ds.leader_position_measured.values[0]
+    e0 = NOMINAL.follower.x0 - per_dof(ds, "leader_position_measured").values[0]
     stiff = -(g["Kp"] + g["Kd"] @ g["lam"]) @ e0  # (at t = 0: xv on the leader, so ẋv = 0)
-    first = ds.tau_command.values[0][:2]
+    first = per_dof(ds, "tau_command").values[0][:2]
     assert 0.7 < np.linalg.norm(first) / np.linalg.norm(stiff[:2]) < 1.5 and first @ stiff[:2] > 0
     assert np.abs(first).max() > 10 * limits.max()
 
@@ -272,7 +274,8 @@ def test_wild_points_follow_their_definition():
     sc = load_scenario("paper/noise-wild")
     assert sc.noise.wild_probability == 0.005 and sc.noise.wild_magnitude == 0.5
     ds = elsync.run("paper/noise-wild", scheme="dynamic", seed=2, **{"noise.wild_probability": 0.02})
-    dev = (ds.leader_position_measured - ds.leader_position).values - np.outer(np.sin(ds.time.values), [0.01] * 3)
+    dev = (per_dof(ds, "leader_position_measured") - per_dof(ds, "leader_position")).values
+    dev = dev - np.outer(np.sin(ds.time.values), [0.01] * 3)
     wild = np.abs(dev) > 0.3
     assert wild.mean() == pytest.approx(0.02, rel=0.15)  # 600 of 30 003 expected
     assert np.allclose(np.abs(dev[wild]), 0.5, atol=0.15)

@@ -16,6 +16,7 @@ import elsync
 from elsync.batch import parse_grid, run_batch
 from elsync.cli import app
 from elsync.errors import InputError
+from elsync.sim.cf import per_dof
 from elsync.sweep import Task, tasks_for
 
 ELSYNC = str(Path(sys.executable).with_name("elsync"))
@@ -29,12 +30,12 @@ def test_batch_collects_metrics_along_run_dimension():
     assert list(ds.seed.values) == [0, 1, 0, 1]
     assert "time" not in ds.dims  # metrics only by default
     one = elsync.run("paper/noise", scheme="kinematic", seed=1, t_end=30.0, **{"schemes.kinematic.gains.Kp": 40.0})
-    e = (one.follower_position - one.coordination_target).sel(time=slice(20, 30))
+    e = (per_dof(one, "follower_position") - per_dof(one, "coordination_target")).sel(time=slice(20, 30))
     np.testing.assert_array_equal(ds.coordination_error_bound.values[3], np.abs(e).max("time").values)
     stiff, soft = ds.coordination_error_region.values[2:], ds.coordination_error_region.values[:2]
     assert np.all(stiff < soft)  # a stiffer follower loop, a smaller region
     full = run_batch("paper/nominal", "dynamic", seeds=[3], grid={"t_end": [10.0]}, signals=True)
-    assert full.tau.dims == ("run", "time", "dof")
+    assert per_dof(full, "tau").dims == ("run", "time", "dof")
 
 
 def test_grid_parsing_and_run_ids():

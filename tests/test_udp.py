@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import elsync
+from elsync.sim.cf import per_dof
 from elsync.udp import MEAS, STOP, TAU, free_port, measurement_packet, serve_follower, udp_loop
 
 
@@ -22,7 +23,7 @@ def test_udp_loop_answers_every_sample_and_synchronizes():
     assert stats.error_end < 0.25 * stats.error_start  # the follower closes in on the leader
     if stats.on_time == stats.samples:  # nothing late (a quiet machine): exactly the sampled simulation
         ds = elsync.run("paper/nominal", scheme="kinematic", t_end=3.0, **{"follower.sampled": True})
-        e = (ds.follower_position - ds.coordination_target).isel(time=-1).sel(dof=["x", "y"])
+        e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).isel(time=-1).sel(dof=["x", "y"])
         assert abs(float(np.linalg.norm(e)) - stats.error_end) < 1e-9
 
 

@@ -16,6 +16,7 @@ from elsync.analysis.metrics import coordination_metrics, follower_metrics, metr
 from elsync.errors import ElsyncError, InputError, SimulationDiverged
 from elsync.scenario import Scenario, load_scenario, packaged_scenarios
 from elsync.sim import run, run_leader, save
+from elsync.sim.cf import per_dof
 
 _LAZY = {"Follower": ("elsync.deploy", "Follower"), "codegen": ("elsync.deploy", "codegen"),
          "run_batch": ("elsync.batch", "run_batch"), "sweep": ("elsync.sweep", "sweep"),
@@ -49,6 +50,7 @@ __all__ = [
     "load_scenario",
     "metrics",
     "packaged_scenarios",
+    "per_dof",
     "plants",
     "plot",
     "run",

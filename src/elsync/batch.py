@@ -99,7 +99,7 @@ def run_batch(
             if signals:
                 ds = run(sc, scheme=scheme, seed=seed)
                 rec = coordination_metrics(ds, sc, scheme, seed)
-                full.append(ds.drop_attrs())
+                full.append(ds.drop_attrs(deep=False))  # (the variables keep theirs: units, dof_signal)
             else:
                 rec = run_metrics(sc, scheme=scheme, seed=seed)
             rec["overrides"] = overrides

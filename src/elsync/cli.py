@@ -279,6 +279,7 @@ def leader(
 
     Example: elsync leader paper/nominal --out results/leader"""
     from elsync.report.figures import leader_figure
+    from elsync.sim.cf import per_dof
     from elsync.sim.run import run_leader, save
 
     target = _out_dir(out / "leader")
@@ -288,7 +289,7 @@ def leader(
         _fail(exc, target)
     nc = save(ds, target / "result.nc")
     fig = leader_figure(ds, target / "leader.png")
-    err = abs(ds.leader_position - ds.leader_reference).max("time").values
+    err = abs(per_dof(ds, "leader_position") - per_dof(ds, "leader_reference")).max("time").values
     console.print(f"leader: {ds.sizes['time'] - 1} RK4 steps of {ds.attrs['dt']} s, "
                   f"max tracking error {err.round(6).tolist()}")  # fmt: skip
     console.print(f"wrote {nc} and {fig}")
@@ -340,6 +341,7 @@ def run(
     out: Annotated[Path, typer.Option(help="output folder")] = Path("results/run"),
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
+    degrees: Annotated[bool, typer.Option(help="angles in errors.png in degrees (the data stay in radians)")] = False,
 ) -> None:
     """One coordination run: writes OUT/result.nc, OUT/metrics.json, OUT/errors.png,
     OUT/trajectory.png (the paths, a ship's hulls at scale) and OUT/forces.png (the actuator
@@ -366,7 +368,8 @@ def run(
         write_json(out / "metrics.json", {"followers": per})
         _run_figures(ds, out, sc.name)
         for name, m in per.items():
-            run_figure(ds.sel(follower=name), out / f"errors_{name}.png", title=f"{sc.name} · {name} · {m['scheme']}")
+            run_figure(ds.sel(follower=name), out / f"errors_{name}.png", title=f"{sc.name} · {name} · {m['scheme']}",
+                       degrees=degrees)  # fmt: skip
             console.print(_metrics_table(m, name))
         formation_figure(ds, out / "formation.png", title=sc.name)
         figures = ", ".join(f"errors_{n}.png" for n in per)
@@ -375,7 +378,7 @@ def run(
     m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
     write_json(out / "metrics.json", m)
     _run_figures(ds, out, sc.name)
-    run_figure(ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme")
+    run_figure(ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme", degrees=degrees)
     console.print(_metrics_table(m))
     console.print(f"wrote {out}/result.nc, metrics.json, errors.png, trajectory.png, forces.png")
 
@@ -835,6 +838,13 @@ def protocol(
                          f"({exc}); widen or move it") from None
     console.print(f"kinematic nominal region {r['kinematic_region']:.5f} m; {r['parameter']} = {r['value']:.4f} "
                   f"gives a dynamic region of {r['dynamic_region']:.5f} m")  # fmt: skip
+
+
+def __getattr__(name: str):
+    """``click_app``: the program as a click command (the docs site's CLI reference reads it)."""
+    if name == "click_app":
+        return typer.main.get_command(app)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 if __name__ == "__main__":  # pragma: no cover

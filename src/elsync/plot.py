@@ -5,7 +5,7 @@
     d = elsync.run("paper/nominal", scheme="dynamic")
     elsync.plot.trajectory({"kinematic": k, "dynamic": d}, t_end=30).savefig("paths.png")
     elsync.plot.forces(k, limits=[2, 1.5, 1.5])       # Section 4.5's limits shaded
-    elsync.plot.errors(k)
+    elsync.plot.errors(k, degrees=True)              # headings in degrees
     elsync.plot.animation(k).save("nominal.gif", writer="pillow")   # the ships moving (a FuncAnimation)
 
 Each takes a dataset of :func:`elsync.run` (or, for ``trajectory`` and ``forces``, several runs
@@ -29,10 +29,12 @@ from elsync.report.figures import errors_figure, forces_figure, trajectory_figur
 Runs = xr.Dataset | Mapping[str, xr.Dataset]
 
 
-def errors(ds: xr.Dataset, title: str = "") -> Figure:
+def errors(ds: xr.Dataset, title: str = "", degrees: bool = False) -> Figure:
     """The coordination errors (position, velocity: follower minus its target) and the force
-    over time, per DOF, of one follower (``ds.sel(follower=NAME)`` of a run of several)."""
-    return errors_figure(ds, title)
+    over time, per DOF, of one follower (``ds.sel(follower=NAME)`` of a run of several): the
+    lengths on the left axis, the angles dashed on a right axis of their own, in degrees with
+    ``degrees=True``."""
+    return errors_figure(ds, title, degrees)
 
 
 def trajectory(runs: Runs, every: float = 10.0, t_end: float | None = None, title: str = "") -> Figure:

@@ -46,7 +46,7 @@ from elsync.observers import (
     KinematicObserver,
 )
 from elsync.observers.baselines import certainty_equivalence
-from elsync.observers.common import Scheme, SchemeOutput, coordination_law
+from elsync.observers.common import STATE_KINDS, Scheme, SchemeOutput, coordination_law
 from elsync.observers.theorems import Condition
 
 __all__ = [
@@ -160,6 +160,12 @@ def check_scheme(scheme: Scheme, n: int = 3) -> None:
     extra = set(scheme.scalar_defaults) - set(scalar)
     if extra:
         raise _fail(scheme, f"scalar_defaults for undeclared scalar gains: {sorted(extra)}")
+    kinds = dict(scheme.state_kinds)
+    if set(kinds) - set(states):
+        raise _fail(scheme, f"state_kinds names states it does not declare: {sorted(set(kinds) - set(states))}")
+    unknown = {s: k for s, k in kinds.items() if k not in STATE_KINDS}
+    if unknown:
+        raise _fail(scheme, f"state_kinds must be one of {', '.join(map(repr, STATE_KINDS))}; got {unknown}")
     _check_evaluation(scheme, states, matrix, scalar, n)
 
 

@@ -21,7 +21,7 @@ def _metrics(**signals: np.ndarray) -> dict:
                                             "coordination_target_velocity", "leader_position_estimate",
                                             "leader_velocity_estimate", "tau")}  # fmt: skip
     v["tau_command"] = signals.get("tau_command", v["tau"])
-    return metrics_from_arrays(v, T, ["x", "y", "psi"], "[m] [m] [rad]", sc, "kinematic", 3)
+    return metrics_from_arrays(v, T, ["x", "y", "psi"], ("m", "m", "rad"), sc, "kinematic", 3)
 
 
 def _spikes(values: dict[float, tuple[float, float, float]]) -> np.ndarray:

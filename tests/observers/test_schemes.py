@@ -9,6 +9,7 @@ import elsync
 from elsync.analysis.metrics import coordination_metrics
 from elsync.scenario import load_scenario
 from elsync.sim.assemble import coordination_spec
+from elsync.sim.cf import per_dof
 from tests.conftest import shared
 
 pytestmark = pytest.mark.mutation
@@ -40,10 +41,10 @@ def test_stationary_leader_errors_go_to_zero(scheme):
         **{"leader.reference.kind": "hold", "leader.reference.position": [1.0, 2.0, 0.3],
            "follower.v0": [0.0, 0.0, 0.0]},
     )  # fmt: skip
-    e = np.abs(ds.follower_position - ds.coordination_target)
+    e = np.abs(per_dof(ds, "follower_position") - per_dof(ds, "coordination_target"))
     assert float(e.isel(time=0).max()) > 0.5
     assert float(e.sel(time=slice(190, 200)).max()) < 1e-4
-    est = np.abs(ds.leader_velocity_estimate).sel(time=slice(190, 200)).max()
+    est = np.abs(per_dof(ds, "leader_velocity_estimate")).sel(time=slice(190, 200)).max()
     assert float(est) < 1e-4
 
 
@@ -53,7 +54,7 @@ def test_virtual_system_error_shrinks_with_L1_L2():
     for L1, L2 in ((0.6, 0.5), (1.2, 1.0), (2.4, 2.0)):
         ds = elsync.run("paper/nominal", scheme="kinematic", t_end=60.0,
                         **{"schemes.kinematic.gains.L1": L1, "schemes.kinematic.gains.L2": L2})  # fmt: skip
-        ev = ds.xv - ds.leader_position
+        ev = per_dof(ds, "xv") - per_dof(ds, "leader_position")
         bounds.append(float(np.abs(ev.sel(time=slice(20, 60))).max()))
     assert bounds[0] > 1.5 * bounds[1] > 2.25 * bounds[2], bounds
 
@@ -65,11 +66,11 @@ def test_closed_loop_identity_21_along_nominal_run(nominal):
     sc = load_scenario("paper/nominal")
     g = sc.gains("kinematic")
     p = elsync.plants.cybership2()
-    x, xd = ds.follower_position.values, ds.follower_velocity.values
-    xm_dot = ds.leader_velocity.values
-    ev = ds.xv.values - ds.leader_position.values
-    xv_dot = -(ev @ g["L1"].T) - ds.z.values @ g["L2"].T
-    e = x - ds.xv.values
+    x, xd = per_dof(ds, "follower_position").values, per_dof(ds, "follower_velocity").values
+    xm_dot = per_dof(ds, "leader_velocity").values
+    ev = per_dof(ds, "xv").values - per_dof(ds, "leader_position").values
+    xv_dot = -(ev @ g["L1"].T) - per_dof(ds, "z").values @ g["L2"].T
+    e = x - per_dof(ds, "xv").values
     s = xd - (xv_dot - e @ g["lam"].T)
     dt = float(ds.time[1] - ds.time[0])
     s_dot = np.zeros_like(s)  # fourth-order central differences
@@ -100,11 +101,11 @@ def test_observer_error_dynamics_35_along_nominal_run(nominal):
     g = load_scenario("paper/nominal").gains("dynamic")
     p = elsync.plants.cybership2()
     dt = float(ds.time[1] - ds.time[0])
-    x, xd = ds.follower_position.values, ds.follower_velocity.values
-    xm, xm_dot = ds.leader_position.values, ds.leader_velocity.values
+    x, xd = per_dof(ds, "follower_position").values, per_dof(ds, "follower_velocity").values
+    xm, xm_dot = per_dof(ds, "leader_position").values, per_dof(ds, "leader_velocity").values
     e = x - xm
     s = (xd - xm_dot) + e @ g["lam"].T
-    e_t, s_t = e - ds.e_hat.values, s - ds.s_hat.values
+    e_t, s_t = e - per_dof(ds, "e_hat").values, s - per_dof(ds, "s_hat").values
     de, dst, xm_ddot = (_central_difference(a, dt) for a in (e_t, s_t, xm_dot))
     L3 = g["lam"] + g["L1"]
     worst_e = worst_s = 0.0
@@ -120,8 +121,9 @@ def test_observer_error_dynamics_35_along_nominal_run(nominal):
 def test_dynamic_observer_estimates_converge_for_unaccelerated_leader():
     """Theorem 4 with ẍm = 0 (straight line at constant speed): the ultimate bound is zero."""
     ds = elsync.run("paper/nominal", scheme="dynamic", t_end=200.0, **{"leader.reference.amplitude": 0.0})
-    est_p = np.abs(ds.leader_position_estimate - ds.leader_position).sel(time=slice(190, 200)).max()
-    est_v = np.abs(ds.leader_velocity_estimate - ds.leader_velocity).sel(time=slice(190, 200)).max()
+    last = slice(190, 200)
+    est_p = np.abs(per_dof(ds, "leader_position_estimate") - per_dof(ds, "leader_position")).sel(time=last).max()
+    est_v = np.abs(per_dof(ds, "leader_velocity_estimate") - per_dof(ds, "leader_velocity")).sel(time=last).max()
     assert float(est_p) < 1e-5 and float(est_v) < 1e-5
 
 
@@ -152,7 +154,7 @@ def test_same_seed_bit_identical_result_file(tmp_path):
     assert paths[0].read_bytes() == paths[1].read_bytes()
     other = elsync.run("paper/nominal", scheme="dynamic", seed=8, t_end=5.0,
                        **{"noise.enabled": True, "disturbances.force.enabled": True})  # fmt: skip
-    assert not np.array_equal(other.tau.values, ds.tau.values)
+    assert not np.array_equal(per_dof(other, "tau").values, per_dof(ds, "tau").values)
 
 
 def test_backward_difference_is_the_difference_of_the_samples():
@@ -162,7 +164,7 @@ def test_backward_difference_is_the_difference_of_the_samples():
     from elsync.errors import InputError
 
     ds = elsync.run("paper/noise-sampled", scheme="difference", seed=1, t_end=2.0)
-    y, v = ds.leader_position_measured.values, ds.leader_velocity_estimate.values
+    y, v = per_dof(ds, "leader_position_measured").values, per_dof(ds, "leader_velocity_estimate").values
     h = float(ds.attrs["dt"])
     np.testing.assert_allclose(v[1:], (y[1:] - y[:-1]) / h, rtol=1e-12, atol=1e-9)
     with pytest.raises(InputError, match="follower.sampled = true"):

@@ -17,6 +17,7 @@ import elsync
 from elsync import schemes
 from elsync.errors import InputError
 from elsync.schemes import Scheme, SchemeOutput, certainty_equivalence
+from elsync.sim.cf import per_dof
 
 ROOT = Path(__file__).parents[2]
 
@@ -85,7 +86,7 @@ def test_a_registered_scheme_runs_like_a_packaged_one(tracker):
     sc = elsync.load_scenario("paper/nominal", {**_gains(), "t_end": 30.0})
     ds = elsync.run(sc, scheme="tracker_test")
     # the scheme's state is recorded, and its estimate is the filtered measurement: yf(0) = y(0)
-    assert np.allclose(ds.yf[0], ds.leader_position_measured[0])
+    assert np.allclose(ds.yf[0], per_dof(ds, "leader_position_measured")[0])
     m = elsync.run_metrics(sc, scheme="tracker_test")
     assert np.isfinite(m["coordination_error_region"]) and m["scheme"] == "tracker_test"
     from elsync.analysis.conditions import check_with_bound

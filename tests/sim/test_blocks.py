@@ -13,6 +13,7 @@ import elsync
 from elsync.plants import cybership2
 from elsync.scenario import load_scenario
 from elsync.sim.blocks import current, saturate, separation_offset, wave_filter_rates
+from elsync.sim.cf import per_dof
 from elsync.sim.run import exogenous_samples
 
 pytestmark = pytest.mark.mutation
@@ -31,7 +32,7 @@ def test_measurement_is_position_plus_wave_motion_plus_the_seeded_noise(who):
     t = ds.time.values
     n = sc.noise
     wave = np.outer(np.sin(n.frequency * t), np.broadcast_to(n.amplitude, (3,)))
-    residual = (ds[f"{who}_position_measured"] - ds[f"{who}_position"]).values - wave
+    residual = (per_dof(ds, f"{who}_position_measured") - per_dof(ds, f"{who}_position")).values - wave
     np.testing.assert_allclose(residual, n.std * _samples(ds, f"noise.{who}"), rtol=0, atol=1e-14)
 
 
@@ -43,7 +44,7 @@ def test_wild_points_are_outliers_of_the_given_magnitude_at_the_given_rate():
     n = sc.noise
     t = ds.time.values
     base = np.outer(np.sin(n.frequency * t), np.broadcast_to(n.amplitude, (3,))) + n.std * _samples(ds, "noise.leader")
-    outlier = (ds.leader_position_measured - ds.leader_position).values - base
+    outlier = (per_dof(ds, "leader_position_measured") - per_dof(ds, "leader_position")).values - base
     u = _samples(ds, "wild.leader")
     wild = np.abs(u) > norm.isf(n.wild_probability / 2)
     assert 0 < wild.sum() < 0.5 * wild.size
@@ -59,11 +60,11 @@ def test_separation_puts_the_follower_to_starboard():
     np.testing.assert_allclose(np.asarray(separation_offset(np.pi / 2, 2.0)).ravel(), [-2, 0, 0], atol=1e-15)
     d = 1.5
     ds = elsync.run("paper/nominal", scheme="kinematic", t_end=60.0, **{"follower.separation": d})
-    psi = ds.leader_position.values[:, 2]
-    offset = (ds.coordination_target - ds.leader_position).values
+    psi = per_dof(ds, "leader_position").values[:, 2]
+    offset = (per_dof(ds, "coordination_target") - per_dof(ds, "leader_position")).values
     np.testing.assert_allclose(offset, d * np.c_[-np.sin(psi), np.cos(psi), 0 * psi], atol=1e-12)
     # the follower takes the station: in the leader's body frame it sits at sway +d, surge 0
-    rel = (ds.follower_position - ds.leader_position).sel(time=slice(40, 60)).values
+    rel = (per_dof(ds, "follower_position") - per_dof(ds, "leader_position")).sel(time=slice(40, 60)).values
     c, s = np.cos(psi[-rel.shape[0]:]), np.sin(psi[-rel.shape[0]:])
     surge, sway = c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]
     assert np.abs(sway - d).max() < 0.1 and np.abs(surge).max() < 0.15
@@ -112,7 +113,8 @@ def test_force_is_bias_plus_sinusoid_plus_the_seeded_white_noise():
     ds = elsync.run(sc, scheme="kinematic", seed=4)
     f = sc.disturbances.force
     expected = np.asarray(f.bias) + np.outer(np.sin(f.frequency * ds.time.values), np.broadcast_to(f.amplitude, (3,)))
-    np.testing.assert_allclose(ds.force.values - expected, f.std * _samples(ds, "force.white"), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(per_dof(ds, "force").values - expected, f.std * _samples(ds, "force.white"),
+                               rtol=0, atol=1e-14)  # fmt: skip
 
 
 def test_a_ship_drifting_with_the_current_feels_no_hydrodynamic_force():

@@ -6,6 +6,7 @@ import pytest
 import elsync
 from elsync.sim import compile as jit
 from elsync.sim import loop as loop_module
+from elsync.sim.cf import per_dof
 
 
 @pytest.fixture
@@ -46,7 +47,7 @@ def test_vm_and_native_code_agree():
     finally:
         del os.environ["ELSYNC_JIT"]
     assert vm.attrs["compiled"] == 0
-    np.testing.assert_allclose(vm.tau.values, native.tau.values, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(per_dof(vm, "tau").values, per_dof(native, "tau").values, rtol=0, atol=1e-10)
 
 
 @pytest.mark.parametrize(("overrides", "t_end", "before", "signal"), [

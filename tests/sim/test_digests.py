@@ -16,6 +16,7 @@ import pytest
 import elsync
 from elsync.errors import InputError
 from elsync.scenario import load_scenario, packaged_scenarios
+from elsync.sim.cf import per_dof
 from elsync.sim.compile import jit_enabled
 
 DATA = Path(__file__).parents[1] / "data" / "digests.json"
@@ -42,8 +43,11 @@ def digest(name: str, scheme: str | None) -> str:
     except InputError as exc:
         return f"refused: {exc}"
     h = hashlib.sha256()
-    for key in sorted(ds.variables):
-        var = ds.variables[key]
+    # each signal over its DOFs (the CF dataset's parts of one unit put back together): the layout
+    # the digests were first taken of, so that splitting a signal by unit changes no digest
+    signals = {v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()}
+    for key in sorted(signals | set(ds.coords) - {"axis", "angle"}):
+        var = per_dof(ds, key).variable if key in signals else ds.variables[key]
         h.update(f"{key}{var.dims}".encode())
         values = np.ascontiguousarray(var.values)
         h.update(values.astype(float).tobytes() if values.dtype.kind in "fiu" else str(values.tolist()).encode())
@@ -52,7 +56,8 @@ def digest(name: str, scheme: str | None) -> str:
 
 def leader_digest(name: str) -> str:
     ds = elsync.run_leader(name, **SHORT)
-    values = (np.ascontiguousarray(ds[k].values).tobytes() for k in sorted(ds.data_vars))
+    signals = sorted({v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()})
+    values = (np.ascontiguousarray(per_dof(ds, k).values).tobytes() for k in signals)
     return hashlib.sha256(b"".join(values)).hexdigest()
 
 

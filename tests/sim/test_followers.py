@@ -10,6 +10,7 @@ import pytest
 import elsync
 from elsync.errors import InputError
 from elsync.sim.assemble import coordination_spec
+from elsync.sim.cf import per_dof
 from tests.conftest import shared
 
 TWO = "paper/unrep-two-sided"
@@ -23,8 +24,9 @@ def two():
 
 def _in_leader_frame(ds, name):
     """The follower's position relative to the leader, in the leader's frame (surge, sway)."""
-    rel = (ds.follower_position.sel(follower=name) - ds.leader_position).sel(dof=["x", "y"]).values
-    psi = ds.leader_position.sel(dof="psi").values
+    rel = per_dof(ds, "follower_position").sel(follower=name) - per_dof(ds, "leader_position")
+    rel = rel.sel(dof=["x", "y"]).values
+    psi = per_dof(ds, "leader_position").sel(dof="psi").values
     c, s = np.cos(psi), np.sin(psi)
     return np.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], axis=1)
 
@@ -50,7 +52,7 @@ def test_each_follower_runs_as_it_would_alone(two, name):
     alone = elsync.run("paper/nominal", scheme=view.scheme, **SHORT,
                        **{"follower.x0": view.table.x0, "follower.separation": view.table.separation})  # fmt: skip
     for var in ("follower_position", "tau", "leader_velocity_estimate", "coordination_target"):
-        assert np.array_equal(two[var].sel(follower=name).values, alone[var].values), var
+        assert np.array_equal(per_dof(two, var).sel(follower=name).values, per_dof(alone, var).values), var
 
 
 def test_each_follower_sees_the_leader_only_through_its_measurement_and_never_the_other():
@@ -80,18 +82,19 @@ def test_each_follower_sees_the_leader_only_through_its_measurement_and_never_th
 def test_each_follower_has_its_own_noise_streams():
     sc = elsync.load_scenario(TWO, {**SHORT, "t_end": 2.0, "steady_window": [1.0, 2.0], "noise.enabled": True})
     ds = elsync.run(sc)
-    m = ds.leader_position_measured - ds.leader_position
+    m = per_dof(ds, "leader_position_measured") - per_dof(ds, "leader_position")
     assert not np.allclose(m.sel(follower="port"), m.sel(follower="starboard"))
     # the first follower's streams are a single follower's streams
     alone = elsync.run("paper/nominal", scheme="kinematic", t_end=2.0, steady_window=[1.0, 2.0],
                        **{"noise.enabled": True, "follower.x0": [-1.5, -1.6, 0.04], "follower.separation": -0.6})
-    assert np.array_equal((alone.leader_position_measured - alone.leader_position).values, m.sel(follower="port"))
+    alone_m = per_dof(alone, "leader_position_measured") - per_dof(alone, "leader_position")
+    assert np.array_equal(alone_m.values, m.sel(follower="port"))
 
 
 def test_the_command_line_scheme_sets_every_follower():
     ds = elsync.run(TWO, scheme="dynamic", t_end=2.0, steady_window=[1.0, 2.0])
     assert ds.attrs["scheme"] == "dynamic,dynamic"
-    assert ds.e_hat.dims == ("follower", "time", "dof")  # the same scheme's states: stacked
+    assert per_dof(ds, "e_hat").dims == ("follower", "time", "dof")  # the same scheme's states: stacked
 
 
 def test_the_deployed_follower_is_one_of_them():
@@ -169,7 +172,8 @@ def test_each_follower_has_its_own_actuator_limits(tmp_path):
     assert vals["followers.strong.saturation.limits"] == (30.0, 10.0)
     assert vals["followers.weak.saturation.limits"] == (5.0, 5.0)
     ds = elsync.run(sc, t_end=1.0, steady_window=[0.5, 1.0])
-    assert float(abs(ds.tau.sel(follower="weak")).max()) <= 5.0 < float(abs(ds.tau.sel(follower="strong")).max())
+    tau = per_dof(ds, "tau")
+    assert float(abs(tau.sel(follower="weak")).max()) <= 5.0 < float(abs(tau.sel(follower="strong")).max())
 
 
 def test_a_single_entry_reports_the_gains_it_ran_with():

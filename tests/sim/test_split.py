@@ -10,6 +10,7 @@ import pytest
 import elsync
 from elsync.scenario import load_scenario
 from elsync.sim import loop as loop_module
+from elsync.sim.cf import per_dof
 from elsync.sim.run import prepare
 
 NOISY = {"noise.enabled": True, "noise.wild_probability": 0.01, "disturbances.force.enabled": True,
@@ -60,15 +61,16 @@ def test_runs_with_the_same_leader_share_its_pass():
     a = elsync.run("paper/nominal", scheme="kinematic", seed=1, **base)
     b = elsync.run("paper/nominal", scheme="kinematic", seed=2, **base, **{"schemes.kinematic.gains.Kp": 30.0})
     assert len(loop_module._lead_runs) == 1  # another seed and follower gain: the same leader
-    np.testing.assert_array_equal(a.leader_position.values, b.leader_position.values)
-    assert not np.array_equal(a.tau.values, b.tau.values)
+    np.testing.assert_array_equal(per_dof(a, "leader_position").values, per_dof(b, "leader_position").values)
+    assert not np.array_equal(per_dof(a, "tau").values, per_dof(b, "tau").values)
     c = elsync.run("paper/nominal", scheme="kinematic", seed=1, **base, **{"leader.controller.Kp": 2.0})
     assert len(loop_module._lead_runs) == 2
-    assert not np.array_equal(a.leader_position.values, c.leader_position.values)
+    assert not np.array_equal(per_dof(a, "leader_position").values, per_dof(c, "leader_position").values)
     d = elsync.run("paper/nominal", scheme="kinematic", seed=1, **base, **{"leader.x0": [0.0, 0.5, 0.0]})
     assert len(loop_module._lead_runs) == 3  # another initial state: another leader
-    assert not np.array_equal(a.leader_position.values, d.leader_position.values)
-    np.testing.assert_array_equal(a.tau.values, elsync.run("paper/nominal", scheme="kinematic", seed=1, **base).tau)
+    assert not np.array_equal(per_dof(a, "leader_position").values, per_dof(d, "leader_position").values)
+    again = elsync.run("paper/nominal", scheme="kinematic", seed=1, **base)
+    np.testing.assert_array_equal(per_dof(a, "tau").values, per_dof(again, "tau").values)
     with pytest.raises(ValueError):  # nobody can write into a shared pass
         next(iter(loop_module._lead_runs.values()))[0] = 0.0
 
@@ -77,7 +79,7 @@ def test_leader_passes_beyond_the_memory_budget_are_not_kept(monkeypatch):
     monkeypatch.setattr(loop_module, "LEAD_BYTES", 1000)  # less than one pass
     loop_module.clear_lead_runs()
     ds = elsync.run("paper/nominal", scheme="kinematic", t_end=5.0)
-    assert not loop_module._lead_runs and np.isfinite(ds.tau.values).all()
+    assert not loop_module._lead_runs and np.isfinite(per_dof(ds, "tau").values).all()
 
 
 def test_schemes_of_one_leader_share_its_pass():
@@ -92,5 +94,5 @@ def test_schemes_of_one_leader_share_its_pass():
     for scheme in ("kinematic", "dynamic", "highgain"):
         shared = elsync.run("paper/nominal", scheme=scheme, seed=4, **base)
         for name in ("tau", "leader_position", "coordination_target", "leader_position_estimate"):
-            np.testing.assert_array_equal(shared[name].values, alone[scheme][name].values)
+            np.testing.assert_array_equal(per_dof(shared, name).values, per_dof(alone[scheme], name).values)
     assert len(loop_module._lead_runs) == 1

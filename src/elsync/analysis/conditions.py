@@ -21,6 +21,7 @@ from elsync.observers.theorems import (
     margin,
 )
 from elsync.scenario.schema import Scenario
+from elsync.sim.cf import per_dof
 
 __all__ = ["EPSILONS", "Condition", "UltimateBound", "check", "check_dynamic", "check_envelope", "check_kinematic",
            "check_with_bound", "dynamic_matrices", "envelope_from_dataset", "kinematic_bound", "kinematic_matrices",
@@ -36,8 +37,8 @@ def envelope_from_dataset(sc: Scenario, ds, samples: int = 200) -> list[tuple[st
     if sc.is_arm:  # the operational-space model, at the joint configurations the follower visits
         model = model.operational
     idx = np.linspace(0, ds.sizes["time"] - 1, samples).astype(int)
-    x = ds.follower_joints.values if sc.is_arm else ds.follower_position.values
-    xd = ds.follower_velocity.values
+    x = ds.follower_joints.values if sc.is_arm else per_dof(ds, "follower_position").values
+    xd = per_dof(ds, "follower_velocity").values
     return [(f"t = {ds.time.values[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
             for i in idx]  # fmt: skip
 
@@ -78,7 +79,7 @@ def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[lis
         return check_envelope(sc, scheme, env), None
     lo, hi = sc.window
     steady = dict(time=slice(lo, hi))
-    e = (ds.follower_position - ds.coordination_target).sel(**steady)
+    e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(**steady)
     simulated = float(np.sqrt((e**2).sum("dof")).max())
-    V_M = float(np.sqrt((ds.coordination_target_velocity**2).sum("dof")).max())  # noqa: N806
+    V_M = float(np.sqrt((per_dof(ds, "coordination_target_velocity")**2).sum("dof")).max())  # noqa: N806
     return check_envelope(sc, scheme, env), kinematic_bound(g, env, V_M, simulated)

@@ -6,7 +6,6 @@ separation when one is set): ``e = x − x_target``.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -85,23 +84,30 @@ NEEDED = ("follower_position", "coordination_target", "follower_velocity", "coor
 def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int, gains: dict | None = None) -> dict:
     """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order);
     ``gains``: the scheme's (default: the scenario's table for it)."""
-    arrays = {name: ds[name].values for name in NEEDED}
-    units = ds.follower_position.attrs["units"]
-    force = (ds.tau.dims[-1], ds.tau.attrs["units"])
-    force_names = ds[force[0]].values.tolist() if force[0] in ds.coords else None
+    from elsync.sim.cf import per_dof
+
+    signals = {name: per_dof(ds, name) for name in NEEDED}
+    arrays = {name: da.values for name, da in signals.items()}
+    tau, units = signals["tau"], signals["follower_position"].attrs["dof_units"]
+    force_names = tau.joint.values.tolist() if "joint" in tau.dims else None
+    force_units = tau.attrs.get("dof_units") or (tau.attrs.get("units", ""),) * tau.shape[-1]
     return metrics_from_arrays(arrays, ds.time.values, ds.dof.values.tolist(), units, sc, scheme, seed, gains,
-                               force_names=force_names, force_units=force[1])  # fmt: skip
+                               force_names=force_names, force_units=force_units)  # fmt: skip
 
 
 def metrics_from_arrays(
-    v: dict[str, np.ndarray], t: np.ndarray, dof: list[str], position_units: str, sc: Scenario, scheme: str,
-    seed: int, gains: dict | None = None, force_names: list[str] | None = None, force_units: str = "",
+    v: dict[str, np.ndarray], t: np.ndarray, dof: list[str], position_units: tuple[str, ...], sc: Scenario,
+    scheme: str, seed: int, gains: dict | None = None, force_names: list[str] | None = None,
+    force_units: tuple[str, ...] = (),
 ) -> dict:
     """:func:`coordination_metrics` on plain arrays (time × dof), the path batches take
     without building a dataset (the xarray version took as long as the run itself).
-    ``force_names``, ``force_units``: the components of ``τ`` (an arm's joints; default the DOFs)."""
+    ``position_units``: each DOF's unit; ``force_names``, ``force_units``: the components of ``τ``
+    and their units (an arm's joints; default the DOFs)."""
     # column-major copies: reducing a row-major (time × 3) array over time runs an inner loop of
     # 3 per step (155 µs a reduction here against 4 µs), which made the metrics a fifth of a run
+    if isinstance(position_units, str) or len(position_units) != len(dof):
+        raise ValueError(f"position_units: one unit per DOF of {dof}, got {position_units!r}")
     v = {k: np.asfortranarray(a) for k, a in v.items()}
     lo, hi = sc.window
     steady = slice(int(np.searchsorted(t, lo - 1e-9)), int(np.searchsorted(t, hi + 1e-9, side="right")))
@@ -118,7 +124,7 @@ def metrics_from_arrays(
     def rms(a: np.ndarray) -> list[float]:
         return np.sqrt((a**2).mean(axis=0)).tolist()
 
-    lengths = np.array([u == "m" for u in _bracketed(position_units)])
+    lengths = np.array([u == "m" for u in position_units])
     angles = ~lengths if lengths.any() else np.zeros_like(lengths)
     lengths = lengths if lengths.any() else ~lengths  # no DOF in metres: all of them
 
@@ -139,9 +145,9 @@ def metrics_from_arrays(
         "gains": {k: np.asarray(g).tolist() for k, g in (sc.gains(scheme) if gains is None else gains).items()},
         "steady_window": [lo, hi],
         "dof": dof,
-        "dof_units": _bracketed(position_units),
+        "dof_units": list(position_units),
         "force_dof": list(force_names or dof),
-        "force_units": _bracketed(force_units),
+        "force_units": list(force_units),
         "coordination_error_bound": bound(e),
         "coordination_error_rms": rms(e),
         "coordination_velocity_error_bound": bound(ev),
@@ -159,11 +165,6 @@ def metrics_from_arrays(
         "orientation_error_region": error_region(e, angles) if angles.any() else float("nan"),
         "saturated_fraction": float(saturated.mean()),
     }
-
-
-def _bracketed(units: str) -> list[str]:
-    """``"[N] [N m]"`` → ``["N", "N m"]`` (a dataset's units attribute)."""
-    return re.findall(r"\[([^\]]*)\]", units)
 
 
 def error_region(e: np.ndarray, columns: np.ndarray) -> float:

@@ -129,7 +129,7 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
     else:
         ds = run(base, scheme="kinematic")
         kin = coordination_metrics(ds, base, "kinematic", 0)
-        angles = [i for i, u in enumerate(ds.follower_position.attrs["units"].split()) if u.strip("[]") == "rad"]
+        angles = [i for i, u in enumerate(kin["dof_units"]) if u == "rad"]
         target = {"region": kin["coordination_error_region"],
                   "angles": {i: kin["coordination_error_bound"][i] for i in angles}}  # fmt: skip
     ref = _measures(sc, scheme)

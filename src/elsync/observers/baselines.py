@@ -33,6 +33,7 @@ class HighGainObserver(Scheme):
 
     name = "highgain"
     state_names = ("xi1", "xi2", "xi3")
+    state_kinds = {"xi1": "position", "xi2": "velocity", "xi3": "acceleration"}
     matrix_gains = ("lam", "Kp", "Kd")
     scalar_gains = ("eps",)
     scalar_defaults = {"eps": 0.1}
@@ -60,6 +61,7 @@ class FilteredDerivative(Scheme):
 
     name = "derivative"
     state_names = ("yf", "vf")
+    state_kinds = {"yf": "position", "vf": "velocity"}
     matrix_gains = ("lam", "Kp", "Kd")
     scalar_gains = ("omega", "zeta")
     scalar_defaults = {"omega": 5.0, "zeta": 0.7}
@@ -88,6 +90,7 @@ class BackwardDifference(Scheme):
 
     name = "difference"
     state_names = ("y1", "y2")  # the samples y_{k−1}, y_{k−2}
+    state_kinds = {"y1": "position", "y2": "position"}
     matrix_gains = ("lam", "Kp", "Kd")
     scalar_gains = ()
     discrete = True

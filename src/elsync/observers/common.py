@@ -37,6 +37,10 @@ class SchemeOutput:
     state_next: dict[str, Expr] | None = None
 
 
+# a state's kind (Scheme.state_kinds) → what its units add to the plant's position units (UDUNITS)
+STATE_KINDS = {"position": "", "velocity": " s-1", "acceleration": " s-2", "position*time": " s"}
+
+
 class Scheme:
     """The contract of an observer scheme with its coordination controller: what a scheme must
     declare and implement to run everywhere a packaged one does (scenario gains tables, runs,
@@ -51,6 +55,11 @@ class Scheme:
     ``state_names``
         The scheme's internal states, one vector of the coordination's dimension ``n`` each
         (a virtual system's position, an error estimate, a filter's output, ...).
+    ``state_kinds``
+        What each state measures, by name: ``"position"``, ``"velocity"``, ``"acceleration"``
+        or ``"position*time"`` (an integral of a position error). Its units in a run's dataset
+        follow from the plant's (metres and radians for a ship's position, ``m s`` for the
+        integral); a state not named is recorded without units.
     ``matrix_gains``
         Gains that are symmetric positive definite ``n×n`` matrices (a scenario gives each as a
         number, a diagonal or a full matrix); the scheme receives them as CasADi matrices.
@@ -84,6 +93,7 @@ class Scheme:
 
     name: ClassVar[str] = ""
     state_names: ClassVar[tuple[str, ...]] = ()
+    state_kinds: ClassVar[Mapping[str, str]] = {}
     matrix_gains: ClassVar[tuple[str, ...]] = ()
     scalar_gains: ClassVar[tuple[str, ...]] = ()
     scalar_defaults: ClassVar[Mapping[str, float]] = {}

@@ -17,6 +17,7 @@ class DynamicObserver(Scheme):
 
     name = "dynamic"
     state_names = ("e_hat", "s_hat")
+    state_kinds = {"e_hat": "position", "s_hat": "velocity"}
     matrix_gains = ("L1", "L2", "lam", "Kp", "Kd")
     scalar_gains = ()
 

@@ -16,6 +16,7 @@ class KinematicObserver(Scheme):
 
     name = "kinematic"
     state_names = ("xv", "z")
+    state_kinds = {"xv": "position", "z": "position*time"}
     matrix_gains = ("L1", "L2", "lam", "Kp", "Kd")
     scalar_gains = ()
 

@@ -166,26 +166,121 @@ class Chain:
 
 
 # ---- URDF -----------------------------------------------------------------------------------
-def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
-                    gravity: Sequence[float] = GRAVITY) -> Chain:  # fmt: skip  # pragma: no mutate block
-    """The serial chain from ``base`` to ``tip`` of a URDF file (parsed by ``yourdfpy``). Fixed
-    joints are merged into the body they hang from; bodies hanging by fixed joints off the chain
-    (a gripper, a sensor) are included; any other movable joint is refused."""
-    import yourdfpy
+@dataclass(frozen=True)
+class UrdfJoint:
+    """A URDF ``<joint>``: ``origin`` its pose in the parent link's frame (4×4), ``axis`` in its
+    own, ``effort`` the limit's peak torque (None where it gives none)."""
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: np.ndarray
+    axis: np.ndarray
+    effort: float | None
+
+
+@dataclass(frozen=True)
+class UrdfInertial:
+    """A link's ``<inertial>``: ``mass``, ``origin`` (the centre of mass frame, 4×4) and
+    ``inertia`` about it (3×3); ``mass`` None where the element gives none."""
+
+    mass: float | None
+    origin: np.ndarray
+    inertia: np.ndarray
+
+
+@dataclass(frozen=True)
+class Urdf:
+    joint_map: dict[str, UrdfJoint]
+    link_map: dict[str, UrdfInertial | None]  # link name -> its inertial (None: a link of no mass)
+
+
+def read_urdf(path: str | Path) -> Urdf:  # pragma: no mutate block
+    """The joints and the links' inertials of a URDF file: the elements of the URDF XML
+    specification (http://wiki.ros.org/urdf/XML) that the dynamics need (``origin``, ``axis``,
+    ``limit effort``, ``inertial``), read with the standard library's XML parser (geometry and
+    meshes are not read). A file that is not such XML is refused naming the element."""
+    from xml.etree import ElementTree
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"urdf: no file {str(path)!r}")
-    from lxml import etree
-
     try:
-        etree.parse(str(path))  # the XML first: yourdfpy reports broken XML by a KeyError of an attribute
-    except (etree.XMLSyntaxError, OSError) as exc:
+        root = ElementTree.parse(path).getroot()
+    except (ElementTree.ParseError, OSError) as exc:
         raise InputError(f"urdf: {path} is not well-formed XML ({exc})") from None
-    try:
-        robot = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False)
-    except Exception as exc:  # noqa: BLE001 - the parser's own errors are many and untyped
-        raise InputError(f"urdf: {path} is not a URDF robot yourdfpy can read ({type(exc).__name__}: {exc})") from None
+    if root.tag != "robot":
+        raise InputError(f"urdf: {path} is not a URDF robot (its root element is <{root.tag}>, not <robot>)")
+
+    def numbers(el, attr: str, default: Sequence[float], where: str) -> np.ndarray:
+        text = None if el is None else el.get(attr)
+        if text is None:
+            return np.array(default, dtype=float)
+        try:
+            v = np.array([float(t) for t in text.split()])
+        except ValueError:
+            v = np.array([])
+        if v.size != len(default):
+            count = f"{len(default)} numbers" if len(default) > 1 else "a number"
+            raise InputError(f"urdf: {where} of {path.name}: {attr}={text!r} is not {count}")
+        return v
+
+    def pose(el, where: str) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = rot_rpy(*numbers(el, "rpy", (0.0, 0.0, 0.0), where))
+        T[:3, 3] = numbers(el, "xyz", (0.0, 0.0, 0.0), where)
+        return T
+
+    def named(el, kind: str) -> str:
+        name = el.get("name")
+        if not name:
+            raise InputError(f"urdf: a <{kind}> of {path.name} has no name")
+        return name
+
+    links: dict[str, UrdfInertial | None] = {}
+    for link in root.findall("link"):
+        name, inertial = named(link, "link"), link.find("inertial")
+        if inertial is None:
+            links[name] = None
+            continue
+        where = f"link {name!r}"
+        mass = inertial.find("mass")
+        m = None if mass is None else float(numbers(mass, "value", (np.nan,), where)[0])
+        if m is not None and np.isnan(m):
+            raise InputError(f"urdf: {where} of {path.name}: <mass> has no value")
+        moments = inertial.find("inertia")
+        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        ixx, ixy, ixz, iyy, iyz, izz = (float(numbers(moments, k, (0.0,), where)[0]) for k in keys)
+        inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        links[name] = UrdfInertial(m, pose(inertial.find("origin"), where), inertia)
+    joints: dict[str, UrdfJoint] = {}
+    for joint in root.findall("joint"):
+        name = named(joint, "joint")
+        where = f"joint {name!r}"
+        ends = {}
+        for end in ("parent", "child"):
+            el = joint.find(end)
+            if el is None or el.get("link") not in links:
+                got = "none" if el is None else repr(el.get("link"))
+                raise InputError(f"urdf: {where} of {path.name}: its <{end} link=…> is {got}, not one of its links")
+            ends[end] = el.get("link")
+        limit = joint.find("limit")
+        effort = None if limit is None or limit.get("effort") is None else float(numbers(limit, "effort", (0.0,),
+                                                                                          where)[0])  # fmt: skip
+        axis = numbers(joint.find("axis"), "xyz", (1.0, 0.0, 0.0), where)  # (URDF's default axis: x)
+        joints[name] = UrdfJoint(name, joint.get("type", ""), ends["parent"], ends["child"],
+                                 pose(joint.find("origin"), where), axis, effort)  # fmt: skip
+    return Urdf(joints, links)
+
+
+def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None = None,
+                    gravity: Sequence[float] = GRAVITY) -> Chain:  # fmt: skip  # pragma: no mutate block
+    """The serial chain from ``base`` to ``tip`` of a URDF file (:func:`read_urdf`). Fixed
+    joints are merged into the body they hang from; bodies hanging by fixed joints off the chain
+    (a gripper, a sensor) are included; any other movable joint is refused."""
+    path = Path(path)
+    robot = read_urdf(path)
     joints = robot.joint_map
     parent_joint = {j.child: j for j in joints.values()}
     links = set(robot.link_map)
@@ -216,11 +311,11 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
     frame_of: dict[str, tuple[int, np.ndarray]] = {base: (-1, np.eye(4))}  # link -> (joint, pose in its frame)
     for j in path_joints:
         k, T_parent = frame_of[j.parent]
-        origin = T_parent @ (j.origin if j.origin is not None else np.eye(4))  # in joint k's frame
+        origin = T_parent @ j.origin  # in joint k's frame
         if j.type in ("revolute", "continuous"):
             names.append(j.name)
             origins.append(origin)
-            efforts.append(float(j.limit.effort) if j.limit is not None and j.limit.effort else np.inf)
+            efforts.append(j.effort if j.effort else np.inf)
             axis = np.asarray(j.axis, dtype=float)
             if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) == 0:
                 raise InputError(f"urdf: joint {j.name!r} of {path.name} has no direction (axis {axis.tolist()})")
@@ -244,17 +339,16 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
                     raise InputError(f"urdf: joint {j.name!r} ({j.type}) is off the chain {base!r} → {tip!r}; "
                                      "elsync takes serial arms")  # fmt: skip
                 k, T_parent = frame_of[j.parent]
-                frame_of[j.child] = (k, T_parent @ (j.origin if j.origin is not None else np.eye(4)))
+                frame_of[j.child] = (k, T_parent @ j.origin)
                 changed = True
     bodies = []
     for name, (k, T) in frame_of.items():
-        inertial = robot.link_map[name].inertial
+        inertial = robot.link_map[name]
         if inertial is None or inertial.mass is None:
             continue
         if not inertial.mass >= 0:
             raise InputError(f"urdf: link {name!r} of {path.name} has the mass {inertial.mass} (a mass is ≥ 0)")
-        To = T @ (inertial.origin if inertial.origin is not None else np.eye(4))
-        Ic = np.asarray(inertial.inertia if inertial.inertia is not None else np.zeros((3, 3)), dtype=float)
+        To, Ic = T @ inertial.origin, inertial.inertia
         if np.linalg.eigvalsh(0.5 * (Ic + Ic.T)).min() < -1e-12 * max(1.0, np.abs(Ic).max()):
             raise InputError(f"urdf: link {name!r} of {path.name} has an inertia that is not positive semidefinite")
         bodies.append(Body(k, float(inertial.mass), To[:3, 3].copy(), To[:3, :3] @ Ic @ To[:3, :3].T))

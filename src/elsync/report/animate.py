@@ -12,6 +12,7 @@ from matplotlib.patches import Polygon
 
 from elsync.errors import InputError
 from elsync.report.figures import _runs, hull, new_figure
+from elsync.sim.cf import per_dof
 
 FRAMES = 120  # frames of an animation by default, whatever the run's length
 WAKE = 15.0  # seconds of a ship's path drawn behind it
@@ -33,8 +34,9 @@ def scene(ds: xr.Dataset, frames: int = FRAMES):
     index = np.unique(np.linspace(0, times.size - 1, frames).round().astype(int))
     ship = "psi" in first.dof.values
     if ship:  # a chart of the paths' extent, 12 inches wide
-        span = np.ptp(np.concatenate([first.leader_position.values] + [r.follower_position.values
-                                                                       for r in runs.values()])[:, :2], axis=0) + 2.0
+        paths = [per_dof(first, "leader_position").values] + [per_dof(r, "follower_position").values
+                                                               for r in runs.values()]  # fmt: skip
+        span = np.ptp(np.concatenate(paths)[:, :2], axis=0) + 2.0
         size = (12.0, float(np.clip(12.0 * span[1] / span[0], 2.0, 8.0)) + 1.3)
     else:
         size = (7.0, 7.0)
@@ -63,14 +65,15 @@ def animation(ds: xr.Dataset, frames: int = FRAMES, fps: float = 12.0) -> FuncAn
 def _ships(ax, runs: dict[str, xr.Dataset], times: np.ndarray):
     """The chart (north to the right, east down, equal axes) with a hull and a wake per ship."""
     first = next(iter(runs.values()))
-    paths = {"leader": first.leader_position.values} | {k: ds.follower_position.values for k, ds in runs.items()}
+    lead = per_dof(first, "leader_position")
+    paths = {"leader": lead.values} | {k: per_dof(ds, "follower_position").values for k, ds in runs.items()}
     everything = np.concatenate(list(paths.values()))
     pad = 1.0
     ax.set(xlim=(everything[:, 0].min() - pad, everything[:, 0].max() + pad),
            ylim=(everything[:, 1].max() + pad, everything[:, 1].min() - pad),  # (inverted: east down)
            xlabel="north N [m]", ylabel="east E [m]", aspect="equal")  # fmt: skip
     ax.grid(alpha=0.3)
-    ax.plot(first.leader_position.sel(dof="x"), first.leader_position.sel(dof="y"), color="0.8", lw=0.8, zorder=0)
+    ax.plot(lead.sel(dof="x"), lead.sel(dof="y"), color="0.8", lw=0.8, zorder=0)
     wake_steps = max(1, int(round(WAKE / float(times[1] - times[0]))))
     artists = []
     for i, (name, path) in enumerate(paths.items()):

@@ -3,6 +3,7 @@ and pyplot state left alone)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from matplotlib.patches import Polygon
 
 from elsync._files import atomic
 from elsync.errors import InputError
+from elsync.sim.cf import per_dof
 
 
 def new_figure(**kw) -> Figure:
@@ -30,12 +32,13 @@ def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
     ship = "psi" in ds.dof.values
     # a ship's path as a chart (east right, north up); an arm's in the plane of its first two coordinates
     a, b = ("y", "x") if ship else tuple(ds.dof.values[:2])
-    ax_path.plot(ds.leader_reference.sel(dof=a), ds.leader_reference.sel(dof=b), "k--", lw=1, label="reference")
-    ax_path.plot(ds.leader_position.sel(dof=a), ds.leader_position.sel(dof=b), lw=1.5, label="leader")
+    reference, lead = per_dof(ds, "leader_reference"), per_dof(ds, "leader_position")
+    ax_path.plot(reference.sel(dof=a), reference.sel(dof=b), "k--", lw=1, label="reference")
+    ax_path.plot(lead.sel(dof=a), lead.sel(dof=b), lw=1.5, label="leader")
     labels = ("east E [m]", "north N [m]") if ship else (f"{a} [m]", f"{b} [m]")
     ax_path.set(xlabel=labels[0], ylabel=labels[1], title="leader path")
     ax_path.legend()
-    err = ds.leader_position - ds.leader_reference
+    err = lead - reference
     for dof in ds.dof.values:
         ax_err.plot(ds.time, err.sel(dof=dof), color=COLORS.get(dof), label=LABELS.get(dof, dof))
     ax_err.set(xlabel="time [s]", ylabel="tracking error [m], [rad]", title="leader tracking error")
@@ -43,38 +46,74 @@ def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-def run_figure(ds: xr.Dataset, path: str | Path, title: str = "") -> Path:
+def run_figure(ds: xr.Dataset, path: str | Path, title: str = "", degrees: bool = False) -> Path:
     """:func:`errors_figure` written to ``path`` (PNG and SVG)."""
-    return save_figure(errors_figure(ds, title), path)
+    return save_figure(errors_figure(ds, title, degrees), path)
 
 
-def errors_figure(ds: xr.Dataset, title: str = ""):
+def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
     """Coordination errors (position, velocity) and the commanded force of one run (of one
-    follower: ``ds.sel(follower=NAME)`` of a run of several)."""
+    follower: ``ds.sel(follower=NAME)`` of a run of several), per DOF: lengths on the left axis,
+    angles (and moments) dashed on a right axis of their own unit, in degrees if ``degrees``."""
     if "follower" in ds.dims:
         raise InputError(f"errors: the run has {ds.sizes['follower']} followers "
                          f"({', '.join(map(str, ds.follower.values))}); draw one, ds.sel(follower=NAME)")  # fmt: skip
     _runs(ds)  # (a coordination run, two samples at least)
     fig = new_figure(figsize=(9, 8))
     axes = fig.subplots(3, 1, sharex=True)
-    e = ds.follower_position - ds.coordination_target
-    ev = ds.follower_velocity - ds.coordination_target_velocity
-    force = "τ (body) [N], [N m]" if "psi" in ds.dof.values else "τ (joints) [N m]"
-    for ax, da, label in ((axes[0], e, "position error [m], [rad]"),
-                          (axes[1], ev, "velocity error [m/s], [rad/s]"),
-                          (axes[2], ds.tau, force)):  # fmt: skip
+    position, velocity, tau = (per_dof(ds, k) for k in ("follower_position", "follower_velocity", "tau"))
+    e = position - per_dof(ds, "coordination_target")
+    ev = velocity - per_dof(ds, "coordination_target_velocity")
+    ship = "psi" in ds.dof.values
+    force = "τ, body frame" if ship else "τ, joints"
+    tau_units = tau.attrs.get("dof_units") or (tau.attrs.get("units", ""),) * tau.shape[-1]
+    angle_axes = []
+    for ax, da, units, what in ((axes[0], e, position.attrs["dof_units"], "position error"),
+                                (axes[1], ev, velocity.attrs["dof_units"], "velocity error"),
+                                (axes[2], tau, tau_units, force)):  # fmt: skip
         dim = da.dims[-1]  # dof, or an arm's joints for τ
-        for dof in da[dim].values:
-            color = COLORS.get(dof) if "psi" in ds.dof.values else None  # an arm's: the default cycle
-            ax.plot(ds.time, da.sel({dim: dof}), color=color, lw=1, label=LABELS.get(dof, dof))
-        ax.set_ylabel(label)
+        names, twin = list(da[dim].values), None
+        for i, (dof, unit) in enumerate(zip(names, units, strict=True)):
+            angular = unit != units[0]
+            if angular and twin is None:
+                twin = ax.twinx()
+            scale, shown = in_degrees(unit) if degrees else (1.0, unit)
+            color = COLORS.get(dof) if ship else f"C{i}"  # an arm's: the default cycle
+            (twin if angular else ax).plot(ds.time, scale * da.sel({dim: dof}), color=color, lw=1,
+                                           ls="--" if angular else "-", label=LABELS.get(dof, dof))  # fmt: skip
+        first = [n for n, u in zip(names, units, strict=True) if u == units[0]]
+        ax.set_ylabel(f"{what} [{readable(units[0])}]" if twin is None else
+                      f"{what}, {_listed(first)} [{readable(units[0])}]")  # fmt: skip
+        if twin is not None:
+            rest = [(n, u) for n, u in zip(names, units, strict=True) if u != units[0]]
+            unit = in_degrees(rest[0][1])[1] if degrees else rest[0][1]
+            twin.set_ylabel(f"{_listed([n for n, _ in rest])} (dashed) [{readable(unit)}]")
+        angle_axes.append(twin)
         ax.grid(alpha=0.3)
-    axes[0].legend(ncol=3)
-    if "joint" in ds.tau.dims:
+    axes[0].legend(handles=axes[0].get_lines() + (angle_axes[0].get_lines() if angle_axes[0] else []), ncol=6)
+    if "joint" in tau.dims:
         axes[2].legend(ncol=6, fontsize=7)
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     return fig
+
+
+def in_degrees(unit: str) -> tuple[float, str]:
+    """The factor and the unit that show an angular ``unit`` (UDUNITS: ``rad``, ``rad s-1``) in
+    degrees; any other unit as it is."""
+    if unit.split(" ")[0] == "rad":
+        return 180.0 / np.pi, "degree" + unit[3:]
+    return 1.0, unit
+
+
+def readable(unit: str) -> str:
+    """A UDUNITS unit as a label reads it: ``m s-1`` → ``m/s``, ``degree`` → ``°``."""
+    unit = unit.replace("degree", "°")
+    return re.sub(r"^(.*?) s-(\d)$", lambda m: f"{m[1]}/s" + ("" if m[2] == "1" else f"^{m[2]}"), unit)
+
+
+def _listed(names) -> str:
+    return ", ".join(LABELS.get(n, n) for n in names)
 
 
 HULL = ((0.63, 0.0), (0.4, 0.145), (-0.63, 0.145), (-0.63, -0.145), (0.4, -0.145))  # Cybership II: 1.26 × 0.29 m
@@ -129,13 +168,13 @@ def draw_chart(ax, runs: dict[str, xr.Dataset], every: float, t_end: float | Non
     window = {"time": slice(None, t_end)} if t_end is not None else {}
     times = first.time.sel(**window).values
     marks = [int(i) for i in np.searchsorted(times, np.arange(times[0], times[-1] + 1e-9, every))] if ship else []
-    lead = first.leader_position.sel(**window)
+    lead = per_dof(first, "leader_position").sel(**window)
     ax.plot(lead.sel(dof=a), lead.sel(dof=b), color="k", lw=1.2, label="leader")
     for k in marks:
         _outline(ax, *lead.isel(time=k).values, "k")
     for i, (label, ds) in enumerate(runs.items()):
         color = f"C{i}"
-        pos, tgt = ds.follower_position.sel(**window), ds.coordination_target.sel(**window)
+        pos, tgt = per_dof(ds, "follower_position").sel(**window), per_dof(ds, "coordination_target").sel(**window)
         ax.plot(pos.sel(dof=a), pos.sel(dof=b), color=color, lw=1, label=label)
         if not np.allclose(tgt.values, lead.values):  # a separation: the station beside the leader
             ax.plot(tgt.sel(dof=a), tgt.sel(dof=b), color=color, lw=0.6, ls=":")
@@ -162,10 +201,10 @@ def trajectory_figure(runs, every: float = 10.0, t_end: float | None = None, tit
     runs = _runs(runs)
     first = next(iter(runs.values()))
     end = float(first.time[-1]) if t_end is None else min(t_end, float(first.time[-1]))
-    lead = first.leader_position.sel(time=slice(None, end))
+    lead = per_dof(first, "leader_position").sel(time=slice(None, end))
     ship = "psi" in first.dof.values
     a, b = ("x", "y") if ship else tuple(first.dof.values[:2])
-    spans = [float(np.ptp(np.concatenate([lead.sel(dof=d).values] + [ds.follower_position.sel(
+    spans = [float(np.ptp(np.concatenate([lead.sel(dof=d).values] + [per_dof(ds, "follower_position").sel(
         time=slice(None, end), dof=d).values for ds in runs.values()]))) + 1.0 for d in (a, b)]  # fmt: skip
     width = 12.0 if ship else 7.5  # (a ship's path is long and narrow, an arm's circle round)
     height = float(np.clip(width * spans[1] / spans[0], 2.5, 7.0)) + 0.8
@@ -186,7 +225,7 @@ def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: f
     draw_chart(ax, runs, every, None)
     ax.set_title(f"paths, hulls every {every:g} s (dotted: each follower's station beside the leader)")
     for i, (label, one) in enumerate(runs.items()):
-        e = (one.follower_position - one.coordination_target).sel(dof=["x", "y"])
+        e = (per_dof(one, "follower_position") - per_dof(one, "coordination_target")).sel(dof=["x", "y"])
         ax_e.semilogy(one.time, np.sqrt((e**2).sum("dof")), color=f"C{i}", lw=1, label=label)
     ax_e.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="coordination error")
     ax_e.grid(alpha=0.3, which="both")
@@ -203,7 +242,7 @@ def forces_figure(runs, limits=None, t_end: float | None = None, title: str = ""
     ``{label: dataset}``; up to ``t_end``."""
     runs = _runs(runs)
     first = next(iter(runs.values()))
-    n = first.tau.shape[-1]
+    n = per_dof(first, "tau").shape[-1]
     fig = new_figure(figsize=(10, 1.9 * n + 0.6))
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)
     draw_forces(list(axes[:, 0]), runs, limits, t_end)
@@ -216,8 +255,9 @@ def forces_figure(runs, limits=None, t_end: float | None = None, title: str = ""
 def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: float | None = None) -> None:
     """:func:`forces_figure`'s panels, one per force component, on ``axes``."""
     first = next(iter(runs.values()))
-    dim = first.tau.dims[-1]
-    names = list(first.tau[dim].values)
+    tau = per_dof(first, "tau")
+    dim = tau.dims[-1]
+    names = list(tau[dim].values)
     if limits is None and first.attrs.get("scenario"):  # the run's own: as given, or its plant's
         from elsync.analysis.metrics import run_scenario
 
@@ -236,12 +276,12 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
         peaks = []
         for i, (label, ds) in enumerate(runs.items()):
             color = f"C{i}"
-            command = ds.tau_command.sel({dim: name}).sel(**window)
+            command = per_dof(ds, "tau_command").sel({dim: name}).sel(**window)
             peak = float(np.abs(command).max())  # (over what is drawn)
             peaks.append(peak)
             over = f", {peak / lim:.3g} × the limit" if lim else ""
             ax.plot(command.time, command, color=color, lw=0.6, alpha=0.6)
-            ax.plot(command.time, ds.tau.sel({dim: name}).sel(**window), color=color, lw=1.2,
+            ax.plot(command.time, per_dof(ds, "tau").sel({dim: name}).sel(**window), color=color, lw=1.2,
                     label=f"{label} (peak {peak:.3g}{over})")  # fmt: skip
         if lim is not None:
             ax.axhspan(-lim, lim, color="0.85", zorder=0, label=f"±{lim:g}: the actuators' limits")

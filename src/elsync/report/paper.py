@@ -17,6 +17,7 @@ from elsync.report import findings as findings_report
 from elsync.report import robot
 from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, save_figure
 from elsync.scenario import load_scenario
+from elsync.sim.cf import per_dof
 from elsync.study.findings import HEADLINE_RULE
 from elsync.study.paper import (
     BASELINES,
@@ -50,9 +51,9 @@ def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str):
     for r, (scheme, kind) in enumerate((s, k) for s in SCHEMES for k in ("position", "velocity")):
         ds = runs[scheme]
         if kind == "position":
-            err, unit = ds.follower_position - ds.coordination_target, "[m], [rad]"
+            err, unit = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target"), "[m], [rad]"
         else:
-            err, unit = ds.follower_velocity - ds.coordination_target_velocity, "[m/s], [rad/s]"
+            err, unit = per_dof(ds, "follower_velocity") - per_dof(ds, "coordination_target_velocity"), "[m/s], [rad/s]"
         for c, window in enumerate(((0.0, transient_end), (transient_end, float(ds.time[-1])))):
             ax = axes[r, c]
             part = err.sel(time=slice(*window))
@@ -438,11 +439,13 @@ def baseline_figure(first: dict, path: Path) -> Path:
     (ax, ax2) = fig.subplots(1, 2)
     for scheme in (*SCHEMES, *BASELINES):
         ds = first[("paper/noise", scheme)]
-        err = (ds.leader_velocity_estimate - ds.coordination_target_velocity).sel(dof=["x", "y"])
+        err = per_dof(ds, "leader_velocity_estimate") - per_dof(ds, "coordination_target_velocity")
+        err = err.sel(dof=["x", "y"])
         norm = np.sqrt((err**2).sum("dof"))
         part = norm.sel(time=slice(20, None))
         ax.plot(part.time[::4], part[::4], lw=0.8, label=scheme)
-        e = (ds.follower_position - ds.coordination_target).sel(dof=["x", "y"], time=slice(20, None))
+        e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
+        e = e.sel(dof=["x", "y"], time=slice(20, None))
         ax2.plot(e.time[::4], np.sqrt((e**2).sum("dof"))[::4], lw=0.9, label=scheme)
     ax.set(yscale="log", xlabel="time [s]", ylabel="|leader velocity estimate error| (x, y) [m/s]",
            title="paper/noise: velocity estimates")  # fmt: skip

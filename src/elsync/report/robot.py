@@ -12,13 +12,14 @@ import xarray as xr
 from elsync.plants import make_plant
 from elsync.report.figures import new_figure, save_figure
 from elsync.scenario import load_scenario
+from elsync.sim.cf import per_dof
 from elsync.study.robot import ARMS, CASES, MAX_SEEDS, SCHEMES, cases, comparison, table
 
 
 def _position_error(ds: xr.Dataset) -> xr.DataArray:
-    units = ds.follower_position.attrs["units"].split()
-    pos = [d for d, u in zip(ds.dof.values, units, strict=True) if u == "[m]"]
-    e = (ds.follower_position - ds.coordination_target).sel(dof=pos)
+    units = per_dof(ds, "follower_position").attrs["dof_units"]
+    pos = [d for d, u in zip(ds.dof.values, units, strict=True) if u == "m"]
+    e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(dof=pos)
     return np.sqrt((e**2).sum("dof"))
 
 
@@ -36,7 +37,7 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
     ax.plot(ref.isel(dof=a), ref.isel(dof=b), color="0.5", lw=3, alpha=0.4, label="leader's path (its reference)")
     for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
         ds = first[(nominal, scheme)]
-        tip = ds.follower_position
+        tip = per_dof(ds, "follower_position")
         ax.plot(tip.isel(dof=a), tip.isel(dof=b), style, lw=1, label=f"follower tip, {scheme}")
     ds = first[(nominal, "kinematic")]
     for who, q, color in (("leader", ds.leader_joints.isel(time=0), "0.3"),

@@ -18,6 +18,7 @@ import numpy as np
 from elsync.errors import InputError
 from elsync.plants.registry import Platform, make_plant, plant_from_key
 from elsync.scenario.schema import Scenario
+from elsync.sim import cf
 from elsync.sim.blocks import separation_offset
 from elsync.sim.integrate import rk4
 from elsync.sim.loop import HeldStep, LeadView, LoopSpec, Signal
@@ -150,7 +151,10 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
              measured_(ctl.platform.model.damping_level(ctl.at))),
             (Signal("manipulability", 1, "", "|det J| of the follower", ()), ca.fabs(ca.det(plant.jacobian(x)))),
         ]  # fmt: skip
-    rows += [(Signal(s, n, "", f"scheme state {s}"), ctl.state_by_name[s]) for s in ctl.scheme.state_names]
+    kinds = ctl.scheme.state_kinds
+    rows += [(Signal(s, n, cf.state_units(kinds.get(s), units.position_units),
+                     f"scheme state {s}" + (f" ({kinds[s]})" if s in kinds else "")), ctl.state_by_name[s])
+             for s in ctl.scheme.state_names]  # fmt: skip
     rows += disturbance_signals
     if many:
         rows = [(Signal(sig.name, sig.size, sig.units, sig.description, sig.dims, f.name), e) for sig, e in rows]

@@ -26,6 +26,7 @@ import numpy as np
 
 from elsync._caches import register, register_mapping
 from elsync.errors import InputError, SimulationDiverged
+from elsync.sim import cf
 from elsync.sim.compile import compile_functions, jit_enabled, load_tagged
 from elsync.sim.integrate import rk4, rk4_stages, rk4_tableau
 from elsync.sim.params import Slots
@@ -576,9 +577,10 @@ class CompiledLoop:
             offset += sig.size
         return {n: y[rows[n]].T for n in names}
 
-    def units(self, name: str) -> str:
+    def units(self, name: str) -> tuple[str, ...]:
+        """The unit of each DOF of signal ``name`` (UDUNITS)."""
         sig = next(sig for sig, _ in self.spec.signals if sig.name == name)
-        return sig.units if isinstance(sig.units, str) else " ".join(f"[{u}]" for u in sig.units)
+        return _units_of(sig)
 
     def _signal_of_row(self, row: int) -> str:
         offset = 0
@@ -589,34 +591,58 @@ class CompiledLoop:
         raise IndexError(row)
 
     def _to_dataset(self, y: np.ndarray, attrs: dict) -> xr.Dataset:
+        """The run as a CF dataset (:mod:`elsync.sim.cf`): a signal over DOFs of different units
+        recorded as one variable per unit."""
+        import xarray
+
         blocks: dict[str, list[tuple[Signal, np.ndarray]]] = {}
         offset = 0
         for sig, _ in self.spec.signals:
             blocks.setdefault(sig.name, []).append((sig, y[offset : offset + sig.size]))
             offset += sig.size
         followers = list(self.spec.followers)
-        data = {}
-        for name, parts in blocks.items():
-            sig = parts[0][0]
-            units = sig.units if isinstance(sig.units, str) else " ".join(f"[{u}]" for u in sig.units)
-            meta = {"units": units, "description": sig.description}
-            if sig.follower and [s.follower for s, _ in parts] == followers:  # one per follower: stacked
-                values = np.stack([b.T if sig.dims else b[0] for _, b in parts])
-                data[name] = (("follower", "time", *sig.dims), values, meta)
-            else:
-                for s, block in parts:
-                    key = name if not s.follower else f"{s.follower}_{name}"
-                    data[key] = (("time", *sig.dims), block.T if sig.dims else block[0], meta)
-        coords = {"time": ("time", self.time[: y.shape[1]], {"units": "s"}),
-                  "dof": ("dof", list(self.spec.dof_names))}
+        dof_names = list(self.spec.dof_names)
+        data, coords = {}, {}
+        for name, blocks_of in blocks.items():
+            sig = blocks_of[0][0]
+            stacked = sig.follower and [s.follower for s, _ in blocks_of] == followers  # one per follower
+            named = [(name, blocks_of)] if stacked else [(f"{s.follower}_{name}" if s.follower else name, [(s, b)])
+                                                         for s, b in blocks_of]  # fmt: skip
+            for key, group in named:
+                units = _units_of(sig)
+                split = sig.dims == ("dof",) and len(set(units)) > 1
+                for part in cf.parts(key, units) if split else [cf.Part(key, "", (), "")]:
+                    rows = list(part.index) if split else slice(None)
+                    dims = (part.dim,) if split else sig.dims
+                    values = [b[rows].T if sig.dims else b[0] for _, b in group]
+                    meta = {"long_name": sig.description}
+                    if split:
+                        names = [dof_names[i] for i in part.index]
+                        meta = {"long_name": f"{sig.description}, {' '.join(names)}", "units": part.units,
+                                "dof_signal": key}  # fmt: skip
+                        coords[part.dim] = (part.dim, names, cf.COORDINATES.get(part.dim, {}))
+                    elif len(set(units)) == 1 and units[0] != "1":
+                        meta["units"] = units[0]
+                    elif len(set(units)) > 1:
+                        meta["component_units"] = " ".join(units)
+                    if stacked:
+                        data[part.name] = (("follower", "time", *dims), np.stack(values), meta)
+                    else:
+                        data[part.name] = (("time", *dims), values[0], meta)
+        coords |= {"time": ("time", self.time[: y.shape[1]], cf.COORDINATES["time"]),
+                   "dof": ("dof", dof_names, cf.COORDINATES["dof"])}  # fmt: skip
         if self.spec.joint_names:
-            coords["joint"] = ("joint", list(self.spec.joint_names))
+            coords["joint"] = ("joint", list(self.spec.joint_names), cf.COORDINATES["joint"])
         if followers:
-            coords["follower"] = ("follower", followers)
-        meta = {**self.spec.attrs, **attrs, "dt": self.dt, "compiled": int(self.compiled)}
-        import xarray
-
+            coords["follower"] = ("follower", followers, cf.COORDINATES["follower"])
+        meta = {"Conventions": "CF-1.11", **self.spec.attrs, **attrs, "dt": self.dt, "compiled": int(self.compiled)}
         return xarray.Dataset(data, coords=coords, attrs=meta)
+
+
+def _units_of(sig: Signal) -> tuple[str, ...]:
+    """The UDUNITS unit of each component of ``sig`` (``"1"`` where it has none)."""
+    units = (sig.units,) * sig.size if isinstance(sig.units, str) else sig.units
+    return tuple(cf.udunits(u) for u in units)
 
 
 _cache: dict[tuple, CompiledLoop] = {}

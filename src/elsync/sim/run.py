@@ -93,9 +93,11 @@ def run(
     ``scheme``: a registered scheme (:mod:`elsync.schemes`); None: ``kinematic``, or in a
     scenario of several followers each its own. Nested fields are overridden with
     ``**{"schemes.kinematic.gains.L2": 0.8}`` or ``schemes__kinematic__gains__L2=0.8``. Returns the
-    signals as an ``xarray.Dataset`` (dims ``time``, ``dof``, and ``follower`` for several
-    followers); raises :class:`~elsync.errors.SimulationDiverged` (with the finite part of the
-    run) when a signal becomes non-finite.
+    signals as an ``xarray.Dataset`` in CF conventions (:mod:`elsync.sim.cf`: a signal over DOFs
+    of different units split by unit over ``axis`` and ``angle``, :func:`~elsync.sim.cf.per_dof`
+    puts it back over ``dof``; a ``follower`` dimension for several followers); raises
+    :class:`~elsync.errors.SimulationDiverged` (with the finite part of the run) when a signal
+    becomes non-finite.
     """
     sc = load_scenario(scenario, keyword_overrides(overrides))
     loop, X0, p, w = prepare(sc, scheme, seed)

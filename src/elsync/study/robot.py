@@ -16,6 +16,7 @@ import pandas as pd
 import xarray as xr
 
 from elsync.scenario import load_scenario
+from elsync.sim.cf import per_dof
 from elsync.study.records import record_metrics, record_run
 
 SCHEMES = ("dynamic", "kinematic")
@@ -61,13 +62,15 @@ def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
     ``window`` (6-DOF arms), how often the follower's model was damped, the smallest
     manipulability met, and how far the leader's position got from its own reference."""
     lo, hi = window
-    miss = (ds.leader_position - ds.leader_reference).sel(dof=[d for d in ds.dof.values if d in ("x", "y", "z")])
+    miss = per_dof(ds, "leader_position") - per_dof(ds, "leader_reference")
+    miss = miss.sel(dof=[d for d in ds.dof.values if d in ("x", "y", "z")])
     out = {"dls_active_fraction": float((ds.dls_lambda2.values > 0).mean()),
            "manipulability_min": float(ds.manipulability.min()),
            "leader_reference_miss": float(np.sqrt((miss**2).sum("dof")).max())}  # fmt: skip
     angles = [d for d in ("roll", "pitch", "yaw") if d in ds.dof.values]
     if angles:
-        e = (ds.follower_position - ds.coordination_target).sel(dof=angles, time=slice(lo - 1e-9, None))
+        e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
+        e = e.sel(dof=angles, time=slice(lo - 1e-9, None))
         out["orientation_error_bound"] = float(np.abs(e.sel(time=slice(None, hi))).max())
     return out
 

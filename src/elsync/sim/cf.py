@@ -1,0 +1,130 @@
+"""A run's dataset in CF conventions (https://cfconventions.org): one UDUNITS unit per variable.
+
+A plant's degrees of freedom need not share a unit: a ship's (x, y, ψ) are metres and a radian, a
+6-DOF arm's (x, y, z, roll, pitch, yaw) metres and radians, and their forces newtons and newton
+metres. A signal over such DOFs is recorded as one variable per unit, each with its own
+dimension: the lengths (and their rates and forces) keep the signal's name over ``axis``, the
+angles go over ``angle`` under a name that says what they are::
+
+    follower_position (time, axis)      m        follower_orientation (time, angle)         rad
+    follower_velocity (time, axis)      m s-1    follower_angular_velocity (time, angle)    rad s-1
+    tau               (time, axis)      N        tau_moment               (time, angle)    N m
+
+A signal whose DOFs share a unit (a planar arm's x, z; joint angles) keeps one variable over
+``dof``. The ``dof`` coordinate always lists every DOF in the plant's order, and each part names
+the signal it belongs to in its ``dof_signal`` attribute, so that :func:`per_dof` puts a signal
+back together over ``dof``: the form the metrics and the figures compute with.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+# the plants' unit spellings in UDUNITS (CF's unit syntax: a space multiplies, an exponent follows)
+UDUNITS = {"m/s": "m s-1", "rad/s": "rad s-1", "m/s^2": "m s-2", "rad/s^2": "rad s-2", "N m": "N m",
+           "m s": "m s", "rad s": "rad s", "": "1"}  # fmt: skip
+ANGULAR = {"rad": "orientation", "rad s-1": "angular_velocity", "rad s-2": "angular_acceleration",
+           "N m": "moment", "rad s": "angular"}  # fmt: skip
+LINEAR = {"m", "m s-1", "m s-2", "N", "m s"}
+
+COORDINATES = {
+    "time": {"standard_name": "time", "long_name": "time", "units": "s", "axis": "T"},
+    "dof": {"long_name": "degree of freedom (every one, in the plant's order)"},
+    "axis": {"long_name": "translational degree of freedom"},
+    "angle": {"long_name": "rotational degree of freedom"},
+    "joint": {"long_name": "joint"},
+    "follower": {"long_name": "follower", "cf_role": "trajectory_id"},
+}
+
+
+def udunits(unit: str) -> str:
+    """A plant's unit (``"m/s"``) in UDUNITS form (``"m s-1"``)."""
+    return UDUNITS.get(unit, unit)
+
+
+def state_units(kind: str | None, position_units: tuple[str, ...]) -> tuple[str, ...] | str:
+    """The units of a scheme state of ``kind`` (:attr:`Scheme.state_kinds`) for a plant whose
+    positions are in ``position_units``; ``""`` (none) for a state of no declared kind."""
+    from elsync.observers.common import STATE_KINDS
+
+    if kind is None:
+        return ""
+    return tuple(udunits(u) + STATE_KINDS[kind] for u in position_units)
+
+
+@dataclass(frozen=True)
+class Part:
+    """One variable of a signal: ``name`` over dimension ``dim``, holding the signal's DOFs at
+    ``index`` (positions in the plant's DOF order), all in ``units``."""
+
+    name: str
+    dim: str
+    index: tuple[int, ...]
+    units: str
+
+
+def parts(name: str, units: tuple[str, ...]) -> list[Part]:
+    """How the signal ``name`` over DOFs with ``units`` is recorded: one :class:`Part` per unit."""
+    units = tuple(udunits(u) for u in units)
+    groups: dict[str, list[int]] = {}
+    for i, u in enumerate(units):
+        groups.setdefault(u, []).append(i)
+    if len(groups) == 1:
+        return [Part(name, "dof", tuple(range(len(units))), units[0])]
+    return [Part(_part_name(name, u), _part_dim(u), tuple(index), u) for u, index in groups.items()]
+
+
+def _part_dim(unit: str) -> str:
+    if unit in LINEAR:
+        return "axis"
+    if unit in ANGULAR:
+        return "angle"
+    return "dof_" + re.sub(r"\W+", "_", unit).strip("_")
+
+
+def _part_name(name: str, unit: str) -> str:
+    if unit in LINEAR:
+        return name
+    kind = ANGULAR.get(unit)
+    if kind is None:
+        return f"{name}_{re.sub(r'[^0-9a-zA-Z]+', '_', unit).strip('_')}"
+    word = {"orientation": "position", "angular_velocity": "velocity"}.get(kind)
+    if word and word in name.split("_"):  # follower_position → follower_orientation
+        return re.sub(rf"(?<![a-z]){word}(?![a-z])", kind, name, count=1)
+    return f"{name}_{kind}"
+
+
+def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
+    """The signal ``name`` of a run over its DOFs (dimension ``dof``, in the plant's order), its
+    parts of different units put back together; ``attrs["dof_units"]`` the unit of each DOF.
+    A signal recorded whole (one unit, or over joints) is returned as it is::
+
+        e = elsync.per_dof(ds, "follower_position") - elsync.per_dof(ds, "coordination_target")
+    """
+    import xarray as xr
+
+    if name in ds.data_vars and "dof_signal" not in ds[name].attrs:
+        da = ds[name]
+        units = da.attrs.get("units", "")
+        return da.assign_attrs(dof_units=(units,) * da.sizes.get("dof", 1)) if "dof" in da.dims else da
+    pieces = [v for v in ds.data_vars.values() if v.attrs.get("dof_signal") == name]
+    if not pieces:
+        known = sorted({v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()})
+        raise KeyError(f"no signal {name!r} in this run; it has {', '.join(known)}")
+    joined = xr.concat([p.rename({_dof_dim(p): "dof"}) for p in pieces], dim="dof", coords="minimal",
+                       compat="override", combine_attrs="drop")  # fmt: skip
+    joined = joined.sel(dof=[d for d in ds.dof.values if d in joined.dof.values])
+    units = {str(d): p.attrs.get("units", "") for p in pieces for d in p[_dof_dim(p)].values}
+    long_name = pieces[0].attrs.get("long_name", name).rsplit(", ", 1)[0]  # (less the part's DOFs)
+    dof_units = tuple(units[str(d)] for d in joined.dof.values)
+    return joined.rename(name).assign_attrs(long_name=long_name, dof_units=dof_units)
+
+
+def _dof_dim(da: xr.DataArray) -> str:
+    """The dimension of a part's DOFs (the others: time, and a batch's runs or several followers)."""
+    return next(d for d in da.dims if d in ("axis", "angle") or d.startswith("dof_"))
