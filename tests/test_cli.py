@@ -80,16 +80,18 @@ def test_arm_run_and_arm_input_errors(tmp_path):
 
 
 def test_import_elsync_leaves_the_heavy_libraries_to_where_they_are_used():
-    """`import elsync` (benchmarks/bench_versions.py: import_s) loads neither
-    xarray, scipy, pandas, matplotlib nor Dask: they come with the first dataset, metric table,
-    figure or sweep."""
+    """`import elsync` (benchmarks/bench_versions.py: import_s) loads none of the libraries
+    it builds on (numpy, CasADi, pydantic, xarray, scipy, pandas, matplotlib, Dask): each name
+    of elsync is imported on its first use, and is then the module's own."""
     import subprocess
     import sys
 
-    code = ("import sys, elsync; print(' '.join(m for m in ('xarray', 'scipy', 'pandas', 'matplotlib', 'dask', "
-            "'distributed') if m in sys.modules))")  # fmt: skip
+    heavy = ("numpy", "casadi", "pydantic", "xarray", "scipy", "pandas", "matplotlib", "dask", "distributed")
+    code = (f"import sys, elsync; print(' '.join(m for m in {heavy!r} if m in sys.modules)); "
+            "f = elsync.load_scenario; print(f is elsync.load_scenario, 'pydantic' in sys.modules, "
+            "sorted(set(elsync.__all__) - set(dir(elsync))))")  # fmt: skip
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+    assert out.stdout.splitlines() == ["", "True True []"]
 
 
 def test_version_and_every_help_in_words_with_an_example():

@@ -200,3 +200,41 @@ def test_the_paper_s_figure_panels_each_on_their_own_scale_with_units(ships):
     x = fig.axes[4].get_lines()[0]  # kinematic position, transient: x
     e = per_dof(k, "follower_position") - per_dof(k, "coordination_target")
     np.testing.assert_array_equal(x.get_ydata(), e.sel(dof="x", time=slice(0.0, 10.0)).values)
+
+
+def test_the_paper_s_panels_shade_the_5_to_95_percent_band_over_seeds(ships):
+    """Two 'seeds' one unit apart: the band is the linear interpolation between them, from
+    +0.05 to +0.95 over seed 0's error, at every instant and DOF."""
+    from matplotlib.collections import PolyCollection
+
+    from elsync.report.paper import coordination_errors, paper_panels, seed_bands
+
+    runs = {s: ships[s] for s in ("kinematic", "dynamic")}
+    errs = {s: coordination_errors(ds) for s, ds in runs.items()}
+    bands = {s: seed_bands([e, {k: v + 1.0 for k, v in e.items()}]) for s, e in errs.items()} | {"seeds": 2}
+    lo, hi = bands["dynamic"]["position"]
+    np.testing.assert_allclose(lo, errs["dynamic"]["position"].values + 0.05, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(hi, errs["dynamic"]["position"].values + 0.95, rtol=0, atol=1e-12)
+    fig = paper_panels(runs, 10.0, "Figure 3", bands)
+    top_left = fig.axes[0]  # dynamic position, transient
+    fills = [c for c in top_left.collections if isinstance(c, PolyCollection)]
+    assert len(fills) == 3  # one per DOF
+    y = fills[1].get_paths()[0].vertices[:, 1]  # y: seed 0's error + [0.05, 0.95]
+    e = errs["dynamic"]["position"].sel(dof="y", time=slice(0.0, 10.0)).values
+    assert y.min() == pytest.approx(min(e.min() + 0.05, e.min() + 0.95), abs=1e-9)
+    assert y.max() == pytest.approx(e.max() + 0.95, abs=1e-9)
+    assert "5–95 % of 2 seeds" in fig.get_suptitle()
+    assert not [c for c in paper_panels(runs, 10.0, "Figure 3").axes[0].collections if isinstance(c, PolyCollection)]
+
+
+def test_the_baselines_figure_keeps_its_legend_off_the_lines(ships):
+    from elsync.report.paper import baseline_panels
+    from elsync.study.paper import BASELINES, SCHEMES
+
+    first = {("paper/noise", s): ships["dynamic" if i % 2 else "kinematic"] for i, s in enumerate(SCHEMES + BASELINES)}
+    fig = baseline_panels(first)
+    assert [a.get_legend() for a in fig.axes] == [None, None] and len(fig.legends) == 1
+    fig.draw_without_rendering()  # (constrained layout places the legend)
+    box = fig.legends[0].get_window_extent()
+    assert all(box.x0 >= a.get_window_extent().x1 for a in fig.axes)  # beside the panels, not on them
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == list(SCHEMES + BASELINES)

@@ -57,6 +57,9 @@ def test_sweep_on_a_running_scheduler_with_two_workers(tmp_path):
                                        "--grid", "t_end=10,20", "--scheduler", cluster.scheduler_address,
                                        "--out", str(tmp_path)])  # fmt: skip
         assert res.exit_code == 0, res.output
+        # off a terminal: one line per phase, the cluster's among them
+        assert "connecting to the Dask scheduler of --scheduler" in res.output
+        assert "reading 6 records, writing the summary and the figure" in res.output
         worker_pids = set(client.run(os.getpid).values())
     records = [json.loads(p.read_text()) for p in sorted(tmp_path.glob("runs/*/metrics.json"))]
     assert len(records) == 6 and {r["seed"] for r in records} == {0, 1, 2}

@@ -9,30 +9,58 @@ plant registry), :mod:`elsync.scenario`, :mod:`elsync.sim` (loops); the rest are
 implementation.
 """
 
-from elsync import plants, schemes
-from elsync._caches import clear_caches
-from elsync._version import __version__
-from elsync.analysis.metrics import coordination_metrics, follower_metrics, metrics, run_metrics
-from elsync.errors import ElsyncError, InputError, SimulationDiverged
-from elsync.scenario import Scenario, load_scenario, packaged_scenarios
-from elsync.sim import run, run_leader, save
-from elsync.sim.cf import per_dof
+from typing import TYPE_CHECKING
 
-_LAZY = {"Follower": ("elsync.deploy", "Follower"), "codegen": ("elsync.deploy", "codegen"),
-         "run_batch": ("elsync.batch", "run_batch"), "sweep": ("elsync.sweep", "sweep"),
-         "check": ("elsync.analysis.conditions", "check"), "plot": ("elsync.plot", None)}  # fmt: skip
+from elsync._version import __version__
+
+# Everything is imported on first use (``import elsync`` alone loads none of numpy, CasADi,
+# pydantic or xarray): name -> (module, attribute; None: the module itself)
+_LAZY = {
+    "plants": ("elsync.plants", None), "schemes": ("elsync.schemes", None), "plot": ("elsync.plot", None),
+    "clear_caches": ("elsync._caches", "clear_caches"),
+    "coordination_metrics": ("elsync.analysis.metrics", "coordination_metrics"),
+    "follower_metrics": ("elsync.analysis.metrics", "follower_metrics"),
+    "metrics": ("elsync.analysis.metrics", "metrics"), "run_metrics": ("elsync.analysis.metrics", "run_metrics"),
+    "ElsyncError": ("elsync.errors", "ElsyncError"), "InputError": ("elsync.errors", "InputError"),
+    "SimulationDiverged": ("elsync.errors", "SimulationDiverged"),
+    "Scenario": ("elsync.scenario", "Scenario"), "load_scenario": ("elsync.scenario", "load_scenario"),
+    "packaged_scenarios": ("elsync.scenario", "packaged_scenarios"),
+    "run": ("elsync.sim", "run"), "run_leader": ("elsync.sim", "run_leader"), "save": ("elsync.sim", "save"),
+    "per_dof": ("elsync.sim.cf", "per_dof"),
+    "Follower": ("elsync.deploy", "Follower"), "codegen": ("elsync.deploy", "codegen"),
+    "run_batch": ("elsync.batch", "run_batch"), "sweep": ("elsync.sweep", "sweep"),
+    "check": ("elsync.analysis.conditions", "check"),
+}  # fmt: skip
+
+if TYPE_CHECKING:  # (what a type checker and an editor see: the same names, imported at once)
+    from elsync import plants, plot, schemes
+    from elsync._caches import clear_caches
+    from elsync.analysis.conditions import check
+    from elsync.analysis.metrics import coordination_metrics, follower_metrics, metrics, run_metrics
+    from elsync.batch import run_batch
+    from elsync.deploy import Follower, codegen
+    from elsync.errors import ElsyncError, InputError, SimulationDiverged
+    from elsync.scenario import Scenario, load_scenario, packaged_scenarios
+    from elsync.sim import run, run_leader, save
+    from elsync.sim.cf import per_dof
+    from elsync.sweep import sweep
 
 
 def __getattr__(name: str):
-    """The deployable follower, batches, sweeps, the gain check and the figures (``elsync.plot``),
-    imported on first use."""
+    """The public names, each imported on first use (and then kept as the module's own)."""
     if name in _LAZY:
         import importlib
 
         module, attr = _LAZY[name]
         loaded = importlib.import_module(module)
-        return loaded if attr is None else getattr(loaded, attr)
+        value = loaded if attr is None else getattr(loaded, attr)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'elsync' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
 
 
 __all__ = [

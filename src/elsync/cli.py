@@ -477,11 +477,15 @@ def sweep(
         load_scenario(scenario, point).gains(scheme)
     with _progress() as bar:
         task = bar.add_task(f"sweep {scenario} {scheme}", total=None)
+
         def advance(i: int, n: int) -> None:
-            bar.update(task, completed=i, total=n)
+            bar.update(task, description=f"sweep {scenario} {scheme}: runs", completed=i, total=n)
+
+        def status(what: str) -> None:  # (a phase of its own off a terminal: no colon in it)
+            bar.update(task, description=what)
 
         result = run_sweep(scenario, scheme, out, seeds=seeds, grid=parsed, scheduler=scheduler,
-                           workers=workers, progress=advance, retry_failed=retry_failed)  # fmt: skip
+                           workers=workers, progress=advance, retry_failed=retry_failed, status=status)  # fmt: skip
     if result["damaged"]:
         console.print(f"[yellow]{len(result['damaged'])} unreadable metrics.json run again:[/yellow] "
                       + ", ".join(result["damaged"]))

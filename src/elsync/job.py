@@ -12,7 +12,7 @@ from elsync.analysis.metrics import follower_metrics
 from elsync.errors import ElsyncError, InputError
 from elsync.report import robot as robot_report
 from elsync.report.figures import formation_figure
-from elsync.report.paper import baseline_figure, write_figures, write_report
+from elsync.report.paper import baseline_figure, coordination_errors, write_figures, write_report
 from elsync.scenario import load_scenario
 from elsync.sim.run import run, save
 from elsync.study import robot
@@ -68,7 +68,7 @@ def run_study(
     FAILED.clear()
     RETRY_FAILED["on"] = retry_failed
     writes = []
-    records, first = [], {}
+    records, first, spread = [], {}, {}
     for case in CASES:
         sc = load_scenario(case.scenario, overrides)
         for scheme in dict.fromkeys(SCHEMES + (BASELINES if case.scenario in BASELINE_CASES else ()) + others):
@@ -79,6 +79,8 @@ def run_study(
                 records.append(m)
                 if seed == 0:
                     first[(case.scenario, scheme)] = ds
+                if case.random and scheme in SCHEMES:  # Figures 3–8 shade the spread over seeds
+                    spread.setdefault((case.scenario, scheme), []).append(coordination_errors(ds))
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
     two_sided = _two_sided(out, overrides, pool, writes)
@@ -100,7 +102,7 @@ def run_study(
         summary.to_csv(tmp, index=False)
     write_text(out / "summary.md", summary_markdown(summary))
     with pool:
-        figures = write_figures(first, out / "figures", pool)
+        figures = write_figures(first, out / "figures", pool, spread)
         figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
         if two_sided[0] is not None:
             figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",

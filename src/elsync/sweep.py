@@ -192,10 +192,14 @@ def sweep(
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
     retry_failed: bool = False,
+    status: Callable[[str], None] | None = None,
 ) -> dict:
     """Run every task not already on disk under ``out`` (nor recorded as failed, unless
     ``retry_failed``); then write the summary and figure of the runs that finished, and name
-    the failures (``failures``: run-id → reason; also ``DIR/failures.csv``)."""
+    the failures (``failures``: run-id → reason; also ``DIR/failures.csv``). ``progress(done,
+    total)`` after each batch of runs; ``status(what)`` where no run advances (the cluster
+    starting, the summary being written)."""
+    say = status or (lambda what: None)
     from elsync.errors import InputError
     from elsync.scenario import load_scenario
 
@@ -208,7 +212,10 @@ def sweep(
     todo, skipped, damaged = pending(tasks, out, retry_failed)
     worker_rss: list[float] = []
     if todo:
+        say("connecting to the Dask scheduler of --scheduler" if scheduler else f"starting a local Dask cluster of "
+            f"{workers} worker{'s' if workers > 1 else ''}")  # fmt: skip
         client, cluster = client_for(scheduler, workers)
+        say(f"running {len(todo)} runs ({skipped} already done)")
         try:
             run_tasks(client, todo, out, lambda i: progress(skipped + i, len(tasks)) if progress else None)
             worker_rss = list(client.run(_peak_rss_mb).values())
@@ -217,6 +224,7 @@ def sweep(
             if cluster is not None:
                 cluster.close()
     t1 = time.perf_counter()
+    say(f"reading {len(tasks)} records, writing the summary and the figure")
     records = [r for t in tasks if (r := read_record(out / "runs" / t.run_id / "metrics.json")) is not None]
     ids = {t.run_id for t in tasks}
     failures = {k: {"seed": v.get("seed"), "overrides": v.get("overrides", {}), "reason": v.get("reason", "")}

@@ -29,7 +29,7 @@ def test_nominal_converges_to_a_few_centimetres(nominal, scheme):
     assert max(m["coordination_error_bound"][:2]) < 0.10  # metres
     assert m["coordination_error_bound"][2] < 0.05  # rad (about 3°)
     assert m["settling_time"] < 20
-    steady_tau = np.abs(nominal[scheme].tau.sel(time=slice(20, 100))).max("time").values
+    steady_tau = np.abs(per_dof(nominal[scheme], "tau").sel(time=slice(20, 100))).max("time").values
     assert np.all(steady_tau < 2.0)  # within Cybership II's actuators once settled
 
 

@@ -68,6 +68,10 @@ def test_every_variable_has_a_long_name_and_one_udunits_unit(ship, arm):
     assert (arm.s_hat.attrs["units"], arm.s_hat_angular_velocity.attrs["units"]) == ("m s-1", "rad s-1")
     assert arm.tau.dims == ("time", "joint") and arm.tau.attrs["units"] == "N m"
     assert "units" not in arm.manipulability.attrs  # (a ratio of no declared unit: none, as CF allows)
+    # a ship's heading is CF's platform_yaw (a standard name of canonical unit degree: rad converts)
+    assert ds.follower_orientation.attrs["standard_name"] == "platform_yaw"
+    assert cf_units.Unit(ds.follower_orientation.attrs["units"]).is_convertible(cf_units.Unit("degree"))
+    assert "standard_name" not in ds.coordination_target_orientation.attrs and "standard_name" not in arm.e_hat.attrs
 
 
 def test_a_signal_over_mixed_units_is_split_and_put_back_exactly(ship, arm):

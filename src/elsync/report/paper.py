@@ -37,33 +37,51 @@ from elsync.study.paper import (
 ROW_TITLE = {"dynamic": "dynamic scheme", "kinematic": "kinematic scheme"}
 
 
-def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, title: str) -> Path:
+def coordination_errors(ds: xr.Dataset) -> dict[str, xr.DataArray]:
+    """The follower's position and velocity errors against its target, over ``dof``."""
+    return {"position": per_dof(ds, "follower_position") - per_dof(ds, "coordination_target"),
+            "velocity": per_dof(ds, "follower_velocity") - per_dof(ds, "coordination_target_velocity")}  # fmt: skip
+
+
+def seed_bands(errors: list[dict[str, xr.DataArray]]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The 5 and 95 % points over seeds, at each instant and DOF, of runs' :func:`coordination_errors`."""
+    return {k: tuple(np.percentile(np.stack([e[k].values for e in errors]), (5, 95), axis=0)) for k in errors[0]}
+
+
+def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, title: str,
+                 bands: dict | None = None) -> Path:  # fmt: skip
     """:func:`paper_panels` written to ``path``."""
-    return save_figure(paper_panels(runs, transient_end, title), path)
+    return save_figure(paper_panels(runs, transient_end, title, bands), path)
 
 
-def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str):
+def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str, bands: dict | None = None):
     """The paper's Figures 3–8 layout. Rows: dynamic position, dynamic velocity, kinematic
     position, kinematic velocity errors; columns: the transient (0 to ``transient_end``) and the
-    steady state; every panel on its own scale, with its unit."""
+    steady state; every panel on its own scale, with its unit. ``bands``: per scheme, the
+    :func:`seed_bands` of its seeds, shaded behind seed 0's lines."""
     fig = new_figure(figsize=(11, 11))
     axes = fig.subplots(4, 2, gridspec_kw={"width_ratios": [1, 1.6]})  # fmt: skip
+    units = {"position": "[m], [rad]", "velocity": "[m/s], [rad/s]"}
     for r, (scheme, kind) in enumerate((s, k) for s in SCHEMES for k in ("position", "velocity")):
         ds = runs[scheme]
-        if kind == "position":
-            err, unit = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target"), "[m], [rad]"
-        else:
-            err, unit = per_dof(ds, "follower_velocity") - per_dof(ds, "coordination_target_velocity"), "[m/s], [rad/s]"
+        err, unit = coordination_errors(ds)[kind], units[kind]
+        band = (bands or {}).get(scheme, {}).get(kind)
         for c, window in enumerate(((0.0, transient_end), (transient_end, float(ds.time[-1])))):
             ax = axes[r, c]
             part = err.sel(time=slice(*window))
-            shown = part.isel(time=slice(None, None, max(1, part.sizes["time"] // 2000)))  # ≥ 2000 points a line
-            for dof in ds.dof.values:
+            step = max(1, part.sizes["time"] // 2000)  # ≥ 2000 points a line
+            shown = part.isel(time=slice(None, None, step))
+            inside = (ds.time.values >= window[0] - 1e-9) & (ds.time.values <= window[1] + 1e-9)
+            for i, dof in enumerate(ds.dof.values):
+                if band is not None:
+                    lo, hi = (b[inside][::step, i] for b in band)
+                    ax.fill_between(shown.time, lo, hi, color=COLORS[dof], alpha=0.2, lw=0)
                 ax.plot(shown.time, shown.sel(dof=dof), color=COLORS[dof], lw=0.9, label=LABELS[dof])
             ax.set_xlim(*window)
             ax.grid(alpha=0.3)
             # each panel on its own scale: the paper's ±2 flattens the velocity rows
-            lim = float(np.abs(part).max()) * 1.15 or 1.0
+            widest = [np.abs(part).max()] + ([np.abs(b[inside]).max() for b in band] if band is not None else [])
+            lim = float(max(widest)) * 1.15 or 1.0
             ax.set_ylim(-lim, lim)
             ax.set_ylabel(f"{ROW_TITLE[scheme]}\n{kind} {unit}" if c == 0 else f"{kind} {unit}", fontsize=8)
             ax.set_title(f"{scheme} scheme · {kind} error" + (f" · transient, 0–{transient_end:g} s" if c == 0
@@ -71,7 +89,8 @@ def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str):
             if r == 3:
                 ax.set_xlabel("time [s]")
     axes[0, 1].legend(ncol=3, loc="upper right", fontsize=8)
-    fig.suptitle(f"{title}: the errors, follower minus its target (the leader), x, y [m] and ψ [rad]")
+    seeds = f"; shaded: 5–95 % of {bands['seeds']} seeds" if bands else ""
+    fig.suptitle(f"{title}: the errors, follower minus its target (the leader), x, y [m] and ψ [rad]{seeds}")
     return fig
 
 
@@ -92,9 +111,11 @@ def overview_figure(runs: dict[str, xr.Dataset], path: Path, limits, title: str,
     return save_figure(fig, path, dpi=90)
 
 
-def write_figures(first: dict, folder: Path, pool) -> dict:
+def write_figures(first: dict, folder: Path, pool, spread: dict | None = None) -> dict:
     """Figures 3–8 and each case's paths and forces (``paths_figN``), each rendered by ``pool``
-    (a ``concurrent.futures`` executor): futures of their paths by figure name."""
+    (a ``concurrent.futures`` executor): futures of their paths by figure name. ``spread``: the
+    :func:`coordination_errors` of every seed by (scenario, scheme), for the 5–95 % bands of
+    the random cases."""
     out = {}
     limits = load_scenario("paper/saturation").saturation_limits
     for case in CASES:
@@ -102,7 +123,12 @@ def write_figures(first: dict, folder: Path, pool) -> dict:
             continue  # a run of the figure failed (the report lists it)
         runs = {s: first[(case.scenario, s)] for s in SCHEMES}
         title = f"{case.figure.replace('fig', 'Figure ')}: {case.scenario} (seed 0)"
-        out[case.figure] = pool.submit(paper_figure, runs, folder / f"{case.figure}.png", case.transient_end, title)
+        seeds = {s: (spread or {}).get((case.scenario, s), []) for s in SCHEMES}
+        bands = None
+        if all(len(v) > 1 for v in seeds.values()):
+            bands = {s: seed_bands(v) for s, v in seeds.items()} | {"seeds": min(len(v) for v in seeds.values())}
+        out[case.figure] = pool.submit(paper_figure, runs, folder / f"{case.figure}.png", case.transient_end, title,
+                                       bands)  # fmt: skip
         out[f"paths_{case.figure}"] = pool.submit(overview_figure, runs, folder / f"paths_{case.figure}.png", limits,
                                                   f"{case.scenario} (seed 0)")  # fmt: skip
     return out
@@ -143,7 +169,7 @@ def _baselines_intro(summary: pd.DataFrame, overrides: dict | None) -> str:
             f"fed by a high-gain observer (ε = {float(hg['eps']):g}) or a filtered derivative (ω = "
             f"{float(dv['omega']):g} rad/s, ζ = {float(dv['zeta']):g}) of the measured leader position, on paper/noise "
             f"and on {WILD} (the same with wild points: {100 * wild.wild_probability:g} % of the samples off by "
-            f"{wild.wild_magnitude:g}), and by the raw backward differences of the samples on {SAMPLED} (the "
+            f"{wild.wild_magnitude:g} m), and by the raw backward differences of the samples on {SAMPLED} (the "
             f"controller sampled at {1 / sampled.dt:g} Hz, for every scheme of that row) (medians over seeds, worst of "
             f"x and y). Without noise (paper/nominal rows of the table: error regions "
             + ", ".join(f"{b} {_nominal_region(summary, b):.4g}" for b in (*BASELINES, *SCHEMES))
@@ -156,7 +182,7 @@ def _baselines_html(summary: pd.DataFrame) -> str:
             + baseline_comparison(summary, SAMPLED, DIFFERENCE))  # fmt: skip
     for b in rows:
         metric = b["metric"].replace("_", " ")
-        items.append(f"<li>{b['scenario']}, <b>{b['baseline']}</b>: {metric} {b['value']:.4g} = "
+        items.append(f"<li>{b['scenario']}, <b>{b['baseline']}</b>: {metric} {_valued(b['value'], b['metric'])} = "
                      f"× {b['x_kinematic']:.2f} the kinematic scheme's, "
                      f"× {b['x_dynamic']:.2f} the dynamic scheme's</li>")  # fmt: skip
     return "<ul>" + "".join(items) + "</ul>"
@@ -193,8 +219,9 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None, besi
     for c in comparison(summary):
         case, vals = c["case"], c["values"]
         metric = case.metric.replace("_", " ")
-        measured = (f"{metric}: kinematic {vals['kinematic'][0]:.4g} (× {vals['kinematic'][1]:.2f} of nominal), "
-                    f"dynamic {vals['dynamic'][0]:.4g} (× {vals['dynamic'][1]:.2f} of nominal); "
+        k, d = (_valued(vals[s][0], case.metric) for s in ("kinematic", "dynamic"))
+        measured = (f"{metric}: kinematic {k} (× {vals['kinematic'][1]:.2f} of nominal), "
+                    f"dynamic {d} (× {vals['dynamic'][1]:.2f} of nominal); "
                     + (f"the <b>{c['more']}</b> scheme is affected more, by a factor {c['factor']:.2f}."
                        if math.isfinite(c["factor"]) else "which one is affected more cannot be said (a ratio is "
                        "missing or unbounded)."))  # fmt: skip
@@ -217,8 +244,8 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None, besi
 
 
 def _filter_html(summary: pd.DataFrame) -> str:
-    items = [f"<li><b>{r['scheme']}</b>, {r['metric'].replace('_', ' ')}: {r['noise']:.4g} → {r['filtered']:.4g} "
-             f"(× {r['ratio']:.2f})</li>" for r in filter_comparison(summary)]  # fmt: skip
+    items = [f"<li><b>{r['scheme']}</b>, {r['metric'].replace('_', ' ')}: {_valued(r['noise'], r['metric'])} → "
+             f"{_valued(r['filtered'], r['metric'])} (× {r['ratio']:.2f})</li>" for r in filter_comparison(summary)]
     return "<ul>" + "".join(items) + "</ul>"
 
 
@@ -229,7 +256,8 @@ def _others_html(summary: pd.DataFrame, others: tuple[str, ...]) -> str:
     rows = []
     for case in CASES:
         vals = {s: headline(summary, case.scenario, s, case.metric) for s in (*SCHEMES, *others)}
-        cells = "".join(f"<td>{vals[s][0]:.4g} (× {vals[s][1]:.2f})</td>" for s in (*SCHEMES, *others))
+        cells = "".join(f"<td>{_valued(vals[s][0], case.metric)} (× {vals[s][1]:.2f})</td>"
+                        for s in (*SCHEMES, *others))  # fmt: skip
         rows.append(f"<tr><th>{case.scenario}</th><td>{case.metric.replace('_', ' ')}</td>{cells}</tr>")
     head = "".join(f"<th>{s}</th>" for s in (*SCHEMES, *others))
     names = ", ".join(others)
@@ -307,7 +335,8 @@ def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], se
     nominal, wave = load_scenario("paper/nominal", overrides), load_scenario(FILTERED).wave_filter
     doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>elsync: the paper's comparison</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}
-table{{border-collapse:collapse;font-size:13px}} td,th{{border:1px solid #ccc;padding:3px 6px}}
+table{{border-collapse:collapse;font-size:13px;display:block;max-width:100%;overflow-x:auto}}
+td,th{{border:1px solid #ccc;padding:3px 6px}} img{{max-width:100%}}
 .ok{{color:#070}} .bad{{color:#b00;font-weight:bold}}</style></head><body>
 <h1>Kinematic vs dynamic observers for output coordination control: Section 4 reproduced</h1>
 <p>Reproducing and testing E. Kyrkjebø, “Dynamic and kinematic observers for output coordination control of
@@ -376,6 +405,12 @@ def _unit(metric: str, dof: str) -> str:
     return kind[1] if dof == "psi" else kind[0]
 
 
+def _valued(value: float, metric: str) -> str:
+    """A headline value (of x or y, for a per-DOF metric) with its unit: ``0.1029 m``."""
+    unit = _unit(metric, "x")
+    return f"{value:.4g} {unit}" if unit else f"{value:.4g}"
+
+
 def _table_html(rows: pd.DataFrame) -> str:
     rows = rows.copy()
     rows.insert(4, "unit", [_unit(m, d) for m, d in zip(rows.metric, rows.dof, strict=True)])
@@ -434,6 +469,11 @@ def _offset_html(summary: pd.DataFrame, overrides: dict | None) -> str:
 
 
 def baseline_figure(first: dict, path: Path) -> Path:
+    """:func:`baseline_panels` written to ``path``."""
+    return save_figure(baseline_panels(first), path)
+
+
+def baseline_panels(first: dict):
     """Leader-velocity estimate errors (x–y norm) of the four estimators on paper/noise, seed 0."""
     fig = new_figure(figsize=(12, 4.2))
     (ax, ax2) = fig.subplots(1, 2)
@@ -450,6 +490,6 @@ def baseline_figure(first: dict, path: Path) -> Path:
     ax.set(yscale="log", xlabel="time [s]", ylabel="|leader velocity estimate error| (x, y) [m/s]",
            title="paper/noise: velocity estimates")  # fmt: skip
     ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="paper/noise: coordination error")
-    ax.legend(ncol=2)
-    ax2.legend(ncol=2)
-    return save_figure(fig, path)
+    # one legend for both panels, beside them: inside, it covered the lines
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside right center", title="scheme")
+    return fig

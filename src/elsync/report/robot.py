@@ -33,7 +33,7 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
     a, b = (0, 1)  # the path's plane: the first two operational coordinates
     fig = new_figure(figsize=(13, 5))
     (ax, ax2) = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.5]})  # fmt: skip
-    ref = first[(nominal, "kinematic")].leader_reference
+    ref = per_dof(first[(nominal, "kinematic")], "leader_reference")
     ax.plot(ref.isel(dof=a), ref.isel(dof=b), color="0.5", lw=3, alpha=0.4, label="leader's path (its reference)")
     for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
         ds = first[(nominal, scheme)]

@@ -42,6 +42,16 @@ COORDINATES = {
 }
 
 
+# CF standard names where one exists: a ship's heading (the angle part of its true or measured
+# position) is the platform's yaw; the other signals (errors, estimates, forces) have none
+PLATFORM_POSITIONS = {"leader_position", "follower_position", "leader_position_measured", "follower_position_measured"}
+
+
+def standard_name(signal: str, dofs: list[str]) -> str | None:
+    """The CF standard name of the part of ``signal`` over ``dofs``, if it has one."""
+    return "platform_yaw" if signal in PLATFORM_POSITIONS and dofs == ["psi"] else None
+
+
 def udunits(unit: str) -> str:
     """A plant's unit (``"m/s"``) in UDUNITS form (``"m s-1"``)."""
     return UDUNITS.get(unit, unit)

@@ -620,6 +620,8 @@ class CompiledLoop:
                         names = [dof_names[i] for i in part.index]
                         meta = {"long_name": f"{sig.description}, {' '.join(names)}", "units": part.units,
                                 "dof_signal": key}  # fmt: skip
+                        if standard := cf.standard_name(name, names):
+                            meta["standard_name"] = standard
                         coords[part.dim] = (part.dim, names, cf.COORDINATES.get(part.dim, {}))
                     elif len(set(units)) == 1 and units[0] != "1":
                         meta["units"] = units[0]
