@@ -4,6 +4,7 @@ site_name: elsync
 site_description: Output coordination control of Euler–Lagrange systems (Kyrkjebø, MIC 2015)
 docs_dir: docs
 site_dir: site
+use_directory_urls: false  # (site/index.html opens from the disk, no server)
 strict: true
 theme:
   name: material

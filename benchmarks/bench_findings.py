@@ -14,7 +14,7 @@ import tempfile
 import time
 
 from elsync.findings import findings
-from elsync.sweep import sweep
+from elsync.sweeps import sweep
 
 
 def main() -> None:

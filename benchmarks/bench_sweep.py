@@ -13,7 +13,7 @@ import argparse
 import tempfile
 import time
 
-from elsync.sweep import sweep
+from elsync.sweeps import sweep
 
 
 def main() -> None:

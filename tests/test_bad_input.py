@@ -278,7 +278,7 @@ def test_the_follower_takes_numpy_times_and_survives_a_huge_state():
 
 
 def test_a_damaged_sweep_record_is_run_again(tmp_path):
-    from elsync.sweep import sweep
+    from elsync.sweeps import sweep
 
     out = tmp_path / "s"
     sweep("paper/nominal", "kinematic", out, seeds=2, grid={"t_end": [2.0]}, workers=1)
@@ -303,6 +303,10 @@ URDF = [
      "is not a URDF robot (its root element is <model>, not <robot>)"),
     ("no-parent", lambda s: s.replace('<parent link="base_link"/>', '<parent link="nowhere"/>', 1),
      "joint 'joint1' of no-parent.urdf: its <parent link=…> is 'nowhere', not one of its links"),
+    ("no-inertia", lambda s: re.sub(r"<inertia [^>]*/>", "", s, count=1),
+     "link 'link1' of no-inertia.urdf: an <inertial> needs <mass value=…> and <inertia>"),
+    ("twice", lambda s: s.replace('<link name="link1">', '<link name="link1"/><link name="link1">', 1),
+     "twice.urdf has two links named 'link1'"),
 ]  # fmt: skip
 
 
@@ -344,7 +348,7 @@ def test_a_diverging_replay_keeps_the_sweeps_record_and_a_run_keeps_other_files(
 
 
 def test_a_sweep_failure_is_run_again_once_its_scenario_changed(tmp_path):
-    from elsync.sweep import sweep
+    from elsync.sweeps import sweep
 
     scenario = tmp_path / "s.toml"
     scenario.write_text('extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n'

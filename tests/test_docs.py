@@ -1,5 +1,5 @@
 """Every code block of the README and of the docs site runs as written (Sybil), so that the tour
-cannot go stale: the Python blocks of a page in order, in one namespace per page; of the shell
+cannot go stale: the Python blocks of a page in order, each in a fresh namespace; of the shell
 blocks, every ``elsync`` command is parsed by the program itself (its subcommand, options and
 values, without running it), every ``make`` target exists in the Makefile and every script
 named exists. And every README section a docs page includes is marked in the README."""
@@ -68,6 +68,7 @@ def test_the_page_s_code_runs_as_written(page, monkeypatch):
     document = SYBIL.parse(page)
     try:
         for example in document:
+            document.namespace.clear()  # (each block runs as written: on its own)
             example.evaluate()
     finally:
         schemes.unregister("levant")  # (the custom-scheme snippet registers one)

@@ -17,7 +17,7 @@ from elsync.batch import parse_grid, run_batch
 from elsync.cli import app
 from elsync.errors import InputError
 from elsync.sim.cf import per_dof
-from elsync.sweep import Task, tasks_for
+from elsync.sweeps import Task, tasks_for
 
 ELSYNC = str(Path(sys.executable).with_name("elsync"))
 
@@ -97,3 +97,48 @@ def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
     ids = [json.loads(p.read_text())["run_id"] for p in files]
     assert len(ids) == 400 and len(set(ids)) == 400
     assert sorted(json.loads(p.read_text())["seed"] for p in files) == list(range(400))
+
+
+def test_the_streamed_summary_is_pandas_groupby_of_the_records(tmp_path):
+    """The summary read a grid point at a time from disk equals a pandas groupby of all the
+    records in memory (median and linear 5 / 95 % quantiles, NaN left out, counted apart), a
+    missing record and an older record lacking a metric included."""
+    import pandas as pd
+
+    from elsync._files import write_json
+    from elsync.analysis.metrics import PER_DOF, SCALAR
+    from elsync.sweeps import summarize_records, summarize_sweep
+
+    rng = np.random.default_rng(5)
+    tasks = tasks_for("paper/noise", "kinematic", 7, {"t_end": [10.0, 20.0]})
+    records = []
+    for i, t in enumerate(tasks):
+        if i == 3:
+            continue  # (never finished)
+        r = {"scenario": "paper/noise", "scheme": "kinematic", "seed": t.seed, "overrides": dict(t.overrides),
+             "dof": ["x", "y", "psi"]}  # fmt: skip
+        r |= {m: rng.normal(size=3).tolist() for m in PER_DOF} | {m: float(rng.normal()) for m in SCALAR}
+        if i == 5:
+            r["tau_rms"] = [float("nan")] * 3
+        if i == 9:
+            del r["settling_time"]  # (a record of an earlier elsync)
+        write_json(tmp_path / "runs" / t.run_id / "metrics.json", r)
+        records.append(r)
+    summary, seen = summarize_records(tasks, tmp_path, ["t_end"])
+    assert seen.count == len(records) == 13 and seen.scenario == "paper/noise"
+    long = []
+    for r in records:
+        for m in PER_DOF:
+            long += [{"t_end": r["overrides"]["t_end"], "metric": m, "dof": d, "value": v}
+                     for d, v in zip(r["dof"], r[m], strict=True)]  # fmt: skip
+        long += [{"t_end": r["overrides"]["t_end"], "metric": m, "dof": "norm", "value": r.get(m, np.nan)}
+                 for m in SCALAR]  # fmt: skip
+    g = pd.DataFrame(long).groupby(["t_end", "metric", "dof"])["value"]
+    oracle = g.agg(median="median", p05=lambda v: v.quantile(0.05), p95=lambda v: v.quantile(0.95),
+                   n_seeds="count").reset_index()  # fmt: skip
+    for got in (summary, summarize_sweep(records, ["t_end"])):
+        merged = oracle.merge(got, on=["t_end", "metric", "dof"], suffixes=("", "_got"))
+        assert len(merged) == len(oracle) == len(got) == 2 * (3 * len(PER_DOF) + len(SCALAR))
+        for col in ("median", "p05", "p95", "n_seeds"):
+            np.testing.assert_allclose(merged[col + "_got"], merged[col], rtol=1e-12, atol=0, err_msg=col)
+    assert int(oracle.query("metric == 'settling_time' and t_end == 20.0").n_seeds.iloc[0]) == 6  # (9 is at 20 s)

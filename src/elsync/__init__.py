@@ -28,7 +28,7 @@ _LAZY = {
     "run": ("elsync.sim", "run"), "run_leader": ("elsync.sim", "run_leader"), "save": ("elsync.sim", "save"),
     "per_dof": ("elsync.sim.cf", "per_dof"),
     "Follower": ("elsync.deploy", "Follower"), "codegen": ("elsync.deploy", "codegen"),
-    "run_batch": ("elsync.batch", "run_batch"), "sweep": ("elsync.sweep", "sweep"),
+    "run_batch": ("elsync.batch", "run_batch"), "sweep": ("elsync.sweeps", "sweep"),
     "check": ("elsync.analysis.conditions", "check"),
 }  # fmt: skip
 
@@ -43,19 +43,22 @@ if TYPE_CHECKING:  # (what a type checker and an editor see: the same names, imp
     from elsync.scenario import Scenario, load_scenario, packaged_scenarios
     from elsync.sim import run, run_leader, save
     from elsync.sim.cf import per_dof
-    from elsync.sweep import sweep
+    from elsync.sweeps import sweep
 
 
 def __getattr__(name: str):
     """The public names, each imported on first use (and then kept as the module's own)."""
-    if name in _LAZY:
-        import importlib
+    import importlib
+    import importlib.util
 
+    if name in _LAZY:
         module, attr = _LAZY[name]
         loaded = importlib.import_module(module)
         value = loaded if attr is None else getattr(loaded, attr)
         globals()[name] = value
         return value
+    if not name.startswith("_") and importlib.util.find_spec(f"elsync.{name}") is not None:
+        return importlib.import_module(f"elsync.{name}")  # a subpackage (elsync.scenario, elsync.sim, …)
     raise AttributeError(f"module 'elsync' has no attribute {name!r}")
 
 

@@ -81,7 +81,8 @@ def run_batch(
 ) -> xr.Dataset:
     """Run ``seeds`` (a count or a list) for every grid point; metrics per run with dim ``run``.
 
-    With ``signals=True`` every run's signals are added as ``(run, time, dof)`` variables.
+    With ``signals=True`` every run's signals are added as ``(run, time, …)`` variables, split by
+    unit as a run's are (:func:`elsync.per_dof` gives one over ``(run, time, dof)``).
     """
     if isinstance(seeds, bool) or (isinstance(seeds, int) and seeds < 1):
         raise InputError(f"seeds must be a positive count or a list of seeds, got {seeds!r}")

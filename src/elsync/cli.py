@@ -469,7 +469,7 @@ def sweep(
 
     from elsync.batch import grid_points, parse_grid
     from elsync.scenario import load_scenario
-    from elsync.sweep import sweep as run_sweep
+    from elsync.sweeps import sweep as run_sweep
 
     _out_dir(out)
     parsed = parse_grid(grid or [])

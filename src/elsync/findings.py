@@ -47,7 +47,7 @@ import pandas as pd
 from elsync._files import atomic, read_record, write_json
 from elsync.errors import InputError
 from elsync.study.findings import choose_headline
-from elsync.sweep import Task, client_for, pending, run_tasks
+from elsync.sweeps import Task, client_for, pending, run_tasks
 
 NOMINAL = "paper/nominal"
 CENTRE = "paper/theorem4"  # the gains the pairs are drawn around (those that pass Theorems 1, 3 and 4)

@@ -46,18 +46,23 @@ def test_the_split_names_each_part_by_what_it_holds():
     assert parts("follower_position", ("m", "m")) == [Part("follower_position", "dof", (0, 1), "m")]
     interleaved = parts("follower_position", ("m", "rad", "m"))  # a plant of its own DOF order
     assert [p.index for p in interleaved] == [(0, 2), (1,)]
+    two_lengths = parts("p", ("m", "m s-1", "rad"))  # two units of one kind: the second named by its unit
+    assert [(p.name, p.dim) for p in two_lengths] == [("p", "axis"), ("p_m_s_1", "dof_m_s_1"),
+                                                       ("p_orientation", "angle")]  # fmt: skip
 
 
 def test_every_variable_has_a_long_name_and_one_udunits_unit(ship, arm):
     ds, _ = ship
+    unitless = {"manipulability", "dls_lambda2"}  # |det J| and λ² of a mixed-unit mobility: no one unit
     for run in (ds, arm):
         for name, var in run.data_vars.items():
             assert var.attrs.get("long_name"), name
-            if "units" in var.attrs:
+            assert ("units" in var.attrs) == (name not in unitless), name
+            if name not in unitless:
                 unit = cf_units.Unit(var.attrs["units"])  # UDUNITS-2 parses it, or this raises
                 assert not unit.is_unknown() and "[" not in var.attrs["units"], name
         assert run.attrs["Conventions"].startswith("CF-")
-        assert run.time.attrs == {"standard_name": "time", "long_name": "time", "units": "s", "axis": "T"}
+        assert run.time.attrs["units"] == "s" and "standard_name" not in run.time.attrs  # (no date: not CF's time)
         assert all(run[c].attrs.get("long_name") for c in run.coords), list(run.coords)
     # the units a reader converts with: a ship's velocity is in m/s, its integral state in m s
     assert cf_units.Unit(ds.follower_velocity.attrs["units"]) == cf_units.Unit("m/s")
@@ -91,6 +96,14 @@ def test_a_signal_over_mixed_units_is_split_and_put_back_exactly(ship, arm):
     assert per_dof(arm, "tau") is not None and per_dof(arm, "tau").dims == ("time", "joint")
     with pytest.raises(KeyError, match="no signal 'follower_heading'.*follower_position"):
         per_dof(ds, "follower_heading")
+    # the parts found by their names where their attributes were dropped (ds.drop_attrs(), keep_attrs=False)
+    bare = per_dof(ds.drop_attrs(), "follower_position")
+    np.testing.assert_array_equal(bare.values, per_dof(ds, "follower_position").values)
+    # a result.nc of an earlier elsync: one variable over dof, its units "[m] [m] [rad]"
+    values = per_dof(ds, "follower_position").values
+    old = xr.Dataset({"follower_position": (("time", "dof"), values, {"units": "[m] [m] [rad]"})},
+                     coords={"dof": ["x", "y", "psi"]})  # fmt: skip
+    assert per_dof(old, "follower_position").attrs["dof_units"] == ("m", "m", "rad")
 
 
 def test_xarray_s_own_plots_are_labelled_with_the_name_and_unit(ship):

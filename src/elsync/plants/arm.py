@@ -183,9 +183,9 @@ class UrdfJoint:
 @dataclass(frozen=True)
 class UrdfInertial:
     """A link's ``<inertial>``: ``mass``, ``origin`` (the centre of mass frame, 4×4) and
-    ``inertia`` about it (3×3); ``mass`` None where the element gives none."""
+    ``inertia`` about it (3×3)."""
 
-    mass: float | None
+    mass: float
     origin: np.ndarray
     inertia: np.ndarray
 
@@ -241,16 +241,18 @@ def read_urdf(path: str | Path) -> Urdf:  # pragma: no mutate block
     links: dict[str, UrdfInertial | None] = {}
     for link in root.findall("link"):
         name, inertial = named(link, "link"), link.find("inertial")
+        if name in links:
+            raise InputError(f"urdf: {path.name} has two links named {name!r}")
         if inertial is None:
             links[name] = None
             continue
         where = f"link {name!r}"
-        mass = inertial.find("mass")
-        m = None if mass is None else float(numbers(mass, "value", (np.nan,), where)[0])
-        if m is not None and np.isnan(m):
-            raise InputError(f"urdf: {where} of {path.name}: <mass> has no value")
-        moments = inertial.find("inertia")
+        mass, moments = inertial.find("mass"), inertial.find("inertia")
         keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        if mass is None or mass.get("value") is None or moments is None or any(moments.get(k) is None for k in keys):
+            raise InputError(f"urdf: {where} of {path.name}: an <inertial> needs <mass value=…> and <inertia> with "
+                             "ixx, ixy, ixz, iyy, iyz, izz (the URDF specification)")  # fmt: skip
+        m = float(numbers(mass, "value", (np.nan,), where)[0])
         ixx, ixy, ixz, iyy, iyz, izz = (float(numbers(moments, k, (0.0,), where)[0]) for k in keys)
         inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
         links[name] = UrdfInertial(m, pose(inertial.find("origin"), where), inertia)
@@ -258,6 +260,8 @@ def read_urdf(path: str | Path) -> Urdf:  # pragma: no mutate block
     for joint in root.findall("joint"):
         name = named(joint, "joint")
         where = f"joint {name!r}"
+        if name in joints:
+            raise InputError(f"urdf: {path.name} has two joints named {name!r}")
         ends = {}
         for end in ("parent", "child"):
             el = joint.find(end)
@@ -344,7 +348,7 @@ def chain_from_urdf(path: str | Path, base: str | None = None, tip: str | None =
     bodies = []
     for name, (k, T) in frame_of.items():
         inertial = robot.link_map[name]
-        if inertial is None or inertial.mass is None:
+        if inertial is None:
             continue
         if not inertial.mass >= 0:
             raise InputError(f"urdf: link {name!r} of {path.name} has the mass {inertial.mass} (a mass is ≥ 0)")

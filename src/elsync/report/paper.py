@@ -169,9 +169,9 @@ def _baselines_intro(summary: pd.DataFrame, overrides: dict | None) -> str:
             f"fed by a high-gain observer (ε = {float(hg['eps']):g}) or a filtered derivative (ω = "
             f"{float(dv['omega']):g} rad/s, ζ = {float(dv['zeta']):g}) of the measured leader position, on paper/noise "
             f"and on {WILD} (the same with wild points: {100 * wild.wild_probability:g} % of the samples off by "
-            f"{wild.wild_magnitude:g} m), and by the raw backward differences of the samples on {SAMPLED} (the "
-            f"controller sampled at {1 / sampled.dt:g} Hz, for every scheme of that row) (medians over seeds, worst of "
-            f"x and y). Without noise (paper/nominal rows of the table: error regions "
+            f"{wild.wild_magnitude:g} m, or rad in heading), and by the raw backward differences of the samples on "
+            f"{SAMPLED} (the controller sampled at {1 / sampled.dt:g} Hz, for every scheme of that row) (medians over "
+            f"seeds, worst of x and y). Without noise (paper/nominal rows of the table: error regions "
             + ", ".join(f"{b} {_nominal_region(summary, b):.4g}" for b in (*BASELINES, *SCHEMES))
             + f" m) {verdict}; with it, see the figure \"baselines\".")
 

@@ -33,12 +33,14 @@ ANGULAR = {"rad": "orientation", "rad s-1": "angular_velocity", "rad s-2": "angu
 LINEAR = {"m", "m s-1", "m s-2", "N", "m s"}
 
 COORDINATES = {
-    "time": {"standard_name": "time", "long_name": "time", "units": "s", "axis": "T"},
+    # elapsed simulated time: CF's standard_name time would ask for "s since <a date>", which
+    # xarray decodes into datetimes; a run has no date
+    "time": {"long_name": "time", "units": "s", "comment": "simulated time from the start of the run (no date)"},
     "dof": {"long_name": "degree of freedom (every one, in the plant's order)"},
     "axis": {"long_name": "translational degree of freedom"},
     "angle": {"long_name": "rotational degree of freedom"},
     "joint": {"long_name": "joint"},
-    "follower": {"long_name": "follower", "cf_role": "trajectory_id"},
+    "follower": {"long_name": "follower"},
 }
 
 
@@ -86,7 +88,18 @@ def parts(name: str, units: tuple[str, ...]) -> list[Part]:
         groups.setdefault(u, []).append(i)
     if len(groups) == 1:
         return [Part(name, "dof", tuple(range(len(units))), units[0])]
-    return [Part(_part_name(name, u), _part_dim(u), tuple(index), u) for u, index in groups.items()]
+    out, taken = [], set()
+    for u, index in groups.items():
+        part_name, dim = _part_name(name, u), _part_dim(u)
+        if part_name in taken or dim in {p.dim for p in out}:  # two units of one kind (m and m s-1): by unit
+            part_name, dim = f"{name}_{_word(u)}", f"dof_{_word(u)}"
+        taken.add(part_name)
+        out.append(Part(part_name, dim, tuple(index), u))
+    return out
+
+
+def _word(unit: str) -> str:
+    return re.sub(r"[^0-9a-zA-Z]+", "_", unit).strip("_")
 
 
 def _part_dim(unit: str) -> str:
@@ -94,7 +107,7 @@ def _part_dim(unit: str) -> str:
         return "axis"
     if unit in ANGULAR:
         return "angle"
-    return "dof_" + re.sub(r"\W+", "_", unit).strip("_")
+    return "dof_" + _word(unit)
 
 
 def _part_name(name: str, unit: str) -> str:
@@ -102,7 +115,7 @@ def _part_name(name: str, unit: str) -> str:
         return name
     kind = ANGULAR.get(unit)
     if kind is None:
-        return f"{name}_{re.sub(r'[^0-9a-zA-Z]+', '_', unit).strip('_')}"
+        return f"{name}_{_word(unit)}"
     word = {"orientation": "position", "angular_velocity": "velocity"}.get(kind)
     if word and word in name.split("_"):  # follower_position → follower_orientation
         return re.sub(rf"(?<![a-z]){word}(?![a-z])", kind, name, count=1)
@@ -118,11 +131,19 @@ def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
     """
     import xarray as xr
 
-    if name in ds.data_vars and "dof_signal" not in ds[name].attrs:
-        da = ds[name]
-        units = da.attrs.get("units", "")
-        return da.assign_attrs(dof_units=(units,) * da.sizes.get("dof", 1)) if "dof" in da.dims else da
     pieces = [v for v in ds.data_vars.values() if v.attrs.get("dof_signal") == name]
+    if not pieces and name in ds.data_vars:
+        da = ds[name]
+        if not any(_is_part_dim(d) for d in da.dims):  # recorded whole
+            if "dof" not in da.dims:
+                return da
+            units = da.attrs.get("units", "")
+            per = re.findall(r"\[([^\]]*)\]", units)  # (a result.nc of elsync before 0.2: "[m] [m] [rad]")
+            return da.assign_attrs(dof_units=tuple(udunits(u) for u in per) if len(per) == da.sizes["dof"]
+                                   else (units,) * da.sizes["dof"])  # fmt: skip
+        # a part whose attributes were dropped (ds.drop_attrs(), keep_attrs=False): its siblings by the naming rule
+        names = {name, *(_part_name(name, u) for u in ANGULAR)}
+        pieces = [ds[n] for n in sorted(names) if n in ds.data_vars and any(_is_part_dim(d) for d in ds[n].dims)]
     if not pieces:
         known = sorted({v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()})
         raise KeyError(f"no signal {name!r} in this run; it has {', '.join(known)}")
@@ -135,6 +156,10 @@ def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
     return joined.rename(name).assign_attrs(long_name=long_name, dof_units=dof_units)
 
 
+def _is_part_dim(dim: str) -> bool:
+    return dim in ("axis", "angle") or dim.startswith("dof_")
+
+
 def _dof_dim(da: xr.DataArray) -> str:
     """The dimension of a part's DOFs (the others: time, and a batch's runs or several followers)."""
-    return next(d for d in da.dims if d in ("axis", "angle") or d.startswith("dof_"))
+    return next(d for d in da.dims if _is_part_dim(d))

@@ -604,11 +604,12 @@ class CompiledLoop:
         dof_names = list(self.spec.dof_names)
         data, coords = {}, {}
         for name, blocks_of in blocks.items():
-            sig = blocks_of[0][0]
-            stacked = sig.follower and [s.follower for s, _ in blocks_of] == followers  # one per follower
+            first = blocks_of[0][0]
+            stacked = first.follower and [s.follower for s, _ in blocks_of] == followers  # one per follower
             named = [(name, blocks_of)] if stacked else [(f"{s.follower}_{name}" if s.follower else name, [(s, b)])
                                                          for s, b in blocks_of]  # fmt: skip
             for key, group in named:
+                sig = group[0][0]  # (each follower's own units and description, where they are not stacked)
                 units = _units_of(sig)
                 split = sig.dims == ("dof",) and len(set(units)) > 1
                 for part in cf.parts(key, units) if split else [cf.Part(key, "", (), "")]:

@@ -17,7 +17,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +25,8 @@ import numpy as np
 import pandas as pd
 
 from elsync._files import atomic, read_record, write_json
-from elsync.analysis.metrics import SCALAR
-from elsync.batch import grid_points, metrics_dataset
+from elsync.analysis.metrics import PER_DOF, SCALAR
+from elsync.batch import grid_points
 
 BATCH = 50  # runs per Dask task at most
 
@@ -166,18 +166,31 @@ def pending(tasks: list[Task], out: Path, retry_failed: bool = False) -> tuple[l
     return todo, len(tasks) - len(todo), damaged
 
 
+WINDOW = 4  # batches in flight per worker: enough to keep each busy, few enough that memory stays flat
+
+
 def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], None] | None = None) -> None:
     """Run ``todo`` on the cluster of ``client`` in batches (each worker writes every run's
-    record as it finishes); ``progress(done)`` after each batch."""
+    record as it finishes), at most :data:`WINDOW` batches per worker submitted at a time (the
+    scheduler's and the client's memory then do not grow with the number of runs);
+    ``progress(done)`` after each batch."""
     from distributed import as_completed
 
     n_workers = max(1, len(client.scheduler_info()["workers"]))
     size = max(1, min(BATCH, len(todo) // (4 * n_workers)))  # ≥ 4 batches per worker
-    batches = [todo[i : i + size] for i in range(0, len(todo), size)]
-    futures = client.map(execute, batches, out=str(Path(out).resolve()), pure=False)
+    starts = iter(range(0, len(todo), size))
+    target = str(Path(out).resolve())
+
+    def submit(start: int):
+        return client.submit(execute, todo[start : start + size], out=target, pure=False)
+
+    running = as_completed([submit(s) for _, s in zip(range(WINDOW * n_workers), starts, strict=False)])
     count = 0
-    for fut in as_completed(futures):
+    for fut in running:
         count += len(fut.result())
+        fut.release()
+        if (start := next(starts, None)) is not None:
+            running.add(submit(start))
         if progress:
             progress(count)
 
@@ -225,7 +238,7 @@ def sweep(
                 cluster.close()
     t1 = time.perf_counter()
     say(f"reading {len(tasks)} records, writing the summary and the figure")
-    records = [r for t in tasks if (r := read_record(out / "runs" / t.run_id / "metrics.json")) is not None]
+    summary, seen = summarize_records(tasks, out, list(grid or {}))
     ids = {t.run_id for t in tasks}
     failures = {k: {"seed": v.get("seed"), "overrides": v.get("overrides", {}), "reason": v.get("reason", "")}
                 for k, v in failed(out).items() if k in ids}  # fmt: skip
@@ -233,46 +246,114 @@ def sweep(
         pd.DataFrame([{"run_id": k, **v} for k, v in failures.items()],
                      columns=["run_id", "seed", "overrides", "reason"]).to_csv(tmp, index=False)
     summary_path, figure = out / "summary.csv", None
-    if records:
+    if seen.count:
         with atomic(summary_path) as tmp:
-            summarize_sweep(records, list(grid or {})).to_csv(tmp, index=False)
-        figure = sweep_figure(records, list(grid or {}), out / "sweep.png")
+            summary.to_csv(tmp, index=False)
+        figure = sweep_figure(seen, list(grid or {}), out / "sweep.png")
     else:  # no run finished: an earlier sweep's summary would read as this one's
         for stale in (summary_path, out / "sweep.png", out / "sweep.svg"):
             stale.unlink(missing_ok=True)
     return {"total": len(tasks), "ran": len(todo), "skipped": skipped,
-            "summary": str(summary_path) if records else None, "figure": str(figure) if figure else None,
+            "summary": str(summary_path) if seen.count else None, "figure": str(figure) if figure else None,
             "failures": failures, "damaged": damaged,
-            "finished": len(records), "client_peak_rss_mb": _peak_rss_mb(),
+            "finished": seen.count, "client_peak_rss_mb": _peak_rss_mb(),
             "run_s": t1 - t0, "summary_s": time.perf_counter() - t1,
             "worker_peak_rss_mb": max(worker_rss, default=0.0)}  # fmt: skip
 
 
 def summarize_sweep(records: list[dict], grid_keys: list[str]) -> pd.DataFrame:
-    """Per grid point and metric (per DOF): median and 5 / 95 % quantiles over seeds."""
-    ds = metrics_dataset(records, grid_keys)
-    df = ds.to_dataframe().reset_index()
-    value_cols = [c for c in ds.data_vars]
-    keys = grid_keys or []
-    long = df.melt(id_vars=[*keys, "dof", "seed"], value_vars=value_cols, var_name="metric")
-    long.loc[long.metric.isin(SCALAR), "dof"] = "norm"
-    long = long.drop_duplicates(subset=[*keys, "dof", "seed", "metric"])
-    g = long.groupby([*keys, "metric", "dof"], sort=False)["value"]
-    return g.agg(median="median", p05=lambda v: v.quantile(0.05), p95=lambda v: v.quantile(0.95),
-                 n_seeds="count").reset_index()  # fmt: skip
+    """Per grid point and metric (per DOF): median and 5 / 95 % quantiles over seeds, of records
+    in memory (:func:`summarize_records` reads a sweep's from disk, a grid point at a time)."""
+    rows = []
+    for point, group in _by_point(records, grid_keys):
+        rows += _point_rows(point, grid_keys, _values(group), group[0]["dof"])
+    return pd.DataFrame(rows)
 
 
-def sweep_figure(records: list[dict], grid_keys: list[str], path: Path) -> Path:
+@dataclass
+class Seen:
+    """What a sweep's figure needs of its finished runs: each one's error region and first grid
+    value, and the first record's scenario and scheme (not the records: 10⁵ of them are a few GB)."""
+
+    count: int = 0
+    region: list = field(default_factory=list)
+    key_value: list = field(default_factory=list)
+    scenario: str = ""
+    scheme: str = ""
+
+
+def summarize_records(tasks: list[Task], out: Path, grid_keys: list[str]) -> tuple[pd.DataFrame, Seen]:
+    """:func:`summarize_sweep` of the runs of ``tasks`` on disk, reading one grid point's records at
+    a time and keeping only their numbers (the client's memory does not grow with the grid)."""
+    import itertools
+
+    rows, seen = [], Seen()
+    for overrides, items in itertools.groupby(tasks, key=lambda t: t.overrides):  # (tasks come point by point)
+        group, point, table, dof, filled = list(items), dict(overrides), None, None, 0
+        for t in group:
+            r = read_record(out / "runs" / t.run_id / "metrics.json")
+            if r is None:
+                continue
+            if table is None:  # (one float array per point: 10⁵ seeds' numbers are 24 MB, their records GBs)
+                dof = r["dof"]
+                table = np.empty((len(group), len(PER_DOF) * len(dof) + len(SCALAR)))
+                seen.scenario, seen.scheme = seen.scenario or r["scenario"], seen.scheme or r["scheme"]
+            table[filled] = _row_values(r, len(dof))
+            filled += 1
+            seen.count += 1
+            seen.region.append(r["coordination_error_region"])
+            seen.key_value.append(point[grid_keys[0]] if grid_keys else np.nan)
+        if table is not None:
+            rows += _point_rows(point, grid_keys, table[:filled], dof)
+    return pd.DataFrame(rows), seen
+
+
+def _row_values(r: dict, n: int) -> list[float]:
+    """A record's numbers, the per-DOF metrics' first (an older record's missing metric: NaN)."""
+    out = [float(v) for m in PER_DOF for v in r.get(m, [np.nan] * n)]
+    return out + [float(r.get(m, np.nan)) for m in SCALAR]
+
+
+def _values(records: list[dict]) -> np.ndarray:
+    return np.array([_row_values(r, len(records[0]["dof"])) for r in records], dtype=float)
+
+
+def _by_point(records: list[dict], grid_keys: list[str]):
+    points: dict[tuple, list[dict]] = {}
+    for r in records:
+        points.setdefault(tuple(r["overrides"][k] for k in grid_keys), []).append(r)
+    return [(dict(zip(grid_keys, k, strict=True)), group) for k, group in points.items()]
+
+
+def _point_rows(point: dict, grid_keys: list[str], values: np.ndarray, dof: list[str]) -> list[dict]:
+    """The summary rows of one grid point from its runs' :func:`_row_values` (runs × columns):
+    NaN left out of each statistic, as pandas does."""
+    import warnings
+
+    names = [(m, d) for m in PER_DOF for d in dof] + [(m, "norm") for m in SCALAR]
+    rows = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # (a column of NaN only: NaN statistics)
+        median = np.nanmedian(values, axis=0)
+        p05, p95 = np.nanquantile(values, [0.05, 0.95], axis=0)
+    count = (~np.isnan(values)).sum(axis=0)
+    for j, (metric, d) in enumerate(names):
+        rows.append({**{k: point[k] for k in grid_keys}, "metric": metric, "dof": d, "median": median[j],
+                     "p05": p05[j], "p95": p95[j], "n_seeds": int(count[j])})  # fmt: skip
+    return rows
+
+
+def sweep_figure(seen: Seen, grid_keys: list[str], path: Path) -> Path:
     """The error region against the first grid key (median and 5–95 % band over seeds), or its
     distribution over seeds when there is no grid."""
     from elsync.report.figures import new_figure, save_figure
 
-    region = np.array([r["coordination_error_region"] for r in records])
+    region = np.array(seen.region, dtype=float)
     fig = new_figure(figsize=(7, 4.5))
     ax = fig.subplots()
     if grid_keys:
         key = grid_keys[0]
-        xs = np.array([r["overrides"][key] for r in records], dtype=float)
+        xs = np.array(seen.key_value, dtype=float)
         levels = np.unique(xs)
         med = [np.median(region[xs == v]) for v in levels]
         lo = [np.quantile(region[xs == v], 0.05) for v in levels]
@@ -284,5 +365,5 @@ def sweep_figure(records: list[dict], grid_keys: list[str], path: Path) -> Path:
     else:
         ax.hist(region, bins=min(40, max(5, len(region) // 5)))
         ax.set(xlabel="coordination error region [m]", ylabel="runs")
-    ax.set_title(f"{records[0]['scenario']} · {records[0]['scheme']} · {len(records)} runs")
+    ax.set_title(f"{seen.scenario} · {seen.scheme} · {seen.count} runs")
     return save_figure(fig, path)
