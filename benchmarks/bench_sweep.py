@@ -3,8 +3,10 @@ worker processes: wall time (cluster start and the summary included), runs per s
 peak resident memory of the client and of the busiest worker.
 
     .venv/bin/python benchmarks/bench_sweep.py [--runs 10000] [--scheme kinematic]
+    .venv/bin/python benchmarks/bench_sweep.py --runs 100000   # memory flat in the runs: compare
 
-Target: ≤ 60 s for 10⁴ runs on the 2-core project machine.
+Target: ≤ 60 s for 10⁴ runs on the 2-core project machine. Run each size in a process of its
+own (the client's peak RSS is the process's).
 """
 
 from __future__ import annotations
