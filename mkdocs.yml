@@ -1,5 +1,5 @@
 # `make docs` builds the site into site/ (MkDocs with Material; the API from the docstrings by
-# mkdocstrings, the command line by mkdocs-click, the scenario keys from the schema by the hook)
+# mkdocstrings; the command line from the program and the scenario keys from the schema, by the hook)
 site_name: elsync
 site_description: Output coordination control of Euler–Lagrange systems (Kyrkjebø, MIC 2015)
 docs_dir: docs
@@ -39,15 +39,18 @@ markdown_extensions:
   - pymdownx.snippets:
       base_path: ["."]
       check_paths: true
-  - mkdocs-click
+exclude_docs: |
+  _hooks.py
+  *.svg
 plugins:
   - search
+  - offline  # (Material's way to search a site opened from the disk)
   - mkdocstrings:
       handlers:
         python:
           paths: [src]
           options:
-            docstring_style: sphinx
+            docstring_style: numpy
             show_source: false
             show_root_heading: false
             heading_level: 3

@@ -92,3 +92,23 @@ def test_a_stale_command_is_caught():
     assert "no make target nothing-of-the-kind" in check_shell(Block())
     Block.parsed = "elsync run paper/nominal --scheme dynamic \\\n    --seed 0   # a comment\n"
     assert check_shell(Block()) is None
+
+
+def test_the_cli_reference_has_every_command_and_option():
+    """The site's command-line page, built from the program: every command, and every option
+    each command's --help names (mkdocs-click had dropped them all: typer ships its own click)."""
+    import importlib.util
+
+    from elsync.cli import click_app
+
+    spec = importlib.util.spec_from_file_location("hooks", ROOT / "docs" / "_hooks.py")
+    hooks = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(hooks)
+    page = hooks.cli_reference()
+    ctx = click_app.make_context("elsync", [], resilient_parsing=True)
+    for name in click_app.list_commands(ctx):
+        part = page.split(f"## `elsync {name}`")[1].split("\n## ")[0]
+        for p in click_app.get_command(ctx, name).params:
+            if p.param_type_name == "option" and not p.hidden:
+                assert f"`{p.opts[0]}" in part, (name, p.opts)
+    assert "| `--scheme SCHEME` |" in page and "runs/&lt;id&gt;/failed.json" in page  # (an HTML tag no more)

@@ -8,7 +8,7 @@ batches, sweeps, :class:`elsync.deploy.Follower`, ``elsync codegen`` and ``elsyn
     import elsync
     from elsync.schemes import Scheme, SchemeOutput, register
 
-    class MyObserver(Scheme):
+    class MyObserver(Scheme):           # a sketch: examples/custom_scheme.py is a whole one
         name = "mine"
         state_names = ("xi",)
         matrix_gains = ("lam", "Kp", "Kd", "L")

@@ -71,6 +71,8 @@ class ELPlant:
     source:
         Where the model and its numbers come from.
 
+    Notes
+    -----
     Construction samples ``M`` at seeded states of the envelope and refuses a matrix that is not
     symmetric positive definite.
     """

@@ -23,7 +23,8 @@ from elsync.scenario.schema import Scenario, scheme_table
 def reference() -> str:
     """The reference as Markdown."""
     out = ["A scenario is a TOML file; every key below may also be set with `--set KEY=VALUE` "
-           "(`elsync run`, `sweep`, …) or as a keyword of `elsync.run` (`follower.x0=[…]`). "
+           "(`elsync run`, `check`, `tune`, `codegen`, `leader`), a grid axis of `elsync sweep --grid KEY=V1,V2`, "
+           "or a keyword of `elsync.run` (`follower__x0=[…]`, or `**{\"follower.x0\": […]}`). "
            "A key left out takes its default; a key the schema does not know is refused, naming it.\n"]  # fmt: skip
     _table(out, Scenario, "", "The scenario (top level)", {})
     out.append("## `[schemes.NAME.gains]`\n")

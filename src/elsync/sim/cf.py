@@ -125,8 +125,9 @@ def _part_name(name: str, unit: str) -> str:
 def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
     """The signal ``name`` of a run over its DOFs (dimension ``dof``, in the plant's order), its
     parts of different units put back together; ``attrs["dof_units"]`` the unit of each DOF.
-    A signal recorded whole (one unit, or over joints) is returned as it is::
+    A signal recorded whole (one unit, or over joints) is returned as it is. For example::
 
+        ds = elsync.run("paper/nominal", t_end=20.0)
         e = elsync.per_dof(ds, "follower_position") - elsync.per_dof(ds, "coordination_target")
     """
     import xarray as xr
