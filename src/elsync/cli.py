@@ -279,7 +279,7 @@ def leader(
 
     Example: elsync leader paper/nominal --out results/leader"""
     from elsync.report.figures import leader_figure
-    from elsync.sim.cf import per_dof
+    from elsync.sim.cf import pose_error
     from elsync.sim.run import run_leader, save
 
     target = _out_dir(out / "leader")
@@ -289,9 +289,9 @@ def leader(
         _fail(exc, target)
     nc = save(ds, target / "result.nc")
     fig = leader_figure(ds, target / "leader.png")
-    err = abs(per_dof(ds, "leader_position") - per_dof(ds, "leader_reference")).max("time").values
-    console.print(f"leader: {ds.sizes['time'] - 1} RK4 steps of {ds.attrs['dt']} s, "
-                  f"max tracking error {err.round(6).tolist()}")  # fmt: skip
+    err = abs(pose_error(ds, "leader_position", "leader_reference")).max("time")
+    shown = ", ".join(f"{d} {v:.3g}" for d, v in zip(err.dof.values, err.values, strict=True))
+    console.print(f"leader: {ds.sizes['time'] - 1} RK4 steps of {ds.attrs['dt']} s, max tracking error {shown}")
     console.print(f"wrote {nc} and {fig}")
 
 
@@ -445,7 +445,8 @@ def paper(
         console.print(f"  {v['scenario']}: {said[v['agrees']]}{share} (with the Theorem-4 gains: "
                       f"{said[v['theorem4']]})")  # fmt: skip
     console.print(f"{result['runs']} runs in {result['seconds']:.1f} s → {out}/runs, {out}/figures/fig3–8.png "
-                  "(ships), robot_planar.png, robot_puma.png, robot_saturation.png, robot_singular.png (arms), "
+                  "(ships), robot_planar.png, robot_puma.png, robot_saturation.png, robot_singular.png, "
+                  "robot_orientation.png (arms), "
                   "baselines.png, two_sided.png, "
                   f"{out}/theorem4/runs, {out}/summary.csv, {out}/summary.md, {result['report']}")  # fmt: skip
 
@@ -725,6 +726,9 @@ def check_gains(
         console.print(f"scheme {scheme!r} declares no conditions for its gains (elsync.schemes.Scheme.conditions): "
                       "nothing to check")  # fmt: skip
         return
+    if sc.is_arm and sc.leader.plant.orientation == "quaternion":
+        console.print("orientation as unit quaternions: the theorems are proved for errors in a vector space; on SO(3) "
+                      "these conditions are local ones (docs: theory, 'Orientation on SO(3)')")  # fmt: skip
     table = Table("condition", "", "margin (min eig)", "worst at", "change", title=f"{sc.name} · {scheme} scheme")
     for c in conditions:
         table.add_row(escape(c.name), "[green]holds[/green]" if c.holds else "[red]FAILS[/red]", f"{c.margin:.4g}",

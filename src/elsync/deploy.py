@@ -72,6 +72,8 @@ class Follower:
         self.dt = self.scenario.dt
         self.dof_names = tuple(self.controller.platform.model.signals.dof_names)
         self.n = len(self.dof_names)
+        # each input's length: the DOFs', but a pose of position and quaternion has 7 for an arm's 6
+        self.sizes = tuple(int(self._step.size1_in(i)) for i in range(3))
         self.max_dropouts = max_dropouts
         self.reset()
 
@@ -83,20 +85,20 @@ class Follower:
         self.dropouts = 0
         self.dropout = False
 
-    def _vector(self, value: Sequence[float] | np.ndarray, field: str) -> np.ndarray:
+    def _vector(self, value: Sequence[float] | np.ndarray, field: str, size: int) -> np.ndarray:
         raw = np.asarray(value)
         if raw.dtype.kind not in "iuf":  # (strings, booleans and objects are not measurements)
-            raise InputError(f"{field} must be a vector of {self.n} numbers, got {value!r}")
+            raise InputError(f"{field} must be a vector of {size} numbers, got {value!r}")
         arr = raw.astype(float)
-        if arr.shape != (self.n,):
-            raise InputError(f"{field} must be a vector of length {self.n}, got shape {arr.shape}")
+        if arr.shape != (size,):
+            raise InputError(f"{field} must be a vector of length {size}, got shape {arr.shape}")
         return arr
 
     def step(self, t: float, y_leader: Sequence[float] | np.ndarray | None, x: Sequence[float] | np.ndarray,
              xdot: Sequence[float] | np.ndarray) -> np.ndarray:  # fmt: skip
         """The follower's actuator force (body frame) for sample time ``t``, from the measured
         leader position, the follower's measured position and its velocity."""
-        x, xdot = self._vector(x, "x"), self._vector(xdot, "xdot")
+        x, xdot = self._vector(x, "x", self.sizes[1]), self._vector(xdot, "xdot", self.sizes[2])
         if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xdot))):
             raise InputError(f"follower state at t = {t} is not finite: x = {x.tolist()}, xdot = {xdot.tolist()}")
         if not is_finite_real(t):
@@ -104,7 +106,7 @@ class Follower:
         t = float(t)
         if self._t is not None and abs(t - self._t - self.dt) > 1e-9 * max(1.0, abs(t)):
             raise InputError(f"step called at t = {t} s, expected t = {self._t + self.dt} s (sample time {self.dt} s)")
-        y = None if y_leader is None else self._vector(y_leader, "y_leader")
+        y = None if y_leader is None else self._vector(y_leader, "y_leader", self.sizes[0])
         if y is None or not np.all(np.isfinite(y)):
             if self._last_y is None:
                 raise MeasurementDropout(f"no leader measurement at t = {t} s and none before it to hold")
@@ -158,7 +160,7 @@ class Follower:
                 raise InputError(f"state[{key!r}] must be finite, got {arr.tolist()}")
             return arr
 
-        observer, last = vector("observer", self._step.nnz_in(3)), vector("last_y", self.n)  # (in 3: the state)
+        observer, last = vector("observer", self._step.nnz_in(3)), vector("last_y", self.sizes[0])  # (in 3: the state)
         t, dropouts = state["t"], state["dropouts"]
         if t is not None and not is_finite_real(t):
             raise InputError(f"state['t'] must be a finite time or None, got {t!r}")
@@ -173,7 +175,7 @@ class Follower:
         """The step and initial-state functions with this follower's numbers as constants
         (what :func:`codegen` writes as C)."""
         names = [self._step.name_in(i) for i in range(3)]  # y_leader, then y_follower, xdot or q, qdot
-        ym, yf, xd = (ca.MX.sym(n, self.n) for n in names)
+        ym, yf, xd = (ca.MX.sym(n, size) for n, size in zip(names, self.sizes, strict=True))
         state = ca.MX.sym("state", self._step.nnz_in(3))
         p = ca.DM(self._p)
         tau, nxt = self._step(ym, yf, xd, state, p)
@@ -192,7 +194,7 @@ _API_H = """\
  * Gains, control model, separation and actuator limits are compiled in as constants.
  *
  * Arguments ({frame}):
- *   y_leader[{n}]    measured leader {leader}
+ *   y_leader[{ny}]    measured leader {leader}
  *   {a}[{n}]  {a_doc}
  *   {b}[{n}]  {b_doc}
  *   state[{n_state}]      observer state ({state_names}); updated in place
@@ -202,11 +204,12 @@ _API_H = """\
 #ifndef ELSYNC_FOLLOWER_API_H
 #define ELSYNC_FOLLOWER_API_H
 #define ELSYNC_FOLLOWER_N {n}
+#define ELSYNC_FOLLOWER_NY {ny}
 #define ELSYNC_FOLLOWER_NSTATE {n_state}
 #define ELSYNC_FOLLOWER_DT {dt!r}
-int elsync_follower_initialize(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
+int elsync_follower_initialize(const double y_leader[{ny}], const double {a}[{n}], const double {b}[{n}],
                                double state[ELSYNC_FOLLOWER_NSTATE]);
-int elsync_follower_update(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
+int elsync_follower_update(const double y_leader[{ny}], const double {a}[{n}], const double {b}[{n}],
                            double state[ELSYNC_FOLLOWER_NSTATE], double tau[{n}]);
 #endif
 """
@@ -219,14 +222,14 @@ _API_C = """\
 static casadi_int iw[{sz_iw}];
 static casadi_real w[{sz_w}];
 
-int elsync_follower_initialize(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
+int elsync_follower_initialize(const double y_leader[{ny}], const double {a}[{n}], const double {b}[{n}],
                                double state[ELSYNC_FOLLOWER_NSTATE]) {{
   const casadi_real* arg[{sz_arg}] = {{y_leader, {a}, {b}}};
   casadi_real* res[{sz_res}] = {{state}};
   return elsync_follower_init(arg, res, iw, w, 0);
 }}
 
-int elsync_follower_update(const double y_leader[{n}], const double {a}[{n}], const double {b}[{n}],
+int elsync_follower_update(const double y_leader[{ny}], const double {a}[{n}], const double {b}[{n}],
                            double state[ELSYNC_FOLLOWER_NSTATE], double tau[{n}]) {{
   double next[ELSYNC_FOLLOWER_NSTATE];
   const casadi_real* arg[{sz_arg}] = {{y_leader, {a}, {b}, state}};
@@ -239,23 +242,24 @@ int elsync_follower_update(const double y_leader[{n}], const double {a}[{n}], co
 
 _MAIN_C = """\
 /* Example: reads one sample a line from standard input,
- *   t y_leader[{n}] {a}[{n}] {b}[{n}]
+ *   t y_leader[{ny}] {a}[{n}] {b}[{n}]
  * and prints t and tau[{n}] for each. Build with `make`, run `./follower < samples.txt`. */
 #include <stdio.h>
 #include "elsync_follower_api.h"
 
 #define N ELSYNC_FOLLOWER_N
+#define NY ELSYNC_FOLLOWER_NY
 
-static int read_vector(double v[N]) {{
-  for (int i = 0; i < N; ++i)
+static int read_vector(double v[], int count) {{
+  for (int i = 0; i < count; ++i)
     if (scanf("%lf", &v[i]) != 1) return 0;
   return 1;
 }}
 
 int main(void) {{
-  double t, yl[N], a[N], b[N], tau[N], state[ELSYNC_FOLLOWER_NSTATE];
+  double t, yl[NY], a[N], b[N], tau[N], state[ELSYNC_FOLLOWER_NSTATE];
   int first = 1;
-  while (scanf("%lf", &t) == 1 && read_vector(yl) && read_vector(a) && read_vector(b)) {{
+  while (scanf("%lf", &t) == 1 && read_vector(yl, NY) && read_vector(a, N) && read_vector(b, N)) {{
     if (first && elsync_follower_initialize(yl, a, b, state)) return 1;
     first = 0;
     if (elsync_follower_update(yl, a, b, state, tau)) return 1;
@@ -292,13 +296,12 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     cg.generate(str(out) + "/")
     sizes = {"sz_arg": max(step.sz_arg(), init.sz_arg()), "sz_res": max(step.sz_res(), init.sz_res()),
              "sz_iw": max(1, step.sz_iw(), init.sz_iw()), "sz_w": max(1, step.sz_w(), init.sz_w())}  # fmt: skip
-    from elsync import schemes
-
-    state_names = ", ".join(f"{s}[{follower.n}]" for s in schemes.get(follower.scheme).state_names)
+    state_names = ", ".join(f"{s}[{size}]" for s, size in follower.controller.states)
     a, b = step.name_in(1), step.name_in(2)  # the follower's own measurements
     if follower.scenario.is_arm:
+        pose = follower.controller.platform.model.signals.pose[0]
         words = {"frame": "operational coordinates " + ", ".join(follower.dof_names) + "; joints in rad",
-                 "leader": "pose (the only information about the leader)",
+                 "leader": f"pose [{', '.join(pose)}] (the only information about the leader)",
                  "a_doc": "    follower joint angles [rad]", "b_doc": " follower joint rates [rad/s]",
                  "tau_doc": "joint torques [N m]"}  # fmt: skip
     else:
@@ -307,7 +310,7 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
                  "a_doc": "measured follower position",
                  "b_doc": "      follower velocity, earth frame [m/s, m/s, rad/s]",
                  "tau_doc": "actuator force, body frame [N, N, N m]"}  # fmt: skip
-    names = {"n": follower.n, "a": a, "b": b}
+    names = {"n": follower.n, "ny": follower.sizes[0], "a": a, "b": b}
     files = {
         "elsync_follower_api.h": _API_H.format(scenario=follower.scenario.name, scheme=follower.scheme,
                                                version=__version__, dt=follower.dt, n_state=step.nnz_in(3),

@@ -166,6 +166,9 @@ def check_scheme(scheme: Scheme, n: int = 3) -> None:
     unknown = {s: k for s, k in kinds.items() if k not in STATE_KINDS}
     if unknown:
         raise _fail(scheme, f"state_kinds must be one of {', '.join(map(repr, STATE_KINDS))}; got {unknown}")
+    poses = _names(scheme, "pose_states")
+    if set(poses) - set(states) or (poses and not scheme.pose_aware):
+        raise _fail(scheme, f"pose_states must name states it declares, with pose_aware = True; got {list(poses)}")
     _check_evaluation(scheme, states, matrix, scalar, n)
 
 
@@ -180,8 +183,9 @@ def _on_a_ship(scheme: Scheme, n: int) -> tuple[list[ca.SX], dict, SchemeOutput]
     scalar = {k: ca.SX.sym(k) for k in scheme.scalar_gains}
     g = SimpleNamespace(**{k: ca.diag(s) for k, s in matrix.items()}, **scalar)
     st = {s: ca.SX.sym(s, n) for s in scheme.state_names}
-    init = scheme.initial_state(y, x, xdot)
-    out = scheme.evaluate(cybership2(), g, y, x, xdot, st, at=x, **({"h": 0.01} if scheme.discrete else {}))
+    ship = cybership2()
+    init = scheme.initial_state(y, x, xdot, **({"model": ship} if scheme.pose_aware else {}))
+    out = scheme.evaluate(ship, g, y, x, xdot, st, at=x, **({"h": 0.01} if scheme.discrete else {}))
     return [y, x, xdot, *matrix.values(), *scalar.values(), *st.values()], init, out
 
 

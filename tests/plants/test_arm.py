@@ -176,15 +176,18 @@ def _operational_identities(arm, q, xd):
     return np.abs(skew + skew.T).max() / scale, np.abs(JMJ - arm.M(q)).max() / np.abs(arm.M(q)).max()
 
 
-@pytest.mark.parametrize("which", ["puma560", "planar2"])
+@pytest.mark.parametrize("which", ["puma560", "planar2", "quaternion"])
 def test_operational_space_identities(which, puma):
-    arm = puma if which == "puma560" else planar2()
+    """P2, ``Jᵀ Mx J = Mq`` and the products, in roll–pitch–yaw and, for the Puma with quaternion
+    orientation, in the velocities ``[ṗ; ω]`` of the geometric Jacobian (Remark 3)."""
+    arm = {"puma560": puma, "planar2": planar2(), "quaternion": puma560(orientation="quaternion")}[which]
     rng = np.random.default_rng(5)
     checked = 0
     while checked < 15:
         q, xd = rng.uniform(-np.pi, np.pi, arm.n), rng.normal(size=arm.n)
         Jq = arm.jacobian(q)
-        if np.linalg.cond(Jq) > 100 or abs(np.cos(arm.pose(q)[-2] if arm.n == 6 else 0)) < 0.2:
+        pitch = arm.pose(q)[-2] if arm.n == 6 and arm.orientation == "rpy" else 0.0
+        if np.linalg.cond(Jq) > 100 or abs(np.cos(pitch)) < 0.2:
             continue  # away from singularities (kinematic ones, and the rpy one at pitch ±π/2)
         p2, jmj = _operational_identities(arm, q, xd)
         assert p2 < 1e-9 and jmj < 1e-9, (q, p2, jmj)

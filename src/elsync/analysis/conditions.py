@@ -21,6 +21,7 @@ from elsync.observers.theorems import (
     margin,
 )
 from elsync.scenario.schema import Scenario
+from elsync.sim.cf import error as cf_error
 from elsync.sim.cf import per_dof
 
 __all__ = ["EPSILONS", "Condition", "UltimateBound", "check", "check_dynamic", "check_envelope", "check_kinematic",
@@ -79,7 +80,7 @@ def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[lis
         return check_envelope(sc, scheme, env), None
     lo, hi = sc.window
     steady = dict(time=slice(lo, hi))
-    e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(**steady)
+    e = cf_error(ds).sel(**steady)
     simulated = float(np.sqrt((e**2).sum("dof")).max())
     V_M = float(np.sqrt((per_dof(ds, "coordination_target_velocity")**2).sum("dof")).max())  # noqa: N806
     return check_envelope(sc, scheme, env), kinematic_bound(g, env, V_M, simulated)

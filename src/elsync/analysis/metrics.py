@@ -79,6 +79,9 @@ def settling_time(time: np.ndarray, err_norm: np.ndarray, level: float) -> float
 
 NEEDED = ("follower_position", "coordination_target", "follower_velocity", "coordination_target_velocity",
           "leader_position_estimate", "leader_velocity_estimate", "tau", "tau_command")
+# where a loop records them (an arm with quaternion orientation), the errors themselves: a pose of
+# position and quaternion is not a vector, and its difference is not that of its components
+ERRORS = ("coordination_error", "estimation_error")
 
 
 def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int, gains: dict | None = None) -> dict:
@@ -86,9 +89,11 @@ def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int, g
     ``gains``: the scheme's (default: the scenario's table for it)."""
     from elsync.sim.cf import per_dof
 
-    signals = {name: per_dof(ds, name) for name in NEEDED}
+    recorded = {v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()}
+    signals = {name: per_dof(ds, name) for name in NEEDED + tuple(e for e in ERRORS if e in recorded)}
     arrays = {name: da.values for name, da in signals.items()}
-    tau, units = signals["tau"], signals["follower_position"].attrs["dof_units"]
+    tau = signals["tau"]
+    units = signals["coordination_error" if "coordination_error" in signals else "follower_position"].attrs["dof_units"]
     force_names = tau.joint.values.tolist() if "joint" in tau.dims else None
     force_units = tau.attrs.get("dof_units") or (tau.attrs.get("units", ""),) * tau.shape[-1]
     return metrics_from_arrays(arrays, ds.time.values, ds.dof.values.tolist(), units, sc, scheme, seed, gains,
@@ -112,10 +117,10 @@ def metrics_from_arrays(
     lo, hi = sc.window
     steady = slice(int(np.searchsorted(t, lo - 1e-9)), int(np.searchsorted(t, hi + 1e-9, side="right")))
     target, target_dot = v["coordination_target"], v["coordination_target_velocity"]
-    e_full = v["follower_position"] - target
+    e_full = v["coordination_error"] if "coordination_error" in v else v["follower_position"] - target
     e = e_full[steady]
     ev = v["follower_velocity"][steady] - target_dot[steady]
-    ep = v["leader_position_estimate"][steady] - target[steady]
+    ep = (v["estimation_error"] if "estimation_error" in v else v["leader_position_estimate"] - target)[steady]
     evv = v["leader_velocity_estimate"][steady] - target_dot[steady]
 
     def bound(a: np.ndarray) -> list[float]:
@@ -182,10 +187,13 @@ def run_metrics(scenario: str | Path | Scenario, scheme: str | None = None, seed
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and tuning take "
                          "scenarios of one (elsync.run and follower_metrics give each follower's metrics)")  # fmt: skip
     (view,) = sc.follower_views(scheme)
-    loop, X0, p, w = prepare(sc, scheme, seed, NEEDED)  # records only what the metrics use
+    loop, X0, p, w = prepare(sc, scheme, seed, NEEDED + ERRORS)  # records only what the metrics use
     y = loop.simulate(X0, p, w)
-    return metrics_from_arrays(loop.arrays(y, NEEDED), loop.time, list(loop.spec.dof_names),
-                               loop.units("follower_position"), sc, view.scheme, seed, view.gains,
+    names = tuple(sig.name for sig, _ in loop.spec.signals)
+    errors = "coordination_error" in names
+    return metrics_from_arrays(loop.arrays(y, names), loop.time, list(loop.spec.dof_names),
+                               loop.units("coordination_error" if errors else "follower_position"), sc, view.scheme,
+                               seed, view.gains,
                                force_names=list(loop.spec.joint_names) or None,
                                force_units=loop.units("tau"))  # fmt: skip
 

@@ -65,6 +65,13 @@ class Scheme:
         number, a diagonal or a full matrix); the scheme receives them as CasADi matrices.
     ``scalar_gains``, ``scalar_defaults``
         Positive scalar gains, and the defaults of those a scenario may leave out.
+    ``pose_aware``, ``pose_states``
+        False (default): the scheme treats poses as vectors (``x − xv``) and runs only on plants
+        whose pose is one. True: it takes differences of poses with ``model.difference``,
+        recovers a pose with ``model.subtract`` and integrates the states named in
+        ``pose_states`` (poses themselves, of ``model.pose_size`` components, the others having
+        n) at ``model.pose_rate``: it then also runs on an arm with quaternion orientation, and
+        its ``initial_state`` receives ``model=`` as a keyword.
     ``discrete``
         False (default): a continuous-time scheme, ``state_dot`` integrated with the loop (or by
         RK4 over each sample of a sampled controller). True: a discrete-time estimator updated by
@@ -98,8 +105,10 @@ class Scheme:
     scalar_gains: ClassVar[tuple[str, ...]] = ()
     scalar_defaults: ClassVar[Mapping[str, float]] = {}
     discrete: ClassVar[bool] = False
+    pose_aware: ClassVar[bool] = False
+    pose_states: ClassVar[tuple[str, ...]] = ()
 
-    def initial_state(self, y_leader0: Expr, x0: Expr, xdot0: Expr) -> dict[str, Expr]:
+    def initial_state(self, y_leader0: Expr, x0: Expr, xdot0: Expr, **kw: Any) -> dict[str, Expr]:
         raise NotImplementedError(f"scheme {self.name!r} does not implement initial_state")
 
     def evaluate(self, model: ELPlant, g: Any, y_leader: Expr, x: Expr, xdot: Expr, states: dict,

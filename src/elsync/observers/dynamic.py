@@ -20,11 +20,13 @@ class DynamicObserver(Scheme):
     state_kinds = {"e_hat": "position", "s_hat": "velocity"}
     matrix_gains = ("L1", "L2", "lam", "Kp", "Kd")
     scalar_gains = ()
+    pose_aware = True
 
     @staticmethod
-    def initial_state(y_leader0, x0, xdot0) -> dict:
+    def initial_state(y_leader0, x0, xdot0, model=None) -> dict:
         """``ê`` starts on the measured error, ``ŝ`` at zero."""
-        return {"e_hat": x0 - y_leader0, "s_hat": 0 * y_leader0}
+        e0 = x0 - y_leader0 if model is None else model.difference(x0, y_leader0)
+        return {"e_hat": e0, "s_hat": 0 * xdot0}
 
     @staticmethod
     def evaluate(
@@ -34,7 +36,7 @@ class DynamicObserver(Scheme):
         :func:`~elsync.observers.common.coordination_law`)."""
         at = x if at is None else at
         e_hat, s_hat = states["e_hat"], states["s_hat"]
-        e = x - y_leader  # (17)
+        e = model.difference(x, y_leader)  # (17)
         e_tilde = e - e_hat
         e_hat_dot = s_hat - g.lam @ e_hat + g.L1 @ e_tilde  # (33)
         s_hat_dot = -model.inertia_solve(
@@ -48,7 +50,7 @@ class DynamicObserver(Scheme):
         return SchemeOutput(
             tau=tau,
             state_dot={"e_hat": e_hat_dot, "s_hat": s_hat_dot},
-            leader_position_estimate=x - e_hat,
+            leader_position_estimate=model.subtract(x, e_hat),
             leader_velocity_estimate=y_dot + g.lam @ e_hat,
         )
 

@@ -19,11 +19,13 @@ class KinematicObserver(Scheme):
     state_kinds = {"xv": "position", "z": "position*time"}
     matrix_gains = ("L1", "L2", "lam", "Kp", "Kd")
     scalar_gains = ()
+    pose_aware = True
+    pose_states = ("xv",)
 
     @staticmethod
-    def initial_state(y_leader0, x0, xdot0) -> dict:
+    def initial_state(y_leader0, x0, xdot0, model=None) -> dict:
         """The virtual system starts on the first leader measurement, its integral at zero."""
-        return {"xv": y_leader0, "z": 0 * y_leader0}
+        return {"xv": y_leader0, "z": 0 * xdot0}
 
     @staticmethod
     def evaluate(
@@ -32,9 +34,9 @@ class KinematicObserver(Scheme):
         """The scheme at one instant; ``at``: the model's configuration (default ``x``, see
         :func:`~elsync.observers.common.coordination_law`)."""
         xv, z = states["xv"], states["z"]
-        ev = xv - y_leader  # (10)
+        ev = model.difference(xv, y_leader)  # (10)
         xv_dot = -g.L1 @ ev - g.L2 @ z  # (11) and (16): J(xv) νv
-        e = x - xv  # (17)
+        e = model.difference(x, xv)  # (17)
         e_dot = xdot - xv_dot
         yv_dot = xv_dot - g.lam @ e  # (17)
         s = xdot - yv_dot  # (18)
@@ -42,7 +44,7 @@ class KinematicObserver(Scheme):
         tau = coordination_law(model, x if at is None else at, xdot, yv_dot, yv0_ddot, s, e, g)  # (20)
         return SchemeOutput(
             tau=tau,
-            state_dot={"xv": xv_dot, "z": ev},
+            state_dot={"xv": model.pose_rate(xv, xv_dot), "z": ev},
             leader_position_estimate=xv,
             leader_velocity_estimate=xv_dot,
         )

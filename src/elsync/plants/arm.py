@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from elsync.errors import InputError
+from elsync.plants import rotations
 from elsync.plants.base import (
     ELPlant,
     Envelope,
@@ -42,15 +43,17 @@ from elsync.plants.base import (
 SX = ca.SX
 GRAVITY = (0.0, 0.0, -9.81)
 OUTPUTS = ("x", "y", "z", "roll", "pitch", "yaw")
+ORIENTATIONS = ("rpy", "quaternion")
+# with orientation = "quaternion": the pose's components, and the velocity's (and the tangent
+# errors') DOFs: the linear velocity, then the angular velocity about the base's axes
+POSE_QUATERNION = ("x", "y", "z", "qw", "qx", "qy", "qz")
+DOF_QUATERNION = ("x", "y", "z", "rx", "ry", "rz")
 
 
 # ---- rigid-body kinematics ------------------------------------------------------------------
 def rot_rpy(r: float, p: float, y: float) -> np.ndarray:
     """``Rz(y) Ry(p) Rx(r)``, URDF's fixed-axis roll–pitch–yaw."""
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])  # fmt: skip
+    return rotations.rpy_matrices(np.array([r, p, y]))
 
 
 def axis_rotation(axis: np.ndarray, angle: SX) -> SX:
@@ -488,13 +491,19 @@ class Arm(ELPlant):
     ``outputs`` picks the operational coordinates among ``x, y, z, roll, pitch, yaw`` of the tool
     (orientation relative to ``orientation_offset``, roll–pitch–yaw in radians, so that the
     working orientation sits away from the ±π wrap); there must be as many as joints (n = r).
+    ``orientation = "quaternion"`` (a 6-DOF arm, all six outputs; Remark 3) makes the pose
+    ``[p; q]``, the tool's position and unit quaternion relative to the offset
+    (:data:`POSE_QUATERNION`), and the operational velocity ``[ṗ; ω]`` with ``ω`` the angular
+    velocity about the offset frame's axes (:data:`DOF_QUATERNION`): ``J`` is then the geometric
+    Jacobian in those axes, nonsingular wherever the arm is, and the pose has no singular or
+    wrapping point (:mod:`elsync.plants.rotations`).
     ``friction = (Fv, Fs)``, diagonal; ``friction_smoothing = w > 0`` replaces ``sgn(q̇)`` by
     ``tanh(q̇ / w)``. ``payload`` adds a point mass at the tool frame's origin; ``armature`` the
     reflected rotor inertias ``Jm G²`` to the diagonal of ``Mq``."""
 
     def __init__(
         self, name: str, chain: Chain, *, outputs: Sequence[str] = OUTPUTS,
-        orientation_offset: Sequence[float] = (0.0, 0.0, 0.0),
+        orientation_offset: Sequence[float] = (0.0, 0.0, 0.0), orientation: str = "rpy",
         friction: tuple[Sequence[float], Sequence[float]] | None = None,
         friction_smoothing: float = 0.0, payload: float = 0.0, mass_scale: float = 1.0,
         armature: Sequence[float] | float = 0.0,
@@ -506,6 +515,11 @@ class Arm(ELPlant):
             # pragma: no mutate block
             raise InputError(f"outputs must be {n} distinct names among {', '.join(OUTPUTS)} (one per joint), "
                              f"got {list(outputs)}")  # fmt: skip
+        if orientation not in ORIENTATIONS:  # pragma: no mutate block
+            raise InputError(f"orientation must be one of {', '.join(ORIENTATIONS)}, got {orientation!r}")
+        if orientation == "quaternion" and outputs != OUTPUTS:  # pragma: no mutate block
+            raise InputError(f"orientation = 'quaternion' needs all six outputs in this order ({', '.join(OUTPUTS)}), "
+                             f"got {list(outputs)}")  # fmt: skip
         if payload < 0 or mass_scale <= 0:  # pragma: no mutate block
             raise InputError("payload must be ≥ 0 and mass_scale > 0")
         bodies = [Body(b.joint, b.mass * mass_scale, b.com, b.inertia * mass_scale) for b in chain.bodies]
@@ -514,7 +528,7 @@ class Arm(ELPlant):
             bodies.append(Body(last, float(payload), chain.tool[:3, 3].copy(), np.zeros((3, 3))))
         self.chain = Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity,
                            chain.efforts)
-        self.outputs, self.payload, self.dls = outputs, payload, damping
+        self.outputs, self.payload, self.dls, self.orientation = outputs, payload, damping, orientation
         Fv, Fs = friction if friction is not None else ((0.0,) * n, (0.0,) * n)
         try:
             self.Fv, self.Fs = (np.broadcast_to(np.asarray(f, float), (n,)).copy() for f in (Fv, Fs))
@@ -535,10 +549,13 @@ class Arm(ELPlant):
         funs = plant_functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), SX(np.diag(self.Fv)),
                           ca.gradient(V, q), SX.eye(n))  # fmt: skip
         units = {"x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad"}
+        quaternion = orientation == "quaternion"
         self.pose_signals = SignalInfo(
-            dof_names=outputs, position_units=tuple(units[o] for o in outputs),
+            dof_names=DOF_QUATERNION if quaternion else outputs, position_units=tuple(units[o] for o in outputs),
             velocity_units=tuple(units[o] + "/s" for o in outputs),
             force_units=tuple("N" if units[o] == "m" else "N m" for o in outputs),
+            pose_names=POSE_QUATERNION if quaternion else (),
+            pose_units=("m",) * 3 + ("1",) * 4 if quaternion else (),
         )  # fmt: skip
         joint_signals = SignalInfo(tuple(chain.names), ("rad",) * n, ("rad/s",) * n, ("N m",) * n)
         envelope = envelope or Envelope((-np.pi,) * n, (np.pi,) * n, (1.5,) * n)
@@ -554,17 +571,29 @@ class Arm(ELPlant):
         self._Ma = ca.Function("Ma", [q, y], [self.chain.rnea(q, zero, y, gravity=False) + SX(self.armature) * y])
         frames = self.chain.frames(q)
         R, p = frames[-1]
-        full = ca.vertcat(p, rpy_of(SX(self._R0.T) @ R))
-        f = ca.vertcat(*(full[OUTPUTS.index(o)] for o in outputs))
-        self._pose = ca.Function("pose", [q], [f])
         # the geometric Jacobian at the tool, [v; ω] = [Jv; Jω] q̇ in base axes (Jω: the joints'
         # world axes), rows picked like the outputs: what a wrench [force; moment] works through
         Jw = ca.horzcat(*(frames[i][0] @ SX(self.chain.axes[i]) for i in range(n)))
         geometric = ca.vertcat(ca.jacobian(p, q), Jw)
         self._wrench_jac = ca.Function("geometric_jacobian", [q],
                                        [ca.vertcat(*(geometric[OUTPUTS.index(o), :] for o in outputs))])
-        self._jac = ca.Function("jacobian", [q], [ca.jacobian(f, q)])
-        self._jac_dot = ca.Function("jacobian_dot", [q, qd], [ca.jtimes(ca.jacobian(f, q), q, qd)])
+        if quaternion:
+            # the tool's quaternion as the product of the joints' along the chain: smooth in q
+            # (Shepperd's branches only on the constant frames), relative to the offset
+            Q = SX(rotations.of_matrix(np.eye(3)))
+            for i in range(n):
+                Q = rotations.mul(Q, rotations.mul(SX(rotations.of_matrix(self.chain.origins[i][:3, :3])),
+                                                   rotations.about(self.chain.axes[i], q[i])))  # fmt: skip
+            Q = rotations.mul(Q, SX(rotations.of_matrix(self.chain.tool[:3, :3])))
+            f = ca.vertcat(p, rotations.mul(rotations.conj(SX(rotations.of_matrix(self._R0))), Q))
+            J = ca.vertcat(ca.jacobian(p, q), SX(self._R0.T) @ Jw)  # [ṗ; ω in the offset's axes]
+        else:
+            full = ca.vertcat(p, rpy_of(SX(self._R0.T) @ R))
+            f = ca.vertcat(*(full[OUTPUTS.index(o)] for o in outputs))
+            J = ca.jacobian(f, q)
+        self._pose = ca.Function("pose", [q], [f])
+        self._jac = ca.Function("jacobian", [q], [J])
+        self._jac_dot = ca.Function("jacobian_dot", [q, qd], [ca.jtimes(J, q, qd)])
         self._frames = ca.Function("frames", [q], [ca.horzcat(*(pp for _, pp in frames))])
 
     @property
@@ -602,11 +631,12 @@ class Arm(ELPlant):
 
     # ---- kinematics -------------------------------------------------------------------------
     def pose(self, q):
-        """``x = f(q)``, eq. (53)."""
+        """``x = f(q)``, eq. (53) (``[p; q]``, 7 numbers, with quaternion orientation)."""
         return self._call(self._pose, (q,), ("q",))
 
     def jacobian(self, q):
-        """``J(q) = ∂f/∂q``, eq. (54)."""
+        """``J(q) = ∂f/∂q``, eq. (54); with quaternion orientation the geometric Jacobian
+        ``[ṗ; ω] = J q̇`` (``ω`` about the offset frame's axes)."""
         return self._call(self._jac, (q,), ("q",))
 
     def geometric_jacobian(self, q):
@@ -630,7 +660,7 @@ class Arm(ELPlant):
         q = np.asarray(q_guess, dtype=float).copy()
         target = np.asarray(x, dtype=float)
         for _ in range(200):
-            err = target - self.pose(q)
+            err = np.asarray(self.operational.difference(target, self.pose(q)), dtype=float).reshape(-1)
             if np.linalg.norm(err) < tol:
                 return q
             Jq = self.jacobian(q)
@@ -730,9 +760,41 @@ class OperationalSpace(ELPlant):
             "inertia_solve": ca.Function("Mx_inv_b", [q, y], [J @ arm.inertia_solve(q, J.T @ y) + lam2 * y]),
         }  # fmt: skip
         self._coriolis_joint = ca.Function("Cx_q", [q, qd], [Cq])
+        if arm.orientation == "quaternion":  # the pose [p; q] (rotations: the orientation error)
+            a, b, e = SX.sym("a", 7), SX.sym("b", 7), SX.sym("e", 6)
+            self._pose_ops = {
+                "difference": ca.Function("pose_difference", [a, b],
+                                          [ca.vertcat(a[:3] - b[:3], rotations.error(a[3:], b[3:]))]),
+                "subtract": ca.Function("pose_subtract", [a, e],
+                                        [ca.vertcat(a[:3] - e[:3], rotations.subtract(a[3:], e[3:]))]),
+                "pose_rate": ca.Function("pose_rate", [a, e], [ca.vertcat(e[:3], rotations.rate(a[3:], e[3:]))]),
+            }  # fmt: skip
         self._lam2 = ca.Function("lam2", [q], [lam2])
         self._jsharp = ca.Function("Jsharp", [q], [Jsharp])
         self._qdot = ca.Function("qdot", [q, xd], [Jsharp @ xd])
+
+    @property
+    def pose_size(self) -> int:
+        return 7 if self.arm.orientation == "quaternion" else self.n
+
+    def _pose_op(self, name: str, x: Expr, y: Expr) -> Expr:
+        if self.arm.orientation != "quaternion":
+            return getattr(super(), name)(x, y)
+        if _is_symbolic(x) or _is_symbolic(y):
+            return self._pose_ops[name](x, y)
+        return np.asarray(self._pose_ops[name](np.asarray(x, float), np.asarray(y, float)), dtype=float).reshape(-1)
+
+    def difference(self, a: Expr, b: Expr) -> Expr:
+        """``[pa − pb; e]``, ``e`` the orientation error (:func:`rotations.error`) with quaternion
+        orientation; ``a − b`` with roll–pitch–yaw."""
+        return self._pose_op("difference", a, b)
+
+    def subtract(self, a: Expr, e: Expr) -> Expr:
+        return self._pose_op("subtract", a, e)
+
+    def pose_rate(self, x: Expr, xdot: Expr) -> Expr:
+        """``[ṗ; ½ ω ⊗ q + κ (1 − |q|²) q]`` with quaternion orientation (:func:`rotations.rate`)."""
+        return self._pose_op("pose_rate", x, xdot)
 
     def _split(self, at: Expr) -> tuple[Expr, Expr | None]:
         """``at`` is ``q``, or ``[q; q̇]`` with the measured joint velocity (what the loops pass)."""

@@ -47,12 +47,21 @@ class Envelope:
 
 @dataclass(frozen=True)
 class SignalInfo:
-    """Names and units of a plant's degrees of freedom."""
+    """Names and units of a plant's degrees of freedom; ``pose_names``, ``pose_units``: the
+    components of its pose where the pose is not a vector of its DOFs (an arm's position and
+    quaternion; default: the DOFs and ``position_units``)."""
 
     dof_names: tuple[str, ...]
     position_units: tuple[str, ...]
     velocity_units: tuple[str, ...]
     force_units: tuple[str, ...]
+    pose_names: tuple[str, ...] = ()
+    pose_units: tuple[str, ...] = ()
+
+    @property
+    def pose(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """``(names, units)`` of the pose's components."""
+        return (self.pose_names, self.pose_units) if self.pose_names else (self.dof_names, self.position_units)
 
 
 class ELPlant:
@@ -167,6 +176,29 @@ class ELPlant:
     def inertia_solve(self, x: Expr, b: Expr) -> Expr:
         """``M(x)⁻¹ b``."""
         return ca.solve(self.M(x), b)
+
+    # ---- the pose ---------------------------------------------------------------------------
+    # A plant's pose is a vector of its n DOFs here (a ship's position and heading, an arm's
+    # roll–pitch–yaw pose), so that differences and rates are those of vectors; a plant whose
+    # pose is not (an arm's position and unit quaternion) overrides the four below, and the
+    # schemes and the leader's controller go through them (``Scheme.pose_aware``).
+    @property
+    def pose_size(self) -> int:
+        """The number of the pose's components (n for a vector pose)."""
+        return self.n
+
+    def difference(self, a: Expr, b: Expr) -> Expr:
+        """The error of pose ``a`` from pose ``b`` as a vector of n DOFs: ``a − b`` here."""
+        return a - b
+
+    def subtract(self, a: Expr, e: Expr) -> Expr:
+        """The pose ``b`` with ``difference(a, b) = e``: ``a − e`` here."""
+        return a - e
+
+    def pose_rate(self, x: Expr, xdot: Expr) -> Expr:
+        """The rate of the pose's components at pose ``x`` under the velocity ``xdot``: ``xdot``
+        here."""
+        return xdot
 
     # ---- native simulation form -----------------------------------------------------------
     def velocity(self, x: Expr, v: Expr) -> Expr:

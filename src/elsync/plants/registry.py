@@ -33,7 +33,7 @@ PACKAGED_MODELS = SHIP_MODELS + ARM_MODELS
 
 _ARM_FIELDS = ("payload", "friction_viscous", "friction_static", "friction_smoothing", "urdf", "base", "tip",
                "outputs", "orientation_offset", "singular_damping", "singular_threshold",
-               "compensate_static_friction")  # fmt: skip
+               "compensate_static_friction", "orientation")  # fmt: skip
 
 
 class PlantConfig(Model):
@@ -46,7 +46,10 @@ class PlantConfig(Model):
     inertia; ``payload`` is a point mass at the tool [kg]; friction ``Fv q̇ + Fs sgn(q̇)`` per joint
     (``friction_viscous``, ``friction_static``: a number for every joint, a list, or
     ``"published"`` for the Puma's own; ``friction_smoothing = w > 0`` uses ``tanh(q̇/w)``);
-    ``urdf``, ``base``, ``tip``, ``outputs``, ``orientation_offset`` describe a URDF arm; the
+    ``urdf``, ``base``, ``tip``, ``outputs``, ``orientation_offset`` describe a URDF arm;
+    ``orientation`` is how a 6-DOF arm's pose holds its orientation: ``"rpy"`` (roll–pitch–yaw,
+    singular at pitch ±90° and wrapping at ±π) or ``"quaternion"`` (Remark 3; the scenario's
+    ``orientation`` sets it for every arm of the scenario); the
     damped least-squares inverse starts below manipulability ``singular_threshold`` (0: off) with
     damping up to ``singular_damping``. ``compensate_static_friction`` (control model only): add
     the model's ``Fs sgn(q̇)`` to the command (Remark 2).
@@ -74,6 +77,7 @@ class PlantConfig(Model):
     singular_damping: NonNeg = 0.05
     singular_threshold: NonNeg = 0.0
     compensate_static_friction: StrictBool = False
+    orientation: Literal["rpy", "quaternion"] = "rpy"
 
     @model_validator(mode="before")
     @classmethod
@@ -210,6 +214,8 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
         outputs = cfg.outputs or (("x", "z") if cfg.model == "planar2" else OUTPUTS)
         if not {"roll", "pitch", "yaw"} & set(outputs):
             data["orientation_offset"] = None
+    if data.get("orientation") == "rpy":  # (the default: keys as before the option existed)
+        del data["orientation"]
     key = json.dumps(data, sort_keys=True)
     if cfg.custom:
         key += f"#source={_custom_digest(cfg)}"
@@ -240,6 +246,8 @@ def _make_plant(key: str) -> ELPlant:
             "damping": SingularityDamping(cfg.singular_damping, cfg.singular_threshold)}  # fmt: skip
     if cfg.orientation_offset is not None:
         opts["orientation_offset"] = tuple(cfg.orientation_offset)
+    if cfg.orientation != "rpy":
+        opts["orientation"] = cfg.orientation
     if cfg.model == "planar2":
         return planar2(**opts)
     if cfg.model == "puma560":

@@ -13,7 +13,7 @@ from matplotlib.patches import Polygon
 
 from elsync._files import atomic
 from elsync.errors import InputError
-from elsync.sim.cf import per_dof
+from elsync.sim.cf import component, error, orientation_error_angle, per_dof, pose_error
 
 
 def new_figure(**kw) -> Figure:
@@ -33,13 +33,13 @@ def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
     # a ship's path as a chart (east right, north up); an arm's in the plane of its first two coordinates
     a, b = ("y", "x") if ship else tuple(ds.dof.values[:2])
     reference, lead = per_dof(ds, "leader_reference"), per_dof(ds, "leader_position")
-    ax_path.plot(reference.sel(dof=a), reference.sel(dof=b), "k--", lw=1, label="reference")
-    ax_path.plot(lead.sel(dof=a), lead.sel(dof=b), lw=1.5, label="leader")
+    ax_path.plot(component(reference, a), component(reference, b), "k--", lw=1, label="reference")
+    ax_path.plot(component(lead, a), component(lead, b), lw=1.5, label="leader")
     labels = ("east E [m]", "north N [m]") if ship else (f"{a} [m]", f"{b} [m]")
     ax_path.set(xlabel=labels[0], ylabel=labels[1], title="leader path")
     ax_path.legend()
-    err = lead - reference
-    for dof in ds.dof.values:
+    err = pose_error(ds, "leader_position", "leader_reference")  # (a quaternion's on SO(3))
+    for dof in err.dof.values:
         ax_err.plot(ds.time, err.sel(dof=dof), color=COLORS.get(dof), label=LABELS.get(dof, dof))
     ax_err.set(xlabel="time [s]", ylabel="tracking error [m], [rad]", title="leader tracking error")
     ax_err.legend()
@@ -59,16 +59,17 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
         raise InputError(f"errors: the run has {ds.sizes['follower']} followers "
                          f"({', '.join(map(str, ds.follower.values))}); draw one, ds.sel(follower=NAME)")  # fmt: skip
     _runs(ds)  # (a coordination run, two samples at least)
-    fig = new_figure(figsize=(9, 8))
-    axes = fig.subplots(3, 1, sharex=True)
-    position, velocity, tau = (per_dof(ds, k) for k in ("follower_position", "follower_velocity", "tau"))
-    e = position - per_dof(ds, "coordination_target")
+    angle = orientation_error_angle(ds) if "joint" in ds.dims else None  # (a 6-DOF arm: the rotation angle)
+    fig = new_figure(figsize=(9, 8 if angle is None else 10))
+    axes = fig.subplots(3 if angle is None else 4, 1, sharex=True)
+    velocity, tau = (per_dof(ds, k) for k in ("follower_velocity", "tau"))
+    e = error(ds)
     ev = velocity - per_dof(ds, "coordination_target_velocity")
     ship = "psi" in ds.dof.values
     force = "τ, body frame" if ship else "τ, joints"
     tau_units = tau.attrs.get("dof_units") or (tau.attrs.get("units", ""),) * tau.shape[-1]
     angle_axes = []
-    for ax, da, units, what in ((axes[0], e, position.attrs["dof_units"], "position error"),
+    for ax, da, units, what in ((axes[0], e, e.attrs["dof_units"], "position error"),
                                 (axes[1], ev, velocity.attrs["dof_units"], "velocity error"),
                                 (axes[2], tau, tau_units, force)):  # fmt: skip
         dim = da.dims[-1]  # dof, or an arm's joints for τ
@@ -93,6 +94,10 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
     axes[0].legend(handles=axes[0].get_lines() + (angle_axes[0].get_lines() if angle_axes[0] else []), ncol=6)
     if "joint" in tau.dims:
         axes[2].legend(ncol=6, fontsize=7)
+    if angle is not None:
+        axes[3].semilogy(ds.time, angle, color="k", lw=1)
+        axes[3].set(ylabel="orientation error,\nrotation angle [°]")
+        axes[3].grid(alpha=0.3, which="both")
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     return fig
@@ -169,19 +174,19 @@ def draw_chart(ax, runs: dict[str, xr.Dataset], every: float, t_end: float | Non
     times = first.time.sel(**window).values
     marks = [int(i) for i in np.searchsorted(times, np.arange(times[0], times[-1] + 1e-9, every))] if ship else []
     lead = per_dof(first, "leader_position").sel(**window)
-    ax.plot(lead.sel(dof=a), lead.sel(dof=b), color="k", lw=1.2, label="leader")
+    ax.plot(component(lead, a), component(lead, b), color="k", lw=1.2, label="leader")
     for k in marks:
         _outline(ax, *lead.isel(time=k).values, "k")
     for i, (label, ds) in enumerate(runs.items()):
         color = f"C{i}"
         pos, tgt = per_dof(ds, "follower_position").sel(**window), per_dof(ds, "coordination_target").sel(**window)
-        ax.plot(pos.sel(dof=a), pos.sel(dof=b), color=color, lw=1, label=label)
+        ax.plot(component(pos, a), component(pos, b), color=color, lw=1, label=label)
         if not np.allclose(tgt.values, lead.values):  # a separation: the station beside the leader
-            ax.plot(tgt.sel(dof=a), tgt.sel(dof=b), color=color, lw=0.6, ls=":")
+            ax.plot(component(tgt, a), component(tgt, b), color=color, lw=0.6, ls=":")
         for k in marks:
             _outline(ax, *pos.isel(time=k).values, color)
-        ax.plot(*(pos.sel(dof=d).values[0] for d in (a, b)), "o", color=color, ms=4)
-    ax.plot(*(lead.sel(dof=d).values[0] for d in (a, b)), "ko", ms=4)
+        ax.plot(*(component(pos, d).values[0] for d in (a, b)), "o", color=color, ms=4)
+    ax.plot(*(component(lead, d).values[0] for d in (a, b)), "ko", ms=4)
     if ship:
         ax.set(xlabel="north N [m]", ylabel="east E [m]")
         ax.invert_yaxis()
@@ -204,8 +209,8 @@ def trajectory_figure(runs, every: float = 10.0, t_end: float | None = None, tit
     lead = per_dof(first, "leader_position").sel(time=slice(None, end))
     ship = "psi" in first.dof.values
     a, b = ("x", "y") if ship else tuple(first.dof.values[:2])
-    spans = [float(np.ptp(np.concatenate([lead.sel(dof=d).values] + [per_dof(ds, "follower_position").sel(
-        time=slice(None, end), dof=d).values for ds in runs.values()]))) + 1.0 for d in (a, b)]  # fmt: skip
+    spans = [float(np.ptp(np.concatenate([component(lead, d).values] + [component(per_dof(ds, "follower_position").sel(
+        time=slice(None, end)), d).values for ds in runs.values()]))) + 1.0 for d in (a, b)]  # fmt: skip
     width = 12.0 if ship else 7.5  # (a ship's path is long and narrow, an arm's circle round)
     height = float(np.clip(width * spans[1] / spans[0], 2.5, 7.0)) + 0.8
     fig = new_figure(figsize=(width, height))
@@ -225,7 +230,7 @@ def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: f
     draw_chart(ax, runs, every, None)
     ax.set_title(f"paths, hulls every {every:g} s (dotted: each follower's station beside the leader)")
     for i, (label, one) in enumerate(runs.items()):
-        e = (per_dof(one, "follower_position") - per_dof(one, "coordination_target")).sel(dof=["x", "y"])
+        e = error(one).sel(dof=["x", "y"])
         ax_e.semilogy(one.time, np.sqrt((e**2).sum("dof")), color=f"C{i}", lw=1, label=label)
     ax_e.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="coordination error")
     ax_e.grid(alpha=0.3, which="both")

@@ -12,53 +12,103 @@ import xarray as xr
 from elsync.plants import make_plant
 from elsync.report.figures import new_figure, save_figure
 from elsync.scenario import load_scenario
-from elsync.sim.cf import per_dof
-from elsync.study.robot import ARMS, CASES, MAX_SEEDS, SCHEMES, cases, comparison, table
+from elsync.sim.cf import component, error, orientation_error_angle, per_dof
+from elsync.study.robot import ARMS, CASES, MAX_SEEDS, SCHEMES, TURNING, cases, comparison, rpy_refusal, table
 
 
 def _position_error(ds: xr.Dataset) -> xr.DataArray:
-    units = per_dof(ds, "follower_position").attrs["dof_units"]
-    pos = [d for d, u in zip(ds.dof.values, units, strict=True) if u == "m"]
-    e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(dof=pos)
-    return np.sqrt((e**2).sum("dof"))
+    e = error(ds)
+    pos = [d for d, u in zip(ds.dof.values, e.attrs["dof_units"], strict=True) if u == "m"]
+    return np.sqrt((e.sel(dof=pos) ** 2).sum("dof"))
 
 
 def arm_figure(first: dict, arm: str, path: Path) -> Path:
     """Left: the workspace (the leader's path and both followers' tips, nominal, seed 0, with
-    the arms drawn at t = 0); right: the position error norm of every case, both schemes."""
+    the arms drawn at t = 0); right: the position error norm of every case, both schemes, and
+    for a 6-DOF arm below it the orientation error as an angle [°] (either representation)."""
 
     nominal = f"robot/{arm}-nominal"
     sc = load_scenario(nominal)
     plant = make_plant(sc.follower.plant)
-    a, b = (0, 1)  # the path's plane: the first two operational coordinates
-    fig = new_figure(figsize=(13, 5))
-    (ax, ax2) = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.5]})  # fmt: skip
+    a, b = ("x", "y") if plant.n == 6 else tuple(sc.follower.plant.outputs or ("x", "z"))  # the path's plane
+    six = plant.n == 6
+    fig = new_figure(figsize=(13, 8.5 if six else 5))
+    grid = fig.add_gridspec(2 if six else 1, 2, width_ratios=[1, 1.5])
+    ax, ax2 = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1])
+    ax3 = fig.add_subplot(grid[1, 1], sharex=ax2) if six else None
     ref = per_dof(first[(nominal, "kinematic")], "leader_reference")
-    ax.plot(ref.isel(dof=a), ref.isel(dof=b), color="0.5", lw=3, alpha=0.4, label="leader's path (its reference)")
+    ax.plot(component(ref, a), component(ref, b), color="0.5", lw=3, alpha=0.4, label="leader's path (its reference)")
     for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
         ds = first[(nominal, scheme)]
         tip = per_dof(ds, "follower_position")
-        ax.plot(tip.isel(dof=a), tip.isel(dof=b), style, lw=1, label=f"follower tip, {scheme}")
+        ax.plot(component(tip, a), component(tip, b), style, lw=1, label=f"follower tip, {scheme}")
     ds = first[(nominal, "kinematic")]
     for who, q, color in (("leader", ds.leader_joints.isel(time=0), "0.3"),
                           ("follower", ds.follower_joints.isel(time=0), "tab:red")):  # fmt: skip
         pts = plant.joint_positions(q.values)
         axes3 = {"x": 0, "y": 1, "z": 2}
-        ia, ib = axes3[str(ds.dof.values[a])], axes3[str(ds.dof.values[b])]
-        ax.plot(pts[ia], pts[ib], "o-", color=color, lw=2, ms=4, alpha=0.8, label=f"{who} arm at t = 0")
-    ax.set(xlabel=f"{ds.dof.values[a]} [m]", ylabel=f"{ds.dof.values[b]} [m]", title=f"{nominal}: workspace",
-           aspect="equal")  # fmt: skip
+        ax.plot(pts[axes3[a]], pts[axes3[b]], "o-", color=color, lw=2, ms=4, alpha=0.8, label=f"{who} arm at t = 0")
+    ax.set(xlabel=f"{a} [m]", ylabel=f"{b} [m]", title=f"{nominal}: workspace", aspect="equal")
     ax.legend(fontsize=7, loc="best")
     for i, case in enumerate(cases((arm,))):
         for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
-            e = _position_error(first[(case.scenario, scheme)])
-            shown = e.isel(time=slice(None, None, max(1, e.sizes["time"] // 2000)))
-            ax2.plot(shown.time, shown, style, color=f"C{i}", lw=0.9,
-                     label=f"{case.scenario.split('-', 1)[1]} · {scheme}")  # fmt: skip
-    ax2.set(yscale="log", xlabel="time [s]", ylabel="|position error| [m]",
+            ds = first[(case.scenario, scheme)]
+            step = max(1, ds.sizes["time"] // 2000)
+            e = _position_error(ds).isel(time=slice(None, None, step))
+            label = f"{case.scenario.split('-', 1)[1]} · {scheme}"
+            ax2.plot(e.time, e, style, color=f"C{i % 10}", lw=0.9, label=label)
+            if ax3 is not None:
+                angle = orientation_error_angle(ds).isel(time=slice(None, None, step))
+                ax3.plot(angle.time, angle, style, color=f"C{i % 10}", lw=0.9, label=label)
+    ax2.set(yscale="log", ylabel="|position error| [m]",
             title=f"{arm}: coordination error, every case (solid dynamic, dashed kinematic; seed 0)")  # fmt: skip
     ax2.grid(alpha=0.3, which="both")
-    ax2.legend(ncol=2, fontsize=7)
+    if ax3 is None:
+        ax2.legend(ncol=2, fontsize=7)
+        ax2.set(xlabel="time [s]")
+    else:  # (every case of a Puma: the legend under the workspace, off the data)
+        fig.legend(*ax2.get_legend_handles_labels(), loc="lower left", bbox_to_anchor=(0.03, 0.04), ncol=2,
+                   fontsize=8, title="case · scheme")  # fmt: skip
+        ax3.set(yscale="log", xlabel="time [s]", ylabel="orientation error, rotation angle [°]",
+                title="the angle of the rotation from the follower's orientation to its target's")  # fmt: skip
+        ax3.grid(alpha=0.3, which="both")
+    return save_figure(fig, path)
+
+
+def orientation_figure(first: dict, path: Path) -> Path:
+    """The turning cases (unit quaternions, Remark 3): per case, the leader's tool turning (the
+    angle it has turned through, and its roll–pitch–yaw pitch) and both schemes' orientation
+    error as an angle [°] over time."""
+    from scipy.spatial.transform import Rotation
+
+    fig = new_figure(figsize=(13, 7))
+    axes = fig.subplots(2, len(TURNING), sharex=True, squeeze=False)
+    for j, name in enumerate(TURNING):
+        top, bottom = axes[0, j], axes[1, j]
+        ds = first[(name, "kinematic")]
+        q = per_dof(ds, "leader_position").sel(pose=["qx", "qy", "qz", "qw"]).values  # (scipy: scalar last)
+        rotation = Rotation.from_quat(q)
+        turned = np.degrees(np.linalg.norm((rotation * rotation[0].inv()).as_rotvec(), axis=1))
+        joint6 = np.degrees(ds.leader_joints.isel(joint=-1).values - float(ds.leader_joints.isel(joint=-1, time=0)))
+        pitch = np.degrees(rotation.as_euler("xyz")[:, 1])
+        top.plot(ds.time, joint6, color="k", lw=1.2, label="leader's last joint, from its start [°]")
+        top.plot(ds.time, turned, color="0.5", lw=1, ls="--",
+                 label="angle of the tool's rotation from its start (0–180°) [°]")
+        top.plot(ds.time, pitch, color="C3", lw=1, label="the tool's roll–pitch–yaw pitch [°]")
+        for level in (90, -90):
+            top.axhline(level, color="C3", lw=0.6, ls=":")
+        top.set(title=f"{name}: the leader's tool", ylabel="[°]")
+        top.legend(fontsize=7)
+        for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
+            angle = orientation_error_angle(first[(name, scheme)])
+            bottom.plot(angle.time, angle, style, lw=1, label=scheme)
+        bottom.set(yscale="log", xlabel="time [s]", ylabel="orientation error, rotation angle [°]",
+                   title="both followers' orientation error (quaternion schemes)")  # fmt: skip
+        bottom.legend(fontsize=8)
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3, which="both")
+    fig.suptitle("Remark 3: the tool through a full turn and through pitch 90°, orientation as unit quaternions "
+                 "(roll–pitch–yaw refuses both; the sentences are in the table below)", fontsize=10)  # fmt: skip
     return save_figure(fig, path)
 
 
@@ -127,6 +177,8 @@ def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS)
         out["robot_singular"] = pool.submit(singular_figure, first, folder / "robot_singular.png")
     if "puma" in arms and all(("robot/puma-saturation", s) in first for s in SCHEMES):
         out["robot_saturation"] = pool.submit(saturation_figure, first, folder / "robot_saturation.png")
+    if "puma" in arms and all((name, s) in first for name in TURNING for s in SCHEMES):
+        out["robot_orientation"] = pool.submit(orientation_figure, first, folder / "robot_orientation.png")
     return out
 
 
@@ -138,6 +190,7 @@ def section_html(records: list[dict], figures: dict[str, Path], img: Callable[[P
     items = "".join(f"<li>{s}</li>" for s in comparison(tab))
     figs = "".join(f"<h3>{k}</h3>{img(figures[k])}" for k in ("robot_planar", "robot_puma", "robot_saturation",
                                                                "robot_singular") if k in figures)  # fmt: skip
+    turning = _turning_html(tab, figures, img) if "robot_orientation" in figures else ""
     shown_cases = {r["scenario"] for r in records}
     n_seeds = min(max(r["seed"] for r in records) + 1, MAX_SEEDS) if records else 0
     desc = "".join(f"<tr><th>{c.scenario}</th><td>{html.escape(load_scenario(c.scenario).description)}</td></tr>"
@@ -162,4 +215,31 @@ robot/puma-saturation clips each joint at the Puma 560's maximum torque (97.6, 1
 N m): τ commanded × limit in the table is the largest ratio of a joint's commanded peak to its limit, "saturated"
 the share of the run with some joint clipped; "asks for" in the sentence below is the nominal (unlimited) run's.</p>
 <table><tr><th>scenario</th><th>definition</th></tr>{desc}</table>
-<ul>{items}</ul>{shown}{figs}"""
+<ul>{items}</ul>{shown}{figs}{turning}"""
+
+
+def _turning_html(tab, figures: dict[str, Path], img: Callable[[Path], str]) -> str:
+    """Remark 3's cases: the quaternion runs' orientation bounds beside roll–pitch–yaw's refusal."""
+    indexed = tab.set_index(["scenario", "scheme"])
+    rows = "".join(
+        f"<tr><th>{name}</th>" + "".join(f"<td>{indexed.loc[(name, s), 'orientation_deg']:.3g}°, "
+                                         f"{1000 * indexed.loc[(name, s), 'region_m']:.3g} mm</td>" for s in SCHEMES)
+        + f"<td>refused: {html.escape(rpy_refusal(name))}</td></tr>"
+        for name in TURNING if (name, SCHEMES[0]) in indexed.index)  # fmt: skip
+    head = "".join(f"<th>quaternion, {s}: orientation bound, region</th>" for s in SCHEMES)
+    return f"""<h3>Orientation without singularities (Remark 3)</h3>
+<p>Roll–pitch–yaw is a minimal representation of orientation, not a singularity-free one: at pitch ±90° roll and
+yaw are not defined (its rate map is singular) and each angle wraps at ±π. With <code>orientation =
+"quaternion"</code> an arm's pose is its position and unit quaternion, its velocity the linear and angular
+velocity [ṗ; ω], J the geometric Jacobian; orientation errors are e = 2 sgn(η) ε of q ⊗ q_target* (the shorter of
+the two rotations, |e| = 2 sin(θ/2)), the kinematic observer's virtual system integrates q̇ = ½ ω ⊗ q, and the
+dynamic observer's states stay vectors (error estimates). Below, the leader's tool turns through 1.4 revolutions
+(robot/puma-wrist-turn) and pitches through 90° and back (robot/puma-pitch) while it draws the nominal circle;
+the bounds are over the steady window (6–12 s), as angles of the rotation between the follower's orientation and
+its target's. The paper's proofs are written on a vector space; on SO(3) the orientation error's rate is
+ė = |η| Δω + ω_target × e − ½ e × Δω, not Δω: the middle term turns the error with the target and is first order
+in it, so the proofs do not carry over as they stand (they do with isotropic rotational gains large against the
+target's rate, the perturbation dominated; the docs' theory page says which terms); what holds is checked instead:
+both schemes' laws and observers on these recorded signals, and that rate itself.</p>
+<table><tr><th>scenario</th>{head}<th>roll–pitch–yaw</th></tr>{rows}</table>
+<h3>robot_orientation</h3>{img(figures["robot_orientation"])}"""

@@ -25,7 +25,7 @@ from elsync import schemes
 from elsync._arrays import gain_matrix
 from elsync._fields import N_DOF, Finite, GainValue, Model, NonNeg, Vec, Vec3, VecOrScalar
 from elsync.errors import InputError
-from elsync.plants.registry import PlantConfig, make_plant, plant_dofs
+from elsync.plants.registry import ARM_MODELS, PlantConfig, make_plant, plant_dofs
 from elsync.plants.vessel import Vessel
 
 
@@ -35,7 +35,11 @@ class ReferenceConfig(Model):
     ``circle`` and ``eight`` are workspace paths about ``center`` (a full pose, one entry per
     operational coordinate) in the plane of its first two coordinates, of ``radius`` [m] at
     ``omega`` [rad/s]: circle ``c + r (cos ωt, sin ωt)``, figure eight ``c + r (sin ωt, ½ sin 2ωt)``;
-    the other coordinates stay at the centre's."""
+    the other coordinates stay at the centre's. A 6-DOF arm's tool may turn as well: its
+    orientation is ``R(t) = R_c Rz(spin t) Ry(tilt sin(tilt_omega t))`` (``R_c`` the centre's
+    roll–pitch–yaw; ``Rz``, ``Ry`` about the tool's own axes): ``spin`` [rad/s] turns it about its
+    axis, ``tilt`` [rad] pitches it to and fro. With ``orientation = "rpy"`` a path whose
+    roll–pitch–yaw would pass ±π or pitch ±90° is refused (Remark 3)."""
 
     kind: Literal["sine", "hold", "circle", "eight"] = "sine"
     U: Annotated[Finite, Field(gt=0)] = 0.2
@@ -45,6 +49,14 @@ class ReferenceConfig(Model):
     center: Vec | None = None
     radius: Annotated[Finite, Field(gt=0)] = 0.1
     omega: Annotated[Finite, Field(gt=0)] = 1.0
+    spin: Finite = 0.0
+    tilt: Finite = 0.0
+    tilt_omega: Annotated[Finite, Field(gt=0)] = 0.5
+
+    @property
+    def turns(self) -> bool:
+        """Whether the tool's orientation moves (``spin`` or ``tilt``)."""
+        return self.spin != 0 or self.tilt != 0
 
 
 class TrackingGains(Model):
@@ -220,6 +232,57 @@ def scheme_table(scheme: schemes.Scheme) -> type[Model]:
 _TABLES: dict[str, tuple[schemes.Scheme, type[Model]]] = {}  # name → (the scheme object, its table)
 
 
+def _with_orientation(data: Any) -> Any:
+    """A scenario's table with its ``orientation`` set in every arm plant table that sets none
+    (a table given as a model name alone becomes ``{model = ...}``)."""
+    if not isinstance(data, dict) or data.get("orientation") not in ("rpy", "quaternion"):
+        return data  # (a bad value: the field's own validation names it)
+    kind = data["orientation"]
+
+    def table(t: Any) -> Any:
+        t = {"model": t} if isinstance(t, str) else t
+        if isinstance(t, dict) and t.get("model") in ARM_MODELS and "orientation" not in t:
+            return {**t, "orientation": kind}
+        return t
+
+    out = dict(data)
+    for role in ("leader", "follower"):
+        if isinstance(out.get(role), dict) and "plant" in out[role]:
+            out[role] = {**out[role], "plant": table(out[role]["plant"])}
+    if out.get("control_model") is not None:
+        out["control_model"] = table(out["control_model"])
+    if isinstance(out.get("followers"), list):
+        out["followers"] = [{**e, **{k: table(e[k]) for k in ("plant", "control_model") if e.get(k) is not None}}
+                            if isinstance(e, dict) else e for e in out["followers"]]  # fmt: skip
+    return out
+
+
+def rpy_singularity(r: ReferenceConfig, t_end: float, samples: int = 20001) -> str | None:
+    """Where the turning tool's roll–pitch–yaw along the path leaves the region it represents
+    smoothly (|pitch| within 1° of 90°, or roll or yaw through ±π), as a sentence; None if
+    nowhere in [0, t_end]."""
+    from elsync.plants.rotations import rpy_matrices
+
+    t = np.linspace(0.0, t_end, samples)
+    Rc = rpy_matrices(np.asarray(r.center[3:6], dtype=float))
+    spin, tilt = r.spin * t, r.tilt * np.sin(r.tilt_omega * t)
+    R = Rc @ rpy_matrices(np.stack([0 * t, 0 * t, spin], axis=-1)) @ rpy_matrices(np.stack([0 * t, tilt, 0 * t], -1))
+    pitch = np.arcsin(np.clip(-R[:, 2, 0], -1, 1))
+    roll, yaw = np.arctan2(R[:, 2, 1], R[:, 2, 2]), np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    near = np.abs(pitch) > np.radians(89.0)
+    events = []
+    if near.any():
+        events.append((t[np.argmax(near)], "pitch comes within 1° of ±90°, where roll and yaw are not defined,"))
+    for name, angle in (("roll", roll), ("yaw", yaw)):
+        jump = np.abs(np.diff(angle)) > np.pi
+        if jump.any():
+            events.append((t[np.argmax(jump) + 1], f"{name} passes ±π, where the angle jumps by 2π,"))
+    if not events:
+        return None
+    at, what = min(events)
+    return f"the tool's {what} at t = {at:.2f} s"
+
+
 class Scenario(Model):
     name: str = "unnamed"
     description: str = ""
@@ -235,6 +298,8 @@ class Scenario(Model):
     saturation: SaturationConfig = SaturationConfig()
     wave_filter: WaveFilterConfig = WaveFilterConfig()
     schemes: SchemesConfig
+    # every arm's orientation representation (PlantConfig.orientation), where its table sets none
+    orientation: Literal["rpy", "quaternion"] | None = None
     _gains: dict = PrivateAttr(default_factory=dict)
     _memo: dict = PrivateAttr(default_factory=dict)  # values derived from this immutable scenario
 
@@ -247,7 +312,9 @@ class Scenario(Model):
     @model_validator(mode="before")
     @classmethod
     def _entries(cls, data: Any) -> Any:
-        """``[[followers]]`` over the ``[follower]`` defaults; ``follower`` becomes the first."""
+        """``[[followers]]`` over the ``[follower]`` defaults; ``follower`` becomes the first;
+        ``orientation`` into every arm's plant table that sets none."""
+        data = _with_orientation(data)
         if not isinstance(data, dict) or not data.get("followers"):
             return data
         entries = data["followers"]
@@ -325,8 +392,12 @@ class Scenario(Model):
             if self.noise.enabled and self.noise.follower:
                 raise ValueError("@noise.follower: an arm's own pose comes from its joint encoders; "
                                  "set noise.follower = false")  # fmt: skip
+            self._check_orientation()
         elif r.kind in ("circle", "eight") and not self.leader.plant.custom:
             raise ValueError(f"@leader.reference.kind: {r.kind!r} is an arm's path; ships take 'sine' or 'hold'")
+        if not arm and (r.turns or self.orientation is not None):
+            raise ValueError("@" + ("orientation" if self.orientation is not None else "leader.reference.spin")
+                             + ": applies to a 6-DOF arm's tool, not to a ship or a plant of your own")  # fmt: skip
         self._check_custom(plants)
         if self.followers:
             self._check_entries(arm)
@@ -344,6 +415,37 @@ class Scenario(Model):
                 raise ValueError(f"@{key}: {exc}") from None
         if len(set(dims.values())) != 1:
             raise ValueError(f"@follower.plant: the plants must have the same number of DOFs, got {dims}")
+
+    def _check_orientation(self) -> None:
+        """One orientation representation for every arm (the measured pose is the leader's), and
+        a turning tool only where it can be represented along the path."""
+        tables = {"leader.plant": self.leader.plant, "control_model": self.control}
+        tables |= {f"{k}.plant": t.plant for k, t in self._follower_tables()}
+        tables |= {f"followers.{i}.control_model": self._control_of(e) for i, e in enumerate(self.followers or ())}
+        kinds = {k: cfg.orientation for k, cfg in tables.items()}
+        lead = kinds["leader.plant"]
+        for key, kind in kinds.items():
+            if kind != lead:
+                raise ValueError(f"@{key}.orientation: {kind!r}, and leader.plant's is {lead!r}: the follower measures "
+                                 "the leader's pose, so every arm holds its orientation the same way (set the "
+                                 "scenario's orientation)")  # fmt: skip
+        r, quaternion = self.leader.reference, lead == "quaternion"
+        if quaternion and plant_dofs(self.leader.plant) != 6:
+            raise ValueError(f"@leader.plant.orientation: 'quaternion' needs all six outputs of a 6-DOF arm (x, y, z, "
+                             f"roll, pitch, yaw); {self.leader.plant.model} has {plant_dofs(self.leader.plant)}")
+        for what, on in (("noise", self.noise.enabled), ("wave_filter", self.wave_filter.enabled)):
+            if quaternion and on:
+                raise ValueError(f"@{what}: not with orientation = 'quaternion' (noise on, or a filter of, a "
+                                 "quaternion pose is not defined in elsync yet); use orientation = 'rpy'")  # fmt: skip
+        if not r.turns:
+            return
+        if plant_dofs(self.leader.plant) != 6:
+            raise ValueError("@leader.reference.spin: a turning tool needs a 6-DOF arm (x, y, z, roll, pitch, yaw)")
+        if r.kind == "hold" or r.center is None:
+            raise ValueError("@leader.reference.spin: a turning tool turns about a circle's or an eight's centre")
+        if not quaternion and (where := rpy_singularity(r, self.t_end)):
+            raise ValueError(f"@leader.reference: with orientation = 'rpy' {where} (Remark 3: roll–pitch–yaw is a "
+                             "minimal representation, not a singularity-free one); set orientation = 'quaternion'")
 
     def _follower_tables(self) -> list[tuple[str, FollowerConfig]]:
         """Every follower's table with its field name (``follower`` or ``followers.i``)."""

@@ -23,7 +23,7 @@ from elsync.sim.blocks import separation_offset
 from elsync.sim.integrate import rk4
 from elsync.sim.loop import HeldStep, LeadView, LoopSpec, Signal
 from elsync.sim.parts import Context, controller, disturbances, leader
-from elsync.sim.parts.context import record
+from elsync.sim.parts.context import pose_record, record
 from elsync.sim.parts.controller import Controller
 from elsync.sim.parts.measurement import Measurement
 from elsync.sim.resolve import FollowerStructure, LoopStructure, resolve
@@ -68,7 +68,7 @@ def leader_spec(cfg: LoopStructure) -> LoopSpec:
         name="leader", key=repr(cfg.leader), t=ctx.t, X=ca.vertcat(lead.xm, lead.vm),
         states=[("xm", cfg.n), ("vm", cfg.n)], rhs=ca.vertcat(*lead.rhs), signals=lead.signals,
         params=ctx.P, exo=ctx.W, dof_names=lead.platform.model.signals.dof_names,
-        joint_names=_joint_names(lead.platform), streams=ctx.streams,
+        joint_names=_joint_names(lead.platform), streams=ctx.streams, pose_names=lead.platform.model.signals.pose_names,
         parts=LoopParts(lead.initial_function(ctx), (), *_no_plant_side(ctx)),
     )  # fmt: skip
 
@@ -122,21 +122,26 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
     dx, dv = plant.forward(x, v, tau_s, **extra)
     sep = ctx.P.scalar(pre + "follower.separation", shared=True) if f.controller.separation else None
     target = lead.output if sep is None else lead.output + separation_offset(lead.xm[2], sep)
-    target_dot = ca.jtimes(target, lead.xm, lead.rhs[0])
+    pose_units, pose_dims = pose_record(plat)
+    vector_pose = pose_dims == ("dof",)
+    # (a quaternion pose's rate is not its velocity: the leader's operational velocity itself)
+    target_dot = ca.jtimes(target, lead.xm, lead.rhs[0]) if vector_pose else lead.platform.output_velocity(
+        lead.xm, lead.vm)  # fmt: skip
     frame = "operational space" if plat.arm else "earth frame"
+    estimate = measured_(ctl.position_estimate)
     tau_frame, tau_dims = ("joint torques", ("joint",)) if plat.arm else ("body frame", ("dof",))
     rows = [
-        record("leader_position_measured", units.position_units,
-               "measured leader position (the follower's only information about the leader)", y_m),
-        record("follower_position_measured", units.position_units, "the follower's measured position", y_f),
-        record("coordination_target", units.position_units,
-               "where the follower should be: leader position + separation offset", target),
+        record("leader_position_measured", pose_units,
+               "measured leader position (the follower's only information about the leader)", y_m, pose_dims),
+        record("follower_position_measured", pose_units, "the follower's measured position", y_f, pose_dims),
+        record("coordination_target", pose_units,
+               "where the follower should be: leader position + separation offset", target, pose_dims),
         record("coordination_target_velocity", units.velocity_units, "velocity of the coordination target",
                target_dot),
-        record("follower_position", units.position_units, "follower position (true)", x_out),
+        record("follower_position", pose_units, "follower position (true)", x_out, pose_dims),
         record("follower_velocity", units.velocity_units, f"follower velocity, {frame} (true)", xdot),
-        record("leader_position_estimate", units.position_units, "scheme's estimate of the leader position",
-               measured_(ctl.position_estimate)),
+        record("leader_position_estimate", pose_units, "scheme's estimate of the leader position", estimate,
+               pose_dims),
         record("leader_velocity_estimate", units.velocity_units, "scheme's estimate of the leader velocity",
                measured_(ctl.velocity_estimate)),
         record("tau", plant.signals.force_units, f"follower's commanded force after saturation, {tau_frame}",
@@ -151,10 +156,24 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
              measured_(ctl.platform.model.damping_level(ctl.at))),
             (Signal("manipulability", 1, "", "|det J| of the follower", ()), ca.fabs(ca.det(plant.jacobian(x)))),
         ]  # fmt: skip
+    if not vector_pose:  # the errors as the metrics take them, with the orientation's on SO(3)
+        model = ctl.platform.model
+        rows += [
+            record("coordination_error", units.position_units, "follower pose from the coordination target "
+                   "(orientation: 2 sin(θ/2) about the axis of the rotation θ between them)",
+                   model.difference(x_out, target)),
+            record("estimation_error", units.position_units, "scheme's estimate of the leader pose from the "
+                   "coordination target (orientation as in coordination_error)", model.difference(estimate, target)),
+        ]  # fmt: skip
     kinds = ctl.scheme.state_kinds
-    rows += [(Signal(s, n, cf.state_units(kinds.get(s), units.position_units),
-                     f"scheme state {s}" + (f" ({kinds[s]})" if s in kinds else "")), ctl.state_by_name[s])
-             for s in ctl.scheme.state_names]  # fmt: skip
+
+    def state_signal(s: str) -> Signal:
+        pose = s in ctl.scheme.pose_states and not vector_pose
+        return Signal(s, ctl.state_by_name[s].numel(), pose_units if pose else cf.state_units(
+            kinds.get(s), units.position_units), f"scheme state {s}" + (f" ({kinds[s]})" if s in kinds else ""),
+            pose_dims if pose else ("dof",))  # fmt: skip
+
+    rows += [(state_signal(s), ctl.state_by_name[s]) for s in ctl.scheme.state_names]
     rows += disturbance_signals
     if many:
         rows = [(Signal(sig.name, sig.size, sig.units, sig.description, sig.dims, f.name), e) for sig, e in rows]
@@ -176,7 +195,7 @@ def build_loop(cfg: LoopStructure) -> LoopSpec:
     measurement = Measurement(ctx, N, cfg.followers[0].wild)
     # what the rest of the loop reads of the leader: its output (an arm's pose), a symbol until
     # the end, so that a compiled loop can compute it in the leader's own pass (LeadView)
-    lead_out = SX.sym("leader_output", N)
+    lead_out = SX.sym("leader_output", lead.platform.model.pose_size)
     fs = [_follower(f, ctx, lead, lead_out, measurement, N, many) for f in cfg.followers]
     states = [("xm", N), ("vm", N), *(s for f in fs for s in f.states[:2]), *(s for f in fs for s in f.states[2:])]
     signals = list(lead.signals) + [row for f in fs for row in f.signals]
@@ -213,6 +232,7 @@ def build_loop(cfg: LoopStructure) -> LoopSpec:
             "" if cfg.signals is None else "_subset"),
         key=cfg.key, t=t, X=X, states=states, rhs=rhs, signals=signals, params=ctx.P, exo=ctx.W,
         dof_names=lead.platform.model.signals.dof_names, joint_names=_joint_names(lead.platform), step=step,
+        pose_names=lead.platform.model.signals.pose_names,
         held=held, lead=("xm", "vm"), lead_view=view, lead_key=cfg.lead_key, streams=ctx.streams,
         followers=tuple(f.name for f in cfg.followers) if many else (),
         parts=LoopParts(lead.initial_function(ctx), tuple(f.parts for f in fs),

@@ -40,6 +40,8 @@ COORDINATES = {
     "axis": {"long_name": "translational degree of freedom"},
     "angle": {"long_name": "rotational degree of freedom"},
     "joint": {"long_name": "joint"},
+    "pose": {"long_name": "pose component (every one, in order: the position, then the unit quaternion)"},
+    "quaternion": {"long_name": "unit quaternion component, scalar first (w, x, y, z)"},
     "follower": {"long_name": "follower"},
 }
 
@@ -80,17 +82,21 @@ class Part:
     units: str
 
 
-def parts(name: str, units: tuple[str, ...]) -> list[Part]:
-    """How the signal ``name`` over DOFs with ``units`` is recorded: one :class:`Part` per unit."""
+def parts(name: str, units: tuple[str, ...], pose: bool = False) -> list[Part]:
+    """How the signal ``name`` over DOFs with ``units`` is recorded: one :class:`Part` per unit.
+    ``pose``: ``name`` is a pose of position and quaternion (its components, not DOFs): the
+    quaternion goes over ``quaternion`` under the orientation's name (``follower_orientation``)."""
     units = tuple(udunits(u) for u in units)
     groups: dict[str, list[int]] = {}
     for i, u in enumerate(units):
         groups.setdefault(u, []).append(i)
     if len(groups) == 1:
-        return [Part(name, "dof", tuple(range(len(units))), units[0])]
+        return [Part(name, "pose" if pose else "dof", tuple(range(len(units))), units[0])]
     out, taken = [], set()
     for u, index in groups.items():
         part_name, dim = _part_name(name, u), _part_dim(u)
+        if pose and u == "1":
+            part_name, dim = _part_name(name, "rad"), "quaternion"
         if part_name in taken or dim in {p.dim for p in out}:  # two units of one kind (m and m s-1): by unit
             part_name, dim = f"{name}_{_word(u)}", f"dof_{_word(u)}"
         taken.add(part_name)
@@ -148,19 +154,88 @@ def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
     if not pieces:
         known = sorted({v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()})
         raise KeyError(f"no signal {name!r} in this run; it has {', '.join(known)}")
-    joined = xr.concat([p.rename({_dof_dim(p): "dof"}) for p in pieces], dim="dof", coords="minimal",
+    # a pose of position and quaternion goes back together over its components (dimension pose)
+    dim = "pose" if any(_dof_dim(p) == "quaternion" for p in pieces) else "dof"
+    joined = xr.concat([p.rename({_dof_dim(p): dim}) for p in pieces], dim=dim, coords="minimal",
                        compat="override", combine_attrs="drop")  # fmt: skip
-    joined = joined.sel(dof=[d for d in ds.dof.values if d in joined.dof.values])
+    joined = joined.sel({dim: [d for d in ds[dim].values if d in joined[dim].values]})
     units = {str(d): p.attrs.get("units", "") for p in pieces for d in p[_dof_dim(p)].values}
     long_name = pieces[0].attrs.get("long_name", name).rsplit(", ", 1)[0]  # (less the part's DOFs)
-    dof_units = tuple(units[str(d)] for d in joined.dof.values)
+    dof_units = tuple(units[str(d)] for d in joined[dim].values)
     return joined.rename(name).assign_attrs(long_name=long_name, dof_units=dof_units)
 
 
 def _is_part_dim(dim: str) -> bool:
-    return dim in ("axis", "angle") or dim.startswith("dof_")
+    return dim in ("axis", "angle", "quaternion") or dim.startswith("dof_")
 
 
 def _dof_dim(da: xr.DataArray) -> str:
     """The dimension of a part's DOFs (the others: time, and a batch's runs or several followers)."""
     return next(d for d in da.dims if _is_part_dim(d))
+
+
+def component(da: xr.DataArray, name: str) -> xr.DataArray:
+    """One component of a per-DOF signal or of a pose (:func:`per_dof`'s ``dof`` or ``pose``)."""
+    return da.sel({"pose" if "pose" in da.dims else "dof": name})
+
+
+def error(ds: xr.Dataset, kind: str = "coordination") -> xr.DataArray:
+    """The follower's ``coordination`` error (its pose from the coordination target) or the
+    scheme's ``estimation`` error (its leader estimate from that target), over ``dof``: the
+    recorded ``coordination_error``/``estimation_error`` where there is one (a pose that holds a
+    quaternion), else :func:`pose_error` of the two poses."""
+    recorded = f"{kind}_error"
+    if any(v.attrs.get("dof_signal", k) == recorded for k, v in ds.data_vars.items()):
+        return per_dof(ds, recorded)
+    of = {"coordination": "follower_position", "estimation": "leader_position_estimate"}[kind]
+    return pose_error(ds, of, "coordination_target").rename(recorded)
+
+
+def pose_error(ds: xr.Dataset, of: str, to: str) -> xr.DataArray:
+    """The error of the recorded pose ``of`` from the pose ``to`` over ``dof``
+    (``leader_position`` from ``leader_reference``, ...): their difference, or for poses of
+    position and quaternion ``[Δp; 2 sgn(η) ε of q_of ⊗ q_to*]`` (:mod:`elsync.plants.rotations`)."""
+    a, b = per_dof(ds, of), per_dof(ds, to)
+    if "pose" not in a.dims:
+        return (a - b).assign_attrs(dof_units=a.attrs.get("dof_units", ()))
+    import numpy as np
+    import xarray as xr
+
+    from elsync.plants.rotations import error_array
+
+    position = (a - b).sel(pose=["x", "y", "z"]).values
+    quaternion = ["qw", "qx", "qy", "qz"]
+    values = np.concatenate([position, error_array(a.sel(pose=quaternion).values, b.sel(pose=quaternion).values)],
+                            axis=-1)  # fmt: skip
+    dims = tuple("dof" if d == "pose" else d for d in a.dims)
+    coords = {d: a[d].values for d in a.dims if d != "pose"} | {"dof": ds.dof.values}
+    return xr.DataArray(values, coords=coords, dims=dims, attrs={"dof_units": ("m",) * 3 + ("rad",) * 3})
+
+
+ANGLES = ("roll", "pitch", "yaw")
+
+
+def orientation_error_angle(ds: xr.Dataset, kind: str = "coordination", degrees: bool = True) -> xr.DataArray | None:
+    """The rotation angle between the follower's orientation and its target's (``kind`` as in
+    :func:`error`) over time, in degrees (radians with ``degrees=False``), whichever the
+    representation: from the quaternion error ``2 sin(θ/2) k``, or from the two roll–pitch–yaw
+    triples' rotation matrices; None for a plant with no full orientation (a ship, a planar arm)."""
+    import numpy as np
+
+    from elsync.plants import rotations
+
+    dofs = [str(d) for d in ds.dof.values]
+    if dofs[3:] == ["rx", "ry", "rz"]:
+        theta = rotations.error_angle(error(ds, kind).sel(dof=["rx", "ry", "rz"]).values)
+    elif all(a in dofs for a in ANGLES):
+        of = {"coordination": "follower_position", "estimation": "leader_position_estimate"}[kind]
+        a, b = (per_dof(ds, n).sel(dof=list(ANGLES)).values for n in (of, "coordination_target"))
+        theta = rotations.rpy_error_angle(a, b)
+    else:
+        return None
+    import xarray as xr
+
+    unit = "degree" if degrees else "rad"
+    return xr.DataArray(np.degrees(theta) if degrees else theta, coords={"time": ds.time}, dims=("time",),
+                        name=f"{kind}_orientation_error_angle",
+                        attrs={"long_name": f"{kind} orientation error, rotation angle", "units": unit})

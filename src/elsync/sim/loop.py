@@ -38,7 +38,8 @@ if TYPE_CHECKING:  # (xarray costs 0.3 s to import: where a dataset is built)
 @dataclass(frozen=True)
 class Signal:
     """A recorded signal: ``dims`` is ``("dof",)`` for per-DOF vectors, ``("joint",)`` for an
-    arm's joint-space vectors, or ``()`` for scalars; ``follower``: whose it is, in a loop of
+    arm's joint-space vectors, ``("pose",)`` for a pose that is not a vector of the DOFs (an
+    arm's position and quaternion), or ``()`` for scalars; ``follower``: whose it is, in a loop of
     several followers (their signals of one name are stacked along a ``follower`` dimension)."""
 
     name: str
@@ -95,6 +96,7 @@ class LoopSpec:
     attrs: dict = field(default_factory=dict)
     step: ca.SX | None = None  # the next state, when the loop is not one RK4 step of ``rhs``
     joint_names: tuple[str, ...] = ()  # an arm's joints (the "joint" dimension)
+    pose_names: tuple[str, ...] = ()  # a pose's components where it is not a vector of the DOFs ("pose")
     held: HeldStep | None = None  # what ``step`` is made of, for a sampled loop
     # the leading states that form a system of their own (the leader: its right-hand side reads
     # no other state and no per-step input): compiled loops step it apart, once per leader
@@ -601,7 +603,7 @@ class CompiledLoop:
             blocks.setdefault(sig.name, []).append((sig, y[offset : offset + sig.size]))
             offset += sig.size
         followers = list(self.spec.followers)
-        dof_names = list(self.spec.dof_names)
+        dof_names, pose_names = list(self.spec.dof_names), list(self.spec.pose_names)
         data, coords = {}, {}
         for name, blocks_of in blocks.items():
             first = blocks_of[0][0]
@@ -611,14 +613,15 @@ class CompiledLoop:
             for key, group in named:
                 sig = group[0][0]  # (each follower's own units and description, where they are not stacked)
                 units = _units_of(sig)
-                split = sig.dims == ("dof",) and len(set(units)) > 1
-                for part in cf.parts(key, units) if split else [cf.Part(key, "", (), "")]:
+                pose = sig.dims == ("pose",)
+                split = sig.dims in (("dof",), ("pose",)) and len(set(units)) > 1
+                for part in cf.parts(key, units, pose) if split else [cf.Part(key, "", (), "")]:
                     rows = list(part.index) if split else slice(None)
                     dims = (part.dim,) if split else sig.dims
                     values = [b[rows].T if sig.dims else b[0] for _, b in group]
                     meta = {"long_name": sig.description}
                     if split:
-                        names = [dof_names[i] for i in part.index]
+                        names = [(pose_names if pose else dof_names)[i] for i in part.index]
                         meta = {"long_name": f"{sig.description}, {' '.join(names)}", "units": part.units,
                                 "dof_signal": key}  # fmt: skip
                         if standard := cf.standard_name(name, names):
@@ -636,6 +639,8 @@ class CompiledLoop:
                    "dof": ("dof", dof_names, cf.COORDINATES["dof"])}  # fmt: skip
         if self.spec.joint_names:
             coords["joint"] = ("joint", list(self.spec.joint_names), cf.COORDINATES["joint"])
+        if pose_names:
+            coords["pose"] = ("pose", pose_names, cf.COORDINATES["pose"])
         if followers:
             coords["follower"] = ("follower", followers, cf.COORDINATES["follower"])
         meta = {"Conventions": "CF-1.11", **self.spec.attrs, **attrs, "dt": self.dt, "compiled": int(self.compiled)}

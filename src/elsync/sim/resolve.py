@@ -27,7 +27,8 @@ def _layout(values: dict, n: int) -> tuple[tuple[str, bool], ...]:
 
 @dataclass(frozen=True)
 class LeaderStructure:
-    """The leader block: its plant, the kind of reference, its tracking gains' layout."""
+    """The leader block: its plant, the kind of reference (``circle+turning`` where the tool
+    turns as well: ``spin``, ``tilt``), its tracking gains' layout."""
 
     plant: str
     reference: str
@@ -93,7 +94,8 @@ class LoopStructure:
 
 
 def leader_structure(sc: Scenario) -> LeaderStructure:
-    return LeaderStructure(plant_key(sc.leader.plant), sc.leader.reference.kind,
+    r = sc.leader.reference
+    return LeaderStructure(plant_key(sc.leader.plant), r.kind + ("+turning" if r.turns else ""),
                         _layout(sc.leader.controller.model_dump(), sc.n))  # fmt: skip
 
 
@@ -130,7 +132,8 @@ def leader_values(sc: Scenario) -> dict:
     return {"reference.U": r.U, "reference.varpi": r.varpi, "reference.amplitude": r.amplitude,
             "reference.position": np.zeros(n) if r.position is None else r.position,
             "reference.center": np.zeros(n) if r.center is None else r.center,
-            "reference.radius": r.radius, "reference.omega": r.omega,
+            "reference.radius": r.radius, "reference.omega": r.omega, "reference.spin": r.spin,
+            "reference.tilt": r.tilt, "reference.tilt_omega": r.tilt_omega,
             "leader.controller.Kp": gain_matrix(sc.leader.controller.Kp, n, "Kp"),
             "leader.controller.Kd": gain_matrix(sc.leader.controller.Kd, n, "Kd")}  # fmt: skip
 

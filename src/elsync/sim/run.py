@@ -72,16 +72,21 @@ def prepare(
     n = sc.n
     w = spec.exo.pack_steps(exogenous_samples(seed, loop.steps, spec.streams, n), loop.steps + 1)
     xm0, vm0 = initial_leader(spec, sc, p)
+
+    def size(state: str) -> int:  # (a pose state of a quaternion arm has 7 components)
+        return spec.state_index(state).stop - spec.state_index(state).start
+
     values = {"xm": xm0, "vm": vm0}
     for fp, view in zip(spec.parts.followers, sc.follower_views(scheme), strict=True):
         x0 = np.asarray(view.table.x0, dtype=float)
         v0 = np.zeros(n) if view.table.v0 is None else np.asarray(view.table.v0, dtype=float)
-        values |= {fp.states[0]: x0, fp.states[1]: v0} | {s: np.zeros(n) for s in fp.states[2:]}
+        values |= {fp.states[0]: x0, fp.states[1]: v0} | {s: np.zeros(size(s)) for s in fp.states[2:]}
     X0 = spec.pack_state(values)
     for fp in spec.parts.followers:  # each controller starts from its first measurements
         measured = fp.measure(0.0, X0, w[:, 0], p)
         state0 = np.asarray(fp.controller.initial_function(spec.params.symbol())(*measured, p), dtype=float)
-        values |= {s: state0.reshape(-1)[i * n : (i + 1) * n] for i, s in enumerate(fp.states[2:])}
+        ends = np.cumsum([size(s) for s in fp.states[2:]])
+        values |= dict(zip(fp.states[2:], np.split(state0.reshape(-1), ends[:-1]), strict=True))
     return loop, spec.pack_state(values), p, w
 
 

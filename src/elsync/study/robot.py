@@ -16,7 +16,7 @@ import pandas as pd
 import xarray as xr
 
 from elsync.scenario import load_scenario
-from elsync.sim.cf import per_dof
+from elsync.sim.cf import component, error, orientation_error_angle, per_dof
 from elsync.study.records import record_metrics, record_run
 
 SCHEMES = ("dynamic", "kinematic")
@@ -31,9 +31,13 @@ class RobotCase:
     random: bool  # measurement noise: over seeds
 
 
+# the Puma's tool turning through a full revolution and pitching through 90°, with unit
+# quaternions (Remark 3): roll–pitch–yaw refuses both (ROTATIONS_RPY says why, in the report)
+TURNING = ("robot/puma-wrist-turn", "robot/puma-pitch")
 CASES = tuple(RobotCase(f"robot/{arm}-{v}", v == "noise") for arm in ARMS for v in VARIANTS) + (
     RobotCase("robot/puma-saturation", False),
     RobotCase("robot/planar-singular", False),
+    *(RobotCase(name, False) for name in TURNING),
 )
 
 
@@ -62,16 +66,18 @@ def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
     ``window`` (6-DOF arms), how often the follower's model was damped, the smallest
     manipulability met, and how far the leader's position got from its own reference."""
     lo, hi = window
-    miss = per_dof(ds, "leader_position") - per_dof(ds, "leader_reference")
-    miss = miss.sel(dof=[d for d in ds.dof.values if d in ("x", "y", "z")])
+    lead, ref = (component(per_dof(ds, k), [d for d in ds.dof.values if d in ("x", "y", "z")]).rename(
+        {"pose": "dof"} if "pose" in ds.dims else {}) for k in ("leader_position", "leader_reference"))  # fmt: skip
+    miss = lead - ref
     out = {"dls_active_fraction": float((ds.dls_lambda2.values > 0).mean()),
            "manipulability_min": float(ds.manipulability.min()),
            "leader_reference_miss": float(np.sqrt((miss**2).sum("dof")).max())}  # fmt: skip
-    angles = [d for d in ("roll", "pitch", "yaw") if d in ds.dof.values]
-    if angles:
-        e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
-        e = e.sel(dof=angles, time=slice(lo - 1e-9, None))
-        out["orientation_error_bound"] = float(np.abs(e.sel(time=slice(None, hi))).max())
+    angle = orientation_error_angle(ds, degrees=False)
+    if angle is not None:  # the rotation angle between the follower's orientation and its target's
+        out["orientation_error_bound"] = float(angle.sel(time=slice(lo - 1e-9, hi)).max())
+    elif angles := [d for d in ("roll", "pitch", "yaw") if d in ds.dof.values]:  # (some angles: each one's error)
+        e = error(ds).sel(dof=angles, time=slice(lo - 1e-9, hi))
+        out["orientation_error_bound"] = float(np.abs(e).max())
     return out
 
 
@@ -111,7 +117,7 @@ def table(records: list[dict]) -> pd.DataFrame:
         pos = [i for i, d in enumerate(r["dof"]) if d in ("x", "y", "z")]
         rows.append({"scenario": r["scenario"], "scheme": r["scheme"], "seed": r["seed"],
                      "region_m": r["coordination_error_region"],
-                     "orientation_rad": r.get("orientation_error_bound", np.nan),
+                     "orientation_deg": np.degrees(r.get("orientation_error_bound", np.nan)),
                      "velocity_estimate_m_s": max(r["estimation_velocity_bound"][i] for i in pos),
                      "settling_s": r["settling_time"],
                      "orientation_settling_s": r.get("orientation_settling_time", np.nan),
@@ -165,6 +171,24 @@ def comparison(tab: pd.DataFrame) -> list[str]:
                          f"{100 * row.saturated:.2g} % of the run; settling {row.settling_s:.3g} s (nominal "
                          f"{nom.settling_s:.3g} s), region × {row.region_m / nom.region_m:.3g} of nominal")  # fmt: skip
         out.append(f"<b>{name}</b> (the Puma's peak joint torques): " + "; ".join(parts) + ".")
+    for name in TURNING:
+        if (name, "kinematic") not in indexed.index:
+            continue
+        parts = [f"{s}: orientation error ≤ {indexed.loc[(name, s), 'orientation_deg']:.2g}° over the steady window "
+                 f"(nominal {indexed.loc[(nominal_of(name), s), 'orientation_deg']:.2g}°), region "
+                 f"× {indexed.loc[(name, s), 'region_x_nominal']:.3g} of nominal" for s in SCHEMES]  # fmt: skip
+        out.append(f"<b>{name}</b> (unit quaternions): {'; '.join(parts)}.")
     return out
+
+
+def rpy_refusal(name: str) -> str:
+    """Why ``name`` is refused with roll–pitch–yaw (the scenario check's sentence), or ``""``."""
+    from elsync.errors import InputError
+
+    try:
+        load_scenario(name, {"orientation": "rpy"})
+    except InputError as exc:
+        return str(exc).split(": ", 1)[-1]
+    return ""
 
 

@@ -36,6 +36,14 @@ class Context:
         return self.W.vector(slot, n)
 
 
+def pose_record(platform) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(units, dims)`` of a recorded pose of ``platform``'s (an
+    :class:`~elsync.plants.Platform`): per DOF, or per pose component (``("pose",)``) where the
+    pose is not a vector of the DOFs (an arm's position and quaternion)."""
+    names, units = platform.model.signals.pose
+    return units, ("dof",) if platform.model.pose_size == platform.model.n else ("pose",)
+
+
 def record(name: str, units, description: str, expr: SX, dims: tuple[str, ...] = ("dof",)) -> tuple[Signal, SX]:
     """A recorded per-DOF signal (per joint with ``dims=("joint",)``, a scalar with ``()``)."""
     return Signal(name, expr.numel() if dims else 1, units, description, dims), expr

@@ -81,17 +81,24 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
         raise InputError(f"scheme {cfg.scheme!r} is a discrete-time estimator: set follower.sampled = true")
     if scheme.discrete and cfg.wave_filter:
         raise InputError(f"scheme {cfg.scheme!r} does not take the wave filter (a continuous-time filter)")
-    u_ym = SX.sym("y_leader", n)
+    n_pose = control.model.pose_size  # (an arm's position and quaternion: 7 for its 6 DOFs)
+    if n_pose != n and not scheme.pose_aware:
+        raise InputError(f"scheme {cfg.scheme!r} treats poses as vectors (it does not declare pose_aware = True), "
+                         "and this arm's pose holds a quaternion: write the scheme with model.difference, "
+                         "model.subtract and model.pose_rate, or run it with orientation = 'rpy' where the path "
+                         "allows it")  # fmt: skip
+    u_ym = SX.sym("y_leader", n_pose)
     if cfg.arm:
         u_q, u_qd = SX.sym("q", n), SX.sym("qdot", n)
         own, own_names = (u_q, u_qd), ("q", "qdot")
         # the model at the joints and their measured velocity (Cx along the arm's own motion)
         u_yf, u_xdot, u_at = control.output(u_q), control.output_velocity(u_q, u_qd), ca.vertcat(u_q, u_qd)
     else:
-        u_yf, u_xdot = SX.sym("y_follower", n), SX.sym("xdot", n)
+        u_yf, u_xdot = SX.sym("y_follower", n_pose), SX.sym("xdot", n)
         own, own_names = (u_yf, u_xdot), ("y_follower", "xdot")
         u_at = u_yf
-    obs = {s: SX.sym(s, n) for s in scheme.state_names}
+    sizes = {s: n_pose if s in scheme.pose_states else n for s in scheme.state_names}
+    obs = {s: SX.sym(s, sizes[s]) for s in scheme.state_names}
     sep = P.scalar(prefix + "follower.separation") if cfg.separation else None
     u_target = u_ym if sep is None else u_ym + separation_offset(u_ym[2], sep)
     # wave filter (Section 4.4): a second-order low-pass on both measured positions, the scheme
@@ -124,11 +131,13 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
         state_next = ca.vertcat(*(out.state_next[s] for s in scheme.state_names))
     else:
         state_next = rk4(state_dot, SX.sym("t_unused"), state, cfg.dt)
-    init = scheme.initial_state(u_target, u_yf, u_xdot)  # the filters start on the measurements, at rest
+    model_kw = {"model": control.model} if scheme.pose_aware else {}
+    init = scheme.initial_state(u_target, u_yf, u_xdot, **model_kw)  # the filters start on the measurements, at rest
     init |= {k: (u_target if "leader" in k else u_yf) if k.endswith("_z") else 0 * u_yf for k in filt}
     return Controller(
         config=cfg, scheme=scheme, platform=control, inputs=(u_ym, *own), input_names=("y_leader", *own_names),
-        states=tuple((s, n) for s in names), state=state, state_by_name=by_name, tau=tau, tau_command=tau_cmd,
+        states=tuple((s, sizes.get(s, n)) for s in names), state=state, state_by_name=by_name, tau=tau,
+        tau_command=tau_cmd,
         state_dot=state_dot, state_next=state_next, initial=ca.vertcat(*(init[s] for s in names)), target=u_target,
         position_estimate=out.leader_position_estimate, velocity_estimate=out.leader_velocity_estimate, at=u_at,
     )  # fmt: skip

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from elsync.control.leader import computed_torque, path_reference, sine_reference
+from elsync.control.leader import computed_torque, path_reference, sine_reference, turning_reference
 from elsync.plants.registry import Platform, plant_from_key
 from elsync.sim.loop import Signal
-from elsync.sim.parts.context import Context, record
+from elsync.sim.parts.context import Context, pose_record, record
 from elsync.sim.resolve import LeaderStructure
 
 SX = ca.SX
@@ -41,24 +41,32 @@ def build(cfg: LeaderStructure, ctx: Context, n: int) -> Leader:
     xm, vm = SX.sym("xm", n), SX.sym("vm", n)
     plat = Platform.of_plant(plant_from_key(cfg.plant))
     plant, units = plat.plant, plat.model.signals
-    if cfg.reference == "sine":
+    kind, _, turning = cfg.reference.partition("+")
+    quaternion = plat.model.pose_size != n
+    if kind == "sine":
         U, varpi, amp = (P.scalar(f"reference.{k}") for k in ("U", "varpi", "amplitude"))
         xd, xd_dot, xd_ddot = sine_reference(t, U, varpi, amp)
-    elif cfg.reference in ("circle", "eight"):
+    elif kind in ("circle", "eight"):
         center, radius = P.vector("reference.center", n), P.scalar("reference.radius")
         omega = P.scalar("reference.omega")
-        xd, xd_dot, xd_ddot = path_reference(t, cfg.reference, center, radius, omega)
+        xd, xd_dot, xd_ddot = path_reference(t, kind, center, radius, omega)
+        if turning or quaternion:
+            turn = [P.scalar(f"reference.{k}") for k in ("spin", "tilt", "tilt_omega")] if turning else []
+            xd, xd_dot, xd_ddot = turning_reference(t, (xd, xd_dot, xd_ddot), quaternion, *turn)
     else:
         xd, xd_dot, xd_ddot = P.vector("reference.position", n), SX.zeros(n), SX.zeros(n)
+        if quaternion:  # (a pose held: its roll–pitch–yaw as a quaternion)
+            xd, xd_dot, xd_ddot = turning_reference(t, (xd, xd_dot, xd_ddot), True)
     Kp, Kd = (P.gain(f"leader.controller.{k}", n, diagonal=diag) for k, diag in cfg.gains)
     x_out, xm_dot = plat.output(xm), plat.output_velocity(xm, vm)
     at = ca.vertcat(xm, vm) if plat.arm else xm  # (an arm's model along its joints' own velocity)
     tau = plat.native_force(xm, computed_torque(plat.model, x_out, xm_dot, xd, xd_dot, xd_ddot, Kp, Kd, at=at))
     dxm, dvm = plant.forward(xm, vm, tau)
     frame = "operational space" if plat.arm else "earth frame"
+    pose_units, pose_dims = pose_record(plat)
     signals = [
-        record("leader_reference", units.position_units, "leader's own reference (unknown to the follower)", xd),
-        record("leader_position", units.position_units, "leader position (true)", x_out),
+        record("leader_reference", pose_units, "leader's own reference (unknown to the follower)", xd, pose_dims),
+        record("leader_position", pose_units, "leader position (true)", x_out, pose_dims),
         record("leader_velocity", units.velocity_units, f"leader velocity, {frame} (true)", xm_dot),
         record("leader_tau", plant.signals.force_units,
                "leader's actuator force, " + ("joint torques" if plat.arm else "body frame"), tau,
