@@ -34,6 +34,16 @@ def test_follower_server_stops_by_itself_when_nobody_talks():
     assert time.monotonic() - t0 < 10
 
 
+def test_an_arm_is_refused_with_where_to_run_it_instead():
+    from elsync.errors import InputError
+    from elsync.udp import run_plant
+
+    with pytest.raises(InputError, match="is an arm's; the UDP loop's packets carry a ship's"):
+        serve_follower("robot/planar-nominal", "kinematic", free_port(), rate=100.0, idle_timeout=0.1)
+    with pytest.raises(InputError, match="elsync.deploy.Follower or the C of elsync codegen"):
+        run_plant("robot/puma-nominal", "kinematic", ("127.0.0.1", free_port()), seconds=12.0, rate=100.0)
+
+
 class _Server:
     """serve_follower in a thread on a free loopback port, and a client socket."""
 

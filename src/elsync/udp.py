@@ -84,8 +84,13 @@ class LoopStats:
 
 
 def _one_follower(sc) -> None:
+    """What the UDP loop's packets can carry: one ship follower."""
     if sc.followers and len(sc.followers) > 1:
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; the UDP loop runs one")
+    if sc.is_arm:
+        raise InputError(f"scenario {sc.name} is an arm's; the UDP loop's packets carry a ship's leader position, "
+                         "position and velocity (3 + 3 + 3 doubles): run an arm's controller with "
+                         "elsync.deploy.Follower or the C of elsync codegen")  # fmt: skip
 
 
 def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, idle_timeout: float = 3.0,
