@@ -13,7 +13,7 @@ from elsync import run
 from elsync.errors import InputError
 from elsync.plants import make_plant, rotations
 from elsync.scenario import load_scenario
-from elsync.sim.cf import error, orientation_error_angle, per_dof
+from elsync.sim.cf import error, orientation_error_angle, per_dof, pose_error
 from tests.conftest import shared
 
 pytestmark = pytest.mark.mutation
@@ -287,6 +287,11 @@ def test_the_recorded_estimation_error_is_the_estimate_s_from_the_target(turns):
         ds = turns[("wrist-turn", scheme)]
         want = _error(per_dof(ds, "leader_position_estimate").values, per_dof(ds, "coordination_target").values)
         np.testing.assert_allclose(error(ds, "estimation").values, want, atol=1e-12)
+        # the same error computed from the recorded poses (what `elsync leader` and figures use)
+        again = pose_error(ds, "follower_position", "coordination_target").values
+        np.testing.assert_allclose(again, error(ds).values, atol=1e-12)
+        np.testing.assert_allclose(again, _error(per_dof(ds, "follower_position").values,
+                                                 per_dof(ds, "coordination_target").values), atol=1e-12)  # fmt: skip
 
 
 def test_the_deployed_follower_and_its_c_take_the_quaternion_pose(tmp_path):

@@ -98,13 +98,12 @@ def angular_velocity(q, q_dot):
 
 
 def error_array(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-    """:func:`error` on recorded numbers: quaternions (… × 4) in, errors (… × 3) out."""
-    qa = qa / np.linalg.norm(qa, axis=-1, keepdims=True)
-    qb = qb / np.linalg.norm(qb, axis=-1, keepdims=True)
-    aw, av, bw, bv = qa[..., :1], qa[..., 1:], qb[..., :1], -qb[..., 1:]  # (qb*)
-    w = aw * bw - (av * bv).sum(axis=-1, keepdims=True)
-    v = aw * bv + bw * av + np.cross(av, bv)
-    return 2 * np.where(w < 0, -1.0, 1.0) * v
+    """:func:`error` on recorded numbers, evaluated over every row at once: quaternions
+    (… × 4) in, errors (… × 3) out."""
+    a, b = SX.sym("qa", 4), SX.sym("qb", 4)
+    rows = np.reshape(np.asarray(qa, dtype=float), (-1, 4)), np.reshape(np.asarray(qb, dtype=float), (-1, 4))
+    f = ca.Function("error", [a, b], [error(a, b)]).map(rows[0].shape[0])
+    return np.asarray(f(rows[0].T, rows[1].T), dtype=float).T.reshape(np.shape(qa)[:-1] + (3,))
 
 
 def error_angle(e: np.ndarray) -> np.ndarray:

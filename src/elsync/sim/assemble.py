@@ -125,8 +125,7 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
     pose_units, pose_dims = pose_record(plat)
     vector_pose = pose_dims == ("dof",)
     # (a quaternion pose's rate is not its velocity: the leader's operational velocity itself)
-    target_dot = ca.jtimes(target, lead.xm, lead.rhs[0]) if vector_pose else lead.platform.output_velocity(
-        lead.xm, lead.vm)  # fmt: skip
+    target_dot = ca.jtimes(target, lead.xm, lead.rhs[0]) if vector_pose else lead.velocity
     frame = "operational space" if plat.arm else "earth frame"
     estimate = measured_(ctl.position_estimate)
     tau_frame, tau_dims = ("joint torques", ("joint",)) if plat.arm else ("body frame", ("dof",))

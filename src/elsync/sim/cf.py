@@ -187,8 +187,11 @@ def error(ds: xr.Dataset, kind: str = "coordination") -> xr.DataArray:
     recorded = f"{kind}_error"
     if any(v.attrs.get("dof_signal", k) == recorded for k, v in ds.data_vars.items()):
         return per_dof(ds, recorded)
-    of = {"coordination": "follower_position", "estimation": "leader_position_estimate"}[kind]
-    return pose_error(ds, of, "coordination_target").rename(recorded)
+    return pose_error(ds, ERROR_OF[kind], "coordination_target").rename(recorded)
+
+
+# what each kind of error is of (from the coordination target)
+ERROR_OF = {"coordination": "follower_position", "estimation": "leader_position_estimate"}
 
 
 def pose_error(ds: xr.Dataset, of: str, to: str) -> xr.DataArray:
@@ -228,8 +231,7 @@ def orientation_error_angle(ds: xr.Dataset, kind: str = "coordination", degrees:
     if dofs[3:] == ["rx", "ry", "rz"]:
         theta = rotations.error_angle(error(ds, kind).sel(dof=["rx", "ry", "rz"]).values)
     elif all(a in dofs for a in ANGLES):
-        of = {"coordination": "follower_position", "estimation": "leader_position_estimate"}[kind]
-        a, b = (per_dof(ds, n).sel(dof=list(ANGLES)).values for n in (of, "coordination_target"))
+        a, b = (per_dof(ds, n).sel(dof=list(ANGLES)).values for n in (ERROR_OF[kind], "coordination_target"))
         theta = rotations.rpy_error_angle(a, b)
     else:
         return None

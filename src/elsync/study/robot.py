@@ -16,7 +16,7 @@ import pandas as pd
 import xarray as xr
 
 from elsync.scenario import load_scenario
-from elsync.sim.cf import component, error, orientation_error_angle, per_dof
+from elsync.sim.cf import error, orientation_error_angle, pose_error
 from elsync.study.records import record_metrics, record_run
 
 SCHEMES = ("dynamic", "kinematic")
@@ -32,7 +32,7 @@ class RobotCase:
 
 
 # the Puma's tool turning through a full revolution and pitching through 90°, with unit
-# quaternions (Remark 3): roll–pitch–yaw refuses both (ROTATIONS_RPY says why, in the report)
+# quaternions (Remark 3): roll–pitch–yaw refuses both (rpy_refusal says why, in the report)
 TURNING = ("robot/puma-wrist-turn", "robot/puma-pitch")
 CASES = tuple(RobotCase(f"robot/{arm}-{v}", v == "noise") for arm in ARMS for v in VARIANTS) + (
     RobotCase("robot/puma-saturation", False),
@@ -66,9 +66,8 @@ def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
     ``window`` (6-DOF arms), how often the follower's model was damped, the smallest
     manipulability met, and how far the leader's position got from its own reference."""
     lo, hi = window
-    lead, ref = (component(per_dof(ds, k), [d for d in ds.dof.values if d in ("x", "y", "z")]).rename(
-        {"pose": "dof"} if "pose" in ds.dims else {}) for k in ("leader_position", "leader_reference"))  # fmt: skip
-    miss = lead - ref
+    miss = pose_error(ds, "leader_position", "leader_reference").sel(dof=[d for d in ds.dof.values
+                                                                           if d in ("x", "y", "z")])  # fmt: skip
     out = {"dls_active_fraction": float((ds.dls_lambda2.values > 0).mean()),
            "manipulability_min": float(ds.manipulability.min()),
            "leader_reference_miss": float(np.sqrt((miss**2).sum("dof")).max())}  # fmt: skip

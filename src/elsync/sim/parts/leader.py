@@ -28,6 +28,7 @@ class Leader:
     vm: SX
     rhs: tuple[SX, SX]  # (ẋm, v̇m)
     output: SX  # the coordination coordinates of the leader (an arm's pose of its joints)
+    velocity: SX  # its velocity in those coordinates (an arm's [ṗ; ω] with quaternion orientation)
     signals: list[tuple[Signal, SX]]
     start: tuple[SX, SX]  # the reference at t = 0: position and (native) velocity
 
@@ -78,4 +79,4 @@ def build(cfg: LeaderStructure, ctx: Context, n: int) -> Leader:
         start = (ca.substitute(xd, t, 0), ca.substitute(xd_dot, t, 0))  # joints by inverse kinematics
     else:
         start = (ca.substitute(xd, t, 0), ca.substitute(plant.native_velocity(xd, xd_dot), t, 0))
-    return Leader(plat, xm, vm, (dxm, dvm), plat.output(xm), signals, start)
+    return Leader(plat, xm, vm, (dxm, dvm), x_out, xm_dot, signals, start)
