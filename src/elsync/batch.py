@@ -15,10 +15,11 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
-from elsync.analysis.metrics import PER_DOF, SCALAR, coordination_metrics, run_metrics
+from elsync.analysis.metrics import PER_DOF, SCALAR, coordination_metrics, run_metrics_many
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, load_scenario, parse_value
-from elsync.sim.run import run
+from elsync.sim.lanes import check_lanes, default_lanes
+from elsync.sim.run import attrs, prepare, scheme_label
 
 
 def parse_grid(items: Iterable[str]) -> dict[str, list[Any]]:
@@ -59,8 +60,11 @@ def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
 
 def metrics_dataset(records: list[dict], grid_keys: Sequence[str]) -> xr.Dataset:
     """Stack per-run metrics records (the ``metrics.json`` schema) along a ``run`` dimension."""
+    from elsync._xarray import defer_dask
+
     if not records:
         raise InputError("no runs to collect")
+    defer_dask()
     n = len(records[0]["dof"])
     # (a record from an earlier elsync, resumed, may lack a metric added since: NaN, not a KeyError)
     data = {m: (("run", "dof"), np.array([r.get(m, [np.nan] * n) for r in records], dtype=float)) for m in PER_DOF}
@@ -78,11 +82,15 @@ def run_batch(
     grid: Mapping[str, Sequence[Any]] | None = None,
     signals: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    lanes: int | None = None,
 ) -> xr.Dataset:
     """Run ``seeds`` (a count or a list) for every grid point; metrics per run with dim ``run``.
 
     With ``signals=True`` every run's signals are added as ``(run, time, …)`` variables, split by
-    unit as a run's are (:func:`elsync.per_dof` gives one over ``(run, time, dof)``).
+    unit as a run's are (:func:`elsync.per_dof` gives one over ``(run, time, dof)``). Runs of
+    one structure go ``lanes`` at a time in SIMD lanes (:mod:`elsync.sim.lanes`; default: this
+    CPU's width; 1: one at a time), with the same numbers bit for bit. The first run that fails
+    (refused, diverged) raises.
     """
     if isinstance(seeds, bool) or (isinstance(seeds, int) and seeds < 1):
         raise InputError(f"seeds must be a positive count or a list of seeds, got {seeds!r}")
@@ -91,24 +99,47 @@ def run_batch(
         raise InputError("seeds: the list of seeds is empty")
     if len(set(seed_list)) != len(seed_list):
         raise InputError(f"seeds: {seed_list} has a seed twice (the same run, not another sample)")
+    width = default_lanes() if lanes is None else check_lanes(lanes)
     points = grid_points(grid)
-    records, full = [], []
-    total, done = len(points) * len(seed_list), 0
-    for overrides in points:
-        sc = load_scenario(scenario, overrides)
-        for seed in seed_list:
-            if signals:
-                ds = run(sc, scheme=scheme, seed=seed)
-                rec = coordination_metrics(ds, sc, scheme, seed)
-                full.append(ds.drop_attrs(deep=False))  # (the variables keep theirs: units, dof_signal)
-            else:
-                rec = run_metrics(sc, scheme=scheme, seed=seed)
-            rec["overrides"] = overrides
-            records.append(rec)
-            done += 1
-            if progress:
-                progress(done, total)
+    scenarios = [load_scenario(scenario, overrides) for overrides in points]
+    runs = [(sc, overrides, seed) for sc, overrides in zip(scenarios, points, strict=True) for seed in seed_list]
+    total = len(runs)
+    counted = iter(range(1, total + 1))
+
+    def tick(*_: Any) -> None:
+        if progress:
+            progress(next(counted), total)
+
+    if signals:
+        records, full = _with_signals(runs, scheme, width, tick)
+    else:
+        results = run_metrics_many([(sc, scheme, seed) for sc, _, seed in runs], lanes=width, done=tick)
+        records = []
+        for (_, overrides, _), rec in zip(runs, results, strict=True):
+            if isinstance(rec, Exception):
+                raise rec
+            records.append(rec | {"overrides": overrides})
     out = metrics_dataset(records, list(grid or {}))
     if signals:
         out = out.merge(xr.concat(full, dim="run"))
     return out
+
+
+def _with_signals(runs: list[tuple[Scenario, dict, int]], scheme: str, lanes: int,
+                  tick: Callable[..., None]) -> tuple[list[dict], list[xr.Dataset]]:  # fmt: skip
+    """Every run's metrics and dataset (``lanes`` runs of one structure at a time)."""
+    records, full = [], []
+    for start in range(0, len(runs), lanes):
+        chunk = runs[start : start + lanes]
+        prepared = [prepare(sc, scheme, seed) for sc, _, seed in chunk]
+        loops = {id(loop) for loop, *_ in prepared}
+        if len(loops) == 1:
+            ys = prepared[0][0].simulate_many([(x0, p, w) for _, x0, p, w in prepared], lanes=lanes)
+        else:  # (a grid over a structural field: runs of different loops)
+            ys = [loop.simulate(x0, p, w) for loop, x0, p, w in prepared]
+        for (sc, overrides, seed), (loop, *_), y in zip(chunk, prepared, ys, strict=True):
+            ds = loop.dataset(y, attrs(sc, scheme=scheme_label(sc, scheme), seed=int(seed)))
+            records.append(coordination_metrics(ds, sc, scheme, seed) | {"overrides": overrides})
+            full.append(ds.drop_attrs(deep=False))  # (the variables keep theirs: units, dof_signal)
+            tick()
+    return records, full

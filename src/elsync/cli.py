@@ -350,45 +350,103 @@ def run(
 
     Example: elsync run paper/nominal --scheme dynamic --out results/nominal-dynamic"""
     from elsync.analysis.metrics import coordination_metrics, follower_metrics
-    from elsync.report.figures import formation_figure, run_figure
     from elsync.scenario import load_scenario
     from elsync.sim.run import run as run_one
     from elsync.sim.run import save
 
     _out_dir(out)
+    drawer = _FigureProcess()  # started now: it imports matplotlib while the run is computed
     try:
-        sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
-        ds = run_one(sc, scheme=scheme, seed=seed)
-    except ElsyncError as exc:
-        _fail(exc, out)
-    _clear(out, ("result.partial.nc", *RUN_FILES))
-    save(ds, out / "result.nc")
-    if "follower" in ds.dims:
-        per = follower_metrics(ds, sc, seed)
-        write_json(out / "metrics.json", {"followers": per})
-        _run_figures(ds, out, sc.name)
+        try:
+            sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
+            ds = run_one(sc, scheme=scheme, seed=seed)
+        except ElsyncError as exc:
+            _fail(exc, out)
+        _clear(out, ("result.partial.nc", *RUN_FILES))
+        several = "follower" in ds.dims
+        if several:
+            per = follower_metrics(ds, sc, seed)
+            for name, m in per.items():
+                drawer.draw("errors", ds.sel(follower=name), out / f"errors_{name}.png",
+                            title=f"{sc.name} · {name} · {m['scheme']}", degrees=degrees)  # fmt: skip
+            drawer.draw("formation", ds, out / "formation.png", title=sc.name)
+        else:
+            drawer.draw("errors", ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme",
+                        degrees=degrees)  # fmt: skip
+        drawer.draw("trajectory", ds, out / "trajectory.png", title=sc.name)
+        save(ds, out / "result.nc")  # (the data and metrics first: a figure that fails loses neither)
+        if several:
+            write_json(out / "metrics.json", {"followers": per})
+        else:
+            m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
+            write_json(out / "metrics.json", m)
+        drawer.draw("forces", ds, out / "forces.png", title=sc.name)
+        drawer.wait()
+    finally:
+        drawer.close()
+    if several:
         for name, m in per.items():
-            run_figure(ds.sel(follower=name), out / f"errors_{name}.png", title=f"{sc.name} · {name} · {m['scheme']}",
-                       degrees=degrees)  # fmt: skip
             console.print(_metrics_table(m, name))
-        formation_figure(ds, out / "formation.png", title=sc.name)
         figures = ", ".join(f"errors_{n}.png" for n in per)
         console.print(f"wrote {out}/result.nc, metrics.json, trajectory.png, forces.png, formation.png, {figures}")
         return
-    m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
-    write_json(out / "metrics.json", m)
-    _run_figures(ds, out, sc.name)
-    run_figure(ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme", degrees=degrees)
     console.print(_metrics_table(m))
     console.print(f"wrote {out}/result.nc, metrics.json, errors.png, trajectory.png, forces.png")
 
 
-def _run_figures(ds, out: Path, title: str) -> None:
-    """A run's paths and forces (after its data and metrics: a figure that fails loses neither)."""
-    from elsync.report.figures import forces_figure, save_figure, trajectory_figure
+def _draw(kind: str, ds, path: Path, title: str = "", degrees: bool = False) -> None:
+    """One of a run's figures, written to ``path`` (PNG and SVG)."""
+    from elsync.report import figures
 
-    save_figure(trajectory_figure(ds, title=title), out / "trajectory.png")
-    save_figure(forces_figure(ds, title=title), out / "forces.png")
+    if kind == "errors":
+        figures.run_figure(ds, path, title=title, degrees=degrees)
+    elif kind == "formation":
+        figures.formation_figure(ds, path, title=title)
+    else:
+        make = {"trajectory": figures.trajectory_figure, "forces": figures.forces_figure}[kind]
+        figures.save_figure(make(ds, title=title), path)
+
+
+def _import_figures() -> None:
+    import elsync.report.figures  # noqa: F401
+
+
+class _FigureProcess:
+    """Two forked processes that import matplotlib while the run is computed, then draw its
+    figures while this one writes its data (a first run's figures and their imports were half of
+    its time, on one core of two); where there is no fork (macOS, Windows) the figures are drawn
+    here, after the data."""
+
+    def __init__(self) -> None:
+        self.pool, self.pending = None, []
+        try:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            from elsync.study.records import ignore_interrupts
+
+            self.pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
+            self.pending += [self.pool.submit(_import_figures) for _ in range(2)]
+        except (ValueError, OSError):
+            self.pool = None
+
+    def draw(self, *args, **kwargs) -> None:
+        if self.pool is None:
+            self.pending.append((args, kwargs))
+        else:
+            self.pending.append(self.pool.submit(_draw, *args, **kwargs))
+
+    def wait(self) -> None:
+        """Every figure drawn (the first error raised here)."""
+        for job in self.pending:
+            if self.pool is None:
+                _draw(*job[0], **job[1])
+            else:
+                job.result()
+
+    def close(self) -> None:
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 @app.command()
@@ -462,6 +520,9 @@ def sweep(
     scheduler: Annotated[str | None, typer.Option(help="address of a running Dask scheduler")] = None,
     workers: Annotated[int, typer.Option(min=1, help="local worker processes")] = 2,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
+    lanes: Annotated[int | None, typer.Option(metavar="N", help="runs stepped together in SIMD lanes on each worker, "
+                                              "the same numbers bit for bit (default: the CPU's width, 4 with AVX2, 8 "
+                                              "with AVX-512; 1: one run at a time)")] = None,
 ) -> None:
     """Monte Carlo over seeds and a grid over any scenario field, on Dask; resumable. A run that
     fails is recorded with its reason (runs/<id>/failed.json, failures.csv) and the sweep goes on.
@@ -470,8 +531,11 @@ def sweep(
 
     from elsync.batch import grid_points, parse_grid
     from elsync.scenario import load_scenario
+    from elsync.sim.lanes import check_lanes
     from elsync.sweeps import sweep as run_sweep
 
+    if lanes is not None:
+        check_lanes(lanes, "--lanes")
     _out_dir(out)
     parsed = parse_grid(grid or [])
     for point in grid_points(parsed):  # refuse a bad grid before starting any worker
@@ -486,7 +550,8 @@ def sweep(
             bar.update(task, description=what)
 
         result = run_sweep(scenario, scheme, out, seeds=seeds, grid=parsed, scheduler=scheduler,
-                           workers=workers, progress=advance, retry_failed=retry_failed, status=status)  # fmt: skip
+                           workers=workers, progress=advance, retry_failed=retry_failed, status=status,
+                           lanes=lanes)  # fmt: skip
     if result["damaged"]:
         console.print(f"[yellow]{len(result['damaged'])} unreadable metrics.json run again:[/yellow] "
                       + ", ".join(result["damaged"]))

@@ -72,33 +72,44 @@ def _tune_malloc() -> None:
         pass
 
 
-def execute(tasks: list[Task], out: str) -> list[str]:
-    """Run tasks one after the other, writing each run's metrics as soon as it finishes (called
-    on a worker; a batch of tasks per Dask task keeps the scheduler's overhead per run small)."""
-    from elsync.analysis.metrics import run_metrics
+def execute(tasks: list[Task], out: str, lanes: int | None = None) -> list[str]:
+    """Run tasks, writing each run's metrics as soon as it finishes (called on a worker; a batch
+    of tasks per Dask task keeps the scheduler's overhead per run small). Runs of one structure
+    go ``lanes`` at a time in SIMD lanes (default: the worker's CPU's width)."""
+    from elsync.analysis.metrics import run_metrics_many
     from elsync.scenario import load_scenario
 
     _tune_malloc()
     scenarios: dict[tuple, Any] = {}
+    runs, ran = [], []  # (ran: the tasks whose scenario loaded, in the order of runs)
     done = []
-    for task in tasks:
-        overrides = dict(task.overrides)
-        key = (task.scenario, task.overrides)
+
+    def ident(task: Task) -> dict:
+        return {"run_id": task.run_id, "scenario_source": task.scenario, "scheme": task.scheme, "seed": task.seed,
+                "overrides": dict(task.overrides)}  # fmt: skip
+
+    def record(task: Task, result: dict | Exception) -> None:
         folder = Path(out) / "runs" / task.run_id
-        ident = {"run_id": task.run_id, "scenario_source": task.scenario, "scheme": task.scheme, "seed": task.seed,
-                 "overrides": overrides}  # fmt: skip
+        if isinstance(result, Exception):  # a failed run is a record of its own, not the end of the sweep
+            write_json(folder / "failed.json", ident(task) | {"reason": f"{type(result).__name__}: {result}",
+                                                              "content": content_key(task),
+                                                              "worker_pid": os.getpid()})  # fmt: skip
+        else:
+            (folder / "failed.json").unlink(missing_ok=True)  # (a retried failure that now ran)
+            write_json(folder / "metrics.json", result | ident(task) | {"worker_pid": os.getpid()})
+        done.append(task.run_id)
+
+    for task in tasks:
+        key = (task.scenario, task.overrides)
         try:
             if key not in scenarios:
-                scenarios[key] = load_scenario(task.scenario, overrides)
-            m = run_metrics(scenarios[key], scheme=task.scheme, seed=task.seed)
-        except Exception as exc:  # a failed run is a record of its own, not the end of the sweep
-            write_json(folder / "failed.json", ident | {"reason": f"{type(exc).__name__}: {exc}",
-                                                        "content": content_key(task), "worker_pid": os.getpid()})
-            done.append(task.run_id)
+                scenarios[key] = load_scenario(task.scenario, dict(task.overrides))
+        except Exception as exc:
+            record(task, exc)
             continue
-        (folder / "failed.json").unlink(missing_ok=True)  # (a retried failure that now ran)
-        write_json(folder / "metrics.json", m | ident | {"worker_pid": os.getpid()})
-        done.append(task.run_id)
+        runs.append((scenarios[key], task.scheme, task.seed))
+        ran.append(task)
+    run_metrics_many(runs, lanes=lanes, done=lambda i, result: record(ran[i], result))
     return done
 
 
@@ -169,11 +180,12 @@ def pending(tasks: list[Task], out: Path, retry_failed: bool = False) -> tuple[l
 WINDOW = 4  # batches in flight per worker: enough to keep each busy, few enough that memory stays flat
 
 
-def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], None] | None = None) -> None:
+def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], None] | None = None,
+              lanes: int | None = None) -> None:
     """Run ``todo`` on the cluster of ``client`` in batches (each worker writes every run's
     record as it finishes), at most :data:`WINDOW` batches per worker submitted at a time (the
     scheduler's and the client's memory then do not grow with the number of runs);
-    ``progress(done)`` after each batch."""
+    ``progress(done)`` after each batch; ``lanes``: :func:`execute`'s."""
     from distributed import as_completed
 
     n_workers = max(1, len(client.scheduler_info()["workers"]))
@@ -182,7 +194,7 @@ def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], Non
     target = str(Path(out).resolve())
 
     def submit(start: int):
-        return client.submit(execute, todo[start : start + size], out=target, pure=False)
+        return client.submit(execute, todo[start : start + size], out=target, lanes=lanes, pure=False)
 
     running = as_completed([submit(s) for _, s in zip(range(WINDOW * n_workers), starts, strict=False)])
     count = 0
@@ -206,15 +218,21 @@ def sweep(
     progress: Callable[[int, int], None] | None = None,
     retry_failed: bool = False,
     status: Callable[[str], None] | None = None,
+    lanes: int | None = None,
 ) -> dict:
     """Run every task not already on disk under ``out`` (nor recorded as failed, unless
     ``retry_failed``); then write the summary and figure of the runs that finished, and name
     the failures (``failures``: run-id → reason; also ``DIR/failures.csv``). ``progress(done,
     total)`` after each batch of runs; ``status(what)`` where no run advances (the cluster
-    starting, the summary being written)."""
+    starting, the summary being written); ``lanes``: runs stepped together in SIMD lanes on each
+    worker (default: its CPU's width; 1: one at a time; the numbers are the same)."""
     say = status or (lambda what: None)
     from elsync.errors import InputError
     from elsync.scenario import load_scenario
+    from elsync.sim.lanes import check_lanes
+
+    if lanes is not None:
+        check_lanes(lanes)
 
     t0 = time.perf_counter()
     out = Path(out)
@@ -230,7 +248,8 @@ def sweep(
         client, cluster = client_for(scheduler, workers)
         say(f"running {len(todo)} runs ({skipped} already done)")
         try:
-            run_tasks(client, todo, out, lambda i: progress(skipped + i, len(tasks)) if progress else None)
+            run_tasks(client, todo, out, lambda i: progress(skipped + i, len(tasks)) if progress else None,
+                      lanes=lanes)
             worker_rss = list(client.run(_peak_rss_mb).values())
         finally:
             client.close()

@@ -147,3 +147,29 @@ def test_a_scheme_s_state_kinds_are_checked_when_it_is_registered():
 
     with pytest.raises(InputError, match=r"state_kinds names states it does not declare: \['q'\]"):
         register(Stray())
+
+
+def test_a_run_s_dataset_does_not_import_dask_array_and_xarray_still_knows_dask_arrays():
+    """``elsync._xarray.defer_dask``: building a run's dataset leaves dask.array unimported
+    (xarray imported it for its type check: most of a first dataset's time); once dask.array is
+    imported, xarray wraps a dask array lazily and chunks it as before."""
+    import subprocess
+    import sys
+
+    code = """
+import sys
+import elsync
+ds = elsync.run("paper/nominal", t_end=1.0, steady_window=[0.5, 1.0])
+assert "dask.array" not in sys.modules, "the dataset imported dask.array"
+import dask.array as da
+import xarray as xr
+from xarray.namedarray.pycompat import array_type, mod_version
+lazy = xr.Dataset({"a": ("x", da.ones(6, chunks=3))})
+assert isinstance(lazy.a.data, da.Array) and lazy.a.chunks == ((3, 3),), "xarray lost the dask array"
+assert array_type("dask") == (da.Array,) and str(mod_version("dask")) == __import__("dask").__version__
+chunked = ds.chunk({"time": 50})
+assert isinstance(chunked.follower_position.data, da.Array)
+assert chunked.follower_position.compute().identical(ds.follower_position)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]

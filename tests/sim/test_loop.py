@@ -70,3 +70,25 @@ def test_slots_pack_by_name_and_report_missing():
     np.testing.assert_array_equal(v, [5, 6, 1, 3, 2, 4, 7, 8])
     with pytest.raises(InputError, match="no value for L"):
         P.pack({"a": [5, 6], "K": K})
+
+
+def test_save_writes_what_to_netcdf_writes_without_importing_dask_distributed(tmp_path):
+    """``elsync.sim.run.save`` goes through xarray's h5netcdf store (``to_netcdf`` imports
+    dask.distributed to choose a lock): the same dataset read back, in a process where nothing
+    imported distributed."""
+    import subprocess
+    import sys
+
+    code = f"""
+import sys, xarray as xr
+from elsync.sim.run import run, save
+ds = run("paper/nominal", t_end=2.0, steady_window=[1.0, 2.0])
+save(ds, {str(tmp_path / "a.nc")!r})
+assert "distributed" not in sys.modules, "save imported dask.distributed"
+ds.to_netcdf({str(tmp_path / "b.nc")!r}, engine="h5netcdf")
+a = xr.load_dataset({str(tmp_path / "a.nc")!r}, engine="h5netcdf")
+b = xr.load_dataset({str(tmp_path / "b.nc")!r}, engine="h5netcdf")
+assert a.identical(b) and a.identical(ds), "the files differ"
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]

@@ -6,6 +6,7 @@ separation when one is set): ``e = x − x_target``.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -13,10 +14,13 @@ import numpy as np
 
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, keyword_overrides, load_scenario
+from elsync.sim.lanes import check_lanes, default_lanes
 from elsync.sim.run import prepare
 
 if TYPE_CHECKING:  # (xarray costs 0.3 s to import: where a dataset is built)
     import xarray as xr
+
+    from elsync.sim.loop import CompiledLoop
 
 PER_DOF = (
     "coordination_error_bound",
@@ -182,13 +186,65 @@ def error_region(e: np.ndarray, columns: np.ndarray) -> float:
 def run_metrics(scenario: str | Path | Scenario, scheme: str | None = None, seed: int = 0, **overrides: Any) -> dict:
     """The metrics of one run (the ``metrics.json`` schema) without building its dataset: the
     path of batches and sweeps."""
-    sc = load_scenario(scenario, keyword_overrides(overrides))
-    if sc.followers and len(sc.followers) > 1:
-        raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and tuning take "
-                         "scenarios of one (elsync.run and follower_metrics give each follower's metrics)")  # fmt: skip
-    (view,) = sc.follower_views(scheme)
-    loop, X0, p, w = prepare(sc, scheme, seed, NEEDED + ERRORS)  # records only what the metrics use
-    y = loop.simulate(X0, p, w)
+    result = run_metrics_many([(load_scenario(scenario, keyword_overrides(overrides)), scheme, seed)], lanes=1)[0]
+    if isinstance(result, Exception):
+        raise result
+    return result
+
+
+def run_metrics_many(
+    runs: Sequence[tuple[Scenario, str | None, int]],
+    lanes: int | None = None,
+    done: Callable[[int, dict | Exception], None] | None = None,
+) -> list[dict | Exception]:
+    """:func:`run_metrics` of each ``(scenario, scheme, seed)``, in order: its metrics, or the
+    exception that stopped it (refused, diverged: :class:`~elsync.errors.ElsyncError`), so that
+    one bad run does not stop the others. Consecutive runs of one compiled structure are stepped ``lanes``
+    at a time in SIMD lanes (:meth:`~elsync.sim.loop.CompiledLoop.simulate_many`; default: this
+    CPU's width; 1: one at a time): the same numbers, bit for bit. ``done(i, result)`` as each
+    run's result is known."""
+    width = default_lanes() if lanes is None else check_lanes(lanes)
+    results: list[dict | Exception | None] = [None] * len(runs)
+    group: list[tuple[int, Any]] = []  # (index, prepared run) of one compiled loop
+
+    def settle(i: int, result: dict | Exception) -> None:
+        results[i] = result
+        if done:
+            done(i, result)
+
+    def flush() -> None:
+        if not group:
+            return
+        loop = group[0][1][0]
+        ys = loop.simulate_many([(x0, p, w) for _, (_, x0, p, w, _) in group], lanes=width)
+        for (i, (_, _, _, _, context)), y in zip(group, ys, strict=True):
+            try:
+                settle(i, _metrics_of(loop, y, *context))
+            except Exception as exc:  # (the caller raises it or records it)
+                settle(i, exc)
+        group.clear()
+
+    for i, (sc, scheme, seed) in enumerate(runs):
+        try:
+            if sc.followers and len(sc.followers) > 1:
+                raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and tuning "
+                                 "take scenarios of one (elsync.run and follower_metrics give each follower's "
+                                 "metrics)")  # fmt: skip
+            (view,) = sc.follower_views(scheme)
+            loop, X0, p, w = prepare(sc, scheme, seed, NEEDED + ERRORS)  # records only what the metrics use
+        except Exception as exc:
+            flush()
+            settle(i, exc)
+            continue
+        if group and (group[0][1][0] is not loop or len(group) == width):
+            flush()
+        group.append((i, (loop, X0, p, w, (sc, view, seed))))
+    flush()
+    return results  # type: ignore[return-value]
+
+
+def _metrics_of(loop: CompiledLoop, y: np.ndarray, sc: Scenario, view: Any, seed: int) -> dict:
+    """The metrics of one run's recorded signals ``y`` (raises where it diverged)."""
     names = tuple(sig.name for sig, _ in loop.spec.signals)
     errors = "coordination_error" in names
     return metrics_from_arrays(loop.arrays(y, names), loop.time, list(loop.spec.dof_names),

@@ -93,7 +93,6 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None,
     off or impossible. ``extra``: C code appended to the generated source (it may call the
     generated functions). With a ``tag`` the library is also stored under it, for
     :func:`load_tagged`."""
-    global _warned
     if not jit_enabled():
         return funs, None
     name = funs[0].name()
@@ -105,39 +104,52 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None,
     digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
     if digest in _memory:  # compiled in this process, maybe for another tag
         compiled, lib = _memory[digest]
-        _store_tagged(lib, name, tag)
+        store_tagged(lib, name, tag)
         return compiled, lib
-    lib = cache_dir() / f"{name}_{digest}.so"
-    if not lib.exists():
-        cc = compiler()
-        try:
-            if cc is None:
-                raise OSError("no C compiler found (set CC)")
-            with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-                src = Path(tmp) / "f.c"
-                src.write_text(source)
-                out = Path(tmp) / "f.so"
-                subprocess.run([*cc, *flags, str(src), "-o", str(out), "-lm"], check=True,
-                               capture_output=True, text=True)  # fmt: skip
-                os.replace(out, lib)
-        except (OSError, subprocess.CalledProcessError) as exc:
-            if not _warned:
-                detail = getattr(exc, "stderr", None) or str(exc)
-                warnings.warn(
-                    "elsync: C compilation unavailable, running in CasADi's virtual machine "
-                    f"(slower): {detail.strip().splitlines()[-1] if detail.strip() else exc}",
-                    RuntimeWarning,
-                    stacklevel=2,
-                )
-                _warned = True
-            return funs, None
-    _store_tagged(lib, name, tag)
+    lib = build_library(name, source, flags)
+    if lib is None:
+        return funs, None
+    store_tagged(lib, name, tag)
     compiled = [ca.external(f.name(), str(lib)) for f in funs]
     _memory[digest] = compiled, lib
     return compiled, lib
 
 
-def _store_tagged(lib: Path, name: str, tag: str | None) -> None:
+def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS) -> Path | None:
+    """The shared library of C ``source`` compiled with ``flags``, cached on disk by their hash
+    (written atomically: concurrent processes may build the same one); None, after a one-line
+    warning the first time, where no C compiler works."""
+    global _warned
+    digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
+    lib = cache_dir() / f"{name}_{digest}.so"
+    if lib.exists():
+        return lib
+    cc = compiler()
+    try:
+        if cc is None:
+            raise OSError("no C compiler found (set CC)")
+        with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+            src = Path(tmp) / "f.c"
+            src.write_text(source)
+            out = Path(tmp) / "f.so"
+            subprocess.run([*cc, *flags, str(src), "-o", str(out), "-lm"], check=True,
+                           capture_output=True, text=True)  # fmt: skip
+            os.replace(out, lib)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        if not _warned:
+            detail = getattr(exc, "stderr", None) or str(exc)
+            warnings.warn(
+                "elsync: C compilation unavailable, running in CasADi's virtual machine "
+                f"(slower): {detail.strip().splitlines()[-1] if detail.strip() else exc}",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            _warned = True
+        return None
+    return lib
+
+
+def store_tagged(lib: Path, name: str, tag: str | None) -> None:
     """Keep ``lib`` under the structure ``tag`` too (atomically), for :func:`load_tagged`."""
     if tag is None:
         return

@@ -27,7 +27,8 @@ import numpy as np
 from elsync._caches import register, register_mapping
 from elsync.errors import InputError, SimulationDiverged
 from elsync.sim import cf
-from elsync.sim.compile import compile_functions, jit_enabled, load_tagged
+from elsync.sim import lanes as lanes_mod
+from elsync.sim.compile import compile_functions, jit_enabled, load_tagged, store_tagged, tagged_library
 from elsync.sim.integrate import rk4, rk4_stages, rk4_tableau
 from elsync.sim.params import Slots
 
@@ -445,6 +446,36 @@ def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
     return _Native(step=step, chunk=_chunked(spec, step))
 
 
+_laned: dict[tuple, lanes_mod.LaneDriver | None] = {}
+register_mapping(_laned)
+
+
+def _lane_native(spec: LoopSpec, dt: float, tag: str, native: _Native, lanes: int) -> lanes_mod.LaneDriver | None:
+    """The loop's step over ``lanes`` lanes (:mod:`elsync.sim.lanes`): the rest's step of a split
+    loop (the leader's pass stays shared and scalar), else the joint step; None where it cannot
+    be written so (a large arm's step of calls, the virtual machine), whose runs go one at a
+    time. Loaded by ``tag`` where it was built before (building the steps costs more)."""
+    if native.chunk is not None:
+        return None
+    name = f"elsync_{spec.name}_rest" if native.split is not None else f"elsync_{spec.name}_step"
+    lane_tag = f"{tag}|lanes={lanes}|{' '.join(lanes_mod.lane_flags())}"
+    lib = tagged_library(f"{name}_lanes", lane_tag)
+    if not lib.exists():
+        if native.split is not None:  # (its plan from this spec: the native may be another build's of the structure)
+            step = _split_functions(spec, dt, _split_plan(spec))[1]
+        else:
+            built_step = native.step is not None and native.step.is_a("SXFunction")
+            step = native.step if built_step else step_function(spec, dt)
+        try:
+            built = lanes_mod.lane_library([step], lanes)
+        except lanes_mod.NotLaneable:
+            return None
+        if built is None:
+            return None
+        store_tagged(built, f"{name}_lanes", lane_tag)
+    return lanes_mod.LaneDriver(lib, name, lanes)
+
+
 # leader passes kept per process, the latest first (a 100 s ship run: 2.5 MB, a 20 s Puma: 6.7 MB)
 LEAD_BYTES = 128 << 20
 _lead_runs: OrderedDict[tuple, np.ndarray] = OrderedDict()
@@ -514,15 +545,7 @@ class CompiledLoop:
         """All recorded signals stacked, shape (n_signals_total, steps + 1). Stops after the
         first non-finite state (the chunk, in the virtual machine); the rest is NaN."""
         n_rec, n_y, n_x, n_w = self.steps + 1, self.n_y, self.n_x, self.n_w
-        x = np.array(x0, dtype=float).reshape(-1)
-        p = np.ascontiguousarray(p, dtype=float).reshape(-1)
-        w = np.asfortranarray(w, dtype=float)
-        for label, arr, size in (("x0", x, n_x), ("p", p, self.n_p)):
-            if arr.size != size:
-                raise InputError(f"{label} needs {size} numbers, got {arr.size}")
-        if w.shape != (n_w, n_rec):
-            raise InputError(f"w must have shape ({n_w}, {n_rec}), got {w.shape}")
-        w_flat = np.ascontiguousarray(w.reshape(-1, order="F"))
+        x, p, w_flat = self._inputs(x0, p, w)
         nat = self.native
         if nat.split is not None or nat.driver is not None:
             out = np.empty(n_y * n_rec)  # written by the driver: no NaN pass over all of it (4 % of a run)
@@ -552,6 +575,59 @@ class CompiledLoop:
             x, x_next = x_next, x
             k += 1
         return out.reshape(n_y, n_rec, order="F")
+
+    def _inputs(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A run's initial state, parameters and per-step inputs checked and laid out as the
+        drivers read them (contiguous; ``w`` step after step)."""
+        x = np.array(x0, dtype=float).reshape(-1)
+        p = np.ascontiguousarray(p, dtype=float).reshape(-1)
+        w = np.asfortranarray(w, dtype=float)
+        for label, arr, size in (("x0", x, self.n_x), ("p", p, self.n_p)):
+            if arr.size != size:
+                raise InputError(f"{label} needs {size} numbers, got {arr.size}")
+        if w.shape != (self.n_w, self.steps + 1):
+            raise InputError(f"w must have shape ({self.n_w}, {self.steps + 1}), got {w.shape}")
+        return x, p, np.ascontiguousarray(w.reshape(-1, order="F"))
+
+    def lane_driver(self, lanes: int) -> lanes_mod.LaneDriver | None:
+        """This loop's step over ``lanes`` lanes, compiled on first use; None where its runs go
+        one at a time (``lanes`` 1, a step that is not an SX function, no compiler)."""
+        if lanes == 1:
+            return None
+        key = (self.tag, jit_enabled(), lanes)
+        if key not in _laned:
+            _laned[key] = _lane_native(self.spec, self.dt, self.tag, self.native, lanes)
+        return _laned[key]
+
+    def simulate_many(self, runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+                      lanes: int | None = None) -> list[np.ndarray]:  # fmt: skip
+        """:meth:`simulate` of each ``(x0, p, w)``, ``lanes`` runs at a time in SIMD lanes
+        (:mod:`elsync.sim.lanes`; default: this CPU's width, ``ELSYNC_LANES``; 1: one run at a
+        time). Each run's signals are its scalar run's, bit for bit (but for which zero
+        ``fmin``/``fmax`` return when given both); a run that diverges stops where its scalar run
+        does, the others go on."""
+        width = lanes_mod.default_lanes() if lanes is None else lanes_mod.check_lanes(lanes)
+        driver = self.lane_driver(width) if len(runs) > 1 else None
+        if driver is None:
+            return [self.simulate(*run) for run in runs]
+        n_rec, n_y = self.steps + 1, self.n_y
+        split = self.native.split
+        out: list[np.ndarray] = []
+        for start in range(0, len(runs), width):
+            group = [self._inputs(*run) for run in runs[start : start + width]]
+            ys = [np.empty(n_y * n_rec) for _ in group]
+            if split is not None:
+                n_lead = split.plan.n_lead
+                s = [_lead_pass(self.lead_key, split, x[:n_lead], p, self.time) for x, p, _ in group]
+                x0 = [np.ascontiguousarray(x[n_lead:]) for x, _, _ in group]
+            else:
+                s, x0 = None, [x for x, _, _ in group]
+            done = driver(x0, self.time, [w for _, _, w in group], [p for _, p, _ in group], ys, s)
+            for y, k in zip(ys, done, strict=True):  # (written signal by signal: what the metrics read)
+                y = y.reshape(n_y, n_rec)
+                y[:, int(k) :] = np.nan
+                out.append(y)
+        return out
 
     def dataset(self, y: np.ndarray, attrs: dict) -> xr.Dataset:
         """Split the stacked output into a labelled dataset; raise on the first non-finite value,
@@ -596,6 +672,10 @@ class CompiledLoop:
         """The run as a CF dataset (:mod:`elsync.sim.cf`): a signal over DOFs of different units
         recorded as one variable per unit."""
         import xarray
+
+        from elsync._xarray import defer_dask
+
+        defer_dask()  # (xarray imports dask.array for its type otherwise: most of a first dataset's time)
 
         blocks: dict[str, list[tuple[Signal, np.ndarray]]] = {}
         offset = 0

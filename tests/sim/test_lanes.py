@@ -1,0 +1,188 @@
+"""SIMD lanes (:mod:`elsync.sim.lanes`): each run in a lane is its scalar run, bit for bit.
+
+The oracle is CasADi's own generated C of the same step, compiled as every scalar run is; the
+lanes' C is written from the step's instruction list by elsync. They agree on every bit of every
+signal at every step, but for one thing C leaves to the compiler: which zero ``fmin``/``fmax``
+return given +0 and −0 (GCC may swap their operands, equal numbers either way).
+"""
+
+import json
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from elsync.analysis.metrics import run_metrics, run_metrics_many
+from elsync.batch import run_batch
+from elsync.errors import InputError, SimulationDiverged
+from elsync.scenario import load_scenario
+from elsync.sim import lanes
+from elsync.sim.compile import compile_functions
+from elsync.sim.run import prepare
+from elsync.sweeps import Task, execute
+
+
+def same_bits(a: np.ndarray, b: np.ndarray, zeros: bool = False) -> np.ndarray:
+    """Where ``a`` and ``b`` hold the same double (any NaN matches any NaN; ``zeros``: +0 and −0
+    match)."""
+    same = (a.view(np.int64) == b.view(np.int64)) | (np.isnan(a) & np.isnan(b))
+    return same | ((a == 0) & (b == 0)) if zeros else same
+
+
+def every_operation() -> tuple[ca.Function, list[bool]]:
+    """A step using every operation the lanes translate, the sine and cosine of one value (one
+    ``sincos``) and in place; which outputs are an ``fmin``/``fmax``."""
+    x, t, w, p = ca.SX.sym("x", 3), ca.SX.sym("t"), ca.SX.sym("w"), ca.SX.sym("p", 2)
+    a, b, c = x[0], x[1], x[2]
+    exprs = [
+        a + b, a - b, a * b, a / b, -a, 2 * a, a * a, 1 / a, ca.fabs(a), a < b, a <= b, a == b, a != b,
+        ca.logic_not(c), ca.logic_and(a, b), ca.logic_or(a, b), ca.if_else(c, a, b, True), ca.sqrt(a),
+        ca.sin(a), ca.cos(a), ca.tan(a), ca.asin(a), ca.acos(a), ca.atan(a), ca.exp(a), ca.log(a), ca.sinh(a),
+        ca.cosh(a), ca.tanh(a), ca.asinh(a), ca.acosh(a), ca.atanh(a), ca.erf(a), ca.floor(a), ca.ceil(a),
+        ca.sign(a), ca.log1p(a), ca.expm1(a), a**b, a**3, ca.atan2(a, b), ca.fmod(a, b), ca.copysign(a, b),
+        ca.hypot(a, b), ca.sin(b * t) + ca.cos(b * t), ca.cos(ca.sin(c)), a * w + p[0] - p[1] * t, ca.fmin(a, b),
+        ca.fmax(a, b),
+    ]  # fmt: skip
+    minmax = [False] * (len(exprs) - 2) + [True, True]
+    return ca.Function("every_op", [x, t, w, p], [0.5 * x + w, ca.vertcat(*exprs)]), minmax
+
+
+def test_every_operation_equals_casadis_compiled_code_bit_for_bit():
+    """Random and special inputs (±0, ±inf, NaN, subnormal, equal operands) in 1–4 of 4 lanes."""
+    step, minmax = every_operation()
+    assert lanes._sincos_pairs(step)  # the sine and cosine of one value go in one call
+    (scalar,), lib = compile_functions([step])
+    assert lib is not None
+    driver = lanes.LaneDriver(lanes.lane_library([step], 4), step.name(), 4)
+    rng = np.random.default_rng(0)
+    special = np.array([0.0, -0.0, 1.0, -1.0, np.nan, np.inf, -np.inf, 0.5, 2.0, -2.5, 1e-310, 3e300])
+    n_y = step.nnz_out(1)
+    for trial in range(400):
+        m = int(rng.integers(1, 5))
+        xs = [rng.choice(special, 3) if rng.random() < 0.5 else rng.normal(size=3) * 3 for _ in range(m)]
+        if trial % 5 == 0:
+            for x in xs:
+                x[1] = x[0]
+        ps, ws = [rng.normal(size=2) for _ in range(m)], [rng.normal(size=1) for _ in range(m)]
+        t = rng.normal(size=1)
+        ys = [np.empty(n_y) for _ in range(m)]
+        driver(xs, t, ws, ps, ys)
+        for x, w, p, y in zip(xs, ws, ps, ys, strict=True):
+            ref = np.asarray(scalar(x, t[0], w, p)[1], dtype=float).ravel()
+            exact = same_bits(y, ref)
+            assert (exact | (same_bits(y, ref, zeros=True) & minmax)).all(), (x, np.flatnonzero(~exact))
+
+
+def test_a_step_that_is_not_an_sx_function_is_not_laned():
+    x = ca.MX.sym("x")
+    with pytest.raises(lanes.NotLaneable, match="MXFunction"):
+        lanes.lane_step_source(ca.Function("f", [x], [2 * x]), 4)
+
+
+@pytest.fixture(scope="module")
+def noisy_runs():
+    """A ship loop with noise and wild points: each run its own streams."""
+    sc = load_scenario("paper/noise", {"t_end": 4.0, "steady_window": [2.0, 4.0], "noise.wild_probability": 0.02})
+    prepared = [prepare(sc, "kinematic", seed) for seed in range(7)]
+    return prepared[0][0], [(x0, p, w) for _, x0, p, w in prepared]
+
+
+@pytest.mark.parametrize("width", [2, 4, 8])
+def test_lanes_equal_the_scalar_runs_bit_for_bit(noisy_runs, width):
+    """7 runs of different noise: full lanes and a ragged last batch."""
+    loop, runs = noisy_runs
+    assert loop.lane_driver(width) is not None
+    scalar = [loop.simulate(*run) for run in runs]
+    laned = loop.simulate_many(runs, lanes=width)
+    assert len({y.tobytes() for y in scalar}) == len(runs)  # (the runs do differ)
+    for y, ref in zip(laned, scalar, strict=True):
+        assert np.isfinite(ref).all()
+        assert y.tobytes() == ref.tobytes()
+
+
+@pytest.mark.parametrize(("scenario", "scheme"), [
+    ("paper/nominal", "dynamic"), ("robot/planar-nominal", "kinematic"), ("paper/nominal-sampled", "kinematic"),
+])  # fmt: skip
+def test_lanes_over_gains_and_initial_states(scenario, scheme):
+    """Runs that differ in every parameter (gains, models, the leader's: its pass per lane) and
+    initial state, in a split loop, an arm, and a sampled loop (its joint step)."""
+    runs, loop = [], None
+    for i in range(3):
+        sc = load_scenario(scenario, {"t_end": 2.0, "steady_window": [1.0, 2.0]})
+        loop, x0, p, w = prepare(sc, scheme, i)
+        runs.append((x0 * (1 + 0.05 * i), p * (1 + 0.02 * i), w))
+    assert loop.lane_driver(4) is not None
+    for y, run in zip(loop.simulate_many(runs, lanes=4), runs, strict=True):
+        ref = loop.simulate(*run)
+        assert np.isfinite(ref).all()
+        assert y.tobytes() == ref.tobytes()
+
+
+def test_a_lane_that_diverges_stops_where_its_scalar_run_does():
+    """One run's gains make it blow up (dynamic Kp = 1e12: beyond RK4's stability); it is
+    recorded to the step its scalar run is, NaN after, and the other lanes go on."""
+    fields = {"t_end": 4.0, "steady_window": [2.0, 4.0]}
+    ok = load_scenario("paper/noise", fields)
+    wild = load_scenario("paper/noise", fields | {"schemes.dynamic.gains.Kp": 1e12})
+    prepared = [prepare(ok, "dynamic", 0), prepare(wild, "dynamic", 1), prepare(ok, "dynamic", 2)]
+    loop = prepared[0][0]
+    assert all(q[0] is loop for q in prepared)
+    mixed = [(x0, p, w) for _, x0, p, w in prepared]
+    laned = loop.simulate_many(mixed, lanes=4)
+    scalar = [loop.simulate(*run) for run in mixed]
+    stop = int(np.argmax(~np.isfinite(scalar[1]).all(axis=0)))
+    assert 0 < stop < loop.steps - 2
+    for y, ref in zip(laned, scalar, strict=True):
+        assert same_bits(y, ref).all()
+    assert np.isnan(laned[1][:, stop + 2 :]).all() and np.isfinite(laned[2]).all()
+
+
+def test_metrics_batch_and_sweep_records_are_the_scalar_ones(noisy_runs, tmp_path):
+    """The paths users take: run_metrics_many, run_batch and a sweep's worker, lanes against
+    one run at a time; a refused task in the middle is recorded, the others run."""
+    sc = load_scenario("paper/noise", {"t_end": 4.0, "steady_window": [2.0, 4.0]})
+    runs = [(sc, "dynamic", seed) for seed in range(5)]
+    laned = run_metrics_many(runs, lanes=4)
+    assert json.dumps(laned) == json.dumps([run_metrics(sc, "dynamic", seed) for seed in range(5)])  # (NaN == NaN)
+    grid = {"schemes.kinematic.gains.L2": [0.5, 1.0]}
+    a = run_batch("paper/noise", seeds=3, grid=grid, lanes=1).load()
+    b = run_batch("paper/noise", seeds=3, grid=grid, lanes=4).load()
+    assert a.identical(b)
+    source = str(tmp_path / "s.toml")
+    (tmp_path / "s.toml").write_text(sc.to_toml())
+    tasks = [Task(source, "kinematic", seed) for seed in range(3)]
+    tasks.insert(1, Task(source, "kinematic", 0, (("schemes.kinematic.gains.L2", -1.0),)))
+    records = {}
+    for width in (1, 4):
+        out = tmp_path / f"w{width}"
+        assert sorted(execute(tasks, str(out), lanes=width)) == sorted(t.run_id for t in tasks)
+        failed = json.loads((out / "runs" / tasks[1].run_id / "failed.json").read_text())
+        assert "L2" in failed["reason"]
+        records[width] = [json.loads((out / "runs" / t.run_id / "metrics.json").read_text()) for t in tasks[::2]]
+        for r in records[width]:
+            r.pop("worker_pid")
+    assert json.dumps(records[1]) == json.dumps(records[4])
+
+
+def test_a_diverging_run_in_a_batch_is_its_own_failure():
+    sc = load_scenario("paper/noise", {"t_end": 4.0, "steady_window": [2.0, 4.0]})
+    wild = load_scenario("paper/noise", {"t_end": 4.0, "steady_window": [2.0, 4.0], "schemes.dynamic.gains.Kp": 1e12})
+    results = run_metrics_many([(sc, "dynamic", 0), (wild, "dynamic", 0), (sc, "dynamic", 1)], lanes=4)
+    assert isinstance(results[1], SimulationDiverged)
+    assert json.dumps([results[0], results[2]]) == json.dumps([run_metrics(sc, "dynamic", s) for s in (0, 1)])
+
+
+@pytest.mark.parametrize("bad", [0, 3, 128, True, 2.0, "4"])
+def test_a_lane_width_that_is_not_a_power_of_two_is_refused(bad):
+    with pytest.raises(InputError, match="lanes must be a power of two from 1 to 64"):
+        lanes.check_lanes(bad)
+
+
+def test_elsync_lanes_sets_the_default_width(monkeypatch):
+    monkeypatch.setenv("ELSYNC_LANES", "2")
+    assert lanes.default_lanes() == 2
+    monkeypatch.setenv("ELSYNC_LANES", "three")
+    with pytest.raises(InputError, match="ELSYNC_LANES must be a power of two"):
+        lanes.default_lanes()
+    monkeypatch.delenv("ELSYNC_LANES")
+    assert lanes.default_lanes() == lanes.isa()[0] in (2, 4, 8)
