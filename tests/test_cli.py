@@ -20,7 +20,7 @@ def test_run_writes_result_and_metrics(tmp_path):
     for key in ("coordination_error_bound", "coordination_error_rms", "coordination_velocity_error_bound",
                 "estimation_position_bound", "estimation_velocity_bound", "tau_peak", "tau_rms"):
         assert len(m[key]) == 3, key
-    ds = xr.open_dataset(out / "result.nc", engine="h5netcdf")
+    ds = xr.open_dataset(out / "result.nc", engine="netcdf4")
     for var in ("leader_position", "leader_velocity", "follower_position", "follower_velocity",
                 "leader_position_estimate", "leader_velocity_estimate", "tau", "e_hat", "s_hat"):
         assert per_dof(ds, var).dims == ("time", "dof"), var
@@ -58,7 +58,7 @@ def test_arm_run_and_arm_input_errors(tmp_path):
     res = runner.invoke(app, ["run", "robot/planar-nominal", "--scheme", "kinematic", "--out", str(out),
                               "--set", "t_end=4", "--set", "steady_window=[2.0, 4.0]"])  # fmt: skip
     assert res.exit_code == 0, res.output
-    ds = xr.open_dataset(out / "result.nc", engine="h5netcdf")
+    ds = xr.open_dataset(out / "result.nc", engine="netcdf4")
     assert list(ds.dof.values) == ["x", "z"] and list(ds.joint.values) == ["joint1", "joint2"]
     assert per_dof(ds, "tau").dims == ("time", "joint") and ds.follower_joints.dims == ("time", "joint")
     assert ds.follower_position.attrs["units"] == "m" and (out / "errors.png").exists()

@@ -28,7 +28,7 @@ def test_metrics_of_a_dataset_are_the_run_s_own_and_survive_its_file(ships, tmp_
     for key in ("coordination_error_region", "tau_rms", "estimation_velocity_bound", "settling_time"):
         assert m[key] == ref[key]
     elsync.save(ds, tmp_path / "r.nc")
-    again = elsync.metrics(xr.load_dataset(tmp_path / "r.nc", engine="h5netcdf"))
+    again = elsync.metrics(xr.load_dataset(tmp_path / "r.nc", engine="netcdf4"))
     assert again["coordination_error_region"] == m["coordination_error_region"]
     with pytest.raises(InputError, match="no scenario, scheme, seed attribute"):
         elsync.metrics(ds.drop_attrs())

@@ -89,8 +89,8 @@ def run_batch(
     With ``signals=True`` every run's signals are added as ``(run, time, …)`` variables, split by
     unit as a run's are (:func:`elsync.per_dof` gives one over ``(run, time, dof)``). Runs of
     one structure go ``lanes`` at a time in SIMD lanes (:mod:`elsync.sim.lanes`; default: this
-    CPU's width; 1: one at a time), with the same numbers bit for bit. The first run that fails
-    (refused, diverged) raises.
+    CPU's width; 1: one at a time), with the same numbers bit for bit. A run that fails (refused,
+    diverged) raises, the first in order (after every run, without signals).
     """
     if isinstance(seeds, bool) or (isinstance(seeds, int) and seeds < 1):
         raise InputError(f"seeds must be a positive count or a list of seeds, got {seeds!r}")
@@ -127,19 +127,26 @@ def run_batch(
 
 def _with_signals(runs: list[tuple[Scenario, dict, int]], scheme: str, lanes: int,
                   tick: Callable[..., None]) -> tuple[list[dict], list[xr.Dataset]]:  # fmt: skip
-    """Every run's metrics and dataset (``lanes`` runs of one structure at a time)."""
+    """Every run's metrics and dataset (consecutive runs of one structure ``lanes`` at a time)."""
     records, full = [], []
-    for start in range(0, len(runs), lanes):
-        chunk = runs[start : start + lanes]
-        prepared = [prepare(sc, scheme, seed) for sc, _, seed in chunk]
-        loops = {id(loop) for loop, *_ in prepared}
-        if len(loops) == 1:
-            ys = prepared[0][0].simulate_many([(x0, p, w) for _, x0, p, w in prepared], lanes=lanes)
-        else:  # (a grid over a structural field: runs of different loops)
-            ys = [loop.simulate(x0, p, w) for loop, x0, p, w in prepared]
-        for (sc, overrides, seed), (loop, *_), y in zip(chunk, prepared, ys, strict=True):
+    group: list[tuple[tuple[Scenario, dict, int], tuple]] = []
+
+    def flush() -> None:
+        if not group:
+            return
+        loop = group[0][1][0]
+        ys = loop.simulate_many([(x0, p, w) for _, (_, x0, p, w) in group], lanes=lanes)
+        for ((sc, overrides, seed), _), y in zip(group, ys, strict=True):
             ds = loop.dataset(y, attrs(sc, scheme=scheme_label(sc, scheme), seed=int(seed)))
             records.append(coordination_metrics(ds, sc, scheme, seed) | {"overrides": overrides})
             full.append(ds.drop_attrs(deep=False))  # (the variables keep theirs: units, dof_signal)
             tick()
+        group.clear()
+
+    for run in runs:
+        prepared = prepare(run[0], scheme, run[2])
+        if group and (group[0][1][0] is not prepared[0] or len(group) == lanes):
+            flush()
+        group.append((run, prepared))
+    flush()
     return records, full

@@ -666,7 +666,7 @@ def animate(
     if not source.is_file():
         raise InputError(f"{source} does not exist: RUN_DIR must be a folder elsync run wrote (its result.nc)")
     try:
-        ds = xr.load_dataset(source, engine="h5netcdf")
+        ds = xr.load_dataset(source, engine="netcdf4")
     except (OSError, ValueError) as exc:
         raise InputError(f"{source} is not a run's result.nc ({exc})") from None
     target = out or run_dir / "animation.gif"

@@ -73,9 +73,10 @@ def _tune_malloc() -> None:
 
 
 def execute(tasks: list[Task], out: str, lanes: int | None = None) -> list[str]:
-    """Run tasks, writing each run's metrics as soon as it finishes (called on a worker; a batch
-    of tasks per Dask task keeps the scheduler's overhead per run small). Runs of one structure
-    go ``lanes`` at a time in SIMD lanes (default: the worker's CPU's width)."""
+    """Run tasks, writing each run's metrics (or its failure) as soon as its lanes are done
+    (called on a worker; a batch of tasks per Dask task keeps the scheduler's overhead per run
+    small). Runs of one structure go ``lanes`` at a time in SIMD lanes (default: the worker's
+    CPU's width)."""
     from elsync.analysis.metrics import run_metrics_many
     from elsync.scenario import load_scenario
 

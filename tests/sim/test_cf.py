@@ -24,7 +24,7 @@ ARM = {"t_end": 10.0, "steady_window": [6.0, 10.0]}
 def ship(tmp_path_factory):
     ds = elsync.run("paper/force", scheme="kinematic", **SHIP)  # a disturbance signal recorded too
     path = elsync.save(ds, tmp_path_factory.mktemp("cf") / "result.nc")
-    return ds, xr.load_dataset(path, engine="h5netcdf")
+    return ds, xr.load_dataset(path, engine="netcdf4")
 
 
 @pytest.fixture(scope=shared)

@@ -13,16 +13,17 @@ from elsync.sim.cf import per_dof
 def no_compiler(monkeypatch, tmp_path):
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path / "cache"))
-    saved = dict(jit._memory), dict(loop_module._compiled), jit._warned
+    saved = dict(jit._memory), dict(loop_module._compiled), set(jit._warned)
     jit._memory.clear()
     loop_module._compiled.clear()
     loop_module._cache.clear()
-    jit._warned = False
+    jit._warned.clear()
     yield
     jit._memory.update(saved[0])
     loop_module._compiled.clear()
     loop_module._compiled.update(saved[1])
-    jit._warned = saved[2]
+    jit._warned.clear()
+    jit._warned.update(saved[2])
     loop_module._cache.clear()
 
 

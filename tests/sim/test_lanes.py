@@ -40,25 +40,29 @@ def every_operation() -> tuple[ca.Function, list[bool]]:
         ca.sin(a), ca.cos(a), ca.tan(a), ca.asin(a), ca.acos(a), ca.atan(a), ca.exp(a), ca.log(a), ca.sinh(a),
         ca.cosh(a), ca.tanh(a), ca.asinh(a), ca.acosh(a), ca.atanh(a), ca.erf(a), ca.floor(a), ca.ceil(a),
         ca.sign(a), ca.log1p(a), ca.expm1(a), a**b, a**3, ca.atan2(a, b), ca.fmod(a, b), ca.copysign(a, b),
-        ca.hypot(a, b), ca.sin(b * t) + ca.cos(b * t), ca.cos(ca.sin(c)), a * w + p[0] - p[1] * t, ca.fmin(a, b),
-        ca.fmax(a, b),
+        ca.hypot(a, b), ca.sin(b * t) + ca.cos(b * t), ca.cos(ca.sin(c)), a * w + p[0] - p[1] * t, a**2.5,
+        ca.sin(a * b), ca.cos(ca.sqrt(a * b)),  # (the cosine of another value in the sine's register)
+        ca.fmin(a, b), ca.fmax(a, b),
     ]  # fmt: skip
     minmax = [False] * (len(exprs) - 2) + [True, True]
     return ca.Function("every_op", [x, t, w, p], [0.5 * x + w, ca.vertcat(*exprs)]), minmax
 
 
-def test_every_operation_equals_casadis_compiled_code_bit_for_bit():
-    """Random and special inputs (±0, ±inf, NaN, subnormal, equal operands) in 1–4 of 4 lanes."""
+def check_every_operation(width: int, trials: int = 400) -> None:
+    """Random and special inputs (±0, ±inf, NaN, subnormal, equal operands) in 1 to ``width``
+    lanes, against CasADi's compiled code."""
     step, minmax = every_operation()
+    ops = {step.instruction_id(k) for k in range(step.n_instructions())}
+    assert {ca.OP_CONSTPOW, ca.OP_POW, ca.OP_IF_ELSE_ZERO, ca.OP_SIN, ca.OP_COS} <= ops
     assert lanes._sincos_pairs(step)  # the sine and cosine of one value go in one call
     (scalar,), lib = compile_functions([step])
     assert lib is not None
-    driver = lanes.LaneDriver(lanes.lane_library([step], 4), step.name(), 4)
-    rng = np.random.default_rng(0)
+    driver = lanes.LaneDriver(lanes.lane_library([step], width), step.name(), width)
+    rng = np.random.default_rng(width)
     special = np.array([0.0, -0.0, 1.0, -1.0, np.nan, np.inf, -np.inf, 0.5, 2.0, -2.5, 1e-310, 3e300])
     n_y = step.nnz_out(1)
-    for trial in range(400):
-        m = int(rng.integers(1, 5))
+    for trial in range(trials):
+        m = int(rng.integers(1, width + 1))
         xs = [rng.choice(special, 3) if rng.random() < 0.5 else rng.normal(size=3) * 3 for _ in range(m)]
         if trial % 5 == 0:
             for x in xs:
@@ -71,6 +75,58 @@ def test_every_operation_equals_casadis_compiled_code_bit_for_bit():
             ref = np.asarray(scalar(x, t[0], w, p)[1], dtype=float).ravel()
             exact = same_bits(y, ref)
             assert (exact | (same_bits(y, ref, zeros=True) & minmax)).all(), (x, np.flatnonzero(~exact))
+
+
+@pytest.mark.parametrize("width", [2, 4, 8])
+def test_every_operation_equals_casadis_compiled_code_bit_for_bit(width):
+    check_every_operation(width)
+
+
+def has_fma() -> bool:
+    try:
+        return "fma" in open("/proc/cpuinfo").read().split()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not has_fma(), reason="no FMA on this CPU")
+def test_bit_for_bit_with_a_compiler_that_has_fma(monkeypatch, tmp_path):
+    """$CC with -mfma: gcc would fuse a*b+c into one rounding (first shown to change a result
+    here); the flags keep both codes from it, so the lanes still give the scalar bits."""
+    from elsync.sim import compile as jit
+
+    monkeypatch.setenv("CC", "cc -mfma")
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(jit, "_memory", {})
+    a, b, c = ca.SX.sym("a"), ca.SX.sym("b"), ca.SX.sym("c")
+    fused = ca.Function("fused", [a, b, c], [a * b + c])
+    cg = ca.CodeGenerator("fused.c", {"with_header": False})
+    cg.add(fused)
+    contracting = tuple(f for f in jit.FLAGS if f != "-ffp-contract=off")
+    lib = jit.build_library("fused", cg.dump(), contracting)
+    assert float(ca.external("fused", str(lib))(0.1, 10.0, -1.0)) != 0.0  # the fused rounding
+    (plain,), _ = jit.compile_functions([fused])
+    assert float(plain(0.1, 10.0, -1.0)) == 0.1 * 10.0 - 1.0
+    check_every_operation(4, trials=100)
+
+
+def test_a_cosine_of_another_value_in_the_sines_register_is_not_paired_with_it():
+    """``sin(v)``, then ``cos(sqrt(v))``: CasADi computes ``sqrt(v)`` into ``v``'s register, so
+    the cosine reads the sine's register but not its value (one ``sincos`` would give cos(v))."""
+    x, t, w, p = ca.SX.sym("x", 2), ca.SX.sym("t"), ca.SX.sym("w", 0), ca.SX.sym("p", 0)
+    v = x[0] * x[1]
+    step = ca.Function("trap", [x, t, w, p], [x, ca.vertcat(ca.sin(v), ca.cos(ca.sqrt(v)))])
+    ops = [step.instruction_id(k) for k in range(step.n_instructions())]
+    k, j = ops.index(ca.OP_SIN), ops.index(ca.OP_COS)
+    assert step.instruction_input(k) == step.instruction_input(j)  # the trap is there
+    assert not lanes._sincos_pairs(step)
+    (scalar,), _ = compile_functions([step])
+    driver = lanes.LaneDriver(lanes.lane_library([step], 4), step.name(), 4)
+    xs = [np.array([0.3, 2.0]), np.array([1.5, -1.1]), np.array([4.0, 4.0])]
+    ys = [np.empty(2) for _ in xs]
+    driver(xs, np.zeros(1), [np.empty(0)] * 3, [np.empty(0)] * 3, ys)
+    for x0, y in zip(xs, ys, strict=True):
+        assert same_bits(y, np.asarray(scalar(x0, 0.0, [], [])[1], dtype=float).ravel()).all()
 
 
 def test_a_step_that_is_not_an_sx_function_is_not_laned():
@@ -118,23 +174,44 @@ def test_lanes_over_gains_and_initial_states(scenario, scheme):
         assert y.tobytes() == ref.tobytes()
 
 
-def test_a_lane_that_diverges_stops_where_its_scalar_run_does():
-    """One run's gains make it blow up (dynamic Kp = 1e12: beyond RK4's stability); it is
-    recorded to the step its scalar run is, NaN after, and the other lanes go on."""
+def test_lanes_that_diverge_stop_where_their_scalar_runs_do():
+    """Runs whose gains make them blow up (dynamic Kp = 1e12: beyond RK4's stability) and one
+    that starts non-finite, in lane 0 and beside finite runs, and a group of lanes that all
+    diverge: each recorded to the step its scalar run is, NaN after; the others go on."""
     fields = {"t_end": 4.0, "steady_window": [2.0, 4.0]}
     ok = load_scenario("paper/noise", fields)
     wild = load_scenario("paper/noise", fields | {"schemes.dynamic.gains.Kp": 1e12})
-    prepared = [prepare(ok, "dynamic", 0), prepare(wild, "dynamic", 1), prepare(ok, "dynamic", 2)]
+    prepared = [prepare(wild, "dynamic", 1), prepare(ok, "dynamic", 0), prepare(ok, "dynamic", 2),
+                prepare(wild, "dynamic", 3)]  # fmt: skip
     loop = prepared[0][0]
     assert all(q[0] is loop for q in prepared)
-    mixed = [(x0, p, w) for _, x0, p, w in prepared]
-    laned = loop.simulate_many(mixed, lanes=4)
-    scalar = [loop.simulate(*run) for run in mixed]
-    stop = int(np.argmax(~np.isfinite(scalar[1]).all(axis=0)))
-    assert 0 < stop < loop.steps - 2
-    for y, ref in zip(laned, scalar, strict=True):
-        assert same_bits(y, ref).all()
-    assert np.isnan(laned[1][:, stop + 2 :]).all() and np.isfinite(laned[2]).all()
+    runs = [(x0, p, w) for _, x0, p, w in prepared]
+    start_nan = runs[2][0].copy()
+    start_nan[-1] = np.nan  # (a follower's controller state: the leader's pass is not touched)
+    runs.insert(2, (start_nan, runs[2][1], runs[2][2]))
+    for group in (runs[:4], [runs[0], runs[2], runs[4]]):
+        laned = loop.simulate_many(group, lanes=4)
+        for y, run in zip(laned, group, strict=True):
+            ref = loop.simulate(*run)
+            assert same_bits(y, ref).all()
+    stops = [int(np.argmax(~np.isfinite(loop.simulate(*run)).all(axis=0))) for run in runs]
+    assert stops[2] == 0 and 0 < stops[0] < loop.steps - 2 and 0 < stops[4] < loop.steps - 2
+    assert np.isfinite(loop.simulate(*runs[1])).all()
+
+
+def test_runs_whose_lanes_fail_are_run_one_at_a_time(monkeypatch):
+    """An error of the lanes themselves (a library that does not load) costs no run: each is
+    run alone, with its own result."""
+    from elsync.sim.loop import CompiledLoop
+
+    sc = load_scenario("paper/noise", {"t_end": 4.0, "steady_window": [2.0, 4.0]})
+    expected = json.dumps([run_metrics(sc, "kinematic", seed) for seed in range(3)])
+
+    def broken(self, runs, lanes=None):
+        raise OSError("file too short")
+
+    monkeypatch.setattr(CompiledLoop, "simulate_many", broken)
+    assert json.dumps(run_metrics_many([(sc, "kinematic", seed) for seed in range(3)], lanes=4)) == expected
 
 
 def test_metrics_batch_and_sweep_records_are_the_scalar_ones(noisy_runs, tmp_path):
@@ -172,9 +249,9 @@ def test_a_diverging_run_in_a_batch_is_its_own_failure():
     assert json.dumps([results[0], results[2]]) == json.dumps([run_metrics(sc, "dynamic", s) for s in (0, 1)])
 
 
-@pytest.mark.parametrize("bad", [0, 3, 128, True, 2.0, "4"])
+@pytest.mark.parametrize("bad", [0, 3, 32, True, 2.0, "4"])
 def test_a_lane_width_that_is_not_a_power_of_two_is_refused(bad):
-    with pytest.raises(InputError, match="lanes must be a power of two from 1 to 64"):
+    with pytest.raises(InputError, match="lanes must be a power of two from 1 to 16"):
         lanes.check_lanes(bad)
 
 

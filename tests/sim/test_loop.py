@@ -73,7 +73,7 @@ def test_slots_pack_by_name_and_report_missing():
 
 
 def test_save_writes_what_to_netcdf_writes_without_importing_dask_distributed(tmp_path):
-    """``elsync.sim.run.save`` goes through xarray's h5netcdf store (``to_netcdf`` imports
+    """``elsync.sim.run.save`` goes through xarray's netCDF4 store (``to_netcdf`` imports
     dask.distributed to choose a lock): the same dataset read back, in a process where nothing
     imported distributed."""
     import subprocess
@@ -85,10 +85,21 @@ from elsync.sim.run import run, save
 ds = run("paper/nominal", t_end=2.0, steady_window=[1.0, 2.0])
 save(ds, {str(tmp_path / "a.nc")!r})
 assert "distributed" not in sys.modules, "save imported dask.distributed"
-ds.to_netcdf({str(tmp_path / "b.nc")!r}, engine="h5netcdf")
-a = xr.load_dataset({str(tmp_path / "a.nc")!r}, engine="h5netcdf")
-b = xr.load_dataset({str(tmp_path / "b.nc")!r}, engine="h5netcdf")
+ds.to_netcdf({str(tmp_path / "b.nc")!r}, engine="netcdf4")
+a = xr.load_dataset({str(tmp_path / "a.nc")!r}, engine="netcdf4")
+b = xr.load_dataset({str(tmp_path / "b.nc")!r}, engine="netcdf4")
 assert a.identical(b) and a.identical(ds), "the files differ"
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def test_save_writes_a_dataset_of_dask_arrays_computed(tmp_path):
+    import dask.array as da
+    import xarray as xr
+
+    from elsync.sim.run import save
+
+    ds = xr.Dataset({"a": ("x", da.arange(6.0, chunks=3))}, attrs={"note": "chunked"})
+    back = xr.load_dataset(save(ds, tmp_path / "d.nc"), engine="netcdf4")
+    assert back.identical(ds.compute())

@@ -216,12 +216,18 @@ def run_metrics_many(
         if not group:
             return
         loop = group[0][1][0]
-        ys = loop.simulate_many([(x0, p, w) for _, (_, x0, p, w, _) in group], lanes=width)
-        for (i, (_, _, _, _, context)), y in zip(group, ys, strict=True):
+        runs = [(x0, p, w) for _, (_, x0, p, w, _) in group]
+        try:
+            ys: list[Any] = loop.simulate_many(runs, lanes=width)
+        except Exception:  # (the lanes failed: each run alone, its own error its own record)
+            ys = [None] * len(runs)
+        for (i, (_, _, _, _, context)), run, y in zip(group, runs, ys, strict=True):
+            result: dict | Exception
             try:
-                settle(i, _metrics_of(loop, y, *context))
+                result = _metrics_of(loop, loop.simulate(*run) if y is None else y, *context)
             except Exception as exc:  # (the caller raises it or records it)
-                settle(i, exc)
+                result = exc
+            settle(i, result)
         group.clear()
 
     for i, (sc, scheme, seed) in enumerate(runs):

@@ -309,6 +309,10 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
         with atomic(path) as tmp:
             fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
         if path.suffix == ".png":
+            # the layout the PNG was drawn with, kept: laying the figure out again for the SVG
+            # was a fifth of a study figure's time (the tick labels' extents, axis by axis)
+            if fig.get_layout_engine() is not None:
+                fig.set_layout_engine("none")
             with atomic(path.with_suffix(".svg")) as tmp:
                 fig.savefig(tmp, format="svg")
     finally:

@@ -15,6 +15,7 @@ import shlex
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
 from pathlib import Path
 
@@ -25,13 +26,17 @@ from elsync._caches import register_mapping
 # hidden visibility (CASADI_SYMBOL_EXPORT keeps the entry points): CasADi's generated helpers
 # (casadi_fabs, casadi_sq) are extern, so under -fPIC every call went through the PLT; inlined,
 # a ship run is 5 % faster, bit for bit equal
-FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+# -ffp-contract=off: no a*b+c fused into one rounding where the target has FMA (gcc's default
+# otherwise), so that a run's numbers do not depend on $CC's -march, and SIMD lanes
+# (elsync.sim.lanes) give the same bits
+FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
+         "-DGCC_HASCLASSVISIBILITY")  # fmt: skip
 # above this much C source (an arm's loop: ~2 MB) -O1: gcc's -O2 register allocation grows
 # faster than the function, and the -O1 code ran as fast (19 µs a right-hand side either way)
 LARGE_SOURCE = 400_000
 _memory: dict[str, tuple[list[ca.Function], Path]] = {}
 register_mapping(_memory)
-_warned = False
+_warned: set[str] = set()  # what was said instead, once each
 
 
 def cache_dir() -> Path:
@@ -115,11 +120,13 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None,
     return compiled, lib
 
 
-def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS) -> Path | None:
+VM = "running in CasADi's virtual machine (slower)"
+
+
+def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS, instead: str = VM) -> Path | None:
     """The shared library of C ``source`` compiled with ``flags``, cached on disk by their hash
     (written atomically: concurrent processes may build the same one); None, after a one-line
-    warning the first time, where no C compiler works."""
-    global _warned
+    warning the first time (saying what is done ``instead``), where no C compiler works."""
     digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
     lib = cache_dir() / f"{name}_{digest}.so"
     if lib.exists():
@@ -136,15 +143,15 @@ def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS) -> Pat
                            capture_output=True, text=True)  # fmt: skip
             os.replace(out, lib)
     except (OSError, subprocess.CalledProcessError) as exc:
-        if not _warned:
+        if instead not in _warned:
             detail = getattr(exc, "stderr", None) or str(exc)
             warnings.warn(
-                "elsync: C compilation unavailable, running in CasADi's virtual machine "
-                f"(slower): {detail.strip().splitlines()[-1] if detail.strip() else exc}",
+                f"elsync: C compilation unavailable, {instead}: "
+                f"{detail.strip().splitlines()[-1] if detail.strip() else exc}",
                 RuntimeWarning,
                 stacklevel=3,
             )
-            _warned = True
+            _warned.add(instead)
         return None
     return lib
 
@@ -155,6 +162,6 @@ def store_tagged(lib: Path, name: str, tag: str | None) -> None:
         return
     tagged = tagged_library(name, tag)
     if not tagged.exists():
-        tmp = tagged.with_suffix(f".{os.getpid()}.tmp")
+        tmp = tagged.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")  # (threads of a Dask worker)
         shutil.copyfile(lib, tmp)
         os.replace(tmp, tagged)

@@ -6,11 +6,21 @@ width), each instruction acting on ``L`` runs at once, and a driver steps ``L`` 
 structure (different seeds, gains, initial states: anything that is a parameter or a per-step
 input) over the horizon. Every instruction is the operation CasADi's own generated code does, in
 the same order: additions, multiplications, divisions, negation, ``fabs``, comparisons and
-selections lane-wise in the vector unit (IEEE-exact, contraction to FMA off), the library calls
-(``sin``, ``cos``, ``atan2``, ``fmin``, …) once per lane through the same libm. A run in a lane
-is therefore the scalar run bit for bit (tested), not to a tolerance. glibc's vector math library
-would make the calls cheaper, but its results differ from libm's in the last bits, and a sweep's
-run would then no longer be the run ``elsync run`` gives for the same seed.
+selections lane-wise in the vector unit (IEEE-exact; neither code contracts ``a*b+c`` into one
+rounding, :data:`~elsync.sim.compile.FLAGS`), the library calls (``sin``, ``cos``, ``atan2``,
+``fmin``, …) once per lane through the same libm, a sine and cosine of one value as one
+``sincos``. A run in a lane is therefore its scalar run bit for bit (tested on every shipped
+loop the lanes take, and on every operation against CasADi's compiled code), but for what C
+leaves to the compiler: which zero ``fmin``/``fmax`` return given +0 and −0, a NaN's sign, and a
+library call on a value gcc proves constant in the scalar code (``expm1`` of ``c || x``), which
+it folds with its own correctly rounded arithmetic where the lanes call libm; no shipped loop
+has those. glibc's vector math library would make the calls cheaper, but its results differ
+from libm's in the last bits, and a sweep's run would then no longer be the run ``elsync run``
+gives for the same seed.
+
+What the lanes do not take, runs one at a time: a step that is not an SX function (an arm's
+large step, whose RK4 stages call its right-hand side: the Puma's) or has an operation this
+module does not translate (:class:`NotLaneable`).
 
 A lane whose state becomes non-finite is recorded to that step, as a scalar run is, and stops
 being written; the others go on (lanes never mix). A batch shorter than ``L`` fills the spare
@@ -96,10 +106,11 @@ def default_lanes() -> int:
 
 
 def check_lanes(lanes: object, field: str = "lanes") -> int:
-    """``lanes`` as a width: a power of two from 1 to 64 (1: the scalar path)."""
-    if isinstance(lanes, bool) or not isinstance(lanes, int | np.integer) or not 1 <= lanes <= 64 \
+    """``lanes`` as a width: a power of two from 1 to 16 (1: the scalar path; wider vectors than
+    the CPU's are split by the compiler, and 64 lanes of the planar arm took 40 s to compile)."""
+    if isinstance(lanes, bool) or not isinstance(lanes, int | np.integer) or not 1 <= lanes <= 16 \
             or lanes & (lanes - 1):  # fmt: skip
-        raise InputError(f"{field} must be a power of two from 1 to 64 (1: one run at a time), got {lanes!r}")
+        raise InputError(f"{field} must be a power of two from 1 to 16 (1: one run at a time), got {lanes!r}")
     return int(lanes)
 
 
@@ -135,7 +146,7 @@ def lane_step_source(step: ca.Function, lanes: int) -> str:
             value = step.instruction_constant(k)
             c = repr(float(value)) if np.isfinite(value) else ("NAN" if np.isnan(value) else
                                                                ("INFINITY" if value > 0 else "-INFINITY"))  # fmt: skip
-            lines.append(f"  a{out[0]}=elsync_zero+{c};")
+            lines.append(f"  a{out[0]}=({c})-elsync_zero;")  # (c − (+0) is c, −0 included)
         elif op in _VECTOR:
             lines.append(f"  a{out[0]}={_VECTOR[op].format(*args)};")
         elif op in _CALLS:
@@ -181,14 +192,14 @@ def _prelude(lanes: int) -> str:
 #define ELSYNC_L {lanes}
 typedef double elsync_v __attribute__((vector_size({8 * lanes})));
 static const elsync_v elsync_zero = {{0}};
-typedef long elsync_m __attribute__((vector_size({8 * lanes}))); /* a comparison's lanes: all bits or none */
+typedef long long elsync_m __attribute__((vector_size({8 * lanes}))); /* a comparison's lanes: all bits or none */
 /* 1.0 where the mask is set (all bits), 0.0 elsewhere: C's 0/1 of a comparison */
 static inline elsync_v elsync_bool(elsync_m m) {{ return (elsync_v)(m & (elsync_m)(elsync_zero + 1.0)); }}
 /* c ? x : 0, lane by lane (the bits of x where c is set, +0.0 elsewhere) */
 static inline elsync_v elsync_select(elsync_m c, elsync_v x) {{ return (elsync_v)(c & (elsync_m)x); }}
 /* fabs: the sign bit cleared, as the scalar instruction does */
 static inline elsync_v elsync_fabs(elsync_v x) {{
-  return (elsync_v)((elsync_m)x & ((elsync_m){{0}} + 0x7fffffffffffffffL));
+  return (elsync_v)((elsync_m)x & ((elsync_m){{0}} + 0x7fffffffffffffffLL));
 }}
 static inline double elsync_sign(double x) {{ return x<0 ? -1 : x>0 ? 1 : x; }}
 #define ELSYNC_LANEWISE1(r, f, a) do {{ for (int l_ = 0; l_ < ELSYNC_L; ++l_) r[l_] = f(a[l_]); }} while (0)
@@ -234,7 +245,7 @@ CASADI_SYMBOL_EXPORT void {name}_run_lanes(long long m, const double* const* x0,
     for (i = 0; i < {n_p}; ++i) pv[i][l] = p[src[l]][i];
   }}
   for (k = 0; k < n && alive; ++k) {{
-    tv[0] = elsync_zero + t[k];
+    tv[0] = t[k] - elsync_zero;
     for (l = 0; l < ELSYNC_L; ++l) {{
       const double* wk = W[src[l]] + k * {n_w};
       for (i = 0; i < {n_w}; ++i) wv[i][l] = wk[i];
@@ -258,8 +269,7 @@ CASADI_SYMBOL_EXPORT void {name}_run_lanes(long long m, const double* const* x0,
 """
 
 
-# -O2 as the scalar code, no contraction of a*b+c into one rounding (the scalar code has none)
-LANE_FLAGS = (*FLAGS, "-ffp-contract=off")
+LANE_FLAGS = FLAGS  # -O2 and no contraction of a*b+c into one rounding, as the scalar code
 
 
 class LaneDriver:
@@ -301,4 +311,5 @@ def lane_library(steps: list[ca.Function], lanes: int) -> Path | None:
     body = [lane_step_source(step, lanes) + lane_driver_source(step) for step in steps]
     source = _prelude(lanes) + "\n".join(body) + "\n"
     source = "#define CASADI_SYMBOL_EXPORT __attribute__ ((visibility (\"default\")))\n" + source
-    return build_library(f"{steps[0].name()}_lanes{lanes}", source, lane_flags())
+    return build_library(f"{steps[0].name()}_lanes{lanes}", source, lane_flags(),
+                         instead="SIMD lanes unavailable, the runs go one at a time")

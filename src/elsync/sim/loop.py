@@ -448,6 +448,7 @@ def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
 
 _laned: dict[tuple, lanes_mod.LaneDriver | None] = {}
 register_mapping(_laned)
+_laned_lock = threading.Lock()  # (a Dask worker may run several threads: one build a structure)
 
 
 def _lane_native(spec: LoopSpec, dt: float, tag: str, native: _Native, lanes: int) -> lanes_mod.LaneDriver | None:
@@ -460,12 +461,11 @@ def _lane_native(spec: LoopSpec, dt: float, tag: str, native: _Native, lanes: in
     name = f"elsync_{spec.name}_rest" if native.split is not None else f"elsync_{spec.name}_step"
     lane_tag = f"{tag}|lanes={lanes}|{' '.join(lanes_mod.lane_flags())}"
     lib = tagged_library(f"{name}_lanes", lane_tag)
-    if not lib.exists():
+    if not lib.exists():  # (the steps built again: the native ones are compiled, not SX)
         if native.split is not None:  # (its plan from this spec: the native may be another build's of the structure)
             step = _split_functions(spec, dt, _split_plan(spec))[1]
         else:
-            built_step = native.step is not None and native.step.is_a("SXFunction")
-            step = native.step if built_step else step_function(spec, dt)
+            step = step_function(spec, dt)
         try:
             built = lanes_mod.lane_library([step], lanes)
         except lanes_mod.NotLaneable:
@@ -595,17 +595,18 @@ class CompiledLoop:
         if lanes == 1:
             return None
         key = (self.tag, jit_enabled(), lanes)
-        if key not in _laned:
-            _laned[key] = _lane_native(self.spec, self.dt, self.tag, self.native, lanes)
-        return _laned[key]
+        with _laned_lock:
+            if key not in _laned:
+                _laned[key] = _lane_native(self.spec, self.dt, self.tag, self.native, lanes)
+            return _laned[key]
 
     def simulate_many(self, runs: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
                       lanes: int | None = None) -> list[np.ndarray]:  # fmt: skip
         """:meth:`simulate` of each ``(x0, p, w)``, ``lanes`` runs at a time in SIMD lanes
         (:mod:`elsync.sim.lanes`; default: this CPU's width, ``ELSYNC_LANES``; 1: one run at a
-        time). Each run's signals are its scalar run's, bit for bit (but for which zero
-        ``fmin``/``fmax`` return when given both); a run that diverges stops where its scalar run
-        does, the others go on."""
+        time). Each run's signals are its scalar run's, bit for bit (the exceptions C allows:
+        :mod:`elsync.sim.lanes`); a run that diverges stops where its scalar run does, the others
+        go on. A loop the lanes do not take (:meth:`lane_driver` None) runs one at a time."""
         width = lanes_mod.default_lanes() if lanes is None else lanes_mod.check_lanes(lanes)
         driver = self.lane_driver(width) if len(runs) > 1 else None
         if driver is None:
@@ -614,6 +615,9 @@ class CompiledLoop:
         split = self.native.split
         out: list[np.ndarray] = []
         for start in range(0, len(runs), width):
+            if start + 1 == len(runs):  # a last run alone: no lanes to fill with copies of it
+                out.append(self.simulate(*runs[start]))
+                break
             group = [self._inputs(*run) for run in runs[start : start + width]]
             ys = [np.empty(n_y * n_rec) for _ in group]
             if split is not None:

@@ -117,20 +117,23 @@ def scheme_label(sc: Scenario, scheme: str | None) -> str:
 
 
 def save(ds: xr.Dataset, path: str | Path) -> Path:
-    """Write a dataset as netCDF (h5netcdf engine), atomically.
+    """Write a dataset as netCDF-4 (the netCDF C library, through netCDF4-python), atomically.
 
-    Through xarray's h5netcdf store with its HDF5 lock: ``to_netcdf`` asks dask which scheduler
-    is running to choose a lock, and that imports dask.distributed where no array is a dask one
-    (a first run's save: 0.73 s that way, 0.41 s this). The file is the same (tested)."""
+    Through xarray's netCDF4 store with its lock: ``to_netcdf`` asks dask which scheduler is
+    running to choose a lock, and that imports dask.distributed where no array is a dask one.
+    (h5netcdf, used before, spent 0.48 s a ship run's file in its Python bookkeeping of
+    dimension scales; the C library 0.08 s. The file reads back identical either way, tested.)"""
     try:
-        from xarray.backends.h5netcdf_ import H5NetCDFStore
-        from xarray.backends.locks import HDF5_LOCK
-    except ImportError:  # (an xarray that moved them: its own way)
-        with atomic(path) as tmp:
-            ds.to_netcdf(tmp, engine="h5netcdf")
+        from xarray.backends.locks import NETCDFC_LOCK
+        from xarray.backends.netCDF4_ import NetCDF4DataStore
+    except ImportError:  # (an xarray that moved them)
+        NetCDF4DataStore = None
+    if NetCDF4DataStore is None or any(v.chunks is not None for v in ds.variables.values()):
+        with atomic(path) as tmp:  # (dask arrays: to_netcdf computes and writes them)
+            ds.to_netcdf(tmp, engine="netcdf4")
         return Path(path)
     with atomic(path) as tmp:
-        store = H5NetCDFStore.open(str(tmp), mode="w", lock=HDF5_LOCK)
+        store = NetCDF4DataStore.open(str(tmp), mode="w", lock=NETCDFC_LOCK)
         try:
             ds.dump_to_store(store)
         finally:

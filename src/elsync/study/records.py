@@ -73,7 +73,7 @@ def record_run(out: Path, sc, scheme: str, seed: int, pool, writes: list,
     m = _done(d, key, signals=True)
     if m is not None:
         try:
-            ds = xr.load_dataset(d / "result.nc", engine="h5netcdf")
+            ds = xr.load_dataset(d / "result.nc", engine="netcdf4")
             REUSED.append(d)
             return ds, m
         except (OSError, ValueError):
