@@ -199,10 +199,10 @@ def run_metrics_many(
 ) -> list[dict | Exception]:
     """:func:`run_metrics` of each ``(scenario, scheme, seed)``, in order: its metrics, or the
     exception that stopped it (refused, diverged: :class:`~elsync.errors.ElsyncError`), so that
-    one bad run does not stop the others. Consecutive runs of one compiled structure are stepped ``lanes``
-    at a time in SIMD lanes (:meth:`~elsync.sim.loop.CompiledLoop.simulate_many`; default: this
-    CPU's width; 1: one at a time): the same numbers, bit for bit. ``done(i, result)`` as each
-    run's result is known."""
+    one bad run does not stop the others. Consecutive runs of one compiled structure are
+    stepped ``lanes`` at a time in SIMD lanes (:meth:`~elsync.sim.loop.CompiledLoop.simulate_many`;
+    default: this CPU's width; 1: one at a time): the same numbers, bit for bit; if the lanes
+    fail, each run goes alone. ``done(i, result)`` as each run's result is known."""
     width = default_lanes() if lanes is None else check_lanes(lanes)
     results: list[dict | Exception | None] = [None] * len(runs)
     group: list[tuple[int, Any]] = []  # (index, prepared run) of one compiled loop
