@@ -18,7 +18,8 @@ import xarray as xr
 from elsync.analysis.metrics import PER_DOF, SCALAR, coordination_metrics, run_metrics_many
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, load_scenario, parse_value
-from elsync.sim.lanes import check_lanes, default_lanes
+from elsync.sim.lanes import lane_width
+from elsync.sim.loop import lane_groups
 from elsync.sim.run import attrs, prepare, scheme_label
 
 
@@ -99,7 +100,7 @@ def run_batch(
         raise InputError("seeds: the list of seeds is empty")
     if len(set(seed_list)) != len(seed_list):
         raise InputError(f"seeds: {seed_list} has a seed twice (the same run, not another sample)")
-    width = default_lanes() if lanes is None else check_lanes(lanes)
+    width = lane_width(lanes)
     points = grid_points(grid)
     scenarios = [load_scenario(scenario, overrides) for overrides in points]
     runs = [(sc, overrides, seed) for sc, overrides in zip(scenarios, points, strict=True) for seed in seed_list]
@@ -129,11 +130,8 @@ def _with_signals(runs: list[tuple[Scenario, dict, int]], scheme: str, lanes: in
                   tick: Callable[..., None]) -> tuple[list[dict], list[xr.Dataset]]:  # fmt: skip
     """Every run's metrics and dataset (consecutive runs of one structure ``lanes`` at a time)."""
     records, full = [], []
-    group: list[tuple[tuple[Scenario, dict, int], tuple]] = []
-
-    def flush() -> None:
-        if not group:
-            return
+    prepared = ((run, prepare(run[0], scheme, run[2])) for run in runs)
+    for group in lane_groups(prepared, lambda item: item[1][0], lanes):
         loop = group[0][1][0]
         ys = loop.simulate_many([(x0, p, w) for _, (_, x0, p, w) in group], lanes=lanes)
         for ((sc, overrides, seed), _), y in zip(group, ys, strict=True):
@@ -141,12 +139,4 @@ def _with_signals(runs: list[tuple[Scenario, dict, int]], scheme: str, lanes: in
             records.append(coordination_metrics(ds, sc, scheme, seed) | {"overrides": overrides})
             full.append(ds.drop_attrs(deep=False))  # (the variables keep theirs: units, dof_signal)
             tick()
-        group.clear()
-
-    for run in runs:
-        prepared = prepare(run[0], scheme, run[2])
-        if group and (group[0][1][0] is not prepared[0] or len(group) == lanes):
-            flush()
-        group.append((run, prepared))
-    flush()
     return records, full

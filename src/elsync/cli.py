@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -426,23 +427,20 @@ class _FigureProcess:
             from elsync.study.records import ignore_interrupts
 
             self.pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
-            self.pending += [self.pool.submit(_import_figures) for _ in range(2)]
+            self.pending += [self.pool.submit(_import_figures).result for _ in range(2)]
         except (ValueError, OSError):
             self.pool = None
 
     def draw(self, *args, **kwargs) -> None:
         if self.pool is None:
-            self.pending.append((args, kwargs))
+            self.pending.append(functools.partial(_draw, *args, **kwargs))
         else:
-            self.pending.append(self.pool.submit(_draw, *args, **kwargs))
+            self.pending.append(self.pool.submit(_draw, *args, **kwargs).result)
 
     def wait(self) -> None:
         """Every figure drawn (the first error raised here)."""
         for job in self.pending:
-            if self.pool is None:
-                _draw(*job[0], **job[1])
-            else:
-                job.result()
+            job()
 
     def close(self) -> None:
         if self.pool is not None:

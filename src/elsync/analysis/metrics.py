@@ -6,7 +6,7 @@ separation when one is set): ``e = x − x_target``.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -14,7 +14,8 @@ import numpy as np
 
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, keyword_overrides, load_scenario
-from elsync.sim.lanes import check_lanes, default_lanes
+from elsync.sim.lanes import lane_width
+from elsync.sim.loop import lane_groups
 from elsync.sim.run import prepare
 
 if TYPE_CHECKING:  # (xarray costs 0.3 s to import: where a dataset is built)
@@ -203,49 +204,45 @@ def run_metrics_many(
     stepped ``lanes`` at a time in SIMD lanes (:meth:`~elsync.sim.loop.CompiledLoop.simulate_many`;
     default: this CPU's width; 1: one at a time): the same numbers, bit for bit; if the lanes
     fail, each run goes alone. ``done(i, result)`` as each run's result is known."""
-    width = default_lanes() if lanes is None else check_lanes(lanes)
+    width = lane_width(lanes)
     results: list[dict | Exception | None] = [None] * len(runs)
-    group: list[tuple[int, Any]] = []  # (index, prepared run) of one compiled loop
+
+    def prepared() -> Iterator[tuple[int, Any]]:  # (index, the prepared run or what stopped it)
+        for i, (sc, scheme, seed) in enumerate(runs):
+            try:
+                if sc.followers and len(sc.followers) > 1:
+                    raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and "
+                                     "tuning take scenarios of one (elsync.run and follower_metrics give each "
+                                     "follower's metrics)")  # fmt: skip
+                (view,) = sc.follower_views(scheme)
+                loop, X0, p, w = prepare(sc, scheme, seed, NEEDED + ERRORS)  # records only what the metrics use
+            except Exception as exc:
+                yield i, exc
+                continue
+            yield i, (loop, X0, p, w, (sc, view, seed))
 
     def settle(i: int, result: dict | Exception) -> None:
         results[i] = result
         if done:
             done(i, result)
 
-    def flush() -> None:
-        if not group:
-            return
+    for group in lane_groups(prepared(), lambda item: None if isinstance(item[1], Exception) else item[1][0], width):
+        if isinstance(group[0][1], Exception):
+            settle(*group[0])
+            continue
         loop = group[0][1][0]
-        runs = [(x0, p, w) for _, (_, x0, p, w, _) in group]
+        inputs = [(x0, p, w) for _, (_, x0, p, w, _) in group]
         try:
-            ys: list[Any] = loop.simulate_many(runs, lanes=width)
+            ys: list[Any] = loop.simulate_many(inputs, lanes=width)
         except Exception:  # (the lanes failed: each run alone, its own error its own record)
-            ys = [None] * len(runs)
-        for (i, (_, _, _, _, context)), run, y in zip(group, runs, ys, strict=True):
+            ys = [None] * len(inputs)
+        for (i, (_, _, _, _, context)), run, y in zip(group, inputs, ys, strict=True):
             result: dict | Exception
             try:
                 result = _metrics_of(loop, loop.simulate(*run) if y is None else y, *context)
             except Exception as exc:  # (the caller raises it or records it)
                 result = exc
             settle(i, result)
-        group.clear()
-
-    for i, (sc, scheme, seed) in enumerate(runs):
-        try:
-            if sc.followers and len(sc.followers) > 1:
-                raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and tuning "
-                                 "take scenarios of one (elsync.run and follower_metrics give each follower's "
-                                 "metrics)")  # fmt: skip
-            (view,) = sc.follower_views(scheme)
-            loop, X0, p, w = prepare(sc, scheme, seed, NEEDED + ERRORS)  # records only what the metrics use
-        except Exception as exc:
-            flush()
-            settle(i, exc)
-            continue
-        if group and (group[0][1][0] is not loop or len(group) == width):
-            flush()
-        group.append((i, (loop, X0, p, w, (sc, view, seed))))
-    flush()
     return results  # type: ignore[return-value]
 
 

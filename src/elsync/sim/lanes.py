@@ -105,6 +105,11 @@ def default_lanes() -> int:
     return check_lanes(int(text) if text.isdigit() else text, "ELSYNC_LANES") if text else isa()[0]
 
 
+def lane_width(lanes: int | None) -> int:
+    """The width asked for (checked by :func:`check_lanes`), or :func:`default_lanes` for None."""
+    return default_lanes() if lanes is None else check_lanes(lanes)
+
+
 def check_lanes(lanes: object, field: str = "lanes") -> int:
     """``lanes`` as a width: a power of two from 1 to 16 (1: the scalar path; wider vectors than
     the CPU's are split by the compiler, and 64 lanes of the planar arm took 40 s to compile)."""

@@ -16,10 +16,10 @@ import math
 import os
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import casadi as ca
 import numpy as np
@@ -34,6 +34,8 @@ from elsync.sim.params import Slots
 
 if TYPE_CHECKING:  # (xarray costs 0.3 s to import: where a dataset is built)
     import xarray as xr
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -607,7 +609,7 @@ class CompiledLoop:
         time). Each run's signals are its scalar run's, bit for bit (the exceptions C allows:
         :mod:`elsync.sim.lanes`); a run that diverges stops where its scalar run does, the others
         go on. A loop the lanes do not take (:meth:`lane_driver` None) runs one at a time."""
-        width = lanes_mod.default_lanes() if lanes is None else lanes_mod.check_lanes(lanes)
+        width = lanes_mod.lane_width(lanes)
         driver = self.lane_driver(width) if len(runs) > 1 else None
         if driver is None:
             return [self.simulate(*run) for run in runs]
@@ -735,6 +737,24 @@ def _units_of(sig: Signal) -> tuple[str, ...]:
     """The UDUNITS unit of each component of ``sig`` (``"1"`` where it has none)."""
     units = (sig.units,) * sig.size if isinstance(sig.units, str) else sig.units
     return tuple(cf.udunits(u) for u in units)
+
+
+def lane_groups(items: Iterable[T], loop_of: Callable[[T], CompiledLoop | None], width: int) -> Iterator[list[T]]:
+    """``items`` in order, in groups of consecutive ones of one compiled loop, ``width`` at most:
+    what :meth:`CompiledLoop.simulate_many` steps together (an item whose loop is None, a run
+    that could not be prepared, is a group of its own)."""
+    group: list[T] = []
+    for item in items:
+        loop = loop_of(item)
+        if group and (loop is None or loop is not loop_of(group[0]) or len(group) == width):
+            yield group
+            group = []
+        group.append(item)
+        if loop is None:
+            yield group
+            group = []
+    if group:
+        yield group
 
 
 _cache: dict[tuple, CompiledLoop] = {}
