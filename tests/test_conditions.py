@@ -96,6 +96,47 @@ def test_batched_dynamic_check_equals_the_matrices_built_point_by_point():
         assert conds[name].margin == pytest.approx(best[key], rel=1e-9, abs=1e-12)
 
 
+def test_batched_kinematic_check_and_bound_equal_the_matrices_built_point_by_point():
+    """P (26) and Q (28) are checked at every envelope point at once; here they are built by
+    np.block for one point at a time, on random gains and a random envelope: each condition's
+    margin and the point it names (the first of the worst), and Theorem 3's bound's q, P ratio
+    and M_M, to the last bit."""
+    from elsync.analysis.conditions import kinematic_bound
+
+    rng = np.random.default_rng(7)
+
+    def spd(scale):
+        a = rng.normal(size=(3, 3))
+        return scale * (a @ a.T / 3 + 0.2 * I3)
+
+    g = {"L1": 0.7 * I3 + spd(0.1), "L2": I3 + spd(0.5), "lam": 0.5 * I3, "Kp": spd(2.0), "Kd": spd(5.0)}
+    envelope = [(f"p{i}", spd(20.0), spd(2.0) + rng.normal(size=(3, 3))) for i in range(6)]
+    envelope.append(("again", *envelope[2][1:]))  # a tie: the first one named
+    Z = np.zeros((3, 3))
+    L1, L2, lam, Kp, Kd = (g[k] for k in ("L1", "L2", "lam", "Kp", "Kd"))
+    zb, qb = np.block([[L2, I3 / 2], [I3 / 2, I3]]), np.block([[L2 / 2, L1 / 4], [L1 / 4, L1 - I3 / 2]])
+    by_point = {"P (26)": [], "Q (28)": [], "Q[e] = ΛᵀKp": [], "Q[s] = D + Kd": [], "Q[z,ev]": []}
+    P_eigs = []
+    for where, M, D in envelope:
+        P = np.block([[Kp, Z, np.zeros((3, 6))], [Z, M, np.zeros((3, 6))], [np.zeros((6, 6)), zb]])
+        Q = np.block([[lam.T @ Kp, Z, np.zeros((3, 6))], [Z, D + Kd, np.zeros((3, 6))], [np.zeros((6, 6)), qb]])
+        for name, A in (("P (26)", P), ("Q (28)", Q), ("Q[e] = ΛᵀKp", lam.T @ Kp), ("Q[s] = D + Kd", D + Kd),
+                        ("Q[z,ev]", qb)):  # fmt: skip
+            by_point[name].append((float(np.linalg.eigvalsh(0.5 * (A + A.T))[0]), where))
+        P_eigs.append(np.linalg.eigvalsh(P))
+    conds = {c.name: c for c in check_kinematic(g, envelope)}
+    for name, points in by_point.items():
+        m, where = min(points, key=lambda v: v[0])
+        assert (conds[name].margin, conds[name].worst, conds[name].holds) == (m, where, m > 0), name
+    assert conds["Q[s] = D + Kd"].worst != "again" and len({w for _, w in by_point["Q (28)"]}) == len(envelope)
+    assert conds["Q (28)"].holds  # (the draw is made for it: else there is no bound to compare)
+    b = kinematic_bound(g, envelope, V_M=1.0, simulated=0.0)
+    assert b.q == min(m for m, _ in by_point["Q (28)"])
+    assert b.p_ratio == float(np.sqrt(max(e[-1] for e in P_eigs) / min(e[0] for e in P_eigs)))
+    M_M = max(float(np.linalg.norm(M, 2)) for _, M, _ in envelope)
+    assert b.b == float(np.sqrt((M_M * np.linalg.norm(L1, 2)) ** 2 + 1.25))
+
+
 def test_check_passes_the_theorem4_dynamic_gains_and_names_Kd_when_too_small():
     """paper/theorem4's dynamic gains (`elsync tune … --objective protocol --diagonal`, see its
     file) pass every condition of Theorem 4, the headline ones of paper/nominal do not (they were

@@ -328,3 +328,20 @@ def test_the_settling_protocol_matches_the_settling_time_into_the_kinematic_band
     assert "jumps across the kinematic settling time 3" in m["unmatched"]
     paper = engine._match(Pair(0, ones, ones), str(tmp_path / "b"), "paper")  # another protocol: matched again
     assert paper["protocol"] == "paper" and paper["content"] != m["content"]
+
+
+def test_spearman_is_scipy_s_with_ties():
+    """The findings' rank correlation (without importing scipy.stats) against scipy's own, on
+    draws with ties and a NaN-free monotone case."""
+    import pandas as pd
+    from scipy.stats import spearmanr
+
+    from elsync.findings import spearman
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        a = pd.Series(rng.integers(0, 6, 30).astype(float))  # ties
+        b = pd.Series(a.values + rng.normal(size=30))
+        assert spearman(a, b) == pytest.approx(spearmanr(a, b).statistic, rel=1e-12, abs=1e-15)
+    x = pd.Series(rng.normal(size=10))
+    assert spearman(x, np.exp(x)) == pytest.approx(1.0) and spearman(x, -x) == pytest.approx(-1.0)

@@ -353,3 +353,78 @@ def test_the_study_tells_what_it_does_where_no_run_advances(study):
         assert told, phase
         done, total = map(int, re.search(r"(\d+) of (\d+)$", told[-1]).groups())
         assert done == total > 0 or phase.startswith("findings"), told[-1]
+
+
+def test_the_summary_s_quantiles_are_each_group_s_series_quantile():
+    """summarize's medians, 5 and 95 % points and counts per (scenario, scheme, metric, dof),
+    against pandas' Series.quantile of each group on its own (the numbers, to the last bit), on
+    records with a NaN, an infinite (diverged) value and a metric absent from every record of a
+    case; groups in the order they first appear."""
+    from elsync.analysis.metrics import PER_DOF, SCALAR
+    from elsync.study.paper import summarize
+
+    rng = np.random.default_rng(11)
+    records = []
+    for scenario in ("paper/nominal", "paper/noise", "paper/force"):
+        for scheme in ("kinematic", "dynamic"):
+            for seed in range(7):
+                r = {"scenario": scenario, "scheme": scheme, "seed": seed, "dof": ["x", "y", "psi"]}
+                r |= {m: rng.lognormal(size=3).tolist() for m in PER_DOF}
+                r |= {m: float(rng.lognormal()) for m in SCALAR if not (scenario == "paper/force" and m == SCALAR[2])}
+                records.append(r)
+    records[3]["tau_rms"][1], records[9]["settling_time"] = float("nan"), float("inf")
+    got = summarize(records)
+    rows = [(r["scenario"], r["scheme"], m, d, v) for r in records for m in PER_DOF
+            for d, v in zip(r["dof"], r[m], strict=True)]  # fmt: skip
+    rows += [(r["scenario"], r["scheme"], m, "norm", r.get(m, np.nan)) for r in records for m in SCALAR]
+    df = pd.DataFrame(rows, columns=["scenario", "scheme", "metric", "dof", "value"])
+    assert len(got) == len(df.groupby(["scenario", "scheme", "metric", "dof"]))
+    for row in got.itertuples():
+        v = df.value[(df.scenario == row.scenario) & (df.scheme == row.scheme) & (df.metric == row.metric)
+                     & (df.dof == row.dof)]  # fmt: skip
+        with np.errstate(invalid="ignore"):
+            want = (v.median(), v.quantile(0.05), v.quantile(0.95), v.count())
+        assert all((a == b) or (a != a and b != b) for a, b in zip((row.median, row.p05, row.p95, row.n_seeds), want,
+                                                                    strict=True)), row  # fmt: skip
+    first = got.iloc[0]
+    assert (first.scenario, first.scheme, first.metric, first.dof) == ("paper/nominal", "kinematic", PER_DOF[0], "x")
+    assert np.isnan(got.p95[(got.scenario == "paper/force") & (got.metric == SCALAR[2])]).all()
+
+
+def _fake_compile(job):
+    """A loop's compile for the precompile test: its library a file of the test's cache, and a
+    count of the builds."""
+    import os
+
+    from elsync.sim.compile import cache_dir
+
+    with open(cache_dir() / "builds.txt", "a") as f:
+        f.write(f"{os.getpid()} {job[0]} {job[1]}\n")
+    lib = cache_dir() / f"{job[0].replace('/', '-')}-{job[1]}.so"
+    lib.touch()
+    return [str(lib)]
+
+
+def test_a_study_s_loops_are_not_built_again_while_their_libraries_are_in_the_cache(tmp_path, monkeypatch):
+    """precompile builds every loop once; a second study of the same loops and code skips them
+    (its marker lists their libraries); with one library gone, or other gains, it builds again."""
+    from elsync.study import paper
+
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(paper, "_compile_one", _fake_compile)
+    builds = tmp_path / "jit" / "builds.txt"
+
+    def count():
+        return len(builds.read_text().splitlines()) if builds.exists() else 0
+
+    paper.precompile(arms=())
+    first = count()
+    assert first == len(paper.CASES) * 2 + sum(map(len, paper.EXTRA.values())) + len(paper.BASELINE_CASES) * len(
+        paper.BASELINES)
+    paper.precompile(arms=())
+    assert count() == first  # nothing built again
+    next((tmp_path / "jit").glob("paper-noise-kinematic.so")).unlink()
+    paper.precompile(arms=())
+    assert count() == 2 * first  # a library gone: all again (each loads what it finds)
+    paper.precompile(arms=(), overrides={"schemes.kinematic.gains.Kp": [1.0, 1.0, 1.0]})
+    assert count() == 3 * first

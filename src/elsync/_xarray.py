@@ -5,7 +5,9 @@ dependency here, for sweeps), imports dask.array to get that type: 0.6–0.8 s o
 dataset, where no array is a dask one. Nothing can be an instance of ``dask.array.Array`` before
 ``dask.array`` has been imported, so the answer until then is "no dask array type": that is
 what :func:`defer_dask` tells xarray, and once anything (the user, xarray's chunking) has
-imported ``dask.array``, its ``Array`` is the type again. xarray's behaviour is unchanged
+imported ``dask.array``, its ``Array`` is the type again. Likewise xarray's question whether an
+array is a dask collection, which imports dask itself, is answered for numpy arrays (never one)
+without it. xarray's behaviour is unchanged
 (``tests/sim/test_cf.py`` checks dask arrays in a dataset after it).
 """
 
@@ -14,6 +16,8 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+
+import numpy as np
 
 _done = False
 
@@ -57,3 +61,15 @@ def defer_dask() -> None:
             return (array.Array,) if array is not None and hasattr(array, "Array") else ()
 
     cache["dask"] = DaskWhenLoaded()
+
+    from xarray.namedarray import utils
+
+    original = getattr(utils, "is_dask_collection", None)
+    if callable(original):
+
+        def is_dask_collection(x: object) -> bool:
+            # a numpy array is never one: answered without importing dask (0.2 s of a first
+            # dataset, where xarray asks it of every array it wraps)
+            return False if isinstance(x, np.ndarray) else original(x)
+
+        utils.is_dask_collection = is_dask_collection

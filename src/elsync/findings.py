@@ -97,15 +97,17 @@ def _log_uniform(rng: np.random.Generator, names: tuple[str, ...]) -> dict[str, 
 
 
 @functools.cache
-def centre_envelope() -> list:
+@functools.cache
+def centre_envelope() -> tuple:
     """The control model's M and D over the states of paper/theorem4's kinematic nominal run:
-    where Theorems 1 and 3 are checked for every draw, and the step's stiffness measured."""
+    where Theorems 1 and 3 are checked for every draw, and the step's stiffness measured (once
+    a process: a run and a hundred model evaluations)."""
     from elsync.analysis.conditions import envelope_from_dataset
     from elsync.scenario import load_scenario
     from elsync.sim.run import run
 
     sc = load_scenario(CENTRE)
-    return envelope_from_dataset(sc, run(sc, scheme="kinematic"), samples=100)
+    return tuple(envelope_from_dataset(sc, run(sc, scheme="kinematic"), samples=100))
 
 
 def draw_pairs(samples: int, seed: int = 0) -> tuple[list[Pair], int]:
@@ -380,7 +382,7 @@ def explain_saturation(table: pd.DataFrame) -> dict:
             continue
         ok = force.notna() & ratio.notna() & np.isfinite(ratio.astype(float))
         f, r = force[ok].astype(float), ratio[ok].astype(float)
-        out[scheme] = {"spearman": float(f.corr(r, method="spearman")) if len(f) > 2 else math.nan,
+        out[scheme] = {"spearman": spearman(f, r) if len(f) > 2 else math.nan,
                        "pairs": int(ok.sum()), "within_limits": int((f <= 1).sum()),
                        "median_ratio_beyond": float(r[f > 1].median()) if (f > 1).any() else math.nan,
                        "median_ratio_within": float(r[f <= 1].median()) if (f <= 1).any() else math.nan}  # fmt: skip
@@ -619,4 +621,10 @@ def _sensitivity(table: pd.DataFrame, column: str, gains: list[str]) -> dict[str
     verdict = sub[column].astype(float)
     if sub.empty or verdict.nunique() < 2:
         return {g: math.nan for g in gains}
-    return {g: float(abs(np.log(sub[g].astype(float)).corr(verdict, method="spearman"))) for g in gains}
+    return {g: abs(spearman(np.log(sub[g].astype(float)), verdict)) for g in gains}
+
+
+def spearman(a: pd.Series, b: pd.Series) -> float:
+    """Spearman's rank correlation: Pearson's of the average ranks, as scipy.stats.spearmanr
+    computes it (pandas' method="spearman" imports scipy.stats for it: 1.7 s of a findings run)."""
+    return float(a.rank().corr(b.rank()))

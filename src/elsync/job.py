@@ -86,27 +86,34 @@ def run_study(
     two_sided = _two_sided(out, overrides, pool, writes)
     if progress:
         progress(f"{TWO_SIDED} seed 0")
-    for name, extra in EXTRA.items():
-        sc = load_scenario(name, overrides)
-        for scheme in extra:
-            for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
-                if (m := record_metrics(out, sc, scheme, seed)) is not None:
-                    records.append(m)
-                if progress:
-                    progress(f"{name} {scheme} seed {seed}")
-    beside = _theorem4(out, seeds, progress, overrides)
-    robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
-    records += robot_records
-    summary = summarize(records)
-    with atomic(out / "summary.csv") as tmp:
-        summary.to_csv(tmp, index=False)
-    write_text(out / "summary.md", summary_markdown(summary))
+    # the ships' figures drawn now, by the helpers, while this process runs the rest: the
+    # figures were the longest phase, and the helpers idle during the runs
+    figures = write_figures(first, out / "figures", pool, spread)
+    figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
+    if two_sided[0] is not None:
+        figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
+                                           TWO_SIDED)  # fmt: skip
+    try:
+        for name, extra in EXTRA.items():
+            sc = load_scenario(name, overrides)
+            for scheme in extra:
+                for seed in range(seeds):  # metrics only: these runs feed the table, not the figures
+                    if (m := record_metrics(out, sc, scheme, seed)) is not None:
+                        records.append(m)
+                    if progress:
+                        progress(f"{name} {scheme} seed {seed}")
+        beside = _theorem4(out, seeds, progress, overrides)
+        robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
+        records += robot_records
+        summary = summarize(records)
+        with atomic(out / "summary.csv") as tmp:
+            summary.to_csv(tmp, index=False)
+        write_text(out / "summary.md", summary_markdown(summary))
+    except BaseException:  # (the runs' files already queued are still written; the figures not drawn)
+        for f in figures.values():
+            f.cancel()
+        raise
     with pool:
-        figures = write_figures(first, out / "figures", pool, spread)
-        figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
-        if two_sided[0] is not None:
-            figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
-                                               TWO_SIDED)  # fmt: skip
         robot_figures = robot_report.write_figures(robot_first, out / "figures", pool, arms)
         pending = [*figures.values(), *robot_figures.values(), *writes]
         for done, _ in enumerate(as_completed(pending), 1):  # (a failed one is told apart below)

@@ -150,9 +150,10 @@ def test_a_scheme_s_state_kinds_are_checked_when_it_is_registered():
 
 
 def test_a_run_s_dataset_does_not_import_dask_array_and_xarray_still_knows_dask_arrays():
-    """``elsync._xarray.defer_dask``: building a run's dataset leaves dask.array unimported
-    (xarray imported it for its type check: most of a first dataset's time); once dask.array is
-    imported, xarray wraps a dask array lazily and chunks it as before."""
+    """``elsync._xarray.defer_dask``: building a run's dataset leaves dask unimported (xarray
+    imported dask.array for its type check, and dask to ask whether a numpy array is a dask
+    collection: most of a first dataset's time); once dask.array is imported, xarray tells a
+    dask array, wraps it lazily and chunks it as before."""
     import subprocess
     import sys
 
@@ -160,8 +161,10 @@ def test_a_run_s_dataset_does_not_import_dask_array_and_xarray_still_knows_dask_
 import sys
 import elsync
 ds = elsync.run("paper/nominal", t_end=1.0, steady_window=[0.5, 1.0])
-assert "dask.array" not in sys.modules, "the dataset imported dask.array"
+assert "dask" not in sys.modules, "the dataset imported dask"
 import dask.array as da
+from xarray.namedarray.utils import is_duck_dask_array
+assert is_duck_dask_array(da.ones(3)) and not is_duck_dask_array(ds.follower_position.values)
 import xarray as xr
 from xarray.namedarray.pycompat import array_type, mod_version
 lazy = xr.Dataset({"a": ("x", da.ones(6, chunks=3))})
@@ -173,3 +176,39 @@ assert chunked.follower_position.compute().identical(ds.follower_position)
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+def _concat(ds: xr.Dataset, name: str) -> xr.DataArray:
+    """per_dof's oracle: xarray's own concat of the renamed parts, then the dataset's DOF order."""
+    pieces = [ds[k] for k, v in ds.data_vars.items() if v.attrs.get("dof_signal") == name]
+    dim = "pose" if any("quaternion" in p.dims for p in pieces) else "dof"
+    part = [next(d for d in p.dims if d in ("axis", "angle", "quaternion") or d.startswith("dof_")) for p in pieces]
+    joined = xr.concat([p.rename({d: dim}) for p, d in zip(pieces, part, strict=True)], dim=dim, coords="minimal",
+                       compat="override", combine_attrs="drop")  # fmt: skip
+    return joined.sel({dim: [d for d in ds[dim].values if d in joined[dim].values]})
+
+
+def test_per_dof_puts_every_split_signal_together_as_xarray_s_concat_does(ship, arm):
+    """``per_dof``'s numpy path against ``xr.concat`` (dims, coordinates, order, values): a
+    ship's signals, a 6-DOF arm's, a pose with a quaternion, a follower of several (a scalar
+    coordinate kept), a run's DOFs in an order of their own, and a chunked (dask) dataset."""
+    ds, on_disk = ship
+    turn = elsync.run("robot/puma-wrist-turn", scheme="kinematic", t_end=0.2, steady_window=[0.1, 0.2])
+    two = elsync.run("paper/unrep-two-sided", t_end=2.0, steady_window=[1.0, 2.0])
+    shuffled = ds.assign_coords(dof=["psi", "x", "y"])  # (the parts' own labels say which is which)
+    runs = {"ship": ds, "on disk": on_disk, "arm": arm, "quaternion": turn, "one of two": two.isel(follower=1),
+            "two": two, "shuffled": shuffled, "chunked": ds.chunk({"time": 500})}  # fmt: skip
+    checked = 0
+    for label, run in runs.items():
+        split = {v.attrs["dof_signal"] for v in run.data_vars.values() if "dof_signal" in v.attrs}
+        assert split, label
+        for name in sorted(split):
+            got, want = per_dof(run, name), _concat(run, name)
+            xr.testing.assert_identical(got.drop_attrs(), want.rename(name).drop_attrs())
+            assert got.dims == want.dims, (label, name)
+            checked += 1
+    assert list(per_dof(shuffled, "follower_position").dof.values) == ["psi", "x", "y"]
+    np.testing.assert_array_equal(per_dof(shuffled, "follower_position").values[:, 0], ds.follower_orientation[:, 0])
+    assert "pose" in per_dof(turn, "follower_position").dims
+    assert "follower" in per_dof(two.isel(follower=1), "tau").coords
+    assert checked > 60

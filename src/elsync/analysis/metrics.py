@@ -92,9 +92,9 @@ ERRORS = ("coordination_error", "estimation_error")
 def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int, gains: dict | None = None) -> dict:
     """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order);
     ``gains``: the scheme's (default: the scenario's table for it)."""
-    from elsync.sim.cf import per_dof
+    from elsync.sim.cf import per_dof, signal_names
 
-    recorded = {v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()}
+    recorded = signal_names(ds)
     signals = {name: per_dof(ds, name) for name in NEEDED + tuple(e for e in ERRORS if e in recorded)}
     arrays = {name: da.values for name, da in signals.items()}
     tau = signals["tau"]

@@ -23,7 +23,6 @@ operating envelope the follower visits).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,11 +45,14 @@ def _block2(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.nd
 
 
 def blockdiag(*blocks: np.ndarray) -> np.ndarray:
-    n = sum(b.shape[0] for b in blocks)
-    out, i = np.zeros((n, n)), 0
+    """The block-diagonal matrix of square ``blocks``, or a stack of them where blocks are
+    stacks ``(..., k, k)`` (broadcast over the leading axes)."""
+    blocks = [np.asarray(b) for b in blocks]
+    n = sum(b.shape[-1] for b in blocks)
+    out, i = np.zeros(np.broadcast_shapes(*(b.shape[:-2] for b in blocks)) + (n, n)), 0
     for b in blocks:
-        k = b.shape[0]
-        out[i : i + k, i : i + k] = b
+        k = b.shape[-1]
+        out[..., i : i + k, i : i + k] = b
         i += k
     return out
 
@@ -66,8 +68,9 @@ class Condition:
 
 # ---- kinematic ------------------------------------------------------------------------------
 def kinematic_matrices(g: dict, M: np.ndarray, D: np.ndarray) -> dict[str, np.ndarray]:
-    """P (26), Q (28) and their parts at one point of the envelope."""
-    n = M.shape[0]
+    """P (26), Q (28) and their parts at one point of the envelope, or at every point of a
+    stack (``M``, ``D`` of shape ``(P, n, n)``)."""
+    n = M.shape[-1]
     I = np.eye(n)  # noqa: N806 - the paper's name
     z_block = np.block([[g["L2"], 0.5 * I], [0.5 * I, I]])
     q_block = np.block([[0.5 * g["L2"], 0.25 * g["L1"]], [0.25 * g["L1"], g["L1"] - 0.5 * I]])
@@ -107,18 +110,21 @@ GAINS_TO_CHANGE = {
 }  # fmt: skip
 
 
-def _worst(points: list[tuple[str, np.ndarray]], fn: Callable[[np.ndarray], float]) -> tuple[float, str]:
-    vals = [(fn(A), where) for where, A in points]
-    return min(vals, key=lambda v: v[0])
+def _stacked(envelope: list[tuple[str, np.ndarray, np.ndarray]]) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """An envelope's points as their names and the stacks of their M and D."""
+    return ([w for w, _, _ in envelope], np.stack([m for _, m, _ in envelope]),
+            np.stack([d for _, _, d in envelope]))  # fmt: skip
 
 
 def check_kinematic(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]]) -> list[Condition]:
     out = [Condition("L2_m > 1/4 (V_v, Theorem 1)", margin(g["L2"]) > 0.25, margin(g["L2"]) - 0.25, "gains only", "L2")]
-    mats = [(where, kinematic_matrices(g, M, D)) for where, M, D in envelope]
+    where, M, D = _stacked(envelope)  # noqa: N806
+    mats = kinematic_matrices(g, M, D)  # every point at once
     for key, label in (("P", "P (26)"), ("Q", "Q (28)"), ("Q[e]", "Q[e] = ΛᵀKp"), ("Q[s]", "Q[s] = D + Kd"),
                        ("Q[z,ev]", "Q[z,ev]")):  # fmt: skip
-        m, where = _worst([(w, ms[key]) for w, ms in mats], margin)
-        out.append(Condition(label, m > 0, m, where, GAINS_TO_CHANGE[label]))
+        margins = np.broadcast_to(margin(mats[key]), (len(where),))  # (a block of the gains only: one margin)
+        j = int(np.argmin(margins))  # the first of the worst, as min over the points gives
+        out.append(Condition(label, bool(margins[j] > 0), float(margins[j]), where[j], GAINS_TO_CHANGE[label]))
     return out
 
 
@@ -126,8 +132,7 @@ def check_dynamic(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]],
                   epsilons: np.ndarray = EPSILONS) -> list[Condition]:  # fmt: skip
     lhs, rhs = margin(g["L2"]), float(np.abs(np.linalg.eigvalsh(0.5 * (g["L1"] + g["L1"].T))).max()) ** 2
     out = [Condition("(41) L2_m > (L1_M)²", lhs > rhs, lhs - rhs, "gains only", GAINS_TO_CHANGE["(41) L2_m > (L1_M)²"])]
-    where = [w for w, _, _ in envelope]
-    M, D = np.stack([m for _, m, _ in envelope]), np.stack([d for _, _, d in envelope])  # noqa: N806
+    where, M, D = _stacked(envelope)  # noqa: N806
     mats = dynamic_matrices(g, M, D, epsilons[:, None])  # every ε at every point at once
     keys = ("Q1b", "Q2", "Q3", "Q4")
     margins = {k: np.broadcast_to(margin(mats[k]), (epsilons.size, len(where))) for k in keys}  # (ε, point)
@@ -160,13 +165,14 @@ class UltimateBound:
 def kinematic_bound(g: dict, envelope: list[tuple[str, np.ndarray, np.ndarray]], V_M: float,  # noqa: N803
                     simulated: float) -> UltimateBound | None:  # fmt: skip
     """The bound of :class:`UltimateBound`, or None where Q is not positive definite."""
-    mats = [kinematic_matrices(g, M, D) for _, M, D in envelope]
-    q = min(margin(m["Q"]) for m in mats)
+    _, Ms, Ds = _stacked(envelope)  # noqa: N806
+    mats = kinematic_matrices(g, Ms, Ds)
+    q = float(np.min(margin(mats["Q"])))
     if q <= 0:
         return None
-    p_max = max(float(np.linalg.eigvalsh(m["P"])[-1]) for m in mats)
-    p_min = min(float(np.linalg.eigvalsh(m["P"])[0]) for m in mats)
-    M_M = max(float(np.linalg.norm(M, 2)) for _, M, _ in envelope)  # noqa: N806
+    p = np.linalg.eigvalsh(mats["P"])
+    p_max, p_min = float(p[:, -1].max()), float(p[:, 0].min())
+    M_M = float(np.linalg.norm(Ms, 2, axis=(-2, -1)).max())  # noqa: N806
     b = float(np.sqrt((M_M * np.linalg.norm(g["L1"], 2)) ** 2 + 1.25) * V_M)
     ratio = float(np.sqrt(p_max / p_min))
     return UltimateBound(ratio * b / q, simulated, q, b, ratio, V_M)

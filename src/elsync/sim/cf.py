@@ -136,9 +136,8 @@ def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
         ds = elsync.run("paper/nominal", t_end=20.0)
         e = elsync.per_dof(ds, "follower_position") - elsync.per_dof(ds, "coordination_target")
     """
-    import xarray as xr
-
-    pieces = [v for v in ds.data_vars.values() if v.attrs.get("dof_signal") == name]
+    variables = ds.variables  # (their attributes: a dataset's data_vars build a DataArray each)
+    pieces = [ds[k] for k in ds.data_vars if variables[k].attrs.get("dof_signal") == name]
     if not pieces and name in ds.data_vars:
         da = ds[name]
         if not any(_is_part_dim(d) for d in da.dims):  # recorded whole
@@ -152,17 +151,45 @@ def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
         names = {name, *(_part_name(name, u) for u in ANGULAR)}
         pieces = [ds[n] for n in sorted(names) if n in ds.data_vars and any(_is_part_dim(d) for d in ds[n].dims)]
     if not pieces:
-        known = sorted({v.attrs.get("dof_signal", k) for k, v in ds.data_vars.items()})
+        known = sorted(signal_names(ds))
         raise KeyError(f"no signal {name!r} in this run; it has {', '.join(known)}")
     # a pose of position and quaternion goes back together over its components (dimension pose)
     dim = "pose" if any(_dof_dim(p) == "quaternion" for p in pieces) else "dof"
-    joined = xr.concat([p.rename({_dof_dim(p): dim}) for p in pieces], dim=dim, coords="minimal",
-                       compat="override", combine_attrs="drop")  # fmt: skip
-    joined = joined.sel({dim: [d for d in ds[dim].values if d in joined[dim].values]})
+    joined = _joined(pieces, dim, ds[dim])
     units = {str(d): p.attrs.get("units", "") for p in pieces for d in p[_dof_dim(p)].values}
     long_name = pieces[0].attrs.get("long_name", name).rsplit(", ", 1)[0]  # (less the part's DOFs)
     dof_units = tuple(units[str(d)] for d in joined[dim].values)
     return joined.rename(name).assign_attrs(long_name=long_name, dof_units=dof_units)
+
+
+def signal_names(ds: xr.Dataset) -> set[str]:
+    """The signals a run records (a part by the signal it belongs to)."""
+    variables = ds.variables
+    return {variables[k].attrs.get("dof_signal", k) for k in ds.data_vars}
+
+
+def _joined(pieces: list[xr.DataArray], dim: str, order: xr.DataArray) -> xr.DataArray:
+    """The parts of a signal as one array over ``dim``, in the order of ``order`` (the dataset's
+    ``dof`` or ``pose``): what ``xr.concat`` of the renamed parts and a ``sel`` give, put together
+    in numpy where the parts are numpy arrays of one layout (xarray's concat took 3 ms a signal,
+    and the study asks for a thousand)."""
+    import numpy as np
+    import xarray as xr
+
+    part = [_dof_dim(p) for p in pieces]
+    layout = [tuple(dim if d == pd else d for d in p.dims) for p, pd in zip(pieces, part, strict=True)]
+    if any(p.chunks is not None for p in pieces) or len(set(layout)) > 1:
+        joined = xr.concat([p.rename({pd: dim}) for p, pd in zip(pieces, part, strict=True)], dim=dim,
+                           coords="minimal", compat="override", combine_attrs="drop")  # fmt: skip
+        return joined.sel({dim: [d for d in order.values if d in joined[dim].values]})
+    labels = [str(d) for p, pd in zip(pieces, part, strict=True) for d in p[pd].values]
+    kept = [i for i, d in enumerate(order.values) if str(d) in labels]  # (the DOFs of the parts, in order)
+    axis = layout[0].index(dim)
+    data = np.take(np.concatenate([p.values for p in pieces], axis=axis),
+                   [labels.index(str(order.values[i])) for i in kept], axis=axis)  # fmt: skip
+    coords = {k: c.variable for k, c in pieces[0].coords.items() if part[0] not in c.dims}
+    coords[dim] = order.variable[kept]
+    return xr.DataArray(data, coords=coords, dims=layout[0])
 
 
 def _is_part_dim(dim: str) -> bool:
@@ -185,7 +212,7 @@ def error(ds: xr.Dataset, kind: str = "coordination") -> xr.DataArray:
     recorded ``coordination_error``/``estimation_error`` where there is one (a pose that holds a
     quaternion), else :func:`pose_error` of the two poses."""
     recorded = f"{kind}_error"
-    if any(v.attrs.get("dof_signal", k) == recorded for k, v in ds.data_vars.items()):
+    if recorded in signal_names(ds):
         return per_dof(ds, recorded)
     return pose_error(ds, ERROR_OF[kind], "coordination_target").rename(recorded)
 

@@ -543,6 +543,13 @@ class CompiledLoop:
         self.n_x, self.n_p = spec.X.numel(), spec.params.symbol().numel()
         self.n_w, self.n_y = spec.exo.symbol().numel(), sum(sig.size for sig, _ in spec.signals)
 
+    def libraries(self) -> list[Path]:
+        """The compiled libraries this structure is loaded from by its tag (none in the virtual
+        machine): what a later process needs on disk to skip compiling it."""
+        if self.native.split is not None:
+            return [tagged_library(f"elsync_{self.spec.name}_lead", f"{self.tag}|split")]
+        return [tagged_library(f"elsync_{self.spec.name}_step", self.tag)] if self.compiled else []
+
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
         """All recorded signals stacked, shape (n_signals_total, steps + 1). Stops after the
         first non-finite state (the chunk, in the virtual machine); the rest is NaN."""

@@ -3,12 +3,18 @@ ones; per-run files, Figures 3–8, a summary table and a self-contained report.
 
 from __future__ import annotations
 
+import hashlib
+import itertools
+import json
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from elsync._files import read_record, write_json
 from elsync.analysis.metrics import PER_DOF, SCALAR, run_metrics, settling_at
 from elsync.scenario import load_scenario
 from elsync.study import robot
@@ -68,10 +74,10 @@ CASES = (
 )  # fmt: skip
 
 
-def _compile_one(job: tuple[str, str, dict]) -> None:
+def _compile_one(job: tuple[str, str, dict]) -> list[str]:
     from elsync.sim.run import coordination_loop
 
-    coordination_loop(load_scenario(job[0], job[2]), job[1])
+    return [str(p) for p in coordination_loop(load_scenario(job[0], job[2]), job[1]).libraries()]
 
 
 def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
@@ -81,7 +87,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    from elsync.sim.compile import jit_enabled
+    from elsync.sim.compile import FLAGS, cache_dir, jit_enabled, package_digest
 
     if not jit_enabled():
         return
@@ -91,12 +97,22 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     # the arms' loops first (the Puma's take ~8 s each, the ships' under 1 s): the longest jobs
     # start first, the short ones fill in; the ships' gains file does not apply to arms
     jobs = [(c, s, {}) for c, s in robot.pairs(arms)] + [(c, s, overrides or {}) for c, s in pairs]
+    # what an earlier study of the same loops and code left in the cache: building every loop's
+    # expressions only to find its library there was 5 s of two cores, before any run
+    key = json.dumps([package_digest(), FLAGS, jobs], sort_keys=True, default=str)
+    marker = cache_dir() / f"study-{hashlib.sha256(key.encode()).hexdigest()[:20]}.json"
+    done_before = read_record(marker)
+    if done_before is not None and all(Path(p).is_file() for p in done_before.get("libraries") or [""]):
+        return
+    libraries = []
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts) as pool:
         futures = [pool.submit(_compile_one, job) for job in jobs]
         for done, future in enumerate(as_completed(futures), 1):
-            future.result()
+            libraries.append(future.result())
             if status:
                 status(f"building and compiling the closed loops (or loading them): {done} of {len(jobs)}")
+    if all(libraries):  # (a loop left in the virtual machine, no compiler: tried again next time)
+        write_json(marker, {"jobs": len(jobs), "libraries": sorted(p for ps in libraries for p in ps)})
 
 
 def nominal_region(scheme: str, scenario: str, overrides: dict | None = None) -> float:
@@ -160,10 +176,18 @@ def summarize(records: list[dict]) -> pd.DataFrame:
         rows += common_band(rec, records)
     df = pd.DataFrame(rows, columns=["scenario", "scheme", "metric", "dof", "seed", "value"])
     g = df.groupby(["scenario", "scheme", "metric", "dof"], sort=False)["value"]
-    with np.errstate(invalid="ignore"):  # (a diverged run's infinite errors: quantiles of inf)
-        out = g.agg(
-            median="median", p05=lambda v: v.quantile(0.05), p95=lambda v: v.quantile(0.95), n_seeds="count"
-        ).reset_index()
+    out = g.agg(median="median", n_seeds="count").reset_index()
+    # the 5 and 95 % points per group as Series.quantile gives them (numpy's linear method, NaN
+    # left out; pandas' own grouped quantile differs in the last bit, and a lambda per group
+    # was 3 s of a study)
+    values, groups = df["value"].to_numpy(float), g.ngroup().to_numpy()
+    order = np.argsort(groups, kind="stable")
+    bounds = np.searchsorted(groups[order], np.arange(len(out) + 1))
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():  # (a diverged run's inf; a group all NaN)
+        warnings.simplefilter("ignore", RuntimeWarning)
+        q = np.array([np.nanpercentile(values[order[a:b]], (5.0, 95.0)) for a, b in itertools.pairwise(bounds)])
+    out.insert(out.columns.get_loc("n_seeds"), "p05", q[:, 0])
+    out.insert(out.columns.get_loc("n_seeds"), "p95", q[:, 1])
     nominal = out.set_index(["scenario", "scheme", "metric", "dof"])["median"]
     key = [(robot.nominal_of(sc), *k) for sc, *k in zip(out.scenario, out.scheme, out.metric, out.dof, strict=True)]
     with np.errstate(divide="ignore", invalid="ignore"):  # (a nominal value of 0: inf or NaN, said as such)
