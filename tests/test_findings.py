@@ -330,18 +330,27 @@ def test_the_settling_protocol_matches_the_settling_time_into_the_kinematic_band
     assert paper["protocol"] == "paper" and paper["content"] != m["content"]
 
 
-def test_spearman_is_scipy_s_with_ties():
-    """The findings' rank correlation (without importing scipy.stats) against scipy's own, on
-    draws with ties and a NaN-free monotone case."""
-    import pandas as pd
-    from scipy.stats import spearmanr
-
+def test_spearman_is_pandas_and_scipy_s_to_the_last_bit():
+    """The findings' rank correlation (without importing scipy.stats) against pandas'
+    ``corr(method="spearman")`` (scipy's spearmanr underneath), bit for bit: draws with ties,
+    NaNs on either side, a constant side, fewer than two pairs."""
+    rng = np.random.default_rng(3)
     from elsync.findings import spearman
 
-    rng = np.random.default_rng(3)
-    for _ in range(20):
+    cases = []
+    for _ in range(40):
         a = pd.Series(rng.integers(0, 6, 30).astype(float))  # ties
-        b = pd.Series(a.values + rng.normal(size=30))
-        assert spearman(a, b) == pytest.approx(spearmanr(a, b).statistic, rel=1e-12, abs=1e-15)
-    x = pd.Series(rng.normal(size=10))
-    assert spearman(x, np.exp(x)) == pytest.approx(1.0) and spearman(x, -x) == pytest.approx(-1.0)
+        b = pd.Series(np.log(1 + a.values) + rng.normal(size=30))
+        a[rng.integers(0, 30, 3)] = np.nan
+        b[rng.integers(0, 30, 2)] = np.nan
+        cases.append((a, b))
+    cases += [(pd.Series([1.0, 1, 1, 1]), pd.Series([1.0, 2, 3, 4])), (pd.Series([1.0, np.nan]), pd.Series([2.0, 3])),
+              (pd.Series([3.0, 1, 2]), pd.Series([1.0, 2, 3]))]  # fmt: skip
+    import warnings
+
+    for a, b in cases:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # (scipy warns of a constant input)
+            want = a.corr(b, method="spearman")
+        got = spearman(a, b)
+        assert got == want or (math.isnan(got) and math.isnan(want)), (got, want)

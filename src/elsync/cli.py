@@ -356,6 +356,8 @@ def run(
     from elsync.sim.run import save
 
     _out_dir(out)
+    import xarray  # noqa: F401 - before the drawing processes fork: theirs then (the run needs it too)
+
     drawer = _FigureProcess()  # started now: it imports matplotlib while the run is computed
     try:
         try:

@@ -625,6 +625,12 @@ def _sensitivity(table: pd.DataFrame, column: str, gains: list[str]) -> dict[str
 
 
 def spearman(a: pd.Series, b: pd.Series) -> float:
-    """Spearman's rank correlation: Pearson's of the average ranks, as scipy.stats.spearmanr
-    computes it (pandas' method="spearman" imports scipy.stats for it: 1.7 s of a findings run)."""
-    return float(a.rank().corr(b.rank()))
+    """Spearman's rank correlation over the pairs where both are known, computed as
+    ``a.corr(b, method="spearman")`` does through scipy.stats.spearmanr (numpy's correlation of
+    the average ranks; NaN for fewer than two pairs or a constant side), to the last bit, without
+    importing scipy.stats (1.7 s of a findings run)."""
+    ok = (a.notna() & b.notna()).to_numpy()
+    x, y = a[ok].rank().to_numpy(float), b[ok].rank().to_numpy(float)
+    if len(x) < 2 or (x == x[0]).all() or (y == y[0]).all():
+        return math.nan
+    return float(np.corrcoef(np.stack([x, y]))[1, 0])
