@@ -111,9 +111,10 @@ def test_batched_kinematic_check_and_bound_equal_the_matrices_built_point_by_poi
 
     g = {"L1": 0.7 * I3 + spd(0.1), "L2": I3 + spd(0.5), "lam": 0.5 * I3, "Kp": spd(2.0), "Kd": spd(5.0)}
     envelope = [(f"p{i}", spd(20.0), spd(2.0) + rng.normal(size=(3, 3))) for i in range(6)]
-    envelope.append(("again", *envelope[2][1:]))  # a tie: the first one named
     Z = np.zeros((3, 3))
     L1, L2, lam, Kp, Kd = (g[k] for k in ("L1", "L2", "lam", "Kp", "Kd"))
+    worst = int(np.argmin([np.linalg.eigvalsh(0.5 * (D + D.T) + Kd)[0] for _, _, D in envelope]))
+    envelope.append(("again", *envelope[worst][1:]))  # a tie for Q[s] (and Q): the first one is named
     zb, qb = np.block([[L2, I3 / 2], [I3 / 2, I3]]), np.block([[L2 / 2, L1 / 4], [L1 / 4, L1 - I3 / 2]])
     by_point = {"P (26)": [], "Q (28)": [], "Q[e] = ΛᵀKp": [], "Q[s] = D + Kd": [], "Q[z,ev]": []}
     P_eigs = []
@@ -128,7 +129,7 @@ def test_batched_kinematic_check_and_bound_equal_the_matrices_built_point_by_poi
     for name, points in by_point.items():
         m, where = min(points, key=lambda v: v[0])
         assert (conds[name].margin, conds[name].worst, conds[name].holds) == (m, where, m > 0), name
-    assert conds["Q[s] = D + Kd"].worst != "again" and len({w for _, w in by_point["Q (28)"]}) == len(envelope)
+    assert conds["Q[s] = D + Kd"].worst == f"p{worst}"
     assert conds["Q (28)"].holds  # (the draw is made for it: else there is no bound to compare)
     b = kinematic_bound(g, envelope, V_M=1.0, simulated=0.0)
     assert b.q == min(m for m, _ in by_point["Q (28)"])

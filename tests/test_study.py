@@ -389,6 +389,8 @@ def test_the_summary_s_quantiles_are_each_group_s_series_quantile():
     first = got.iloc[0]
     assert (first.scenario, first.scheme, first.metric, first.dof) == ("paper/nominal", "kinematic", PER_DOF[0], "x")
     assert np.isnan(got.p95[(got.scenario == "paper/force") & (got.metric == SCALAR[2])]).all()
+    none = summarize([])  # (a study whose every run failed)
+    assert none.empty and list(none.columns) == list(got.columns)
 
 
 def _fake_compile(job):
@@ -406,8 +408,9 @@ def _fake_compile(job):
 
 
 def test_a_study_s_loops_are_not_built_again_while_their_libraries_are_in_the_cache(tmp_path, monkeypatch):
-    """precompile builds every loop once; a second study of the same loops and code skips them
-    (its marker lists their libraries); with one library gone, or other gains, it builds again."""
+    """precompile builds every loop once; a second study of the same loop structures and code
+    skips them (its marker lists their libraries), other gains too (parameters, not structure),
+    and says so; with one library gone, or another structure (a time step), it builds again."""
     from elsync.study import paper
 
     monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
@@ -421,10 +424,14 @@ def test_a_study_s_loops_are_not_built_again_while_their_libraries_are_in_the_ca
     first = count()
     assert first == len(paper.CASES) * 2 + sum(map(len, paper.EXTRA.values())) + len(paper.BASELINE_CASES) * len(
         paper.BASELINES)
-    paper.precompile(arms=())
+    told = []
+    paper.precompile(arms=(), status=told.append)
+    paper.precompile(arms=(), overrides={"schemes.kinematic.gains.Kp": [1.0, 1.0, 1.0]})
     assert count() == first  # nothing built again
+    assert told == [f"building and compiling the closed loops (or loading them): compiled by an earlier study, "
+                    f"{first} of {first}"]  # fmt: skip
     next((tmp_path / "jit").glob("paper-noise-kinematic.so")).unlink()
     paper.precompile(arms=())
     assert count() == 2 * first  # a library gone: all again (each loads what it finds)
-    paper.precompile(arms=(), overrides={"schemes.kinematic.gains.Kp": [1.0, 1.0, 1.0]})
+    paper.precompile(arms=(), overrides={"dt": 0.02})
     assert count() == 3 * first

@@ -37,6 +37,7 @@ import json
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -97,17 +98,19 @@ def _log_uniform(rng: np.random.Generator, names: tuple[str, ...]) -> dict[str, 
 
 
 @functools.cache
-@functools.cache
-def centre_envelope() -> tuple:
+def centre_envelope() -> tuple[tuple[str, np.ndarray, np.ndarray], ...]:
     """The control model's M and D over the states of paper/theorem4's kinematic nominal run:
     where Theorems 1 and 3 are checked for every draw, and the step's stiffness measured (once
-    a process: a run and a hundred model evaluations)."""
+    a process, shared: read-only)."""
     from elsync.analysis.conditions import envelope_from_dataset
     from elsync.scenario import load_scenario
     from elsync.sim.run import run
 
     sc = load_scenario(CENTRE)
-    return tuple(envelope_from_dataset(sc, run(sc, scheme="kinematic"), samples=100))
+    points = envelope_from_dataset(sc, run(sc, scheme="kinematic"), samples=100)
+    for _, M, D in points:  # noqa: N806
+        M.flags.writeable = D.flags.writeable = False
+    return tuple(points)
 
 
 def draw_pairs(samples: int, seed: int = 0) -> tuple[list[Pair], int]:
@@ -471,11 +474,14 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         raise InputError(f"--out: {out} holds the runs of another elsync (its source has changed since): their "
                          "records would be read as this one's; give a new folder")  # fmt: skip
     t0 = time.perf_counter()
-    client, cluster = client_for(scheduler, workers)  # (an unreachable scheduler: refused before writing)
+    # the pairs drawn while the cluster starts (each some seconds, the one waiting on processes)
+    with ThreadPoolExecutor(1) as drawing:
+        drawn = drawing.submit(draw_pairs, samples, seed)
+        client, cluster = client_for(scheduler, workers)  # (an unreachable scheduler: refused before writing)
     try:
         if start:
             start()
-        pairs, refused = draw_pairs(samples, seed)
+        pairs, refused = drawn.result()
         futures = client.map(match_pair, pairs, out=str(out.resolve()), protocol=protocol, pure=False)
         matches = []
         for i, fut in enumerate(futures):
@@ -629,6 +635,7 @@ def spearman(a: pd.Series, b: pd.Series) -> float:
     ``a.corr(b, method="spearman")`` does through scipy.stats.spearmanr (numpy's correlation of
     the average ranks; NaN for fewer than two pairs or a constant side), to the last bit, without
     importing scipy.stats (1.7 s of a findings run)."""
+    a, b = a.align(b, join="inner")  # (by label, as Series.corr pairs them)
     ok = (a.notna() & b.notna()).to_numpy()
     x, y = a[ok].rank().to_numpy(float), b[ok].rank().to_numpy(float)
     if len(x) < 2 or (x == x[0]).all() or (y == y[0]).all():

@@ -86,14 +86,17 @@ def run_study(
     two_sided = _two_sided(out, overrides, pool, writes)
     if progress:
         progress(f"{TWO_SIDED} seed 0")
-    # the ships' figures drawn now, by the helpers, while this process runs the rest: the
-    # figures were the longest phase, and the helpers idle during the runs
-    figures = write_figures(first, out / "figures", pool, spread)
-    figures["baselines"] = pool.submit(baseline_figure, first, out / "figures" / "baselines.png")
-    if two_sided[0] is not None:
-        figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
-                                           TWO_SIDED)  # fmt: skip
+    figures = {}
     try:
+        # the ships' figures drawn now, by the helpers, while this process runs the rest: the
+        # figures were the longest phase, and the helpers idle during the runs
+        figures |= write_figures(first, out / "figures", pool, spread)
+        figures["baselines"] = pool.submit(baseline_figure, {k: ds for k, ds in first.items()
+                                                             if k[0] == "paper/noise"},
+                                           out / "figures" / "baselines.png")  # fmt: skip
+        if two_sided[0] is not None:
+            figures["two_sided"] = pool.submit(formation_figure, two_sided[0], out / "figures" / "two_sided.png",
+                                               TWO_SIDED)  # fmt: skip
         for name, extra in EXTRA.items():
             sc = load_scenario(name, overrides)
             for scheme in extra:
@@ -109,7 +112,7 @@ def run_study(
         with atomic(out / "summary.csv") as tmp:
             summary.to_csv(tmp, index=False)
         write_text(out / "summary.md", summary_markdown(summary))
-    except BaseException:  # (the runs' files already queued are still written; the figures not drawn)
+    except BaseException:  # (the runs' files already queued are still written; figures not begun are not)
         for f in figures.values():
             f.cancel()
         raise

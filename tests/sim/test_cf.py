@@ -204,8 +204,12 @@ def test_per_dof_puts_every_split_signal_together_as_xarray_s_concat_does(ship, 
         assert split, label
         for name in sorted(split):
             got, want = per_dof(run, name), _concat(run, name)
-            xr.testing.assert_identical(got.drop_attrs(), want.rename(name).drop_attrs())
-            assert got.dims == want.dims, (label, name)
+            # (the signal's own attributes are per_dof's; its coordinates' are compared)
+            xr.testing.assert_identical(got.drop_attrs(deep=False), want.rename(name).drop_attrs(deep=False))
+            assert got.dims == want.dims and list(got.coords) == list(want.coords), (label, name)
+            if got.chunks is None:  # the memory layout too: a reduction over time gives its last bits by it
+                assert got.values.strides == want.values.strides, (label, name)
+            np.testing.assert_array_equal(got.mean("time").values, want.mean("time").values)
             checked += 1
     assert list(per_dof(shuffled, "follower_position").dof.values) == ["psi", "x", "y"]
     np.testing.assert_array_equal(per_dof(shuffled, "follower_position").values[:, 0], ds.follower_orientation[:, 0])

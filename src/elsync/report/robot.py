@@ -172,13 +172,21 @@ def saturation_figure(first: dict, path: Path, scenario: str = "robot/puma-satur
 
 
 def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS) -> dict:
-    out = {f"robot_{arm}": pool.submit(arm_figure, first, arm, folder / f"robot_{arm}.png") for arm in arms}
+    """The section's figures, each rendered by ``pool`` (a ``concurrent.futures`` executor):
+    futures of their paths by figure name. Each is sent the runs it draws, no more (a Puma
+    run's dataset is 30 MB: all of them to every figure was 2 GB pickled)."""
+    def of(*scenarios: str) -> dict:
+        return {k: ds for k, ds in first.items() if k[0] in scenarios}
+
+    out = {f"robot_{arm}": pool.submit(arm_figure, of(*(c.scenario for c in cases((arm,)))), arm,
+                                       folder / f"robot_{arm}.png") for arm in arms}  # fmt: skip
     if "planar" in arms:
-        out["robot_singular"] = pool.submit(singular_figure, first, folder / "robot_singular.png")
+        out["robot_singular"] = pool.submit(singular_figure, of("robot/planar-singular"), folder / "robot_singular.png")
     if "puma" in arms and all(("robot/puma-saturation", s) in first for s in SCHEMES):
-        out["robot_saturation"] = pool.submit(saturation_figure, first, folder / "robot_saturation.png")
+        out["robot_saturation"] = pool.submit(saturation_figure, of("robot/puma-saturation"),
+                                              folder / "robot_saturation.png")  # fmt: skip
     if "puma" in arms and all((name, s) in first for name in TURNING for s in SCHEMES):
-        out["robot_orientation"] = pool.submit(orientation_figure, first, folder / "robot_orientation.png")
+        out["robot_orientation"] = pool.submit(orientation_figure, of(*TURNING), folder / "robot_orientation.png")
     return out
 
 

@@ -185,10 +185,13 @@ def _joined(pieces: list[xr.DataArray], dim: str, order: xr.DataArray) -> xr.Dat
     labels = [str(d) for p, pd in zip(pieces, part, strict=True) for d in p[pd].values]
     kept = [i for i, d in enumerate(order.values) if str(d) in labels]  # (the DOFs of the parts, in order)
     axis = layout[0].index(dim)
-    data = np.take(np.concatenate([p.values for p in pieces], axis=axis),
-                   [labels.index(str(order.values[i])) for i in kept], axis=axis)  # fmt: skip
-    coords = {k: c.variable for k, c in pieces[0].coords.items() if part[0] not in c.dims}
-    coords[dim] = order.variable[kept]
+    joined = np.concatenate([p.values for p in pieces], axis=axis)
+    # fancy indexing along the axis, as xarray's sel does: the same memory layout (a reduction
+    # over time gives its last bits by it), not np.take's
+    at = [labels.index(str(order.values[i])) for i in kept]
+    data = joined[tuple(at if i == axis else slice(None) for i in range(joined.ndim))]
+    coords = {dim: xr.Variable(dim, order.values[kept])}  # (concat's: without attributes)
+    coords |= {k: c.variable for k, c in pieces[0].coords.items() if part[0] not in c.dims}
     return xr.DataArray(data, coords=coords, dims=layout[0])
 
 

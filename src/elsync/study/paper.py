@@ -88,6 +88,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from elsync.sim.compile import FLAGS, cache_dir, jit_enabled, package_digest
+    from elsync.sim.resolve import resolve
 
     if not jit_enabled():
         return
@@ -97,12 +98,16 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     # the arms' loops first (the Puma's take ~8 s each, the ships' under 1 s): the longest jobs
     # start first, the short ones fill in; the ships' gains file does not apply to arms
     jobs = [(c, s, {}) for c, s in robot.pairs(arms)] + [(c, s, overrides or {}) for c, s in pairs]
-    # what an earlier study of the same loops and code left in the cache: building every loop's
-    # expressions only to find its library there was 5 s of two cores, before any run
-    key = json.dumps([package_digest(), FLAGS, jobs], sort_keys=True, default=str)
+    # what an earlier study of the same loop structures and code left in the cache: building
+    # every loop's expressions only to find its library there was 5 s of two cores
+    structures = sorted({resolve(load_scenario(c, o), s).key for c, s, o in jobs})
+    key = json.dumps([package_digest(), FLAGS, structures])
     marker = cache_dir() / f"study-{hashlib.sha256(key.encode()).hexdigest()[:20]}.json"
     done_before = read_record(marker)
     if done_before is not None and all(Path(p).is_file() for p in done_before.get("libraries") or [""]):
+        if status:
+            status(f"building and compiling the closed loops (or loading them): compiled by an earlier study, "
+                   f"{len(jobs)} of {len(jobs)}")  # fmt: skip
         return
     libraries = []
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts) as pool:
@@ -185,7 +190,8 @@ def summarize(records: list[dict]) -> pd.DataFrame:
     bounds = np.searchsorted(groups[order], np.arange(len(out) + 1))
     with np.errstate(invalid="ignore"), warnings.catch_warnings():  # (a diverged run's inf; a group all NaN)
         warnings.simplefilter("ignore", RuntimeWarning)
-        q = np.array([np.nanpercentile(values[order[a:b]], (5.0, 95.0)) for a, b in itertools.pairwise(bounds)])
+        q = np.array([np.nanpercentile(values[order[a:b]], (5.0, 95.0)) for a, b in itertools.pairwise(bounds)],
+                     dtype=float).reshape(-1, 2)  # (no record: no group)
     out.insert(out.columns.get_loc("n_seeds"), "p05", q[:, 0])
     out.insert(out.columns.get_loc("n_seeds"), "p95", q[:, 1])
     nominal = out.set_index(["scenario", "scheme", "metric", "dof"])["median"]
