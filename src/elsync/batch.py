@@ -20,7 +20,7 @@ from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, load_scenario, parse_value
 from elsync.sim.lanes import lane_width
 from elsync.sim.loop import lane_groups
-from elsync.sim.run import attrs, prepare, scheme_label
+from elsync.sim.run import prepare, run_dataset
 
 
 def parse_grid(items: Iterable[str]) -> dict[str, list[Any]]:
@@ -135,7 +135,7 @@ def _with_signals(runs: list[tuple[Scenario, dict, int]], scheme: str, lanes: in
         loop = group[0][1][0]
         ys = loop.simulate_many([(x0, p, w) for _, (_, x0, p, w) in group], lanes=lanes)
         for ((sc, overrides, seed), _), y in zip(group, ys, strict=True):
-            ds = loop.dataset(y, attrs(sc, scheme=scheme_label(sc, scheme), seed=int(seed)))
+            ds = run_dataset(loop, y, sc, scheme, seed)
             records.append(coordination_metrics(ds, sc, scheme, seed) | {"overrides": overrides})
             full.append(ds.drop_attrs(deep=False))  # (the variables keep theirs: units, dof_signal)
             tick()

@@ -423,12 +423,9 @@ class _FigureProcess:
     def __init__(self) -> None:
         self.pool, self.pending = None, []
         try:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
+            from elsync.study.records import helper_pool
 
-            from elsync.study.records import ignore_interrupts
-
-            self.pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
+            self.pool = helper_pool(2)
             self.pending += [self.pool.submit(_import_figures).result for _ in range(2)]
         except (ValueError, OSError):
             self.pool = None

@@ -28,7 +28,7 @@ from elsync.study.paper import (
     summary_markdown,
     theorem4_overrides,
 )
-from elsync.study.records import FAILED, RETRY_FAILED, REUSED, ignore_interrupts, record_metrics, record_run
+from elsync.study.records import FAILED, RETRY_FAILED, REUSED, helper_pool, record_metrics, record_run
 
 TWO_SIDED = "paper/unrep-two-sided"
 FINDINGS_SAMPLES = 24  # gain pairs the study draws to set beside its verdicts (elsync findings for more)
@@ -51,8 +51,7 @@ def run_study(
     where everything went, how long it took and the verdicts (:func:`verdicts`); ``command``: the
     command line the report names; ``status(label)``: what is being done where no run advances
     (compiling, drawing, the findings)."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     out = Path(out)
     t0 = time.perf_counter()
@@ -63,7 +62,7 @@ def run_study(
     precompile(overrides=overrides, arms=arms, status=status)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
-    pool = ProcessPoolExecutor(2, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
+    pool = helper_pool(2)
     REUSED.clear()
     FAILED.clear()
     RETRY_FAILED["on"] = retry_failed

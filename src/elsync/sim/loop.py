@@ -423,21 +423,28 @@ _compiled: dict[tuple, _Native] = {}
 register_mapping(_compiled)
 
 
+def _library(spec: LoopSpec, tag: str, split: bool) -> tuple[list[str], str]:
+    """The functions a compiled structure's library holds, and the tag it is stored under."""
+    if split:
+        return [f"elsync_{spec.name}_lead", f"elsync_{spec.name}_rest"], f"{tag}|split"
+    return [f"elsync_{spec.name}_step"], tag
+
+
 def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
     """Compile (or load, by ``tag``: building the steps costs more than loading) a structure."""
     plan = _split_plan(spec) if jit_enabled() else None
     if plan is not None:
-        names = [f"elsync_{spec.name}_lead", f"elsync_{spec.name}_rest"]
-        cached = load_tagged(names, f"{tag}|split")
+        names, split_tag = _library(spec, tag, split=True)
+        cached = load_tagged(names, split_tag)
         if cached is not None:
             (lead, rest), lib = cached
         else:
             lead, rest = _split_functions(spec, dt, plan)
             extra = driver_source(lead) + driver_source(rest)
-            (lead, rest), lib = compile_functions([lead, rest], tag=f"{tag}|split", extra=extra)
+            (lead, rest), lib = compile_functions([lead, rest], tag=split_tag, extra=extra)
         if lib is not None:
             return _Native(split=_Split(plan, _Driver(lib, lead), _Driver(lib, rest)))
-    cached = load_tagged([f"elsync_{spec.name}_step"], tag)
+    cached = load_tagged(*_library(spec, tag, split=False))
     if cached is not None:
         (step,), lib = cached
     else:
@@ -546,9 +553,10 @@ class CompiledLoop:
     def libraries(self) -> list[Path]:
         """The compiled libraries this structure is loaded from by its tag (none in the virtual
         machine): what a later process needs on disk to skip compiling it."""
-        if self.native.split is not None:
-            return [tagged_library(f"elsync_{self.spec.name}_lead", f"{self.tag}|split")]
-        return [tagged_library(f"elsync_{self.spec.name}_step", self.tag)] if self.compiled else []
+        if not self.compiled:
+            return []
+        names, tag = _library(self.spec, self.tag, split=self.native.split is not None)
+        return [tagged_library(names[0], tag)]  # (load_tagged's: the first name's)
 
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
         """All recorded signals stacked, shape (n_signals_total, steps + 1). Stops after the

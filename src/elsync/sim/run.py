@@ -35,7 +35,7 @@ def exogenous_samples(seed: int, steps: int, streams: dict[str, int] | None = No
             for name, index in streams.items()}  # fmt: skip
 
 
-def attrs(sc: Scenario, **extra: Any) -> dict:
+def _attrs(sc: Scenario, **extra: Any) -> dict:
     """A run's dataset attributes: its resolved scenario, name, elsync's version and ``extra``."""
     return {"scenario": sc.to_toml(), "scenario_name": sc.name, "elsync_version": __version__, **extra}
 
@@ -50,7 +50,7 @@ def run_leader(scenario: str | Path | Scenario, **overrides: Any) -> xr.Dataset:
     xm0, vm0 = initial_leader(loop.spec, sc, p)
     x0 = loop.spec.pack_state({"xm": xm0, "vm": vm0})
     y = loop.simulate(x0, p, np.zeros((0, steps + 1)))
-    return loop.dataset(y, attrs(sc, run="leader"))
+    return loop.dataset(y, _attrs(sc, run="leader"))
 
 
 def coordination_loop(sc: Scenario, scheme: str | None = None, names: tuple[str, ...] | None = None) -> CompiledLoop:
@@ -107,8 +107,13 @@ def run(
     """
     sc = load_scenario(scenario, keyword_overrides(overrides))
     loop, X0, p, w = prepare(sc, scheme, seed)
-    y = loop.simulate(X0, p, w)
-    return loop.dataset(y, attrs(sc, scheme=scheme_label(sc, scheme), seed=int(seed)))
+    return run_dataset(loop, loop.simulate(X0, p, w), sc, scheme, seed)
+
+
+def run_dataset(loop: CompiledLoop, y: np.ndarray, sc: Scenario, scheme: str | None, seed: int) -> xr.Dataset:
+    """A coordination run's dataset from its recorded signals ``y`` (:meth:`CompiledLoop.dataset`:
+    raises where the run diverged), with its scenario, scheme and seed as attributes."""
+    return loop.dataset(y, _attrs(sc, scheme=scheme_label(sc, scheme), seed=int(seed)))
 
 
 def scheme_label(sc: Scenario, scheme: str | None) -> str:

@@ -19,7 +19,7 @@ from elsync.analysis.metrics import PER_DOF, SCALAR, run_metrics, settling_at
 from elsync.scenario import load_scenario
 from elsync.study import robot
 from elsync.study.findings import evaluate, headline
-from elsync.study.records import ignore_interrupts
+from elsync.study.records import helper_pool
 
 SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
 BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison
@@ -84,8 +84,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
                status: Callable[[str], None] | None = None) -> None:  # fmt: skip
     """Build and compile every closed loop of the study in ``workers`` processes, into the disk
     cache (the runs then load them); compiling is most of a cold study's time."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     from elsync.sim.compile import FLAGS, cache_dir, jit_enabled, package_digest
     from elsync.sim.resolve import resolve
@@ -110,7 +109,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
                    f"{len(jobs)} of {len(jobs)}")  # fmt: skip
         return
     libraries = []
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts) as pool:
+    with helper_pool(workers) as pool:
         futures = [pool.submit(_compile_one, job) for job in jobs]
         for done, future in enumerate(as_completed(futures), 1):
             libraries.append(future.result())

@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import signal
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import xarray as xr
@@ -41,6 +42,15 @@ def _fail(d: Path, key: str, exc: Exception) -> None:
 def ignore_interrupts() -> None:
     """For the study's helper processes: an interrupt is the main process's to report."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def helper_pool(workers: int = 2) -> ProcessPoolExecutor:
+    """``workers`` forked helper processes that leave an interrupt to the main process (the
+    study's files, figures and compiles; a run's figures). Raises ValueError where there is no
+    fork."""
+    import multiprocessing as mp
+
+    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
 
 
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
