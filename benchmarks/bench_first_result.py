@@ -7,7 +7,8 @@ that computes), medians.
 - ``import elsync``: the package itself (heavy modules load where they are used);
 - ``elsync run paper/nominal``, end to end (its result.nc, metrics.json and three figures, PNG
   and SVG), with an empty compile cache (a new ``ELSYNC_CACHE_DIR`` each time: the closed loop
-  built and compiled) and with the cache warm.
+  built and compiled) and with the cache warm; and when its result was on the screen (the
+  metrics table, result.nc and metrics.json written, the figures still being drawn).
 
 The variants are interleaved in each repeat (the machine is shared).
 """
@@ -26,11 +27,21 @@ from pathlib import Path
 ELSYNC = str(Path(sys.executable).with_name("elsync"))
 
 
-def timed(cmd: list[str], env: dict | None = None) -> float:
+def timed(cmd: list[str], env: dict | None = None, shown: list[float] | None = None) -> float:
+    """The wall time of ``cmd`` to its exit; with ``shown``, the time its result was on the
+    screen appended there (``elsync run``'s table and data files, before its figures are done:
+    the line that says so)."""
     t0 = time.perf_counter()
-    done = subprocess.run(cmd, env={**os.environ, **(env or {})}, capture_output=True, text=True)
-    if done.returncode != 0:
-        sys.exit(f"{' '.join(cmd)} failed:\n{done.stdout[-2000:]}{done.stderr[-2000:]}")
+    proc = subprocess.Popen(cmd, env={**os.environ, **(env or {}), "COLUMNS": "200"}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    out = []
+    for line in proc.stdout:
+        if shown is not None and "; drawing " in line:
+            shown.append(time.perf_counter() - t0)
+        out.append(line)
+    err = proc.stderr.read()
+    if proc.wait() != 0:
+        sys.exit(f"{' '.join(cmd)} failed:\n{''.join(out)[-2000:]}{err[-2000:]}")
     return time.perf_counter() - t0
 
 
@@ -38,7 +49,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    rows: dict[str, list[float]] = {k: [] for k in ("numpy", "elsync", "cold", "warm")}
+    rows: dict[str, list[float]] = {k: [] for k in ("numpy", "elsync", "cold", "warm", "cold shown", "warm shown")}
     with tempfile.TemporaryDirectory() as tmp:
         warm_cache = f"{tmp}/warm"
         timed([ELSYNC, "run", "paper/nominal", "--out", f"{tmp}/w0"], {"ELSYNC_CACHE_DIR": warm_cache})
@@ -46,9 +57,9 @@ def main() -> None:
             rows["numpy"].append(timed([sys.executable, "-c", "import numpy"]))
             rows["elsync"].append(timed([sys.executable, "-c", "import elsync"]))
             rows["cold"].append(timed([ELSYNC, "run", "paper/nominal", "--out", f"{tmp}/c{i}"],
-                                      {"ELSYNC_CACHE_DIR": f"{tmp}/cold{i}"}))  # fmt: skip
+                                      {"ELSYNC_CACHE_DIR": f"{tmp}/cold{i}"}, rows["cold shown"]))  # fmt: skip
             rows["warm"].append(timed([ELSYNC, "run", "paper/nominal", "--out", f"{tmp}/w{i + 1}"],
-                                      {"ELSYNC_CACHE_DIR": warm_cache}))  # fmt: skip
+                                      {"ELSYNC_CACHE_DIR": warm_cache}, rows["warm shown"]))  # fmt: skip
     med = {k: statistics.median(v) for k, v in rows.items()}
     print(f"time to a first result, fresh processes, medians of {args.repeats}")
     print(f"  python -c 'import numpy'              {med['numpy']:6.3f} s")
@@ -56,7 +67,8 @@ def main() -> None:
           f"({med['elsync'] / med['numpy']:.2f} x numpy)")  # fmt: skip
     for key, label in (("cold", "cold cache"), ("warm", "warm cache")):
         print(f"  elsync run paper/nominal, {label}  {med[key]:6.3f} s   "
-              f"(range {min(rows[key]):.2f}-{max(rows[key]):.2f})")  # fmt: skip
+              f"(range {min(rows[key]):.2f}-{max(rows[key]):.2f}; the result shown at {med[key + ' shown']:.3f} s, "
+              f"its figures drawn after)")  # fmt: skip
 
 if __name__ == "__main__":
     main()

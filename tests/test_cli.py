@@ -27,6 +27,14 @@ def test_run_writes_result_and_metrics(tmp_path):
     assert ds.attrs["scheme"] == "dynamic" and ds.attrs["seed"] == 3
     assert 't_end = 30.0' in ds.attrs["scenario"] and ds.attrs["elsync_version"]
     assert (out / "errors.png").stat().st_size > 10_000
+    # the result shown before its figures are drawn, then the figures named once written
+    def bare(text):  # (rich wraps and folds the lines: compared without white space)
+        return "".join(text.split())
+
+    told = bare(res.output).index(bare(f"wrote {out}/result.nc, metrics.json; drawing errors.png, trajectory.png, "
+                                       "forces.png"))  # fmt: skip
+    assert 0 < bare(res.output).index("settling_time=") < told
+    assert bare(res.output).endswith(bare(f"forces.png wrote {out}/errors.png, trajectory.png, forces.png"))
 
 
 def test_bad_input_is_one_line_error_not_traceback(tmp_path):

@@ -1,6 +1,7 @@
 """The paper's study: scenario definitions against the equations, and the study's outputs
 against the per-run files they are computed from."""
 
+import importlib
 import json
 
 import numpy as np
@@ -11,6 +12,7 @@ import elsync
 from elsync.job import run_study
 from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
+from elsync.sim.resolve import resolve as sim_resolve
 from elsync.study import CASES, comparison
 
 NOMINAL = load_scenario("paper/nominal")
@@ -84,9 +86,29 @@ def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
     # the Puma's loops are tested in test_robot; a baseline as another scheme on every case
     statuses: list[str] = []
-    result = run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"),
-                       findings_samples=3, status=statuses.append)  # fmt: skip
-    return out, result | {"statuses": statuses}
+    structures = set()  # every loop structure the study's own process runs
+
+    def resolve(*args):
+        cfg = sim_resolve(*args)
+        structures.add(cfg.key)
+        return cfg
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(importlib.import_module("elsync.sim.run"), "resolve", resolve)  # (elsync.sim.run: also a function)
+        result = run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"),
+                           findings_samples=3, status=statuses.append)  # fmt: skip
+    return out, result | {"statuses": statuses, "structures": structures}
+
+
+def test_the_study_s_loops_were_all_compiled_before_its_runs(study):
+    """What precompile builds (in two processes, before the runs) is every loop the study then
+    runs: a loop it missed was compiled in the main process, one at a time, in the middle of
+    the runs (the metrics-only loops were 45 s of a cold study so)."""
+    from elsync.study.paper import study_loops
+
+    listed = {sim_resolve(load_scenario(c, o), s, signals).key
+              for c, s, o, signals in study_loops(arms=("planar",), seeds=2, others=("derivative",))}  # fmt: skip
+    assert study[1]["structures"] and study[1]["structures"] <= listed
 
 
 def test_study_writes_every_output(study):
@@ -400,9 +422,10 @@ def _fake_compile(job):
 
     from elsync.sim.compile import cache_dir
 
+    kept = "whole" if job[3] is None else "metrics"
     with open(cache_dir() / "builds.txt", "a") as f:
-        f.write(f"{os.getpid()} {job[0]} {job[1]}\n")
-    lib = cache_dir() / f"{job[0].replace('/', '-')}-{job[1]}.so"
+        f.write(f"{os.getpid()} {job[0]} {job[1]} {kept}\n")
+    lib = cache_dir() / f"{job[0].replace('/', '-')}-{job[1]}-{kept}-{len(job[2])}.so"
     lib.touch()
     return [str(lib)]
 
@@ -422,16 +445,45 @@ def test_a_study_s_loops_are_not_built_again_while_their_libraries_are_in_the_ca
 
     paper.precompile(arms=())
     first = count()
-    assert first == len(paper.CASES) * 2 + sum(map(len, paper.EXTRA.values())) + len(paper.BASELINE_CASES) * len(
-        paper.BASELINES)
+    assert first == len(paper.study_loops(arms=())) > 0
     told = []
     paper.precompile(arms=(), status=told.append)
     paper.precompile(arms=(), overrides={"schemes.kinematic.gains.Kp": [1.0, 1.0, 1.0]})
     assert count() == first  # nothing built again
     assert told == [f"building and compiling the closed loops (or loading them): compiled by an earlier study, "
                     f"{first} of {first}"]  # fmt: skip
-    next((tmp_path / "jit").glob("paper-noise-kinematic.so")).unlink()
+    next((tmp_path / "jit").glob("paper-noise-kinematic-whole-0.so")).unlink()
     paper.precompile(arms=())
     assert count() == 2 * first  # a library gone: all again (each loads what it finds)
     paper.precompile(arms=(), overrides={"dt": 0.02})
     assert count() == 3 * first
+
+
+def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
+    """The study's loops, each structure once (the Puma's wrist-turn and pitch cases: the same
+    loops, other numbers; not once in each of the two processes): the ships' whole for the
+    figures' runs, metrics-only for the rows that feed the table alone (the extra cases, the
+    Theorem-4 gains' runs, the noisy arms' later seeds), the two-sided replenishment, the
+    schemes asked for beside the paper's."""
+    from elsync.study import paper, robot
+
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(paper, "_compile_one", _fake_compile)
+    paper.precompile(arms=("puma",), others=("highgain",))
+    built = [tuple(line.split()[1:]) for line in (tmp_path / "jit" / "builds.txt").read_text().splitlines()]
+    assert len(built) == len(set(built))
+    for scheme in paper.SCHEMES:  # the first of the two
+        assert ("robot/puma-wrist-turn", scheme, "whole") in built
+        assert ("robot/puma-pitch", scheme, "whole") not in built
+        assert ("robot/puma-noise", scheme, "metrics") in built
+        for case in paper.CASES:
+            assert {(case.scenario, scheme, "whole"), (case.scenario, scheme, "metrics")} <= set(built)
+    assert {(c.scenario, "highgain", "whole") for c in paper.CASES} <= set(built)
+    assert ("paper/unrep-two-sided", "None", "whole") in built
+    assert {(name, s, "metrics") for name, schemes in paper.EXTRA.items() for s in schemes} <= set(built)
+    n = len(robot.pairs(("puma",))) - 2 + 2  # (less the twins, plus the noise case's metrics-only loops)
+    assert len([b for b in built if b[0].startswith("robot/")]) == n
+    (tmp_path / "jit" / "builds.txt").unlink()
+    paper.precompile(arms=("puma",), seeds=1, others=("highgain",))  # one seed: no metrics-only arm runs
+    built = [tuple(line.split()[1:]) for line in (tmp_path / "jit" / "builds.txt").read_text().splitlines()]
+    assert not [b for b in built if b[0] == "robot/puma-noise" and b[2] == "metrics"]

@@ -384,17 +384,16 @@ def run(
             m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
             write_json(out / "metrics.json", m)
         drawer.draw("forces", ds, out / "forces.png", title=sc.name)
+        # the result shown while its figures are drawn (they were two thirds of a first run's time)
+        for name, metrics in per.items() if several else [("", m)]:
+            console.print(_metrics_table(metrics, name))
+        own = [f"errors_{n}.png" for n in per] + ["formation.png"] if several else ["errors.png"]
+        figures = ", ".join([*own, "trajectory.png", "forces.png"])
+        console.print(f"wrote {out}/result.nc, metrics.json; drawing {figures}")
         drawer.wait()
     finally:
         drawer.close()
-    if several:
-        for name, m in per.items():
-            console.print(_metrics_table(m, name))
-        figures = ", ".join(f"errors_{n}.png" for n in per)
-        console.print(f"wrote {out}/result.nc, metrics.json, trajectory.png, forces.png, formation.png, {figures}")
-        return
-    console.print(_metrics_table(m))
-    console.print(f"wrote {out}/result.nc, metrics.json, errors.png, trajectory.png, forces.png")
+    console.print(f"wrote {out}/{figures}")
 
 
 def _draw(kind: str, ds, path: Path, title: str = "", degrees: bool = False) -> None:

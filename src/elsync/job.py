@@ -22,6 +22,7 @@ from elsync.study.paper import (
     CASES,
     EXTRA,
     SCHEMES,
+    TWO_SIDED,
     comparison,
     precompile,
     summarize,
@@ -30,7 +31,6 @@ from elsync.study.paper import (
 )
 from elsync.study.records import FAILED, RETRY_FAILED, REUSED, helper_pool, record_metrics, record_run
 
-TWO_SIDED = "paper/unrep-two-sided"
 FINDINGS_SAMPLES = 24  # gain pairs the study draws to set beside its verdicts (elsync findings for more)
 
 
@@ -59,7 +59,7 @@ def run_study(
     for case in CASES:  # a scheme without gains is refused before anything runs
         for scheme in others:
             load_scenario(case.scenario, overrides).gains(scheme)
-    precompile(overrides=overrides, arms=arms, status=status)
+    precompile(overrides=overrides, arms=arms, status=status, seeds=seeds, others=others)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
     pool = helper_pool(2)

@@ -77,3 +77,31 @@ def test_native_horizon_and_vm_chunks_stop_a_diverging_run_alike(overrides, t_en
     np.testing.assert_array_equal(found[0][2], found[1][2])
     if signal.startswith("leader"):
         assert "leader" in found[0][1]
+
+
+def test_libraries_compiled_together_are_built_side_by_side(monkeypatch, tmp_path):
+    """compile_many runs the compilers of its libraries at once (a split loop's leader and rest):
+    both builds are under way together, or the barrier breaks; each library gives its own
+    function's numbers, and one built in this process is not built again."""
+    import threading
+
+    import casadi as ca
+
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x")
+    funs = [ca.Function(f"f{k}_{tmp_path.name}", [x], [x * (k + 2.0)]) for k in range(2)]
+    both = threading.Barrier(2, timeout=60)  # (a hang guard: the builds meet, or it breaks)
+    build, names = jit.build_library, []
+
+    def meeting(name, source, flags):
+        names.append(name)
+        both.wait()
+        return build(name, source, flags)
+
+    monkeypatch.setattr(jit, "build_library", meeting)
+    out = jit.compile_many([([f], None, "") for f in funs])
+    assert sorted(names) == sorted(f.name() for f in funs)
+    for k, (compiled, lib) in enumerate(out):
+        assert lib is not None and float(compiled[0](3.0)) == 3.0 * (k + 2.0)
+    monkeypatch.setattr(jit, "build_library", lambda *a: pytest.fail("built again"))
+    assert jit.compile_many([([funs[0]], None, "")])[0][1] == out[0][1]  # (in this process's memory)

@@ -96,3 +96,21 @@ def test_schemes_of_one_leader_share_its_pass():
         for name in ("tau", "leader_position", "coordination_target", "leader_position_estimate"):
             np.testing.assert_array_equal(per_dof(shared, name).values, per_dof(alone[scheme], name).values)
     assert len(loop_module._lead_runs) == 1
+
+
+def test_loops_of_one_leader_share_its_library():
+    """The leader's pass is compiled on the parameters it reads alone: every scheme's loop of one
+    leader (another slot layout behind it: the dynamic and the high-gain followers') loads the
+    same code, compiled once (build_library's cache is by the source); another leader another."""
+    import filecmp
+
+    def lead_library(scenario, scheme, **overrides):
+        loop, *_ = prepare(load_scenario(scenario, {"t_end": 5.0, **overrides}), scheme, 0)
+        return loop.libraries()[0]
+
+    first = lead_library("paper/nominal", "kinematic")
+    for scheme in ("dynamic", "highgain"):
+        other = lead_library("paper/nominal", scheme)
+        assert other != first and filecmp.cmp(first, other, shallow=False), scheme
+    assert not filecmp.cmp(first, lead_library("paper/nominal", "kinematic", **{"leader.reference.kind": "hold"}),
+                           shallow=False)  # fmt: skip

@@ -17,6 +17,7 @@ import subprocess
 import tempfile
 import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import casadi as ca
@@ -31,9 +32,10 @@ from elsync._caches import register_mapping
 # (elsync.sim.lanes) give the same bits
 FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
          "-DGCC_HASCLASSVISIBILITY")  # fmt: skip
-# above this much C source (an arm's loop: ~2 MB) -O1: gcc's -O2 register allocation grows
-# faster than the function, and the -O1 code ran as fast (19 µs a right-hand side either way)
-LARGE_SOURCE = 400_000
+# above this much C source (a Puma's leader or rest: 300-380 kB; a ship's loop 60 kB) -O1:
+# gcc's -O2 register allocation grows faster than the function (a Puma's leader: 8 s against
+# 4 s), and the -O1 code ran as fast (19 µs a right-hand side either way)
+LARGE_SOURCE = 200_000
 _memory: dict[str, tuple[list[ca.Function], Path]] = {}
 register_mapping(_memory)
 _warned: set[str] = set()  # what was said instead, once each
@@ -98,26 +100,41 @@ def compile_functions(funs: list[ca.Function], tag: str | None = None,
     off or impossible. ``extra``: C code appended to the generated source (it may call the
     generated functions). With a ``tag`` the library is also stored under it, for
     :func:`load_tagged`."""
+    return compile_many([(funs, tag, extra)])[0]
+
+
+def compile_many(jobs: list[tuple[list[ca.Function], str | None, str]]) -> list[tuple[list[ca.Function], Path | None]]:
+    """:func:`compile_functions` of each ``(funs, tag, extra)``, the C compilers running side by
+    side (a split loop's leader and rest: a first Puma run waited 9 s for two gcc of 4 s)."""
     if not jit_enabled():
-        return funs, None
-    name = funs[0].name()
-    cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
-    for fun in funs:
-        cg.add(fun)
-    source = cg.dump() + extra
-    flags = FLAGS if len(source) < LARGE_SOURCE else ("-O1", *FLAGS[1:])
-    digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
-    if digest in _memory:  # compiled in this process, maybe for another tag
+        return [(funs, None) for funs, _, _ in jobs]
+    built = []  # (name, source, flags, digest) of each job
+    for funs, _, extra in jobs:
+        cg = ca.CodeGenerator(f"{funs[0].name()}.c", {"with_header": False})
+        for fun in funs:
+            cg.add(fun)
+        source = cg.dump() + extra
+        flags = FLAGS if len(source) < LARGE_SOURCE else ("-O1", *FLAGS[1:])
+        built.append((funs[0].name(), source, flags, _digest(source, flags)))
+    todo = [job for job in built if job[3] not in _memory]  # (else compiled in this process, maybe for another tag)
+    with ThreadPoolExecutor(max(len(todo), 1)) as pool:  # (gcc in subprocesses: the threads only wait)
+        libs = dict(zip((job[3] for job in todo), pool.map(lambda job: build_library(*job[:3]), todo), strict=True))
+    out = []
+    for (funs, tag, _), (name, _, _, digest) in zip(jobs, built, strict=True):
+        if digest not in _memory:
+            lib = libs[digest]
+            if lib is None:
+                out.append((funs, None))
+                continue
+            _memory[digest] = [ca.external(f.name(), str(lib)) for f in funs], lib
         compiled, lib = _memory[digest]
         store_tagged(lib, name, tag)
-        return compiled, lib
-    lib = build_library(name, source, flags)
-    if lib is None:
-        return funs, None
-    store_tagged(lib, name, tag)
-    compiled = [ca.external(f.name(), str(lib)) for f in funs]
-    _memory[digest] = compiled, lib
-    return compiled, lib
+        out.append((compiled, lib))
+    return out
+
+
+def _digest(source: str, flags: tuple[str, ...]) -> str:
+    return hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
 
 
 VM = "running in CasADi's virtual machine (slower)"
@@ -127,8 +144,7 @@ def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS, instea
     """The shared library of C ``source`` compiled with ``flags``, cached on disk by their hash
     (written atomically: concurrent processes may build the same one); None, after a one-line
     warning the first time (saying what is done ``instead``), where no C compiler works."""
-    digest = hashlib.sha256((source + " ".join(flags) + ca.__version__).encode()).hexdigest()[:20]
-    lib = cache_dir() / f"{name}_{digest}.so"
+    lib = cache_dir() / f"{name}_{_digest(source, flags)}.so"
     if lib.exists():
         return lib
     cc = compiler()

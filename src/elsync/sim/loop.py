@@ -28,7 +28,7 @@ from elsync._caches import register, register_mapping
 from elsync.errors import InputError, SimulationDiverged
 from elsync.sim import cf
 from elsync.sim import lanes as lanes_mod
-from elsync.sim.compile import compile_functions, jit_enabled, load_tagged, store_tagged, tagged_library
+from elsync.sim.compile import compile_functions, compile_many, jit_enabled, load_tagged, store_tagged, tagged_library
 from elsync.sim.integrate import rk4, rk4_stages, rk4_tableau
 from elsync.sim.params import Slots
 
@@ -296,13 +296,13 @@ class _Driver:
 @dataclass(frozen=True)
 class _Split:
     """A loop whose leading states (``spec.lead``, the leader) form a system of their own, run
-    as two compiled steps: ``lead (XL, t, w0, p) -> (XL⁺, s)`` steps that system alone, ``s``
-    being what the rest reads of it (its output, :class:`LeadView`) at each of the four RK4
-    stages, then its own recorded signals; ``rest (XF, t, w, p, s) -> (XF⁺, y)`` steps the rest
-    with those as per-step inputs and records every signal (the leader's copied from ``s``).
-    The same arithmetic as the joint step, so the same numbers; the leader's pass depends only
-    on ``p[plan.p_index]`` and its initial state, so the runs of a Monte Carlo compute it once
-    (:func:`_lead_pass`)."""
+    as two compiled steps: ``lead (XL, t, w0, pL) -> (XL⁺, s)`` steps that system alone (``pL``:
+    ``p[plan.p_index]``, the parameters it reads), ``s`` being what the rest reads of it (its
+    output, :class:`LeadView`) at each of the four RK4 stages, then its own recorded signals;
+    ``rest (XF, t, w, p, s) -> (XF⁺, y)`` steps the rest with those as per-step inputs and
+    records every signal (the leader's copied from ``s``). The same arithmetic as the joint
+    step, so the same numbers; the leader's pass depends only on ``pL`` and its initial state,
+    so the runs of a Monte Carlo compute it once (:func:`_lead_pass`)."""
 
     plan: _Plan
     lead: _Driver
@@ -381,19 +381,30 @@ def _split_functions(spec: LoopSpec, dt: float, plan: _Plan) -> tuple[ca.Functio
             rows.append(ca.substitute(expr, u, given[0]))
     y = ca.vertcat(*rows)
     w0 = ca.SX.sym("w0", 0)
-    names = f"elsync_{spec.name}_lead", f"elsync_{spec.name}_rest"
-    lead_rhs = ca.Function(f"{names[0]}_rhs", [t, XL, p], [ca.cse(fL)])
+    # the leader's pass reads p[plan.p_index] alone, given to it as a vector of its own: its code
+    # is then the same in every loop of the same leader, whatever the followers' slots, and one
+    # library serves them all (build_library's cache is by the source: a Puma's leader is half
+    # of its loop's C, 4 s of gcc)
+    p_lead = ca.SX.sym("p", len(plan.p_index))
+    p_at = ca.SX.zeros(p.numel())
+    for i, k in enumerate(plan.p_index):
+        p_at[k] = p_lead[i]
+    fL, y_lead, value = ca.substitute([fL, y_lead, value(XL, p)], [p], [p_at])
+    value = ca.Function("lead_value", [XL, p_lead], [value])
+    names = LEAD, f"elsync_{spec.name}_rest"
+    lead_rhs = ca.Function(f"{names[0]}_rhs", [t, XL, p_lead], [ca.cse(fL)])
     rest_rhs = ca.Function(f"{names[1]}_rhs", [t, XF, u, w, p], [ca.cse(fF)])
     if lead_rhs.n_instructions() > INLINE_LIMIT:  # an arm: the stages call the right-hand side
-        XLm, Tm, W0m, Pm = ca.MX.sym("XL", n_lead), ca.MX.sym("t"), ca.MX.sym("w0", 0), ca.MX.sym("p", p.numel())
+        XLm, Tm, W0m = ca.MX.sym("XL", n_lead), ca.MX.sym("t"), ca.MX.sym("w0", 0)
+        Pm = ca.MX.sym("p", p_lead.numel())
         XL_next, stages = _rk4_calls(lead_rhs, Tm, XLm, dt, Pm)
-        own_y = ca.Function(f"{names[0]}_signals", [XL, t, p], [ca.cse(y_lead)])(XLm, Tm, Pm)
+        own_y = ca.Function(f"{names[0]}_signals", [XL, t, p_lead], [ca.cse(y_lead)])(XLm, Tm, Pm)
         passed = ca.vertcat(*(value(z, Pm) for z in stages), own_y)
         lead = ca.Function(names[0], [XLm, Tm, W0m, Pm], [XL_next, passed])
     else:
         XL_next, stages = rk4_stages(fL, t, XL, dt)
-        both = ca.cse(ca.vertcat(XL_next, *(value(z, p) for z in stages), y_lead))
-        lead = ca.Function(names[0], [XL, t, w0, p], [both[:n_lead], both[n_lead:]])
+        both = ca.cse(ca.vertcat(XL_next, *(value(z, p_lead) for z in stages), y_lead))
+        lead = ca.Function(names[0], [XL, t, w0, p_lead], [both[:n_lead], both[n_lead:]])
     n_rest = XF.numel()
     if rest_rhs.n_instructions() > INLINE_LIMIT:
         XFm, Tm, Wm = ca.MX.sym("XF", n_rest), ca.MX.sym("t"), ca.MX.sym("w", w.numel())
@@ -423,28 +434,34 @@ _compiled: dict[tuple, _Native] = {}
 register_mapping(_compiled)
 
 
-def _library(spec: LoopSpec, tag: str, split: bool) -> tuple[list[str], str]:
-    """The functions a compiled structure's library holds, and the tag it is stored under."""
+LEAD = "elsync_lead"  # (one name for every leader's pass: the same code, the same library)
+
+
+def _libraries(spec: LoopSpec, tag: str, split: bool) -> list[tuple[list[str], str]]:
+    """The libraries of a compiled structure: the functions each holds and the tag it is stored
+    under (a split loop's leader's pass and rest in two: the first shared by the loops of one
+    leader)."""
     if split:
-        return [f"elsync_{spec.name}_lead", f"elsync_{spec.name}_rest"], f"{tag}|split"
-    return [f"elsync_{spec.name}_step"], tag
+        return [([LEAD], f"{tag}|lead"), ([f"elsync_{spec.name}_rest"], f"{tag}|rest")]
+    return [([f"elsync_{spec.name}_step"], tag)]
 
 
 def _native(spec: LoopSpec, dt: float, tag: str) -> _Native:
     """Compile (or load, by ``tag``: building the steps costs more than loading) a structure."""
     plan = _split_plan(spec) if jit_enabled() else None
     if plan is not None:
-        names, split_tag = _library(spec, tag, split=True)
-        cached = load_tagged(names, split_tag)
-        if cached is not None:
-            (lead, rest), lib = cached
-        else:
-            lead, rest = _split_functions(spec, dt, plan)
-            extra = driver_source(lead) + driver_source(rest)
-            (lead, rest), lib = compile_functions([lead, rest], tag=split_tag, extra=extra)
-        if lib is not None:
-            return _Native(split=_Split(plan, _Driver(lib, lead), _Driver(lib, rest)))
-    cached = load_tagged(*_library(spec, tag, split=False))
+        tagged = _libraries(spec, tag, split=True)
+        libs = [load_tagged(*lib) for lib in tagged]
+        if None in libs:
+            steps = _split_functions(spec, dt, plan)
+            missing = [([step], t, driver_source(step))
+                       for lib, step, (_, t) in zip(libs, steps, tagged, strict=True) if lib is None]  # fmt: skip
+            compiled = iter(compile_many(missing))  # (the leader's and the rest's gcc side by side)
+            libs = [lib or next(compiled) for lib in libs]
+        ((lead,), lead_lib), ((rest,), rest_lib) = libs
+        if lead_lib is not None and rest_lib is not None:
+            return _Native(split=_Split(plan, _Driver(lead_lib, lead), _Driver(rest_lib, rest)))
+    (cached,) = (load_tagged(*lib) for lib in _libraries(spec, tag, split=False))
     if cached is not None:
         (step,), lib = cached
     else:
@@ -502,7 +519,7 @@ def _lead_pass(lead_key: tuple, split: _Split, x0: np.ndarray, p: np.ndarray, t_
             return s
     n_s = split.plan.n_s
     s = np.empty(n_s * t_grid.size)
-    done = split.lead(x0, t_grid, np.empty(0), p, s)
+    done = split.lead(x0, t_grid, np.empty(0), p[list(split.plan.p_index)], s)
     s[done * n_s :] = np.nan  # a leader that diverged: the rest's inputs are NaN from there
     s.flags.writeable = False
     with _lead_lock:  # (a Dask worker may run several threads)
@@ -555,8 +572,8 @@ class CompiledLoop:
         machine): what a later process needs on disk to skip compiling it."""
         if not self.compiled:
             return []
-        names, tag = _library(self.spec, self.tag, split=self.native.split is not None)
-        return [tagged_library(names[0], tag)]  # (load_tagged's: the first name's)
+        return [tagged_library(names[0], tag)  # (load_tagged's: the first name's)
+                for names, tag in _libraries(self.spec, self.tag, split=self.native.split is not None)]
 
     def simulate(self, x0: np.ndarray, p: np.ndarray, w: np.ndarray) -> np.ndarray:
         """All recorded signals stacked, shape (n_signals_total, steps + 1). Stops after the

@@ -74,16 +74,51 @@ CASES = (
 )  # fmt: skip
 
 
-def _compile_one(job: tuple[str, str, dict]) -> list[str]:
+TWO_SIDED = "paper/unrep-two-sided"  # the two-sided replenishment, each receiving ship its own scheme
+
+
+def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS, seeds: int = 10,
+                others: tuple[str, ...] = ()) -> list[tuple]:  # fmt: skip
+    """Every closed loop a study of ``seeds`` seeds runs (``others``: schemes beside the paper's
+    on every ship case), as ``(scenario, scheme, overrides, signals)`` (``signals``: those a
+    metrics-only run records, None for a run kept whole), one per loop structure, the longest
+    to build first: the arms' (a Puma's ~8 s, a ship's under 1 s), then the ships'. By scheme:
+    a case's two schemes share their leader's library, so that two processes do not build the
+    same one at once."""
+    from elsync.analysis.metrics import ERRORS, NEEDED
+    from elsync.sim.resolve import resolve
+
+    metrics_only, o, t4 = NEEDED + ERRORS, overrides or {}, {**(overrides or {}), **theorem4_overrides()}
+    by_scheme = sorted(robot.pairs(arms), key=lambda cs: cs[1])
+    arm_loops = [(c, s, {}, None) for c, s in by_scheme]  # (the ships' gains file does not apply to arms)
+    if min(seeds, robot.MAX_SEEDS) > 1:  # (the seeds after the first: metrics only)
+        arm_loops += [(c.scenario, s, {}, metrics_only) for s in SCHEMES for c in robot.cases(arms) if c.random]
+    ships = [(c.scenario, s, o, None) for s in SCHEMES + others for c in CASES]
+    ships += [(c, b, o, None) for b in BASELINES for c in BASELINE_CASES] + [(TWO_SIDED, None, o, None)]
+    ships += [(name, s, o, metrics_only) for name, schemes in EXTRA.items() for s in schemes]
+    ships += [(c.scenario, s, t4, metrics_only) for s in SCHEMES for c in CASES]  # the Theorem-4 gains' runs
+    seen, loops = set(), []
+    for c, s, ov, signals in arm_loops + ships:
+        key = resolve(load_scenario(c, ov), s, signals).key
+        if key not in seen:  # (the Puma's wrist-turn and pitch cases: the same loops, other numbers)
+            seen.add(key)
+            loops.append((c, s, ov, signals))
+    return loops
+
+
+def _compile_one(job: tuple) -> list[str]:
     from elsync.sim.run import coordination_loop
 
-    return [str(p) for p in coordination_loop(load_scenario(job[0], job[2]), job[1]).libraries()]
+    scenario, scheme, overrides, signals = job
+    return [str(p) for p in coordination_loop(load_scenario(scenario, overrides), scheme, signals).libraries()]
 
 
 def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
-               status: Callable[[str], None] | None = None) -> None:  # fmt: skip
-    """Build and compile every closed loop of the study in ``workers`` processes, into the disk
-    cache (the runs then load them); compiling is most of a cold study's time."""
+               status: Callable[[str], None] | None = None, seeds: int = 10,
+               others: tuple[str, ...] = ()) -> None:  # fmt: skip
+    """Build and compile every closed loop of the study (:func:`study_loops`) in ``workers``
+    processes, into the disk cache (the runs then load them); compiling is most of a cold
+    study's time."""
     from concurrent.futures import as_completed
 
     from elsync.sim.compile import FLAGS, cache_dir, jit_enabled, package_digest
@@ -91,15 +126,10 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
 
     if not jit_enabled():
         return
-    pairs = [(c.scenario, s) for c in CASES for s in SCHEMES]
-    pairs += [(c, b) for c in BASELINE_CASES for b in BASELINES]
-    pairs += [(name, s) for name, schemes in EXTRA.items() for s in schemes]
-    # the arms' loops first (the Puma's take ~8 s each, the ships' under 1 s): the longest jobs
-    # start first, the short ones fill in; the ships' gains file does not apply to arms
-    jobs = [(c, s, {}) for c, s in robot.pairs(arms)] + [(c, s, overrides or {}) for c, s in pairs]
+    jobs = study_loops(overrides, arms, seeds, others)
     # what an earlier study of the same loop structures and code left in the cache: building
     # every loop's expressions only to find its library there was 5 s of two cores
-    structures = sorted({resolve(load_scenario(c, o), s).key for c, s, o in jobs})
+    structures = sorted(resolve(load_scenario(c, o), s, signals).key for c, s, o, signals in jobs)
     key = json.dumps([package_digest(), FLAGS, structures])
     marker = cache_dir() / f"study-{hashlib.sha256(key.encode()).hexdigest()[:20]}.json"
     done_before = read_record(marker)
