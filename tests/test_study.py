@@ -107,7 +107,7 @@ def test_the_study_s_loops_were_all_compiled_before_its_runs(study):
     from elsync.study.paper import study_loops
 
     listed = {sim_resolve(load_scenario(c, o), s, signals).key
-              for c, s, o, signals in study_loops(arms=("planar",), seeds=2, others=("derivative",))}  # fmt: skip
+              for c, s, o, signals in study_loops(arms=("planar",), others=("derivative",))}  # fmt: skip
     assert study[1]["structures"] and study[1]["structures"] <= listed
 
 
@@ -463,8 +463,8 @@ def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
     """The study's loops, each structure once (the Puma's wrist-turn and pitch cases: the same
     loops, other numbers; not once in each of the two processes): the ships' whole for the
     figures' runs, metrics-only for the rows that feed the table alone (the extra cases, the
-    Theorem-4 gains' runs, the noisy arms' later seeds), the two-sided replenishment, the
-    schemes asked for beside the paper's."""
+    Theorem-4 gains' runs; the noisy arms' later seeds run in their first seed's loop), the
+    two-sided replenishment, the schemes asked for beside the paper's."""
     from elsync.study import paper, robot
 
     monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
@@ -475,15 +475,11 @@ def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
     for scheme in paper.SCHEMES:  # the first of the two
         assert ("robot/puma-wrist-turn", scheme, "whole") in built
         assert ("robot/puma-pitch", scheme, "whole") not in built
-        assert ("robot/puma-noise", scheme, "metrics") in built
+        assert ("robot/puma-noise", scheme, "whole") in built
         for case in paper.CASES:
             assert {(case.scenario, scheme, "whole"), (case.scenario, scheme, "metrics")} <= set(built)
     assert {(c.scenario, "highgain", "whole") for c in paper.CASES} <= set(built)
     assert ("paper/unrep-two-sided", "None", "whole") in built
     assert {(name, s, "metrics") for name, schemes in paper.EXTRA.items() for s in schemes} <= set(built)
-    n = len(robot.pairs(("puma",))) - 2 + 2  # (less the twins, plus the noise case's metrics-only loops)
-    assert len([b for b in built if b[0].startswith("robot/")]) == n
-    (tmp_path / "jit" / "builds.txt").unlink()
-    paper.precompile(arms=("puma",), seeds=1, others=("highgain",))  # one seed: no metrics-only arm runs
-    built = [tuple(line.split()[1:]) for line in (tmp_path / "jit" / "builds.txt").read_text().splitlines()]
-    assert not [b for b in built if b[0] == "robot/puma-noise" and b[2] == "metrics"]
+    assert len([b for b in built if b[0].startswith("robot/")]) == len(robot.pairs(("puma",))) - 2  # (the twins)
+    assert all(b[2] == "whole" for b in built if b[0].startswith("robot/"))

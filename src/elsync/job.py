@@ -59,7 +59,7 @@ def run_study(
     for case in CASES:  # a scheme without gains is refused before anything runs
         for scheme in others:
             load_scenario(case.scenario, overrides).gains(scheme)
-    precompile(overrides=overrides, arms=arms, status=status, seeds=seeds, others=others)
+    precompile(overrides=overrides, arms=arms, status=status, others=others)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
     pool = helper_pool(2)

@@ -135,3 +135,25 @@ def test_an_error_that_never_leaves_its_steady_band_is_not_settled():
     m = _metrics(follower_position=np.c_[norm, 0 * T, 0 * T])
     assert np.isnan(m["settling_time"]) and m["settling_status"] == "no transient"
     assert m["orientation_settling_status"] == "no transient"  # (the heading's error is 0 throughout)
+
+
+@pytest.mark.parametrize(("scenario", "overrides"), [
+    ("paper/noise", {"t_end": 30.0}),
+    ("robot/planar-noise", {"t_end": 2.0, "steady_window": [1.0, 2.0]}),
+])  # fmt: skip
+def test_metrics_of_a_whole_run_s_loop_are_the_metrics_only_loop_s_bit_for_bit(scenario, overrides):
+    """run_metrics_many in the loop that records every signal (``whole``, the study's later seeds
+    of an arm) gives what the loop recording only the metrics' signals gives, and what the
+    dataset of the run gives (elsync.run, then coordination_metrics), to the last bit."""
+    import json
+
+    import elsync
+    from elsync.analysis.metrics import coordination_metrics, run_metrics_many
+    from elsync.scenario import load_scenario
+
+    sc = load_scenario(scenario, overrides)
+    runs = [(sc, scheme, seed) for scheme in ("kinematic", "dynamic") for seed in (1, 2)]
+    alone = run_metrics_many(runs, lanes=1)
+    assert json.dumps(run_metrics_many(runs, lanes=1, whole=True)) == json.dumps(alone)  # (NaN == NaN)
+    ds = elsync.run(sc, scheme="dynamic", seed=2)
+    assert json.dumps(coordination_metrics(ds, sc, "dynamic", 2)) == json.dumps(alone[3])

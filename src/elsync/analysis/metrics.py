@@ -197,13 +197,17 @@ def run_metrics_many(
     runs: Sequence[tuple[Scenario, str | None, int]],
     lanes: int | None = None,
     done: Callable[[int, dict | Exception], None] | None = None,
+    whole: bool = False,
 ) -> list[dict | Exception]:
     """:func:`run_metrics` of each ``(scenario, scheme, seed)``, in order: its metrics, or the
     exception that stopped it (refused, diverged: :class:`~elsync.errors.ElsyncError`), so that
     one bad run does not stop the others. Consecutive runs of one compiled structure are
     stepped ``lanes`` at a time in SIMD lanes (:meth:`~elsync.sim.loop.CompiledLoop.simulate_many`;
     default: this CPU's width; 1: one at a time): the same numbers, bit for bit; if the lanes
-    fail, each run goes alone. ``done(i, result)`` as each run's result is known."""
+    fail, each run goes alone. ``done(i, result)`` as each run's result is known. The runs
+    record only the signals the metrics read (another compiled loop than a whole run's), or
+    with ``whole`` every signal (the whole run's loop: the same metrics, bit for bit, without
+    compiling another loop where there are few runs of a large one)."""
     width = lane_width(lanes)
     results: list[dict | Exception | None] = [None] * len(runs)
 
@@ -215,7 +219,7 @@ def run_metrics_many(
                                      "tuning take scenarios of one (elsync.run and follower_metrics give each "
                                      "follower's metrics)")  # fmt: skip
                 (view,) = sc.follower_views(scheme)
-                loop, X0, p, w = prepare(sc, scheme, seed, NEEDED + ERRORS)  # records only what the metrics use
+                loop, X0, p, w = prepare(sc, scheme, seed, None if whole else NEEDED + ERRORS)
             except Exception as exc:
                 yield i, exc
                 continue

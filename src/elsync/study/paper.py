@@ -77,22 +77,21 @@ CASES = (
 TWO_SIDED = "paper/unrep-two-sided"  # the two-sided replenishment, each receiving ship its own scheme
 
 
-def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS, seeds: int = 10,
+def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
                 others: tuple[str, ...] = ()) -> list[tuple]:  # fmt: skip
-    """Every closed loop a study of ``seeds`` seeds runs (``others``: schemes beside the paper's
-    on every ship case), as ``(scenario, scheme, overrides, signals)`` (``signals``: those a
-    metrics-only run records, None for a run kept whole), one per loop structure, the longest
-    to build first: the arms' (a Puma's ~8 s, a ship's under 1 s), then the ships'. By scheme:
-    a case's two schemes share their leader's library, so that two processes do not build the
-    same one at once."""
+    """Every closed loop the study runs (``others``: schemes beside the paper's on every ship
+    case), as ``(scenario, scheme, overrides, signals)`` (``signals``: those a metrics-only run
+    records, None for a run kept whole), one per loop structure, the longest to build first:
+    the arms' (a Puma's ~8 s, a ship's under 1 s), then the ships'. By scheme: a case's two
+    schemes share their leader's library, so that two processes do not build the same one at
+    once."""
     from elsync.analysis.metrics import ERRORS, NEEDED
     from elsync.sim.resolve import resolve
 
     metrics_only, o, t4 = NEEDED + ERRORS, overrides or {}, {**(overrides or {}), **theorem4_overrides()}
     by_scheme = sorted(robot.pairs(arms), key=lambda cs: cs[1])
-    arm_loops = [(c, s, {}, None) for c, s in by_scheme]  # (the ships' gains file does not apply to arms)
-    if min(seeds, robot.MAX_SEEDS) > 1:  # (the seeds after the first: metrics only)
-        arm_loops += [(c.scenario, s, {}, metrics_only) for s in SCHEMES for c in robot.cases(arms) if c.random]
+    # (the ships' gains file does not apply to arms; their seeds after the first run in seed 0's loop)
+    arm_loops = [(c, s, {}, None) for c, s in by_scheme]
     ships = [(c.scenario, s, o, None) for s in SCHEMES + others for c in CASES]
     ships += [(c, b, o, None) for b in BASELINES for c in BASELINE_CASES] + [(TWO_SIDED, None, o, None)]
     ships += [(name, s, o, metrics_only) for name, schemes in EXTRA.items() for s in schemes]
@@ -114,8 +113,7 @@ def _compile_one(job: tuple) -> list[str]:
 
 
 def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
-               status: Callable[[str], None] | None = None, seeds: int = 10,
-               others: tuple[str, ...] = ()) -> None:  # fmt: skip
+               status: Callable[[str], None] | None = None, others: tuple[str, ...] = ()) -> None:  # fmt: skip
     """Build and compile every closed loop of the study (:func:`study_loops`) in ``workers``
     processes, into the disk cache (the runs then load them); compiling is most of a cold
     study's time."""
@@ -126,7 +124,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
 
     if not jit_enabled():
         return
-    jobs = study_loops(overrides, arms, seeds, others)
+    jobs = study_loops(overrides, arms, others)
     # what an earlier study of the same loop structures and code left in the cache: building
     # every loop's expressions only to find its library there was 5 s of two cores
     structures = sorted(resolve(load_scenario(c, o), s, signals).key for c, s, o, signals in jobs)

@@ -16,7 +16,7 @@ import xarray as xr
 
 from elsync._files import read_record, write_json
 from elsync._version import __version__
-from elsync.analysis.metrics import coordination_metrics, run_metrics
+from elsync.analysis.metrics import coordination_metrics, run_metrics_many
 from elsync.errors import ElsyncError
 from elsync.sim.compile import package_digest
 from elsync.sim.resolve import resolve
@@ -108,8 +108,9 @@ def _save_then_record(ds, d: Path, m: dict) -> None:
     write_json(d / "metrics.json", m)
 
 
-def record_metrics(out: Path, sc, scheme: str, seed: int) -> dict:
-    """One run, metrics only (no signals kept): its ``metrics.json``. Returns the metrics."""
+def record_metrics(out: Path, sc, scheme: str, seed: int, whole: bool = False) -> dict:
+    """One run, metrics only (no signals kept): its ``metrics.json``. Returns the metrics.
+    ``whole``: run in the whole run's loop (:func:`~elsync.analysis.metrics.run_metrics_many`)."""
     d, key = run_dir(out, sc.name, scheme, seed), run_key(sc, scheme, seed)
     m = _done(d, key, signals=False)
     if m is not None:
@@ -120,7 +121,10 @@ def record_metrics(out: Path, sc, scheme: str, seed: int) -> dict:
         return None
     d.mkdir(parents=True, exist_ok=True)
     try:
-        m = run_metrics(sc, scheme=scheme, seed=seed) | {"run_key": key}
+        (m,) = run_metrics_many([(sc, scheme, seed)], lanes=1, whole=whole)
+        if isinstance(m, Exception):
+            raise m
+        m |= {"run_key": key}
     except ElsyncError as exc:
         _fail(d, key, exc)
         return None

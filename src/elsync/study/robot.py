@@ -94,8 +94,9 @@ def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[st
                     ds, m = record_run(out, sc, scheme, seed, pool, writes, lambda ds: extra_metrics(ds, sc.window))  # noqa: B023
                     if ds is not None:
                         first[(case.scenario, scheme)] = ds
-                else:  # the other seeds feed the table: metrics only (a Puma run's signals are 30 MB)
-                    m = record_metrics(out, sc, scheme, seed)
+                else:  # the other seeds feed the table: metrics only (a Puma run's signals are 30 MB),
+                    # in seed 0's loop (a metrics-only Puma loop was 13 s of compiling for 8 runs of 0.3 s)
+                    m = record_metrics(out, sc, scheme, seed, whole=True)
                 if m is not None:
                     records.append(m)
                 if progress:
