@@ -32,16 +32,20 @@ def timed(cmd: list[str], env: dict | None = None, shown: list[float] | None = N
     screen appended there (``elsync run``'s table and data files, before its figures are done:
     the line that says so)."""
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, env={**os.environ, **(env or {}), "COLUMNS": "200"}, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
-    out = []
-    for line in proc.stdout:
-        if shown is not None and "; drawing " in line:
-            shown.append(time.perf_counter() - t0)
-        out.append(line)
-    err = proc.stderr.read()
-    if proc.wait() != 0:
-        sys.exit(f"{' '.join(cmd)} failed:\n{''.join(out)[-2000:]}{err[-2000:]}")
+    with tempfile.TemporaryFile("w+") as err:  # (a file: a full stderr pipe would stall the command)
+        proc = subprocess.Popen(cmd, env={**os.environ, **(env or {}), "COLUMNS": "200"}, stdout=subprocess.PIPE,
+                                stderr=err, text=True)  # fmt: skip
+        out, told = [], None
+        for line in proc.stdout:
+            if told is None and "; drawing " in line:
+                told = time.perf_counter() - t0
+            out.append(line)
+        if proc.wait() != 0 or (shown is not None and told is None):
+            err.seek(0)
+            sys.exit(f"{' '.join(cmd)} failed (or never said it was drawing):\n{''.join(out)[-2000:]}"
+                     f"{err.read()[-2000:]}")  # fmt: skip
+    if shown is not None:
+        shown.append(told)
     return time.perf_counter() - t0
 
 

@@ -34,10 +34,8 @@ def main() -> None:
         warm = sorted(timed(f"{tmp}/cache0", f"{tmp}/b{i}") for i in range(3))
     from elsync import job
     from elsync.study import paper as study
-    from elsync.study import robot
 
-    loops = len({(c.scenario, s) for c in study.CASES for s in study.SCHEMES}) + len(study.BASELINE_CASES) * len(
-        study.BASELINES) + sum(len(v) for v in study.EXTRA.values()) + len(robot.pairs())  # fmt: skip
+    loops = len(study.study_loops())  # (one a structure: whole, metrics-only)
     print(f"elsync paper (defaults: ships' 6 cases x 2 schemes, baselines, wave filter, wild points, sampled; robot "
           f"section; 10 seeds = {job.total_runs(10)} runs)")  # fmt: skip
     print(f"  empty compile cache : {cold[1]:6.1f} s  (median of 3; includes compiling its {loops} closed loops)")

@@ -53,6 +53,35 @@ def test_diverging_run_saves_partial_result(tmp_path):
     assert (tmp_path / "result.partial.nc").exists()
 
 
+def _no_room(kind, *args, **kwargs):  # (a module's function: the drawing processes are sent it by name)
+    raise RuntimeError(f"no room to draw {kind}")
+
+
+def test_a_run_of_several_followers_and_a_figure_that_fails(tmp_path, monkeypatch):
+    """Several followers: a table each, then every figure named (drawn, then said written). A
+    figure that raises (in a drawing process, forked after this patch) ends the run with the
+    one-line error, after its tables, result.nc and metrics.json are out."""
+    import elsync.cli as cli
+
+    def bare(text):  # (rich wraps and folds the lines: compared without white space)
+        return "".join(text.split())
+
+    args = ["run", "paper/unrep-two-sided", "--set", "t_end=30", "--out"]
+    res = runner.invoke(app, [*args, str(tmp_path / "two")])
+    assert res.exit_code == 0, res.output
+    figures = "errors_port.png, errors_starboard.png, formation.png, trajectory.png, forces.png"
+    told = bare(res.output).index(bare(f"wrote {tmp_path}/two/result.nc, metrics.json; drawing {figures}"))
+    assert bare(res.output)[:told].count("steadywindow") == 2  # (a table each)
+    assert bare(res.output).endswith(bare(f"{figures} wrote {tmp_path}/two/{figures}"))
+    assert all((tmp_path / "two" / f.strip()).is_file() for f in figures.split(","))
+
+    monkeypatch.setattr(cli, "_draw", _no_room)
+    res = runner.invoke(app, [*args, str(tmp_path / "bad")])
+    assert res.exit_code == 2 and "no room to draw" in res.output and "Traceback" not in res.output
+    assert bare(res.output).count("steadywindow") == 2
+    assert (tmp_path / "bad" / "result.nc").is_file() and (tmp_path / "bad" / "metrics.json").is_file()
+
+
 def test_scenarios_and_leader_commands(tmp_path):
     res = runner.invoke(app, ["scenarios"])
     assert res.exit_code == 0 and "paper/nominal" in res.output

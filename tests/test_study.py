@@ -3,6 +3,7 @@ against the per-run files they are computed from."""
 
 import importlib
 import json
+import os
 
 import numpy as np
 import pandas as pd
@@ -87,28 +88,40 @@ def study(tmp_path_factory):
     # the Puma's loops are tested in test_robot; a baseline as another scheme on every case
     statuses: list[str] = []
     structures = set()  # every loop structure the study's own process runs
+    compiled = []  # what the study's own process compiled (precompile's are other processes)
+    loop_module, main = importlib.import_module("elsync.sim.loop"), os.getpid()
+    compile_many = loop_module.compile_many
 
     def resolve(*args):
         cfg = sim_resolve(*args)
         structures.add(cfg.key)
         return cfg
 
+    def compiling(jobs):
+        if os.getpid() == main:
+            compiled.extend(funs[0].name() for funs, _, _ in jobs)
+        return compile_many(jobs)
+
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(importlib.import_module("elsync.sim.run"), "resolve", resolve)  # (elsync.sim.run: also a function)
+        mp.setattr(loop_module, "compile_many", compiling)
+        mp.setenv("ELSYNC_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))  # (cold: every loop compiled)
         result = run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"),
                            findings_samples=3, status=statuses.append)  # fmt: skip
-    return out, result | {"statuses": statuses, "structures": structures}
+    return out, result | {"statuses": statuses, "structures": structures, "compiled": compiled}
 
 
 def test_the_study_s_loops_were_all_compiled_before_its_runs(study):
     """What precompile builds (in two processes, before the runs) is every loop the study then
     runs: a loop it missed was compiled in the main process, one at a time, in the middle of
-    the runs (the metrics-only loops were 45 s of a cold study so)."""
+    the runs (the metrics-only loops were 45 s of a cold study so). The study runs from an
+    empty cache: nothing compiled in its own process."""
     from elsync.study.paper import study_loops
 
     listed = {sim_resolve(load_scenario(c, o), s, signals).key
               for c, s, o, signals in study_loops(arms=("planar",), others=("derivative",))}  # fmt: skip
     assert study[1]["structures"] and study[1]["structures"] <= listed
+    assert study[1]["compiled"] == []  # (from a cold cache: all in precompile's processes)
 
 
 def test_study_writes_every_output(study):

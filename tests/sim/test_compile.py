@@ -91,17 +91,38 @@ def test_libraries_compiled_together_are_built_side_by_side(monkeypatch, tmp_pat
     x = ca.SX.sym("x")
     funs = [ca.Function(f"f{k}_{tmp_path.name}", [x], [x * (k + 2.0)]) for k in range(2)]
     both = threading.Barrier(2, timeout=60)  # (a hang guard: the builds meet, or it breaks)
-    build, names = jit.build_library, []
+    build, names = jit._build, []
 
     def meeting(name, source, flags):
         names.append(name)
         both.wait()
         return build(name, source, flags)
 
-    monkeypatch.setattr(jit, "build_library", meeting)
+    monkeypatch.setattr(jit, "_build", meeting)
     out = jit.compile_many([([f], None, "") for f in funs])
     assert sorted(names) == sorted(f.name() for f in funs)
     for k, (compiled, lib) in enumerate(out):
         assert lib is not None and float(compiled[0](3.0)) == 3.0 * (k + 2.0)
-    monkeypatch.setattr(jit, "build_library", lambda *a: pytest.fail("built again"))
+    monkeypatch.setattr(jit, "_build", lambda *a: pytest.fail("built again"))
     assert jit.compile_many([([funs[0]], None, "")])[0][1] == out[0][1]  # (in this process's memory)
+
+
+@pytest.mark.skipif(not jit.FLAGS[-1].startswith("-Wl,-Bsymbolic"), reason="ELF only")
+def test_a_library_runs_its_own_function_whatever_was_loaded_before(monkeypatch, tmp_path):
+    """Every leader's pass is one exported name (elsync_lead) and its driver calls it: bound in
+    its own library at link time, never to a same-named function of a library loaded earlier
+    into the global namespace. Without that binding the first library's would run (shown here
+    with the flag left out)."""
+    import ctypes
+
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    export = '__attribute__((visibility("default")))'
+
+    def library(value: int, flags: tuple[str, ...]):
+        source = f"{export} int probe(void) {{ return {value}; }}\n{export} int probe_run(void) {{ return probe(); }}\n"
+        return jit.build_library(f"probe{value}", source, flags)
+
+    first = ctypes.CDLL(str(library(1, jit.FLAGS)), mode=ctypes.RTLD_GLOBAL)
+    assert first.probe_run() == 1
+    assert ctypes.CDLL(str(library(2, jit.FLAGS))).probe_run() == 2
+    assert ctypes.CDLL(str(library(3, jit.FLAGS[:-1]))).probe_run() == 1  # (the interposed one)

@@ -14,6 +14,7 @@ import os
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import warnings
@@ -30,8 +31,11 @@ from elsync._caches import register_mapping
 # -ffp-contract=off: no a*b+c fused into one rounding where the target has FMA (gcc's default
 # otherwise), so that a run's numbers do not depend on $CC's -march, and SIMD lanes
 # (elsync.sim.lanes) give the same bits
+# -Wl,-Bsymbolic (ELF): a library's calls to its own exported functions bound to them at link
+# time (every leader's pass is one name, elsync_lead: through the PLT, a library loaded earlier
+# with RTLD_GLOBAL would have run in its place); the code and its numbers are the same
 FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
-         "-DGCC_HASCLASSVISIBILITY")  # fmt: skip
+         "-DGCC_HASCLASSVISIBILITY", *(("-Wl,-Bsymbolic",) if sys.platform.startswith("linux") else ()))  # fmt: skip
 # above this much C source (a Puma's leader or rest: 300-380 kB; a ship's loop 60 kB) -O1:
 # gcc's -O2 register allocation grows faster than the function (a Puma's leader: 8 s against
 # 4 s), and the -O1 code ran as fast (19 µs a right-hand side either way)
@@ -118,12 +122,13 @@ def compile_many(jobs: list[tuple[list[ca.Function], str | None, str]]) -> list[
         built.append((funs[0].name(), source, flags, _digest(source, flags)))
     todo = [job for job in built if job[3] not in _memory]  # (else compiled in this process, maybe for another tag)
     with ThreadPoolExecutor(max(len(todo), 1)) as pool:  # (gcc in subprocesses: the threads only wait)
-        libs = dict(zip((job[3] for job in todo), pool.map(lambda job: build_library(*job[:3]), todo), strict=True))
+        libs = dict(zip((job[3] for job in todo), pool.map(lambda job: _build(*job[:3]), todo), strict=True))
     out = []
     for (funs, tag, _), (name, _, _, digest) in zip(jobs, built, strict=True):
         if digest not in _memory:
             lib = libs[digest]
-            if lib is None:
+            if not isinstance(lib, Path):  # (said here, not in the thread: the warning names its caller)
+                _unavailable(lib, VM)
                 out.append((funs, None))
                 continue
             _memory[digest] = [ca.external(f.name(), str(lib)) for f in funs], lib
@@ -144,6 +149,15 @@ def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS, instea
     """The shared library of C ``source`` compiled with ``flags``, cached on disk by their hash
     (written atomically: concurrent processes may build the same one); None, after a one-line
     warning the first time (saying what is done ``instead``), where no C compiler works."""
+    lib = _build(name, source, flags)
+    if isinstance(lib, Path):
+        return lib
+    _unavailable(lib, instead)
+    return None
+
+
+def _build(name: str, source: str, flags: tuple[str, ...]) -> Path | Exception:
+    """:func:`build_library`'s library, or the error that stopped its compiler (not warned of)."""
     lib = cache_dir() / f"{name}_{_digest(source, flags)}.so"
     if lib.exists():
         return lib
@@ -159,17 +173,21 @@ def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS, instea
                            capture_output=True, text=True)  # fmt: skip
             os.replace(out, lib)
     except (OSError, subprocess.CalledProcessError) as exc:
-        if instead not in _warned:
-            detail = getattr(exc, "stderr", None) or str(exc)
-            warnings.warn(
-                f"elsync: C compilation unavailable, {instead}: "
-                f"{detail.strip().splitlines()[-1] if detail.strip() else exc}",
-                RuntimeWarning,
-                stacklevel=3,
-            )
-            _warned.add(instead)
-        return None
+        return exc
     return lib
+
+
+def _unavailable(exc: Exception, instead: str) -> None:
+    """The one-line warning, once for each ``instead``, that compiling failed."""
+    if instead not in _warned:
+        detail = getattr(exc, "stderr", None) or str(exc)
+        warnings.warn(
+            f"elsync: C compilation unavailable, {instead}: "
+            f"{detail.strip().splitlines()[-1] if detail.strip() else exc}",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+        _warned.add(instead)
 
 
 def store_tagged(lib: Path, name: str, tag: str | None) -> None:

@@ -83,13 +83,13 @@ def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARM
     case), as ``(scenario, scheme, overrides, signals)`` (``signals``: those a metrics-only run
     records, None for a run kept whole), one per loop structure, the longest to build first:
     the arms' (a Puma's ~8 s, a ship's under 1 s), then the ships'. By scheme: a case's two
-    schemes share their leader's library, so that two processes do not build the same one at
-    once."""
+    schemes share their leader's library, so that the two processes seldom build the same one
+    at once (the Puma's cases of one scheme start on two leaders)."""
     from elsync.analysis.metrics import ERRORS, NEEDED
     from elsync.sim.resolve import resolve
 
     metrics_only, o, t4 = NEEDED + ERRORS, overrides or {}, {**(overrides or {}), **theorem4_overrides()}
-    by_scheme = sorted(robot.pairs(arms), key=lambda cs: cs[1])
+    by_scheme = sorted(robot.pairs(arms), key=lambda cs: robot.SCHEMES.index(cs[1]))
     # (the ships' gains file does not apply to arms; their seeds after the first run in seed 0's loop)
     arm_loops = [(c, s, {}, None) for c, s in by_scheme]
     ships = [(c.scenario, s, o, None) for s in SCHEMES + others for c in CASES]
