@@ -36,7 +36,7 @@ from elsync._caches import register_mapping
 # with RTLD_GLOBAL would have run in its place); the code and its numbers are the same
 FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
          "-DGCC_HASCLASSVISIBILITY", *(("-Wl,-Bsymbolic",) if sys.platform.startswith("linux") else ()))  # fmt: skip
-# above this much C source (a Puma's leader or rest: 300-380 kB; a ship's loop 60 kB) -O1:
+# above this much C source (a Puma's leader or rest: 300-420 kB; a ship's loop 60 kB) -O1:
 # gcc's -O2 register allocation grows faster than the function (a Puma's leader: 8 s against
 # 4 s), and the -O1 code ran as fast (19 µs a right-hand side either way)
 LARGE_SOURCE = 200_000
