@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 import elsync
+from elsync._caches import set_aside
 from elsync.job import run_study
 from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
@@ -102,10 +103,12 @@ def study(tmp_path_factory):
             compiled.extend(funs[0].name() for funs, _, _ in jobs)
         return compile_many(jobs)
 
-    with pytest.MonkeyPatch.context() as mp:
+    # cold: every loop compiled, into a cache of its own, with this process's loops set aside (and
+    # put back: their libraries are in the other cache)
+    with pytest.MonkeyPatch.context() as mp, set_aside():
         mp.setattr(importlib.import_module("elsync.sim.run"), "resolve", resolve)  # (elsync.sim.run: also a function)
         mp.setattr(loop_module, "compile_many", compiling)
-        mp.setenv("ELSYNC_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))  # (cold: every loop compiled)
+        mp.setenv("ELSYNC_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
         result = run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"),
                            findings_samples=3, status=statuses.append)  # fmt: skip
     return out, result | {"statuses": statuses, "structures": structures, "compiled": compiled}

@@ -511,7 +511,8 @@ _lead_lock = threading.Lock()
 def _lead_pass(lead_key: tuple, split: _Split, x0: np.ndarray, p: np.ndarray, t_grid: np.ndarray) -> np.ndarray:
     """The leader's pass of a split loop, computed once per leader structure (``lead_key``),
     horizon, leader parameters and initial state (its output is read-only)."""
-    key = (lead_key, t_grid.size, p[list(split.plan.p_index)].tobytes(), x0.tobytes())
+    p_lead = p[list(split.plan.p_index)]  # (what the pass reads, and all it is given)
+    key = (lead_key, t_grid.size, p_lead.tobytes(), x0.tobytes())
     with _lead_lock:
         s = _lead_runs.get(key)
         if s is not None:
@@ -519,7 +520,7 @@ def _lead_pass(lead_key: tuple, split: _Split, x0: np.ndarray, p: np.ndarray, t_
             return s
     n_s = split.plan.n_s
     s = np.empty(n_s * t_grid.size)
-    done = split.lead(x0, t_grid, np.empty(0), p[list(split.plan.p_index)], s)
+    done = split.lead(x0, t_grid, np.empty(0), p_lead, s)
     s[done * n_s :] = np.nan  # a leader that diverged: the rest's inputs are NaN from there
     s.flags.writeable = False
     with _lead_lock:  # (a Dask worker may run several threads)

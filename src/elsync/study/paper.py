@@ -85,6 +85,11 @@ def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARM
     the arms' (a Puma's ~8 s, a ship's under 1 s), then the ships'. By scheme: a case's two
     schemes share their leader's library, so that the two processes seldom build the same one
     at once (the Puma's cases of one scheme start on two leaders)."""
+    return list(_loops_by_structure(overrides, arms, others).values())
+
+
+def _loops_by_structure(overrides: dict | None, arms: tuple[str, ...], others: tuple[str, ...]) -> dict[str, tuple]:
+    """:func:`study_loops` by their structure keys (what precompile's marker is keyed by)."""
     from elsync.analysis.metrics import ERRORS, NEEDED
     from elsync.sim.resolve import resolve
 
@@ -96,12 +101,9 @@ def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARM
     ships += [(c, b, o, None) for b in BASELINES for c in BASELINE_CASES] + [(TWO_SIDED, None, o, None)]
     ships += [(name, s, o, metrics_only) for name, schemes in EXTRA.items() for s in schemes]
     ships += [(c.scenario, s, t4, metrics_only) for s in SCHEMES for c in CASES]  # the Theorem-4 gains' runs
-    seen, loops = set(), []
+    loops: dict[str, tuple] = {}  # the first of each structure (the Puma's wrist-turn and pitch cases: one)
     for c, s, ov, signals in arm_loops + ships:
-        key = resolve(load_scenario(c, ov), s, signals).key
-        if key not in seen:  # (the Puma's wrist-turn and pitch cases: the same loops, other numbers)
-            seen.add(key)
-            loops.append((c, s, ov, signals))
+        loops.setdefault(resolve(load_scenario(c, ov), s, signals).key, (c, s, ov, signals))
     return loops
 
 
@@ -120,15 +122,14 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     from concurrent.futures import as_completed
 
     from elsync.sim.compile import FLAGS, cache_dir, jit_enabled, package_digest
-    from elsync.sim.resolve import resolve
 
     if not jit_enabled():
         return
-    jobs = study_loops(overrides, arms, others)
+    by_structure = _loops_by_structure(overrides, arms, others)
+    jobs = list(by_structure.values())
     # what an earlier study of the same loop structures and code left in the cache: building
     # every loop's expressions only to find its library there was 5 s of two cores
-    structures = sorted(resolve(load_scenario(c, o), s, signals).key for c, s, o, signals in jobs)
-    key = json.dumps([package_digest(), FLAGS, structures])
+    key = json.dumps([package_digest(), FLAGS, sorted(by_structure)])
     marker = cache_dir() / f"study-{hashlib.sha256(key.encode()).hexdigest()[:20]}.json"
     done_before = read_record(marker)
     if done_before is not None and all(Path(p).is_file() for p in done_before.get("libraries") or [""]):
