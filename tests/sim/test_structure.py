@@ -135,12 +135,16 @@ def test_the_key_changes_exactly_with_the_structure_ship():
 
 def test_the_key_changes_exactly_with_the_structure_arm():
     structural, values, skipped = _check("robot/planar-nominal", "dynamic")
-    assert {"follower.plant.payload", "follower.plant.friction_viscous", "control_model.payload",
-            "control_model.singular_threshold", "leader.reference.kind", "noise.enabled",
+    assert {"follower.plant.payload", "control_model.payload", "control_model.inertia_scale",
+            "control_model.singular_threshold", "leader.reference.kind", "leader.plant.friction_viscous",
             "disturbances.force.enabled"} <= set(structural)  # fmt: skip
-    # the follower's plant is only simulated: its damped inverse is never taken
+    # the follower's plant is only simulated: its damped inverse is never taken; an arm's loop has
+    # its clip and its leader's noise channel either way (elsync.sim.resolve.always_built), and
+    # the friction of its follower's plant and model in a slot (plant_key)
     assert {"leader.reference.radius", "schemes.dynamic.gains.Kp", "follower.x0",
-            "follower.plant.singular_threshold"} <= set(values)  # fmt: skip
+            "follower.plant.singular_threshold", "noise.enabled", "saturation.enabled",
+            "follower.plant.friction_viscous", "follower.plant.friction_static", "control_model.friction_viscous",
+            "control_model.compensate_static_friction"} <= set(values)  # fmt: skip
 
 
 def test_a_full_gain_matrix_is_another_structure_than_its_diagonal():
@@ -181,3 +185,33 @@ def test_missing_per_step_inputs_are_an_error_not_zeros(scheme):
     assert set(loop.spec.streams) == {"noise.leader", "noise.follower"}
     with pytest.raises(InputError, match="no samples for noise.follower"):
         loop.spec.exo.pack_steps({"noise.leader": np.zeros((101, 3))}, 101)
+
+
+def test_an_arms_cases_that_differ_by_clip_or_noise_share_one_loop_and_keep_their_numbers(monkeypatch):
+    """An arm's loop has its clip and its leader's noise channel whether they are on or not
+    (limits ∞, noise 0 when off: ``always_built``), and its friction in a slot: the Puma's
+    nominal, noise, saturation and friction cases are one compiled loop per scheme, and a run in
+    it has the numbers, to the last bit, of the same run in a loop built without the clip and
+    the noise (the friction's: tests/sim/test_digests.py, recorded before the slot)."""
+    import importlib
+
+    resolve_module = importlib.import_module("elsync.sim.resolve")  # (the package's name is the function's)
+    for scheme in ("dynamic", "kinematic"):
+        cases = ("nominal", "noise", "saturation", "friction")
+        keys = {resolve(elsync.load_scenario(f"robot/puma-{v}"), scheme).key for v in cases}
+        assert len(keys) == 1
+    assert resolve(elsync.load_scenario("robot/puma-wrist-turn"), "dynamic").followers[0].noise_leader is False
+    assert resolve(elsync.load_scenario("paper/noise"), "dynamic") != resolve(elsync.load_scenario("paper/nominal"),
+                                                                              "dynamic")  # (a ship's: structure)
+    sets = {"t_end": 3.0, "steady_window": [1.0, 3.0], "follower.x0": [0.3, 1.2]}  # (a start that saturates)
+    on = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets))]
+    on.append(_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets,
+                                 **{"saturation.enabled": True, "saturation.limits": [4.0, 2.0]})))  # fmt: skip
+    monkeypatch.setattr(resolve_module, "always_built", lambda sc: (False, False))
+    off = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets))]
+    off.append(_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets,
+                                  **{"saturation.enabled": True, "saturation.limits": [4.0, 2.0]})))  # fmt: skip
+    assert on == off and on[0] != on[1]
+    # off, nothing is clipped however large the force (a finite default would clip a fast arm's)
+    limits = resolve_module.loop_values(elsync.load_scenario("robot/puma-nominal"), "dynamic")["saturation.limits"]
+    assert np.all(np.asarray(limits) == np.inf)

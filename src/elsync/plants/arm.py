@@ -499,7 +499,11 @@ class Arm(ELPlant):
     wrapping point (:mod:`elsync.plants.rotations`).
     ``friction = (Fv, Fs)``, diagonal; ``friction_smoothing = w > 0`` replaces ``sgn(q̇)`` by
     ``tanh(q̇ / w)``. ``payload`` adds a point mass at the tool frame's origin; ``armature`` the
-    reflected rotor inertias ``Jm G²`` to the diagonal of ``Mq``."""
+    reflected rotor inertias ``Jm G²`` to the diagonal of ``Mq``.
+    ``friction_symbols``: the coefficients are the symbols :attr:`friction_slot` (``[Fv; Fs]``,
+    2n) instead of ``friction``'s numbers, and the arm is only evaluated symbolically: what a
+    compiled loop builds, so that its arms with and without friction are one loop (the symbols
+    become a parameter slot; a coefficient of 0 gives the numbers of an arm without the term)."""
 
     def __init__(
         self, name: str, chain: Chain, *, outputs: Sequence[str] = OUTPUTS,
@@ -508,6 +512,7 @@ class Arm(ELPlant):
         friction_smoothing: float = 0.0, payload: float = 0.0, mass_scale: float = 1.0,
         armature: Sequence[float] | float = 0.0,
         damping: SingularityDamping = SingularityDamping(), envelope: Envelope | None = None, source: str = "",
+        friction_symbols: bool = False,
     ) -> None:  # fmt: skip
         n = chain.n
         outputs = tuple(outputs)
@@ -536,6 +541,9 @@ class Arm(ELPlant):
             raise InputError(f"friction must be (Fv, Fs), each a number or {n} numbers, got {friction!r}") from None
         if np.any(self.Fv < 0) or np.any(self.Fs < 0):  # pragma: no mutate block
             raise InputError("friction coefficients must be ≥ 0")
+        self.friction_slot = SX.sym(f"{name}_friction", 2 * n) if friction_symbols else None
+        if friction_symbols:
+            self.Fv, self.Fs = self.friction_slot[:n], self.friction_slot[n:]
         self.friction_smoothing = float(friction_smoothing)
         self._R0 = rot_rpy(*orientation_offset)
 
@@ -546,8 +554,8 @@ class Arm(ELPlant):
         except ValueError:
             raise InputError(f"armature must be a number or {n} numbers, got {armature!r}") from None
         Mq = ca.simplify(Mq + SX(np.diag(self.armature)))
-        funs = plant_functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), SX(np.diag(self.Fv)),
-                          ca.gradient(V, q), SX.eye(n))  # fmt: skip
+        funs = plant_functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), _diagonal(self.Fv),
+                          ca.gradient(V, q), SX.eye(n), free=friction_symbols)  # fmt: skip
         units = {"x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad"}
         quaternion = orientation == "quaternion"
         self.pose_signals = SignalInfo(
@@ -610,7 +618,7 @@ class Arm(ELPlant):
 
     def static_friction(self, qdot: Expr) -> Expr:
         """``Fs sgn(q̇)`` (exact), or ``Fs tanh(q̇/w)`` with ``friction_smoothing = w > 0``."""
-        if not np.any(self.Fs):
+        if self.friction_slot is None and not np.any(self.Fs):
             return SX.zeros(self.n)
         w = self.friction_smoothing
         s = ca.tanh(qdot / w) if w > 0 else ca.sign(qdot)
@@ -672,6 +680,11 @@ class Arm(ELPlant):
     def operational(self) -> OperationalSpace:
         """The arm as an Euler–Lagrange system in its operational coordinates."""
         return OperationalSpace(self)
+
+
+def _diagonal(v) -> SX:
+    """``diag(v)`` of numbers (their zeros folded away) or of symbols."""
+    return SX(np.diag(v)) if isinstance(v, np.ndarray) else ca.diag(v)
 
 
 def inverse(A: SX) -> SX:
@@ -747,7 +760,9 @@ class OperationalSpace(ELPlant):
         Jdot = arm.jacobian_dot(q, qd)
         Cq = Jsharp.T @ arm.C(q, qd) @ Jsharp - Mx @ Jdot @ Jsharp - 0.5 * lam2_dot * (Mx @ Mx)
         Cx = ca.substitute(Cq, qd, Jsharp @ xd)  # the matrix C(q, ẋ): along the model's own q̇ = J# ẋ
-        funs = plant_functions(n, q, xd, Mx, Cx, Jsharp.T @ SX(np.diag(arm.Fv)) @ Jsharp, Jsharp.T @ arm.g(q), J)
+        free = arm.friction_slot is not None  # (D holds the friction's symbols)
+        funs = plant_functions(n, q, xd, Mx, Cx, Jsharp.T @ _diagonal(arm.Fv) @ Jsharp, Jsharp.T @ arm.g(q), J,
+                               free=free)  # fmt: skip
         super().__init__(f"{arm.name}-operational", **funs, christoffel=False, signals=arm.pose_signals,
                          envelope=arm.envelope, source=arm.source)  # fmt: skip
         z = Jsharp @ y
@@ -756,7 +771,7 @@ class OperationalSpace(ELPlant):
             "inertia_times": ca.Function("Mx_a", [q, y], [mx_times(y)]),
             "coriolis_times": ca.Function("Cx_y", [q, xd, y], [ca.substitute(c_y, qd, Jsharp @ xd)]),
             "coriolis_times_joint": ca.Function("Cx_y_q", [q, qd, y], [c_y]),
-            "damping_times": ca.Function("Dx_y", [q, xd, y], [Jsharp.T @ (SX(arm.Fv) * z)]),
+            "damping_times": ca.Function("Dx_y", [q, xd, y], [Jsharp.T @ (SX(arm.Fv) * z)], {"allow_free": free}),
             "inertia_solve": ca.Function("Mx_inv_b", [q, y], [J @ arm.inertia_solve(q, J.T @ y) + lam2 * y]),
         }  # fmt: skip
         self._coriolis_joint = ca.Function("Cx_q", [q, qd], [Cq])

@@ -357,14 +357,17 @@ def secant_matrix(d: SX, xd: SX) -> SX:
     return out
 
 
-def plant_functions(n: int, x: SX, xd: SX, Mx, Cx, Dx, gx, Jx) -> dict[str, ca.Function]:
+def plant_functions(n: int, x: SX, xd: SX, Mx, Cx, Dx, gx, Jx, free: bool = False) -> dict[str, ca.Function]:
+    """``M, C, D, g, J`` as functions of ``x`` (and ``ẋ``); ``free``: they may hold other
+    symbols (a loop's parameters, see :class:`~elsync.plants.arm.Arm`'s ``friction_symbols``)."""
+
     def fn(label: str, args: Sequence[SX], expr) -> ca.Function:
         expr = SX(expr)
         if label != "g" and expr.shape != (n, n):  # pragma: no mutate block
             raise InputError(f"{label} must be an {n}x{n} matrix, got shape {expr.shape}")
         if label == "g" and expr.shape not in ((n, 1), (1, n)):  # pragma: no mutate block
             raise InputError(f"g must be a vector of length {n}, got shape {expr.shape}")
-        return ca.Function(label, list(args), [ca.vec(expr) if label == "g" else expr])
+        return ca.Function(label, list(args), [ca.vec(expr) if label == "g" else expr], {"allow_free": free})
 
     return {
         "M": fn("M", [x], Mx),

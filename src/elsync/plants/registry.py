@@ -195,8 +195,10 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
     that is only simulated (``role="simulated"``, a follower's plant) its damped inverse, which
     is never taken; for a control model only (``role="control"``) static friction and its
     smoothing unless it compensates them (Remark 2: they are not part of its ``D``). A leader's
-    plant is both (``"both"``). ``tests/sim/test_structure.py`` holds this to the assembled loops:
-    the key changes exactly when the loop does."""
+    plant is both (``"both"``). A packaged arm's friction coefficients, in either role, are not
+    structure but a parameter slot (:func:`friction_numbers`; the key ends in ``#friction=slot``):
+    its cases with and without friction are one compiled loop. ``tests/sim/test_structure.py``
+    holds this to the assembled loops: the key changes exactly when the loop does."""
     data = cfg.model_dump(mode="json")
     if cfg.is_arm:
         unset = PlantConfig.model_construct()
@@ -211,12 +213,16 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
             drop("friction_smoothing", "compensate_static_friction")
         if cfg.singular_threshold == 0 or role == "simulated":
             drop("singular_damping", "singular_threshold")
+        if role in SLOTTED and not cfg.custom:  # (compensation: always built, by a slot of 0 when off)
+            drop("friction_viscous", "friction_static", "compensate_static_friction")
         outputs = cfg.outputs or (("x", "z") if cfg.model == "planar2" else OUTPUTS)
         if not {"roll", "pitch", "yaw"} & set(outputs):
             data["orientation_offset"] = None
     if data.get("orientation") == "rpy":  # (the default: keys as before the option existed)
         del data["orientation"]
     key = json.dumps(data, sort_keys=True)
+    if cfg.is_arm and role in SLOTTED and not cfg.custom:
+        key += FRICTION_SLOT
     if cfg.custom:
         key += f"#source={_custom_digest(cfg)}"
     if cfg.model == "urdf":
@@ -231,6 +237,27 @@ def plant_config(key: str) -> PlantConfig:
     return PlantConfig.model_validate_json(key.split("#")[0])
 
 
+def _friction(cfg: PlantConfig) -> tuple:
+    """``(Fv, Fs)`` as given (a number or one per joint), the Puma's own where ``"published"``."""
+    published = dict(zip(("friction_viscous", "friction_static"), PUMA560_FRICTION, strict=True))
+    return tuple(published[k] if getattr(cfg, k) == "published" else getattr(cfg, k)
+                 for k in ("friction_viscous", "friction_static"))  # fmt: skip
+
+
+SLOTTED = ("simulated", "control")  # the roles whose friction is a slot of the loop's parameters
+FRICTION_SLOT = "#friction=slot"
+
+
+def friction_numbers(cfg: PlantConfig, n: int, role: str) -> np.ndarray:
+    """``[Fv; Fs]`` of an arm's plant table (the Puma's own where ``"published"``), 2n numbers:
+    the slot's values under :func:`plant_key` (a control model that does not compensate its
+    static friction has ``Fs = 0``: Remark 2, it is not part of its ``D``)."""
+    Fv, Fs = (np.broadcast_to(np.asarray(f, dtype=float), (n,)) for f in _friction(cfg))
+    if role == "control" and not cfg.compensate_static_friction:
+        Fs = np.zeros(n)
+    return np.concatenate([Fv, Fs])
+
+
 @lru_cache(maxsize=32)
 def _make_plant(key: str) -> ELPlant:
     cfg = plant_config(key)
@@ -238,11 +265,8 @@ def _make_plant(key: str) -> ELPlant:
         return _load_custom(cfg.model, cfg.options)
     if not cfg.is_arm:
         return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
-    published = dict(zip(("friction_viscous", "friction_static"), PUMA560_FRICTION, strict=True))
-    friction = tuple(published[k] if getattr(cfg, k) == "published" else getattr(cfg, k)
-                     for k in ("friction_viscous", "friction_static"))  # fmt: skip
-    opts = {"payload": cfg.payload, "mass_scale": cfg.inertia_scale, "friction": friction,
-            "friction_smoothing": cfg.friction_smoothing,
+    opts = {"payload": cfg.payload, "mass_scale": cfg.inertia_scale, "friction": _friction(cfg),
+            "friction_smoothing": cfg.friction_smoothing, "friction_symbols": FRICTION_SLOT in key,
             "damping": SingularityDamping(cfg.singular_damping, cfg.singular_threshold)}  # fmt: skip
     if cfg.orientation_offset is not None:
         opts["orientation_offset"] = tuple(cfg.orientation_offset)

@@ -16,7 +16,7 @@ import numpy as np
 
 from elsync import schemes
 from elsync._arrays import as_vector, gain_matrix, is_diagonal
-from elsync.plants.registry import plant_key
+from elsync.plants.registry import friction_numbers, plant_key
 from elsync.scenario.schema import FollowerView, Scenario
 
 
@@ -99,13 +99,24 @@ def leader_structure(sc: Scenario) -> LeaderStructure:
                         _layout(sc.leader.controller.model_dump(), sc.n))  # fmt: skip
 
 
+def always_built(sc: Scenario) -> tuple[bool, bool]:
+    """``(clip, leader noise)``: whether the loop has the actuators' clip and the leader's
+    measurement noise whether they are switched on or not (off: limits ∞, noise 0, the same
+    numbers to the last bit). An arm's loop has both (its leader noise with a roll–pitch–yaw
+    pose only): a Puma loop is 5 s of compiling, and its cases that differ by these switches
+    then share one. A ship's switches stay structure: its loop compiles in 0.4 s, and a noise
+    channel's sine is a sizeable part of its step."""
+    return sc.is_arm, sc.is_arm and sc.leader.plant.orientation != "quaternion"
+
+
 def controller_structure(sc: Scenario, view: FollowerView) -> ControllerStructure:
     s = schemes.get(view.scheme)
     return ControllerStructure(
         scheme=view.scheme, scheme_source=schemes.fingerprint(s),
         gains=tuple((k, is_diagonal(view.gains[k])) for k in s.matrix_gains), scalar_gains=tuple(s.scalar_gains),
         plant=plant_key(view.control, "control"), arm=sc.is_arm, separation=view.table.separation != 0,
-        wave_filter=sc.wave_filter.enabled, saturation=sc.saturation.enabled, sampled=view.table.sampled, dt=sc.dt,
+        wave_filter=sc.wave_filter.enabled, saturation=sc.saturation.enabled or always_built(sc)[0],
+        sampled=view.table.sampled, dt=sc.dt,
     )  # fmt: skip
 
 
@@ -113,10 +124,11 @@ def resolve(sc: Scenario, scheme: str | None = None, signals: tuple[str, ...] | 
     """The structure of the closed loop of ``sc`` run with ``scheme`` (None: each follower its
     own, see :meth:`~elsync.scenario.Scenario.follower_views`)."""
     n, d = sc.noise, sc.disturbances
+    noise_leader = (n.enabled and n.leader) or (not n.enabled and always_built(sc)[1])
     followers = tuple(FollowerStructure(
         name=v.name, index=v.index, plant=plant_key(v.table.plant, "simulated"),
         controller=controller_structure(sc, v),
-        noise_leader=n.enabled and n.leader, noise_follower=n.enabled and n.follower,
+        noise_leader=noise_leader, noise_follower=n.enabled and n.follower,
         wild=n.enabled and n.wild_probability > 0, current=d.current.enabled, force=d.force.enabled,
     ) for v in sc.follower_views(scheme))  # fmt: skip
     return LoopStructure(leader_structure(sc), followers, sc.n, float(sc.dt), signals)
@@ -142,6 +154,10 @@ def controller_values(sc: Scenario, view: FollowerView, prefix: str = "") -> dic
     """The numbers of a controller's slots: its gains, separation, wave filter and limits."""
     vals = {f"gains.{k}": v for k, v in view.gains.items()}
     limits = sc.limits_of(view.table.plant) if sc.saturation.enabled else ()  # (no slot without saturation)
+    if not sc.saturation.enabled and always_built(sc)[0]:
+        limits = (np.inf,) * sc.n
+    if sc.is_arm:
+        vals["control_model.friction"] = friction_numbers(view.control, sc.n, "control")
     vals.update({"follower.separation": view.table.separation, "saturation.limits": limits,
                  "wave_filter.omega": sc.wave_filter.omega, "wave_filter.zeta": sc.wave_filter.zeta})  # fmt: skip
     return {prefix + k: v for k, v in vals.items()}
@@ -158,14 +174,17 @@ def loop_values(sc: Scenario, scheme: str | None = None) -> dict:
     vals = leader_values(sc)
     for view, prefix in zip(views, slot_prefix(views), strict=True):
         vals |= controller_values(sc, view, prefix)
+        if sc.is_arm:
+            vals[prefix + "plant.friction"] = friction_numbers(view.table.plant, sc.n, "simulated")
     d, n, k = sc.disturbances, sc.noise, sc.n
     vals.update({
         "current.bias": d.current.bias, "current.amplitude": d.current.amplitude,
         "current.frequency": d.current.frequency,
         "force.bias": d.force.bias, "force.amplitude": _vec(d.force.amplitude, len(d.force.bias), "force.amplitude"),
         "force.frequency": d.force.frequency, "force.std": d.force.std,
-        "noise.amplitude": _vec(n.amplitude, k, "noise.amplitude"), "noise.frequency": n.frequency,
-        "noise.std": n.std,
+        # (off: zeros, for a loop that has the channel all the same, always_built)
+        "noise.amplitude": _vec(n.amplitude if n.enabled else 0.0, k, "noise.amplitude"),
+        "noise.frequency": n.frequency, "noise.std": n.std if n.enabled else 0.0,
         # a wild point where a standard normal sample exceeds the two-sided quantile of p
         "noise.wild_threshold": -NormalDist().inv_cdf(n.wild_probability / 2) if n.wild_probability > 0 else np.inf,
         "noise.wild_magnitude": n.wild_magnitude,

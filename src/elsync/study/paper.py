@@ -82,9 +82,9 @@ def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARM
     """Every closed loop the study runs (``others``: schemes beside the paper's on every ship
     case), as ``(scenario, scheme, overrides, signals)`` (``signals``: those a metrics-only run
     records, None for a run kept whole), one per loop structure, the longest to build first:
-    the arms' (a Puma's ~8 s, a ship's under 1 s), then the ships'. By scheme: a case's two
-    schemes share their leader's library, so that the two processes seldom build the same one
-    at once (the Puma's cases of one scheme start on two leaders)."""
+    the Puma's (~5 s), the planar arm's, then the ships' (under 1 s); the first loop of each
+    leader before any other of it, so that two processes seldom build one leader's library at
+    once (loops of one leader share it)."""
     return list(_loops_by_structure(overrides, arms, others).values())
 
 
@@ -94,17 +94,21 @@ def _loops_by_structure(overrides: dict | None, arms: tuple[str, ...], others: t
     from elsync.sim.resolve import resolve
 
     metrics_only, o, t4 = NEEDED + ERRORS, overrides or {}, {**(overrides or {}), **theorem4_overrides()}
-    by_scheme = sorted(robot.pairs(arms), key=lambda cs: robot.SCHEMES.index(cs[1]))
+    by_scheme = sorted(robot.pairs(arms), key=lambda cs: (not cs[0].startswith("robot/puma"),
+                                                          robot.SCHEMES.index(cs[1])))  # fmt: skip
     # (the ships' gains file does not apply to arms; their seeds after the first run in seed 0's loop)
     arm_loops = [(c, s, {}, None) for c, s in by_scheme]
     ships = [(c.scenario, s, o, None) for s in SCHEMES + others for c in CASES]
     ships += [(c, b, o, None) for b in BASELINES for c in BASELINE_CASES] + [(TWO_SIDED, None, o, None)]
     ships += [(name, s, o, metrics_only) for name, schemes in EXTRA.items() for s in schemes]
     ships += [(c.scenario, s, t4, metrics_only) for s in SCHEMES for c in CASES]  # the Theorem-4 gains' runs
-    loops: dict[str, tuple] = {}  # the first of each structure (the Puma's wrist-turn and pitch cases: one)
+    first, later, leaders = {}, {}, set()  # the first of each structure (the Puma's wrist-turn and pitch cases: one)
     for c, s, ov, signals in arm_loops + ships:
-        loops.setdefault(resolve(load_scenario(c, ov), s, signals).key, (c, s, ov, signals))
-    return loops
+        r = resolve(load_scenario(c, ov), s, signals)
+        if r.key not in first and r.key not in later:
+            (later if r.lead_key in leaders else first)[r.key] = (c, s, ov, signals)
+            leaders.add(r.lead_key)
+    return first | later
 
 
 def _compile_one(job: tuple) -> list[str]:

@@ -5,7 +5,9 @@ Reads: the measured leader position ``y_leader`` and the follower's own measurem
 measured position ``y_follower`` and velocity ``xdot``; an arm's joint angles ``q`` and rates
 ``qdot``, its pose and operational velocity following from them), nothing else. Slots (under
 ``prefix``): ``follower.separation`` (a nonzero separation), ``wave_filter.omega``, ``.zeta``,
-``gains.<name>`` for the scheme's declared gains, ``saturation.limits``. States: the scheme's,
+``gains.<name>`` for the scheme's declared gains, ``saturation.limits``, an arm's
+``control_model.friction`` (its model's ``[Fv; Fs]``, :func:`~elsync.plants.registry.plant_key`).
+States: the scheme's,
 then the wave filter's. Produces the actuator force (native: a ship's body frame, an arm's joint
 torques) before and after saturation, the states' derivatives and their value one sample on,
 the leader estimates and the initial state.
@@ -118,8 +120,9 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
     extra = {"h": cfg.dt} if scheme.discrete else {}
     out = scheme.evaluate(control.model, gains, f_target, f_yf, u_xdot, obs, at=u_at, **extra)
     tau_cmd = control.native_force(u_at, out.tau)
-    if plant_config(cfg.plant).compensate_static_friction:  # Remark 2: static friction compensated apart from D
-        tau_cmd = tau_cmd + control.plant.static_friction(u_qd)
+    slot = getattr(control.plant, "friction_slot", None)  # (an arm's friction: a slot, compensated by Fs = 0 when off)
+    if plant_config(cfg.plant).compensate_static_friction or slot is not None:
+        tau_cmd = tau_cmd + control.plant.static_friction(u_qd)  # Remark 2: compensated apart from D
     tau = saturate(tau_cmd, P.vector(prefix + "saturation.limits", n)) if cfg.saturation else tau_cmd
     names = (*scheme.state_names, *filt)
     by_name = {**obs, **filt}
@@ -134,10 +137,14 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
     model_kw = {"model": control.model} if scheme.pose_aware else {}
     init = scheme.initial_state(u_target, u_yf, u_xdot, **model_kw)  # the filters start on the measurements, at rest
     init |= {k: (u_target if "leader" in k else u_yf) if k.endswith("_z") else 0 * u_yf for k in filt}
+    outputs = {"tau": tau, "tau_command": tau_cmd, "state_dot": state_dot, "state_next": state_next,
+               "initial": ca.vertcat(*(init[s] for s in names)), "position_estimate": out.leader_position_estimate,
+               "velocity_estimate": out.leader_velocity_estimate}  # fmt: skip
+    if slot is not None:
+        friction = P.vector(prefix + "control_model.friction", 2 * n)
+        outputs = {k: ca.substitute(e, slot, friction) for k, e in outputs.items()}
     return Controller(
         config=cfg, scheme=scheme, platform=control, inputs=(u_ym, *own), input_names=("y_leader", *own_names),
-        states=tuple((s, sizes.get(s, n)) for s in names), state=state, state_by_name=by_name, tau=tau,
-        tau_command=tau_cmd,
-        state_dot=state_dot, state_next=state_next, initial=ca.vertcat(*(init[s] for s in names)), target=u_target,
-        position_estimate=out.leader_position_estimate, velocity_estimate=out.leader_velocity_estimate, at=u_at,
+        states=tuple((s, sizes.get(s, n)) for s in names), state=state, state_by_name=by_name, target=u_target,
+        at=u_at, **outputs,
     )  # fmt: skip
