@@ -19,6 +19,7 @@ from pydantic import BaseModel
 
 import elsync
 from elsync.errors import InputError
+from elsync.plants import registry
 from elsync.scenario.schema import Scenario, scheme_table
 from elsync.sim.assemble import build_loop
 from elsync.sim.integrate import rk4
@@ -135,16 +136,25 @@ def test_the_key_changes_exactly_with_the_structure_ship():
 
 def test_the_key_changes_exactly_with_the_structure_arm():
     structural, values, skipped = _check("robot/planar-nominal", "dynamic")
+    assert {"follower.plant.payload", "follower.plant.friction_viscous", "control_model.payload",
+            "control_model.singular_threshold", "leader.reference.kind", "noise.enabled",
+            "disturbances.force.enabled"} <= set(structural)  # fmt: skip
+    # the follower's plant is only simulated: its damped inverse is never taken
+    assert {"leader.reference.radius", "schemes.dynamic.gains.Kp", "follower.x0",
+            "follower.plant.singular_threshold"} <= set(values)  # fmt: skip
+
+
+def test_the_key_changes_exactly_with_the_structure_large_arm(monkeypatch):
+    """The same, for an arm whose clip, leader noise and friction are parameters
+    (``SLOTTED_DOFS``; the planar arm made one, a Puma's loop is too long to build 60 times)."""
+    monkeypatch.setattr(registry, "SLOTTED_DOFS", 2)
+    structural, values, skipped = _check("robot/planar-nominal", "dynamic")
     assert {"follower.plant.payload", "control_model.payload", "control_model.inertia_scale",
             "control_model.singular_threshold", "leader.reference.kind", "leader.plant.friction_viscous",
             "disturbances.force.enabled"} <= set(structural)  # fmt: skip
-    # the follower's plant is only simulated: its damped inverse is never taken; an arm's loop has
-    # its clip and its leader's noise channel either way (elsync.sim.resolve.always_built), and
-    # the friction of its follower's plant and model in a slot (plant_key)
-    assert {"leader.reference.radius", "schemes.dynamic.gains.Kp", "follower.x0",
-            "follower.plant.singular_threshold", "noise.enabled", "saturation.enabled",
-            "follower.plant.friction_viscous", "follower.plant.friction_static", "control_model.friction_viscous",
-            "control_model.compensate_static_friction"} <= set(values)  # fmt: skip
+    assert {"leader.reference.radius", "schemes.dynamic.gains.Kp", "follower.x0", "noise.enabled",
+            "saturation.enabled", "follower.plant.friction_viscous", "follower.plant.friction_static",
+            "control_model.friction_viscous", "control_model.compensate_static_friction"} <= set(values)  # fmt: skip
 
 
 def test_a_full_gain_matrix_is_another_structure_than_its_diagonal():
@@ -187,12 +197,13 @@ def test_missing_per_step_inputs_are_an_error_not_zeros(scheme):
         loop.spec.exo.pack_steps({"noise.leader": np.zeros((101, 3))}, 101)
 
 
-def test_an_arms_cases_that_differ_by_clip_or_noise_share_one_loop_and_keep_their_numbers(monkeypatch):
-    """An arm's loop has its clip and its leader's noise channel whether they are on or not
-    (limits ∞, noise 0 when off: ``always_built``), and its friction in a slot: the Puma's
-    nominal, noise, saturation and friction cases are one compiled loop per scheme, and a run in
-    it has the numbers, to the last bit, of the same run in a loop built without the clip and
-    the noise (the friction's: tests/sim/test_digests.py, recorded before the slot)."""
+def test_a_large_arms_cases_that_differ_by_clip_noise_or_friction_share_one_loop_and_keep_their_numbers(
+        monkeypatch):  # fmt: skip
+    """An arm of ``SLOTTED_DOFS`` joints or more has its clip and its leader's noise channel
+    whether they are on or not (limits ∞, noise 0 when off: ``always_built``), and its friction
+    in a slot: the Puma's nominal, noise, saturation and friction cases are one compiled loop
+    per scheme; a run in such a loop has the numbers, to the last bit, of the same run in the
+    loop without them (the planar arm made such an arm: its loops are quick to compile)."""
     import importlib
 
     resolve_module = importlib.import_module("elsync.sim.resolve")  # (the package's name is the function's)
@@ -201,17 +212,36 @@ def test_an_arms_cases_that_differ_by_clip_or_noise_share_one_loop_and_keep_thei
         keys = {resolve(elsync.load_scenario(f"robot/puma-{v}"), scheme).key for v in cases}
         assert len(keys) == 1
     assert resolve(elsync.load_scenario("robot/puma-wrist-turn"), "dynamic").followers[0].noise_leader is False
-    assert resolve(elsync.load_scenario("paper/noise"), "dynamic") != resolve(elsync.load_scenario("paper/nominal"),
-                                                                              "dynamic")  # (a ship's: structure)
+    for small in ("paper/noise", "robot/planar-noise"):  # (a ship's and a planar arm's: structure)
+        nominal = small.replace("noise", "nominal")
+        assert resolve(elsync.load_scenario(small), "dynamic") != resolve(elsync.load_scenario(nominal), "dynamic")
     sets = {"t_end": 3.0, "steady_window": [1.0, 3.0], "follower.x0": [0.3, 1.2]}  # (a start that saturates)
-    on = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets))]
-    on.append(_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets,
-                                 **{"saturation.enabled": True, "saturation.limits": [4.0, 2.0]})))  # fmt: skip
-    monkeypatch.setattr(resolve_module, "always_built", lambda sc: (False, False))
-    off = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets))]
-    off.append(_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets,
-                                  **{"saturation.enabled": True, "saturation.limits": [4.0, 2.0]})))  # fmt: skip
-    assert on == off and on[0] != on[1]
+    cases = [{}, {"saturation.enabled": True, "saturation.limits": [4.0, 2.0]},
+             {"follower.plant.friction_viscous": [0.5, 0.3], "follower.plant.friction_static": [0.8, 0.5],
+              "control_model.friction_viscous": [0.5, 0.3], "control_model.friction_static": [0.8, 0.5],
+              "control_model.compensate_static_friction": True, "control_model.friction_smoothing": 0.01}]
+    off = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **c)) for c in cases]
+    monkeypatch.setattr(registry, "SLOTTED_DOFS", 2)
+    sc = elsync.load_scenario("robot/planar-nominal", sets)
+    assert resolve_module.always_built(sc) == (True, True) and registry.FRICTION_SLOT in resolve(sc).followers[0].plant
+    on = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **c)) for c in cases]
+    assert on == off and len(set(on)) == 3
     # off, nothing is clipped however large the force (a finite default would clip a fast arm's)
-    limits = resolve_module.loop_values(elsync.load_scenario("robot/puma-nominal"), "dynamic")["saturation.limits"]
+    limits = resolve_module.loop_values(sc, "dynamic")["saturation.limits"]
     assert np.all(np.asarray(limits) == np.inf)
+
+
+def test_a_leader_of_your_own_gets_no_noise_channel_it_may_not_fit(tmp_path, monkeypatch):
+    """A plant of your own's pose size is not known from its table (a quaternion arm's has 7
+    components, the noise's amplitude 6): no leader-noise channel is built for it when noise is
+    off."""
+    (tmp_path / "my_quaternion_arm.py").write_text(
+        "from elsync.plants.arm import puma560\n\ndef arm():\n    return puma560(orientation='quaternion')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    own = "my_quaternion_arm:arm"
+    sc = elsync.load_scenario("robot/puma-nominal", {"leader.plant": own, "follower.plant": own,
+                                                     "control_model": own})  # fmt: skip
+    import importlib
+
+    assert importlib.import_module("elsync.sim.resolve").always_built(sc) == (True, False)
+    assert resolve(sc, "dynamic").followers[0].noise_leader is False

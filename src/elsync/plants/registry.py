@@ -195,10 +195,11 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
     that is only simulated (``role="simulated"``, a follower's plant) its damped inverse, which
     is never taken; for a control model only (``role="control"``) static friction and its
     smoothing unless it compensates them (Remark 2: they are not part of its ``D``). A leader's
-    plant is both (``"both"``). A packaged arm's friction coefficients, in either role, are not
-    structure but a parameter slot (:func:`friction_numbers`; the key ends in ``#friction=slot``):
-    its cases with and without friction are one compiled loop. ``tests/sim/test_structure.py``
-    holds this to the assembled loops: the key changes exactly when the loop does."""
+    plant is both (``"both"``). The friction coefficients of a follower's plant and control
+    model that are a packaged arm of :data:`SLOTTED_DOFS` joints or more are not structure but a
+    parameter slot (:func:`friction_numbers`; the key ends in ``#friction=slot``): its cases with
+    and without friction are one compiled loop. ``tests/sim/test_structure.py`` holds this to
+    the assembled loops: the key changes exactly when the loop does."""
     data = cfg.model_dump(mode="json")
     if cfg.is_arm:
         unset = PlantConfig.model_construct()
@@ -213,7 +214,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
             drop("friction_smoothing", "compensate_static_friction")
         if cfg.singular_threshold == 0 or role == "simulated":
             drop("singular_damping", "singular_threshold")
-        if role in SLOTTED and not cfg.custom:  # (compensation: always built, by a slot of 0 when off)
+        if slotted(cfg, role):  # (compensation: always built, by a slot of 0 when off)
             drop("friction_viscous", "friction_static", "compensate_static_friction")
         outputs = cfg.outputs or (("x", "z") if cfg.model == "planar2" else OUTPUTS)
         if not {"roll", "pitch", "yaw"} & set(outputs):
@@ -221,7 +222,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
     if data.get("orientation") == "rpy":  # (the default: keys as before the option existed)
         del data["orientation"]
     key = json.dumps(data, sort_keys=True)
-    if cfg.is_arm and role in SLOTTED and not cfg.custom:
+    if slotted(cfg, role):
         key += FRICTION_SLOT
     if cfg.custom:
         key += f"#source={_custom_digest(cfg)}"
@@ -244,8 +245,19 @@ def _friction(cfg: PlantConfig) -> tuple:
                  for k in ("friction_viscous", "friction_static"))  # fmt: skip
 
 
-SLOTTED = ("simulated", "control")  # the roles whose friction is a slot of the loop's parameters
 FRICTION_SLOT = "#friction=slot"
+# The arms whose loops hold some numbers that could be structure as parameters (their friction
+# here; their clip and leader noise, elsync.sim.resolve.always_built), so that the cases that
+# differ by them share one compile: where compiling costs far more than the terms add to a run.
+# A Puma's loop is 5 s of gcc and the terms 1-3 % of its step; a planar arm's compiles in about
+# a second and they were 15 % of its step (a ship's: 0.4 s).
+SLOTTED_DOFS = 6
+
+
+def slotted(cfg: PlantConfig, role: str) -> bool:
+    """Whether a plant table's friction is a parameter slot in the ``role`` (:func:`plant_key`)."""
+    return (role in ("simulated", "control") and cfg.is_arm and not cfg.custom
+            and plant_dofs(cfg) >= SLOTTED_DOFS)  # fmt: skip
 
 
 def friction_numbers(cfg: PlantConfig, n: int, role: str) -> np.ndarray:

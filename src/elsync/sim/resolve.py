@@ -16,6 +16,7 @@ import numpy as np
 
 from elsync import schemes
 from elsync._arrays import as_vector, gain_matrix, is_diagonal
+from elsync.plants import registry
 from elsync.plants.registry import friction_numbers, plant_key
 from elsync.scenario.schema import FollowerView, Scenario
 
@@ -101,12 +102,15 @@ def leader_structure(sc: Scenario) -> LeaderStructure:
 
 def always_built(sc: Scenario) -> tuple[bool, bool]:
     """``(clip, leader noise)``: whether the loop has the actuators' clip and the leader's
-    measurement noise whether they are switched on or not (off: limits ∞, noise 0, the same
-    numbers to the last bit). An arm's loop has both (its leader noise with a roll–pitch–yaw
-    pose only): a Puma loop is 5 s of compiling, and its cases that differ by these switches
-    then share one. A ship's switches stay structure: its loop compiles in 0.4 s, and a noise
-    channel's sine is a sizeable part of its step."""
-    return sc.is_arm, sc.is_arm and sc.leader.plant.orientation != "quaternion"
+    measurement noise whether they are switched on or not (off: limits ∞, noise 0; every finite
+    number the same to the last bit, a NaN command is clipped to −∞). An arm of
+    :data:`~elsync.plants.registry.SLOTTED_DOFS` joints or more has both (the noise where its
+    pose is a vector, roll–pitch–yaw; not for a leader of your own, whose pose is unknown here),
+    so that its cases that differ by these switches share one compile (the reasons:
+    ``SLOTTED_DOFS``). A ship's and a planar arm's switches stay structure."""
+    large = sc.is_arm and sc.n >= registry.SLOTTED_DOFS
+    lead = sc.leader.plant
+    return large, large and not lead.custom and lead.orientation != "quaternion"
 
 
 def controller_structure(sc: Scenario, view: FollowerView) -> ControllerStructure:
@@ -151,9 +155,10 @@ def leader_values(sc: Scenario) -> dict:
 
 
 def controller_values(sc: Scenario, view: FollowerView, prefix: str = "") -> dict:
-    """The numbers of a controller's slots: its gains, separation, wave filter and limits."""
+    """The numbers of a controller's slots: its gains, separation, wave filter and limits, and an
+    arm's control-model friction (used where it is a slot, :func:`~elsync.plants.registry.slotted`)."""
     vals = {f"gains.{k}": v for k, v in view.gains.items()}
-    limits = sc.limits_of(view.table.plant) if sc.saturation.enabled else ()  # (no slot without saturation)
+    limits = sc.limits_of(view.table.plant) if sc.saturation.enabled else ()  # (no slot without the clip)
     if not sc.saturation.enabled and always_built(sc)[0]:
         limits = (np.inf,) * sc.n
     if sc.is_arm:
