@@ -81,10 +81,10 @@ def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARM
                 others: tuple[str, ...] = ()) -> list[tuple]:  # fmt: skip
     """Every closed loop the study runs (``others``: schemes beside the paper's on every ship
     case), as ``(scenario, scheme, overrides, signals)`` (``signals``: those a metrics-only run
-    records, None for a run kept whole), one per loop structure, the longest to build first:
-    the Puma's (~5 s), the planar arm's, then the ships' (under 1 s); the first loop of each
-    leader before any other of it, so that two processes seldom build one leader's library at
-    once (loops of one leader share it)."""
+    records, None for a run kept whole), one per loop structure: the first loop of each leader
+    before any other of it, so that two processes seldom build one leader's library at once
+    (loops of one leader share it), each part the longest to build first: the Puma's (~5 s),
+    the planar arm's, then the ships' (under 1 s)."""
     return list(_loops_by_structure(overrides, arms, others).values())
 
 

@@ -43,7 +43,9 @@ class Controller:
     saturation, ``tau_command`` before; ``state_dot``: the states' derivatives (continuous
     time); ``state_next``: their value one sample on with the inputs held (an RK4 step of
     ``state_dot``, a discrete scheme's own update); ``initial``: the states at t = 0 from the
-    first measurements (the filters on them, at rest)."""
+    first measurements (the filters on them, at rest). ``platform``: the control model as the
+    loop builds it (an arm of six joints or more holds its friction as symbols, which these
+    expressions have as the slot ``control_model.friction``: evaluate it symbolically only)."""
 
     config: ControllerStructure
     scheme: schemes.Scheme
@@ -120,7 +122,7 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
     extra = {"h": cfg.dt} if scheme.discrete else {}
     out = scheme.evaluate(control.model, gains, f_target, f_yf, u_xdot, obs, at=u_at, **extra)
     tau_cmd = control.native_force(u_at, out.tau)
-    slot = getattr(control.plant, "friction_slot", None)  # (an arm's friction: a slot, compensated by Fs = 0 when off)
+    slot = getattr(control.plant, "friction_slot", None)  # (a large arm's friction: a slot; Fs = 0 when off)
     if plant_config(cfg.plant).compensate_static_friction or slot is not None:
         tau_cmd = tau_cmd + control.plant.static_friction(u_qd)  # Remark 2: compensated apart from D
     tau = saturate(tau_cmd, P.vector(prefix + "saturation.limits", n)) if cfg.saturation else tau_cmd
