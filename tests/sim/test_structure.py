@@ -219,13 +219,15 @@ def test_a_large_arms_cases_that_differ_by_clip_noise_or_friction_share_one_loop
     cases = [{}, {"saturation.enabled": True, "saturation.limits": [4.0, 2.0]},
              {"follower.plant.friction_viscous": [0.5, 0.3], "follower.plant.friction_static": [0.8, 0.5],
               "control_model.friction_viscous": [0.5, 0.3], "control_model.friction_static": [0.8, 0.5],
-              "control_model.compensate_static_friction": True, "control_model.friction_smoothing": 0.01}]
+              "control_model.compensate_static_friction": True, "control_model.friction_smoothing": 0.01},
+             {"follower.plant.friction_static": [0.8, 0.5], "control_model.friction_static": [0.8, 0.5]}]  # (not
+    # compensated: the model's Fs is no part of its D, Remark 2, and its slot holds 0)
     off = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **c)) for c in cases]
     monkeypatch.setattr(registry, "SLOTTED_DOFS", 2)
     sc = elsync.load_scenario("robot/planar-nominal", sets)
     assert resolve_module.always_built(sc) == (True, True) and registry.FRICTION_SLOT in resolve(sc).followers[0].plant
     on = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **c)) for c in cases]
-    assert on == off and len(set(on)) == 3
+    assert on == off and len(set(on)) == 4
     # off, nothing is clipped however large the force (a finite default would clip a fast arm's)
     limits = resolve_module.loop_values(sc, "dynamic")["saturation.limits"]
     assert np.all(np.asarray(limits) == np.inf)
