@@ -200,7 +200,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
     parameter slot (:func:`friction_numbers`; the key ends in ``#friction=slot``): its cases with
     and without friction are one compiled loop. ``tests/sim/test_structure.py`` holds this to
     the assembled loops: the key changes exactly when the loop does."""
-    data = cfg.model_dump(mode="json")
+    data, slot = cfg.model_dump(mode="json"), slotted(cfg, role)
     if cfg.is_arm:
         unset = PlantConfig.model_construct()
 
@@ -214,7 +214,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
             drop("friction_smoothing", "compensate_static_friction")
         if cfg.singular_threshold == 0 or role == "simulated":
             drop("singular_damping", "singular_threshold")
-        if slotted(cfg, role):  # (compensation: always built, by a slot of 0 when off)
+        if slot:  # (compensation: always built, by a slot of 0 when off)
             drop("friction_viscous", "friction_static", "compensate_static_friction")
         outputs = cfg.outputs or (("x", "z") if cfg.model == "planar2" else OUTPUTS)
         if not {"roll", "pitch", "yaw"} & set(outputs):
@@ -222,7 +222,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
     if data.get("orientation") == "rpy":  # (the default: keys as before the option existed)
         del data["orientation"]
     key = json.dumps(data, sort_keys=True)
-    if slotted(cfg, role):
+    if slot:
         key += FRICTION_SLOT
     if cfg.custom:
         key += f"#source={_custom_digest(cfg)}"
