@@ -58,9 +58,12 @@ def gain_matrix(value: ArrayLike, n: int, field: str) -> np.ndarray:
         )
     if not np.all(np.isfinite(mat)):
         raise InputError(f"{field} must be finite, got {mat.tolist()}")
-    if np.abs(mat - mat.T).max() > 1e-12 * max(1.0, np.abs(mat).max()):
-        raise InputError(f"{field} must be symmetric, got {mat.tolist()}")
-    lam_min = float(np.linalg.eigvalsh(mat).min())
+    if arr.ndim < 2:  # diagonal: its eigenvalues are its entries (eigvalsh's, exactly); a scenario has 20 gains
+        lam_min = float(arr.min())
+    else:
+        if np.abs(mat - mat.T).max() > 1e-12 * max(1.0, np.abs(mat).max()):
+            raise InputError(f"{field} must be symmetric, got {mat.tolist()}")
+        lam_min = float(np.linalg.eigvalsh(mat).min())
     if lam_min <= 0.0:
         raise InputError(
             f"{field} must be positive definite, its smallest eigenvalue is {lam_min:.6g}"

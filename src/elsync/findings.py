@@ -85,11 +85,21 @@ class Pair:
     def overrides(self, scheme: str, scale: float = 1.0) -> dict[str, Any]:
         """The scenario overrides that give this pair's gains to ``scheme`` (the dynamic ones
         times the common ``scale``)."""
-        from elsync.scenario import load_scenario
-
-        base = load_scenario(CENTRE).gains(scheme)
+        base = _centre_diagonals(scheme)
         factors = self.kinematic if scheme == "kinematic" else {g: f * scale for g, f in self.dynamic.items()}
-        return {f"schemes.{scheme}.gains.{g}": (np.diag(base[g]) * f).tolist() for g, f in factors.items()}
+        return {f"schemes.{scheme}.gains.{g}": (base[g] * f).tolist() for g, f in factors.items()}
+
+
+@functools.cache
+def _centre_diagonals(scheme: str) -> dict[str, np.ndarray]:
+    """The diagonals of paper/theorem4's gains of ``scheme`` (read-only; loaded once a process:
+    the pairs' overrides are asked for thousands of times)."""
+    from elsync.scenario import load_scenario
+
+    out = {g: np.diag(v) for g, v in load_scenario(CENTRE).gains(scheme).items()}
+    for v in out.values():
+        v.flags.writeable = False
+    return out
 
 
 def _log_uniform(rng: np.random.Generator, names: tuple[str, ...]) -> dict[str, float]:

@@ -118,6 +118,9 @@ def run_study(
     with pool:
         robot_figures = robot_report.write_figures(robot_first, out / "figures", pool, arms)
         pending = [*figures.values(), *robot_figures.values(), *writes]
+        # the findings' runs while the helpers draw (the findings are on processes of their own,
+        # and this one mostly waits: the figures after the runs were 12 s of it, the findings 20 s)
+        gain_space = _findings(out, findings_samples, findings_dir, min(seeds, 2), progress, status)
         for done, _ in enumerate(as_completed(pending), 1):  # (a failed one is told apart below)
             if status:
                 status(f"drawing the figures and writing the runs' files: {done} of {len(pending)}")
@@ -127,7 +130,6 @@ def run_study(
             w.result()
     robots = (robot_records, robot_figures) if arms else None
     failed = [(str(d.relative_to(out)), reason) for d, reason in FAILED]
-    gain_space = _findings(out, findings_samples, findings_dir, min(seeds, 2), progress, status)
     beside_summary = summarize(beside) if beside else None
     report = write_report(out / "report.html", summary, figures, seeds, overrides, robots, others, two_sided[1],
                           failed, gain_space, beside_summary, command)  # fmt: skip

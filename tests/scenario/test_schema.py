@@ -56,3 +56,17 @@ def test_set_values_parse_as_toml():
     assert parse_value("[1, 2.5]") == [1, 2.5]
     assert parse_value("true") is True
     assert parse_value("linear") == "linear"
+
+
+def test_a_packaged_scenario_read_once_stays_as_shipped(tmp_path):
+    """A packaged scenario's table is read once a process and shared: nothing a load does to
+    its copy (overrides, a file extending it, a name) reaches the next load."""
+    shipped = load_scenario("paper/force")
+    changed = load_scenario("paper/force", {"t_end": 5, "name": "mine", "follower.x0": [9.0, 9.0, 0.0],
+                                            "disturbances.force.enabled": False})  # fmt: skip
+    assert (changed.t_end, changed.name, changed.follower.x0) == (5, "mine", [9.0, 9.0, 0.0])
+    (tmp_path / "s.toml").write_text('extends = "paper/force"\nt_end = 7\n[follower]\nx0 = [8.0, 8.0, 0.0]\n')
+    assert load_scenario(tmp_path / "s.toml").t_end == 7
+    again = load_scenario("paper/force")
+    assert again == shipped and again.name == "paper/force" and again is not shipped
+    assert again.follower.x0 == shipped.follower.x0 != [8.0, 8.0, 0.0]

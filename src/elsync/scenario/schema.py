@@ -14,6 +14,7 @@ import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -23,6 +24,7 @@ from pydantic import ConfigDict, Field, PrivateAttr, StrictBool, ValidationError
 
 from elsync import schemes
 from elsync._arrays import gain_matrix
+from elsync._caches import register
 from elsync._fields import N_DOF, Finite, GainValue, Model, NonNeg, Vec, Vec3, VecOrScalar
 from elsync.errors import InputError
 from elsync.plants.registry import ARM_MODELS, PlantConfig, make_plant, plant_dofs
@@ -623,8 +625,27 @@ def _merge(base: dict, top: dict) -> dict:
     return out
 
 
+def _packaged(source: Any) -> bool:
+    """Whether ``source`` names a packaged scenario (``paper/nominal``), not a file."""
+    return isinstance(source, str) and source.split("/")[0] in PACKAGES and not source.endswith(".toml")
+
+
 def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
-    """The raw table of a scenario; ``extends = "paper/nominal"`` starts from another one."""
+    """The raw table of a scenario, not to be changed by the caller (a packaged one is read once
+    a process: a findings study loads thousands, and parsing was a third of each load);
+    ``extends = "paper/nominal"`` starts from another one."""
+    return _read_packaged(source, depth) if _packaged(source) else _read_extended(source, depth)
+
+
+@cache
+def _read_packaged(name: str, depth: int) -> tuple[dict, str]:
+    return _read_extended(name, depth)
+
+
+register(_read_packaged.cache_clear)
+
+
+def _read_extended(source: str | Path, depth: int) -> tuple[dict, str]:
     data, label = _read_one(source)
     base = data.pop("extends", None)
     if base is not None:
@@ -642,7 +663,7 @@ def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
 
 def _read_one(source: str | Path) -> tuple[dict, str]:
     text_source = str(source)
-    if text_source.split("/")[0] in PACKAGES and not text_source.endswith(".toml"):
+    if _packaged(text_source):
         entry = resources.files("elsync.scenario").joinpath(text_source + ".toml")
         if not entry.is_file():
             known = ", ".join(packaged_scenarios())
@@ -782,8 +803,9 @@ def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | Non
         data, label = source.data(), source.name
     else:
         data, label = _read(source)
+    data = apply_overrides(data, overrides or {})  # (a copy)
     data.setdefault("name", label)
-    return validate(apply_overrides(data, overrides or {}))
+    return validate(data)
 
 
 def _dump_toml(data: dict, prefix: str = "") -> str:
