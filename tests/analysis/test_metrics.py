@@ -144,11 +144,12 @@ def test_an_error_that_never_leaves_its_steady_band_is_not_settled():
 def test_metrics_of_a_whole_run_s_loop_are_the_metrics_only_loop_s_bit_for_bit(scenario, overrides):
     """run_metrics_many in the loop that records every signal (``whole``, the study's later seeds
     of an arm) gives what the loop recording only the metrics' signals gives, and what the
-    dataset of the run gives (elsync.run, then coordination_metrics), to the last bit."""
+    dataset of the run gives (elsync.run, then coordination_metrics), to the last bit; so does
+    run_with_metrics (the study's runs kept whole), with the dataset elsync.run gives."""
     import json
 
     import elsync
-    from elsync.analysis.metrics import coordination_metrics, run_metrics_many
+    from elsync.analysis.metrics import coordination_metrics, run_metrics_many, run_with_metrics
     from elsync.scenario import load_scenario
 
     sc = load_scenario(scenario, overrides)
@@ -157,3 +158,5 @@ def test_metrics_of_a_whole_run_s_loop_are_the_metrics_only_loop_s_bit_for_bit(s
     assert json.dumps(run_metrics_many(runs, lanes=1, whole=True)) == json.dumps(alone)  # (NaN == NaN)
     ds = elsync.run(sc, scheme="dynamic", seed=2)
     assert json.dumps(coordination_metrics(ds, sc, "dynamic", 2)) == json.dumps(alone[3])
+    kept, metrics = run_with_metrics(sc, "dynamic", 2)
+    assert json.dumps(metrics) == json.dumps(alone[3]) and kept.identical(ds)

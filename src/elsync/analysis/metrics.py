@@ -250,6 +250,21 @@ def run_metrics_many(
     return results  # type: ignore[return-value]
 
 
+def run_with_metrics(sc: Scenario, scheme: str | None, seed: int) -> tuple[xr.Dataset, dict]:
+    """One run's dataset (:func:`elsync.sim.run.run`'s) and its metrics (:func:`coordination_metrics`'s,
+    bit for bit), the metrics taken from the recorded signals, not from the dataset: through
+    the dataset's signals they took ten times as long (split by unit, joined again)."""
+    from elsync.sim.run import run_dataset
+
+    views = sc.follower_views(scheme)
+    if len(views) > 1:
+        raise InputError(f"scenario {sc.name} has {len(views)} followers; follower_metrics gives each one's metrics")
+    loop, X0, p, w = prepare(sc, scheme, seed)
+    y = loop.simulate(X0, p, w)
+    ds = run_dataset(loop, y, sc, scheme, seed)  # (raises where the run diverged)
+    return ds, _metrics_of(loop, y, sc, views[0], seed)
+
+
 def _metrics_of(loop: CompiledLoop, y: np.ndarray, sc: Scenario, view: Any, seed: int) -> dict:
     """The metrics of one run's recorded signals ``y`` (raises where it diverged)."""
     names = tuple(sig.name for sig, _ in loop.spec.signals)

@@ -16,11 +16,11 @@ import xarray as xr
 
 from elsync._files import read_record, write_json
 from elsync._version import __version__
-from elsync.analysis.metrics import coordination_metrics, run_metrics_many
+from elsync.analysis.metrics import run_metrics_many, run_with_metrics
 from elsync.errors import ElsyncError
 from elsync.sim.compile import package_digest
 from elsync.sim.resolve import resolve
-from elsync.sim.run import run, save
+from elsync.sim.run import save
 
 REUSED: list[Path] = []  # the run folders the study read back, this process
 FAILED: list[tuple[Path, str]] = []  # the run folders that failed, with the reason
@@ -93,12 +93,12 @@ def record_run(out: Path, sc, scheme: str, seed: int, pool, writes: list,
         return None, None
     d.mkdir(parents=True, exist_ok=True)
     try:
-        ds = run(sc, scheme=scheme, seed=seed)
+        ds, m = run_with_metrics(sc, scheme, seed)
     except ElsyncError as exc:
         _fail(d, key, exc)
         return None, None
     (d / "failed.json").unlink(missing_ok=True)
-    m = coordination_metrics(ds, sc, scheme, seed) | (extra(ds) if extra else {}) | {"run_key": key}
+    m |= (extra(ds) if extra else {}) | {"run_key": key}
     writes.append(pool.submit(_save_then_record, ds, d, m))
     return ds, m
 
