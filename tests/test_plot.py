@@ -238,3 +238,15 @@ def test_the_baselines_figure_keeps_its_legend_off_the_lines(ships):
     box = fig.legends[0].get_window_extent()
     assert all(box.x0 >= a.get_window_extent().x1 for a in fig.axes)  # beside the panels, not on them
     assert [t.get_text() for t in fig.legends[0].get_texts()] == list(SCHEMES + BASELINES)
+
+
+def test_a_saved_figure_is_the_same_bytes_each_time(ships, tmp_path):
+    """A run's figure written twice: the same PNG and the same SVG, byte for byte (matplotlib
+    dates an SVG and salts its ids with a random uuid unless told otherwise)."""
+    from elsync.report.figures import run_figure
+
+    for name in ("a", "b"):
+        run_figure(ships["kinematic"], tmp_path / f"{name}.png", title="t")
+    for ext in ("png", "svg"):
+        assert (tmp_path / f"a.{ext}").read_bytes() == (tmp_path / f"b.{ext}").read_bytes()
+    assert b"<dc:date>" not in (tmp_path / "a.svg").read_bytes()

@@ -500,3 +500,12 @@ def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
     assert {(name, s, "metrics") for name, schemes in paper.EXTRA.items() for s in schemes} <= set(built)
     assert len([b for b in built if b[0].startswith("robot/")]) == 3 * len(paper.SCHEMES)
     assert all(b[2] == "whole" for b in built if b[0].startswith("robot/"))
+
+
+def test_a_findings_folder_that_is_not_one_is_refused_before_anything_runs(tmp_path):
+    from elsync.errors import InputError
+
+    (tmp_path / "earlier").mkdir()
+    with pytest.raises(InputError, match=r"--findings: .*findings\.json is not the findings\.json"):
+        run_study(tmp_path / "out", seeds=1, arms=(), findings_dir=tmp_path / "earlier")
+    assert not (tmp_path / "out").exists()

@@ -58,7 +58,7 @@ def gain_matrix(value: ArrayLike, n: int, field: str) -> np.ndarray:
         )
     if not np.all(np.isfinite(mat)):
         raise InputError(f"{field} must be finite, got {mat.tolist()}")
-    if arr.ndim < 2:  # diagonal: its eigenvalues are its entries (eigvalsh's, exactly); a scenario has 20 gains
+    if arr.ndim < 2:  # diagonal: its eigenvalues are its entries (eigvalsh's too, up to entries beyond 1e±150)
         lam_min = float(arr.min())
     else:
         if np.abs(mat - mat.T).max() > 1e-12 * max(1.0, np.abs(mat).max()):

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from elsync._caches import register
 from elsync._files import atomic, read_record, write_json
 from elsync.errors import InputError
 from elsync.study.findings import choose_headline
@@ -96,10 +97,13 @@ def _centre_diagonals(scheme: str) -> dict[str, np.ndarray]:
     the pairs' overrides are asked for thousands of times)."""
     from elsync.scenario import load_scenario
 
-    out = {g: np.diag(v) for g, v in load_scenario(CENTRE).gains(scheme).items()}
+    out = {g: np.diag(v) for g, v in load_scenario(CENTRE).gains(scheme).items() if np.ndim(v) == 2}
     for v in out.values():
         v.flags.writeable = False
     return out
+
+
+register(_centre_diagonals.cache_clear)
 
 
 def _log_uniform(rng: np.random.Generator, names: tuple[str, ...]) -> dict[str, float]:

@@ -59,6 +59,8 @@ def run_study(
     for case in CASES:  # a scheme without gains is refused before anything runs
         for scheme in others:
             load_scenario(case.scenario, overrides).gains(scheme)
+    # (and a --findings folder that is not one: before the runs, not after them)
+    earlier = None if findings_dir is None else (findings_dir, _earlier_findings(findings_dir))
     precompile(overrides=overrides, arms=arms, status=status, others=others)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
@@ -120,7 +122,12 @@ def run_study(
         pending = [*figures.values(), *robot_figures.values(), *writes]
         # the findings' runs while the helpers draw (the findings are on processes of their own,
         # and this one mostly waits: the figures after the runs were 12 s of it, the findings 20 s)
-        gain_space = _findings(out, findings_samples, findings_dir, min(seeds, 2), progress, status)
+        try:
+            gain_space = _findings(out, findings_samples, earlier, min(seeds, 2), progress, status)
+        except BaseException:  # (as above: the files queued are written, figures not begun are not)
+            for f in (*figures.values(), *robot_figures.values()):
+                f.cancel()
+            raise
         for done, _ in enumerate(as_completed(pending), 1):  # (a failed one is told apart below)
             if status:
                 status(f"drawing the figures and writing the runs' files: {done} of {len(pending)}")
@@ -166,27 +173,33 @@ def verdicts(summary, beside, gain_space: dict | None) -> list[dict]:
              "pairs": f["pairs"] if f else 0} for c in comparison(summary)]  # fmt: skip
 
 
-def _findings(out: Path, samples: int, folder: str | Path | None, seeds: int,
+def _earlier_findings(folder: str | Path) -> dict:
+    """The answer of an earlier ``elsync findings`` run in ``folder`` (``--findings``)."""
+    path = Path(folder) / "findings.json"
+    answer = read_record(path)
+    if answer is None or "findings" not in answer:
+        raise InputError(f"--findings: {path} is not the findings.json of an `elsync findings` run")
+    answer.setdefault("figure", str(Path(folder) / "findings.png"))
+    return answer
+
+
+def _findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, seeds: int,
               progress: Callable[[str], None] | None, status: Callable[[str], None] | None = None,
               ) -> dict | None:  # fmt: skip
-    """The gain-space answer the report sets beside its verdicts (None: none asked for)."""
+    """The gain-space answer the report sets beside its verdicts: ``earlier``'s (a folder and
+    its :func:`_earlier_findings`), or ``samples`` pairs drawn and run here (None: none asked for)."""
     from elsync.findings import findings
     from elsync.sim.compile import package_digest
 
-    if folder is not None:
-        path = Path(folder) / "findings.json"
-        answer = read_record(path)
-        if answer is None or "findings" not in answer:
-            raise InputError(f"--findings: {path} is not the findings.json of an `elsync findings` run")
-        answer.setdefault("figure", str(Path(folder) / "findings.png"))
+    if earlier is not None:
         if progress:
-            progress(f"findings: read from {folder}")
-        return answer
+            progress(f"findings: read from {earlier[0]}")
+        return earlier[1]
     if samples <= 0:
         return None
     own = out / "findings"
-    earlier = read_record(own / "findings.json")
-    if earlier is not None and earlier.get("package") != package_digest():  # the study's own folder: redone
+    done = read_record(own / "findings.json")
+    if done is not None and done.get("package") != package_digest():  # the study's own folder: redone
         shutil.rmtree(own)
     told = (lambda stage, i, n: status(f"findings over {samples} gain pairs: {stage} {i} of {n}")) if status else None
     answer = findings(samples, seeds, own, workers=2, progress=told)

@@ -252,8 +252,9 @@ def run_metrics_many(
 
 def run_with_metrics(sc: Scenario, scheme: str | None, seed: int) -> tuple[xr.Dataset, dict]:
     """One run's dataset (:func:`elsync.sim.run.run`'s) and its metrics (:func:`coordination_metrics`'s,
-    bit for bit), the metrics taken from the recorded signals, not from the dataset: through
-    the dataset's signals they took ten times as long (split by unit, joined again)."""
+    bit for bit, with the gains the follower ran with: a single ``[[followers]]`` entry's own,
+    where it has them), the metrics taken from the recorded signals, not from the dataset:
+    through the dataset's signals they took ten times as long (split by unit, joined again)."""
     from elsync.sim.run import run_dataset
 
     views = sc.follower_views(scheme)

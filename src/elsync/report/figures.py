@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
+from matplotlib import rc_context
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
@@ -313,8 +314,10 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
             # was a fifth of a study figure's time (the tick labels' extents, axis by axis)
             if fig.get_layout_engine() is not None:
                 fig.set_layout_engine("none")
-            with atomic(path.with_suffix(".svg")) as tmp:
-                fig.savefig(tmp, format="svg")
+            # the same figure, the same bytes: no date, and element ids from a fixed salt (a
+            # random uuid4 otherwise), as the PNG is
+            with atomic(path.with_suffix(".svg")) as tmp, rc_context({"svg.hashsalt": "elsync"}):
+                fig.savefig(tmp, format="svg", metadata={"Date": None})
     finally:
         fig.clear()  # (its memory freed now, not when the last reference goes)
     return path

@@ -631,7 +631,7 @@ def _packaged(source: Any) -> bool:
 
 
 def _read(source: str | Path, depth: int = 0) -> tuple[dict, str]:
-    """The raw table of a scenario, not to be changed by the caller (a packaged one is read once
+    """The raw table of a scenario, not to be changed by the caller (a packaged one is parsed once
     a process: a findings study loads thousands, and parsing was a third of each load);
     ``extends = "paper/nominal"`` starts from another one."""
     return _read_packaged(source, depth) if _packaged(source) else _read_extended(source, depth)
@@ -803,9 +803,8 @@ def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | Non
         data, label = source.data(), source.name
     else:
         data, label = _read(source)
-    data = apply_overrides(data, overrides or {})  # (a copy)
-    data.setdefault("name", label)
-    return validate(data)
+    # (the default name before the overrides, as an override under it is refused; apply_overrides copies)
+    return validate(apply_overrides(data if "name" in data else {**data, "name": label}, overrides or {}))
 
 
 def _dump_toml(data: dict, prefix: str = "") -> str:
