@@ -59,7 +59,7 @@ def test_set_values_parse_as_toml():
 
 
 def test_a_packaged_scenario_read_once_stays_as_shipped(tmp_path):
-    """A packaged scenario's table is read once a process and shared: nothing a load does to
+    """A packaged scenario's table is parsed once a process and shared: nothing a load does to
     its copy (overrides, a file extending it, a name) reaches the next load."""
     shipped = load_scenario("paper/force")
     changed = load_scenario("paper/force", {"t_end": 5, "name": "mine", "follower.x0": [9.0, 9.0, 0.0],
