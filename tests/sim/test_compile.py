@@ -126,3 +126,35 @@ def test_a_library_runs_its_own_function_whatever_was_loaded_before(monkeypatch,
     assert first.probe_run() == 1
     assert ctypes.CDLL(str(library(2, jit.FLAGS))).probe_run() == 2
     assert ctypes.CDLL(str(library(3, jit.FLAGS[:-1]))).probe_run() == 1  # (the interposed one)
+
+
+def test_two_builds_of_one_library_at_once_run_the_compiler_once(monkeypatch, tmp_path):
+    """Processes (here threads, each its own lock) that need the same library at the same
+    time: the first compiles it, the other waits for it and loads it (a sweep's workers starting
+    on one structure compiled it each)."""
+    import subprocess
+    import threading
+
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    run, calls = subprocess.run, []
+
+    def slow(*args, **kwargs):  # (the first compiler still running when the second build asks)
+        calls.append(args[0])
+        threading.Event().wait(0.5)
+        return run(*args, **kwargs)
+
+    monkeypatch.setattr(jit.subprocess, "run", slow)
+    source = '__attribute__((visibility("default"))) int probe(void) { return 7; }\n'
+    both, out = threading.Barrier(2, timeout=60), []
+
+    def build():
+        both.wait()
+        out.append(jit.build_library(f"once_{tmp_path.name}", source))
+
+    threads = [threading.Thread(target=build) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert len(calls) == 1 and len(out) == 2 and out[0] == out[1] and out[0].is_file()
+    assert not list(tmp_path.rglob("*.lock"))  # (taken away once the library is there)

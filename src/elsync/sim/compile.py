@@ -17,8 +17,11 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 import warnings
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 import casadi as ca
@@ -161,6 +164,44 @@ def _build(name: str, source: str, flags: tuple[str, ...]) -> Path | Exception:
     lib = cache_dir() / f"{name}_{_digest(source, flags)}.so"
     if lib.exists():
         return lib
+    with _building(lib):
+        return lib if lib.exists() else _compile(lib, source, flags)
+
+
+@contextmanager
+def _building(lib: Path, wait: float = 300.0) -> Iterator[None]:
+    """``lib``'s lock held while it is compiled: processes that need the same library (a sweep's
+    or the findings' workers starting on one structure) wait for the first one's compiler rather
+    than run their own (a cold study compiled six libraries twice). Without a lock (no fcntl, a
+    file system that has none) or after ``wait`` seconds, compile anyway: a library is written
+    atomically either way."""
+    try:
+        import fcntl
+
+        fd = os.open(lib.with_suffix(".lock"), os.O_CREAT | os.O_RDWR, 0o644)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.02)
+            except OSError:  # (no locks here)
+                break
+        yield
+        Path(lib.with_suffix(".lock")).unlink(missing_ok=True)  # (a waiter then finds the library)
+    finally:
+        os.close(fd)
+
+
+def _compile(lib: Path, source: str, flags: tuple[str, ...]) -> Path | Exception:
+    """``source`` compiled with ``flags`` into ``lib`` (atomically), or the compiler's error."""
     cc = compiler()
     try:
         if cc is None:
