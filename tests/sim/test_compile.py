@@ -135,6 +135,7 @@ def test_two_builds_of_one_library_at_once_run_the_compiler_once(monkeypatch, tm
     import subprocess
     import threading
 
+    pytest.importorskip("fcntl")  # (elsewhere each compiles, as before)
     monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
     run, calls = subprocess.run, []
 
@@ -151,7 +152,7 @@ def test_two_builds_of_one_library_at_once_run_the_compiler_once(monkeypatch, tm
         both.wait()
         out.append(jit.build_library(f"once_{tmp_path.name}", source))
 
-    threads = [threading.Thread(target=build) for _ in range(2)]
+    threads = [threading.Thread(target=build, daemon=True) for _ in range(2)]
     for t in threads:
         t.start()
     for t in threads:

@@ -26,6 +26,11 @@ from pathlib import Path
 
 import casadi as ca
 
+try:
+    import fcntl
+except ImportError:  # (Windows: no lock, as before)
+    fcntl = None
+
 from elsync._caches import register_mapping
 
 # hidden visibility (CASADI_SYMBOL_EXPORT keeps the entry points): CasADi's generated helpers
@@ -175,18 +180,18 @@ def _building(lib: Path, wait: float = 300.0) -> Iterator[None]:
     than run their own (a cold study compiled six libraries twice). Without a lock (no fcntl, a
     file system that has none) or after ``wait`` seconds, compile anyway: a library is written
     atomically either way."""
-    try:
-        import fcntl
-
-        fd = os.open(lib.with_suffix(".lock"), os.O_CREAT | os.O_RDWR, 0o644)
-    except (ImportError, OSError):
+    lock = lib.with_suffix(".lock")
+    fd = _lock_file(lock)
+    if fd is None:
         yield
         return
+    held = False
     try:
         deadline = time.monotonic() + wait
-        while True:
+        while not lib.exists():  # (built meanwhile: the body finds it)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                held = True
                 break
             except BlockingIOError:
                 if time.monotonic() > deadline:
@@ -195,9 +200,22 @@ def _building(lib: Path, wait: float = 300.0) -> Iterator[None]:
             except OSError:  # (no locks here)
                 break
         yield
-        Path(lib.with_suffix(".lock")).unlink(missing_ok=True)  # (a waiter then finds the library)
+        if held and lib.exists():  # (after a failure the file stays: the one lock of everyone who tries again)
+            lock.unlink(missing_ok=True)
     finally:
         os.close(fd)
+
+
+def _lock_file(lock: Path) -> int | None:
+    """A descriptor of ``lock`` to take it with (read-only where another user's it is), or None."""
+    if fcntl is None:
+        return None
+    for flags in (os.O_CREAT | os.O_RDWR, os.O_RDONLY):
+        try:
+            return os.open(lock, flags, 0o644)
+        except OSError:
+            continue
+    return None
 
 
 def _compile(lib: Path, source: str, flags: tuple[str, ...]) -> Path | Exception:
