@@ -214,11 +214,8 @@ def run_metrics_many(
     def prepared() -> Iterator[tuple[int, Any]]:  # (index, the prepared run or what stopped it)
         for i, (sc, scheme, seed) in enumerate(runs):
             try:
-                if sc.followers and len(sc.followers) > 1:
-                    raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; batches, sweeps and "
-                                     "tuning take scenarios of one (elsync.run and follower_metrics give each "
-                                     "follower's metrics)")  # fmt: skip
-                (view,) = sc.follower_views(scheme)
+                view = _only_follower(sc, scheme, "batches, sweeps and tuning take scenarios of one (elsync.run "
+                                      "and follower_metrics give each follower's metrics)")  # fmt: skip
                 loop, X0, p, w = prepare(sc, scheme, seed, None if whole else NEEDED + ERRORS)
             except Exception as exc:
                 yield i, exc
@@ -257,13 +254,19 @@ def run_with_metrics(sc: Scenario, scheme: str | None, seed: int) -> tuple[xr.Da
     through the dataset's signals they took ten times as long (split by unit, joined again)."""
     from elsync.sim.run import run_dataset
 
-    views = sc.follower_views(scheme)
-    if len(views) > 1:
-        raise InputError(f"scenario {sc.name} has {len(views)} followers; follower_metrics gives each one's metrics")
+    view = _only_follower(sc, scheme, "follower_metrics gives each one's metrics")
     loop, X0, p, w = prepare(sc, scheme, seed)
     y = loop.simulate(X0, p, w)
     ds = run_dataset(loop, y, sc, scheme, seed)  # (raises where the run diverged)
-    return ds, _metrics_of(loop, y, sc, views[0], seed)
+    return ds, _metrics_of(loop, y, sc, view, seed)
+
+
+def _only_follower(sc: Scenario, scheme: str | None, instead: str) -> Any:
+    """The view of ``sc``'s one follower; a scenario of several refused, saying ``instead``."""
+    views = sc.follower_views(scheme)
+    if len(views) > 1:
+        raise InputError(f"scenario {sc.name} has {len(views)} followers; {instead}")
+    return views[0]
 
 
 def _metrics_of(loop: CompiledLoop, y: np.ndarray, sc: Scenario, view: Any, seed: int) -> dict:
