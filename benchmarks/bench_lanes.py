@@ -28,7 +28,7 @@ from elsync.analysis.metrics import ERRORS, NEEDED, run_metrics_many
 from elsync.scenario import load_scenario
 from elsync.sim.lanes import isa
 from elsync.sim.run import prepare
-from elsync.sweeps import _tune_malloc
+from elsync.sweeps import tune_malloc
 
 CASES = [("paper/nominal", "kinematic"), ("paper/nominal", "dynamic"), ("paper/noise", "kinematic"),
          ("robot/planar-nominal", "kinematic")]  # fmt: skip
@@ -60,7 +60,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--lanes", type=int, nargs="+", default=[isa()[0]])
     args = ap.parse_args()
-    _tune_malloc()  # as on a sweep's worker: a run's buffers reused, not mapped afresh (page faults)
+    tune_malloc()  # as on a sweep's worker: a run's buffers reused, not mapped afresh (page faults)
     widths = [1, *args.lanes]
     print(f"lane width of this CPU: {isa()[0]} doubles (flags {' '.join(isa()[1]) or 'none'}); "
           f"{args.runs} runs a loop, medians of {args.repeats}, one process, one core")  # fmt: skip

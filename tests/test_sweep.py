@@ -75,6 +75,41 @@ def test_sweep_on_a_running_scheduler_with_two_workers(tmp_path):
     assert (tmp_path / "summary.csv").exists() and (tmp_path / "sweep.png").exists()
 
 
+CHURN = """
+import resource, numpy as np
+from elsync.sweeps import tune_malloc
+def churn():  # page faults of 100 arrays of 1 MiB, each written and freed
+    f = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(100):
+        a = np.ones(1 << 17)
+        del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f
+before = churn()
+tune_malloc()
+churn()
+print(before, churn())
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="glibc's mallopt")
+def test_a_worker_under_dask_s_trim_threshold_reuses_freed_arrays_once_tuned(monkeypatch, tmp_path):
+    """Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which fixes glibc's mmap
+    threshold too: each array of a run was a fresh mapping, faulted in page by page.
+    ``tune_malloc`` (the first thing each task sent to a worker does: a sweep's batch, a findings
+    match) makes a freed array's pages the next one's."""
+    env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
+    before, after = map(int, subprocess.run([sys.executable, "-c", CHURN], env=env, capture_output=True,
+                                            text=True, check=True).stdout.split())  # fmt: skip
+    assert before > 100 * 200  # (256 pages an array)
+    assert after < before / 20
+    from elsync import findings, sweeps
+
+    calls = []
+    monkeypatch.setattr(sweeps, "tune_malloc", lambda: calls.append(1))
+    answer = findings.match_pair(findings.Pair(0, {"nope": 1.0}, {}), str(tmp_path))  # (fails at once)
+    assert "the match failed" in answer["unmatched"] and calls == [1]
+
+
 def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
     cmd = [ELSYNC, "sweep", "paper/nominal", "--seeds", "400", "--out", str(tmp_path), "--workers", "2"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -192,6 +192,9 @@ def _measure(protocol: str, metrics: dict | None, band: float) -> float:
 def match_pair(pair: Pair, out: str, protocol: str = "paper") -> dict:
     """:func:`_match` on a worker; a match that fails is recorded as unmatched with its reason
     (the pair left out), not the end of the answer."""
+    from elsync.sweeps import tune_malloc
+
+    tune_malloc()
     try:
         return _match(pair, out, protocol)
     except Exception as exc:  # noqa: BLE001 - every failure of one pair's match is that pair's

@@ -53,11 +53,13 @@ def tasks_for(scenario: str, scheme: str, seeds: int, grid: Mapping[str, Sequenc
 _malloc_tuned = False
 
 
-def _tune_malloc() -> None:
+def tune_malloc() -> None:
     """Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which stops glibc from
     raising its mmap threshold: every array of a run (a few hundred kB each) then costs an mmap,
-    page faults and a munmap (13 ms a run instead of 11). Restore large-block reuse in this
-    worker process (glibc only; elsewhere nothing happens)."""
+    page faults and a munmap (13 ms a run instead of 11; a findings match's runs, each recording
+    every signal: 0.8 million page faults and 15 % of the workers' CPU). Restore large-block reuse
+    in this worker process, whatever started it (glibc only; elsewhere nothing happens): the first
+    thing each task the project sends to a worker does."""
     global _malloc_tuned
     if _malloc_tuned:
         return
@@ -80,7 +82,7 @@ def execute(tasks: list[Task], out: str, lanes: int | None = None) -> list[str]:
     from elsync.analysis.metrics import run_metrics_many
     from elsync.scenario import load_scenario
 
-    _tune_malloc()
+    tune_malloc()
     scenarios: dict[tuple, Any] = {}
     runs, ran = [], []  # (ran: the tasks whose scenario loaded, in the order of runs)
     done = []
