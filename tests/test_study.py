@@ -509,3 +509,16 @@ def test_a_findings_folder_that_is_not_one_is_refused_before_anything_runs(tmp_p
     with pytest.raises(InputError, match=r"--findings: .*findings\.json is not the findings\.json"):
         run_study(tmp_path / "out", seeds=1, arms=(), findings_dir=tmp_path / "earlier")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_study_tunes_malloc_before_anything_else(tmp_path, monkeypatch):
+    """Its datasets reused, not mapped afresh (``elsync.sweeps.tune_malloc``): in this process
+    before its helpers fork, who inherit it (here it stops at once, on a bad --findings)."""
+    from elsync import sweeps
+    from elsync.errors import InputError
+
+    calls = []
+    monkeypatch.setattr(sweeps, "tune_malloc", lambda: calls.append(1))
+    with pytest.raises(InputError):
+        run_study(tmp_path / "out", seeds=1, arms=(), findings_dir=tmp_path / "missing")
+    assert calls == [1]
