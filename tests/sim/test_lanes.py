@@ -91,8 +91,9 @@ def has_fma() -> bool:
 
 @pytest.mark.skipif(not has_fma(), reason="no FMA on this CPU")
 def test_bit_for_bit_with_a_compiler_that_has_fma(monkeypatch, tmp_path):
-    """$CC with -mfma: gcc would fuse a*b+c into one rounding (first shown to change a result
-    here); the flags keep both codes from it, so the lanes still give the scalar bits."""
+    """$CC with -mfma: gcc at the lanes' -O2 would fuse a*b+c into one rounding (first shown to
+    change a result here; the scalar code's -O1 does not fuse, but the flag keeps it so whatever
+    the level); the flags keep both codes from it, so the lanes still give the scalar bits."""
     from elsync.sim import compile as jit
 
     monkeypatch.setenv("CC", "cc -mfma")
@@ -102,7 +103,7 @@ def test_bit_for_bit_with_a_compiler_that_has_fma(monkeypatch, tmp_path):
     fused = ca.Function("fused", [a, b, c], [a * b + c])
     cg = ca.CodeGenerator("fused.c", {"with_header": False})
     cg.add(fused)
-    contracting = tuple(f for f in jit.FLAGS if f != "-ffp-contract=off")
+    contracting = tuple(f for f in lanes.LANE_FLAGS if f != "-ffp-contract=off")
     lib = jit.build_library("fused", cg.dump(), contracting)
     assert float(ca.external("fused", str(lib))(0.1, 10.0, -1.0)) != 0.0  # the fused rounding
     (plain,), _ = jit.compile_functions([fused])

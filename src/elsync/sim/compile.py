@@ -42,12 +42,12 @@ from elsync._caches import register_mapping
 # -Wl,-Bsymbolic (ELF): a library's calls to its own exported functions bound to them at link
 # time (every leader's pass is one name, elsync_lead: through the PLT, a library loaded earlier
 # with RTLD_GLOBAL would have run in its place); the code and its numbers are the same
-FLAGS = ("-O2", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
+# -O1: a loop's step is straight-line arithmetic, which -O2 compiled no faster code from, in
+# more time: a Puma's leader 8 s against 4 s (gcc's -O2 register allocation grows faster than
+# the function; 19 µs a right-hand side either way), a ship's loop 0.35 s against 0.27 s to build
+# and compile, its run 3.30 against 3.09 ms (a planar arm's 12.2 against 12.0 ms), the same bits
+FLAGS = ("-O1", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
          "-DGCC_HASCLASSVISIBILITY", *(("-Wl,-Bsymbolic",) if sys.platform.startswith("linux") else ()))  # fmt: skip
-# above this much C source (a Puma's leader or rest: 300-420 kB; a ship's loop 60 kB) -O1:
-# gcc's -O2 register allocation grows faster than the function (a Puma's leader: 8 s against
-# 4 s), and the -O1 code ran as fast (19 µs a right-hand side either way)
-LARGE_SOURCE = 200_000
 _memory: dict[str, tuple[list[ca.Function], Path]] = {}
 register_mapping(_memory)
 _warned: set[str] = set()  # what was said instead, once each
@@ -126,8 +126,7 @@ def compile_many(jobs: list[tuple[list[ca.Function], str | None, str]]) -> list[
         for fun in funs:
             cg.add(fun)
         source = cg.dump() + extra
-        flags = FLAGS if len(source) < LARGE_SOURCE else ("-O1", *FLAGS[1:])
-        built.append((funs[0].name(), source, flags, _digest(source, flags)))
+        built.append((funs[0].name(), source, FLAGS, _digest(source, FLAGS)))
     todo = [job for job in built if job[3] not in _memory]  # (else compiled in this process, maybe for another tag)
     with ThreadPoolExecutor(max(len(todo), 1)) as pool:  # (gcc in subprocesses: the threads only wait)
         libs = dict(zip((job[3] for job in todo), pool.map(lambda job: _build(*job[:3]), todo), strict=True))

@@ -274,7 +274,7 @@ CASADI_SYMBOL_EXPORT void {name}_run_lanes(long long m, const double* const* x0,
 """
 
 
-LANE_FLAGS = FLAGS  # -O2 and no contraction of a*b+c into one rounding, as the scalar code
+LANE_FLAGS = ("-O2", *FLAGS[1:])  # no contraction of a*b+c into one rounding, as the scalar code
 
 
 class LaneDriver:
