@@ -511,14 +511,21 @@ def test_a_findings_folder_that_is_not_one_is_refused_before_anything_runs(tmp_p
     assert not (tmp_path / "out").exists()
 
 
-def test_a_study_tunes_malloc_before_anything_else(tmp_path, monkeypatch):
-    """Its datasets reused, not mapped afresh (``elsync.sweeps.tune_malloc``): in this process
-    before its helpers fork, who inherit it (here it stops at once, on a bad --findings)."""
-    from elsync import sweeps
-    from elsync.errors import InputError
 
-    calls = []
-    monkeypatch.setattr(sweeps, "tune_malloc", lambda: calls.append(1))
-    with pytest.raises(InputError):
-        run_study(tmp_path / "out", seeds=1, arms=(), findings_dir=tmp_path / "missing")
-    assert calls == [1]
+def test_elsync_paper_tunes_malloc_before_the_study(tmp_path, monkeypatch):
+    """``elsync paper`` (not ``run_study``, a library function that leaves its caller's malloc
+    alone): glibc's thresholds raised before the study forks its helpers, who inherit them (here
+    the study stops at once, on a --findings folder whose findings.json is not one)."""
+    from typer.testing import CliRunner
+
+    from elsync import job, sweeps
+    from elsync.cli import app
+
+    calls, studies = [], []
+    monkeypatch.setattr(sweeps, "tune_malloc", lambda: calls.append(len(studies)))
+    monkeypatch.setattr(job, "run_study", lambda *a, **k: studies.append(1) or run_study(*a, **k))
+    (tmp_path / "earlier").mkdir()
+    (tmp_path / "earlier" / "findings.json").write_text("{}")
+    res = CliRunner().invoke(app, ["paper", "--out", str(tmp_path / "out"), "--findings", str(tmp_path / "earlier")])
+    assert res.exit_code != 0 and "is not the findings.json" in res.output
+    assert calls == [0] and studies == [1]  # (once, before the study)

@@ -2,6 +2,7 @@
 
 import json
 import os
+import platform
 import signal
 import subprocess
 import sys
@@ -85,29 +86,36 @@ def churn():  # page faults of 100 arrays of 1 MiB, each written and freed
         del a
     return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - f
 before = churn()
-tune_malloc()
+took = tune_malloc()
 churn()
-print(before, churn())
+print(before, churn(), int(took), resource.getpagesize())
 """
 
 
-@pytest.mark.skipif(sys.platform != "linux", reason="glibc's mallopt")
-def test_a_worker_under_dask_s_trim_threshold_reuses_freed_arrays_once_tuned(monkeypatch, tmp_path):
+@pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
+def test_a_worker_under_dask_s_trim_threshold_reuses_freed_arrays_once_tuned():
     """Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which fixes glibc's mmap
-    threshold too: each array of a run was a fresh mapping, faulted in page by page.
-    ``tune_malloc`` (the first thing each task sent to a worker does: a sweep's batch, a findings
-    match) makes a freed array's pages the next one's."""
+    threshold too: each array of a run was a fresh mapping, faulted in page by page;
+    ``tune_malloc`` makes a freed array's pages the next one's."""
     env = {**os.environ, "MALLOC_TRIM_THRESHOLD_": "65536"}
-    before, after = map(int, subprocess.run([sys.executable, "-c", CHURN], env=env, capture_output=True,
-                                            text=True, check=True).stdout.split())  # fmt: skip
-    assert before > 100 * 200  # (256 pages an array)
+    before, after, took, page = map(int, subprocess.run([sys.executable, "-c", CHURN], env=env, capture_output=True,
+                                                        text=True, check=True).stdout.split())  # fmt: skip
+    if not took:  # (an allocator preloaded in glibc's place)
+        pytest.skip("mallopt refused the thresholds")
+    assert before > 0.8 * 100 * (1 << 20) // page  # (each array's pages, every time)
     assert after < before / 20
+
+
+def test_a_findings_match_and_a_sweep_s_batch_tune_malloc_first(monkeypatch, tmp_path):
+    """``tune_malloc`` is the first thing each task the project sends to a worker does: a
+    sweep's batch (``execute``) and a findings match."""
     from elsync import findings, sweeps
 
     calls = []
     monkeypatch.setattr(sweeps, "tune_malloc", lambda: calls.append(1))
     answer = findings.match_pair(findings.Pair(0, {"nope": 1.0}, {}), str(tmp_path))  # (fails at once)
     assert "the match failed" in answer["unmatched"] and calls == [1]
+    assert sweeps.execute([], str(tmp_path)) == [] and calls == [1, 1]
 
 
 def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):

@@ -474,6 +474,9 @@ def paper(
         get(s)
     if findings is not None and not (findings / "findings.json").is_file():
         raise InputError(f"--findings: {findings} holds no findings.json (the folder an `elsync findings --out` wrote)")
+    from elsync.sweeps import tune_malloc
+
+    tune_malloc()  # (before the study forks its helpers, who inherit it: a run's dataset reused, not mapped afresh)
     with _progress() as bar:
         shares = findings is not None or findings_samples > 0  # (one step more: the gain space's shares)
         task = bar.add_task("paper study", total=total_runs(seeds, schemes=chosen) + shares)

@@ -53,9 +53,6 @@ def run_study(
     (compiling, drawing, the findings)."""
     from concurrent.futures import as_completed
 
-    from elsync.sweeps import tune_malloc
-
-    tune_malloc()  # (this process's and its forked helpers': a study's datasets reused, not mapped afresh)
     out = Path(out)
     t0 = time.perf_counter()
     others = tuple(s for s in schemes if s not in SCHEMES)

@@ -50,30 +50,32 @@ def tasks_for(scenario: str, scheme: str, seeds: int, grid: Mapping[str, Sequenc
             for point in grid_points(grid) for seed in range(seeds)]  # fmt: skip
 
 
-_malloc_tuned = False
+_malloc_tuned: bool | None = None  # (whether glibc took the thresholds, once a process)
 
 
-def tune_malloc() -> None:
-    """Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which stops glibc from
-    raising its mmap threshold: every array of a run (a few hundred kB each) then costs an mmap,
-    page faults and a munmap (13 ms a run instead of 11; a findings match's runs, each recording
-    every signal: 0.8 million page faults and 15 % of the workers' CPU). Restore large-block reuse
-    in this worker process, whatever started it (glibc only; elsewhere nothing happens): the first
-    thing each task the project sends to a worker does. A study's process does it too, before it
-    forks its helpers (its datasets: 0.4 million page faults fewer, 4 % of its time, for about 150
-    MB more at its peak: freed memory up to the trim threshold is kept for the next run)."""
+def tune_malloc() -> bool:
+    """Large blocks reused in this process, not mapped afresh: glibc's mmap threshold at 32 MB
+    (the ceiling of its own dynamic one, and the most glibc up to 2.34 accepts) and its trim
+    threshold at 256 MB. Dask's nanny starts workers with ``MALLOC_TRIM_THRESHOLD_=65536``, which
+    stops glibc from raising its mmap threshold: every array of a run (a few hundred kB each) then
+    costs an mmap, page faults and a munmap (13 ms a run instead of 11; a findings match's runs,
+    each recording every signal: 0.8 million page faults and 15 % of the workers' CPU). The first
+    thing each task the project sends to a worker does, whatever started the worker; and
+    ``elsync paper``'s process before it forks its helpers, where glibc's own thresholds (not
+    Dask's) still mapped each run's dataset afresh: 0.4 million page faults fewer, 4 % of the
+    study's time, for about 150 MB more at its peak (freed memory is kept for the next run).
+    Returns whether glibc took both (False elsewhere: another C library or allocator, where
+    nothing changes)."""
     global _malloc_tuned
-    if _malloc_tuned:
-        return
-    _malloc_tuned = True
-    try:
-        import ctypes
+    if _malloc_tuned is None:
+        try:
+            import ctypes
 
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 64 << 20)  # M_MMAP_THRESHOLD
-        libc.mallopt(-1, 256 << 20)  # M_TRIM_THRESHOLD
-    except (OSError, AttributeError):
-        pass
+            libc = ctypes.CDLL(None)  # (the process's own C library)
+            _malloc_tuned = bool(libc.mallopt(-3, 32 << 20)) & bool(libc.mallopt(-1, 256 << 20))  # M_MMAP_, M_TRIM_
+        except (OSError, AttributeError):
+            _malloc_tuned = False
+    return _malloc_tuned
 
 
 def execute(tasks: list[Task], out: str, lanes: int | None = None) -> list[str]:

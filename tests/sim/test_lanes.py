@@ -92,8 +92,8 @@ def has_fma() -> bool:
 @pytest.mark.skipif(not has_fma(), reason="no FMA on this CPU")
 def test_bit_for_bit_with_a_compiler_that_has_fma(monkeypatch, tmp_path):
     """$CC with -mfma: gcc at the lanes' -O2 would fuse a*b+c into one rounding (first shown to
-    change a result here; the scalar code's -O1 does not fuse, but the flag keeps it so whatever
-    the level); the flags keep both codes from it, so the lanes still give the scalar bits."""
+    change a result here; gcc's -O1, the scalar code's, does not fuse, clang's does); the flags
+    keep both codes from it, so the lanes still give the scalar bits."""
     from elsync.sim import compile as jit
 
     monkeypatch.setenv("CC", "cc -mfma")

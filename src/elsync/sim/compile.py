@@ -46,8 +46,10 @@ from elsync._caches import register_mapping
 # more time: a Puma's leader 8 s against 4 s (gcc's -O2 register allocation grows faster than
 # the function; 19 µs a right-hand side either way), a ship's loop 0.35 s against 0.27 s to build
 # and compile, its run 3.30 against 3.09 ms (a planar arm's 12.2 against 12.0 ms), the same bits
-FLAGS = ("-O1", "-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
-         "-DGCC_HASCLASSVISIBILITY", *(("-Wl,-Bsymbolic",) if sys.platform.startswith("linux") else ()))  # fmt: skip
+COMMON_FLAGS = ("-fPIC", "-shared", "-fno-fast-math", "-ffp-contract=off", "-fvisibility=hidden",
+                "-DGCC_HASCLASSVISIBILITY",
+                *(("-Wl,-Bsymbolic",) if sys.platform.startswith("linux") else ()))  # fmt: skip
+FLAGS = ("-O1", *COMMON_FLAGS)
 _memory: dict[str, tuple[list[ca.Function], Path]] = {}
 register_mapping(_memory)
 _warned: set[str] = set()  # what was said instead, once each

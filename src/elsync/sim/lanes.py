@@ -38,7 +38,7 @@ import casadi as ca
 import numpy as np
 
 from elsync.errors import InputError
-from elsync.sim.compile import FLAGS, build_library
+from elsync.sim.compile import COMMON_FLAGS, build_library
 
 # the C of each operation as CasADi's generated code writes it, on vectors ({0}, {1}: operands)
 _VECTOR = {
@@ -274,7 +274,7 @@ CASADI_SYMBOL_EXPORT void {name}_run_lanes(long long m, const double* const* x0,
 """
 
 
-LANE_FLAGS = ("-O2", *FLAGS[1:])  # no contraction of a*b+c into one rounding, as the scalar code
+LANE_FLAGS = ("-O2", *COMMON_FLAGS)  # no contraction of a*b+c into one rounding, as the scalar code
 
 
 class LaneDriver:
