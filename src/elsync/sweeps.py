@@ -73,7 +73,7 @@ def tune_malloc() -> bool:
 
             libc = ctypes.CDLL(None)  # (the process's own C library)
             _malloc_tuned = bool(libc.mallopt(-3, 32 << 20)) & bool(libc.mallopt(-1, 256 << 20))  # M_MMAP_, M_TRIM_
-        except (OSError, AttributeError):
+        except (OSError, AttributeError, TypeError):  # (no such C library or call; Windows: no CDLL(None))
             _malloc_tuned = False
     return _malloc_tuned
 

@@ -7,7 +7,7 @@ structure (different seeds, gains, initial states: anything that is a parameter 
 input) over the horizon. Every instruction is the operation CasADi's own generated code does, in
 the same order: additions, multiplications, divisions, negation, ``fabs``, comparisons and
 selections lane-wise in the vector unit (IEEE-exact; neither code contracts ``a*b+c`` into one
-rounding, :data:`~elsync.sim.compile.FLAGS`), the library calls (``sin``, ``cos``, ``atan2``,
+rounding, :data:`~elsync.sim.compile.COMMON_FLAGS`), the library calls (``sin``, ``cos``, ``atan2``,
 ``fmin``, …) once per lane through the same libm, a sine and cosine of one value as one
 ``sincos``. A run in a lane is therefore its scalar run bit for bit (tested on every shipped
 loop the lanes take, and on every operation against CasADi's compiled code), but for what C
