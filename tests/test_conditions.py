@@ -181,11 +181,12 @@ def test_kinematic_ultimate_bound_by_hand():
 def test_kinematic_bound_holds_on_the_shipped_gains():
     """Theorem 3 with the shipped gains (which pass every condition): the simulated error stays
     below the theory's ultimate bound, and `elsync check` prints both."""
-    from elsync.analysis.conditions import check_with_bound
+    from elsync.analysis.conditions import check, check_with_bound
     from elsync.scenario import load_scenario
 
     conditions, bound = check_with_bound(load_scenario("paper/nominal"), "kinematic", samples=50)
     assert all(c.holds for c in conditions)
     assert 0 < bound.simulated < bound.bound
+    assert check(load_scenario("paper/nominal"), "kinematic", samples=50) == conditions  # (without the bound)
     res = CliRunner().invoke(app, ["check", "paper/nominal", "--scheme", "kinematic", "--samples", "20"])
     assert res.exit_code == 0 and "ultimate bound" in res.output and "simulated" in res.output

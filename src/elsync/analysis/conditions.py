@@ -39,8 +39,8 @@ def envelope_from_dataset(sc: Scenario, ds, samples: int = 200) -> list[tuple[st
         model = model.operational
     idx = np.linspace(0, ds.sizes["time"] - 1, samples).astype(int)
     x = ds.follower_joints.values if sc.is_arm else per_dof(ds, "follower_position").values
-    xd = per_dof(ds, "follower_velocity").values
-    return [(f"t = {ds.time.values[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
+    xd, times = per_dof(ds, "follower_velocity").values, ds.time.values  # (read once: not per sample)
+    return [(f"t = {times[i]:.2f} s, ẋ = {np.round(xd[i], 3).tolist()}", model.M(x[i]), model.D(x[i], xd[i]))
             for i in idx]  # fmt: skip
 
 
@@ -61,14 +61,14 @@ def check_envelope(sc: Scenario, scheme: str, envelope: list[tuple[str, np.ndarr
 
 def check(sc: Scenario, scheme: str, samples: int = 200) -> list[Condition] | None:
     """Every condition of the scheme's theorems for the scenario's gains and control model."""
-    return check_with_bound(sc, scheme, samples)[0]
+    return check_with_bound(sc, scheme, samples, bound=False)[0]
 
 
-def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[list[Condition] | None,
-                                                                            UltimateBound | None]:
+def check_with_bound(sc: Scenario, scheme: str, samples: int = 200, bound: bool = True,
+                     ) -> tuple[list[Condition] | None, UltimateBound | None]:  # fmt: skip
     """:func:`check`, and where the theory gives one (the kinematic scheme, Q > 0) its ultimate
-    bound beside the simulated error. The dynamic scheme's bound (49) is garbled in the paper's
-    text and not derived here."""
+    bound beside the simulated error (None for ``bound=False``: :func:`check`'s). The dynamic
+    scheme's bound (49) is garbled in the paper's text and not derived here."""
     if sc.followers and len(sc.followers) > 1:
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; the gain conditions are checked "
                          "for one (a scenario of that follower alone)")  # fmt: skip
@@ -76,7 +76,7 @@ def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[lis
     if not schemes.declares_conditions(schemes.get(scheme)):
         return None, None
     env, ds = _run_envelope(sc, scheme, samples)
-    if scheme != "kinematic":
+    if scheme != "kinematic" or not bound:
         return check_envelope(sc, scheme, env), None
     lo, hi = sc.window
     steady = dict(time=slice(lo, hi))
