@@ -511,7 +511,6 @@ def test_a_findings_folder_that_is_not_one_is_refused_before_anything_runs(tmp_p
     assert not (tmp_path / "out").exists()
 
 
-
 def test_elsync_paper_tunes_malloc_before_the_study(tmp_path, monkeypatch):
     """``elsync paper`` (not ``run_study``, a library function that leaves its caller's malloc
     alone): glibc's thresholds raised before the study forks its helpers, who inherit them (here
