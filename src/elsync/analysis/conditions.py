@@ -45,8 +45,16 @@ def envelope_from_dataset(sc: Scenario, ds, samples: int = 200) -> list[tuple[st
 
 
 def _run_envelope(sc: Scenario, scheme: str, samples: int):
+    """The envelope of the scenario's own run and the run (None where the scheme declares no
+    conditions); a scenario of several followers, or a scheme it gives no gains, refused."""
     from elsync.sim.run import run
 
+    if sc.followers and len(sc.followers) > 1:
+        raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; the gain conditions are checked "
+                         "for one (a scenario of that follower alone)")  # fmt: skip
+    sc.gains(scheme)
+    if not schemes.declares_conditions(schemes.get(scheme)):
+        return None
     ds = run(sc, scheme=scheme)
     return envelope_from_dataset(sc, ds, samples), ds
 
@@ -61,26 +69,24 @@ def check_envelope(sc: Scenario, scheme: str, envelope: list[tuple[str, np.ndarr
 
 def check(sc: Scenario, scheme: str, samples: int = 200) -> list[Condition] | None:
     """Every condition of the scheme's theorems for the scenario's gains and control model."""
-    return check_with_bound(sc, scheme, samples, bound=False)[0]
+    got = _run_envelope(sc, scheme, samples)
+    return None if got is None else check_envelope(sc, scheme, got[0])
 
 
-def check_with_bound(sc: Scenario, scheme: str, samples: int = 200, bound: bool = True,
-                     ) -> tuple[list[Condition] | None, UltimateBound | None]:  # fmt: skip
+def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[list[Condition] | None,
+                                                                            UltimateBound | None]:
     """:func:`check`, and where the theory gives one (the kinematic scheme, Q > 0) its ultimate
-    bound beside the simulated error (None for ``bound=False``: :func:`check`'s). The dynamic
-    scheme's bound (49) is garbled in the paper's text and not derived here."""
-    if sc.followers and len(sc.followers) > 1:
-        raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; the gain conditions are checked "
-                         "for one (a scenario of that follower alone)")  # fmt: skip
-    g = sc.gains(scheme)
-    if not schemes.declares_conditions(schemes.get(scheme)):
+    bound beside the simulated error. The dynamic scheme's bound (49) is garbled in the paper's
+    text and not derived here."""
+    got = _run_envelope(sc, scheme, samples)
+    if got is None:
         return None, None
-    env, ds = _run_envelope(sc, scheme, samples)
-    if scheme != "kinematic" or not bound:
+    env, ds = got
+    if scheme != "kinematic":
         return check_envelope(sc, scheme, env), None
     lo, hi = sc.window
     steady = dict(time=slice(lo, hi))
     e = cf_error(ds).sel(**steady)
     simulated = float(np.sqrt((e**2).sum("dof")).max())
     V_M = float(np.sqrt((per_dof(ds, "coordination_target_velocity")**2).sum("dof")).max())  # noqa: N806
-    return check_envelope(sc, scheme, env), kinematic_bound(g, env, V_M, simulated)
+    return check_envelope(sc, scheme, env), kinematic_bound(sc.gains(scheme), env, V_M, simulated)
