@@ -131,6 +131,32 @@ def test_import_elsync_leaves_the_heavy_libraries_to_where_they_are_used():
     assert out.stdout.splitlines() == ["", "True True []"]
 
 
+def test_elsync_run_s_drawing_processes_do_not_import_dask_array(tmp_path):
+    """``elsync run`` tells xarray not to import dask.array before its drawing processes fork
+    (each imported it for its first figure otherwise, 0.4 s, after the data came): every figure
+    of the run drawn without it."""
+    import subprocess
+    import sys
+
+    code = f"""
+import sys
+import elsync.cli as cli
+draw = cli._draw
+def _draw(*args, **kwargs):
+    draw(*args, **kwargs)
+    assert "dask.array" not in sys.modules, "a drawing process imported dask.array"
+    print("drawn", args[0], flush=True)
+cli._draw = _draw
+sys.argv = ["elsync", "run", "paper/nominal", "--set", "t_end=4", "--set", "steady_window=[2.0, 4.0]",
+            "--out", {str(tmp_path)!r}]
+cli.app()
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert sorted(line for line in done.stdout.splitlines() if line.startswith("drawn")) == [
+        "drawn errors", "drawn forces", "drawn trajectory"]  # fmt: skip
+
+
 def test_version_and_every_help_in_words_with_an_example():
     """``--version``; every command's help has an example and value hints as words (N, FILE,
     KEY=VALUE), never a Python type; ``scenarios`` is sorted by family."""

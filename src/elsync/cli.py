@@ -356,7 +356,11 @@ def run(
     from elsync.sim.run import save
 
     _out_dir(out)
-    import xarray  # noqa: F401 - before the drawing processes fork: theirs then (the run needs it too)
+    from elsync._xarray import defer_dask
+
+    # xarray imported, and told not to import dask.array, before the drawing processes fork:
+    # theirs then (each imported dask.array for its first figure, 0.4 s, after the data came)
+    defer_dask()
 
     drawer = _FigureProcess()  # started now: it imports matplotlib while the run is computed
     try:
