@@ -167,6 +167,27 @@ def test_findings_resume_without_running_again(small):
         k: (f["pairs"], f["holds"]) for k, f in answer["findings"].items()}  # fmt: skip
 
 
+def test_findings_on_the_study_s_forked_processes_are_the_cluster_s_to_the_last_bit(small, tmp_path):
+    """``findings(pool=...)``, the study's way (two forked processes, no Dask cluster): every
+    match, every run's record, pairs.csv and findings.json as the cluster's (but the worker's
+    pid and the timings)."""
+    from elsync.study.records import helper_pool
+
+    out, answer = small
+    with helper_pool(2) as pool:
+        again = findings(4, 1, tmp_path, workers=2, seed=3, pool=pool)
+    assert (tmp_path / "pairs.csv").read_bytes() == (out / "pairs.csv").read_bytes()
+    timing = ("run_s", "judge_s", "figure")
+    assert {k: v for k, v in again.items() if k not in timing} == {k: v for k, v in answer.items() if k not in timing}
+    records = sorted(p.relative_to(out) for p in (*out.glob("runs/*/metrics.json"), *out.glob("pairs/*/match.json")))
+    assert records == sorted(p.relative_to(tmp_path) for p in (*tmp_path.glob("runs/*/metrics.json"),
+                                                               *tmp_path.glob("pairs/*/match.json")))  # fmt: skip
+    for rel in records:
+        a, b = (json.loads((d / rel).read_text()) for d in (out, tmp_path))
+        a.pop("worker_pid", None), b.pop("worker_pid", None)
+        assert a == b, rel
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--samples", "0"], "--samples"),
     (["--seeds", "-1"], "--seeds"),

@@ -528,3 +528,29 @@ def test_elsync_paper_tunes_malloc_before_the_study(tmp_path, monkeypatch):
     res = CliRunner().invoke(app, ["paper", "--out", str(tmp_path / "out"), "--findings", str(tmp_path / "earlier")])
     assert res.exit_code != 0 and "is not the findings.json" in res.output
     assert calls == [0] and studies == [1]  # (once, before the study)
+
+
+def test_the_study_s_findings_run_on_processes_forked_from_it_and_shut_down_after(tmp_path, monkeypatch):
+    """The study's findings go to two processes forked from the study itself (every loop it
+    loaded theirs, no Dask cluster to start), which are shut down after, also on an error."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from elsync import findings, job
+
+    seen = []
+
+    def fake(samples, seeds, out, workers=2, progress=None, pool=None):
+        seen.append(pool)
+        assert isinstance(pool, ProcessPoolExecutor) and workers == 2
+        assert pool.submit(os.getppid).result() == os.getpid()  # (a child of this process)
+        if samples == 3:
+            raise KeyboardInterrupt
+        return {"findings": {}}
+
+    monkeypatch.setattr(findings, "findings", fake)
+    assert job._findings(tmp_path, 2, None, 1, None) == {"findings": {}}
+    with pytest.raises(KeyboardInterrupt):
+        job._findings(tmp_path, 3, None, 1, None)
+    for pool in seen:
+        with pytest.raises(RuntimeError, match="shutdown"):
+            pool.submit(os.getpid)

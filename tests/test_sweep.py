@@ -118,6 +118,53 @@ def test_a_findings_match_and_a_sweep_s_batch_tune_malloc_first(monkeypatch, tmp
     assert sweeps.execute([], str(tmp_path)) == [] and calls == [1, 1]
 
 
+def test_run_tasks_on_an_executor_runs_each_batch_once_and_cancels_the_rest_on_an_error(monkeypatch, tmp_path):
+    """``run_tasks`` on a ``concurrent.futures`` executor (the study's findings): every task in one
+    batch or another, at most ``WINDOW`` batches a worker in flight; a batch that raises stops it
+    with that error, the batches not begun cancelled."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+
+    from elsync import sweeps
+
+    tasks = [Task("paper/nominal", "kinematic", seed, ()) for seed in range(500)]  # (10 batches of 50)
+    batches, outstanding = [], []
+
+    class Counting(ThreadPoolExecutor):
+        def submit(self, fn, *args, **kwargs):  # (the futures not yet done when one more goes in)
+            outstanding.append(sum(not f.done() for f in futures))
+            futures.append(super().submit(fn, *args, **kwargs))
+            return futures[-1]
+
+    def execute(batch, out, lanes=None):
+        time.sleep(0.002)
+        batches.append([t.seed for t in batch])
+        return [t.run_id for t in batch]
+
+    monkeypatch.setattr(sweeps, "execute", execute)
+    seen, futures = [], []
+    with Counting(1) as pool:
+        sweeps.run_tasks(pool, tasks, tmp_path, progress=seen.append, workers=1)
+    assert sorted(s for b in batches for s in b) == list(range(500)) and len(batches) > 2 * sweeps.WINDOW
+    assert seen[-1] == 500 and seen == sorted(seen) and max(outstanding) < sweeps.WINDOW
+
+    started, release = [], threading.Event()
+
+    def failing(batch, out, lanes=None):
+        started.append(batch[0].seed)
+        if batch[0].seed == 0:
+            raise RuntimeError("the first batch fails")
+        release.wait(10)
+        return []
+
+    monkeypatch.setattr(sweeps, "execute", failing)
+    with ThreadPoolExecutor(1) as pool:
+        with pytest.raises(RuntimeError, match="the first batch fails"):
+            sweeps.run_tasks(pool, tasks, tmp_path, workers=1)
+        release.set()
+    assert len(started) <= 2  # (the first, and the one the thread took before the cancel)
+
+
 def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
     cmd = [ELSYNC, "sweep", "paper/nominal", "--seeds", "400", "--out", str(tmp_path), "--workers", "2"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -18,7 +18,8 @@ its protocol and judges each of the six findings on each pair by the written rul
    all five together move it from 3.0 m (× 0.01) to 0.023 m (× 3), monotonically, before the
    loop diverges (× 10). Pairs without such a ``c`` are recorded as unmatched, with the reason.
 3. **Runs**: the six Section 4 scenarios for both schemes, the random ones (force, noise) over
-   ``seeds`` seeds, on the sweep engine (Dask; each run's record ``DIR/runs/<run-id>/metrics.json``,
+   ``seeds`` seeds, on the sweep engine (Dask; in ``elsync paper``, the study's own forked
+   processes; each run's record ``DIR/runs/<run-id>/metrics.json``,
    replayable with ``elsync replay``); a rerun skips what is on disk (the matches too, in
    ``DIR/pairs/<pair-id>/match.json``).
 4. **The answer**: ``DIR/pairs.csv`` (per pair: its gains, regions, force peaks against the
@@ -37,7 +38,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Executor, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -470,10 +471,13 @@ def judge_pair(summary: pd.DataFrame, limits: tuple[float, ...], thresholds: dic
 def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = None, workers: int = 2,
              protocol: str = "paper", seed: int = 0, retry_failed: bool = False,
              progress: Callable[[str, int, int], None] | None = None,
-             start: Callable[[], None] | None = None) -> dict:  # fmt: skip
+             start: Callable[[], None] | None = None, pool: Executor | None = None) -> dict:  # fmt: skip
     """Draw ``samples`` pairs, match them, run them, judge them; write pairs.csv, findings.json and
     findings.png under ``out`` and return findings.json's content. ``start()`` is called once the
-    cluster answers, before anything is written (the command probes its output folder there)."""
+    cluster answers, before anything is written (the command probes its output folder there).
+    ``pool``: a ``concurrent.futures`` executor of ``workers`` processes to run on instead of a
+    Dask cluster (the study's, forked with its closed loops loaded: no cluster to start, no loop
+    to load again; the same numbers)."""
     from elsync.scenario import load_scenario
 
     if protocol not in PROTOCOLS:
@@ -494,12 +498,18 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     # the pairs drawn while the cluster starts (each some seconds, the one waiting on processes)
     with ThreadPoolExecutor(1) as drawing:
         drawn = drawing.submit(draw_pairs, samples, seed)
-        client, cluster = client_for(scheduler, workers)  # (an unreachable scheduler: refused before writing)
+        # (an unreachable scheduler: refused before writing)
+        client, cluster = (pool, None) if pool is not None else client_for(scheduler, workers)
+    futures = []
     try:
         if start:
             start()
         pairs, refused = drawn.result()
-        futures = client.map(match_pair, pairs, out=str(out.resolve()), protocol=protocol, pure=False)
+        target = str(out.resolve())
+        if pool is not None:
+            futures = [pool.submit(match_pair, pair, out=target, protocol=protocol) for pair in pairs]
+        else:
+            futures = client.map(match_pair, pairs, out=target, protocol=protocol, pure=False)
         matches = []
         for i, fut in enumerate(futures):
             matches.append(fut.result())
@@ -514,11 +524,16 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         todo, skipped, _ = pending(tasks, out, retry_failed)
         ran = len(todo)
         if todo:
-            run_tasks(client, todo, out, lambda i: progress("runs", skipped + i, len(tasks)) if progress else None)
+            run_tasks(client, todo, out, lambda i: progress("runs", skipped + i, len(tasks)) if progress else None,
+                      workers=workers)  # fmt: skip
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if pool is not None:  # (the caller's: the matches not begun cancelled, the processes left to it)
+            for future in futures:
+                future.cancel()
+        else:
+            client.close()
+            if cluster is not None:
+                cluster.close()
     t1 = time.perf_counter()
     limits = load_scenario("paper/saturation").saturation_limits
     rows, verdicts, summaries = [], {s: [] for s in SCENARIOS}, []

@@ -202,7 +202,17 @@ def _findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, 
     if done is not None and done.get("package") != package_digest():  # the study's own folder: redone
         shutil.rmtree(own)
     told = (lambda stage, i, n: status(f"findings over {samples} gain pairs: {stage} {i} of {n}")) if status else None
-    answer = findings(samples, seeds, own, workers=2, progress=told)
+    # on two processes forked now, which have every loop of the study loaded (a Dask cluster's
+    # workers started, imported and loaded them again: 5 s of CPU); a cluster where there is no fork
+    try:
+        pool = helper_pool(2)
+    except ValueError:
+        pool = None
+    try:
+        answer = findings(samples, seeds, own, workers=2, progress=told, pool=pool)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     if progress:
         progress(f"findings: {samples} gain pairs")
     return answer

@@ -16,7 +16,8 @@ import hashlib
 import json
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -188,30 +189,68 @@ WINDOW = 4  # batches in flight per worker: enough to keep each busy, few enough
 
 
 def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], None] | None = None,
-              lanes: int | None = None) -> None:
-    """Run ``todo`` on the cluster of ``client`` in batches (each worker writes every run's
-    record as it finishes), at most :data:`WINDOW` batches per worker submitted at a time (the
-    scheduler's and the client's memory then do not grow with the number of runs);
-    ``progress(done)`` after each batch; ``lanes``: :func:`execute`'s."""
-    from distributed import as_completed
-
-    n_workers = max(1, len(client.scheduler_info()["workers"]))
+              lanes: int | None = None, workers: int | None = None) -> None:
+    """Run ``todo`` on ``client`` (a Dask client, or a ``concurrent.futures`` executor of
+    ``workers`` processes) in batches (each worker writes every run's record as it finishes), at
+    most :data:`WINDOW` batches per worker submitted at a time (the scheduler's and the client's
+    memory then do not grow with the number of runs); ``progress(done)`` after each batch;
+    ``lanes``: :func:`execute`'s. On an error or an interrupt an executor's batches not begun
+    are cancelled."""
+    local = isinstance(client, Executor)
+    n_workers = max(1, workers or 1) if local else max(1, len(client.scheduler_info()["workers"]))
     size = max(1, min(BATCH, len(todo) // (4 * n_workers)))  # ≥ 4 batches per worker
     starts = iter(range(0, len(todo), size))
     target = str(Path(out).resolve())
 
     def submit(start: int):
-        return client.submit(execute, todo[start : start + size], out=target, lanes=lanes, pure=False)
+        batch = todo[start : start + size]
+        if local:
+            return client.submit(execute, batch, out=target, lanes=lanes)
+        return client.submit(execute, batch, out=target, lanes=lanes, pure=False)
 
-    running = as_completed([submit(s) for _, s in zip(range(WINDOW * n_workers), starts, strict=False)])
+    first = [submit(s) for _, s in zip(range(WINDOW * n_workers), starts, strict=False)]
+    if local:
+        running = _Completed(first)
+    else:
+        from distributed import as_completed
+
+        running = as_completed(first)
     count = 0
-    for fut in running:
-        count += len(fut.result())
-        fut.release()
-        if (start := next(starts, None)) is not None:
-            running.add(submit(start))
-        if progress:
-            progress(count)
+    try:
+        for fut in running:
+            count += len(fut.result())
+            if not local:
+                fut.release()
+            if (start := next(starts, None)) is not None:
+                running.add(submit(start))
+            if progress:
+                progress(count)
+    except BaseException:
+        if local:
+            running.cancel()
+        raise
+
+
+class _Completed:
+    """An executor's futures as they finish, more added as it goes (what ``distributed.as_completed``
+    is for a Dask client's)."""
+
+    def __init__(self, futures: list[Future]) -> None:
+        self.pending, self.ready = set(futures), []
+
+    def add(self, future: Future) -> None:
+        self.pending.add(future)
+
+    def __iter__(self) -> Iterator[Future]:
+        while self.pending or self.ready:
+            if not self.ready:
+                done, self.pending = wait(self.pending, return_when=FIRST_COMPLETED)
+                self.ready = list(done)
+            yield self.ready.pop()
+
+    def cancel(self) -> None:
+        for future in self.pending:
+            future.cancel()
 
 
 def sweep(
