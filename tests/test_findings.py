@@ -167,13 +167,21 @@ def test_findings_resume_without_running_again(small):
         k: (f["pairs"], f["holds"]) for k, f in answer["findings"].items()}  # fmt: skip
 
 
-def test_findings_on_the_study_s_forked_processes_are_the_cluster_s_to_the_last_bit(small, tmp_path):
+def test_findings_on_the_study_s_forked_processes_are_the_cluster_s_to_the_last_bit(small, tmp_path, monkeypatch):
     """``findings(pool=...)``, the study's way (two forked processes, no Dask cluster): every
     match, every run's record, pairs.csv and findings.json as the cluster's (but the worker's
-    pid and the timings)."""
+    pid and the timings); a scheduler beside a pool is refused."""
+    import elsync.findings
+    from elsync.errors import InputError
     from elsync.study.records import helper_pool
 
+    def no_cluster(*args):
+        raise AssertionError("a Dask cluster was started")
+
+    monkeypatch.setattr(elsync.findings, "client_for", no_cluster)
     out, answer = small
+    with helper_pool(1) as pool, pytest.raises(InputError, match="a scheduler .* or a pool of processes, not both"):
+        findings(4, 1, tmp_path / "refused", scheduler="tcp://127.0.0.1:9", pool=pool)
     with helper_pool(2) as pool:
         again = findings(4, 1, tmp_path, workers=2, seed=3, pool=pool)
     assert (tmp_path / "pairs.csv").read_bytes() == (out / "pairs.csv").read_bytes()

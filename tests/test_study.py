@@ -532,8 +532,10 @@ def test_elsync_paper_tunes_malloc_before_the_study(tmp_path, monkeypatch):
 
 def test_the_study_s_findings_run_on_processes_forked_from_it_and_shut_down_after(tmp_path, monkeypatch):
     """The study's findings go to two processes forked from the study itself (every loop it
-    loaded theirs, no Dask cluster to start), which are shut down after, also on an error."""
+    loaded theirs, no Dask cluster to start), which are shut down after, also on an error; where
+    one of them dies the findings go on on a Dask cluster, resuming from what is on disk."""
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     from elsync import findings, job
 
@@ -541,16 +543,65 @@ def test_the_study_s_findings_run_on_processes_forked_from_it_and_shut_down_afte
 
     def fake(samples, seeds, out, workers=2, progress=None, pool=None):
         seen.append(pool)
+        if pool is None:  # (the cluster after a helper died)
+            return {"findings": {}, "on": "cluster"}
         assert isinstance(pool, ProcessPoolExecutor) and workers == 2
         assert pool.submit(os.getppid).result() == os.getpid()  # (a child of this process)
         if samples == 3:
             raise KeyboardInterrupt
+        if samples == 4:
+            raise BrokenProcessPool("a helper was killed")
         return {"findings": {}}
 
     monkeypatch.setattr(findings, "findings", fake)
     assert job._findings(tmp_path, 2, None, 1, None) == {"findings": {}}
     with pytest.raises(KeyboardInterrupt):
         job._findings(tmp_path, 3, None, 1, None)
-    for pool in seen:
+    told = []
+    assert job._findings(tmp_path, 4, None, 1, None, told.append) == {"findings": {}, "on": "cluster"}
+    assert seen[-1] is None and "a helper process died" in told[-1]
+    for pool in seen[:-1]:
         with pytest.raises(RuntimeError, match="shutdown"):
             pool.submit(os.getpid)
+
+
+def test_a_helper_process_ends_with_the_study_that_forked_it(tmp_path):
+    """A study killed outright (SIGKILL: nothing of it runs after) takes its helper processes
+    with it, on Linux: they do not live on holding a copy of its memory."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("PR_SET_PDEATHSIG is Linux's")
+    code = f"""
+import os, time
+from elsync.study.records import helper_pool
+pool = helper_pool(1)
+open({str(tmp_path / "child")!r}, "w").write(str(pool.submit(os.getpid).result()))
+time.sleep(60)
+"""
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    deadline = time.monotonic() + 60
+    while not (tmp_path / "child").exists() or not (tmp_path / "child").read_text():
+        assert time.monotonic() < deadline and proc.poll() is None, "the helper never started"
+        time.sleep(0.05)
+    child = int((tmp_path / "child").read_text())
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        try:
+            os.kill(child, 0)
+        except ProcessLookupError:
+            return
+        try:
+            with open(f"/proc/{child}/stat") as f:
+                if f.read().split(") ")[1].split()[0] == "Z":  # (ended, not yet reaped by init)
+                    return
+        except FileNotFoundError:
+            return
+        time.sleep(0.05)
+    os.kill(child, signal.SIGKILL)
+    pytest.fail("the helper outlived its study")

@@ -420,8 +420,8 @@ def _import_figures() -> None:
 class _FigureProcess:
     """Two forked processes that import matplotlib while the run is computed, then draw its
     figures while this one writes its data (a first run's figures and their imports were half of
-    its time, on one core of two); where there is no fork (macOS, Windows) the figures are drawn
-    here, after the data."""
+    its time, on one core of two); where there is no fork (Windows) the figures are drawn here,
+    after the data."""
 
     def __init__(self) -> None:
         self.pool, self.pending = None, []

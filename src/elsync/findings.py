@@ -482,6 +482,8 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
 
     if protocol not in PROTOCOLS:
         raise InputError(f"--protocol: no protocol {protocol!r}; protocols: {', '.join(PROTOCOLS)}")
+    if pool is not None and scheduler:
+        raise InputError(f"findings: a scheduler ({scheduler}) or a pool of processes, not both")
     if samples < 1 or seeds < 1:
         raise InputError(f"--samples and --seeds must be at least 1 (got {samples} and {seeds})")
     from elsync.sim.compile import package_digest

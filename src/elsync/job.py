@@ -188,6 +188,8 @@ def _findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, 
               ) -> dict | None:  # fmt: skip
     """The gain-space answer the report sets beside its verdicts: ``earlier``'s (a folder and
     its :func:`_earlier_findings`), or ``samples`` pairs drawn and run here (None: none asked for)."""
+    from concurrent.futures.process import BrokenProcessPool
+
     from elsync.findings import findings
     from elsync.sim.compile import package_digest
 
@@ -202,17 +204,18 @@ def _findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, 
     if done is not None and done.get("package") != package_digest():  # the study's own folder: redone
         shutil.rmtree(own)
     told = (lambda stage, i, n: status(f"findings over {samples} gain pairs: {stage} {i} of {n}")) if status else None
-    # on two processes forked now, which have every loop of the study loaded (a Dask cluster's
-    # workers started, imported and loaded them again: 5 s of CPU); a cluster where there is no fork
-    try:
-        pool = helper_pool(2)
-    except ValueError:
-        pool = None
+    # on two processes forked from this one at their first task, which then have every loop of
+    # the study loaded (a Dask cluster's workers started, imported and loaded them again: 5 s of CPU)
+    pool = helper_pool(2)
     try:
         answer = findings(samples, seeds, own, workers=2, progress=told, pool=pool)
+    except BrokenProcessPool:  # (one was killed: out of memory, a signal) the rest on a cluster, from what is on disk
+        pool.shutdown(wait=True, cancel_futures=True)
+        if status:
+            status("findings: a helper process died; going on with a Dask cluster from what is on disk")
+        answer = findings(samples, seeds, own, workers=2, progress=told)
     finally:
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=True, cancel_futures=True)
     if progress:
         progress(f"findings: {samples} gain pairs")
     return answer

@@ -194,8 +194,8 @@ def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], Non
     ``workers`` processes) in batches (each worker writes every run's record as it finishes), at
     most :data:`WINDOW` batches per worker submitted at a time (the scheduler's and the client's
     memory then do not grow with the number of runs); ``progress(done)`` after each batch;
-    ``lanes``: :func:`execute`'s. On an error or an interrupt an executor's batches not begun
-    are cancelled."""
+    ``lanes``: :func:`execute`'s. On an error or an interrupt an executor's batches not yet
+    queued to its processes are cancelled."""
     local = isinstance(client, Executor)
     n_workers = max(1, workers or 1) if local else max(1, len(client.scheduler_info()["workers"]))
     size = max(1, min(BATCH, len(todo) // (4 * n_workers)))  # ≥ 4 batches per worker
@@ -208,15 +208,16 @@ def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], Non
             return client.submit(execute, batch, out=target, lanes=lanes)
         return client.submit(execute, batch, out=target, lanes=lanes, pure=False)
 
-    first = [submit(s) for _, s in zip(range(WINDOW * n_workers), starts, strict=False)]
     if local:
-        running = _Completed(first)
+        running = _Completed()
     else:
         from distributed import as_completed
 
-        running = as_completed(first)
+        running = as_completed()
     count = 0
     try:
+        for _, start in zip(range(WINDOW * n_workers), starts, strict=False):
+            running.add(submit(start))
         for fut in running:
             count += len(fut.result())
             if not local:
@@ -235,8 +236,9 @@ class _Completed:
     """An executor's futures as they finish, more added as it goes (what ``distributed.as_completed``
     is for a Dask client's)."""
 
-    def __init__(self, futures: list[Future]) -> None:
-        self.pending, self.ready = set(futures), []
+    def __init__(self) -> None:
+        self.pending: set[Future] = set()
+        self.ready: list[Future] = []
 
     def add(self, future: Future) -> None:
         self.pending.add(future)

@@ -7,7 +7,9 @@ the study goes on without it, and a rerun does not retry it unless asked."""
 from __future__ import annotations
 
 import hashlib
+import os
 import signal
+import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -39,9 +41,23 @@ def _fail(d: Path, key: str, exc: Exception) -> None:
     FAILED.append((d, reason))
 
 
-def ignore_interrupts() -> None:
-    """For the study's helper processes: an interrupt is the main process's to report."""
+def ignore_interrupts(parent: int | None = None) -> None:
+    """For the study's helper processes: an interrupt is the main process's to report; their
+    output straight to the terminal (a progress bar's stream proxy, whose lock a fork may have
+    copied held, is the main process's); on Linux, ended with ``parent`` (a killed study's
+    helpers would otherwise live on, each holding a copy of its memory)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
+    if parent is None or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent:  # (it died before the call)
+        os._exit(1)
 
 
 def helper_pool(workers: int = 2) -> ProcessPoolExecutor:
@@ -50,7 +66,8 @@ def helper_pool(workers: int = 2) -> ProcessPoolExecutor:
     fork."""
     import multiprocessing as mp
 
-    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts)
+    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts,
+                               initargs=(os.getpid(),))
 
 
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:
