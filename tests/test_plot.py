@@ -250,3 +250,36 @@ def test_a_saved_figure_is_the_same_bytes_each_time(ships, tmp_path):
     for ext in ("png", "svg"):
         assert (tmp_path / f"a.{ext}").read_bytes() == (tmp_path / f"b.{ext}").read_bytes()
     assert b"<dc:date>" not in (tmp_path / "a.svg").read_bytes()
+
+
+def test_a_figure_laid_out_once_is_the_bytes_savefig_s_own_layout_gives(ships, tmp_path):
+    """``save_figure`` runs constrained layout once, at the PNG's dpi, and takes the engine off
+    (savefig otherwise draws the whole figure once more, rendering off, before each file): its
+    PNG and SVG are byte for byte those of savefig with the engine on, for the paper's panels, a
+    run's errors, forces and paths, a 6-DOF arm's errors; a figure saved as SVG alone is left
+    to savefig."""
+    from matplotlib import rc_context
+
+    from elsync.report import figures, paper
+
+    puma = elsync.run("robot/puma-nominal", scheme="kinematic", t_end=0.5, steady_window=[0.25, 0.5])
+    makers = {"panels": lambda: paper.paper_panels(ships, 10.0, "t"),
+              "errors": lambda: figures.errors_figure(ships["dynamic"], "t"),
+              "forces": lambda: figures.forces_figure(ships["dynamic"], title="t"),
+              "paths": lambda: figures.trajectory_figure(ships["kinematic"], title="t"),
+              "arm": lambda: figures.errors_figure(puma, "arm")}  # fmt: skip
+    for name, make in makers.items():
+        laid = make()
+        figures.save_figure(laid, tmp_path / f"{name}.png")
+        assert laid.get_layout_engine() is None  # (off: no second draw for the SVG)
+        fig = make()
+        assert fig.get_layout_engine() is not None
+        fig.savefig(tmp_path / f"{name}-own.png", dpi=110)  # (the engine on: savefig lays it out)
+        fig.set_layout_engine("none")
+        with rc_context({"svg.hashsalt": "elsync"}):
+            fig.savefig(tmp_path / f"{name}-own.svg", format="svg", metadata={"Date": None})
+        for ext in ("png", "svg"):
+            assert (tmp_path / f"{name}.{ext}").read_bytes() == (tmp_path / f"{name}-own.{ext}").read_bytes(), name
+    fig = makers["errors"]()
+    figures.save_figure(fig, tmp_path / "alone.svg")
+    assert fig.get_layout_engine() is not None and (tmp_path / "alone.svg").stat().st_size > 10_000

@@ -307,13 +307,11 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     """A figure as PNG (and SVG beside it), each file written atomically."""
     path = Path(path)
     try:
+        if path.suffix == ".png":
+            lay_out(fig, dpi)
         with atomic(path) as tmp:
             fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
         if path.suffix == ".png":
-            # the layout the PNG was drawn with, kept: laying the figure out again for the SVG
-            # was a fifth of a study figure's time (the tick labels' extents, axis by axis)
-            if fig.get_layout_engine() is not None:
-                fig.set_layout_engine("none")
             # the same figure, the same bytes: no date, and element ids from a fixed salt (a
             # random uuid4 otherwise), as the PNG is
             with atomic(path.with_suffix(".svg")) as tmp, rc_context({"svg.hashsalt": "elsync"}):
@@ -321,3 +319,21 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     finally:
         fig.clear()  # (its memory freed now, not when the last reference goes)
     return path
+
+
+def lay_out(fig, dpi: float) -> None:
+    """The figure's layout engine (constrained layout) run once, as ``savefig(dpi=dpi)`` runs it,
+    and then taken off: with an engine on, each ``savefig`` draws the whole figure once more with
+    rendering off before drawing it, to lay it out (15–20 % of a figure's time, and again for its
+    SVG). The files are byte for byte those of ``savefig`` with the engine on (tested)."""
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    before = fig.dpi
+    fig.dpi = dpi  # (the engine measures the text as drawn at this dpi, as savefig's own run does)
+    try:
+        engine.execute(fig)
+    finally:
+        fig.dpi = before
+    with rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+        fig.set_layout_engine(None)  # (None: no engine; "none" is one that savefig still draws for)
