@@ -196,6 +196,19 @@ def test_findings_on_the_study_s_forked_processes_are_the_cluster_s_to_the_last_
         assert a == b, rel
 
 
+def test_a_match_s_scan_in_lanes_is_the_match_one_run_at_a_time(tmp_path, monkeypatch):
+    """The match's scan of the common scale, its runs side by side in SIMD lanes, gives the match
+    one run at a time gives, to the last bit (every value of match.json): for two drawn pairs."""
+    import elsync.findings as engine
+
+    pairs, _ = engine.draw_pairs(2, 5)
+    records = {}
+    for lanes in ("1", "4"):
+        monkeypatch.setenv("ELSYNC_LANES", lanes)
+        records[lanes] = [engine._match(pair, str(tmp_path / lanes)) for pair in pairs]
+    assert records["1"] == records["4"] and all("kinematic_region" in r for r in records["1"])
+
+
 @pytest.mark.parametrize(("args", "message"), [
     (["--samples", "0"], "--samples"),
     (["--seeds", "-1"], "--seeds"),
@@ -251,7 +264,7 @@ def test_the_match_bisects_towards_the_stability_edge(edge, matched, tmp_path, m
     from elsync.scenario import load_scenario
 
     base_l1 = np.diag(load_scenario("paper/theorem4").gains("dynamic")["L1"])[0]
-    monkeypatch.setattr(engine, "_nominal", nominal)
+    monkeypatch.setattr(engine, "_nominals", lambda scheme, sets: [nominal(scheme, o) for o in sets])
     ones = dict.fromkeys(("L1", "L2", "lam", "Kp", "Kd"), 1.0)
     pair = Pair(0, ones, ones)
     m = engine._match(pair, str(tmp_path))
@@ -341,7 +354,7 @@ def test_the_settling_protocol_matches_the_settling_time_into_the_kinematic_band
             return None
         return {"coordination_error_region": 0.4 / c, "settling_curve": curve(0.4 / c, settle(c))}
 
-    monkeypatch.setattr(engine, "_nominal", nominal)
+    monkeypatch.setattr(engine, "_nominals", lambda scheme, sets: [nominal(scheme, o) for o in sets])
     ones = dict.fromkeys(("L1", "L2", "lam", "Kp", "Kd"), 1.0)
     limit, settle = 100.0, lambda c: 12.0 / c
     m = engine._match(Pair(0, ones, ones), str(tmp_path / "a"), "settling")

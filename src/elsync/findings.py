@@ -152,13 +152,23 @@ def draw_pairs(samples: int, seed: int = 0) -> tuple[list[Pair], int]:
 
 def _nominal(scheme: str, overrides: dict) -> dict | None:
     """The nominal run's metrics with these gains (None where the run diverges)."""
-    from elsync.analysis.metrics import run_metrics
-    from elsync.errors import SimulationDiverged
+    return _nominals(scheme, [overrides])[0]
 
-    try:
-        return run_metrics(NOMINAL, scheme, 0, **overrides)
-    except SimulationDiverged:
-        return None
+
+def _nominals(scheme: str, overrides: list[dict]) -> list[dict | None]:
+    """:func:`_nominal` of each set of gains, several stepped together in SIMD lanes (the same
+    numbers as one at a time, bit for bit: :mod:`elsync.sim.lanes`)."""
+    from elsync.analysis.metrics import run_metrics_many
+    from elsync.errors import SimulationDiverged
+    from elsync.scenario import keyword_overrides, load_scenario
+
+    runs = [(load_scenario(NOMINAL, keyword_overrides(o)), scheme, 0) for o in overrides]
+    out = []
+    for result in run_metrics_many(runs, lanes=None if len(runs) > 1 else 1):
+        if isinstance(result, Exception) and not isinstance(result, SimulationDiverged):
+            raise result
+        out.append(None if isinstance(result, Exception) else result)
+    return out
 
 
 def _theorems_own_run(pair: Pair) -> bool | None:
@@ -234,15 +244,19 @@ def _match(pair: Pair, out: str, protocol: str = "paper") -> dict:
     diverged: dict[float, bool] = {}
     calls = [0]
 
-    def gap(log_c: float) -> float:
+    def measured(log_c: float, metrics: dict | None) -> float:
         calls[0] += 1
-        metrics = _nominal("dynamic", pair.overrides("dynamic", 10.0**log_c))
         regions[log_c] = _measure("paper", metrics, band)
         diverged[log_c] = not math.isfinite(regions[log_c])
         return _measure(protocol, metrics, band) - target
 
+    def gap(log_c: float) -> float:
+        return measured(log_c, _nominal("dynamic", pair.overrides("dynamic", 10.0**log_c)))
+
     grid = list(np.arange(MATCH_RANGE[0], MATCH_RANGE[1] + 1e-9, MATCH_STEP))
-    gaps = [gap(v) for v in grid]
+    # the scan's runs side by side in lanes (those after it depend each on the one before)
+    scan = _nominals("dynamic", [pair.overrides("dynamic", 10.0**v) for v in grid])
+    gaps = [measured(v, m) for v, m in zip(grid, scan, strict=True)]
     # where the value is still too large and the next step diverges, the loop may get down to the
     # target just before its stability edge: bisect towards that edge (a few runs more)
     edge = next((i for i in range(len(grid) - 1) if gaps[i] > 0 and not diverged[grid[i]] and diverged[grid[i + 1]]),
