@@ -321,7 +321,7 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     return path
 
 
-def lay_out(fig, dpi: float) -> None:
+def lay_out(fig: Figure, dpi: float) -> None:
     """The figure's layout engine (constrained layout) run once, as ``savefig(dpi=dpi)`` runs it,
     and then taken off: with an engine on, each ``savefig`` draws the whole figure once more with
     rendering off before drawing it, to lay it out (15–20 % of a figure's time, and again for its
