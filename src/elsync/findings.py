@@ -50,7 +50,7 @@ from elsync._caches import register
 from elsync._files import atomic, read_record, write_json
 from elsync.errors import InputError
 from elsync.study.findings import choose_headline
-from elsync.sweeps import Task, client_for, pending, run_tasks
+from elsync.sweeps import Task, client_for, pending, run_tasks, submit_task
 
 NOMINAL = "paper/nominal"
 CENTRE = "paper/theorem4"  # the gains the pairs are drawn around (those that pass Theorems 1, 3 and 4)
@@ -521,11 +521,7 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         if start:
             start()
         pairs, refused = drawn.result()
-        target = str(out.resolve())
-        if pool is not None:
-            futures = [pool.submit(match_pair, pair, out=target, protocol=protocol) for pair in pairs]
-        else:
-            futures = client.map(match_pair, pairs, out=target, protocol=protocol, pure=False)
+        futures = [submit_task(client, match_pair, pair, out=str(out.resolve()), protocol=protocol) for pair in pairs]
         matches = []
         for i, fut in enumerate(futures):
             matches.append(fut.result())

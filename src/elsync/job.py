@@ -210,7 +210,6 @@ def _findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, 
     try:
         answer = findings(samples, seeds, own, workers=2, progress=told, pool=pool)
     except BrokenProcessPool:  # (one was killed: out of memory, a signal) the rest on a cluster, from what is on disk
-        pool.shutdown(wait=True, cancel_futures=True)
         if status:
             status("findings: a helper process died; going on with a Dask cluster from what is on disk")
         answer = findings(samples, seeds, own, workers=2, progress=told)

@@ -203,10 +203,7 @@ def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], Non
     target = str(Path(out).resolve())
 
     def submit(start: int):
-        batch = todo[start : start + size]
-        if local:
-            return client.submit(execute, batch, out=target, lanes=lanes)
-        return client.submit(execute, batch, out=target, lanes=lanes, pure=False)
+        return submit_task(client, execute, todo[start : start + size], out=target, lanes=lanes)
 
     if local:
         running = _Completed()
@@ -230,6 +227,14 @@ def run_tasks(client, todo: list[Task], out: Path, progress: Callable[[int], Non
         if local:
             running.cancel()
         raise
+
+
+def submit_task(client, fn: Callable, *args: Any, **kwargs: Any):
+    """``fn(*args, **kwargs)`` sent to ``client``, a Dask client or a ``concurrent.futures``
+    executor: its future (to Dask as not pure: each call runs, none is taken for another's)."""
+    if isinstance(client, Executor):
+        return client.submit(fn, *args, **kwargs)
+    return client.submit(fn, *args, pure=False, **kwargs)
 
 
 class _Completed:
