@@ -11,13 +11,17 @@ $(VENV)/.created:
 	$(PY) -m pip install -q --upgrade pip
 	touch $@
 
-# the study needs elsync alone; the tests add their oracles (Pinocchio, python-control, UDUNITS)
+# the study needs elsync alone; the tests add their oracles (Pinocchio, python-control, UDUNITS);
+# the sources compiled once (an editable install is not, and where PYTHONDONTWRITEBYTECODE is set
+# every command would compile them again: 0.1 s of each process's start)
 $(VENV)/.installed-run: pyproject.toml $(VENV)/.created
 	$(PY) -m pip install -q -e .
+	$(PY) -m compileall -q src
 	touch $@
 
 $(VENV)/.installed: pyproject.toml $(VENV)/.created
 	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m compileall -q src
 	touch $@
 
 run: $(VENV)/.installed-run

@@ -1,4 +1,5 @@
 import json
+import os
 
 import xarray as xr
 from typer.testing import CliRunner
@@ -131,30 +132,92 @@ def test_import_elsync_leaves_the_heavy_libraries_to_where_they_are_used():
     assert out.stdout.splitlines() == ["", "True True []"]
 
 
-def test_elsync_run_s_drawing_processes_do_not_import_dask_array(tmp_path):
-    """``elsync run`` tells xarray not to import dask.array before its drawing processes fork
-    (each imported it for its first figure otherwise, 0.4 s, after the data came): every figure
-    of the run drawn without it."""
+def test_elsync_sim_cf_alone_loads_none_of_the_loops_and_every_name_of_elsync_sim_is_its_module_s():
+    """``elsync.sim.cf`` (all a figure needs) loads neither CasADi nor pydantic nor the plants;
+    each name of ``elsync.sim`` is the object its module defines, ``elsync.sim.run`` and
+    ``elsync.sim.resolve`` the functions also once their modules are imported (as when the
+    package imported its names at once), the modules in ``sys.modules``."""
+    import subprocess
+    import sys
+
+    code = """
+import importlib, sys, types
+import elsync.sim.cf
+print(sorted(m for m in ("casadi", "pydantic", "elsync.plants", "elsync.sim.loop") if m in sys.modules))
+import elsync.sim.run, elsync.sim.resolve
+import elsync.sim as sim
+from elsync.sim import run, resolve
+print(isinstance(sim.run, types.FunctionType), run is sim.run is sys.modules["elsync.sim.run"].run,
+      resolve is sim.resolve is sys.modules["elsync.sim.resolve"].resolve)
+print(all(getattr(sim, name) is getattr(importlib.import_module(f"elsync.sim.{sim._LAZY[name]}"), name)
+          for name in sim.__all__), sorted(set(sim.__all__) - set(dir(sim))))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.splitlines() == ["[]", "True True True", "True []"]
+
+
+def test_elsync_run_s_figures_are_drawn_by_processes_forked_before_its_imports(tmp_path):
+    """``elsync run``'s drawing process is forked before the command line is parsed (nothing of
+    the run imported yet: it imports matplotlib while the run is computed) and told not to import
+    dask.array; its figures are drawn on it and on processes forked from it with the data (at
+    most one a core besides), each figure once; the program's exit freezes what it holds (no
+    last garbage collections)."""
     import subprocess
     import sys
 
     code = f"""
-import sys
+import gc, os, sys
 import elsync.cli as cli
+main = os.getpid()
+imports = cli._import_figures
+def _import_figures():
+    print("forked with", sorted(m for m in ("xarray", "pydantic", "casadi", "numpy") if m in sys.modules), flush=True)
+    imports()
+cli._import_figures = _import_figures
 draw = cli._draw
 def _draw(*args, **kwargs):
     draw(*args, **kwargs)
     assert "dask.array" not in sys.modules, "a drawing process imported dask.array"
-    print("drawn", args[0], flush=True)
+    assert os.getpid() != main
+    print("drawn", args[0], os.getpid(), flush=True)
 cli._draw = _draw
 sys.argv = ["elsync", "run", "paper/nominal", "--set", "t_end=4", "--set", "steady_window=[2.0, 4.0]",
             "--out", {str(tmp_path)!r}]
-cli.app()
+try:
+    cli.main()
+finally:
+    print("frozen", gc.get_freeze_count() > 0)
 """
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    assert sorted(line for line in done.stdout.splitlines() if line.startswith("drawn")) == [
-        "drawn errors", "drawn forces", "drawn trajectory"]  # fmt: skip
+    lines = done.stdout.splitlines()
+    assert [line for line in lines if line.startswith("forked")] == ["forked with []"]
+    drawn = sorted(line.split()[1:] for line in lines if line.startswith("drawn"))
+    assert [kind for kind, _ in drawn] == ["errors", "forces", "trajectory"]
+    assert 2 <= len({pid for _, pid in drawn}) <= 1 + (os.cpu_count() or 1)
+    assert lines[-1] == "frozen True"
+    assert all((tmp_path / f"{name}.{ext}").is_file() for name in ("errors", "forces", "trajectory")
+               for ext in ("png", "svg"))  # fmt: skip
+
+
+def test_a_refused_run_ends_at_once_without_waiting_for_its_drawing_process(tmp_path):
+    """The drawing process started for ``elsync run`` is ended, not waited for, where the run
+    never gives it data: bad input inside the run, a command line refused before it (its
+    imports here made to take a minute: the program ends within the timeout)."""
+    import subprocess
+    import sys
+
+    code = """
+import sys, time
+import elsync.cli as cli
+cli._import_figures = lambda: time.sleep(60)
+sys.argv = ["elsync", "run", *sys.argv[1:]]
+cli.main()
+"""
+    for args, message in ((["paper/nominal", "--set", "t_end=-1", "--out", str(tmp_path)], "t_end"),
+                          (["paper/nominal", "--seed", "many"], "--seed")):  # fmt: skip
+        done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=30)
+        assert done.returncode == 2 and message in done.stdout + done.stderr, done.stdout + done.stderr
 
 
 def test_version_and_every_help_in_words_with_an_example():

@@ -172,8 +172,8 @@ def test_findings_on_the_study_s_forked_processes_are_the_cluster_s_to_the_last_
     match, every run's record, pairs.csv and findings.json as the cluster's (but the worker's
     pid and the timings); a scheduler beside a pool is refused."""
     import elsync.findings
+    from elsync._processes import helper_pool
     from elsync.errors import InputError
-    from elsync.study.records import helper_pool
 
     def no_cluster(*args):
         raise AssertionError("a Dask cluster was started")

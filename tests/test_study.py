@@ -577,7 +577,7 @@ def test_a_helper_process_ends_with_the_study_that_forked_it(tmp_path):
         pytest.skip("PR_SET_PDEATHSIG is Linux's")
     code = f"""
 import os, time
-from elsync.study.records import helper_pool
+from elsync._processes import helper_pool
 pool = helper_pool(1)
 open({str(tmp_path / "child")!r}, "w").write(str(pool.submit(os.getpid).result()))
 time.sleep(60)

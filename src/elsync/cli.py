@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import gc
 import json
 import math
 import os
@@ -350,20 +351,16 @@ def run(
     errors_NAME.png each and formation.png besides.
 
     Example: elsync run paper/nominal --scheme dynamic --out results/nominal-dynamic"""
-    from elsync.analysis.metrics import coordination_metrics, follower_metrics
-    from elsync.scenario import load_scenario
-    from elsync.sim.run import run as run_one
-    from elsync.sim.run import save
-
     _out_dir(out)
-    from elsync._xarray import defer_dask
-
-    # xarray imported, and told not to import dask.array, before the drawing processes fork:
-    # theirs then (each imported dask.array for its first figure, 0.4 s, after the data came)
-    defer_dask()
-
-    drawer = _FigureProcess()  # started now: it imports matplotlib while the run is computed
+    drawer = _Drawer.take()  # forked first: it imports matplotlib on the core the imports below leave idle
     try:
+        from elsync._xarray import defer_dask
+        from elsync.analysis.metrics import coordination_metrics, follower_metrics
+        from elsync.scenario import load_scenario
+        from elsync.sim.run import run as run_one
+        from elsync.sim.run import save
+
+        defer_dask()  # (xarray would import dask.array for this run's dataset, 0.6 s, where none is)
         try:
             sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
             ds = run_one(sc, scheme=scheme, seed=seed)
@@ -374,25 +371,24 @@ def run(
         if several:
             per = follower_metrics(ds, sc, seed)
             for name, m in per.items():
-                drawer.draw("errors", ds.sel(follower=name), out / f"errors_{name}.png",
-                            title=f"{sc.name} · {name} · {m['scheme']}", degrees=degrees)  # fmt: skip
-            drawer.draw("formation", ds, out / "formation.png", title=sc.name)
+                drawer.add("errors", out / f"errors_{name}.png", follower=name,
+                           title=f"{sc.name} · {name} · {m['scheme']}", degrees=degrees)  # fmt: skip
+            drawer.add("formation", out / "formation.png", title=sc.name)
         else:
-            drawer.draw("errors", ds, out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme",
-                        degrees=degrees)  # fmt: skip
-        drawer.draw("trajectory", ds, out / "trajectory.png", title=sc.name)
-        save(ds, out / "result.nc")  # (the data and metrics first: a figure that fails loses neither)
+            drawer.add("errors", out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme", degrees=degrees)
+        drawer.add("trajectory", out / "trajectory.png", title=sc.name)
+        drawer.add("forces", out / "forces.png", title=sc.name)
+        drawer.draw(ds)  # (the data and metrics written meanwhile: a figure that fails loses neither)
+        save(ds, out / "result.nc")
         if several:
             write_json(out / "metrics.json", {"followers": per})
         else:
             m = coordination_metrics(ds, sc, ds.attrs["scheme"], seed, sc.follower_views(scheme)[0].gains)
             write_json(out / "metrics.json", m)
-        drawer.draw("forces", ds, out / "forces.png", title=sc.name)
         # the result shown while its figures are drawn (they were two thirds of a first run's time)
         for name, metrics in per.items() if several else [("", m)]:
             console.print(_metrics_table(metrics, name))
-        own = [f"errors_{n}.png" for n in per] + ["formation.png"] if several else ["errors.png"]
-        figures = ", ".join([*own, "trajectory.png", "forces.png"])
+        figures = ", ".join(path.name for _, path, _ in drawer.jobs)
         console.print(f"wrote {out}/result.nc, metrics.json; drawing {figures}")
         drawer.wait()
     finally:
@@ -414,39 +410,112 @@ def _draw(kind: str, ds, path: Path, title: str = "", degrees: bool = False) -> 
 
 
 def _import_figures() -> None:
-    import elsync.report.figures  # noqa: F401
+    """A drawing process's imports, made while the run is computed (xarray told first not to
+    import dask.array: the data come as a Dataset, and the figures read it)."""
+    try:
+        from elsync._xarray import defer_dask
+
+        defer_dask()
+        import elsync.report.figures  # noqa: F401
+    except Exception:  # (an initializer's error breaks the pool, unsaid: the first figure says it)
+        pass
 
 
-class _FigureProcess:
-    """Two forked processes that import matplotlib while the run is computed, then draw its
-    figures while this one writes its data (a first run's figures and their imports were half of
-    its time, on one core of two); where there is no fork (Windows) the figures are drawn here,
-    after the data."""
+# a figure's drawing time, measured (an errors figure 0.56 s, forces 0.42 s, the paths 0.23 s):
+# the longest are begun first
+_COST = {"errors": 5, "formation": 4, "forces": 4, "trajectory": 2}
+_DATA = {}  # the run's dataset, in a drawing process: those forked from it inherit it
+
+
+def _draw_jobs(jobs: list) -> None:
+    """``jobs`` drawn from the dataset in ``_DATA`` (every one, then the first error raised)."""
+    failed = None
+    for kind, path, kwargs in jobs:
+        kwargs = dict(kwargs)
+        follower = kwargs.pop("follower", None)
+        ds = _DATA["ds"] if follower is None else _DATA["ds"].sel(follower=follower)
+        try:
+            _draw(kind, ds, path, **kwargs)
+        except Exception as exc:  # (the other figures are still drawn)
+            failed = failed or exc
+    if failed is not None:
+        raise failed
+
+
+def _draw_all(ds, jobs: list, fork: bool = True) -> None:
+    """A run's figures: the longest on this process, with ``fork`` the others each on a process
+    forked from it with the data (as many as there are cores: the figures of a run were as long
+    as their longest share, and the main process waits for them), longest first."""
+    _DATA["ds"] = ds
+    first, *rest = sorted(jobs, key=lambda job: -_COST.get(job[0], 3))
+    if not fork or not rest:
+        return _draw_jobs([first, *rest])
+    from elsync._processes import helper_pool
+
+    # forked at the first submit, after _DATA is set: nothing is sent them but the jobs
+    with helper_pool(min(len(rest), os.cpu_count() or 1)) as siblings:
+        others = [siblings.submit(_draw_jobs, [job]) for job in rest]
+        try:
+            _draw_jobs([first])
+        finally:
+            for other in others:  # (every figure drawn before an error of any is raised)
+                other.exception()
+        for other in others:
+            other.result()
+
+
+class _Drawer:
+    """A run's figures: one forked process, started before this one imports what the run needs
+    (by :func:`main`, before the command line is parsed), imports matplotlib meanwhile, then takes
+    the data once and draws them on itself and on processes forked from it with them (a first
+    run's figures and their imports were half of its time; the drawing processes, forked after
+    the data came, spent it importing, and the data were sent to each). Where there is no fork
+    (Windows) the figures are drawn here, after the data."""
+
+    early: _Drawer | None = None  # the one :func:`main` started for ``elsync run``
 
     def __init__(self) -> None:
-        self.pool, self.pending = None, []
+        self.pool, self.jobs, self.pending = None, [], None
         try:
-            from elsync.study.records import helper_pool
+            from elsync._processes import helper_pool
 
-            self.pool = helper_pool(2)
-            self.pending += [self.pool.submit(_import_figures).result for _ in range(2)]
+            self.pool = helper_pool(1, then=_import_figures)
+            self.pool.submit(int)  # (a fork pool starts its processes at its first task)
         except (ValueError, OSError):
             self.pool = None
 
-    def draw(self, *args, **kwargs) -> None:
+    @classmethod
+    def take(cls) -> _Drawer:
+        """The drawer :func:`main` started, or one started now."""
+        drawer, cls.early = cls.early or cls(), None
+        return drawer
+
+    def add(self, kind: str, path: Path, **kwargs) -> None:
+        """A figure to draw: ``kind`` one of errors (``follower=`` for one of several), formation,
+        trajectory, forces; ``kwargs`` the title and degrees."""
+        self.jobs.append((kind, path, kwargs))
+
+    def draw(self, ds) -> None:
+        """Every figure added, drawn from ``ds`` (in the forked processes: here at :meth:`wait` without)."""
         if self.pool is None:
-            self.pending.append(functools.partial(_draw, *args, **kwargs))
+            self.pending = functools.partial(_draw_all, ds, self.jobs, fork=False)
         else:
-            self.pending.append(self.pool.submit(_draw, *args, **kwargs).result)
+            self.pending = self.pool.submit(_draw_all, ds, self.jobs).result
 
     def wait(self) -> None:
         """Every figure drawn (the first error raised here)."""
-        for job in self.pending:
-            job()
+        if self.pending is not None:
+            self.pending()
 
     def close(self) -> None:
-        if self.pool is not None:
-            self.pool.shutdown(wait=True, cancel_futures=True)
+        """The process ended: at once where it was given nothing to draw (bad input, a failed run:
+        the error is not kept waiting for its imports)."""
+        if self.pool is None:
+            return
+        if self.pending is None:  # (concurrent.futures has no public way to end a busy worker)
+            for process in list(getattr(self.pool, "_processes", {}).values()):
+                process.terminate()
+        self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 @app.command()
@@ -923,5 +992,21 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def main() -> None:
+    """The ``elsync`` program: a command, then the interpreter's exit without its last garbage
+    collections (every object it still holds frozen: the exit of a study's process took 0.65 s,
+    of a run's 0.23 s, to free what the end of the process frees anyway). Every file a command
+    writes is closed by then."""
+    command = next((arg for arg in sys.argv[1:] if not arg.startswith("-")), None)
+    if command == "run" and "--help" not in sys.argv:
+        _Drawer.early = _Drawer()  # (typer's parsing of the command line was 0.4 s of a run's start)
+    try:
+        app()
+    finally:
+        if _Drawer.early is not None:  # (the command line refused before the run began)
+            _Drawer.early.close()
+        gc.freeze()
+
+
 if __name__ == "__main__":  # pragma: no cover
-    app()
+    main()

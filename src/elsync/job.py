@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from elsync._files import atomic, read_record, write_json, write_text
+from elsync._processes import helper_pool
 from elsync.analysis.metrics import follower_metrics
 from elsync.errors import ElsyncError, InputError
 from elsync.report import robot as robot_report
@@ -29,7 +30,7 @@ from elsync.study.paper import (
     summary_markdown,
     theorem4_overrides,
 )
-from elsync.study.records import FAILED, RETRY_FAILED, REUSED, helper_pool, record_metrics, record_run
+from elsync.study.records import FAILED, RETRY_FAILED, REUSED, record_metrics, record_run
 
 FINDINGS_SAMPLES = 24  # gain pairs the study draws to set beside its verdicts (elsync findings for more)
 

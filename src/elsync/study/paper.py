@@ -15,11 +15,11 @@ import numpy as np
 import pandas as pd
 
 from elsync._files import read_record, write_json
+from elsync._processes import helper_pool
 from elsync.analysis.metrics import PER_DOF, SCALAR, run_metrics, settling_at
 from elsync.scenario import load_scenario
 from elsync.study import robot
 from elsync.study.findings import evaluate, headline
-from elsync.study.records import helper_pool
 
 SCHEMES = ("dynamic", "kinematic")  # the paper's figure order: dynamic rows on top
 BASELINES = ("highgain", "derivative")  # generic estimators with the same law, for comparison

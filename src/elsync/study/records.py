@@ -7,11 +7,7 @@ the study goes on without it, and a rerun does not retry it unless asked."""
 from __future__ import annotations
 
 import hashlib
-import os
-import signal
-import sys
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import xarray as xr
@@ -39,35 +35,6 @@ def _fail(d: Path, key: str, exc: Exception) -> None:
     reason = f"{type(exc).__name__}: {exc}"
     write_json(d / "failed.json", {"run_key": key, "reason": reason})
     FAILED.append((d, reason))
-
-
-def ignore_interrupts(parent: int | None = None) -> None:
-    """For the study's helper processes: an interrupt is the main process's to report; their
-    output straight to the terminal (a progress bar's stream proxy, whose lock a fork may have
-    copied held, is the main process's); on Linux, ended with ``parent`` (a killed study's
-    helpers would otherwise live on, each holding a copy of its memory)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
-    if parent is None or not sys.platform.startswith("linux"):
-        return
-    import ctypes
-
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        return
-    if os.getppid() != parent:  # (it died before the call)
-        os._exit(1)
-
-
-def helper_pool(workers: int = 2) -> ProcessPoolExecutor:
-    """``workers`` forked helper processes that leave an interrupt to the main process (the
-    study's files, figures and compiles; a run's figures). Raises ValueError where there is no
-    fork."""
-    import multiprocessing as mp
-
-    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts,
-                               initargs=(os.getpid(),))
 
 
 def run_dir(out: Path, scenario: str, scheme: str, seed: int) -> Path:

@@ -1,0 +1,43 @@
+"""Forked helper processes: the study's (its files, figures, compiles and findings) and a run's
+figures. Light on purpose: ``elsync run`` forks its drawing process before it imports anything
+the run needs."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+
+
+def ignore_interrupts(parent: int | None = None, then: Callable[[], None] | None = None) -> None:
+    """For the study's helper processes: an interrupt is the main process's to report; their
+    output straight to the terminal (a progress bar's stream proxy, whose lock a fork may have
+    copied held, is the main process's); on Linux, ended with ``parent`` (a killed study's
+    helpers would otherwise live on, each holding a copy of its memory); then ``then()``."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
+    if parent is not None and sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+        else:
+            if os.getppid() != parent:  # (it died before the call)
+                os._exit(1)
+    if then is not None:
+        then()
+
+
+def helper_pool(workers: int = 2, then: Callable[[], None] | None = None) -> ProcessPoolExecutor:
+    """``workers`` forked helper processes that leave an interrupt to the main process (the
+    study's files, figures and compiles; a run's figures), each calling ``then()`` first (its
+    imports, say: the processes start at the first task submitted). Raises ValueError where there
+    is no fork."""
+    import multiprocessing as mp
+
+    return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts,
+                               initargs=(os.getpid(), then))
