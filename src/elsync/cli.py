@@ -357,13 +357,14 @@ def run(
         from elsync._xarray import defer_dask
         from elsync.analysis.metrics import coordination_metrics, follower_metrics
         from elsync.scenario import load_scenario
+        from elsync.sim.compile import while_compiling
         from elsync.sim.run import run as run_one
         from elsync.sim.run import save
 
-        defer_dask()  # (xarray would import dask.array for this run's dataset, 0.6 s, where none is)
         try:
             sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
-            ds = run_one(sc, scheme=scheme, seed=seed)
+            with while_compiling(defer_dask):  # (xarray, for the run's dataset, imported while gcc runs)
+                ds = run_one(sc, scheme=scheme, seed=seed)
         except ElsyncError as exc:
             _fail(exc, out)
         _clear(out, ("result.partial.nc", *RUN_FILES))

@@ -159,3 +159,41 @@ def test_two_builds_of_one_library_at_once_run_the_compiler_once(monkeypatch, tm
         t.join(60)
     assert len(calls) == 1 and len(out) == 2 and out[0] == out[1] and out[0].is_file()
     assert not list(tmp_path.rglob("*.lock"))  # (taken away once the library is there)
+
+
+def test_work_given_while_compiling_is_done_while_the_compilers_run_once_and_not_without_them(monkeypatch):
+    """``while_compiling(work)``: ``work()`` runs in this thread while the C compilers started
+    in the block run (here a compiler that waits for it: were it done after them, the compile
+    would time out), at most once, and not where nothing is compiled (the library in memory)."""
+    import threading
+
+    import casadi as ca
+
+    done = threading.Event()
+    built = []
+
+    def build(name, source, flags):  # (a compiler that finishes only once the work is done)
+        built.append(done.wait(10.0))
+        return RuntimeError("no compiler here")
+
+    monkeypatch.setattr(jit, "_build", build)
+    monkeypatch.setattr(jit, "_warned", set())  # (what was said instead: this test's own)
+    x = ca.SX.sym("x")
+    calls = []
+
+    def work():
+        calls.append(threading.current_thread() is threading.main_thread())
+        done.set()
+
+    with warnings.catch_warnings(), jit.while_compiling(work):
+        warnings.simplefilter("ignore")  # (the virtual machine instead: said once)
+        jit.compile_many([([ca.Function("elsync_test_meanwhile", [x], [2 * x])], None, "")])
+        jit.compile_many([([ca.Function("elsync_test_meanwhile_2", [x], [3 * x])], None, "")])
+    assert built == [True, True] and calls == [True]
+    assert not jit._meanwhile.work
+    digest = jit._digest("", jit.FLAGS)
+    monkeypatch.setitem(jit._memory, digest, ([], None))
+    monkeypatch.setattr(jit, "_digest", lambda source, flags: digest)
+    with jit.while_compiling(work):
+        jit.compile_many([([ca.Function("elsync_test_meanwhile_3", [x], [4 * x])], None, "")])
+    assert calls == [True]

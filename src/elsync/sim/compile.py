@@ -19,7 +19,7 @@ import tempfile
 import threading
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
@@ -108,6 +108,23 @@ def load_tagged(names: list[str], tag: str) -> tuple[list[ca.Function], Path] | 
     return ([ca.external(n, str(lib)) for n in names], lib) if lib.exists() else None
 
 
+_meanwhile = threading.local()
+
+
+@contextmanager
+def while_compiling(work: Callable[[], None]) -> Iterator[None]:
+    """``work()`` done by this thread while the first C compilers started in the block run (it
+    would wait for them otherwise), at most once; not at all where nothing is compiled. For
+    example ``elsync run``'s import of xarray, which the run's dataset needs after it: 0.4 s of
+    a first run, beside its 0.2 s of gcc."""
+    _meanwhile.work = [*getattr(_meanwhile, "work", ()), work]
+    try:
+        yield
+    finally:
+        if work in _meanwhile.work:
+            _meanwhile.work.remove(work)
+
+
 def compile_functions(funs: list[ca.Function], tag: str | None = None,
                       extra: str = "") -> tuple[list[ca.Function], Path | None]:  # fmt: skip
     """``(native funs, library)`` from one shared library, or ``(funs, None)`` when compiling is
@@ -131,7 +148,10 @@ def compile_many(jobs: list[tuple[list[ca.Function], str | None, str]]) -> list[
         built.append((funs[0].name(), source, FLAGS, _digest(source, FLAGS)))
     todo = [job for job in built if job[3] not in _memory]  # (else compiled in this process, maybe for another tag)
     with ThreadPoolExecutor(max(len(todo), 1)) as pool:  # (gcc in subprocesses: the threads only wait)
-        libs = dict(zip((job[3] for job in todo), pool.map(lambda job: _build(*job[:3]), todo), strict=True))
+        results = pool.map(lambda job: _build(*job[:3]), todo)  # (submitted at once)
+        while todo and getattr(_meanwhile, "work", None):
+            _meanwhile.work.pop()()
+        libs = dict(zip((job[3] for job in todo), results, strict=True))
     out = []
     for (funs, tag, _), (name, _, _, digest) in zip(jobs, built, strict=True):
         if digest not in _memory:
