@@ -605,3 +605,28 @@ time.sleep(60)
         time.sleep(0.05)
     os.kill(child, signal.SIGKILL)
     pytest.fail("the helper outlived its study")
+
+
+def test_a_helper_process_s_collections_leave_what_it_inherited_alone():
+    """A helper process freezes what it inherits (no garbage collection of its scans the
+    study's objects again: a full one of a findings helper took 0.25 s), and only there: this
+    process's collections are as they were; what the helper makes itself is still collected."""
+    import gc
+
+    from elsync._processes import helper_pool
+
+    before = gc.get_freeze_count()
+    objects = len(gc.get_objects())
+    with helper_pool(1) as pool:
+        frozen, collected = pool.submit(_frozen_and_collected).result()
+    assert frozen >= objects // 2 and collected >= 1
+    assert gc.get_freeze_count() == before
+
+
+def _frozen_and_collected() -> tuple[int, int]:
+    import gc
+
+    cycle = []
+    cycle.append(cycle)
+    del cycle
+    return gc.get_freeze_count(), gc.collect()

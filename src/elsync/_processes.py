@@ -4,6 +4,7 @@ the run needs."""
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
@@ -15,7 +16,10 @@ def ignore_interrupts(parent: int | None = None, then: Callable[[], None] | None
     """For the study's helper processes: an interrupt is the main process's to report; their
     output straight to the terminal (a progress bar's stream proxy, whose lock a fork may have
     copied held, is the main process's); on Linux, ended with ``parent`` (a killed study's
-    helpers would otherwise live on, each holding a copy of its memory); then ``then()``."""
+    helpers would otherwise live on, each holding a copy of its memory); then ``then()``. The
+    objects it inherits are frozen (``gc.freeze``, which moves whole lists, touching none): no
+    garbage collection of the helper scans them again."""
+    gc.freeze()  # (what it inherits is no collection's here: a full one of a study's helper took 0.25 s)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
     if parent is not None and sys.platform.startswith("linux"):

@@ -517,6 +517,8 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         # (an unreachable scheduler: refused before writing)
         client, cluster = (pool, None) if pool is not None else client_for(scheduler, workers)
     futures = []
+    if pool is not None:  # (processes forked from this one at their first task: they inherit it, each imported it)
+        import scipy.optimize  # noqa: F401  (a match's brentq)
     try:
         if start:
             start()
