@@ -11,23 +11,24 @@ $(VENV)/.created:
 	$(PY) -m pip install -q --upgrade pip
 	touch $@
 
-# the study needs elsync alone; the tests add their oracles (Pinocchio, python-control, UDUNITS);
-# the sources compiled once (an editable install is not, and where PYTHONDONTWRITEBYTECODE is set
-# every command would compile them again: 0.1 s of each process's start)
+# the study needs elsync alone; the tests add their oracles (Pinocchio, python-control, UDUNITS)
 $(VENV)/.installed-run: pyproject.toml $(VENV)/.created
 	$(PY) -m pip install -q -e .
-	$(PY) -m compileall -q src
 	touch $@
 
 $(VENV)/.installed: pyproject.toml $(VENV)/.created
 	$(PY) -m pip install -q -e '.[test]'
-	$(PY) -m compileall -q src
 	touch $@
 
+# `run` and `test` compile the sources first (what is up to date is left): an editable install
+# is not compiled, and where PYTHONDONTWRITEBYTECODE is set every command compiled elsync's
+# modules again, 0.1 s of each process's start
 run: $(VENV)/.installed-run
+	$(PY) -m compileall -q src
 	$(VENV)/bin/elsync paper --out results
 
 test: $(VENV)/.installed
+	$(PY) -m compileall -q src
 	$(VENV)/bin/ruff check src tests benchmarks examples
 	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q

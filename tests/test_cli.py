@@ -58,6 +58,52 @@ def _no_room(kind, *args, **kwargs):  # (a module's function: the drawing proces
     raise RuntimeError(f"no room to draw {kind}")
 
 
+def _no_room_for_paths(draw, kind, *args, **kwargs):  # (only the paths figure, which a forked process draws)
+    if kind == "trajectory":
+        raise RuntimeError("no room to draw the paths")
+    return draw(kind, *args, **kwargs)
+
+
+def test_a_figure_that_fails_on_a_process_forked_by_the_drawing_one_ends_the_run_after_the_others(tmp_path,
+                                                                                               monkeypatch):
+    """A figure that raises on one of the processes the drawing process forks (the paths: the
+    errors figure is the drawing process's own) ends the run with its one-line error, after the
+    other figures and the data are written."""
+    import functools
+
+    import elsync.cli as cli
+
+    monkeypatch.setattr(cli, "_draw", functools.partial(_no_room_for_paths, cli._draw))
+    res = runner.invoke(app, ["run", "paper/nominal", "--set", "t_end=4", "--set", "steady_window=[2.0, 4.0]",
+                              "--out", str(tmp_path)])  # fmt: skip
+    assert res.exit_code == 2 and "no room to draw the paths" in res.output and "Traceback" not in res.output
+    assert all((tmp_path / name).is_file() for name in ("result.nc", "metrics.json", "errors.png", "errors.svg",
+                                                        "forces.png", "forces.svg"))  # fmt: skip
+    assert not (tmp_path / "trajectory.png").exists()
+
+
+def _no_fork_for_siblings(real, workers: int = 2, then=None):  # (the drawing process's own pool still forks)
+    if then is None:
+        raise OSError(11, "Resource temporarily unavailable")
+    return real(workers, then)
+
+
+def test_a_drawing_process_that_cannot_fork_draws_every_figure_itself(tmp_path, monkeypatch):
+    """Where the drawing process cannot fork the others (a process limit, no memory), it draws
+    every figure itself: the run ends as it would."""
+    import functools
+
+    import elsync._processes
+
+    monkeypatch.setattr(elsync._processes, "helper_pool",
+                        functools.partial(_no_fork_for_siblings, elsync._processes.helper_pool))  # fmt: skip
+    res = runner.invoke(app, ["run", "paper/nominal", "--set", "t_end=4", "--set", "steady_window=[2.0, 4.0]",
+                              "--out", str(tmp_path)])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert all((tmp_path / f"{name}.{ext}").is_file() for name in ("errors", "forces", "trajectory")
+               for ext in ("png", "svg"))  # fmt: skip
+
+
 def test_a_run_of_several_followers_and_a_figure_that_fails(tmp_path, monkeypatch):
     """Several followers: a table each, then every figure named (drawn, then said written). A
     figure that raises (in a drawing process, forked after this patch) ends the run with the
@@ -136,7 +182,8 @@ def test_elsync_sim_cf_alone_loads_none_of_the_loops_and_every_name_of_elsync_si
     """``elsync.sim.cf`` (all a figure needs) loads neither CasADi nor pydantic nor the plants;
     each name of ``elsync.sim`` is the object its module defines, ``elsync.sim.run`` and
     ``elsync.sim.resolve`` the functions also once their modules are imported (as when the
-    package imported its names at once), the modules in ``sys.modules``."""
+    package imported its names at once), the modules in ``sys.modules``; its other submodules
+    are its attributes (``elsync.sim.loop``), imported on first use."""
     import subprocess
     import sys
 
@@ -151,17 +198,20 @@ print(isinstance(sim.run, types.FunctionType), run is sim.run is sys.modules["el
       resolve is sim.resolve is sys.modules["elsync.sim.resolve"].resolve)
 print(all(getattr(sim, name) is getattr(importlib.import_module(f"elsync.sim.{sim._LAZY[name]}"), name)
           for name in sim.__all__), sorted(set(sim.__all__) - set(dir(sim))))
+import elsync
+print(elsync.sim.loop is sys.modules["elsync.sim.loop"], elsync.sim.lanes.__name__, hasattr(sim, "nosuch"))
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.splitlines() == ["[]", "True True True", "True []"]
+    assert out.stdout.splitlines() == ["[]", "True True True", "True []", "True elsync.sim.lanes False"]
 
 
 def test_elsync_run_s_figures_are_drawn_by_processes_forked_before_its_imports(tmp_path):
-    """``elsync run``'s drawing process is forked before the command line is parsed (nothing of
-    the run imported yet: it imports matplotlib while the run is computed) and told not to import
-    dask.array; its figures are drawn on it and on processes forked from it with the data (at
-    most one a core besides), each figure once; the program's exit freezes what it holds (no
-    last garbage collections)."""
+    """``elsync run``'s drawing process is forked by the program before the command line is
+    parsed (nothing of the run imported yet: it imports matplotlib while the run is computed) and
+    told not to import dask.array; its figures are drawn on it and on processes forked from it
+    with the data (at most one a core besides), each figure once, none importing the loops'
+    modules (CasADi: the forces' limits come with the job); the program's exit freezes what it
+    holds (no last garbage collections)."""
     import subprocess
     import sys
 
@@ -178,9 +228,15 @@ draw = cli._draw
 def _draw(*args, **kwargs):
     draw(*args, **kwargs)
     assert "dask.array" not in sys.modules, "a drawing process imported dask.array"
+    assert "casadi" not in sys.modules, "a drawing process imported the loops' modules"
     assert os.getpid() != main
     print("drawn", args[0], os.getpid(), flush=True)
 cli._draw = _draw
+take = cli._Drawer.take
+def _take():
+    print("started by main", cli._Drawer.early is not None, flush=True)
+    return take()
+cli._Drawer.take = _take
 sys.argv = ["elsync", "run", "paper/nominal", "--set", "t_end=4", "--set", "steady_window=[2.0, 4.0]",
             "--out", {str(tmp_path)!r}]
 try:
@@ -191,7 +247,8 @@ finally:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     lines = done.stdout.splitlines()
-    assert [line for line in lines if line.startswith("forked")] == ["forked with []"]
+    assert [line for line in lines if line.startswith(("forked", "started"))] == ["forked with []",
+                                                                                "started by main True"]
     drawn = sorted(line.split()[1:] for line in lines if line.startswith("drawn"))
     assert [kind for kind, _ in drawn] == ["errors", "forces", "trajectory"]
     assert 2 <= len({pid for _, pid in drawn}) <= 1 + (os.cpu_count() or 1)

@@ -45,3 +45,11 @@ def helper_pool(workers: int = 2, then: Callable[[], None] | None = None) -> Pro
 
     return ProcessPoolExecutor(workers, mp_context=mp.get_context("fork"), initializer=ignore_interrupts,
                                initargs=(os.getpid(), then))
+
+
+def cores() -> int:
+    """The cores this process may run on (its affinity, where the platform says it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1

@@ -8,6 +8,7 @@ import json
 import math
 import os
 import shlex
+import signal
 import sys
 import tempfile
 from pathlib import Path
@@ -378,7 +379,9 @@ def run(
         else:
             drawer.add("errors", out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme", degrees=degrees)
         drawer.add("trajectory", out / "trajectory.png", title=sc.name)
-        drawer.add("forces", out / "forces.png", title=sc.name)
+        # (the limits given: read from the dataset, they imported the loops' modules after the data came)
+        drawer.add("forces", out / "forces.png", title=sc.name,
+                   limits=sc.saturation_limits if sc.saturation.enabled else ())  # fmt: skip
         drawer.draw(ds)  # (the data and metrics written meanwhile: a figure that fails loses neither)
         save(ds, out / "result.nc")
         if several:
@@ -397,29 +400,45 @@ def run(
     console.print(f"wrote {out}/{figures}")
 
 
-def _draw(kind: str, ds, path: Path, title: str = "", degrees: bool = False) -> None:
-    """One of a run's figures, written to ``path`` (PNG and SVG)."""
+def _draw(kind: str, ds, path: Path, title: str = "", degrees: bool = False, limits=None) -> None:
+    """One of a run's figures, written to ``path`` (PNG and SVG); ``limits``: the forces'."""
     from elsync.report import figures
 
     if kind == "errors":
         figures.run_figure(ds, path, title=title, degrees=degrees)
     elif kind == "formation":
         figures.formation_figure(ds, path, title=title)
+    elif kind == "forces":
+        figures.save_figure(figures.forces_figure(ds, limits=limits, title=title), path)
     else:
-        make = {"trajectory": figures.trajectory_figure, "forces": figures.forces_figure}[kind]
-        figures.save_figure(make(ds, title=title), path)
+        figures.save_figure(figures.trajectory_figure(ds, title=title), path)
+
+
+class _Ended(BaseException):
+    """A drawing process ended (SIGTERM) during its imports."""
+
+
+def _end(signum, frame) -> None:
+    raise _Ended
 
 
 def _import_figures() -> None:
     """A drawing process's imports, made while the run is computed (xarray told first not to
-    import dask.array: the data come as a Dataset, and the figures read it)."""
+    import dask.array: the data come as a Dataset, and the figures read it). Ended meanwhile (a
+    refused run's, or its parent gone), it unwinds them first: matplotlib writing its font cache
+    on a first import leaves no lock file behind."""
+    previous = signal.signal(signal.SIGTERM, _end)
     try:
         from elsync._xarray import defer_dask
 
         defer_dask()
         import elsync.report.figures  # noqa: F401
+    except _Ended:
+        os._exit(0)
     except Exception:  # (an initializer's error breaks the pool, unsaid: the first figure says it)
         pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 # a figure's drawing time, measured (an errors figure 0.56 s, forces 0.42 s, the paths 0.23 s):
@@ -451,11 +470,17 @@ def _draw_all(ds, jobs: list, fork: bool = True) -> None:
     first, *rest = sorted(jobs, key=lambda job: -_COST.get(job[0], 3))
     if not fork or not rest:
         return _draw_jobs([first, *rest])
-    from elsync._processes import helper_pool
+    from elsync._processes import cores, helper_pool
 
-    # forked at the first submit, after _DATA is set: nothing is sent them but the jobs
-    with helper_pool(min(len(rest), os.cpu_count() or 1)) as siblings:
+    siblings = None
+    try:  # forked at the first submit, after _DATA is set: nothing is sent them but the jobs
+        siblings = helper_pool(min(len(rest), cores()))
         others = [siblings.submit(_draw_jobs, [job]) for job in rest]
+    except (ValueError, OSError):  # (no fork: a process limit, no memory) all drawn here
+        if siblings is not None:
+            siblings.shutdown(wait=False, cancel_futures=True)
+        return _draw_jobs([first, *rest])
+    with siblings:
         try:
             _draw_jobs([first])
         finally:
@@ -493,15 +518,20 @@ class _Drawer:
 
     def add(self, kind: str, path: Path, **kwargs) -> None:
         """A figure to draw: ``kind`` one of errors (``follower=`` for one of several), formation,
-        trajectory, forces; ``kwargs`` the title and degrees."""
+        trajectory, forces; ``kwargs`` the title, degrees, the forces' ``limits`` (``()``: none)."""
         self.jobs.append((kind, path, kwargs))
 
     def draw(self, ds) -> None:
         """Every figure added, drawn from ``ds`` (in the forked processes: here at :meth:`wait` without)."""
-        if self.pool is None:
-            self.pending = functools.partial(_draw_all, ds, self.jobs, fork=False)
-        else:
-            self.pending = self.pool.submit(_draw_all, ds, self.jobs).result
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self.pool is not None:
+            try:
+                self.pending = self.pool.submit(_draw_all, ds, self.jobs).result
+                return
+            except BrokenProcessPool:  # (it died: killed, out of memory) drawn here, after the data
+                pass
+        self.pending = functools.partial(_draw_all, ds, self.jobs, fork=False)
 
     def wait(self) -> None:
         """Every figure drawn (the first error raised here)."""
@@ -513,9 +543,12 @@ class _Drawer:
         the error is not kept waiting for its imports)."""
         if self.pool is None:
             return
-        if self.pending is None:  # (concurrent.futures has no public way to end a busy worker)
-            for process in list(getattr(self.pool, "_processes", {}).values()):
-                process.terminate()
+        if self.pending is None:
+            if hasattr(self.pool, "terminate_workers"):  # (Python 3.14)
+                self.pool.terminate_workers()
+            else:  # (no public way before it to end a busy worker)
+                for process in list(getattr(self.pool, "_processes", {}).values()):
+                    process.terminate()
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -998,10 +1031,10 @@ def main() -> None:
     collections (every object it still holds frozen: the exit of a study's process took 0.65 s,
     of a run's 0.23 s, to free what the end of the process frees anyway). Every file a command
     writes is closed by then."""
-    command = next((arg for arg in sys.argv[1:] if not arg.startswith("-")), None)
-    if command == "run" and "--help" not in sys.argv:
-        _Drawer.early = _Drawer()  # (typer's parsing of the command line was 0.4 s of a run's start)
+    command = next((arg for arg in sys.argv[1:] if not arg.startswith("-")), None)  # (no global option takes a value)
     try:
+        if command == "run" and "--help" not in sys.argv:
+            _Drawer.early = _Drawer()  # (typer's parsing of the command line was 0.4 s of a run's start)
         app()
     finally:
         if _Drawer.early is not None:  # (the command line refused before the run began)

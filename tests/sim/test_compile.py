@@ -169,6 +169,8 @@ def test_work_given_while_compiling_is_done_while_the_compilers_run_once_and_not
 
     import casadi as ca
 
+    if not jit.jit_enabled():
+        pytest.skip("compiling is off (ELSYNC_JIT=0)")
     done = threading.Event()
     built = []
 

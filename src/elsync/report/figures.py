@@ -242,8 +242,8 @@ def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: f
 
 def forces_figure(runs, limits=None, t_end: float | None = None, title: str = ""):
     """The follower's force over time, per DOF (or joint): the command before saturation thin,
-    what the actuators gave thick, the actuator limits ``±limits`` shaded (default: the run's
-    own saturation limits, if it has any), on a scale linear within them and logarithmic beyond
+    what the actuators gave thick, the actuator limits ``±limits`` shaded (None: the run's own
+    saturation limits, if it has any; ``()``: none), on a scale linear within them and logarithmic beyond
     (where a command exceeds them five times over); several runs of the same case as
     ``{label: dataset}``; up to ``t_end``."""
     runs = _runs(runs)
@@ -269,6 +269,8 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
 
         sc = run_scenario(first, "forces")
         limits = sc.saturation_limits if sc.saturation.enabled else None
+    if limits is not None and np.size(limits) == 0:
+        limits = None
     if limits is not None:
         limits = np.broadcast_to(np.asarray(limits, dtype=float), np.shape(limits) or (len(names),))
         if limits.shape != (len(names),) or not np.all(limits > 0):

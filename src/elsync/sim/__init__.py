@@ -29,14 +29,20 @@ if TYPE_CHECKING:  # (what a type checker and an editor see: the same names, imp
     from elsync.sim.run import coordination_loop, exogenous_samples, prepare, run, run_leader, save
 
 
-def __getattr__(name: str):
-    import importlib
+if not TYPE_CHECKING:  # (a type checker sees the names above, not a catch-all)
 
-    if name not in _LAZY:
-        raise AttributeError(f"module 'elsync.sim' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"elsync.sim.{_LAZY[name]}"), name)
-    setattr(sys.modules[__name__], name, value)
-    return value
+    def __getattr__(name: str):
+        import importlib
+        import importlib.util
+
+        if name in _LAZY:
+            value = getattr(importlib.import_module(f"elsync.sim.{_LAZY[name]}"), name)
+        elif not name.startswith("_") and importlib.util.find_spec(f"elsync.sim.{name}") is not None:
+            value = importlib.import_module(f"elsync.sim.{name}")  # a submodule (elsync.sim.loop, …)
+        else:
+            raise AttributeError(f"module 'elsync.sim' has no attribute {name!r}")
+        setattr(sys.modules[__name__], name, value)
+        return value
 
 
 def __dir__() -> list[str]:

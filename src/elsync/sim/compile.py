@@ -114,7 +114,8 @@ _meanwhile = threading.local()
 @contextmanager
 def while_compiling(work: Callable[[], None]) -> Iterator[None]:
     """``work()`` done by this thread while the first C compilers started in the block run (it
-    would wait for them otherwise), at most once; not at all where nothing is compiled. For
+    would wait for them otherwise), at most once; not at all where nothing is compiled (an error
+    of ``work`` is not raised here: the caller meets it where it needs what ``work`` did). For
     example ``elsync run``'s import of xarray, which the run's dataset needs after it: 0.4 s of
     a first run, beside its 0.2 s of gcc."""
     _meanwhile.work = [*getattr(_meanwhile, "work", ()), work]
@@ -150,7 +151,10 @@ def compile_many(jobs: list[tuple[list[ca.Function], str | None, str]]) -> list[
     with ThreadPoolExecutor(max(len(todo), 1)) as pool:  # (gcc in subprocesses: the threads only wait)
         results = pool.map(lambda job: _build(*job[:3]), todo)  # (submitted at once)
         while todo and getattr(_meanwhile, "work", None):
-            _meanwhile.work.pop()()
+            try:
+                _meanwhile.work.pop()()
+            except Exception:  # noqa: BLE001, S110 - the work's error is its caller's, met where it needs the work
+                pass
         libs = dict(zip((job[3] for job in todo), results, strict=True))
     out = []
     for (funs, tag, _), (name, _, _, digest) in zip(jobs, built, strict=True):
