@@ -48,18 +48,9 @@ if TYPE_CHECKING:  # (what a type checker and an editor see: the same names, imp
 
 def __getattr__(name: str):
     """The public names, each imported on first use (and then kept as the module's own)."""
-    import importlib
-    import importlib.util
+    from elsync._lazy import attribute
 
-    if name in _LAZY:
-        module, attr = _LAZY[name]
-        loaded = importlib.import_module(module)
-        value = loaded if attr is None else getattr(loaded, attr)
-        globals()[name] = value
-        return value
-    if not name.startswith("_") and importlib.util.find_spec(f"elsync.{name}") is not None:
-        return importlib.import_module(f"elsync.{name}")  # a subpackage (elsync.scenario, elsync.sim, …)
-    raise AttributeError(f"module 'elsync' has no attribute {name!r}")
+    return attribute(__name__, name, _LAZY.get(name))
 
 
 def __dir__() -> list[str]:

@@ -32,17 +32,9 @@ if TYPE_CHECKING:  # (what a type checker and an editor see: the same names, imp
 if not TYPE_CHECKING:  # (a type checker sees the names above, not a catch-all)
 
     def __getattr__(name: str):
-        import importlib
-        import importlib.util
+        from elsync._lazy import attribute
 
-        if name in _LAZY:
-            value = getattr(importlib.import_module(f"elsync.sim.{_LAZY[name]}"), name)
-        elif not name.startswith("_") and importlib.util.find_spec(f"elsync.sim.{name}") is not None:
-            value = importlib.import_module(f"elsync.sim.{name}")  # a submodule (elsync.sim.loop, …)
-        else:
-            raise AttributeError(f"module 'elsync.sim' has no attribute {name!r}")
-        setattr(sys.modules[__name__], name, value)
-        return value
+        return attribute(__name__, name, (f"{__name__}.{_LAZY[name]}", name) if name in _LAZY else None)
 
 
 def __dir__() -> list[str]:
