@@ -477,8 +477,8 @@ def test_a_study_s_loops_are_not_built_again_while_their_libraries_are_in_the_ca
 
 def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
     """The study's loops, each structure once (not once in each of the two processes): the
-    Puma's roll–pitch–yaw cases but its model error are one loop a scheme (noise, clip and
-    friction by their numbers: elsync.sim.resolve.always_built, plant_key's friction slot), its
+    Puma's roll–pitch–yaw cases are one loop a scheme (noise, clip, friction and the model's
+    masses by their numbers: elsync.sim.resolve.always_built, plant_key's slots), its
     wrist-turn and pitch cases another (the same loop, other numbers); the ships' whole for the
     figures' runs, metrics-only for the rows that feed the table alone (the extra cases, the
     Theorem-4 gains' runs; the noisy arms' later seeds run in their first seed's loop), the
@@ -491,14 +491,14 @@ def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
     built = [tuple(line.split()[1:]) for line in (tmp_path / "jit" / "builds.txt").read_text().splitlines()]
     assert len(built) == len(set(built))
     for scheme in paper.SCHEMES:  # the first of each structure
-        for first in ("robot/puma-nominal", "robot/puma-model-error", "robot/puma-wrist-turn"):
+        for first in ("robot/puma-nominal", "robot/puma-wrist-turn"):
             assert (first, scheme, "whole") in built
         for case in paper.CASES:
             assert {(case.scenario, scheme, "whole"), (case.scenario, scheme, "metrics")} <= set(built)
     assert {(c.scenario, "highgain", "whole") for c in paper.CASES} <= set(built)
     assert ("paper/unrep-two-sided", "None", "whole") in built
     assert {(name, s, "metrics") for name, schemes in paper.EXTRA.items() for s in schemes} <= set(built)
-    assert len([b for b in built if b[0].startswith("robot/")]) == 3 * len(paper.SCHEMES)
+    assert len([b for b in built if b[0].startswith("robot/")]) == 2 * len(paper.SCHEMES)
     assert all(b[2] == "whole" for b in built if b[0].startswith("robot/"))
 
 

@@ -331,6 +331,39 @@ def test_mass_scale_payload_and_defaults():
     np.testing.assert_array_equal(np.asarray(ca.evalf(dry.friction(v))).ravel(), [0.5, -0.7])
 
 
+@pytest.mark.parametrize("payload", [0.0, 0.8])
+def test_an_arm_whose_masses_scale_is_a_symbol_is_the_arm_of_that_scale(payload):
+    """``mass_symbols``: at a scale of 1 every matrix and product a loop uses is the arm's own to
+    the last bit (what lets the Puma's nominal and model-error cases share one compiled loop);
+    at 1.3 it is the arm built with ``mass_scale=1.3`` (the links scaled, not the payload nor the
+    armature) up to the rounding of Mq, which ``ca.simplify`` folds differently with symbols."""
+    symbolic = puma560(mass_symbols=True, payload=payload)
+    s = symbolic.mass_slot
+    assert set(symbolic.slots) == {"inertia_scale"}
+    n = 6
+    q, qd, y = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("y", n)
+    at = np.random.default_rng(4).uniform(-1.2, 1.2, (3, n))
+
+    def values(arm, scale=None) -> list[np.ndarray]:
+        op = arm.operational
+        exprs = [arm.M(q), arm.C(q, qd), arm.g(q), arm.inertia_times(q, y), arm.coriolis_times(q, qd, y),
+                 arm.inertia_solve(q, y), op.M(q), op.g(q), op.inertia_solve(q, y),
+                 op.coriolis_times(ca.vertcat(q, qd), y, y)]  # fmt: skip
+        args = [q, qd, y] + ([s] if scale is not None else [])
+        f = ca.Function("f", args, exprs)
+        return [np.asarray(v) for v in f(*at, *([scale] if scale is not None else []))]
+
+    for scale, rtol in ((1.0, 0.0), (1.3, 1e-12)):
+        numbers = values(puma560(mass_scale=scale, payload=payload))
+        for got, want in zip(values(symbolic, scale), numbers, strict=True):
+            if rtol == 0.0:
+                np.testing.assert_array_equal(got, want)
+            else:
+                np.testing.assert_allclose(got, want, rtol=rtol, atol=1e-12 * np.abs(want).max())
+    with pytest.raises(RuntimeError):  # (numbers in: the symbol has no value)
+        symbolic.M(np.zeros(n))
+
+
 def test_shipped_arms_names_offsets_and_published_friction(puma):
     """The Puma: its name, its motors' armature, the published friction with ``friction=True``;
     roll–pitch–yaw relative to the tool pointing down, so that the working pose of

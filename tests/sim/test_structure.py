@@ -145,16 +145,17 @@ def test_the_key_changes_exactly_with_the_structure_arm():
 
 
 def test_the_key_changes_exactly_with_the_structure_large_arm(monkeypatch):
-    """The same, for an arm whose clip, leader noise and friction are parameters
+    """The same, for an arm whose clip, leader noise, friction and inertia scale are parameters
     (``SLOTTED_DOFS``; the planar arm made one, a Puma's loop is too long to build 60 times)."""
     monkeypatch.setattr(registry, "SLOTTED_DOFS", 2)
     structural, values, skipped = _check("robot/planar-nominal", "dynamic")
-    assert {"follower.plant.payload", "control_model.payload", "control_model.inertia_scale",
+    assert {"follower.plant.payload", "control_model.payload", "leader.plant.inertia_scale",
             "control_model.singular_threshold", "leader.reference.kind", "leader.plant.friction_viscous",
             "disturbances.force.enabled"} <= set(structural)  # fmt: skip
     assert {"leader.reference.radius", "schemes.dynamic.gains.Kp", "follower.x0", "noise.enabled",
             "saturation.enabled", "follower.plant.friction_viscous", "follower.plant.friction_static",
-            "control_model.friction_viscous", "control_model.compensate_static_friction"} <= set(values)  # fmt: skip
+            "control_model.friction_viscous", "control_model.compensate_static_friction",
+            "control_model.inertia_scale", "follower.plant.inertia_scale"} <= set(values)  # fmt: skip
 
 
 def test_a_full_gain_matrix_is_another_structure_than_its_diagonal():
@@ -197,18 +198,20 @@ def test_missing_per_step_inputs_are_an_error_not_zeros(scheme):
         loop.spec.exo.pack_steps({"noise.leader": np.zeros((101, 3))}, 101)
 
 
-def test_a_large_arms_cases_that_differ_by_clip_noise_or_friction_share_one_loop_and_keep_their_numbers(
+def test_a_large_arms_cases_that_differ_by_clip_noise_friction_or_masses_share_one_loop_and_keep_their_numbers(
         monkeypatch):  # fmt: skip
     """An arm of ``SLOTTED_DOFS`` joints or more has its clip and its leader's noise channel
     whether they are on or not (limits ∞, noise 0 when off: ``always_built``), and its friction
-    in a slot: the Puma's nominal, noise, saturation and friction cases are one compiled loop
-    per scheme; a run in such a loop has the numbers, to the last bit, of the same run in the
-    loop without them (the planar arm made such an arm: its loops are quick to compile)."""
+    and inertia scale in slots: the Puma's nominal, noise, saturation, friction and model-error
+    cases are one compiled loop per scheme; a run in such a loop has the numbers, to the last
+    bit, of the same run in the loop without them, and a scaled model those of the loop built
+    with its numbers up to Mq's rounding (the planar arm made such an arm: its loops are quick
+    to compile)."""
     import importlib
 
     resolve_module = importlib.import_module("elsync.sim.resolve")  # (the package's name is the function's)
     for scheme in ("dynamic", "kinematic"):
-        cases = ("nominal", "noise", "saturation", "friction")
+        cases = ("nominal", "noise", "saturation", "friction", "model-error")
         keys = {resolve(elsync.load_scenario(f"robot/puma-{v}"), scheme).key for v in cases}
         assert len(keys) == 1
     assert resolve(elsync.load_scenario("robot/puma-wrist-turn"), "dynamic").followers[0].noise_leader is False
@@ -222,12 +225,20 @@ def test_a_large_arms_cases_that_differ_by_clip_noise_or_friction_share_one_loop
               "control_model.compensate_static_friction": True, "control_model.friction_smoothing": 0.01},
              {"follower.plant.friction_static": [0.8, 0.5], "control_model.friction_static": [0.8, 0.5]}]  # (not
     # compensated: the model's Fs is no part of its D, Remark 2, and its slot holds 0)
+    scaled = {"control_model.inertia_scale": 1.2, "follower.plant.inertia_scale": 0.9}
     off = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **c)) for c in cases]
+    scaled_off = elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **scaled)
     monkeypatch.setattr(registry, "SLOTTED_DOFS", 2)
     sc = elsync.load_scenario("robot/planar-nominal", sets)
-    assert resolve_module.always_built(sc) == (True, True) and registry.FRICTION_SLOT in resolve(sc).followers[0].plant
+    assert resolve_module.always_built(sc) == (True, True) and registry.SLOTS in resolve(sc).followers[0].plant
+    assert resolve(elsync.load_scenario(sc, scaled), "dynamic") == resolve(sc, "dynamic")
     on = [_digest(elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **c)) for c in cases]
     assert on == off and len(set(on)) == 4
+    scaled_on = elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets, **scaled)
+    nominal = elsync.run("robot/planar-nominal", scheme="dynamic", seed=3, **sets)
+    for name in ("follower_joints", "tau", "e_hat"):
+        np.testing.assert_allclose(scaled_on[name], scaled_off[name], rtol=1e-9, atol=1e-12)
+        assert np.abs(scaled_on[name] - nominal[name]).max() > 1e-6  # (the scales are not ignored)
     # off, nothing is clipped however large the force (a finite default would clip a fast arm's)
     limits = resolve_module.loop_values(sc, "dynamic")["saturation.limits"]
     assert np.all(np.asarray(limits) == np.inf)

@@ -20,7 +20,7 @@ and ``J⁻¹`` replaced by the dynamically consistent inverse ``J# = Mq⁻¹ J�
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from importlib import resources
 from pathlib import Path
@@ -78,6 +78,16 @@ class Body:
     mass: float
     com: np.ndarray
     inertia: np.ndarray
+    scale: SX | None = None  # (a symbol multiplying mass and inertia: an Arm's mass_symbols)
+
+    def in_axes(self, R: SX) -> tuple[float | SX, SX]:
+        """``(m, R I Rᵀ)``, the mass and the inertia in the axes of ``R``, each times ``scale``
+        where the body has one (the product ``R I Rᵀ`` itself the numbers', which the
+        energies and Newton–Euler then share)."""
+        m, I = self.mass, R @ SX(self.inertia) @ R.T  # noqa: E741
+        if self.scale is None:
+            return m, I
+        return (m * self.scale if m else m), (self.scale * I if np.any(self.inertia) else I)
 
 
 @dataclass(frozen=True)
@@ -135,8 +145,8 @@ class Chain:
             R, p = frames[b.joint]
             w, dw, acc = state[b.joint]
             r = R @ SX(b.com)
-            f = b.mass * (acc + ca.cross(dw, r) + ca.cross(w, ca.cross(w, r)))
-            Iw = R @ SX(b.inertia) @ R.T
+            m, Iw = b.in_axes(R)
+            f = m * (acc + ca.cross(dw, r) + ca.cross(w, ca.cross(w, r)))
             F[b.joint] += f
             N[b.joint] += Iw @ dw + ca.cross(w, Iw @ w) + ca.cross(r, f)  # about the joint origin
         tau = SX.zeros(self.n)
@@ -148,8 +158,9 @@ class Chain:
             tau[i] = ca.dot(z[i], Ni)
         return tau
 
-    def energies(self, q: SX) -> tuple[SX, SX]:
-        """``Mq(q)`` (from the bodies' linear and angular velocity Jacobians) and ``V(q)``."""
+    def energies(self, q: SX, inertia: bool = True) -> tuple[SX, SX]:
+        """``Mq(q)`` (from the bodies' linear and angular velocity Jacobians; zero without
+        ``inertia``) and ``V(q)``."""
         frames = self.frames(q)
         # angular velocity Jacobian of joint i's frame: the world axes of joints 0..i
         world_axes = [frames[i][0] @ SX(self.axes[i]) for i in range(self.n)]
@@ -159,12 +170,14 @@ class Chain:
                 continue
             R, p = (SX.eye(3), SX.zeros(3)) if b.joint < 0 else frames[b.joint]
             c = p + R @ SX(b.com)
-            Jv = ca.jacobian(c, q)
-            Jw = SX.zeros(3, self.n)
-            for j in range(b.joint + 1):
-                Jw[:, j] = world_axes[j]
-            M += b.mass * (Jv.T @ Jv) + Jw.T @ (R @ SX(b.inertia) @ R.T) @ Jw
-            V -= b.mass * ca.dot(SX(self.gravity), c)
+            m, I = b.in_axes(R)  # noqa: E741
+            if inertia:
+                Jv = ca.jacobian(c, q)
+                Jw = SX.zeros(3, self.n)
+                for j in range(b.joint + 1):
+                    Jw[:, j] = world_axes[j]
+                M += m * (Jv.T @ Jv) + Jw.T @ I @ Jw
+            V -= m * ca.dot(SX(self.gravity), c)
         return M, V
 
 
@@ -503,7 +516,12 @@ class Arm(ELPlant):
     ``friction_symbols``: the coefficients are the symbols :attr:`friction_slot` (``[Fv; Fs]``,
     2n) instead of ``friction``'s numbers, and the arm is only evaluated symbolically: what a
     compiled loop builds, so that its arms with and without friction are one loop (the symbols
-    become a parameter slot; a coefficient of 0 gives the numbers of an arm without the term)."""
+    become a parameter slot; a coefficient of 0 gives the numbers of an arm without the term).
+    ``mass_symbols``: likewise every link's mass and inertia multiplied by the symbol
+    :attr:`mass_slot` (after ``mass_scale``; not the payload nor the armature), so that its arms
+    with and without a model error of that kind are one loop: a scale of 1 gives the numbers of
+    the arm built with numbers to the last bit, another scale those of the arm built with that
+    ``mass_scale`` up to the rounding of ``Mq``."""
 
     def __init__(
         self, name: str, chain: Chain, *, outputs: Sequence[str] = OUTPUTS,
@@ -512,7 +530,7 @@ class Arm(ELPlant):
         friction_smoothing: float = 0.0, payload: float = 0.0, mass_scale: float = 1.0,
         armature: Sequence[float] | float = 0.0,
         damping: SingularityDamping = SingularityDamping(), envelope: Envelope | None = None, source: str = "",
-        friction_symbols: bool = False,
+        friction_symbols: bool = False, mass_symbols: bool = False,
     ) -> None:  # fmt: skip
         n = chain.n
         outputs = tuple(outputs)
@@ -527,12 +545,18 @@ class Arm(ELPlant):
                              f"got {list(outputs)}")  # fmt: skip
         if payload < 0 or mass_scale <= 0:  # pragma: no mutate block
             raise InputError("payload must be ≥ 0 and mass_scale > 0")
-        bodies = [Body(b.joint, b.mass * mass_scale, b.com, b.inertia * mass_scale) for b in chain.bodies]
-        if payload > 0:
-            last = n - 1
-            bodies.append(Body(last, float(payload), chain.tool[:3, 3].copy(), np.zeros((3, 3))))
-        self.chain = Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity,
-                           chain.efforts)
+        links = [Body(b.joint, b.mass * mass_scale, b.com, b.inertia * mass_scale) for b in chain.bodies]
+        tool = [Body(n - 1, float(payload), chain.tool[:3, 3].copy(), np.zeros((3, 3)))] if payload > 0 else []
+
+        def made(bodies: list[Body]) -> Chain:
+            return Chain(chain.names, chain.origins, chain.axes, tuple(bodies), chain.tool, chain.gravity,
+                         chain.efforts)  # fmt: skip
+
+        numbers = made(links + tool)
+        self.mass_slot = SX.sym(f"{name}_inertia_scale") if mass_symbols else None
+        self.chain = numbers
+        if self.mass_slot is not None:
+            self.chain = made([replace(b, scale=self.mass_slot) for b in links] + tool)
         self.outputs, self.payload, self.dls, self.orientation = outputs, payload, damping, orientation
         Fv, Fs = friction if friction is not None else ((0.0,) * n, (0.0,) * n)
         try:
@@ -548,14 +572,23 @@ class Arm(ELPlant):
         self._R0 = rot_rpy(*orientation_offset)
 
         q, qd = SX.sym("q", n), SX.sym("qdot", n)
-        Mq, V = self.chain.energies(q)
         try:
             self.armature = np.broadcast_to(np.asarray(armature, float), (n,)).copy()
         except ValueError:
             raise InputError(f"armature must be a number or {n} numbers, got {armature!r}") from None
-        Mq = ca.simplify(Mq + SX(np.diag(self.armature)))
+        Mq, V = numbers.energies(q)
+        armature = SX(np.diag(self.armature))
+        Mq = ca.simplify(Mq + armature)
+        if self.mass_slot is not None:
+            # the numbers' matrix and the scale's share, (s − 1) Mq of the links: a scale of 1 gives
+            # the arm's own Mq to the last bit (ca.simplify expands and collects: it folds the
+            # numbers' products, which it could not do with symbols among them)
+            V = self.chain.energies(q, inertia=False)[1]
+            links_Mq = ca.simplify(made(links).energies(q)[0]) if tool else Mq - armature  # (this one: no 2nd Mq)
+            Mq = Mq + (self.mass_slot - 1) * links_Mq
+        free = {"allow_free": bool(self.slots)}  # (the functions hold the slots' symbols)
         funs = plant_functions(n, q, qd, Mq, christoffel_matrix(Mq, q, qd), _diagonal(self.Fv),
-                          ca.gradient(V, q), SX.eye(n), free=friction_symbols)  # fmt: skip
+                          ca.gradient(V, q), SX.eye(n), free=bool(self.slots))  # fmt: skip
         units = {"x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad"}
         quaternion = orientation == "quaternion"
         self.pose_signals = SignalInfo(
@@ -575,8 +608,9 @@ class Arm(ELPlant):
         y = SX.sym("y", n)
         zero = SX.zeros(n)
         Cy = 0.25 * (self.chain.rnea(q, qd + y, zero, gravity=False) - self.chain.rnea(q, qd - y, zero, gravity=False))
-        self._Cy = ca.Function("Cy", [q, qd, y], [Cy])
-        self._Ma = ca.Function("Ma", [q, y], [self.chain.rnea(q, zero, y, gravity=False) + SX(self.armature) * y])
+        self._Cy = ca.Function("Cy", [q, qd, y], [Cy], free)
+        self._Ma = ca.Function("Ma", [q, y], [self.chain.rnea(q, zero, y, gravity=False) + SX(self.armature) * y],
+                               free)  # fmt: skip
         frames = self.chain.frames(q)
         R, p = frames[-1]
         # the geometric Jacobian at the tool, [v; ω] = [Jv; Jω] q̇ in base axes (Jω: the joints'
@@ -603,6 +637,17 @@ class Arm(ELPlant):
         self._jac = ca.Function("jacobian", [q], [J])
         self._jac_dot = ca.Function("jacobian_dot", [q, qd], [ca.jtimes(J, q, qd)])
         self._frames = ca.Function("frames", [q], [ca.horzcat(*(pp for _, pp in frames))])
+
+    @property
+    def slots(self) -> dict[str, SX]:
+        """The symbols that stand for numbers a loop gives as parameters, by slot name:
+        ``friction`` (``friction_symbols``) and ``inertia_scale`` (``mass_symbols``)."""
+        named = {"friction": self.friction_slot, "inertia_scale": self.mass_slot}
+        return {k: v for k, v in named.items() if v is not None}
+
+    def _validate_inertia(self) -> None:
+        if self.mass_slot is None:  # (symbolic masses: checked where the arm is built with numbers)
+            super()._validate_inertia()
 
     @property
     def effort_limits(self) -> tuple[float, ...]:
@@ -760,21 +805,21 @@ class OperationalSpace(ELPlant):
         Jdot = arm.jacobian_dot(q, qd)
         Cq = Jsharp.T @ arm.C(q, qd) @ Jsharp - Mx @ Jdot @ Jsharp - 0.5 * lam2_dot * (Mx @ Mx)
         Cx = ca.substitute(Cq, qd, Jsharp @ xd)  # the matrix C(q, ẋ): along the model's own q̇ = J# ẋ
-        free = arm.friction_slot is not None  # (D holds the friction's symbols)
+        free = {"allow_free": bool(arm.slots)}  # (the arm's slots' symbols)
         funs = plant_functions(n, q, xd, Mx, Cx, Jsharp.T @ _diagonal(arm.Fv) @ Jsharp, Jsharp.T @ arm.g(q), J,
-                               free=free)  # fmt: skip
+                               free=bool(arm.slots))  # fmt: skip
         super().__init__(f"{arm.name}-operational", **funs, christoffel=False, signals=arm.pose_signals,
                          envelope=arm.envelope, source=arm.source)  # fmt: skip
         z = Jsharp @ y
         c_y = Jsharp.T @ arm.coriolis_times(q, qd, z) - mx_times(Jdot @ z) - 0.5 * lam2_dot * mx_times(mx_times(y))
         self._products = {
-            "inertia_times": ca.Function("Mx_a", [q, y], [mx_times(y)]),
-            "coriolis_times": ca.Function("Cx_y", [q, xd, y], [ca.substitute(c_y, qd, Jsharp @ xd)]),
-            "coriolis_times_joint": ca.Function("Cx_y_q", [q, qd, y], [c_y]),
-            "damping_times": ca.Function("Dx_y", [q, xd, y], [Jsharp.T @ (SX(arm.Fv) * z)], {"allow_free": free}),
-            "inertia_solve": ca.Function("Mx_inv_b", [q, y], [J @ arm.inertia_solve(q, J.T @ y) + lam2 * y]),
+            "inertia_times": ca.Function("Mx_a", [q, y], [mx_times(y)], free),
+            "coriolis_times": ca.Function("Cx_y", [q, xd, y], [ca.substitute(c_y, qd, Jsharp @ xd)], free),
+            "coriolis_times_joint": ca.Function("Cx_y_q", [q, qd, y], [c_y], free),
+            "damping_times": ca.Function("Dx_y", [q, xd, y], [Jsharp.T @ (SX(arm.Fv) * z)], free),
+            "inertia_solve": ca.Function("Mx_inv_b", [q, y], [J @ arm.inertia_solve(q, J.T @ y) + lam2 * y], free),
         }  # fmt: skip
-        self._coriolis_joint = ca.Function("Cx_q", [q, qd], [Cq])
+        self._coriolis_joint = ca.Function("Cx_q", [q, qd], [Cq], free)
         if arm.orientation == "quaternion":  # the pose [p; q] (rotations: the orientation error)
             a, b, e = SX.sym("a", 7), SX.sym("b", 7), SX.sym("e", 6)
             self._pose_ops = {
@@ -785,8 +830,8 @@ class OperationalSpace(ELPlant):
                 "pose_rate": ca.Function("pose_rate", [a, e], [ca.vertcat(e[:3], rotations.rate(a[3:], e[3:]))]),
             }  # fmt: skip
         self._lam2 = ca.Function("lam2", [q], [lam2])
-        self._jsharp = ca.Function("Jsharp", [q], [Jsharp])
-        self._qdot = ca.Function("qdot", [q, xd], [Jsharp @ xd])
+        self._jsharp = ca.Function("Jsharp", [q], [Jsharp], free)  # (Mq's in the damped band)
+        self._qdot = ca.Function("qdot", [q, xd], [Jsharp @ xd], free)
 
     @property
     def pose_size(self) -> int:

@@ -197,8 +197,9 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
     smoothing unless it compensates them (Remark 2: they are not part of its ``D``). A leader's
     plant is both (``"both"``). The friction coefficients of a follower's plant and control
     model that are a packaged arm of :data:`SLOTTED_DOFS` joints or more are not structure but a
-    parameter slot (:func:`friction_numbers`; the key ends in ``#friction=slot``): its cases with
-    and without friction are one compiled loop. ``tests/sim/test_structure.py`` holds this to
+    parameter slot (:func:`friction_numbers`), and so is its ``inertia_scale`` (the key ends in
+    :data:`SLOTS`): its cases with and without friction or a model error of its masses are one
+    compiled loop. ``tests/sim/test_structure.py`` holds this to
     the assembled loops: the key changes exactly when the loop does."""
     data, slot = cfg.model_dump(mode="json"), slotted(cfg, role)
     if cfg.is_arm:
@@ -215,7 +216,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
         if cfg.singular_threshold == 0 or role == "simulated":
             drop("singular_damping", "singular_threshold")
         if slot:  # (compensation: always built, by a slot of 0 when off)
-            drop("friction_viscous", "friction_static", "compensate_static_friction")
+            drop("friction_viscous", "friction_static", "compensate_static_friction", "inertia_scale")
         outputs = cfg.outputs or (("x", "z") if cfg.model == "planar2" else OUTPUTS)
         if not {"roll", "pitch", "yaw"} & set(outputs):
             data["orientation_offset"] = None
@@ -223,7 +224,7 @@ def plant_key(cfg: PlantConfig, role: str = "both") -> str:
         del data["orientation"]
     key = json.dumps(data, sort_keys=True)
     if slot:
-        key += FRICTION_SLOT
+        key += SLOTS
     if cfg.custom:
         key += f"#source={_custom_digest(cfg)}"
     if cfg.model == "urdf":
@@ -245,17 +246,18 @@ def _friction(cfg: PlantConfig) -> tuple:
                  for k in ("friction_viscous", "friction_static"))  # fmt: skip
 
 
-FRICTION_SLOT = "#friction=slot"
+SLOTS = "#slots=friction,inertia_scale"
 # The arms whose loops hold some numbers that could be structure as parameters (their friction
-# here; their clip and leader noise, elsync.sim.resolve.always_built), so that the cases that
-# differ by them share one compile: where compiling costs far more than the terms add to a run.
-# A Puma's loop is 5 s of gcc and the terms 1-3 % of its step; a planar arm's compiles in about
-# a second and they were 15 % of its step (a ship's: 0.4 s).
+# and the scale of their masses here; their clip and leader noise, elsync.sim.resolve.always_built),
+# so that the cases that differ by them share one compile: where compiling costs far more than
+# the terms add to a run.
+# A Puma's loop is 5 s of gcc, the friction's terms 1-3 % of its step and the masses' scale 4-6 %
+# of a run; a planar arm's compiles in about a second and they were 15 % of its step (a ship's: 0.4 s).
 SLOTTED_DOFS = 6
 
 
 def slotted(cfg: PlantConfig, role: str) -> bool:
-    """Whether a plant table's friction is a parameter slot in the ``role`` (:func:`plant_key`)."""
+    """Whether a plant table's friction and inertia scale are parameter slots in the ``role`` (:func:`plant_key`)."""
     return (role in ("simulated", "control") and cfg.is_arm and not cfg.custom
             and plant_dofs(cfg) >= SLOTTED_DOFS)  # fmt: skip
 
@@ -278,7 +280,8 @@ def _make_plant(key: str) -> ELPlant:
     if not cfg.is_arm:
         return cybership2(inertia_scale=cfg.inertia_scale, damping=cfg.damping)
     opts = {"payload": cfg.payload, "mass_scale": cfg.inertia_scale, "friction": _friction(cfg),
-            "friction_smoothing": cfg.friction_smoothing, "friction_symbols": FRICTION_SLOT in key,
+            "friction_smoothing": cfg.friction_smoothing, "friction_symbols": SLOTS in key,
+            "mass_symbols": SLOTS in key,
             "damping": SingularityDamping(cfg.singular_damping, cfg.singular_threshold)}  # fmt: skip
     if cfg.orientation_offset is not None:
         opts["orientation_offset"] = tuple(cfg.orientation_offset)

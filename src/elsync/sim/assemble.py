@@ -120,8 +120,8 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
     extra, disturbance_signals = disturbances.build(f, ctx, n, plat)
     tau_s = SX.sym(own + "tau", n)  # the plants see τ as an input: held over a step when sampled
     dx, dv = plant.forward(x, v, tau_s, **extra)
-    if (slot := getattr(plant, "friction_slot", None)) is not None:  # an arm's friction: a slot (plant_key)
-        dv = ca.substitute(dv, slot, ctx.P.vector(pre + "plant.friction", 2 * n))
+    for name, slot in getattr(plant, "slots", {}).items():  # a large arm's friction and masses' scale (plant_key)
+        dv = ca.substitute(dv, slot, ctx.P.vector(pre + "plant." + name, slot.numel()))
     sep = ctx.P.scalar(pre + "follower.separation", shared=True) if f.controller.separation else None
     target = lead.output if sep is None else lead.output + separation_offset(lead.xm[2], sep)
     pose_units, pose_dims = pose_record(plat)

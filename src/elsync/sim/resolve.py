@@ -156,13 +156,15 @@ def leader_values(sc: Scenario) -> dict:
 
 def controller_values(sc: Scenario, view: FollowerView, prefix: str = "") -> dict:
     """The numbers of a controller's slots: its gains, separation, wave filter and limits, and an
-    arm's control-model friction (used where it is a slot, :func:`~elsync.plants.registry.slotted`)."""
+    arm's control-model friction and inertia scale (used where they are slots,
+    :func:`~elsync.plants.registry.slotted`)."""
     vals = {f"gains.{k}": v for k, v in view.gains.items()}
     limits = sc.limits_of(view.table.plant) if sc.saturation.enabled else ()  # (no slot without the clip)
     if not sc.saturation.enabled and always_built(sc)[0]:
         limits = (np.inf,) * sc.n
     if sc.is_arm:
         vals["control_model.friction"] = friction_numbers(view.control, sc.n, "control")
+        vals["control_model.inertia_scale"] = view.control.inertia_scale
     vals.update({"follower.separation": view.table.separation, "saturation.limits": limits,
                  "wave_filter.omega": sc.wave_filter.omega, "wave_filter.zeta": sc.wave_filter.zeta})  # fmt: skip
     return {prefix + k: v for k, v in vals.items()}
@@ -181,6 +183,7 @@ def loop_values(sc: Scenario, scheme: str | None = None) -> dict:
         vals |= controller_values(sc, view, prefix)
         if sc.is_arm:
             vals[prefix + "plant.friction"] = friction_numbers(view.table.plant, sc.n, "simulated")
+            vals[prefix + "plant.inertia_scale"] = view.table.plant.inertia_scale
     d, n, k = sc.disturbances, sc.noise, sc.n
     vals.update({
         "current.bias": d.current.bias, "current.amplitude": d.current.amplitude,

@@ -6,7 +6,8 @@ measured position ``y_follower`` and velocity ``xdot``; an arm's joint angles ``
 ``qdot``, its pose and operational velocity following from them), nothing else. Slots (under
 ``prefix``): ``follower.separation`` (a nonzero separation), ``wave_filter.omega``, ``.zeta``,
 ``gains.<name>`` for the scheme's declared gains, ``saturation.limits``, an arm's
-``control_model.friction`` (its model's ``[Fv; Fs]``, :func:`~elsync.plants.registry.plant_key`).
+``control_model.friction`` (its model's ``[Fv; Fs]``) and ``control_model.inertia_scale``
+(:func:`~elsync.plants.registry.plant_key`).
 States: the scheme's,
 then the wave filter's. Produces the actuator force (native: a ship's body frame, an arm's joint
 torques) before and after saturation, the states' derivatives and their value one sample on,
@@ -44,8 +45,9 @@ class Controller:
     time); ``state_next``: their value one sample on with the inputs held (an RK4 step of
     ``state_dot``, a discrete scheme's own update); ``initial``: the states at t = 0 from the
     first measurements (the filters on them, at rest). ``platform``: the control model as the
-    loop builds it (an arm of six joints or more holds its friction as symbols, which these
-    expressions have as the slot ``control_model.friction``: evaluate it symbolically only)."""
+    loop builds it (an arm of six joints or more holds its friction and its masses' scale as
+    symbols, which these expressions have as the slots ``control_model.friction`` and
+    ``control_model.inertia_scale``: evaluate it symbolically only)."""
 
     config: ControllerStructure
     scheme: schemes.Scheme
@@ -142,9 +144,9 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
     outputs = {"tau": tau, "tau_command": tau_cmd, "state_dot": state_dot, "state_next": state_next,
                "initial": ca.vertcat(*(init[s] for s in names)), "position_estimate": out.leader_position_estimate,
                "velocity_estimate": out.leader_velocity_estimate}  # fmt: skip
-    if slot is not None:
-        friction = P.vector(prefix + "control_model.friction", 2 * n)
-        outputs = {k: ca.substitute(e, slot, friction) for k, e in outputs.items()}
+    for name, symbol in getattr(control.plant, "slots", {}).items():  # (a large arm's friction, masses' scale)
+        value = P.vector(prefix + "control_model." + name, symbol.numel())
+        outputs = {k: ca.substitute(e, symbol, value) for k, e in outputs.items()}
     return Controller(
         config=cfg, scheme=scheme, platform=control, inputs=(u_ym, *own), input_names=("y_leader", *own_names),
         states=tuple((s, sizes.get(s, n)) for s in names), state=state, state_by_name=by_name, target=u_target,
