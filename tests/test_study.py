@@ -565,6 +565,97 @@ def test_the_study_s_findings_run_on_processes_forked_from_it_and_shut_down_afte
             pool.submit(os.getpid)
 
 
+def test_the_study_s_findings_go_on_beside_what_it_does_next_and_can_be_stopped(tmp_path, monkeypatch):
+    """``_begin_findings`` returns at once, the findings going on on a thread of this process
+    on two processes it forked (the study runs its arms meanwhile); ``result()`` waits for their
+    answer; ``cancel()`` ends findings that are still running (their processes shut down)."""
+    import threading
+    import time
+    from concurrent.futures import ProcessPoolExecutor
+
+    from elsync import findings, job
+
+    release, began, pools = threading.Event(), [], []
+
+    def fake(samples, seeds, out, workers=2, progress=None, pool=None):
+        assert isinstance(pool, ProcessPoolExecutor) and pool.submit(os.getppid).result() == os.getpid()
+        assert threading.current_thread() is not threading.main_thread()
+        pools.append(pool)
+        began.append(samples)
+        if samples == 2:
+            release.wait(60)
+            return {"findings": {"n": samples}}
+        while True:  # (until its processes are shut down: the next task is refused)
+            pool.submit(time.sleep, 0.05).result()
+
+    monkeypatch.setattr(findings, "findings", fake)
+    told = []
+    begun = job._begin_findings(tmp_path, 2, None, 1, told.append)
+    deadline = time.monotonic() + 60
+    while not began:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    assert not told  # (returned while the findings wait)
+    release.set()
+    assert begun.result() == {"findings": {"n": 2}} and told == ["findings: 2 gain pairs"]
+    running = job._begin_findings(tmp_path, 3, None, 1, None)
+    while len(began) < 2:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    running.cancel()
+    with pytest.raises(RuntimeError, match="shutdown"):
+        running.future.result(timeout=60)
+    for pool in pools:
+        with pytest.raises(RuntimeError, match="shutdown"):
+            pool.submit(os.getpid)
+    assert job._begin_findings(tmp_path, 0, None, 1, None).result() is None
+
+
+def test_the_arms_figures_are_submitted_as_their_runs_end(monkeypatch, tmp_path):
+    """One arm's cases run before the other's, and each figure goes to the helpers once the
+    runs it draws are over (the planar arm's while the Puma's run), once; the records come back
+    in the section's order; the saturation and orientation figures only with both schemes' runs."""
+    from elsync.report import robot as robot_report
+    from elsync.study import robot
+
+    ran = []
+
+    def fake_run(out, sc, scheme, seed, pool, writes, extra=None):
+        ran.append(sc.name)
+        return (None, None) if (sc.name, scheme) == ("robot/puma-saturation", "kinematic") else \
+            (f"{sc.name}:{scheme}", {"scenario": sc.name, "scheme": scheme, "seed": seed})
+
+    monkeypatch.setattr(robot, "record_run", fake_run)
+    monkeypatch.setattr(robot, "record_metrics", lambda out, sc, scheme, seed, whole=False: {
+        "scenario": sc.name, "scheme": scheme, "seed": seed})
+
+    class Pool:
+        def __init__(self):
+            self.sent = []
+
+        def submit(self, fn, runs, *args):
+            self.sent.append((args[-1].stem, sorted(runs)))
+            return args[-1].stem
+
+    pool, submitted, when = Pool(), {}, []
+
+    def ready(first, done):
+        new = robot_report.write_figures(first, tmp_path, pool, robot.ARMS, done, submitted)
+        submitted.update(new)
+        when.extend((name, len(done)) for name in new)
+
+    records, first = robot.run_robots(tmp_path, 2, pool, [], None, robot.ARMS, ready)
+    submitted |= robot_report.write_figures(first, tmp_path, pool, robot.ARMS, None, submitted)
+    planar = [c.scenario for c in robot.cases(("planar",))]
+    assert dict.fromkeys(ran) == dict.fromkeys(planar + [c.scenario for c in robot.cases(("puma",))])
+    order = [c.scenario for c in robot.cases()]
+    assert [r["scenario"] for r in records] == sorted((r["scenario"] for r in records), key=order.index)
+    assert dict(when) == {"robot_planar": len(planar), "robot_singular": len(planar),
+                          "robot_puma": len(order), "robot_orientation": len(order)}  # fmt: skip
+    assert [name for name, _ in pool.sent].count("robot_planar") == 1 and "robot_saturation" not in submitted
+    assert dict(pool.sent)["robot_planar"] == sorted(k for k in first if k[0] in planar)
+
+
 def test_a_helper_process_ends_with_the_study_that_forked_it(tmp_path):
     """A study killed outright (SIGKILL: nothing of it runs after) takes its helper processes
     with it, on Linux: they do not live on holding a copy of its memory."""

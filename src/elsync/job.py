@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -88,7 +89,7 @@ def run_study(
     two_sided = _two_sided(out, overrides, pool, writes)
     if progress:
         progress(f"{TWO_SIDED} seed 0")
-    figures = {}
+    figures, robot_figures, begun = {}, {}, _Answer(None)
     try:
         # the ships' figures drawn now, by the helpers, while this process runs the rest: the
         # figures were the longest phase, and the helpers idle during the runs
@@ -108,26 +109,33 @@ def run_study(
                     if progress:
                         progress(f"{name} {scheme} seed {seed}")
         beside = _theorem4(out, seeds, progress, overrides)
-        robot_records, robot_first = robot.run_robots(out, seeds, pool, writes, progress, arms)
+        # the findings begun now, beside the arms' runs (which do not take both cores to their end)
+        begun = _begin_findings(out, findings_samples, earlier, min(seeds, 2), progress, status)
+        robot_records, robot_first = robot.run_robots(
+            out, seeds, pool, writes, progress, arms,
+            lambda first, done: robot_figures.update(robot_report.write_figures(first, out / "figures", pool, arms,
+                                                                                done, robot_figures)))  # fmt: skip
         records += robot_records
         summary = summarize(records)
         with atomic(out / "summary.csv") as tmp:
             summary.to_csv(tmp, index=False)
         write_text(out / "summary.md", summary_markdown(summary))
     except BaseException:  # (the runs' files already queued are still written; figures not begun are not)
-        for f in figures.values():
+        for f in (*figures.values(), *robot_figures.values()):
             f.cancel()
+        begun.cancel()
         raise
     with pool:
-        robot_figures = robot_report.write_figures(robot_first, out / "figures", pool, arms)
+        robot_figures |= robot_report.write_figures(robot_first, out / "figures", pool, arms, None, robot_figures)
         pending = [*figures.values(), *robot_figures.values(), *writes]
-        # the findings' runs while the helpers draw (the findings are on processes of their own,
-        # and this one mostly waits: the figures after the runs were 12 s of it, the findings 20 s)
+        # the findings' end while the helpers draw (they are on processes of their own, and this
+        # one mostly waits: the figures after the runs were 12 s of it, the findings 20 s)
         try:
-            gain_space = _findings(out, findings_samples, earlier, min(seeds, 2), progress, status)
+            gain_space = begun.result()
         except BaseException:  # (as above: the files queued are written, figures not begun are not)
             for f in (*figures.values(), *robot_figures.values()):
                 f.cancel()
+            begun.cancel()
             raise
         for done, _ in enumerate(as_completed(pending), 1):  # (a failed one is told apart below)
             if status:
@@ -189,36 +197,95 @@ def _findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, 
               ) -> dict | None:  # fmt: skip
     """The gain-space answer the report sets beside its verdicts: ``earlier``'s (a folder and
     its :func:`_earlier_findings`), or ``samples`` pairs drawn and run here (None: none asked for)."""
-    from concurrent.futures.process import BrokenProcessPool
+    return _begin_findings(out, samples, earlier, seeds, progress, status).result()
 
-    from elsync.findings import findings
+
+class _Answer:
+    """An answer already there, as a future's ``result()`` and ``cancel()``."""
+
+    def __init__(self, value) -> None:
+        self.value = value
+
+    def result(self):
+        return self.value
+
+    def cancel(self) -> None:
+        pass
+
+
+class _Findings:
+    """:func:`_findings` going on on a thread of this process, on two processes forked from it
+    now (with the closed loops loaded so far: the ships', all that the findings run); ``result()``
+    waits for the answer, ``cancel()`` stops it (the matches and runs not begun)."""
+
+    def __init__(self, samples: int, seeds: int, own: Path, progress, status) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        import scipy.optimize  # noqa: F401  (a match's brentq: imported once, here, not by each process)
+
+        self.samples, self.progress, self.status = samples, progress, status
+        self._ending = threading.Lock()  # (two shutdowns at once close its queues twice)
+        # forked here, on this thread, at their first task (not from the thread below, while this one runs)
+        self.pool = helper_pool(2)
+        self.pool.submit(int).result()
+        told = (lambda stage, i, n: status(f"findings over {samples} gain pairs: {stage} {i} of {n}")) if status \
+            else None
+        thread = ThreadPoolExecutor(1, thread_name_prefix="findings")
+        self.future = thread.submit(self._run, samples, seeds, own, told)
+        thread.shutdown(wait=False)
+
+    def _run(self, samples: int, seeds: int, own: Path, told) -> dict:
+        from concurrent.futures.process import BrokenProcessPool
+
+        from elsync.findings import findings
+
+        try:
+            return findings(samples, seeds, own, workers=2, progress=told, pool=self.pool)
+        except BrokenProcessPool:  # (one was killed: out of memory, a signal) the rest on a cluster, from disk
+            if self.status:
+                self.status("findings: a helper process died; going on with a Dask cluster from what is on disk")
+            return findings(samples, seeds, own, workers=2, progress=told)
+        finally:
+            self._end()
+
+    def _end(self) -> None:
+        with self._ending:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+
+    def result(self) -> dict:
+        answer = self.future.result()
+        if self.progress:
+            self.progress(f"findings: {self.samples} gain pairs")
+        return answer
+
+    def cancel(self) -> None:
+        self._end()  # (its thread's next task is then refused: it ends)
+        try:
+            self.future.exception()
+        except BaseException:  # (cancelled: nothing more to say of it)
+            pass
+
+
+def _begin_findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, seeds: int,
+                    progress: Callable[[str], None] | None, status: Callable[[str], None] | None = None,
+                    ) -> _Findings | _Answer:  # fmt: skip
+    """:func:`_findings`'s answer to come: begun now where it is to be run (the rest of the
+    study goes on meanwhile: a core was idle while the arms' runs ended, and at the findings' end)."""
     from elsync.sim.compile import package_digest
 
     if earlier is not None:
         if progress:
             progress(f"findings: read from {earlier[0]}")
-        return earlier[1]
+        return _Answer(earlier[1])
     if samples <= 0:
-        return None
+        return _Answer(None)
     own = out / "findings"
     done = read_record(own / "findings.json")
     if done is not None and done.get("package") != package_digest():  # the study's own folder: redone
         shutil.rmtree(own)
-    told = (lambda stage, i, n: status(f"findings over {samples} gain pairs: {stage} {i} of {n}")) if status else None
-    # on two processes forked from this one at their first task, which then have every loop of
-    # the study loaded (a Dask cluster's workers started, imported and loaded them again: 5 s of CPU)
-    pool = helper_pool(2)
-    try:
-        answer = findings(samples, seeds, own, workers=2, progress=told, pool=pool)
-    except BrokenProcessPool:  # (one was killed: out of memory, a signal) the rest on a cluster, from what is on disk
-        if status:
-            status("findings: a helper process died; going on with a Dask cluster from what is on disk")
-        answer = findings(samples, seeds, own, workers=2, progress=told)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    if progress:
-        progress(f"findings: {samples} gain pairs")
-    return answer
+    # on two processes of its own forked from this one, which have the study's loops loaded (a
+    # Dask cluster's workers started, imported and loaded them again: 5 s of CPU)
+    return _Findings(samples, seeds, own, progress, status)
 
 
 def _result(future):

@@ -171,22 +171,30 @@ def saturation_figure(first: dict, path: Path, scenario: str = "robot/puma-satur
     return save_figure(fig, path)
 
 
-def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS) -> dict:
+def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS, done: set[str] | None = None,
+                  submitted: dict | None = None) -> dict:  # fmt: skip
     """The section's figures, each rendered by ``pool`` (a ``concurrent.futures`` executor):
     futures of their paths by figure name. Each is sent the runs it draws, no more (a Puma
-    run's dataset is 30 MB: all of them to every figure was 2 GB pickled)."""
+    run's dataset is 30 MB: all of them to every figure was 2 GB pickled). ``done``: the
+    scenarios whose runs are over (None: every one), the figures of which alone are submitted
+    now (the rest of the section still running); ``submitted``: those submitted before, not again."""
     def of(*scenarios: str) -> dict:
         return {k: ds for k, ds in first.items() if k[0] in scenarios}
 
-    out = {f"robot_{arm}": pool.submit(arm_figure, of(*(c.scenario for c in cases((arm,)))), arm,
-                                       folder / f"robot_{arm}.png") for arm in arms}  # fmt: skip
+    figures = {f"robot_{arm}": (arm_figure, tuple(c.scenario for c in cases((arm,))), (arm,)) for arm in arms}
     if "planar" in arms:
-        out["robot_singular"] = pool.submit(singular_figure, of("robot/planar-singular"), folder / "robot_singular.png")
-    if "puma" in arms and all(("robot/puma-saturation", s) in first for s in SCHEMES):
-        out["robot_saturation"] = pool.submit(saturation_figure, of("robot/puma-saturation"),
-                                              folder / "robot_saturation.png")  # fmt: skip
-    if "puma" in arms and all((name, s) in first for name in TURNING for s in SCHEMES):
-        out["robot_orientation"] = pool.submit(orientation_figure, of(*TURNING), folder / "robot_orientation.png")
+        figures["robot_singular"] = (singular_figure, ("robot/planar-singular",), ())
+    if "puma" in arms:
+        figures["robot_saturation"] = (saturation_figure, ("robot/puma-saturation",), ())
+        figures["robot_orientation"] = (orientation_figure, TURNING, ())
+    whole = {"robot_saturation", "robot_orientation"}  # (drawn only with every one of their runs)
+    out = {}
+    for name, (draw, scenarios, extra) in figures.items():
+        if name in (submitted or {}) or (done is not None and not set(scenarios) <= done):
+            continue
+        if name in whole and not all((c, s) in first for c in scenarios for s in SCHEMES):
+            continue
+        out[name] = pool.submit(draw, of(*scenarios), *extra, folder / f"{name}.png")
     return out
 
 

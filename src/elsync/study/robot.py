@@ -81,12 +81,16 @@ def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
 
 
 def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[str], None] | None = None,
-               arms: tuple[str, ...] = ARMS) -> tuple[list[dict], dict]:  # fmt: skip
+               arms: tuple[str, ...] = ARMS, ready: Callable[[dict, set[str]], None] | None = None,
+               ) -> tuple[list[dict], dict]:  # fmt: skip
     """Every robot case of ``arms`` for both schemes, the noise cases over ``min(seeds,
     MAX_SEEDS)`` seeds: ``runs/…/result.nc`` of seed 0 (written by ``pool``) and every
-    ``metrics.json``; returns the metric records and the seed-0 datasets."""
-    records, first = [], {}
-    for case in cases(arms):
+    ``metrics.json``; returns the metric records (in the order of ``CASES``) and the seed-0
+    datasets. One arm's cases run before the next's, and after each case ``ready(datasets so
+    far, scenarios done)`` (the figures of an arm's cases drawn while the other's run)."""
+    records, first, done = [], {}, set()
+    order = {c.scenario: i for i, c in enumerate(cases(arms))}
+    for case in sorted(cases(arms), key=lambda c: ARMS.index(c.scenario.split("/")[1].split("-")[0])):
         sc = load_scenario(case.scenario)
         for scheme in SCHEMES:
             for seed in range(min(seeds, MAX_SEEDS) if case.random else 1):
@@ -101,7 +105,10 @@ def run_robots(out: Path, seeds: int, pool, writes: list, progress: Callable[[st
                     records.append(m)
                 if progress:
                     progress(f"{case.scenario} {scheme} seed {seed}")
-    return records, first
+        done.add(case.scenario)
+        if ready:
+            ready(first, done)
+    return sorted(records, key=lambda r: order[r["scenario"]]), first
 
 
 # ---- the report's section -------------------------------------------------------------------
