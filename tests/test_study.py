@@ -567,11 +567,12 @@ def test_the_study_s_findings_run_on_processes_forked_from_it_and_shut_down_afte
 
 def test_the_study_s_findings_go_on_beside_what_it_does_next_and_can_be_stopped(tmp_path, monkeypatch):
     """``_begin_findings`` returns at once, the findings going on on a thread of this process
-    on two processes it forked (the study runs its arms meanwhile); ``result()`` waits for their
-    answer; ``cancel()`` ends findings that are still running (their processes shut down)."""
+    on two processes it forked (the study runs its arms meanwhile, its status not interleaved
+    with theirs: theirs shown once ``result()`` waits for their answer); ``cancel()`` ends
+    findings that are still running (their processes shut down)."""
     import threading
     import time
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import CancelledError, ProcessPoolExecutor
 
     from elsync import findings, job
 
@@ -581,6 +582,8 @@ def test_the_study_s_findings_go_on_beside_what_it_does_next_and_can_be_stopped(
         assert isinstance(pool, ProcessPoolExecutor) and pool.submit(os.getppid).result() == os.getpid()
         assert threading.current_thread() is not threading.main_thread()
         pools.append(pool)
+        if progress:
+            progress("matching", 1, samples)
         began.append(samples)
         if samples == 2:
             release.wait(60)
@@ -589,22 +592,24 @@ def test_the_study_s_findings_go_on_beside_what_it_does_next_and_can_be_stopped(
             pool.submit(time.sleep, 0.05).result()
 
     monkeypatch.setattr(findings, "findings", fake)
-    told = []
-    begun = job._begin_findings(tmp_path, 2, None, 1, told.append)
+    told, statuses = [], []
+    begun = job._begin_findings(tmp_path, 2, None, 1, told.append, statuses.append)
     deadline = time.monotonic() + 60
     while not began:
         assert time.monotonic() < deadline
         time.sleep(0.01)
-    assert not told  # (returned while the findings wait)
+    assert not told and not statuses  # (returned while the findings wait; their status kept back)
     release.set()
     assert begun.result() == {"findings": {"n": 2}} and told == ["findings: 2 gain pairs"]
+    assert statuses == ["findings over 2 gain pairs: matching 1 of 2"]
     running = job._begin_findings(tmp_path, 3, None, 1, None)
     while len(began) < 2:
         assert time.monotonic() < deadline
         time.sleep(0.01)
     running.cancel()
-    with pytest.raises(RuntimeError, match="shutdown"):
-        running.future.result(timeout=60)
+    assert running.future.done()
+    with pytest.raises((RuntimeError, CancelledError)):  # (its next task refused, or cancelled queued)
+        running.future.result()
     for pool in pools:
         with pytest.raises(RuntimeError, match="shutdown"):
             pool.submit(os.getpid)

@@ -126,11 +126,11 @@ def run_study(
         begun.cancel()
         raise
     with pool:
-        robot_figures |= robot_report.write_figures(robot_first, out / "figures", pool, arms, None, robot_figures)
-        pending = [*figures.values(), *robot_figures.values(), *writes]
         # the findings' end while the helpers draw (they are on processes of their own, and this
         # one mostly waits: the figures after the runs were 12 s of it, the findings 20 s)
         try:
+            robot_figures |= robot_report.write_figures(robot_first, out / "figures", pool, arms, None, robot_figures)
+            pending = [*figures.values(), *robot_figures.values(), *writes]
             gain_space = begun.result()
         except BaseException:  # (as above: the files queued are written, figures not begun are not)
             for f in (*figures.values(), *robot_figures.values()):
@@ -216,54 +216,72 @@ class _Answer:
 class _Findings:
     """:func:`_findings` going on on a thread of this process, on two processes forked from it
     now (with the closed loops loaded so far: the ships', all that the findings run); ``result()``
-    waits for the answer, ``cancel()`` stops it (the matches and runs not begun)."""
+    waits for the answer (their status shown from then on: before, the rest of the study's is),
+    ``cancel()`` stops it (the matches and runs not begun)."""
 
     def __init__(self, samples: int, seeds: int, own: Path, progress, status) -> None:
-        from concurrent.futures import ThreadPoolExecutor
+        from concurrent.futures import Future
 
         import scipy.optimize  # noqa: F401  (a match's brentq: imported once, here, not by each process)
 
         self.samples, self.progress, self.status = samples, progress, status
-        self._ending = threading.Lock()  # (two shutdowns at once close its queues twice)
+        self.told, self.shown, self.on_cluster = None, False, False
+        self._ending, self._stop = threading.Lock(), threading.Event()  # (two shutdowns at once close its queues twice)
         # forked here, on this thread, at their first task (not from the thread below, while this one runs)
         self.pool = helper_pool(2)
         self.pool.submit(int).result()
-        told = (lambda stage, i, n: status(f"findings over {samples} gain pairs: {stage} {i} of {n}")) if status \
-            else None
-        thread = ThreadPoolExecutor(1, thread_name_prefix="findings")
-        self.future = thread.submit(self._run, samples, seeds, own, told)
-        thread.shutdown(wait=False)
+        self.future: Future = Future()
+        # a daemon: findings gone on to a Dask cluster (a helper died) cannot be stopped, and do not hold the exit
+        threading.Thread(target=self._work, args=(seeds, own), name="findings", daemon=True).start()
 
-    def _run(self, samples: int, seeds: int, own: Path, told) -> dict:
+    def _tell(self, stage: str, i: int, n: int) -> None:
+        self.told = f"findings over {self.samples} gain pairs: {stage} {i} of {n}"
+        if self.shown and self.status:
+            self.status(self.told)
+
+    def _work(self, seeds: int, own: Path) -> None:
         from concurrent.futures.process import BrokenProcessPool
 
         from elsync.findings import findings
 
+        self.future.set_running_or_notify_cancel()
         try:
-            return findings(samples, seeds, own, workers=2, progress=told, pool=self.pool)
-        except BrokenProcessPool:  # (one was killed: out of memory, a signal) the rest on a cluster, from disk
-            if self.status:
-                self.status("findings: a helper process died; going on with a Dask cluster from what is on disk")
-            return findings(samples, seeds, own, workers=2, progress=told)
-        finally:
-            self._end()
+            try:
+                answer = findings(self.samples, seeds, own, workers=2, progress=self._tell, pool=self.pool)
+            except BrokenProcessPool:  # (one was killed: out of memory, a signal) the rest on a cluster, from disk
+                if self._stop.is_set():
+                    raise
+                self.on_cluster = True
+                if self.status:
+                    self.status("findings: a helper process died; going on with a Dask cluster from what is on disk")
+                answer = findings(self.samples, seeds, own, workers=2, progress=self._tell)
+            finally:
+                self._end()
+        except BaseException as exc:  # (raised where the answer is asked for)
+            self.future.set_exception(exc)
+        else:
+            self.future.set_result(answer)
 
     def _end(self) -> None:
         with self._ending:
             self.pool.shutdown(wait=True, cancel_futures=True)
 
     def result(self) -> dict:
+        self.shown = True
+        if self.told and self.status:
+            self.status(self.told)
         answer = self.future.result()
         if self.progress:
             self.progress(f"findings: {self.samples} gain pairs")
         return answer
 
     def cancel(self) -> None:
-        self._end()  # (its thread's next task is then refused: it ends)
-        try:
-            self.future.exception()
-        except BaseException:  # (cancelled: nothing more to say of it)
-            pass
+        from concurrent.futures import wait
+
+        self._stop.set()
+        self._end()  # (its thread's next task is then refused: it ends, unless gone on to a cluster)
+        if not self.on_cluster:
+            wait([self.future])
 
 
 def _begin_findings(out: Path, samples: int, earlier: tuple[str | Path, dict] | None, seeds: int,

@@ -336,7 +336,8 @@ def test_an_arm_whose_masses_scale_is_a_symbol_is_the_arm_of_that_scale(payload)
     """``mass_symbols``: at a scale of 1 every matrix and product a loop uses is the arm's own to
     the last bit (what lets the Puma's nominal and model-error cases share one compiled loop);
     at 1.3 it is the arm built with ``mass_scale=1.3`` (the links scaled, not the payload nor the
-    armature) up to the rounding of Mq, which ``ca.simplify`` folds differently with symbols."""
+    armature) up to rounding: Mq's, which ``ca.simplify`` folds otherwise with symbols, and the
+    inertias' (scaled after their rotation, ``s R I Rᵀ``)."""
     symbolic = puma560(mass_symbols=True, payload=payload)
     s = symbolic.mass_slot
     assert set(symbolic.slots) == {"inertia_scale"}

@@ -521,7 +521,7 @@ class Arm(ELPlant):
     :attr:`mass_slot` (after ``mass_scale``; not the payload nor the armature), so that its arms
     with and without a model error of that kind are one loop: a scale of 1 gives the numbers of
     the arm built with numbers to the last bit, another scale those of the arm built with that
-    ``mass_scale`` up to the rounding of ``Mq``."""
+    ``mass_scale`` up to rounding (of ``Mq``, and of the inertias, scaled after their rotation)."""
 
     def __init__(
         self, name: str, chain: Chain, *, outputs: Sequence[str] = OUTPUTS,
