@@ -572,9 +572,11 @@ def test_the_study_s_findings_go_on_beside_what_it_does_next_and_can_be_stopped(
     findings that are still running (their processes shut down)."""
     import threading
     import time
-    from concurrent.futures import CancelledError, ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     from elsync import findings, job
+    from elsync.sweeps import _Completed
 
     release, began, pools = threading.Event(), [], []
 
@@ -588,8 +590,11 @@ def test_the_study_s_findings_go_on_beside_what_it_does_next_and_can_be_stopped(
         if samples == 2:
             release.wait(60)
             return {"findings": {"n": samples}}
-        while True:  # (until its processes are shut down: the next task is refused)
-            pool.submit(time.sleep, 0.05).result()
+        running = _Completed()  # (as run_tasks waits: more tasks than processes, the first that ends)
+        for _ in range(6):
+            running.add(pool.submit(time.sleep, 30))
+        for future in running:
+            future.result()
 
     monkeypatch.setattr(findings, "findings", fake)
     told, statuses = [], []
@@ -606,12 +611,14 @@ def test_the_study_s_findings_go_on_beside_what_it_does_next_and_can_be_stopped(
     while len(began) < 2:
         assert time.monotonic() < deadline
         time.sleep(0.01)
-    running.cancel()
-    assert running.future.done()
-    with pytest.raises((RuntimeError, CancelledError)):  # (its next task refused, or cancelled queued)
+    stopping = threading.Thread(target=running.cancel, daemon=True)
+    stopping.start()
+    stopping.join(60)  # (a shutdown that cancels the queued tasks left that wait waiting for ever)
+    assert not stopping.is_alive() and running.future.done()
+    with pytest.raises(BrokenProcessPool):  # (its processes ended: the tasks it waited for failed)
         running.future.result()
-    for pool in pools:
-        with pytest.raises(RuntimeError, match="shutdown"):
+    for pool in pools:  # (shut down, or broken: no task taken)
+        with pytest.raises(RuntimeError, match="shutdown|terminated abruptly"):
             pool.submit(os.getpid)
     assert job._begin_findings(tmp_path, 0, None, 1, None).result() is None
 

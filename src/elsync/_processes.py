@@ -53,3 +53,15 @@ def cores() -> int:
         return len(os.sched_getaffinity(0))
     except AttributeError:
         return os.cpu_count() or 1
+
+
+def stop_processes(pool: ProcessPoolExecutor) -> None:
+    """``pool``'s processes ended now, busy or not: their tasks are lost (the results they write
+    are atomic: none half-written) and every future not done fails with ``BrokenProcessPool``,
+    which ends a wait on them (the futures ``shutdown(cancel_futures=True)`` cancels are never
+    done for ``concurrent.futures.wait``: a thread waiting on them waits for ever)."""
+    if hasattr(pool, "terminate_workers"):  # (Python 3.14)
+        pool.terminate_workers()
+        return
+    for process in list((getattr(pool, "_processes", None) or {}).values()):  # (no public way before it)
+        process.terminate()

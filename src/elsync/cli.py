@@ -544,11 +544,9 @@ class _Drawer:
         if self.pool is None:
             return
         if self.pending is None:
-            if hasattr(self.pool, "terminate_workers"):  # (Python 3.14)
-                self.pool.terminate_workers()
-            else:  # (no public way before it to end a busy worker)
-                for process in list(getattr(self.pool, "_processes", {}).values()):
-                    process.terminate()
+            from elsync._processes import stop_processes
+
+            stop_processes(self.pool)
         self.pool.shutdown(wait=True, cancel_futures=True)
 
 

@@ -9,7 +9,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from elsync._files import atomic, read_record, write_json, write_text
-from elsync._processes import helper_pool
+from elsync._processes import helper_pool, stop_processes
 from elsync.analysis.metrics import follower_metrics
 from elsync.errors import ElsyncError, InputError
 from elsync.report import robot as robot_report
@@ -217,7 +217,7 @@ class _Findings:
     """:func:`_findings` going on on a thread of this process, on two processes forked from it
     now (with the closed loops loaded so far: the ships', all that the findings run); ``result()``
     waits for the answer (their status shown from then on: before, the rest of the study's is),
-    ``cancel()`` stops it (the matches and runs not begun)."""
+    ``cancel()`` stops it (its processes ended: what they ran is lost, the records on disk whole)."""
 
     def __init__(self, samples: int, seeds: int, own: Path, progress, status) -> None:
         from concurrent.futures import Future
@@ -279,7 +279,8 @@ class _Findings:
         from concurrent.futures import wait
 
         self._stop.set()
-        self._end()  # (its thread's next task is then refused: it ends, unless gone on to a cluster)
+        with self._ending:  # (its thread's waits on their tasks end: it ends, unless gone on to a cluster)
+            stop_processes(self.pool)
         if not self.on_cluster:
             wait([self.future])
 
