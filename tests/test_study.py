@@ -502,6 +502,31 @@ def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
     assert all(b[2] == "whole" for b in built if b[0].startswith("robot/"))
 
 
+def _slow_compile(job):
+    import time
+
+    time.sleep(1.0)  # (the interrupt meets few of them ended, on a loaded machine too)
+    return _fake_compile(job)
+
+
+def test_an_interrupted_precompile_begins_no_other_compile(tmp_path, monkeypatch):
+    """Ctrl-C while the study's loops compile: those begun end (their libraries whole), the
+    others are not begun (the interrupt waited for every loop of the study, 17 s from cold)."""
+    from elsync.study import paper
+
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(paper, "_compile_one", _slow_compile)
+
+    def interrupted(label):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        paper.precompile(arms=("planar",), status=interrupted)
+    built = (tmp_path / "jit" / "builds.txt").read_text().splitlines()
+    # (those running and those the pool had queued to its processes, which take more as they end)
+    assert 1 <= len(built) <= 10 < len(paper.study_loops(arms=("planar",)))
+
+
 def test_a_findings_folder_that_is_not_one_is_refused_before_anything_runs(tmp_path):
     from elsync.errors import InputError
 

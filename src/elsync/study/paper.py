@@ -144,10 +144,15 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
     libraries = []
     with helper_pool(workers) as pool:
         futures = [pool.submit(_compile_one, job) for job in jobs]
-        for done, future in enumerate(as_completed(futures), 1):
-            libraries.append(future.result())
-            if status:
-                status(f"building and compiling the closed loops (or loading them): {done} of {len(jobs)}")
+        try:
+            for done, future in enumerate(as_completed(futures), 1):
+                libraries.append(future.result())
+                if status:
+                    status(f"building and compiling the closed loops (or loading them): {done} of {len(jobs)}")
+        except BaseException:  # (an interrupt: the compiles begun end, their libraries whole; no other begins)
+            for future in futures:
+                future.cancel()
+            raise
     if all(libraries):  # (a loop left in the virtual machine, no compiler: tried again next time)
         write_json(marker, {"jobs": len(jobs), "libraries": sorted(p for ps in libraries for p in ps)})
 
