@@ -90,6 +90,10 @@ def run_study(
     if progress:
         progress(f"{TWO_SIDED} seed 0")
     figures, robot_figures, begun = {}, {}, _Answer(None)
+
+    def arms_figures(first: dict, done: set[str]) -> None:  # (after each arm's case: each figure once, its runs over)
+        robot_figures.update(robot_report.write_figures(first, out / "figures", pool, arms, done, robot_figures))
+
     try:
         # the ships' figures drawn now, by the helpers, while this process runs the rest: the
         # figures were the longest phase, and the helpers idle during the runs
@@ -111,10 +115,7 @@ def run_study(
         beside = _theorem4(out, seeds, progress, overrides)
         # the findings begun now, beside the arms' runs (which do not take both cores to their end)
         begun = _begin_findings(out, findings_samples, earlier, min(seeds, 2), progress, status)
-        robot_records, robot_first = robot.run_robots(
-            out, seeds, pool, writes, progress, arms,
-            lambda first, done: robot_figures.update(robot_report.write_figures(first, out / "figures", pool, arms,
-                                                                                done, robot_figures)))  # fmt: skip
+        robot_records, _ = robot.run_robots(out, seeds, pool, writes, progress, arms, arms_figures)
         records += robot_records
         summary = summarize(records)
         with atomic(out / "summary.csv") as tmp:
@@ -129,7 +130,6 @@ def run_study(
         # the findings' end while the helpers draw (they are on processes of their own, and this
         # one mostly waits: the figures after the runs were 12 s of it, the findings 20 s)
         try:
-            robot_figures |= robot_report.write_figures(robot_first, out / "figures", pool, arms, None, robot_figures)
             pending = [*figures.values(), *robot_figures.values(), *writes]
             gain_space = begun.result()
         except BaseException:  # (as above: the files queued are written, figures not begun are not)
