@@ -113,10 +113,13 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
     ctl = controller.build(f.controller, ctx, n, pre)
     measured = (y_m, x, v) if plat.arm else (y_m, y_f, xdot)
 
-    def measured_(expr: SX) -> SX:
-        return ca.substitute(expr, ca.vertcat(*ctl.inputs), ca.vertcat(*measured))
-
-    tau, tau_cmd = measured_(ctl.tau), measured_(ctl.tau_command)
+    # the controller's outputs at the measurements, in one substitution: one pass over their
+    # shared graph, and what they share (the model at the joints, the observer's errors) shared
+    # in the loop, not copied per output
+    damping = ctl.platform.model.damping_level(ctl.at) if plat.arm else SX(0, 1)
+    tau, tau_cmd, estimate, velocity_estimate, state_dot, state_next, damping = ca.substitute(
+        [ctl.tau, ctl.tau_command, ctl.position_estimate, ctl.velocity_estimate, ctl.state_dot, ctl.state_next,
+         damping], [ca.vertcat(*ctl.inputs)], [ca.vertcat(*measured)])  # fmt: skip
     extra, disturbance_signals = disturbances.build(f, ctx, n, plat)
     tau_s = SX.sym(own + "tau", n)  # the plants see τ as an input: held over a step when sampled
     dx, dv = plant.forward(x, v, tau_s, **extra)
@@ -129,7 +132,6 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
     # (a quaternion pose's rate is not its velocity: the leader's operational velocity itself)
     target_dot = ca.jtimes(target, lead.xm, lead.rhs[0]) if vector_pose else lead.velocity
     frame = "operational space" if plat.arm else "earth frame"
-    estimate = measured_(ctl.position_estimate)
     tau_frame, tau_dims = ("joint torques", ("joint",)) if plat.arm else ("body frame", ("dof",))
     rows = [
         record("leader_position_measured", pose_units,
@@ -144,7 +146,7 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
         record("leader_position_estimate", pose_units, "scheme's estimate of the leader position", estimate,
                pose_dims),
         record("leader_velocity_estimate", units.velocity_units, "scheme's estimate of the leader velocity",
-               measured_(ctl.velocity_estimate)),
+               velocity_estimate),
         record("tau", plant.signals.force_units, f"follower's commanded force after saturation, {tau_frame}",
                tau, tau_dims),
         record("tau_command", plant.signals.force_units,
@@ -154,7 +156,7 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
         rows += [
             (Signal("follower_joints", n, plant.signals.position_units, "follower joint angles", ("joint",)), x),
             (Signal("dls_lambda2", 1, "", "λ² of the follower model's damped mobility J Mq⁻¹ Jᵀ + λ² I", ()),
-             measured_(ctl.platform.model.damping_level(ctl.at))),
+             damping),
             (Signal("manipulability", 1, "", "|det J| of the follower", ()), ca.fabs(ca.det(plant.jacobian(x)))),
         ]  # fmt: skip
     if not vector_pose:  # the errors as the metrics take them, with the orientation's on SO(3)
@@ -182,8 +184,8 @@ def _follower(f: FollowerStructure, ctx: Context, lead: leader.Leader, lead_out:
     controller_states = [(own + s, size) for s, size in ctl.states]
     names = tuple(s for s, _ in states + controller_states)
     return _Follower(FollowerParts(f, ctl, names, None), states + controller_states, ca.vertcat(x, v),
-                     ca.vertcat(dx, dv), tau_s, tau, ctl.state, measured_(ctl.state_dot),
-                     measured_(ctl.state_next), measured, target, rows)  # fmt: skip
+                     ca.vertcat(dx, dv), tau_s, tau, ctl.state, state_dot, state_next,
+                     measured, target, rows)  # fmt: skip
 
 
 def build_loop(cfg: LoopStructure) -> LoopSpec:
@@ -209,25 +211,28 @@ def build_loop(cfg: LoopStructure) -> LoopSpec:
     rhs = ca.vertcat(ca.substitute(rhs_p, tau_s, tau), *(f.state_dot for f in fs))
     plants_next = rk4(rhs_p, t, Xp, cfg.dt)  # one RK4 step of the plants under a held τ
 
-    def resolve_(expr: SX) -> SX:
-        return ca.substitute(expr, lead_out, lead.output)
-
     view = LeadView(lead_out, lead.output, rhs, [expr for _, expr in signals])
-    signals = [(sig, resolve_(expr)) for sig, expr in signals]
-    rhs, tau = resolve_(rhs), resolve_(tau)
+    sampled = cfg.followers[0].controller.sampled  # (the scenario has every follower sampled or none)
+    # the leader's output resolved in everything at once (one pass over the shared graph)
+    resolved = iter(ca.substitute(
+        [rhs, tau, *(e for _, e in signals), *(e for f in fs for e in f.measured), *(f.target for f in fs),
+         *([ca.vertcat(*(f.state_next for f in fs))] if sampled else [])], [lead_out], [lead.output]))  # fmt: skip
+    rhs, tau = next(resolved), next(resolved)
+    signals = [(sig, next(resolved)) for sig, _ in signals]
+    measured = [[next(resolved) for _ in f.measured] for f in fs]
+    targets = [next(resolved) for _ in fs]
     step = held = None
-    if cfg.followers[0].controller.sampled:  # (the scenario has every follower sampled or none)
+    if sampled:
         # sampled-data controllers at the step rate: τ computed at t_k and held, the observer
         # advanced by its own RK4 step with the t_k measurements held (what elsync.deploy.Follower
         # does), the plants by RK4 under the held τ
-        obs_next_k = resolve_(ca.vertcat(*(f.state_next for f in fs)))
+        obs_next_k = next(resolved)
         step = ca.vertcat(ca.substitute(plants_next, tau_s, tau), obs_next_k)
         held = HeldStep(Xp, tau_s, rhs_p, tau, obs_next_k)
     W, P = ctx.W.symbol(), ctx.P.symbol()
-    for f in fs:
-        f.parts.measure = ca.Function(f"measure_{f.parts.config.index}", [t, X, W, P],
-                                      [resolve_(e) for e in f.measured])  # fmt: skip
-    plant_out = [resolve_(e) for f in fs for e in f.measured] + [resolve_(f.target) for f in fs]
+    for f, m in zip(fs, measured, strict=True):
+        f.parts.measure = ca.Function(f"measure_{f.parts.config.index}", [t, X, W, P], m)
+    plant_out = [e for m in measured for e in m] + targets
     return LoopSpec(
         name="coord_" + "_".join(f.controller.scheme for f in cfg.followers) + (
             "" if cfg.signals is None else "_subset"),

@@ -144,9 +144,10 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
     outputs = {"tau": tau, "tau_command": tau_cmd, "state_dot": state_dot, "state_next": state_next,
                "initial": ca.vertcat(*(init[s] for s in names)), "position_estimate": out.leader_position_estimate,
                "velocity_estimate": out.leader_velocity_estimate}  # fmt: skip
-    for name, symbol in getattr(control.plant, "slots", {}).items():  # (a large arm's friction, masses' scale)
-        value = P.vector(prefix + "control_model." + name, symbol.numel())
-        outputs = {k: ca.substitute(e, symbol, value) for k, e in outputs.items()}
+    slots = getattr(control.plant, "slots", {})  # (a large arm's friction, masses' scale)
+    if slots:  # (all outputs in one substitution: what they share stays shared)
+        values = [P.vector(prefix + "control_model." + name, symbol.numel()) for name, symbol in slots.items()]
+        outputs = dict(zip(outputs, ca.substitute(list(outputs.values()), list(slots.values()), values), strict=True))
     return Controller(
         config=cfg, scheme=scheme, platform=control, inputs=(u_ym, *own), input_names=("y_leader", *own_names),
         states=tuple((s, sizes.get(s, n)) for s in names), state=state, state_by_name=by_name, target=u_target,
