@@ -60,10 +60,38 @@ def test_forces_shade_the_limits_and_go_logarithmic_beyond_them(ships):
     assert sway.get_yscale() == "symlog"  # the kinematic command is tens of times the limit
     labels = [t.get_text() for t in sway.get_legend().get_texts()]
     peak = float(np.abs(per_dof(k, "tau_command").sel(dof="y")).max())
-    assert f"kinematic (peak {peak:.3g}, {peak / 1.5:.3g} × the limit)" in labels
+    assert f"kinematic (command peak {peak:.3g}, {peak / 1.5:.3g} × the limit)" in labels  # (none cut: no "given")
     assert "±1.5: the actuators' limits" in labels
+    assert sway.yaxis.get_major_formatter()(-10.0, 0) == "-10"  # plain numbers on the symlog scale
+    # each scheme its colour whatever the runs' order (kinematic first here), and the rougher
+    # force under the smoother (a noisy command hid the other)
+    lines = {line.get_label().split(" ")[0]: line for line in sway.get_lines() if "peak" in line.get_label()}
+    assert lines["dynamic"].get_color() == "C0" and lines["kinematic"].get_color() == "C1"
+    rough = {s: np.abs(np.diff(per_dof(ships[s], "tau").sel(dof="y").values)).sum() for s in ships}
+    lower, upper = sorted(rough, key=rough.get, reverse=True)
+    assert lines[lower].get_zorder() < lines[upper].get_zorder()
     plain = elsync.plot.forces(k)  # paper/nominal has no limits: nothing shaded, a linear scale
     assert all(ax.get_yscale() == "linear" and not ax.patches for ax in plain.axes)
+
+
+def test_a_legend_goes_to_the_corner_the_data_leave_free():
+    from matplotlib.figure import Figure
+
+    from elsync.report.figures import free_corner, run_colors
+
+    ax = Figure().subplots()
+    x = np.linspace(0, 10, 200)
+    ax.set(xlim=(0, 10), ylim=(-1, 1))
+    upper = (x, 0.8 + 0.1 * np.sin(x))  # along the top
+    assert free_corner(ax, [upper]) in ("lower left", "lower right")
+    assert free_corner(ax, [upper, (x[x < 5], -0.8 + 0 * x[x < 5])]) == "lower right"  # the left bottom taken too
+    ax.set_yscale("symlog", linthresh=0.1)  # in the axes' own scale, not the data's
+    ax.set_ylim(-100, 100)
+    assert free_corner(ax, [(x, 50 + 0 * x), (x[x > 5], -50 + 0 * x[x > 5])]) == "lower left"
+    # a scheme's colour by its name in the label, once; other runs the cycle's next free colours
+    assert run_colors(["port (kinematic)", "starboard (dynamic)", "highgain"]) == {
+        "port (kinematic)": "C1", "starboard (dynamic)": "C0", "highgain": "C2"}
+    assert run_colors(["a: x (dynamic)", "b: y (dynamic)"]) == {"a: x (dynamic)": "C0", "b: y (dynamic)": "C2"}
 
 
 def test_errors_figure_is_the_run_s_errors(ships):

@@ -3,6 +3,7 @@ and pyplot state left alone)."""
 
 from __future__ import annotations
 
+import itertools
 import re
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import xarray as xr
 from matplotlib import rc_context
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
+from matplotlib.ticker import FuncFormatter
 
 from elsync._files import atomic
 from elsync.errors import InputError
@@ -24,6 +26,19 @@ def new_figure(**kw) -> Figure:
 
 COLORS = {"x": "tab:blue", "y": "tab:green", "psi": "tab:red"}
 LABELS = {"x": "x", "y": "y", "psi": "ψ"}
+SCHEME_COLORS = {"dynamic": "C0", "kinematic": "C1"}  # a scheme's colour in every figure of several runs
+
+
+def run_colors(labels) -> dict[str, str]:
+    """A colour for each run's label: its scheme's (:data:`SCHEME_COLORS`) where the label names
+    one scheme whose colour no earlier run took, else the next colour of the cycle no scheme has."""
+    out, taken = {}, set()
+    spare = (f"C{i % 10}" for i in itertools.count(len(SCHEME_COLORS)))
+    for label in labels:
+        named = [c for s, c in SCHEME_COLORS.items() if re.search(rf"\b{s}\b", str(label))]
+        out[label] = named[0] if len(named) == 1 and named[0] not in taken else next(spare)
+        taken.add(out[label])
+    return out
 
 
 def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
@@ -178,8 +193,9 @@ def draw_chart(ax, runs: dict[str, xr.Dataset], every: float, t_end: float | Non
     ax.plot(component(lead, a), component(lead, b), color="k", lw=1.2, label="leader")
     for k in marks:
         _outline(ax, *lead.isel(time=k).values, "k")
-    for i, (label, ds) in enumerate(runs.items()):
-        color = f"C{i}"
+    colors = run_colors(runs)
+    for label, ds in runs.items():
+        color = colors[label]
         pos, tgt = per_dof(ds, "follower_position").sel(**window), per_dof(ds, "coordination_target").sel(**window)
         ax.plot(component(pos, a), component(pos, b), color=color, lw=1, label=label)
         if not np.allclose(tgt.values, lead.values):  # a separation: the station beside the leader
@@ -230,9 +246,10 @@ def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: f
     runs = _runs(ds)
     draw_chart(ax, runs, every, None)
     ax.set_title(f"paths, hulls every {every:g} s (dotted: each follower's station beside the leader)")
-    for i, (label, one) in enumerate(runs.items()):
+    colors = run_colors(runs)
+    for label, one in runs.items():
         e = error(one).sel(dof=["x", "y"])
-        ax_e.semilogy(one.time, np.sqrt((e**2).sum("dof")), color=f"C{i}", lw=1, label=label)
+        ax_e.semilogy(one.time, np.sqrt((e**2).sum("dof")), color=colors[label], lw=1, label=label)
     ax_e.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="coordination error")
     ax_e.grid(alpha=0.3, which="both")
     ax_e.legend(fontsize=8)
@@ -279,30 +296,55 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
     ship = "psi" in first.dof.values
     units = {"x": "surge [N]", "y": "sway [N]", "psi": "yaw [N m]"}
     window = {"time": slice(None, t_end)}
+    colors = run_colors(runs)
     for ax, name in zip(axes, names, strict=True):
         lim = float(limits[names.index(name)]) if limits is not None else None
-        peaks = []
-        for i, (label, ds) in enumerate(runs.items()):
-            color = f"C{i}"
+        drawn = {}
+        for label, ds in runs.items():
             command = per_dof(ds, "tau_command").sel({dim: name}).sel(**window)
-            peak = float(np.abs(command).max())  # (over what is drawn)
-            peaks.append(peak)
-            over = f", {peak / lim:.3g} × the limit" if lim else ""
-            ax.plot(command.time, command, color=color, lw=0.6, alpha=0.6)
-            ax.plot(command.time, per_dof(ds, "tau").sel({dim: name}).sel(**window), color=color, lw=1.2,
-                    label=f"{label} (peak {peak:.3g}{over})")  # fmt: skip
+            given = per_dof(ds, "tau").sel({dim: name}).sel(**window)
+            peak, given_peak = float(np.abs(command).max()), float(np.abs(given).max())  # (over what is drawn)
+            if lim is None:
+                text = f"peak {peak:.3g}"
+            else:  # (the command's peak, and what the actuators gave where they cut it)
+                text = f"command peak {peak:.3g}, {peak / lim:.3g} × the limit"
+                text += f"; given {given_peak:.3g}" if given_peak < peak * (1 - 1e-9) else ""
+            drawn[label] = (command, given, text, peak)
+        # the roughest force drawn lowest: a noisy command hid a smooth one drawn before it
+        order = sorted(drawn, key=lambda k: -float(np.abs(np.diff(drawn[k][1].values)).sum()))
+        for label, (command, given, text, _) in drawn.items():
+            z = 2 + order.index(label) / len(order)
+            ax.plot(command.time, command, color=colors[label], lw=0.6, alpha=0.6, zorder=z)
+            ax.plot(given.time, given, color=colors[label], lw=1.2, label=f"{label} ({text})", zorder=z)
         if lim is not None:
             ax.axhspan(-lim, lim, color="0.85", zorder=0, label=f"±{lim:g}: the actuators' limits")
             ax.axhline(lim, color="0.4", lw=0.6)
             ax.axhline(-lim, color="0.4", lw=0.6)
-            if max(peaks) > 5 * lim:
+            if max(d[3] for d in drawn.values()) > 5 * lim:
                 lo, hi = ax.get_ylim()
                 ax.set_yscale("symlog", linthresh=lim)
                 ax.set_ylim(min(lo, -lim) * (1.6 if lo < -lim else 1.2), max(hi, lim) * (1.6 if hi > lim else 1.2))
+                ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))  # (1, 10, -100: not −10⁰)
         ax.set_ylabel(units.get(name, f"{name} [N m]") if ship else f"{name} [N m]")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc=free_corner(ax, [(d[0].time.values, d[0].values) for d in drawn.values()]))
     axes[-1].set_xlabel("time [s]")
+
+
+def free_corner(ax, curves: list[tuple[np.ndarray, np.ndarray]], size: tuple[float, float] = (0.45, 0.4)) -> str:
+    """The corner of ``ax`` (a legend's ``loc``) whose box of ``size`` (axes fractions) the
+    fewest points of ``curves`` (``(x, y)`` in data coordinates, the axes' limits and scales
+    set) fall in: ``loc="best"`` without its cost over every segment of long lines."""
+    to_axes = ax.transData + ax.transAxes.inverted()
+    pts = np.concatenate([to_axes.transform(np.column_stack([x, y])) for x, y in curves])
+    w, h = size
+    corners = {"upper right": (1 - w, 1 - h), "upper left": (0, 1 - h), "lower right": (1 - w, 0), "lower left": (0, 0)}
+
+    def inside(x0: float, y0: float) -> int:
+        x, y = pts[:, 0], pts[:, 1]
+        return int(np.count_nonzero((x >= x0) & (x <= x0 + w) & (y >= y0) & (y <= y0 + h)))
+
+    return min(corners, key=lambda c: inside(*corners[c]))  # (a tie: the first, upper right)
 
 
 def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
