@@ -372,3 +372,70 @@ def test_a_refused_step_changes_nothing():
     assert all(np.array_equal(after[k], before[k]) for k in ("observer", "last_y")) and after["t"] == before["t"]
     assert f.dropouts == 0
     f.restore(f.state())  # what state() gives, restore() takes
+
+
+def test_a_grid_over_a_vector_runs_and_keeps_every_run(tmp_path, monkeypatch):
+    """A grid's values may be vectors (gains per DOF, an initial state): the sweep ran none of them
+    (a list as a dict key) and run_batch lost every run it had computed (a list as a coordinate)."""
+    from elsync.sweeps import sweep
+
+    x0s = [[-1.5, 1.0, -0.04], [-1.0, 0.5, 0.0]]
+    short = {"t_end": [2.0], "steady_window": [[1.0, 2.0]]}
+    ds = elsync.run_batch("paper/nominal", "kinematic", grid={"follower.x0": x0s, **short})
+    np.testing.assert_array_equal(ds["follower.x0"].values, x0s)  # one row of components a run
+    one = elsync.run_metrics("paper/nominal", "kinematic", 0, t_end=2.0, steady_window=[1.0, 2.0],
+                             **{"follower.x0": x0s[1]})  # fmt: skip
+    assert ds.coordination_error_region.values[1] == one["coordination_error_region"]
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n')
+    monkeypatch.chdir(tmp_path)  # (the scenario named relative to here)
+    done = sweep("s.toml", "kinematic", tmp_path / "sw", grid={"follower.x0": x0s}, workers=1)
+    assert done["finished"] == 2 and not done["failures"] and Path(done["figure"]).is_file()
+    runs = sorted((tmp_path / "sw" / "runs").iterdir())
+    monkeypatch.chdir("/")  # a replay from elsewhere finds the scenario file the sweep named relatively
+    res = runner.invoke(app, ["replay", str(runs[0])])
+    assert res.exit_code == 0, res.output
+    assert (runs[0] / "result.nc").is_file()
+
+
+def test_a_failed_sweep_run_replays_to_its_partial_run(tmp_path):
+    folder = tmp_path / "runs" / "kinematic-s0-x"
+    folder.mkdir(parents=True)
+    record = {"run_id": "kinematic-s0-x", "scenario_source": "paper/nominal", "scheme": "kinematic", "seed": 0,
+              "overrides": {"schemes.kinematic.gains.Kp": 1e12, "t_end": 2.0, "steady_window": [1.0, 2.0]},
+              "reason": "SimulationDiverged: …"}
+    (folder / "failed.json").write_text(json.dumps(record))
+    res = runner.invoke(app, ["replay", str(folder)])
+    assert res.exit_code == 2 and "diverged at t =" in res.output
+    assert (folder / "result.partial.nc").is_file() and (folder / "failed.json").is_file()
+
+
+def test_a_run_s_scenario_with_control_characters_reads_back(tmp_path):
+    """The scenario a run carries is TOML: a newline or a tab in a string (a description of
+    several lines) made it unreadable, and every figure and metric of that run with it."""
+    from elsync.analysis.metrics import run_scenario
+
+    text = 'extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n'
+    # (in the file: a newline, a tab, a backslash, quotes and a BEL, escaped)
+    (tmp_path / "s.toml").write_text(text + 'description = """two\nlines\twith \\\\ and "quotes" \\u0007"""\n')
+    ds = elsync.run(str(tmp_path / "s.toml"))
+    sc = elsync.load_scenario(tmp_path / "s.toml")
+    assert run_scenario(ds).description == sc.description
+    assert elsync.metrics(ds)["coordination_error_region"] > 0
+
+
+def test_the_metrics_of_a_diverged_run_s_partial_data_say_so():
+    with pytest.raises(elsync.errors.SimulationDiverged) as caught:
+        elsync.run("paper/nominal", t_end=5.0, dt=1.0)
+    with pytest.raises(InputError, match=r"ends at t = 1 s, before the end of its steady window \[2.5, 5\] s"):
+        elsync.metrics(caught.value.partial)
+
+
+def test_an_output_folder_that_would_lose_the_run_is_refused_before_it(tmp_path):
+    (tmp_path / "o1" / "result.nc").mkdir(parents=True)
+    res = runner.invoke(app, ["run", "paper/nominal", "--out", str(tmp_path / "o1"), *SHORT])
+    assert res.exit_code == 2 and "holds a folder where this command writes a file (result.nc)" in res.output
+    (tmp_path / "o2").mkdir()
+    (tmp_path / "o2" / "metrics.json").write_text('{"followers": 5}')  # a damaged record of an earlier run
+    res = runner.invoke(app, ["run", "paper/nominal", "--out", str(tmp_path / "o2"), *SHORT])
+    assert res.exit_code == 0 and (tmp_path / "o2" / "result.nc").is_file()

@@ -8,6 +8,7 @@ batch holds no per-step arrays beyond the run in progress.
 from __future__ import annotations
 
 import itertools
+import json
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -72,7 +73,18 @@ def metrics_dataset(records: list[dict], grid_keys: Sequence[str]) -> xr.Dataset
     data.update({m: (("run",), np.array([r.get(m, np.nan) for r in records], dtype=float)) for m in SCALAR})
     coords = {"dof": records[0]["dof"], "seed": ("run", [r["seed"] for r in records])}
     for key in grid_keys:
-        coords[key] = ("run", [r["overrides"][key] for r in records])
+        values = [r["overrides"][key] for r in records]
+        if not any(isinstance(v, list | tuple) for v in values):
+            coords[key] = ("run", values)
+            continue
+        try:  # a vector's grid (gains per DOF, an initial state): one row of its components a run
+            rows = np.array(values, dtype=float)
+        except (TypeError, ValueError):
+            rows = None
+        if rows is not None and rows.ndim == 2:
+            coords[key] = (("run", f"{key}.component"), rows)
+        else:  # (ragged or nested: as its TOML-like text, which still tells the runs apart)
+            coords[key] = ("run", [json.dumps(v) for v in values])
     return xr.Dataset(data, coords=coords, attrs={"scenario": records[0]["scenario"], "scheme": records[0]["scheme"]})
 
 

@@ -191,11 +191,15 @@ def _options(
     _QUIET["on"] = quiet
 
 
-def _out_dir(out: Path, option: str = "--out") -> Path:
-    """An output folder, created and probed for writing before any work is done."""
+def _out_dir(out: Path, option: str = "--out", writes: tuple[str, ...] = ()) -> Path:
+    """An output folder, created and probed for writing before any work is done; none of the
+    files it ``writes`` may be a folder there (found after the run, it lost the run)."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise InputError(f"{option}: {out} is a file, not a folder")
+    if taken := [name for name in writes if (out / name).is_dir()]:
+        raise InputError(f"{option}: {out} holds a folder where this command writes a file ({', '.join(taken)}): "
+                         "move it, or choose another --out")  # fmt: skip
     if out.is_symlink() and not out.exists():
         raise InputError(f"{option}: {out} is a link to {os.readlink(out)}, which does not exist")
     try:
@@ -236,8 +240,10 @@ def _clear(out: Path, names: tuple[str, ...]) -> None:
     """Remove an earlier run's files that the new one does not write again (no stale results):
     these names, and where ``metrics.json`` goes the per-follower figures its record names."""
     if "metrics.json" in names:
-        earlier = (read_record(out / "metrics.json") or {}).get("followers", {})
-        names += tuple(f"errors_{f}.{ext}" for f in earlier for ext in ("png", "svg"))
+        earlier = read_record(out / "metrics.json")
+        earlier = earlier.get("followers") if isinstance(earlier, dict) else None  # (a damaged record: nothing)
+        names += tuple(f"errors_{f}.{ext}" for f in (earlier if isinstance(earlier, dict) else ())
+                       for ext in ("png", "svg"))  # fmt: skip
     for name in names:
         (out / name).unlink(missing_ok=True)
 
@@ -352,7 +358,7 @@ def run(
     errors_NAME.png each and formation.png besides.
 
     Example: elsync run paper/nominal --scheme dynamic --out results/nominal-dynamic"""
-    _out_dir(out)
+    _out_dir(out, writes=("result.partial.nc", *RUN_FILES))
     drawer = _Drawer.take()  # forked first: it imports matplotlib on the core the imports below leave idle
     try:
         from elsync._xarray import defer_dask
@@ -728,8 +734,10 @@ def replay(
     from elsync.sim.run import save
 
     record = run_dir / "metrics.json"
+    if not record.is_file() and (run_dir / "failed.json").is_file():
+        record = run_dir / "failed.json"  # a run that failed: replayed, it fails again, its partial run kept
     if not record.is_file():
-        raise InputError(f"{record} does not exist: RUN_DIR must be a sweep's runs/<run-id> folder")
+        raise InputError(f"{run_dir / 'metrics.json'} does not exist: RUN_DIR must be a sweep's runs/<run-id> folder")
     try:
         rec = json.loads(record.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -741,9 +749,12 @@ def replay(
     if missing:
         raise InputError(f"{record} is not a sweep's run record (no {', '.join(missing)}): `elsync replay` re-runs "
                          "a sweep's runs/<run-id> folder")  # fmt: skip
-    _out_dir(out or run_dir)
+    _out_dir(out or run_dir, writes=("result.nc", "result.partial.nc"))
+    source = rec["scenario_source"]
+    if (where := rec.get("scenario_file")) and not Path(source).is_file() and Path(where).is_file():
+        source = where  # (a scenario file named relative to where the sweep ran, replayed from elsewhere)
     try:
-        ds = run_one(rec["scenario_source"], scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
+        ds = run_one(source, scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
     except ElsyncError as exc:
         _fail(exc, out or run_dir, clear=("result.nc",))  # (the sweep's record stays)
     path = save(ds, (out or run_dir) / "result.nc")

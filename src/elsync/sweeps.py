@@ -93,8 +93,10 @@ def execute(tasks: list[Task], out: str, lanes: int | None = None) -> list[str]:
     done = []
 
     def ident(task: Task) -> dict:
+        where = Path(task.scenario)  # (a file named relative to where the sweep ran: replay finds it from anywhere)
+        path = str(where.resolve()) if where.suffix == ".toml" and where.is_file() else None
         return {"run_id": task.run_id, "scenario_source": task.scenario, "scheme": task.scheme, "seed": task.seed,
-                "overrides": dict(task.overrides)}  # fmt: skip
+                "overrides": dict(task.overrides), "scenario_file": path}  # fmt: skip
 
     def record(task: Task, result: dict | Exception) -> None:
         folder = Path(out) / "runs" / task.run_id
@@ -108,7 +110,7 @@ def execute(tasks: list[Task], out: str, lanes: int | None = None) -> list[str]:
         done.append(task.run_id)
 
     for task in tasks:
-        key = (task.scenario, task.overrides)
+        key = json.dumps([task.scenario, task.overrides], sort_keys=True, default=str)  # (a vector: a list)
         try:
             if key not in scenarios:
                 scenarios[key] = load_scenario(task.scenario, dict(task.overrides))
@@ -391,10 +393,11 @@ def _values(records: list[dict]) -> np.ndarray:
 
 
 def _by_point(records: list[dict], grid_keys: list[str]):
-    points: dict[tuple, list[dict]] = {}
+    points: dict[str, tuple[dict, list[dict]]] = {}
     for r in records:
-        points.setdefault(tuple(r["overrides"][k] for k in grid_keys), []).append(r)
-    return [(dict(zip(grid_keys, k, strict=True)), group) for k, group in points.items()]
+        point = {k: r["overrides"][k] for k in grid_keys}
+        points.setdefault(json.dumps(list(point.values())), (point, []))[1].append(r)  # (a vector's value: a list)
+    return list(points.values())
 
 
 def _point_rows(point: dict, grid_keys: list[str], values: np.ndarray, dof: list[str]) -> list[dict]:
@@ -425,7 +428,13 @@ def sweep_figure(seen: Seen, grid_keys: list[str], path: Path) -> Path:
     ax = fig.subplots()
     if grid_keys:
         key = grid_keys[0]
-        xs = np.array(seen.key_value, dtype=float)
+        values = seen.key_value
+        vector = not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+        if vector:  # (a vector's values, gains per DOF or an initial state: one place each, in their order)
+            texts = list(dict.fromkeys(json.dumps(v) for v in values))
+            xs = np.array([texts.index(json.dumps(v)) for v in values], dtype=float)
+        else:
+            xs = np.array(values, dtype=float)
         levels = np.unique(xs)
         med = [np.median(region[xs == v]) for v in levels]
         lo = [np.quantile(region[xs == v], 0.05) for v in levels]
@@ -433,6 +442,8 @@ def sweep_figure(seen: Seen, grid_keys: list[str], path: Path) -> Path:
         ax.fill_between(levels, lo, hi, alpha=0.3, label="5–95 % over seeds and other grid keys")
         ax.plot(levels, med, "o-", label="median")
         ax.set(xlabel=key, ylabel="coordination error region [m]")
+        if vector:
+            ax.set_xticks(levels, texts, rotation=20 if len(texts) > 3 else 0, fontsize=8)
         ax.legend()
     else:
         ax.hist(region, bins=min(40, max(5, len(region) // 5)))
