@@ -396,3 +396,15 @@ def test_spearman_is_pandas_and_scipy_s_to_the_last_bit():
             want = a.corr(b, method="spearman")
         got = spearman(a, b)
         assert got == want or (math.isnan(got) and math.isnan(want)), (got, want)
+
+
+def test_which_scheme_is_affected_more_is_said_in_the_rules_terms():
+    from elsync.study.findings import which_is_affected
+
+    # a scheme that improved is not "affected less" than one that did not move (robot/planar-friction)
+    assert which_is_affected(0.94, 1.00).startswith("neither scheme is worse than nominal")
+    assert which_is_affected(0.72, 1.30) == ("the dynamic scheme is affected more, by a factor 1.81 (the other is no "
+                                             "worse than nominal)")
+    assert which_is_affected(2.0, 2.05).startswith("both are affected alike")
+    assert which_is_affected(12.0, 1.5) == "the kinematic scheme is affected more, by a factor 8.00"
+    assert "cannot be said" in which_is_affected(float("inf"), 1.0)

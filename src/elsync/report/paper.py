@@ -18,7 +18,7 @@ from elsync.report import robot
 from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, save_figure
 from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
-from elsync.study.findings import HEADLINE_RULE
+from elsync.study.findings import HEADLINE_RULE, which_is_affected
 from elsync.study.paper import (
     BASELINES,
     CASES,
@@ -222,9 +222,8 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None, besi
         k, d = (_valued(vals[s][0], case.metric) for s in ("kinematic", "dynamic"))
         measured = (f"{metric}: kinematic {k} (× {vals['kinematic'][1]:.2f} of nominal), "
                     f"dynamic {d} (× {vals['dynamic'][1]:.2f} of nominal); "
-                    + (f"the <b>{c['more']}</b> scheme is affected more, by a factor {c['factor']:.2f}."
-                       if math.isfinite(c["factor"]) else "which one is affected more cannot be said (a ratio is "
-                       "missing or unbounded)."))  # fmt: skip
+                    + which_is_affected(vals["kinematic"][1], vals["dynamic"][1]).replace(
+                        f"the {c['more']} scheme", f"the <b>{c['more']}</b> scheme") + ".")  # fmt: skip
         verdict = _VERDICT[c["agrees"]]
         quote = html.escape(case.statement) + (" [reconstructed: the paper's text is cut off here]"
                                                if c["reconstructed"] else "")  # fmt: skip

@@ -10,7 +10,7 @@ import numpy as np
 import xarray as xr
 
 from elsync.plants import make_plant
-from elsync.report.figures import new_figure, save_figure
+from elsync.report.figures import SCHEME_COLORS, new_figure, save_figure
 from elsync.scenario import load_scenario
 from elsync.sim.cf import component, error, orientation_error_angle, per_dof
 from elsync.study.robot import ARMS, CASES, MAX_SEEDS, SCHEMES, TURNING, cases, comparison, rpy_refusal, table
@@ -150,7 +150,8 @@ def saturation_figure(first: dict, path: Path, scenario: str = "robot/puma-satur
     axes = fig.subplots(2, 3, sharex=True)
     for j, (ax, name, lim) in enumerate(zip(axes.flat, joints, limits, strict=False)):
         peak = lim
-        for scheme, color in zip(SCHEMES, ("C0", "C3"), strict=True):
+        for scheme in SCHEMES:
+            color = SCHEME_COLORS[scheme]
             ds = first[(scenario, scheme)].sel(time=slice(0, until))
             cmd, tau = ds.tau_command.isel(joint=j), ds.tau.isel(joint=j)
             ax.plot(ds.time, cmd, color=color, lw=0.8, ls="--", label=f"{scheme}: commanded")
@@ -218,7 +219,8 @@ Here: a planar two-link arm (x–z tip position) and the Puma 560 (flange positi
 the follower does not know (a payload), only its pose measured. Gains by the same protocol as the ships (equal
 nominal regions; see the scenario files). Region: max over the steady window (8–20 s, 6–12 s) of the position
 error norm; medians over {n_seeds} seeds for the noise cases. Lengths and angles are never mixed: regions and
-settling times are of the position error [m]; a 6-DOF arm's orientation error [rad] is a column of its own.</p>
+settling times are of the position error [m]; a 6-DOF arm's orientation error (the rotation angle, in degrees) is
+a column of its own.</p>
 <p>Near a singularity both arms' models are damped: the operational mobility J Mq⁻¹ Jᵀ gains λ² I, so that Mx
 stays bounded and positive definite, the observer's Mx⁻¹ is the exact inverse of the law's Mx and Ṁx − 2 Cx stays
 skew along the arm's measured motion (the Cx that makes it so carries the terms of dλ²/dt); outside the band the

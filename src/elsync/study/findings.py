@@ -28,6 +28,24 @@ SETTLING = "settling_time_common_band"  # (each run timed in its nominal run's b
 SUMMARY_SCALARS = (*SCALAR, SETTLING)
 
 
+def which_is_affected(kinematic: float, dynamic: float) -> str:
+    """Which scheme a disturbance affects more, from each one's ratio to its nominal value, in
+    the rules' terms: a ratio under :data:`WORSE` is no worse than nominal (a scheme that got
+    better was "affected less" than one that did not move), and "more" needs the one ratio
+    :data:`WORSE` × the other."""
+    if not (math.isfinite(kinematic) and math.isfinite(dynamic)) or min(kinematic, dynamic) <= 0:
+        return "which one is affected more cannot be said (a ratio is missing or unbounded)"
+    worse = [s for s, r in (("kinematic", kinematic), ("dynamic", dynamic)) if r >= WORSE]
+    if not worse:
+        return f"neither scheme is worse than nominal (under × {WORSE:g}: no change)"
+    factor = max(kinematic, dynamic) / min(kinematic, dynamic)
+    more = "kinematic" if kinematic > dynamic else "dynamic"
+    if factor < WORSE:
+        return f"both are affected alike (within a factor {WORSE:g} of each other)"
+    only = " (the other is no worse than nominal)" if len(worse) == 1 else ""
+    return f"the {more} scheme is affected more, by a factor {factor:.2f}{only}"
+
+
 @dataclass(frozen=True)
 class Rule:
     scenario: str

@@ -233,9 +233,15 @@ def summarize(records: list[dict]) -> pd.DataFrame:
     out.insert(out.columns.get_loc("n_seeds"), "p95", q[:, 1])
     nominal = out.set_index(["scenario", "scheme", "metric", "dof"])["median"]
     key = [(robot.nominal_of(sc), *k) for sc, *k in zip(out.scenario, out.scheme, out.metric, out.dof, strict=True)]
-    with np.errstate(divide="ignore", invalid="ignore"):  # (a nominal value of 0: inf or NaN, said as such)
-        out["ratio_to_nominal"] = [m / nominal.get(k, np.nan) for m, k in zip(out["median"], key, strict=True)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ref = np.array([nominal.get(k, np.nan) for k in key], dtype=float)
+        # no ratio to a nominal value that is nothing but rounding (an exact estimate's 1e-11 m/s
+        # gave "× 1.8e10") or none at all (no step saturated: "× inf")
+        out["ratio_to_nominal"] = np.where(np.abs(ref) > NEGLIGIBLE, out["median"].to_numpy(float) / ref, np.nan)
     return out
+
+
+NEGLIGIBLE = 1e-9  # a nominal metric at most this (SI units) has no ratio to it: rounding, or zero
 
 
 def common_band(rec: dict, records: list[dict]) -> list[tuple]:

@@ -17,6 +17,7 @@ import xarray as xr
 
 from elsync.scenario import load_scenario
 from elsync.sim.cf import error, orientation_error_angle, pose_error
+from elsync.study.findings import which_is_affected
 from elsync.study.records import record_metrics, record_run
 
 SCHEMES = ("dynamic", "kinematic")
@@ -157,9 +158,8 @@ def comparison(tab: pd.DataFrame) -> list[str]:
                              else ("region_m", "error region"))  # fmt: skip
             ratio = {s: indexed.loc[(name, s), metric] / indexed.loc[(nominal_of(name), s), metric] for s in SCHEMES}
             k, d = ratio["kinematic"], ratio["dynamic"]
-            more = "dynamic" if d > k else "kinematic"
-            out.append(f"<b>{name}</b>: {label} × {k:.2f} of nominal (kinematic), × {d:.2f} (dynamic): the "
-                       f"<b>{more}</b> scheme is affected more, by a factor {max(k, d) / min(k, d):.2f}.")  # fmt: skip
+            out.append(f"<b>{name}</b>: {label} × {k:.2f} of nominal (kinematic), × {d:.2f} (dynamic): "
+                       f"{which_is_affected(k, d)}.")  # fmt: skip
     name = "robot/planar-singular"
     if (name, "kinematic") in indexed.index:
         parts = [f"{s}: model damped for {100 * indexed.loc[(name, s), 'dls_active']:.3g} % of the run, smallest "
