@@ -8,6 +8,7 @@ import os
 import numpy as np
 import pandas as pd
 import pytest
+import xarray as xr
 
 import elsync
 from elsync._caches import set_aside
@@ -185,6 +186,29 @@ def test_written_comparison_is_generated_from_the_numbers(study):
         assert f"× {k[1]:.2f} of nominal" in html and f"× {d[1]:.2f} of nominal" in html
         assert c["more"] == ("kinematic" if k[1] > d[1] else "dynamic")
     assert "agrees with the paper" in html or "disagrees with the paper" in html
+
+
+def test_the_steady_window_section_sets_each_region_beside_its_second_half_s(study):
+    """From the runs' own errors: the region over the window's second half, and the instant of
+    the window's region, flagged where it is the window's first (the error still converging)."""
+    out, _ = study
+    html = (out / "report.html").read_text()
+    section = html[html.index(">The steady window</h2>"): html.index(">Baselines</h2>")]
+    ds = xr.load_dataset(out / "runs/nominal/dynamic/seed-0/result.nc", engine="netcdf4")
+    m = json.loads((out / "runs/nominal/dynamic/seed-0/metrics.json").read_text())
+    e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(dof=["x", "y"])
+    norm = np.sqrt((e**2).sum("dof"))
+    lo, hi = m["steady_window"]
+    second = norm.sel(time=slice(lo + (hi - lo) / 2 - 1e-9, hi))
+    assert m["coordination_error_region_late"] == pytest.approx(float(second.max()))
+    window = norm.sel(time=slice(lo - 1e-9, hi))
+    assert m["coordination_error_region_time"] == float(window.time[int(window.argmax())])
+    row = section[section.index("<th>paper/nominal</th>"):]
+    row = row[: row.index("</tr>")]
+    assert f"{m['coordination_error_region_late']:.4g} m" in row  # (one seed: the median is its own)
+    starts = [json.loads((out / f"runs/nominal/{s}/seed-0/metrics.json").read_text())["coordination_error_region_time"]
+              == lo for s in ("dynamic", "kinematic")]  # fmt: skip
+    assert row.count("at the window's start") == sum(starts)
 
 
 def test_each_verdict_is_set_beside_its_share_of_the_gain_space(study):

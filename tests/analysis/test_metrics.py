@@ -65,6 +65,18 @@ def test_region_ignores_angles_and_takes_the_worst_instant():
     assert m["coordination_error_bound"] == pytest.approx([0.3, 0.4, 9.0])
 
 
+def test_the_region_s_instant_and_the_window_s_second_half():
+    """An error falling into the window: its region is reached at the window's first instant
+    (4 s), and the second half's (6–8 s, both edges in) is what it falls to."""
+    e = _spikes({3.5: (5.0, 0, 0), 4.0: (1.0, 0.0, 0.0), 5.5: (0.0, 0.5, 0.0), 6.0: (0.0, 0.3, 2.0),
+                 8.0: (0.2, 0.0, 0.0)})  # fmt: skip
+    m = _metrics(follower_position=e)
+    assert m["coordination_error_region"] == 1.0 and m["coordination_error_region_time"] == 4.0
+    assert m["coordination_error_region_late"] == pytest.approx(0.3)  # (5.5 s is before the half, ψ no length)
+    m = _metrics(follower_position=_spikes({7.0: (0.3, 0.4, 0.0), 8.0: (0.0, 0.2, 0.0)}))
+    assert m["coordination_error_region_time"] == 7.0 and m["coordination_error_region_late"] == pytest.approx(0.5)
+
+
 def test_settling_time_is_when_the_error_stays_within_twice_its_steady_maximum():
     """‖e‖ decays from 1 and reaches its steady level 0.1 by t = 4: twice that, 0.2, is last
     exceeded at t = 3, so it settles at 3.5 (the next sample)."""

@@ -38,6 +38,8 @@ PER_DOF = (
 SCALAR = (
     "settling_time",
     "coordination_error_region",
+    "coordination_error_region_late",
+    "coordination_error_region_time",
     "orientation_settling_time",
     "orientation_error_region",
     "saturated_fraction",
@@ -174,6 +176,11 @@ def metrics_from_arrays(
         "settling_status": position_settling[1],
         "settling_curve": curve,
         "coordination_error_region": error_region(e, lengths),
+        # the same over the window's second half, and when the region is reached: an error still
+        # converging as the window opens has its region at the window's first instant, the tail
+        # of its transient; the late one is then what it converges to
+        "coordination_error_region_late": error_region(e[e.shape[0] // 2 :], lengths),
+        "coordination_error_region_time": float(t[steady][np.argmax(np.sqrt((e[:, lengths] ** 2).sum(axis=1)))]),
         "orientation_settling_time": angle_settling[0],
         "orientation_settling_status": angle_settling[1],
         "orientation_error_region": error_region(e, angles) if angles.any() else float("nan"),

@@ -242,6 +242,43 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None, besi
     return "<ul>" + "".join(items) + "</ul>"
 
 
+def _window_html(summary: pd.DataFrame, overrides: dict | None = None) -> str:
+    """Each case's error region over the steady window beside the same over the window's second
+    half, when the region is reached, and the verdicts of the region's rules with the second
+    half's: where an error still converges as the window opens, its region is the tail of the
+    transient (its first instant), not what it converges to."""
+    region, late = "coordination_error_region", "coordination_error_region_late"
+    swapped = pd.concat([summary[summary.metric != region], summary[summary.metric == late].assign(metric=region)])
+    verdicts = {c["case"].scenario: c["agrees"] for c in comparison(summary)}
+    verdicts_late = {c["case"].scenario: c["agrees"] for c in comparison(swapped)}
+    rows, windows = [], set()
+    for case in CASES:
+        if case.metric != region:
+            continue
+        sc = load_scenario(case.scenario, overrides)
+        lo, hi = sc.window
+        windows.add((lo, lo + (hi - lo) / 2, hi))
+        cells = ""
+        for s in SCHEMES:
+            whole, ratio = headline(summary, case.scenario, s, region)
+            second, ratio2 = headline(summary, case.scenario, s, late)
+            at = headline(summary, case.scenario, s, "coordination_error_region_time")[0]
+            start = " <b>at the window's start</b>" if at <= lo + sc.dt / 2 else ""
+            cells += (f"<td>{whole:.4g} m (× {ratio:.2f}), reached at t = {at:.3g} s{start}</td>"
+                      f"<td>{second:.4g} m (× {ratio2:.2f})</td>")  # fmt: skip
+        verdict = ("" if case.scenario == CASES[0].scenario else
+                   f"<td>{_VERDICT[verdicts.get(case.scenario)]} → {_VERDICT[verdicts_late.get(case.scenario)]}</td>")
+        rows.append(f"<tr><th>{case.scenario}</th>{cells}{verdict or '<td>—</td>'}</tr>")
+    spans = "; ".join(f"{lo:g}–{hi:g} s and {mid:g}–{hi:g} s" for lo, mid, hi in sorted(windows))
+    head = "".join(f"<th>{s}: the window</th><th>{s}: its second half</th>" for s in SCHEMES)
+    return (f"<p>The error region (× its nominal value) over the steady window and over its second half ({spans}), "
+            "medians over seeds, with the instant the window's region is reached. A region reached at the window's "
+            "first instant is the error still converging: the tail of the transient, not the region it converges "
+            "to, which the second half measures. The last column: each region rule's verdict with the window's "
+            "regions → with its second half's.</p>"
+            f"<table><tr><th>case</th>{head}<th>verdict</th></tr>{''.join(rows)}</table>")
+
+
 def _filter_html(summary: pd.DataFrame) -> str:
     items = [f"<li><b>{r['scheme']}</b>, {r['metric'].replace('_', ' ')}: {_valued(r['noise'], r['metric'])} → "
              f"{_valued(r['filtered'], r['metric'])} (× {r['ratio']:.2f})</li>" for r in filter_comparison(summary)]
@@ -357,6 +394,7 @@ or for per-DOF metrics its worst position DOF (x or y) — as a median over seed
 nominal value. Each verdict comes from the written rule beside it; where <code>elsync findings</code> ran, the
 share of the gain space (pairs drawn by the same protocol) on which the rule holds follows it.</p>
 {_safe(_comparison_html, summary, gain_space, beside)}
+<h2>The steady window</h2>{_safe(_window_html, summary, overrides)}
 <h2>Baselines</h2><p>{_safe(_baselines_intro, summary, overrides)}</p>
 {_safe(_baselines_html, summary)}
 <h2>Wave filter</h2><p>Section 4.4 suggests a band-limited filter on the measurements: {FILTERED} is
@@ -396,8 +434,10 @@ def _unit(metric: str, dof: str) -> str:
     """A row's unit: a ship's x, y in metres (newtons for forces), ψ in radians (newton metres)."""
     if metric.startswith(("settling", "orientation_settling")):
         return "s"
-    if metric == "coordination_error_region":
+    if metric in ("coordination_error_region", "coordination_error_region_late"):
         return "m"
+    if metric == "coordination_error_region_time":
+        return "s"
     if metric == "saturated_fraction":
         return ""
     kind = next((v for k, v in _UNITS.items() if metric.startswith(k)), ("", ""))
