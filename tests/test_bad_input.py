@@ -4,6 +4,7 @@ interrupt); never a traceback (``--debug`` shows it)."""
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 import socket
@@ -54,6 +55,10 @@ def _busy_port() -> tuple[socket.socket, int]:
 
 # (id, arguments with {file} placeholders (the file's name, "_" for "."), exit code, what the message must say)
 CLI = [
+    ("scheduler-not-an-address", ["sweep", "paper/nominal", "--out", "{tmp}/s", "--scheduler", "garbage"], 2,
+     "--scheduler garbage: not a scheduler's address"),
+    ("memory-guard-short-numbers", ["run", "paper/nominal", "--set", "t_end=1e300", "--out", "{tmp}/r"], 2,
+     "1e+302 steps of dt = 0.01 s"),
     ("out-is-a-file", ["run", "paper/nominal", "--out", "{a_file}", *SHORT], 2, "--out: {a_file} is a file"),
     ("out-unwritable", ["run", "paper/nominal", "--out", "/proc/elsync-out", *SHORT], 2, "--out: cannot write in"),
     ("leader-out-unwritable", ["leader", "--out", "/proc/elsync-out"], 2, "--out: cannot write in"),
@@ -256,7 +261,34 @@ API = [
     ("t-bool", lambda: _follower().step(True, [0, 0, 0], [0, 0, 0], [0, 0, 0]), "t must be a finite time"),
     ("model-file-unknown", lambda: __import__("elsync.plants.arm", fromlist=["model_file"]).model_file("my_arm.urdf"),
      "no shipped URDF named 'my_arm.urdf'; shipped: planar2.urdf, puma560.urdf"),
+    # (found by a hunt for bad input: each raised from deep inside, or ran nothing without a word)
+    ("check-0-samples", lambda: elsync.check(elsync.load_scenario("paper/nominal"), "kinematic", 0),
+     "samples: the envelope's instants, a whole number of 2 or more (got 0)"),
+    ("batch-float-seeds", lambda: elsync.run_batch("paper/nominal", seeds=1.5), "seeds must be a positive count"),
+    ("batch-None-seeds", lambda: elsync.run_batch("paper/nominal", seeds=None), "seeds must be a positive count"),
+    ("batch-float-in-seeds", lambda: elsync.run_batch("paper/nominal", seeds=[0, 1.5]), "(whole numbers ≥ 0)"),
+    ("sweep-0-seeds", lambda: __import__("elsync.sweeps", fromlist=["sweep"]).sweep("paper/nominal", "kinematic",
+                                                                                   "/tmp/never", seeds=0),
+     "seeds: a positive whole number of seeds a grid point, got 0"),
+    ("sweep-out-file", lambda: __import__("elsync.sweeps", fromlist=["sweep"]).sweep("paper/nominal", "kinematic",
+                                                                                    "/etc/hostname"),
+     "out: /etc/hostname is a file, not a folder"),
+    ("follower-metrics-of-one", lambda: elsync.follower_metrics(_short_run(), "paper/nominal"),
+     "the run has one follower (no follower dimension)"),
+    ("save-to-a-folder", lambda: elsync.save(_short_run(), "/tmp"), "save: /tmp is a folder; give the file"),
+    ("forces-limits-text", lambda: elsync.plot.forces(_short_run(), limits="abc"),
+     "limits must be 3 positive numbers, one per force component (x, y, psi), or one for all; got 'abc'"),
+    ("forces-negative-t_end", lambda: elsync.plot.forces(_short_run(), t_end=-1), "t_end must be a positive number"),
+    ("trajectory-not-a-run", lambda: elsync.plot.trajectory({"a": _short_run(), "b": 5}),
+     "'b' is a int, not a run of elsync.run"),
+    ("animation-frames-text", lambda: elsync.plot.animation(_short_run(), frames="x"),
+     "frames must be a whole number of instants"),
 ]  # fmt: skip
+
+
+@functools.cache
+def _short_run():
+    return elsync.run("paper/nominal", t_end=2.0, steady_window=[1.0, 2.0])
 
 
 @pytest.mark.parametrize(("case", "call", "says"), API, ids=[c[0] for c in API])
@@ -439,3 +471,14 @@ def test_an_output_folder_that_would_lose_the_run_is_refused_before_it(tmp_path)
     (tmp_path / "o2" / "metrics.json").write_text('{"followers": 5}')  # a damaged record of an earlier run
     res = runner.invoke(app, ["run", "paper/nominal", "--out", str(tmp_path / "o2"), *SHORT])
     assert res.exit_code == 0 and (tmp_path / "o2" / "result.nc").is_file()
+    (tmp_path / "a_file").write_text("not a folder")  # an animation's folder that is a file: said before drawing
+    res = runner.invoke(app, ["animate", str(tmp_path / "o2"), "--out", str(tmp_path / "a_file" / "x.gif")])
+    assert res.exit_code == 2 and f"--out: {tmp_path / 'a_file'} is a file, not a folder" in _norm(res.output)
+
+    import subprocess  # (a process of its own: this one has the loop compiled already)
+
+    code = "import sys; from elsync.cli import main; sys.argv = ['elsync', *sys.argv[1:]]; main()"
+    env = {**__import__("os").environ, "ELSYNC_CACHE_DIR": str(tmp_path / "a_file")}
+    res = subprocess.run([sys.executable, "-c", code, "run", "paper/nominal", "--out", str(tmp_path / "o3"), *SHORT],
+                         capture_output=True, text=True, env=env)  # fmt: skip
+    assert res.returncode == 2 and "ELSYNC_CACHE_DIR: cannot make the folder" in _norm(res.stdout + res.stderr)

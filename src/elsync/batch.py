@@ -105,9 +105,19 @@ def run_batch(
     CPU's width; 1: one at a time), with the same numbers bit for bit. A run that fails (refused,
     diverged) raises, the first in order (after every run, without signals).
     """
-    if isinstance(seeds, bool) or (isinstance(seeds, int) and seeds < 1):
-        raise InputError(f"seeds must be a positive count or a list of seeds, got {seeds!r}")
-    seed_list = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    whole = (int, np.integer)
+    refused = InputError(f"seeds must be a positive count or a list of seeds (whole numbers ≥ 0), got {seeds!r}")
+    if isinstance(seeds, whole) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise refused
+        seed_list = list(range(seeds))
+    elif isinstance(seeds, Iterable) and not isinstance(seeds, str | bytes):
+        seed_list = list(seeds)
+        if not all(isinstance(s, whole) and not isinstance(s, bool) and s >= 0 for s in seed_list):
+            raise refused
+        seed_list = [int(s) for s in seed_list]
+    else:
+        raise refused
     if not seed_list:
         raise InputError("seeds: the list of seeds is empty")
     if len(set(seed_list)) != len(seed_list):

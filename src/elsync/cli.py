@@ -785,6 +785,9 @@ def animate(
     except (OSError, ValueError) as exc:
         raise InputError(f"{source} is not a run's result.nc ({exc})") from None
     target = out or run_dir / "animation.gif"
+    _out_dir(target.parent, "--out")  # (a file where its folder goes: said before the frames are drawn)
+    if target.is_dir():
+        raise InputError(f"--out: {target} is a folder; give the file to write (FILE.gif or FILE.mp4)")
     with console.status(f"drawing up to {frames} frames → {target}"):
         path = write_animation(ds, target, frames, fps)
     shown = min(frames, ds.sizes.get("time", 0))
@@ -812,7 +815,7 @@ def codegen(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     out: Annotated[Path, typer.Option(help="output folder")],
     scheme: Annotated[str | None, typer.Option(help=SCHEME_HELP)] = None,
-    follower: Annotated[str | None, typer.Option(help="one of the scenario's [[followers]] (default: first)")] = None,
+    follower: Annotated[str | None, typer.Option(help="a follower, by name (default: the first)")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
 ) -> None:
     """Dependency-free C of the follower's sampled-data controller (step, API header, example, Makefile).

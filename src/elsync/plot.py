@@ -18,11 +18,13 @@ an :class:`~elsync.errors.InputError` naming what was expected.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 
 import xarray as xr
 from matplotlib.figure import Figure
 
+from elsync.errors import InputError
 from elsync.report.animate import animation as _animation
 from elsync.report.figures import errors_figure, forces_figure, trajectory_figure
 
@@ -42,6 +44,7 @@ def trajectory(runs: Runs, every: float = 10.0, t_end: float | None = None, titl
     ``every`` seconds (a chart turned a quarter: north to the right, east down), a dot at each
     start, a follower's station beside the leader dotted where it keeps a separation; an arm's in
     the plane of its first two coordinates; up to ``t_end`` seconds."""
+    _positive("trajectory", t_end=t_end, every=every)
     return trajectory_figure(runs, every, t_end, title)
 
 
@@ -50,6 +53,7 @@ def forces(runs: Runs, limits: Sequence[float] | None = None, t_end: float | Non
     actuators gave, and the command before saturation; ``±limits`` shaded (default: the run's
     own actuator limits, if its scenario has them), the scale logarithmic beyond them where a
     command exceeds them five times over."""
+    _positive("forces", t_end=t_end)
     return forces_figure(runs, limits, t_end, title)
 
 
@@ -58,7 +62,18 @@ def animation(ds: xr.Dataset, frames: int = 120, fps: float = 12.0):
     ``fps``: a ship's hull at scale moving on the chart with its last 15 s of path, or the arms
     (leader and follower, each in its own base frame) moving over the leader's tool path
     (``elsync animate`` writes it as a GIF)."""
+    if isinstance(frames, bool) or not isinstance(frames, int):
+        raise InputError(f"animation: frames must be a whole number of instants, 2 or more (got {frames!r})")
+    _positive("animation", fps=fps)
     return _animation(ds, frames, fps)
+
+
+def _positive(what: str, **values) -> None:
+    """Each of ``values`` (None: not given) a positive number, else a sentence naming it."""
+    for name, value in values.items():
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)
+                                  or not math.isfinite(value) or value <= 0):  # fmt: skip
+            raise InputError(f"{what}: {name} must be a positive number (got {value!r})")
 
 
 __all__ = ["animation", "errors", "forces", "trajectory"]

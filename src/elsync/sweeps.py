@@ -161,6 +161,11 @@ def client_for(scheduler: str | None, workers: int):
     if scheduler:
         try:
             return Client(scheduler, timeout="10s"), None
+        except ValueError as exc:  # (not an address: no port, an unknown protocol)
+            from elsync.errors import InputError
+
+            raise InputError(f"--scheduler {scheduler}: not a scheduler's address, such as tcp://HOST:8786 "
+                             f"({exc})") from None
         except (OSError, TimeoutError) as exc:
             from elsync.errors import InputError
 
@@ -289,8 +294,12 @@ def sweep(
     if lanes is not None:
         check_lanes(lanes)
 
+    if isinstance(seeds, bool) or not isinstance(seeds, int | np.integer) or seeds < 1:
+        raise InputError(f"seeds: a positive whole number of seeds a grid point, got {seeds!r}")
     t0 = time.perf_counter()
     out = Path(out)
+    if out.exists() and not out.is_dir():  # (before the runs: their records go under it)
+        raise InputError(f"out: {out} is a file, not a folder")
     sc = load_scenario(scenario)
     if sc.followers and len(sc.followers) > 1:
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; a sweep takes scenarios of one")

@@ -59,6 +59,18 @@ def _run_envelope(sc: Scenario, scheme: str, samples: int):
     return envelope_from_dataset(sc, ds, samples), ds
 
 
+def _checked(sc: Scenario | str, samples: int) -> tuple[Scenario, int]:
+    """The scenario (loaded where named) and the number of samples, refused in a sentence where
+    they are not a scenario and a count of 2 or more."""
+    if not isinstance(sc, Scenario):
+        from elsync.scenario.schema import load_scenario
+
+        sc = load_scenario(sc)
+    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 2:
+        raise InputError(f"samples: the envelope's instants, a whole number of 2 or more (got {samples!r})")
+    return sc, int(samples)
+
+
 def check_envelope(sc: Scenario, scheme: str, envelope: list[tuple[str, np.ndarray, np.ndarray]],
                    epsilons: np.ndarray = EPSILONS) -> list[Condition] | None:  # fmt: skip
     """The scheme's conditions for the scenario's gains over a given envelope (the dynamic
@@ -67,17 +79,20 @@ def check_envelope(sc: Scenario, scheme: str, envelope: list[tuple[str, np.ndarr
     return schemes.get(scheme).conditions(sc.gains(scheme), envelope, epsilons=epsilons)
 
 
-def check(sc: Scenario, scheme: str, samples: int = 200) -> list[Condition] | None:
-    """Every condition of the scheme's theorems for the scenario's gains and control model."""
+def check(sc: Scenario | str, scheme: str, samples: int = 200) -> list[Condition] | None:
+    """Every condition of the scheme's theorems for the scenario's gains and control model
+    (``sc``: a scenario, or its name or file); the envelope from ``samples`` instants of a run."""
+    sc, samples = _checked(sc, samples)
     got = _run_envelope(sc, scheme, samples)
     return None if got is None else check_envelope(sc, scheme, got[0])
 
 
-def check_with_bound(sc: Scenario, scheme: str, samples: int = 200) -> tuple[list[Condition] | None,
-                                                                            UltimateBound | None]:
+def check_with_bound(sc: Scenario | str, scheme: str, samples: int = 200) -> tuple[list[Condition] | None,
+                                                                                  UltimateBound | None]:
     """:func:`check`, and where the theory gives one (the kinematic scheme, Q > 0) its ultimate
     bound beside the simulated error. The dynamic scheme's bound (49) is garbled in the paper's
     text and not derived here."""
+    sc, samples = _checked(sc, samples)
     got = _run_envelope(sc, scheme, samples)
     if got is None:
         return None, None

@@ -91,10 +91,14 @@ NEEDED = ("follower_position", "coordination_target", "follower_velocity", "coor
 ERRORS = ("coordination_error", "estimation_error")
 
 
-def coordination_metrics(ds: xr.Dataset, sc: Scenario, scheme: str, seed: int, gains: dict | None = None) -> dict:
+def coordination_metrics(ds: xr.Dataset, sc: Scenario | str, scheme: str, seed: int, gains: dict | None = None) -> dict:
     """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order);
-    ``gains``: the scheme's (default: the scenario's table for it)."""
+    ``gains``: the scheme's (default: the scenario's table for it); ``sc``: the scenario, or its
+    name or file."""
     from elsync.sim.cf import per_dof, signal_names
+
+    if not isinstance(sc, Scenario):
+        sc = load_scenario(sc)
 
     recorded = signal_names(ds)
     signals = {name: per_dof(ds, name) for name in NEEDED + tuple(e for e in ERRORS if e in recorded)}
@@ -291,9 +295,14 @@ def _metrics_of(loop: CompiledLoop, y: np.ndarray, sc: Scenario, view: Any, seed
                                force_units=loop.units("tau"))  # fmt: skip
 
 
-def follower_metrics(ds: xr.Dataset, sc: Scenario, seed: int = 0) -> dict[str, dict]:
+def follower_metrics(ds: xr.Dataset, sc: Scenario | str, seed: int = 0) -> dict[str, dict]:
     """Each follower's metrics of a run of several (``ds`` with a ``follower`` dimension, from
     :func:`elsync.run`), by follower name."""
+    if "follower" not in ds.dims:
+        raise InputError("follower_metrics: the run has one follower (no follower dimension): its metrics are "
+                         "elsync.metrics(ds)")  # fmt: skip
+    if not isinstance(sc, Scenario):
+        sc = load_scenario(sc)
     views = {v.name: v for v in sc.follower_views(None)}
     schemes = ds.attrs["scheme"].split(",")
     out = {}

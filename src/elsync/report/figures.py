@@ -163,6 +163,8 @@ def _runs(runs) -> dict[str, xr.Dataset]:
         raise InputError("figures: no run to draw")
     out = {}
     for label, ds in runs.items():
+        if not isinstance(ds, xr.Dataset):
+            raise InputError(f"figures: {label!r} is a {type(ds).__name__}, not a run of elsync.run (a dataset)")
         missing = [v for v in ("follower_position", "coordination_target", "leader_position", "tau") if v not in ds]
         if missing:
             raise InputError(f"figures: {label!r} is not a coordination run of elsync.run (no {', '.join(missing)})")
@@ -288,11 +290,15 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
         limits = sc.saturation_limits if sc.saturation.enabled else None
     if limits is not None and np.size(limits) == 0:
         limits = None
+    given = limits
     if limits is not None:
-        limits = np.broadcast_to(np.asarray(limits, dtype=float), np.shape(limits) or (len(names),))
+        try:
+            limits = np.broadcast_to(np.asarray(limits, dtype=float), np.shape(limits) or (len(names),))
+        except (TypeError, ValueError):
+            limits = np.array([np.nan])  # (refused below, in the sentence that says what is expected)
         if limits.shape != (len(names),) or not np.all(limits > 0):
             raise InputError(f"forces: limits must be {len(names)} positive numbers, one per force component "
-                             f"({', '.join(map(str, names))}), or one for all; got {limits.tolist()}")  # fmt: skip
+                             f"({', '.join(map(str, names))}), or one for all; got {given!r}")  # fmt: skip
     ship = "psi" in first.dof.values
     units = {"x": "surge [N]", "y": "sway [N]", "psi": "yaw [N m]"}
     window = {"time": slice(None, t_end)}

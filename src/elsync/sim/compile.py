@@ -60,7 +60,14 @@ def cache_dir() -> Path:
         os.environ.get("XDG_CACHE_HOME", os.path.expanduser("~/.cache")), "elsync"
     )
     path = Path(root) / "jit"
-    path.mkdir(parents=True, exist_ok=True)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:  # (a file there, or no right to write)
+        from elsync.errors import InputError
+
+        named = "ELSYNC_CACHE_DIR" if os.environ.get("ELSYNC_CACHE_DIR") else "the compile cache (XDG_CACHE_HOME)"
+        raise InputError(f"{named}: cannot make the folder {path} ({exc.strerror or exc}); point "
+                         "ELSYNC_CACHE_DIR at a folder this user may write") from None
     return path
 
 

@@ -140,8 +140,8 @@ def check_memory(spec: LoopSpec, dt: float, steps: int) -> None:
     except (ValueError, OSError, AttributeError):  # (not a POSIX system)
         have = 16 << 30
     if need > 0.5 * have:
-        raise InputError(f"t_end / dt: {steps} steps of dt = {dt} s ({steps * dt:g} s) would need "
-                         f"{need / 2**30:.1f} GiB for the {per_step} numbers recorded a step, more than half of "
+        raise InputError(f"t_end / dt: {steps:.3g} steps of dt = {dt:g} s ({steps * dt:g} s) would need "
+                         f"{need / 2**30:.3g} GiB for the {per_step} numbers recorded a step, more than half of "
                          f"this machine's {have / 2**30:.1f} GiB: shorten t_end or lengthen dt")  # fmt: skip
 
 

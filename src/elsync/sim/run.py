@@ -128,6 +128,8 @@ def save(ds: xr.Dataset, path: str | Path) -> Path:
     running to choose a lock, and that imports dask.distributed where no array is a dask one.
     (h5netcdf, used before, spent 0.48 s a ship run's file in its Python bookkeeping of
     dimension scales; the C library 0.08 s. The file reads back identical either way, tested.)"""
+    if Path(path).is_dir():
+        raise InputError(f"save: {path} is a folder; give the file to write (for example {Path(path) / 'result.nc'})")
     try:
         from xarray.backends.locks import NETCDFC_LOCK
         from xarray.backends.netCDF4_ import NetCDF4DataStore
