@@ -31,6 +31,8 @@ def _files(tmp: Path) -> dict[str, Path]:
     (tmp / "gains5.toml").write_text("schemes = 5\n")
     (tmp / "gains_empty.toml").write_text("# no table\n")
     (tmp / "gains_extra.toml").write_text("[schemes.kinematic.gains]\nKp = 1.0\n[other]\nx = 1\n")
+    (tmp / "gains_no_gains.toml").write_text("[schemes.kinematic.gains]\nKp = 1.0\n[schemes.dynamic]\nKp = 2.0\n")
+    (tmp / "gains_beside.toml").write_text("[schemes.kinematic]\nlam = 2.0\n[schemes.kinematic.gains]\nKp = 1.0\n")
     (tmp / "cycle.toml").write_text('extends = "cycle.toml"\n')
     (tmp / "badoverrides").mkdir()
     (tmp / "badoverrides" / "metrics.json").write_text(json.dumps({"run_id": "x", "scenario_source": "paper/nominal",
@@ -55,6 +57,14 @@ def _busy_port() -> tuple[socket.socket, int]:
 
 # (id, arguments with {file} placeholders (the file's name, "_" for "."), exit code, what the message must say)
 CLI = [
+    ("gains-table-without-gains", ["run", "paper/nominal", "--gains", "{gains_no_gains_toml}", "--out", "{tmp}/r"], 2,
+     "schemes.dynamic must hold a table [schemes.dynamic.gains]"),  # (it was ignored without a word)
+    ("gains-beside-their-table", ["run", "paper/nominal", "--gains", "{gains_beside_toml}", "--out", "{tmp}/r"], 2,
+     "[schemes.kinematic] holds ['lam'] beside its gains"),
+    ("arm-hold-without-position", ["run", "robot/planar-nominal", "--set", "leader.reference.kind=hold", "--out",
+                                   "{tmp}/r"], 2, "'leader.reference.position': required for an arm's 'hold'"),
+    ("udp-loop-seconds-not-whole", ["udp-loop", "paper/nominal", "--seconds", "0.5", "--rate", "3"], 2,
+     "--seconds 0.5 is not a whole number of samples at --rate 3 Hz"),
     ("scheduler-not-an-address", ["sweep", "paper/nominal", "--out", "{tmp}/s", "--scheduler", "garbage"], 2,
      "--scheduler garbage: not a scheduler's address"),
     ("memory-guard-short-numbers", ["run", "paper/nominal", "--set", "t_end=1e300", "--out", "{tmp}/r"], 2,
@@ -262,6 +272,16 @@ API = [
     ("model-file-unknown", lambda: __import__("elsync.plants.arm", fromlist=["model_file"]).model_file("my_arm.urdf"),
      "no shipped URDF named 'my_arm.urdf'; shipped: planar2.urdf, puma560.urdf"),
     # (found by a hunt for bad input: each raised from deep inside, or ran nothing without a word)
+    ("plant-options-date", lambda: elsync.load_scenario("paper/nominal", {
+        "follower.plant.model": "elsync.plants.vessel:cybership2",
+        "follower.plant.options": {"when": __import__("datetime").date(1979, 5, 27)}}),
+     "'follower.plant.options': numbers, strings, booleans, lists and tables only"),
+    ("arm-singular-start", lambda: elsync.run("robot/planar-nominal", t_end=1.0, steady_window=[0.5, 1.0],
+                                              **{"follower.x0": [0.3, 0.0]}),  # (q2 = 0: stretched out)
+     "follower.x0: [0.3, 0.0] is a singular configuration of the arm (|det J| = 0)"),
+    ("arm-singular-leader-start", lambda: elsync.run("robot/planar-nominal", t_end=1.0, steady_window=[0.5, 1.0],
+                                                     **{"leader.x0": [0.0, 0.0]}),
+     "(leader.plant.singular_threshold > 0)"),
     ("check-0-samples", lambda: elsync.check(elsync.load_scenario("paper/nominal"), "kinematic", 0),
      "samples: the envelope's instants, a whole number of 2 or more (got 0)"),
     ("batch-float-seeds", lambda: elsync.run_batch("paper/nominal", seeds=1.5), "seeds must be a positive count"),
@@ -353,6 +373,11 @@ def test_a_bad_urdf_names_the_joint_or_link(tmp_path, case, edit, says):
     with pytest.raises(InputError) as info:
         elsync.load_scenario("robot/planar-nominal", {"follower.plant": plant})
     assert "scenario field 'follower.plant'" in str(info.value) and says in str(info.value)
+
+
+def test_a_scenario_file_with_a_byte_order_mark_is_read(tmp_path):
+    (tmp_path / "bom.toml").write_bytes('\ufeffextends = "paper/nominal"\nt_end = 3.0\n'.encode())
+    assert elsync.load_scenario(tmp_path / "bom.toml").t_end == 3.0
 
 
 def test_a_relative_extends_falls_back_to_the_working_directory(tmp_path, monkeypatch):
@@ -482,3 +507,20 @@ def test_an_output_folder_that_would_lose_the_run_is_refused_before_it(tmp_path)
     res = subprocess.run([sys.executable, "-c", code, "run", "paper/nominal", "--out", str(tmp_path / "o3"), *SHORT],
                          capture_output=True, text=True, env=env)  # fmt: skip
     assert res.returncode == 2 and "ELSYNC_CACHE_DIR: cannot make the folder" in _norm(res.stdout + res.stderr)
+
+
+def test_a_divergence_names_its_follower_and_what_had_grown_most(tmp_path):
+    """The first non-finite signal is often a symptom (a measurement after a force of 1e300): the
+    message adds what was largest the step before, and whose, in a loop of several followers."""
+    with pytest.raises(elsync.errors.SimulationDiverged) as caught:
+        elsync.run("paper/nominal", t_end=2.0, steady_window=[1.0, 2.0], **{"schemes.kinematic.gains.Kp": 1e300})
+    assert "at t = 0 s the largest was 'tau', 1.54e+300" in str(caught.value)
+    (tmp_path / "multi.toml").write_text(
+        'extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n'
+        '[[followers]]\nname = "port"\nseparation = -5.0\n'
+        '[[followers]]\nname = "star"\nseparation = 5.0\nscheme = "kinematic"\n'
+        '[followers.gains]\nL1 = 0.66\nL2 = 1.1\nlam = 1.4\nKp = 1e12\nKd = 7.1\n')  # fmt: skip
+    with pytest.raises(elsync.errors.SimulationDiverged) as caught:
+        elsync.run(str(tmp_path / "multi.toml"))
+    assert "signal 'tau' became non-finite (follower star); at t = 0 s the largest was 'tau' (follower star)" in str(
+        caught.value)

@@ -20,10 +20,10 @@ class SimulationDiverged(ElsyncError, RuntimeError):
     including) that time, so nothing already computed is lost.
     """
 
-    def __init__(self, time: float, signal: str, partial: Any = None) -> None:
+    def __init__(self, time: float, signal: str, partial: Any = None, detail: str = "") -> None:
         self.time = time
         self.signal = signal
         self.partial = partial
         super().__init__(
-            f"simulation diverged at t = {time:.6g} s: signal '{signal}' became non-finite"
+            f"simulation diverged at t = {time:.6g} s: signal '{signal}' became non-finite" + detail
         )

@@ -175,10 +175,7 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
 def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: float, rate: float,
               seed: int = 0, record: Path | None = None) -> LoopStats:  # fmt: skip
     """Simulate leader and follower ships in real time, exchanging packets with the follower."""
-    _positive(rate, "--rate")
-    _positive(seconds, "--seconds")
-    if abs(seconds * rate - round(seconds * rate)) > 1e-9 * max(1.0, seconds * rate):
-        raise InputError(f"--seconds {seconds:g} is not a whole number of samples at --rate {rate:g} Hz")
+    _whole_samples(seconds, rate)
     _port(follower[1], "--follower port")
     try:
         socket.getaddrinfo(follower[0], follower[1], socket.AF_INET, socket.SOCK_DGRAM)
@@ -253,10 +250,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def udp_loop(scenario: str, scheme: str, seconds: float, rate: float, seed: int = 0) -> LoopStats:
-    """Start ``elsync serve-follower`` as a process, run the plant here, stop both."""
+def _whole_samples(seconds: float, rate: float) -> None:
+    """``--seconds`` a whole number of samples at ``--rate`` (said in the options' own names,
+    before the scenario would say it of its t_end and dt)."""
     _positive(rate, "--rate")
     _positive(seconds, "--seconds")
+    if abs(seconds * rate - round(seconds * rate)) > 1e-9 * max(1.0, seconds * rate):
+        raise InputError(f"--seconds {seconds:g} is not a whole number of samples at --rate {rate:g} Hz")
+
+
+def udp_loop(scenario: str, scheme: str, seconds: float, rate: float, seed: int = 0) -> LoopStats:
+    """Start ``elsync serve-follower`` as a process, run the plant here, stop both."""
+    _whole_samples(seconds, rate)
     port = free_port()
     coordination_loop(load_scenario(scenario, {"dt": 1.0 / rate, "t_end": seconds}), scheme)  # compile first
     cmd = [sys.executable, "-m", "elsync.cli", "serve-follower", scenario, "--scheme", scheme,

@@ -185,9 +185,12 @@ def gains_overrides(path: str) -> dict[str, object]:
     if not isinstance(tables, dict):
         raise InputError(f"gains file {path}: 'schemes' must be tables [schemes.<scheme>.gains], got {tables!r}")
     for scheme, table in tables.items():
-        gains = table.get("gains", {}) if isinstance(table, dict) else None
+        gains = table.get("gains") if isinstance(table, dict) else None
         if not isinstance(gains, dict):
             raise InputError(f"gains file {path}: schemes.{scheme} must hold a table [schemes.{scheme}.gains]")
+        if other := sorted(set(table) - {"gains"}):  # (a gain written beside the table, not in it: not ignored)
+            raise InputError(f"gains file {path}: [schemes.{scheme}] holds {other} beside its gains; the gains go "
+                             f"in [schemes.{scheme}.gains]")  # fmt: skip
         for key, value in gains.items():
             out[f"schemes.{scheme}.gains.{key}"] = value
     if not out:

@@ -99,6 +99,10 @@ class PlantConfig(Model):
     def _fields_of_kind(self) -> PlantConfig:
         defaults = PlantConfig.model_construct()
         if self.custom:
+            try:  # (they key the plant as JSON: a TOML date or time has no JSON form)
+                json.dumps(self.options)
+            except TypeError as exc:
+                raise ValueError(f"@options: numbers, strings, booleans, lists and tables only ({exc})") from None
             _load_custom(self.model, self.options)  # refuses a bad import path, naming it
             for key in ("inertia_scale", "damping", *_ARM_FIELDS):
                 if getattr(self, key) != getattr(defaults, key):

@@ -385,6 +385,9 @@ class Scenario(Model):
         if arm:
             if r.kind in ("circle", "eight") and r.center is None:
                 raise ValueError(f"@leader.reference.center: required for a {r.kind} path")
+            if r.kind == "hold" and r.position is None:  # (the default, the origin, is the arm's base: singular)
+                raise ValueError("@leader.reference.position: required for an arm's 'hold' (the tool's place in "
+                                 "the arm's base frame)")  # fmt: skip
             if r.kind == "sine":
                 raise ValueError("@leader.reference.kind: an arm's path is 'circle', 'eight' or 'hold'")
             if self.disturbances.current.enabled:
@@ -678,9 +681,10 @@ def _read_one(source: str | Path) -> tuple[dict, str]:
 
 
 def read_toml(path: str | Path, what: str) -> dict:
-    """A TOML file's table; a file that is not UTF-8 TOML is refused in one sentence naming it."""
+    """A TOML file's table; a file that is not UTF-8 TOML is refused in one sentence naming it
+    (a byte-order mark, which some editors write first, is read past)."""
     try:
-        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+        return tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{what} {path} is not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:

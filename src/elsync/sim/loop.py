@@ -677,10 +677,16 @@ class CompiledLoop:
         if bad.any():
             stop = int(np.argmax(bad.any(axis=0)))
             row = int(np.argmax(bad[:, stop]))
-            bad_signal = self._signal_of_row(row)
+            bad_signal, whose = self._signal_of_row(row)
+            detail = f" (follower {whose})" if whose else ""
+            if stop > 0:  # what had grown most the step before: the cause, more often than the first signal named
+                last = np.abs(y[:, stop - 1])
+                name, of = self._signal_of_row(int(np.argmax(last)))
+                detail += (f"; at t = {self.time[stop - 1]:.6g} s the largest was '{name}'"
+                           f"{f' (follower {of})' if of else ''}, {last.max():.3g}")  # fmt: skip
         ds = self._to_dataset(y[:, :stop], attrs)
         if bad_signal is not None:
-            raise SimulationDiverged(float(self.time[stop]), bad_signal, partial=ds)
+            raise SimulationDiverged(float(self.time[stop]), bad_signal, partial=ds, detail=detail)
         return ds
 
     def arrays(self, y: np.ndarray, names: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -699,11 +705,13 @@ class CompiledLoop:
         sig = next(sig for sig, _ in self.spec.signals if sig.name == name)
         return _units_of(sig)
 
-    def _signal_of_row(self, row: int) -> str:
+    def _signal_of_row(self, row: int) -> tuple[str, str]:
+        """The name of the signal a row of the stacked output belongs to, and its follower's
+        (empty in a loop of one)."""
         offset = 0
         for sig, _ in self.spec.signals:
             if row < offset + sig.size:
-                return sig.name
+                return sig.name, sig.follower
             offset += sig.size
         raise IndexError(row)
 

@@ -5,12 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import casadi as ca
 import numpy as np
 
 from elsync import schemes
 from elsync._files import atomic
 from elsync._version import __version__
-from elsync.errors import InputError
+from elsync.errors import InputError, SimulationDiverged
 from elsync.scenario.schema import Scenario, keyword_overrides, load_scenario
 from elsync.sim.assemble import build_loop, initial_leader, leader_spec
 from elsync.sim.loop import CompiledLoop, compiled_loop, horizon_steps
@@ -107,7 +108,36 @@ def run(
     """
     sc = load_scenario(scenario, keyword_overrides(overrides))
     loop, X0, p, w = prepare(sc, scheme, seed)
-    return run_dataset(loop, loop.simulate(X0, p, w), sc, scheme, seed)
+    try:
+        return run_dataset(loop, loop.simulate(X0, p, w), sc, scheme, seed)
+    except SimulationDiverged as exc:
+        if exc.time == 0.0 and (where := singular_start(sc)):  # (nothing finite at all: the start, not the run)
+            raise InputError(where) from exc
+        raise
+
+
+def singular_start(sc: Scenario) -> str | None:
+    """Why an arm's run cannot start, where it starts at a singular configuration with its
+    model undamped (``singular_threshold = 0``: the operational inverse is undefined there):
+    the sentence naming the field; None where that is not it."""
+    from elsync.plants.arm import Arm
+    from elsync.plants.registry import make_plant
+
+    if not sc.is_arm:
+        return None
+    starts = [((f"followers.{v.index}.x0" if sc.followers else "follower.x0"), v.table.x0, v.table.plant, v.control)
+              for v in sc.follower_views(None)] + [("leader.x0", sc.leader.x0, sc.leader.plant, sc.leader.plant)]
+    for field, x0, plant, control in starts:
+        arm = make_plant(plant)
+        if x0 is None or not isinstance(arm, Arm) or control.singular_threshold > 0:
+            continue
+        J = np.asarray(arm.jacobian(ca.DM(np.asarray(x0, dtype=float))), dtype=float)  # noqa: N806
+        if J.shape[0] == J.shape[1] and abs(np.linalg.det(J)) < 1e-12 * max(1.0, np.abs(J).max()) ** J.shape[0]:
+            table = "leader.plant" if field == "leader.x0" else "control_model"
+            return (f"{field}: {list(x0)} is a singular configuration of the arm (|det J| = 0), where its undamped "
+                    "model's operational inverse is undefined: start it elsewhere, or damp the model near "
+                    f"singularities ({table}.singular_threshold > 0)")
+    return None
 
 
 def run_dataset(loop: CompiledLoop, y: np.ndarray, sc: Scenario, scheme: str | None, seed: int) -> xr.Dataset:
