@@ -87,6 +87,10 @@ def test_saturation_rule_applies_only_where_both_nominal_forces_exceed_the_limit
     t = BAND
     ratios = {("paper/saturation", "kinematic", t): 3.0, ("paper/saturation", "dynamic", t): 2.0}
     assert _verdicts(_summary(ratios, {"kinematic": 5.0, "dynamic": 0.8}))["paper/saturation"] is None
+    # not applicable, and what the sentence says of the scheme beyond its limits said beside it
+    why = next(v["why"] for v in evaluate(_summary(ratios, {"kinematic": 5.0, "dynamic": 0.8}), LIMITS)
+               if v["scenario"] == "paper/saturation")
+    assert why.endswith("; the kinematic scheme's, beyond them, settles × 3 its nominal time"), why
     assert _verdicts(_summary(ratios, {"kinematic": 5.0, "dynamic": 1.2}))["paper/saturation"] is True
     ratios[("paper/saturation", "dynamic", t)] = 1.2
     assert _verdicts(_summary(ratios, {"kinematic": 5.0, "dynamic": 1.2}))["paper/saturation"] is False

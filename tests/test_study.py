@@ -202,7 +202,7 @@ def test_the_steady_window_section_sets_each_region_beside_its_second_half_s(stu
     second = norm.sel(time=slice(lo + (hi - lo) / 2 - 1e-9, hi))
     assert m["coordination_error_region_late"] == pytest.approx(float(second.max()))
     window = norm.sel(time=slice(lo - 1e-9, hi))
-    assert m["coordination_error_region_time"] == float(window.time[int(window.argmax())])
+    assert m["coordination_error_region_time"] == float(window.time[int(np.argmax(window.values))])
     row = section[section.index("<th>paper/nominal</th>"):]
     row = row[: row.index("</tr>")]
     assert f"{m['coordination_error_region_late']:.4g} m" in row  # (one seed: the median is its own)

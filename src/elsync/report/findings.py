@@ -49,10 +49,12 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
                            label=f"{label} ({int(sel.sum())})", edgecolors="none")  # fmt: skip
         if not chosen.empty:
             ax.scatter(chosen[gx], chosen[gy], s=90, facecolors="none", edgecolors="k", linewidths=1.2,
-                       label="the headline rule's pick" + (" (shipped)" if answer["headline"].get("shipped") else ""))
+                       label="the headline rule's pick here" + (" (shipped)" if answer["headline"].get("shipped")
+                                                                 else " (not the shipped pair)"))
         lo, hi = f["interval95"]
         share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f}]" if f["pairs"] else "n/a"
-        rho = (", ".join(f"|ρ| = {f['sensitivity'][g]:.2f}" for g in (gx, gy))
+        rho = ("|ρ| with the verdict: " + ", ".join(
+            f"{g.split('.')[0][:3]}. {g.split('.')[1]} {f['sensitivity'][g]:.2f}" for g in (gx, gy))
                if all(math.isfinite(f["sensitivity"].get(g, math.nan)) for g in (gx, gy))
                else "the verdict does not vary: no sensitivity")  # fmt: skip
         ax.set(xscale="log", yscale="log", xlabel=_label(gx), ylabel=_label(gy),

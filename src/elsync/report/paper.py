@@ -391,8 +391,9 @@ paper/theorem4; every verdict below is followed by the same rule's verdict with 
 {_gains_table(overrides)}
 <h2>Comparison</h2><p>Generated from the measured numbers: the headline is the named metric — the x–y error region,
 or for per-DOF metrics its worst position DOF (x or y) — as a median over seeds, and its ratio to the same scheme's
-nominal value. Each verdict comes from the written rule beside it; where <code>elsync findings</code> ran, the
-share of the gain space (pairs drawn by the same protocol) on which the rule holds follows it.</p>
+nominal value of that DOF (so a ratio can be that of a DOF whose nominal value is small). Each verdict comes from
+the written rule beside it; where <code>elsync findings</code> ran, the share of the gain space (pairs drawn by
+the same protocol) on which the rule holds follows it.</p>
 {_safe(_comparison_html, summary, gain_space, beside)}
 <h2>The steady window</h2>{_safe(_window_html, summary, overrides)}
 <h2>Baselines</h2><p>{_safe(_baselines_intro, summary, overrides)}</p>
@@ -404,7 +405,11 @@ positions, inside the follower's controller. Medians over seeds, worst of x and 
 <p>Its lag limits the cut-off: lower ones destabilize the loops with these gains, the dynamic one first (see the
 scenario file).</p>
 <h2>Table</h2><p>The metrics the comparison reads, per case, scheme and DOF (units per row; the region is the
-x–y one, in metres, the settling time in seconds).</p>{table}<p>—: no number (a settling time where the error does
+x–y one, in metres, the settling time in seconds). The region: the largest x–y error norm over the steady window.
+The settling time: the first instant after which that norm stays within twice the run's own region (its band);
+the settling time in the common band: the same within the band of the scheme's nominal run (twice its nominal
+region, seed 0), so that a disturbed run is timed against the band its nominal one settled into.</p>
+{table}<p>—: no number (a settling time where the error does
 not settle, with its reason in the run's metrics.json, or a ratio without a nominal value).</p>
 <details><summary>Every metric (as <code>summary.csv</code> and <code>summary.md</code> have them)</summary>{full}
 </details>

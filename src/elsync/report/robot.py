@@ -77,7 +77,8 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
 
 def orientation_figure(first: dict, path: Path) -> Path:
     """The turning cases (unit quaternions, Remark 3): per case, the leader's tool turning (the
-    angle it has turned through, and its roll–pitch–yaw pitch) and both schemes' orientation
+    angle it has turned through, and the roll–pitch–yaw angle that fails: the pitch at ±90°, or
+    the angle that wraps at ±180°) and both schemes' orientation
     error as an angle [°] over time."""
     from scipy.spatial.transform import Rotation
 
@@ -90,13 +91,20 @@ def orientation_figure(first: dict, path: Path) -> Path:
         rotation = Rotation.from_quat(q)
         turned = np.degrees(np.linalg.norm((rotation * rotation[0].inv()).as_rotvec(), axis=1))
         joint6 = np.degrees(ds.leader_joints.isel(joint=-1).values - float(ds.leader_joints.isel(joint=-1, time=0)))
-        pitch = np.degrees(rotation.as_euler("xyz")[:, 1])
+        euler = np.degrees(rotation.as_euler("xyz"))
+        # the angle roll–pitch–yaw fails on: the pitch where it reaches ±90° (a singularity), else
+        # the one that wraps at ±180° as the tool turns (the largest jump between samples)
+        jumps = np.abs(np.diff(euler, axis=0)).max(axis=0)
+        k = 1 if np.abs(euler[:, 1]).max() > 80.0 else int(np.argmax(np.where([True, False, True], jumps, -1.0)))
+        which = ("roll", "pitch", "yaw")[k]
         top.plot(ds.time, joint6, color="k", lw=1.2, label="leader's last joint, from its start [°]")
         top.plot(ds.time, turned, color="0.5", lw=1, ls="--",
                  label="angle of the tool's rotation from its start (0–180°) [°]")
-        top.plot(ds.time, pitch, color="C3", lw=1, label="the tool's roll–pitch–yaw pitch [°]")
-        for level in (90, -90):
-            top.axhline(level, color="C3", lw=0.6, ls=":")
+        top.plot(ds.time, euler[:, k], color="C3", lw=1, label=f"the tool's roll–pitch–yaw {which} [°]")
+        limit = 90 if which == "pitch" else 180
+        for level in (limit, -limit):
+            top.axhline(level, color="C3", lw=0.6, ls=":", label=f"±{limit}°: where roll–pitch–yaw "
+                        + ("is singular" if limit == 90 else "wraps") if level > 0 else None)
         top.set(title=f"{name}: the leader's tool", ylabel="[°]")
         top.legend(fontsize=7)
         for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
@@ -107,8 +115,9 @@ def orientation_figure(first: dict, path: Path) -> Path:
         bottom.legend(fontsize=8)
         for ax in (top, bottom):
             ax.grid(alpha=0.3, which="both")
-    fig.suptitle("Remark 3: the tool through a full turn and through pitch 90°, orientation as unit quaternions "
-                 "(roll–pitch–yaw refuses both; the sentences are in the table below)", fontsize=10)  # fmt: skip
+    fig.suptitle("Remark 3: the tool through more than a full turn and through pitch 90°, orientation as unit "
+                 "quaternions (roll–pitch–yaw refuses both; the sentences are in the table below)",
+                 fontsize=10)  # fmt: skip
     return save_figure(fig, path)
 
 
@@ -131,6 +140,18 @@ def singular_figure(first: dict, path: Path) -> Path:
     axes[0].axhline(load_scenario("robot/planar-singular").control.singular_threshold, color="k", lw=0.7, ls=":",
                     label="damping threshold")  # fmt: skip
     axes[2].plot(ds.time, np.sqrt((ds.leader_tau**2).sum("joint")), color="0.4", lw=1, alpha=0.6, label="|τ| leader")
+    # the first command's kick (the kinematic virtual system starts on the leader) lasts milliseconds:
+    # the scale is the rest of the run's, the kick's peak written where it is cut
+    later = [float(np.sqrt((first[("robot/planar-singular", s)].tau ** 2).sum("joint")).sel(time=slice(0.5, None))
+                   .max()) for s in SCHEMES]  # fmt: skip
+    top = 1.3 * max(later + [float(np.sqrt((ds.leader_tau**2).sum("joint")).max())])
+    for scheme in SCHEMES:
+        norm = np.sqrt((first[("robot/planar-singular", scheme)].tau ** 2).sum("joint"))
+        if (peak := float(norm.max())) > top:
+            at = float(norm.time[int(np.argmax(norm.values))])
+            axes[2].annotate(f"{scheme}: {peak:.3g} N m at t = {at:.2g} s (cut)", (at, top), xytext=(0.25, top * 0.85),
+                             fontsize=8, arrowprops={"arrowstyle": "->", "lw": 0.6})  # fmt: skip
+    axes[2].set_ylim(0, top)
     axes[0].set(ylabel="|det J| [m²]", title="robot/planar-singular: into the damped band about the stretched "
                 "configuration (det J = 0)")  # fmt: skip
     axes[1].set(ylabel="λ² [1/kg] (follower's model)")

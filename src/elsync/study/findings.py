@@ -190,15 +190,20 @@ def _noise(vals, summary, limits, th):
 def _saturation(vals, summary, over, th):
     peaks = (f"nominal force peaks × {over['kinematic']:.3g} (kinematic), × {over['dynamic']:.3g} (dynamic) "
              "of the limits")  # fmt: skip
-    if not all(v > 1.0 for v in over.values()):
-        return None, f"not applicable: {peaks}"
     ratios = {}
     for s in ("kinematic", "dynamic"):
         nominal = headline(summary, "paper/nominal", s, SETTLING)[0]
-        if not math.isfinite(nominal):
-            return None, f"not applicable: the {s} scheme's nominal run does not settle"
         t = headline(summary, "paper/saturation", s, SETTLING)[0]
-        ratios[s] = t / nominal if math.isfinite(t) else math.inf  # does not settle in that band: above any bound
+        ratios[s] = (math.nan if not math.isfinite(nominal)
+                     else t / nominal if math.isfinite(t) else math.inf)  # (no settling in that band: above any bound)
+    if not all(v > 1.0 for v in over.values()):
+        # (what the sentence says of the scheme that does meet the limits, beside the verdict that cannot be given)
+        beyond = [f"the {s} scheme's, beyond them, settles × {ratios[s]:.3g} its nominal time" for s, v in over.items()
+                  if v > 1.0 and not math.isnan(ratios[s])]  # fmt: skip
+        return None, f"not applicable: {peaks}" + (f"; {', '.join(beyond)}" if beyond else "")
+    for s in ("kinematic", "dynamic"):
+        if math.isnan(ratios[s]):
+            return None, f"not applicable: the {s} scheme's nominal run does not settle"
     holds = all(r > th["SEVERE"] for r in ratios.values())
     return holds, (f"settling in the nominal band × {ratios['kinematic']:.3g} (kinematic), × {ratios['dynamic']:.3g} "
                    f"(dynamic) of nominal; {peaks}")  # fmt: skip

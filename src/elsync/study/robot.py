@@ -73,11 +73,13 @@ def extra_metrics(ds: xr.Dataset, window: tuple[float, float]) -> dict:
            "manipulability_min": float(ds.manipulability.min()),
            "leader_reference_miss": float(np.sqrt((miss**2).sum("dof")).max())}  # fmt: skip
     angle = orientation_error_angle(ds, degrees=False)
+    if angle is None and (angles := [d for d in ("roll", "pitch", "yaw") if d in ds.dof.values]):
+        angle = np.abs(error(ds).sel(dof=angles)).max("dof")  # (some angles: the largest one's error)
     if angle is not None:  # the rotation angle between the follower's orientation and its target's
-        out["orientation_error_bound"] = float(angle.sel(time=slice(lo - 1e-9, hi)).max())
-    elif angles := [d for d in ("roll", "pitch", "yaw") if d in ds.dof.values]:  # (some angles: each one's error)
-        e = error(ds).sel(dof=angles, time=slice(lo - 1e-9, hi))
-        out["orientation_error_bound"] = float(np.abs(e).max())
+        steady = angle.sel(time=slice(lo - 1e-9, hi))
+        out["orientation_error_bound"] = float(steady.max())
+        # (reached at the window's last instant: the error was still growing, the bound is the run's end)
+        out["orientation_error_bound_time"] = float(steady.time[int(np.argmax(steady.values))])
     return out
 
 
@@ -129,6 +131,7 @@ def table(records: list[dict]) -> pd.DataFrame:
                      "velocity_estimate_m_s": max(r["estimation_velocity_bound"][i] for i in pos),
                      "settling_s": r["settling_time"],
                      "orientation_settling_s": r.get("orientation_settling_time", np.nan),
+                     "orientation_at_s": r.get("orientation_error_bound_time", np.nan),
                      "tau_peak_Nm": max(r["tau_peak"]),
                      "tau_command_x_limit": float(np.max(np.asarray(r["tau_command_peak"]) / limits[r["scenario"]])),
                      "saturated": r.get("saturated_fraction", 0.0),
@@ -181,8 +184,11 @@ def comparison(tab: pd.DataFrame) -> list[str]:
     for name in TURNING:
         if (name, "kinematic") not in indexed.index:
             continue
-        parts = [f"{s}: orientation error ≤ {indexed.loc[(name, s), 'orientation_deg']:.2g}° over the steady window "
-                 f"(nominal {indexed.loc[(nominal_of(name), s), 'orientation_deg']:.2g}°), region "
+        end = load_scenario(name).window[1]
+        parts = [f"{s}: orientation error ≤ {indexed.loc[(name, s), 'orientation_deg']:.2g}° over the steady window"
+                 + (f" (reached at its last instant, t = {end:g} s: still growing there, a bound of this run's length "
+                    "only)" if indexed.loc[(name, s), "orientation_at_s"] >= end - 1e-9 else "")
+                 + f" (nominal {indexed.loc[(nominal_of(name), s), 'orientation_deg']:.2g}°), region "
                  f"× {indexed.loc[(name, s), 'region_x_nominal']:.3g} of nominal" for s in SCHEMES]  # fmt: skip
         out.append(f"<b>{name}</b> (unit quaternions): {'; '.join(parts)}.")
     return out
