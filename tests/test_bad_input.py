@@ -303,7 +303,19 @@ API = [
      "'b' is a int, not a run of elsync.run"),
     ("animation-frames-text", lambda: elsync.plot.animation(_short_run(), frames="x"),
      "frames must be a whole number of instants"),
+    ("scenario-built-directly", lambda: elsync.Scenario(t_end="x"),
+     "scenario field 't_end': must be a number, got the string 'x'"),
+    ("animation-one-frame", lambda: elsync.plot.animation(_short_run(), frames=np.int64(1)),
+     "frames must be a whole number of instants, 2 or more (got np.int64(1))"),
 ]  # fmt: skip
+
+
+def test_the_figures_take_numpy_s_numbers(tmp_path):
+    ds = _short_run()
+    assert elsync.plot.forces(ds, t_end=np.float64(1.5)) is not None
+    anim = elsync.plot.animation(ds, frames=np.int64(3), fps=np.float32(5.0))
+    anim.save(tmp_path / "a.gif", writer="pillow")
+    assert (tmp_path / "a.gif").stat().st_size > 0
 
 
 @functools.cache
@@ -443,6 +455,9 @@ def test_a_grid_over_a_vector_runs_and_keeps_every_run(tmp_path, monkeypatch):
     one = elsync.run_metrics("paper/nominal", "kinematic", 0, t_end=2.0, steady_window=[1.0, 2.0],
                              **{"follower.x0": x0s[1]})  # fmt: skip
     assert ds.coordination_error_region.values[1] == one["coordination_error_region"]
+    for given in (np.array(x0s), [np.array(x) for x in x0s]):  # numpy's, as a whole or per value
+        again = elsync.run_batch("paper/nominal", "kinematic", grid={"follower.x0": given, **short})
+        np.testing.assert_array_equal(again["follower.x0"].values, x0s)
     scenario = tmp_path / "s.toml"
     scenario.write_text('extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n')
     monkeypatch.chdir(tmp_path)  # (the scenario named relative to here)
@@ -453,6 +468,16 @@ def test_a_grid_over_a_vector_runs_and_keeps_every_run(tmp_path, monkeypatch):
     res = runner.invoke(app, ["replay", str(runs[0])])
     assert res.exit_code == 0, res.output
     assert (runs[0] / "result.nc").is_file()
+    other = tmp_path / "other"  # ... and not another file of the same name where it is replayed
+    other.mkdir()
+    (other / "s.toml").write_text('extends = "paper/nominal"\nt_end = 1.0\nsteady_window = [0.5, 1.0]\n')
+    monkeypatch.chdir(other)
+    res = runner.invoke(app, ["replay", str(runs[1])])
+    assert res.exit_code == 0, res.output
+    import xarray as xr
+
+    with xr.open_dataset(runs[1] / "result.nc") as ds:
+        assert float(ds.time[-1]) == 2.0
 
 
 def test_a_failed_sweep_run_replays_to_its_partial_run(tmp_path):
@@ -486,6 +511,13 @@ def test_the_metrics_of_a_diverged_run_s_partial_data_say_so():
         elsync.run("paper/nominal", t_end=5.0, dt=1.0)
     with pytest.raises(InputError, match=r"ends at t = 1 s, before the end of its steady window \[2.5, 5\] s"):
         elsync.metrics(caught.value.partial)
+
+
+def test_a_run_that_ends_short_of_its_window_by_rounding_alone_is_measured():
+    # t = k dt with dt = 0.03333333333: the last sample 99.99999999, 1e-8 short of t_end = 100
+    ds = elsync.run("paper/nominal", t_end=100.0, dt=0.03333333333)
+    assert ds.time.values[-1] < 100.0 - 5e-9
+    assert elsync.metrics(ds)["coordination_error_region"] > 0
 
 
 def test_an_output_folder_that_would_lose_the_run_is_refused_before_it(tmp_path):

@@ -91,6 +91,9 @@ def test_saturation_rule_applies_only_where_both_nominal_forces_exceed_the_limit
     why = next(v["why"] for v in evaluate(_summary(ratios, {"kinematic": 5.0, "dynamic": 0.8}), LIMITS)
                if v["scenario"] == "paper/saturation")
     assert why.endswith("; the kinematic scheme's, beyond them, settles × 3 its nominal time"), why
+    never = _summary({**ratios, ("paper/saturation", "kinematic", t): math.nan}, {"kinematic": 5.0, "dynamic": 0.8})
+    why = next(v["why"] for v in evaluate(never, LIMITS) if v["scenario"] == "paper/saturation")
+    assert why.endswith("beyond them, does not settle in its nominal band"), why  # (not "× inf")
     assert _verdicts(_summary(ratios, {"kinematic": 5.0, "dynamic": 1.2}))["paper/saturation"] is True
     ratios[("paper/saturation", "dynamic", t)] = 1.2
     assert _verdicts(_summary(ratios, {"kinematic": 5.0, "dynamic": 1.2}))["paper/saturation"] is False
@@ -249,6 +252,15 @@ def test_the_rules_summary_equals_the_study_s(small):
     np.testing.assert_allclose(joined.ratio_to_nominal, joined.ratio_to_nominal_full, rtol=1e-12)
     assert [v["holds"] for v in evaluate(rule_summary(pair), LIMITS)] == [
         v["holds"] for v in evaluate(summarize(pair), LIMITS)]  # fmt: skip
+    # a nominal value that is rounding alone (an exact estimate's 1e-11 m/s): no ratio in either
+    for r in pair:
+        if r["scenario"] == "paper/nominal":
+            r["estimation_velocity_bound"] = [1e-11] * len(r["estimation_velocity_bound"])
+    light, full = (f(pair).set_index(["scenario", "scheme", "metric", "dof"]) for f in (rule_summary, summarize))
+    joined = light.merge(full, left_index=True, right_index=True, suffixes=("", "_full"))
+    tiny = joined.xs("estimation_velocity_bound", level="metric").ratio_to_nominal
+    assert tiny.isna().all() and len(tiny) > 0
+    np.testing.assert_allclose(joined.ratio_to_nominal, joined.ratio_to_nominal_full, rtol=1e-12)
 
 
 @pytest.mark.parametrize(("edge", "matched"), [(0.3, True), (0.1, False)])

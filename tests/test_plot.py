@@ -88,6 +88,10 @@ def test_a_legend_goes_to_the_corner_the_data_leave_free():
     ax.set_yscale("symlog", linthresh=0.1)  # in the axes' own scale, not the data's
     ax.set_ylim(-100, 100)
     assert free_corner(ax, [(x, 50 + 0 * x), (x[x > 5], -50 + 0 * x[x > 5])]) == "lower left"
+    # limits left to autoscaling: the corner from the lines' own limits, not the axes' first 0..1
+    ax = Figure().subplots()
+    ax.plot(x, 100 + 10 * x)  # rising, from lower left to upper right
+    assert free_corner(ax, [(x, 100 + 10 * x)]) in ("upper left", "lower right")
     # a scheme's colour by its name in the label, once; other runs the cycle's next free colours
     assert run_colors(["port (kinematic)", "starboard (dynamic)", "highgain"]) == {
         "port (kinematic)": "C1", "starboard (dynamic)": "C0", "highgain": "C2"}
@@ -261,7 +265,10 @@ def test_the_baselines_figure_keeps_its_legend_off_the_lines(ships):
 
     first = {("paper/noise", s): ships["dynamic" if i % 2 else "kinematic"] for i, s in enumerate(SCHEMES + BASELINES)}
     fig = baseline_panels(first)
-    assert [a.get_legend() for a in fig.axes] == [None, None] and len(fig.legends) == 1
+    assert [a.get_legend() for a in fig.axes] == [None, None, None] and len(fig.legends) == 1
+    force = fig.axes[2].get_lines()[0]  # the third panel: what each estimate costs in force (|τ| of x, y)
+    tau = per_dof(first[("paper/noise", SCHEMES[0])], "tau").sel(dof=["x", "y"], time=slice(20, None))
+    np.testing.assert_allclose(force.get_ydata(), np.sqrt((tau**2).sum("dof"))[::4])
     fig.draw_without_rendering()  # (constrained layout places the legend)
     box = fig.legends[0].get_window_extent()
     assert all(box.x0 >= a.get_window_extent().x1 for a in fig.axes)  # beside the panels, not on them

@@ -56,6 +56,9 @@ def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
             raise InputError(f"grid[{key!r}] must be a list of values, got {values!r}")
         if not values:
             raise InputError(f"grid[{key!r}] is empty: give at least one value")
+    # (numpy values as Python's: an array among a vector's values was lost from the coordinates,
+    # after every run)
+    grid = {k: [x.tolist() if isinstance(x, np.ndarray | np.generic) else x for x in v] for k, v in grid.items()}
     keys = list(grid)
     return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(grid[k] for k in keys))]
 

@@ -751,8 +751,9 @@ def replay(
                          "a sweep's runs/<run-id> folder")  # fmt: skip
     _out_dir(out or run_dir, writes=("result.nc", "result.partial.nc"))
     source = rec["scenario_source"]
-    if (where := rec.get("scenario_file")) and not Path(source).is_file() and Path(where).is_file():
-        source = where  # (a scenario file named relative to where the sweep ran, replayed from elsewhere)
+    if (where := rec.get("scenario_file")) and Path(where).is_file():
+        # the file the sweep ran (named relative to where it ran): not another of that name here
+        source = where
     try:
         ds = run_one(source, scheme=rec["scheme"], seed=rec["seed"], **rec["overrides"])
     except ElsyncError as exc:

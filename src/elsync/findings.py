@@ -447,7 +447,7 @@ def rule_summary(records: list[dict]) -> pd.DataFrame:
     """:func:`elsync.study.paper.summarize`'s medians and ratios to nominal, of the metrics the
     rules read only (a tenth of its time: judging 200 pairs took a minute with it)."""
     from elsync.study import robot
-    from elsync.study.paper import common_band
+    from elsync.study.paper import common_band, ratio_to_nominal
 
     values: dict[tuple, list[float]] = {}
     for r in records:
@@ -460,9 +460,11 @@ def rule_summary(records: list[dict]) -> pd.DataFrame:
             values.setdefault((sc, scheme, metric, dof), []).append(t)
     with np.errstate(invalid="ignore", divide="ignore"):
         medians = {k: np.nanmedian(v) if not np.all(np.isnan(v)) else np.float64(math.nan) for k, v in values.items()}
-        rows = [(*k, float(m), float(m / medians.get((robot.nominal_of(k[0]), *k[1:]), np.float64(math.nan))))
-                for k, m in medians.items()]  # fmt: skip
-    return pd.DataFrame(rows, columns=["scenario", "scheme", "metric", "dof", "median", "ratio_to_nominal"])
+    out = pd.DataFrame(list(medians), columns=["scenario", "scheme", "metric", "dof"])
+    out["median"] = np.array(list(medians.values()), dtype=float)
+    ref = [medians.get((robot.nominal_of(k[0]), *k[1:]), math.nan) for k in medians]
+    out["ratio_to_nominal"] = ratio_to_nominal(out["median"], ref)
+    return out
 
 
 def _diverged(task: Task) -> dict:

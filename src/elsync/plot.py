@@ -18,12 +18,13 @@ an :class:`~elsync.errors.InputError` naming what was expected.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 
+import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from elsync._arrays import is_finite_real
 from elsync.errors import InputError
 from elsync.report.animate import animation as _animation
 from elsync.report.figures import errors_figure, forces_figure, trajectory_figure
@@ -62,17 +63,16 @@ def animation(ds: xr.Dataset, frames: int = 120, fps: float = 12.0):
     ``fps``: a ship's hull at scale moving on the chart with its last 15 s of path, or the arms
     (leader and follower, each in its own base frame) moving over the leader's tool path
     (``elsync animate`` writes it as a GIF)."""
-    if isinstance(frames, bool) or not isinstance(frames, int):
+    if isinstance(frames, bool | np.bool_) or not isinstance(frames, int | np.integer) or frames < 2:
         raise InputError(f"animation: frames must be a whole number of instants, 2 or more (got {frames!r})")
     _positive("animation", fps=fps)
-    return _animation(ds, frames, fps)
+    return _animation(ds, int(frames), float(fps))
 
 
 def _positive(what: str, **values) -> None:
     """Each of ``values`` (None: not given) a positive number, else a sentence naming it."""
     for name, value in values.items():
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)
-                                  or not math.isfinite(value) or value <= 0):  # fmt: skip
+        if value is not None and (not is_finite_real(value) or value <= 0):  # (numpy's numbers too)
             raise InputError(f"{what}: {name} must be a positive number (got {value!r})")
 
 

@@ -75,3 +75,18 @@ def test_a_station_needs_a_heading_on_every_follower(on_path):
     with pytest.raises(InputError, match="'followers.1.separation': a lateral station needs a heading"):
         elsync.load_scenario("paper/nominal", {**pan_tilt, **gains, "followers": [
             {"name": "a", "x0": [0.0, 0.0]}, {"name": "b", "x0": [0.1, 0.0], "separation": 0.5}]})  # fmt: skip
+
+
+def test_a_scenario_with_options_that_are_not_bare_keys_reads_back(tmp_path, monkeypatch):
+    """A run carries its scenario as TOML: an option named "max speed" or "a.b" was written bare,
+    and the file did not parse (or read as a nested table)."""
+    import tomllib
+
+    (tmp_path / "anyship.py").write_text("from elsync.plants.vessel import cybership2\n\n\n"
+                                         "def make(**options):\n    return cybership2()\n")  # fmt: skip
+    monkeypatch.syspath_prepend(str(tmp_path))
+    options = {"max speed": 1.0, "a.b": "x", "plain_key-1": 2}
+    sc = elsync.load_scenario("paper/nominal", {"follower.plant": {"model": "anyship:make", "options": options}})
+    assert tomllib.loads(sc.to_toml())["follower"]["plant"]["options"] == options
+    (tmp_path / "s.toml").write_text(sc.to_toml())
+    assert elsync.load_scenario(tmp_path / "s.toml").data() == sc.data()

@@ -341,6 +341,7 @@ def free_corner(ax, curves: list[tuple[np.ndarray, np.ndarray]], size: tuple[flo
     """The corner of ``ax`` (a legend's ``loc``) whose box of ``size`` (axes fractions) the
     fewest points of ``curves`` (``(x, y)`` in data coordinates, the axes' limits and scales
     set) fall in: ``loc="best"`` without its cost over every segment of long lines."""
+    ax.get_xlim(), ax.get_ylim()  # (limits left to autoscaling are applied lazily: 0..1 until asked)
     to_axes = ax.transData + ax.transAxes.inverted()
     pts = np.concatenate([to_axes.transform(np.column_stack([x, y])) for x, y in curves])
     w, h = size

@@ -15,7 +15,7 @@ from elsync._files import write_text
 from elsync._version import __version__
 from elsync.report import findings as findings_report
 from elsync.report import robot
-from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, save_figure
+from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, run_colors, save_figure
 from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
 from elsync.study.findings import HEADLINE_RULE, which_is_affected
@@ -85,7 +85,7 @@ def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str, 
             ax.set_ylim(-lim, lim)
             ax.set_ylabel(f"{ROW_TITLE[scheme]}\n{kind} {unit}" if c == 0 else f"{kind} {unit}", fontsize=8)
             ax.set_title(f"{scheme} scheme · {kind} error" + (f" · transient, 0–{transient_end:g} s" if c == 0
-                         else " · steady state"), fontsize=9)  # fmt: skip
+                         else f" · after it, {window[0]:g}–{window[1]:g} s"), fontsize=9)  # fmt: skip
             if r == 3:
                 ax.set_xlabel("time [s]")
     axes[0, 1].legend(ncol=3, loc="upper right", fontsize=8)
@@ -160,6 +160,7 @@ def _baselines_intro(summary: pd.DataFrame, overrides: dict | None) -> str:
     nominal = load_scenario("paper/nominal", overrides)
     hg, dv = nominal.gains("highgain"), nominal.gains("derivative")
     wild, sampled = load_scenario(WILD).noise, load_scenario(SAMPLED)
+    limits = load_scenario("paper/saturation").saturation_limits
     schemes = min(_nominal_region(summary, s) for s in SCHEMES)
     better = [b for b in BASELINES if _nominal_region(summary, b) < schemes]
     verdict = ("both baselines do better than the paper's schemes" if len(better) == len(BASELINES)
@@ -173,7 +174,11 @@ def _baselines_intro(summary: pd.DataFrame, overrides: dict | None) -> str:
             f"{SAMPLED} (the controller sampled at {1 / sampled.dt:g} Hz, for every scheme of that row) (medians over "
             f"seeds, worst of x and y). Without noise (paper/nominal rows of the table: error regions "
             + ", ".join(f"{b} {_nominal_region(summary, b):.4g}" for b in (*BASELINES, *SCHEMES))
-            + f" m) {verdict}; with it, see the figure \"baselines\".")
+            + f" m) {verdict} in the region, with force peaks of "
+            + ", ".join(f"{b} {headline(summary, 'paper/nominal', b, 'tau_peak')[0]:.3g} N"
+                        for b in (*BASELINES, *SCHEMES))
+            + f" (worst of surge and sway; Cybership II's actuators give {limits[0]:g} and {limits[1]:g} N); with it, "
+            "see the figure \"baselines\".")
 
 
 def _baselines_html(summary: pd.DataFrame) -> str:
@@ -411,11 +416,15 @@ the settling time in the common band: the same within the band of the scheme's n
 region, seed 0), so that a disturbed run is timed against the band its nominal one settled into.</p>
 {table}<p>—: no number (a settling time where the error does
 not settle, with its reason in the run's metrics.json, or a ratio without a nominal value).</p>
-<details><summary>Every metric (as <code>summary.csv</code> and <code>summary.md</code> have them)</summary>{full}
+<details><summary>Every metric of the ship cases (as <code>summary.csv</code> and <code>summary.md</code> have
+them; the arms' are there too, and in their section's table)</summary>{full}
 </details>
 <h2>The kinematic scheme's steady error</h2><p>{_safe(_offset_html, summary, overrides)}</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
-two; left the transient, right the steady state on its own scale. After each, the same case's paths (the leader and
+two; left the transient, right what follows on its own scale (Figure 8's transient runs to 60 s, as the paper's does;
+the metrics' steady window is each case's own, see "The steady window"). Both rows show the follower minus its
+target, where the paper's labels are the dynamic scheme's "Obs.-contr. error" and the kinematic one's "Virt. vehicle
+error". After each, the same case's paths (the leader and
 both followers, the hulls at scale) and the followers' forces against Cybership II's actuator limits (Section 4.5's,
 shaded; the scale logarithmic beyond them), over the first {OVERVIEW_END:g} s.</p>{figs}
 {_safe(_others_html, summary, others)}
@@ -518,22 +527,31 @@ def baseline_figure(first: dict, path: Path) -> Path:
 
 
 def baseline_panels(first: dict):
-    """Leader-velocity estimate errors (x–y norm) of the four estimators on paper/noise, seed 0."""
-    fig = new_figure(figsize=(12, 4.2))
-    (ax, ax2) = fig.subplots(1, 2)
+    """Leader-velocity estimate errors, coordination errors and forces (x–y norms) of the four
+    estimators on paper/noise, seed 0: what each estimate costs in force beside what it buys."""
+    fig = new_figure(figsize=(16, 4.2))
+    (ax, ax2, ax3) = fig.subplots(1, 3)
+    colors = run_colors((*SCHEMES, *BASELINES))
     for scheme in (*SCHEMES, *BASELINES):
         ds = first[("paper/noise", scheme)]
+        z = 3 if scheme in SCHEMES else 2  # (the observers over the noisier baselines, which hid them)
         err = per_dof(ds, "leader_velocity_estimate") - per_dof(ds, "coordination_target_velocity")
         err = err.sel(dof=["x", "y"])
         norm = np.sqrt((err**2).sum("dof"))
         part = norm.sel(time=slice(20, None))
-        ax.plot(part.time[::4], part[::4], lw=0.8, label=scheme)
+        ax.plot(part.time[::4], part[::4], lw=0.8, label=scheme, color=colors[scheme], zorder=z)
         e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
         e = e.sel(dof=["x", "y"], time=slice(20, None))
-        ax2.plot(e.time[::4], np.sqrt((e**2).sum("dof"))[::4], lw=0.9, label=scheme)
+        ax2.plot(e.time[::4], np.sqrt((e**2).sum("dof"))[::4], lw=0.9, label=scheme, color=colors[scheme], zorder=z)
+        tau = per_dof(ds, "tau").sel(dof=["x", "y"], time=slice(20, None))
+        ax3.plot(tau.time[::4], np.sqrt((tau**2).sum("dof"))[::4], lw=0.8, label=scheme, color=colors[scheme],
+                 zorder=z)
     ax.set(yscale="log", xlabel="time [s]", ylabel="|leader velocity estimate error| (x, y) [m/s]",
-           title="paper/noise: velocity estimates")  # fmt: skip
-    ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]", title="paper/noise: coordination error")
+           title="paper/noise (seed 0): velocity estimates")  # fmt: skip
+    ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]",
+            title="paper/noise (seed 0): coordination error")
+    ax3.set(yscale="log", xlabel="time [s]", ylabel="|τ| (surge, sway) [N]",
+            title="paper/noise (seed 0): the force it takes")  # fmt: skip
     # one legend for both panels, beside them: inside, it covered the lines
     fig.legend(*ax.get_legend_handles_labels(), loc="outside right center", title="scheme")
     return fig

@@ -224,7 +224,7 @@ def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS,
 
 def section_html(records: list[dict], figures: dict[str, Path], img: Callable[[Path], str]) -> str:
     tab = table(records)
-    shown = tab.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0)
+    shown = tab.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—")
     items = "".join(f"<li>{s}</li>" for s in comparison(tab))
     figs = "".join(f"<h3>{k}</h3>{img(figures[k])}" for k in ("robot_planar", "robot_puma", "robot_saturation",
                                                                "robot_singular") if k in figures)  # fmt: skip

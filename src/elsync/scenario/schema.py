@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -286,6 +287,13 @@ def rpy_singularity(r: ReferenceConfig, t_end: float, samples: int = 20001) -> s
 
 
 class Scenario(Model):
+    def __init__(self, **data: Any) -> None:
+        # (built directly, elsync.Scenario(...): the sentence load_scenario gives, not pydantic's report)
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise InputError(_format_error(exc)) from None
+
     name: str = "unnamed"
     description: str = ""
     t_end: Annotated[Finite, Field(gt=0)] = 100.0
@@ -818,13 +826,18 @@ def _dump_toml(data: dict, prefix: str = "") -> str:
         if isinstance(value, dict):
             tables.append((key, value))
         else:
-            lines.append(f"{key} = {_toml_value(value)}")
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
     out = "\n".join(lines)
     for key, value in tables:
-        name = f"{prefix}{key}"
+        name = f"{prefix}{_toml_key(key)}"
         body = _dump_toml(value, name + ".")
         out += f"\n\n[{name}]\n{body}" if body and not body.startswith("\n") else f"\n\n[{name}]{body}"
     return out.strip() + "\n" if not prefix else out
+
+
+def _toml_key(key: str) -> str:
+    """A key bare where TOML allows it, else quoted (a custom plant's option "max speed")."""
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else _toml_value(key)
 
 
 _TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
@@ -839,5 +852,5 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, dict):  # an inline table (an entry of [[followers]])
-        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items() if v is not None) + "}"
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(v)}" for k, v in value.items() if v is not None) + "}"
     return repr(float(value)) if isinstance(value, float) else str(value)

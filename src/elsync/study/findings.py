@@ -198,8 +198,9 @@ def _saturation(vals, summary, over, th):
                      else t / nominal if math.isfinite(t) else math.inf)  # (no settling in that band: above any bound)
     if not all(v > 1.0 for v in over.values()):
         # (what the sentence says of the scheme that does meet the limits, beside the verdict that cannot be given)
-        beyond = [f"the {s} scheme's, beyond them, settles × {ratios[s]:.3g} its nominal time" for s, v in over.items()
-                  if v > 1.0 and not math.isnan(ratios[s])]  # fmt: skip
+        beyond = [f"the {s} scheme's, beyond them, " + (f"settles × {ratios[s]:.3g} its nominal time"
+                  if math.isfinite(ratios[s]) else "does not settle in its nominal band")
+                  for s, v in over.items() if v > 1.0 and not math.isnan(ratios[s])]  # fmt: skip
         return None, f"not applicable: {peaks}" + (f"; {', '.join(beyond)}" if beyond else "")
     for s in ("kinematic", "dynamic"):
         if math.isnan(ratios[s]):

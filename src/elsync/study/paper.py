@@ -237,11 +237,18 @@ def summarize(records: list[dict]) -> pd.DataFrame:
         ref = np.array([nominal.get(k, np.nan) for k in key], dtype=float)
         # no ratio to a nominal value that is nothing but rounding (an exact estimate's 1e-11 m/s
         # gave "× 1.8e10") or none at all (no step saturated: "× inf")
-        out["ratio_to_nominal"] = np.where(np.abs(ref) > NEGLIGIBLE, out["median"].to_numpy(float) / ref, np.nan)
+        out["ratio_to_nominal"] = ratio_to_nominal(out["median"].to_numpy(float), ref)
     return out
 
 
 NEGLIGIBLE = 1e-9  # a nominal metric at most this (SI units) has no ratio to it: rounding, or zero
+
+
+def ratio_to_nominal(value, nominal):
+    """``value / nominal``, NaN where the nominal value is at most :data:`NEGLIGIBLE` or missing."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        value, nominal = np.asarray(value, dtype=float), np.asarray(nominal, dtype=float)
+        return np.where(np.abs(nominal) > NEGLIGIBLE, value / nominal, np.nan)
 
 
 def common_band(rec: dict, records: list[dict]) -> list[tuple]:
@@ -262,9 +269,13 @@ def common_band(rec: dict, records: list[dict]) -> list[tuple]:
 def summary_markdown(summary: pd.DataFrame) -> str:
     lines = ["| scenario | scheme | metric | dof | median | 5 % | 95 % | × nominal | seeds |",
              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    def cell(v: float, spec: str) -> str:  # (no number: the report's dash, not "nan")
+        return "—" if v != v else format(v, spec)
+
     for r in summary.itertuples():
-        lines.append(f"| {r.scenario} | {r.scheme} | {r.metric} | {r.dof} | {r.median:.4g} | {r.p05:.4g} | "
-                     f"{r.p95:.4g} | {r.ratio_to_nominal:.3g} | {r.n_seeds} |")  # fmt: skip
+        lines.append(f"| {r.scenario} | {r.scheme} | {r.metric} | {r.dof} | {cell(r.median, '.4g')} | "
+                     f"{cell(r.p05, '.4g')} | {cell(r.p95, '.4g')} | {cell(r.ratio_to_nominal, '.3g')} | "
+                     f"{r.n_seeds} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
