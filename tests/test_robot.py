@@ -372,3 +372,30 @@ def test_puma_saturation_clips_at_the_published_limits(tmp_path):
     assert sentence.startswith("<b>robot/puma-saturation</b>")
     assert f"clipped for {100 * kin['saturated_fraction']:.2g} % of the run" in sentence
     assert saturation_figure(first, tmp_path / "sat.png", until=1.0).stat().st_size > 10_000
+
+
+def test_the_arm_figure_shows_the_nominal_case_under_the_others_and_its_legend_off_them(tmp_path, monkeypatch):
+    """Every case of an arm on one panel: the nominal case a grey band drawn under the others
+    (drawn first in a colour of its own, the last case hid it where they agree), the legend
+    beside the panel (inside, a log scale's dips reach every corner)."""
+    from matplotlib.colors import to_rgb
+
+    from elsync.report import robot as robot_report
+    from elsync.study.robot import SCHEMES, cases
+
+    short = {s: run("robot/planar-nominal", scheme=s, t_end=1.0, steady_window=[0.5, 1.0]) for s in SCHEMES}
+    first = {(c.scenario, s): short[s] for c in cases(("planar",)) for s in SCHEMES}
+    captured = {}
+    monkeypatch.setattr(robot_report, "save_figure", lambda fig, path: captured.setdefault("fig", fig))
+    robot_report.arm_figure(first, "planar", tmp_path / "a.png")
+    fig = captured["fig"]
+    errors = fig.axes[1]
+    lines = errors.get_lines()
+    assert len(lines) == 2 * len(cases(("planar",)))
+    nominal, others = lines[:2], lines[2:]
+    assert all(to_rgb(l.get_color()) == to_rgb("0.25") and l.get_zorder() < min(o.get_zorder() for o in others)
+               for l in nominal)  # fmt: skip
+    assert len({to_rgb(o.get_color()) for o in others}) == len(cases(("planar",))) - 1  # a colour a case
+    assert errors.get_legend() is None and len(fig.legends) == 1
+    fig.draw_without_rendering()
+    assert fig.legends[0].get_window_extent().x0 >= errors.get_window_extent().x1

@@ -177,6 +177,27 @@ def test_summary_recomputed_from_run_files_agrees(study):
                     assert row["ratio_to_nominal"] == pytest.approx(np.median(values) / nominal[metric][i], rel=1e-12)
 
 
+def test_every_summary_row_carries_its_unit_from_its_runs(study):
+    """The summary's unit column: a ship's x, y in metres (newtons for forces, m/s for a velocity
+    bound), its yaw in radians (newton metres), an arm's joint torques in newton metres, a region
+    in metres, a settling time in seconds; summary.md's columns in summary.csv's order."""
+    out, _ = study
+    summary = pd.read_csv(out / "summary.csv", keep_default_na=False)
+    unit = summary.set_index(["scenario", "scheme", "metric", "dof"]).unit
+    for (metric, dof), expected in {("estimation_velocity_bound", "x"): "m/s", ("estimation_velocity_bound", "psi"):
+                                    "rad/s", ("tau_peak", "y"): "N", ("tau_peak", "psi"): "N m",
+                                    ("coordination_error_bound", "psi"): "rad", ("coordination_error_region", "norm"):
+                                    "m", ("settling_time", "norm"): "s", ("saturated_fraction", "norm"): ""}.items():
+        assert unit[("paper/current", "dynamic", metric, dof)] == expected, (metric, dof)  # fmt: skip
+    assert unit[("robot/planar-nominal", "kinematic", "tau_rms", "joint1")] == "N m"
+    assert unit[("robot/planar-nominal", "kinematic", "coordination_error_bound", "z")] == "m"
+    header = (out / "summary.md").read_text().splitlines()[0]
+    assert [c.strip() for c in header.strip("|").split("|")] == [
+        "scenario", "scheme", "metric", "dof", "unit", "median", "5 %", "95 %", "× nominal", "seeds"]
+    assert list(summary.columns) == ["scenario", "scheme", "metric", "dof", "unit", "median", "p05", "p95",
+                                     "ratio_to_nominal", "n_seeds"]  # fmt: skip
+
+
 def test_written_comparison_is_generated_from_the_numbers(study):
     out, _ = study
     summary = pd.read_csv(out / "summary.csv")
@@ -296,15 +317,15 @@ def test_baseline_rows_are_generated_from_the_numbers(study):
     rows = baseline_comparison(summary)
     assert {r["baseline"] for r in rows} == {"highgain", "derivative"}
     for r in rows:
-        assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
+        assert f"× {r['x_kinematic']:.3g} the kinematic scheme's" in html
     hg = next(r for r in rows if r["baseline"] == "highgain" and r["metric"] == "estimation_velocity_bound")
     assert hg["x_dynamic"] > 3  # a high-gain observer amplifies the measurement noise
     wild = baseline_comparison(summary, "paper/noise-wild")
     for r in wild:
-        assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
+        assert f"× {r['x_kinematic']:.3g} the kinematic scheme's" in html
     diff = baseline_comparison(summary, "paper/noise-sampled", ("difference",))
     for r in diff:
-        assert f"× {r['x_kinematic']:.2f} the kinematic scheme's" in html
+        assert f"× {r['x_kinematic']:.3g} the kinematic scheme's" in html
     # raw differences of noisy samples: a velocity estimate far noisier than either observer's
     v = next(r for r in diff if r["metric"] == "estimation_velocity_bound")
     assert v["x_kinematic"] > 20 and v["x_dynamic"] > 20
@@ -361,6 +382,13 @@ def test_robot_section_is_generated_from_the_numbers(study):
         assert 0.05 < singular.dls_active < 0.5
         assert f"model damped for {100 * singular.dls_active:.3g} % of the run" in sentences[-1]
     assert "leader stays within" in sentences[-1]
+    from elsync.report.robot import COLUMN_TITLES, FIGURE_TITLES
+
+    # the table headed in words with units, the figures by what they show (not by column or file names)
+    assert set(tab.columns) - {"scenario", "scheme"} <= set(COLUMN_TITLES)
+    section = html[html.index("Robot manipulators"):]
+    assert "<th>region_m</th>" not in section and f"<th>{COLUMN_TITLES['region_m']}</th>" in section
+    assert "<h3>robot_" not in section and f"<h3>{FIGURE_TITLES['robot_planar']}</h3>" in section
 
 
 def test_a_study_with_failing_runs_records_them_and_finishes(tmp_path):

@@ -188,8 +188,8 @@ def _baselines_html(summary: pd.DataFrame) -> str:
     for b in rows:
         metric = b["metric"].replace("_", " ")
         items.append(f"<li>{b['scenario']}, <b>{b['baseline']}</b>: {metric} {_valued(b['value'], b['metric'])} = "
-                     f"× {b['x_kinematic']:.2f} the kinematic scheme's, "
-                     f"× {b['x_dynamic']:.2f} the dynamic scheme's</li>")  # fmt: skip
+                     f"× {b['x_kinematic']:.3g} the kinematic scheme's, "
+                     f"× {b['x_dynamic']:.3g} the dynamic scheme's</li>")  # fmt: skip
     return "<ul>" + "".join(items) + "</ul>"
 
 
@@ -465,8 +465,6 @@ def _valued(value: float, metric: str) -> str:
 
 
 def _table_html(rows: pd.DataFrame) -> str:
-    rows = rows.copy()
-    rows.insert(4, "unit", [_unit(m, d) for m, d in zip(rows.metric, rows.dof, strict=True)])
     return rows.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—")
 
 

@@ -32,9 +32,10 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
     plant = make_plant(sc.follower.plant)
     a, b = ("x", "y") if plant.n == 6 else tuple(sc.follower.plant.outputs or ("x", "z"))  # the path's plane
     six = plant.n == 6
-    fig = new_figure(figsize=(13, 8.5 if six else 5))
+    fig = new_figure(figsize=(13, 8.5) if six else (14.5, 5))
     grid = fig.add_gridspec(2 if six else 1, 2, width_ratios=[1, 1.5])
-    ax, ax2 = fig.add_subplot(grid[:, 0]), fig.add_subplot(grid[0, 1])
+    # (a Puma's workspace is wide and flat: on top, the cases' legend in the cell under it)
+    ax, ax2 = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
     ax3 = fig.add_subplot(grid[1, 1], sharex=ax2) if six else None
     ref = per_dof(first[(nominal, "kinematic")], "leader_reference")
     ax.plot(component(ref, a), component(ref, b), color="0.5", lw=3, alpha=0.4, label="leader's path (its reference)")
@@ -51,24 +52,30 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
     ax.set(xlabel=f"{a} [m]", ylabel=f"{b} [m]", title=f"{nominal}: workspace", aspect="equal")
     ax.legend(fontsize=7, loc="best")
     for i, case in enumerate(cases((arm,))):
+        # the nominal case a broad grey band under the others: visible where a case departs from
+        # it, and under a case that does not (drawn first in C0, it was hidden by the last)
+        look = (dict(color="0.25", lw=2.4, alpha=0.35, zorder=1) if case.scenario == nominal
+                else dict(color=f"C{(i - 1) % 10}", lw=0.9, zorder=2))  # fmt: skip
         for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
             ds = first[(case.scenario, scheme)]
             step = max(1, ds.sizes["time"] // 2000)
             e = _position_error(ds).isel(time=slice(None, None, step))
             label = f"{case.scenario.split('-', 1)[1]} · {scheme}"
-            ax2.plot(e.time, e, style, color=f"C{i % 10}", lw=0.9, label=label)
+            ax2.plot(e.time, e, style, label=label, **look)
             if ax3 is not None:
                 angle = orientation_error_angle(ds).isel(time=slice(None, None, step))
-                ax3.plot(angle.time, angle, style, color=f"C{i % 10}", lw=0.9, label=label)
+                ax3.plot(angle.time, angle, style, label=label, **look)
     ax2.set(yscale="log", ylabel="|position error| [m]",
             title=f"{arm}: coordination error, every case (solid dynamic, dashed kinematic; seed 0)")  # fmt: skip
     ax2.grid(alpha=0.3, which="both")
     if ax3 is None:
-        ax2.legend(ncol=2, fontsize=7)
         ax2.set(xlabel="time [s]")
+        # beside the panel: a log scale's dips reach every corner (inside, it hid the model-error dips)
+        fig.legend(*ax2.get_legend_handles_labels(), loc="outside right center", fontsize=7, title="case · scheme")
     else:  # (every case of a Puma: the legend under the workspace, off the data)
-        fig.legend(*ax2.get_legend_handles_labels(), loc="lower left", bbox_to_anchor=(0.03, 0.04), ncol=2,
-                   fontsize=8, title="case · scheme")  # fmt: skip
+        key = fig.add_subplot(grid[1, 0])
+        key.axis("off")
+        key.legend(*ax2.get_legend_handles_labels(), loc="center", ncol=2, fontsize=8, title="case · scheme")
         ax3.set(yscale="log", xlabel="time [s]", ylabel="orientation error, rotation angle [°]",
                 title="the angle of the rotation from the follower's orientation to its target's")  # fmt: skip
         ax3.grid(alpha=0.3, which="both")
@@ -222,12 +229,28 @@ def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS,
 
 
 
+COLUMN_TITLES = {  # the table's columns as the report heads them (the names are study.robot.table's)
+    "region_m": "error region [m]", "orientation_deg": "orientation error bound [°]",
+    "velocity_estimate_m_s": "velocity estimate error bound [m/s]", "settling_s": "settling time [s]",
+    "orientation_settling_s": "orientation settling time [s]", "orientation_at_s": "orientation bound reached at [s]",
+    "tau_peak_Nm": "|τ| peak [N m]", "tau_command_x_limit": "τ commanded × limit", "saturated": "saturated (share)",
+    "tau_rms_Nm": "τ rms [N m]", "dls_active": "model damped (share)", "manipulability_min": "min |det J|",
+    "leader_miss_m": "leader's miss of its path [m]", "seeds": "seeds", "region_x_nominal": "region × nominal",
+}
+FIGURE_TITLES = {  # (each figure's heading in the report, its file's name the figure's key)
+    "robot_planar": "The planar arm: workspace and every case's error",
+    "robot_puma": "The Puma 560: workspace and every case's position and orientation error",
+    "robot_saturation": "The Puma 560 at its joints' peak torques: the torques over the first seconds",
+    "robot_singular": "The planar arm through the stretched configuration: det J, the damping and the torque",
+}
+
+
 def section_html(records: list[dict], figures: dict[str, Path], img: Callable[[Path], str]) -> str:
     tab = table(records)
-    shown = tab.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—")
+    shown = tab.rename(columns=COLUMN_TITLES).to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0,
+                                                      na_rep="—")  # fmt: skip
     items = "".join(f"<li>{s}</li>" for s in comparison(tab))
-    figs = "".join(f"<h3>{k}</h3>{img(figures[k])}" for k in ("robot_planar", "robot_puma", "robot_saturation",
-                                                               "robot_singular") if k in figures)  # fmt: skip
+    figs = "".join(f"<h3>{title}</h3>{img(figures[k])}" for k, title in FIGURE_TITLES.items() if k in figures)
     turning = _turning_html(tab, figures, img) if "robot_orientation" in figures else ""
     shown_cases = {r["scenario"] for r in records}
     n_seeds = min(max(r["seed"] for r in records) + 1, MAX_SEEDS) if records else 0
@@ -281,4 +304,5 @@ in it, so the proofs do not carry over as they stand (they do with isotropic rot
 target's rate, the perturbation dominated; the docs' theory page says which terms); what holds is checked instead:
 both schemes' laws and observers on these recorded signals, and that rate itself.</p>
 <table><tr><th>scenario</th>{head}<th>roll–pitch–yaw</th></tr>{rows}</table>
-<h3>robot_orientation</h3>{img(figures["robot_orientation"])}"""
+<h3>The tool through a full turn and through pitch 90°: the leader's tool and the orientation errors</h3>
+{img(figures["robot_orientation"])}"""

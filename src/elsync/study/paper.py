@@ -207,18 +207,22 @@ def baseline_comparison(summary: pd.DataFrame, scenario: str = "paper/noise",
 def summarize(records: list[dict]) -> pd.DataFrame:
     """Per scenario, scheme, metric and DOF: median, 5 % and 95 % quantiles over seeds, and the
     median's ratio to the same scheme's nominal median."""
-    rows = []
+    rows, units = [], {}
     for rec in records:
         for metric in PER_DOF:  # (forces by their own components: an arm's joints)
             names = rec.get("force_dof", rec["dof"]) if metric.startswith("tau") else rec["dof"]
-            for dof, value in zip(names, rec.get(metric, [np.nan] * len(names)), strict=True):
+            for i, (dof, value) in enumerate(zip(names, rec.get(metric, [np.nan] * len(names)), strict=True)):
                 rows.append((rec["scenario"], rec["scheme"], metric, dof, rec["seed"], value))
+                units.setdefault((rec["scenario"], metric, dof), metric_unit(metric, rec, i))
         for metric in SCALAR:
             rows.append((rec["scenario"], rec["scheme"], metric, "norm", rec["seed"], rec.get(metric, np.nan)))
+            units.setdefault((rec["scenario"], metric, "norm"), metric_unit(metric, rec))
         rows += common_band(rec, records)
+        units.setdefault((rec["scenario"], COMMON_BAND, "norm"), "s")
     df = pd.DataFrame(rows, columns=["scenario", "scheme", "metric", "dof", "seed", "value"])
     g = df.groupby(["scenario", "scheme", "metric", "dof"], sort=False)["value"]
     out = g.agg(median="median", n_seeds="count").reset_index()
+    out.insert(4, "unit", [units[k] for k in zip(out.scenario, out.metric, out.dof, strict=True)])
     # the 5 and 95 % points per group as Series.quantile gives them (numpy's linear method, NaN
     # left out; pandas' own grouped quantile differs in the last bit, and a lambda per group
     # was 3 s of a study)
@@ -237,8 +241,26 @@ def summarize(records: list[dict]) -> pd.DataFrame:
         ref = np.array([nominal.get(k, np.nan) for k in key], dtype=float)
         # no ratio to a nominal value that is nothing but rounding (an exact estimate's 1e-11 m/s
         # gave "× 1.8e10") or none at all (no step saturated: "× inf")
-        out["ratio_to_nominal"] = ratio_to_nominal(out["median"].to_numpy(float), ref)
+        out.insert(out.columns.get_loc("n_seeds"), "ratio_to_nominal", ratio_to_nominal(out["median"].to_numpy(float),
+                                                                                         ref))  # fmt: skip
     return out
+
+
+def metric_unit(metric: str, rec: dict, i: int | None = None) -> str:
+    """The unit of a summary row, from the run's own units (its ``dof_units``, ``force_units``):
+    component ``i`` of a per-DOF metric, or a one-number metric ("" for a share of the run)."""
+    dof_units = rec.get("dof_units") or [""] * len(rec["dof"])  # (a record from before units were kept)
+    if i is not None:
+        if metric.startswith("tau"):
+            return (rec.get("force_units") or dof_units)[i]
+        return f"{dof_units[i]}/s" if "velocity" in metric else dof_units[i]
+    if metric.startswith("settling") or metric.endswith("_time"):
+        return "s"
+    if metric == "saturated_fraction":
+        return ""
+    if metric.startswith("orientation"):
+        return "rad"
+    return "m" if "m" in dof_units else dof_units[0]  # (a region: of the lengths, where there are any)
 
 
 NEGLIGIBLE = 1e-9  # a nominal metric at most this (SI units) has no ratio to it: rounding, or zero
@@ -267,13 +289,13 @@ def common_band(rec: dict, records: list[dict]) -> list[tuple]:
 
 
 def summary_markdown(summary: pd.DataFrame) -> str:
-    lines = ["| scenario | scheme | metric | dof | median | 5 % | 95 % | × nominal | seeds |",
-             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| scenario | scheme | metric | dof | unit | median | 5 % | 95 % | × nominal | seeds |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     def cell(v: float, spec: str) -> str:  # (no number: the report's dash, not "nan")
         return "—" if v != v else format(v, spec)
 
     for r in summary.itertuples():
-        lines.append(f"| {r.scenario} | {r.scheme} | {r.metric} | {r.dof} | {cell(r.median, '.4g')} | "
+        lines.append(f"| {r.scenario} | {r.scheme} | {r.metric} | {r.dof} | {r.unit} | {cell(r.median, '.4g')} | "
                      f"{cell(r.p05, '.4g')} | {cell(r.p95, '.4g')} | {cell(r.ratio_to_nominal, '.3g')} | "
                      f"{r.n_seeds} |")  # fmt: skip
     return "\n".join(lines) + "\n"
