@@ -56,6 +56,12 @@ def test_set_values_parse_as_toml():
     assert parse_value("[1, 2.5]") == [1, 2.5]
     assert parse_value("true") is True
     assert parse_value("linear") == "linear"
+    # a text field keeps its text where TOML would read another type (name=2024 was refused as
+    # "Input should be a valid string"); a quoted one is still TOML's string
+    sc = load_scenario("paper/nominal", {"name": "2024", "description": "true"})
+    assert (sc.name, sc.description) == ("2024", "true")
+    assert load_scenario("paper/nominal", {"name": '"quoted"'}).name == "quoted"
+    assert load_scenario("paper/nominal", {"t_end": "5"}).t_end == 5.0  # (a number's field: TOML's number)
 
 
 def test_a_packaged_scenario_read_once_stays_as_shipped(tmp_path):

@@ -742,9 +742,16 @@ def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
             raise InputError(f"override {key!r}: name a field of an entry (followers.0.x0)")
         if isinstance(value, np.ndarray | np.generic):  # (numpy arrays and scalars: plain Python values)
             value = value.tolist()
-        node[parts[-1]] = parse_value(value) if isinstance(value, str) else value
+        if isinstance(value, str):
+            parsed = parse_value(value)
+            # (a text field keeps its text: name = "2024" is a name, not a number to refuse)
+            value = value if key in _TEXT_FIELDS and not isinstance(parsed, str) else parsed
+        node[parts[-1]] = value
         _check_defaults_override(out, key)
     return out
+
+
+_TEXT_FIELDS = {k for k, f in Scenario.model_fields.items() if f.annotation is str}  # name, description
 
 
 def _check_defaults_override(data: dict, key: str) -> None:
