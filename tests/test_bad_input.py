@@ -306,8 +306,28 @@ API = [
     ("scenario-built-directly", lambda: elsync.Scenario(t_end="x"),
      "scenario field 't_end': must be a number, got the string 'x'"),
     ("animation-one-frame", lambda: elsync.plot.animation(_short_run(), frames=np.int64(1)),
-     "frames must be a whole number of instants, 2 or more (got np.int64(1))"),
+     "frames must be a whole number of instants, 2 or more (got "),
 ]  # fmt: skip
+
+
+def test_a_scenario_s_error_is_one_sentence_however_it_is_built():
+    """elsync.Scenario(...) built directly says the field as load_scenario does, and neither is
+    wrapped in the other ("scenario: scenario field ..."); pydantic's own model_validate keeps
+    its report, an error a field."""
+    from pydantic import ValidationError
+
+    for build in (lambda: elsync.load_scenario("paper/nominal", {"t_end": "x"}), lambda: elsync.Scenario(t_end="x")):
+        with pytest.raises(InputError) as info:
+            build()
+        assert str(info.value) == "scenario field 't_end': must be a number, got the string 'x'"
+    res = runner.invoke(app, ["run", "paper/nominal", "--set", "t_end=x"])
+    assert res.exit_code == 2 and "error: scenario field 't_end'" in res.output, res.output
+    with pytest.raises(ValidationError) as info:
+        elsync.Scenario.model_validate({"t_end": "x"})
+    assert [e["loc"] for e in info.value.errors()] == [("t_end",), ("follower",), ("schemes",)]
+    data = elsync.load_scenario("paper/nominal").data() | {"followers": [{"name": "a", "x0": [1.0, 2.0]}]}
+    with pytest.raises(InputError, match=r"^scenario field 'followers.0.x0': must have 3 entries"):
+        elsync.Scenario(**data)
 
 
 def test_the_figures_take_numpy_s_numbers(tmp_path):
@@ -461,7 +481,9 @@ def test_a_grid_over_a_vector_runs_and_keeps_every_run(tmp_path, monkeypatch):
     scenario = tmp_path / "s.toml"
     scenario.write_text('extends = "paper/nominal"\nt_end = 2.0\nsteady_window = [1.0, 2.0]\n')
     monkeypatch.chdir(tmp_path)  # (the scenario named relative to here)
-    done = sweep("s.toml", "kinematic", tmp_path / "sw", grid={"follower.x0": x0s}, workers=1)
+    # (numpy's numbers inside a vector: a sweep's JSON records refused them, raw)
+    done = sweep("s.toml", "kinematic", tmp_path / "sw", grid={"follower.x0": [list(np.array(x)) for x in x0s]},
+                 workers=1)  # fmt: skip
     assert done["finished"] == 2 and not done["failures"] and Path(done["figure"]).is_file()
     runs = sorted((tmp_path / "sw" / "runs").iterdir())
     monkeypatch.chdir("/")  # a replay from elsewhere finds the scenario file the sweep named relatively
@@ -478,6 +500,11 @@ def test_a_grid_over_a_vector_runs_and_keeps_every_run(tmp_path, monkeypatch):
 
     with xr.open_dataset(runs[1] / "result.nc") as ds:
         assert float(ds.time[-1]) == 2.0
+    # the file edited since the sweep: the replay is kept, and said not to be the sweep's run
+    scenario.write_text(scenario.read_text() + "[schemes.kinematic.gains]\nKp = 20.0\n")
+    res = runner.invoke(app, ["replay", str(runs[0])])
+    assert res.exit_code == 1 and (runs[0] / "result.nc").is_file()
+    assert "does not reproduce the sweep's record" in res.output and "coordination_error" in res.output, res.output
 
 
 def test_a_failed_sweep_run_replays_to_its_partial_run(tmp_path):

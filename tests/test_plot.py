@@ -272,7 +272,9 @@ def test_the_baselines_figure_keeps_its_legend_off_the_lines(ships):
     fig.draw_without_rendering()  # (constrained layout places the legend)
     box = fig.legends[0].get_window_extent()
     assert all(box.x0 >= a.get_window_extent().x1 for a in fig.axes)  # beside the panels, not on them
-    assert [t.get_text() for t in fig.legends[0].get_texts()] == list(SCHEMES + BASELINES)
+    assert [t.get_text() for t in fig.legends[0].get_texts()][:-1] == list(SCHEMES + BASELINES)
+    limit = fig.axes[2].get_lines()[-1]  # the force panel's line where both actuators are at their limits
+    assert limit.get_ydata()[0] == pytest.approx(np.hypot(2.0, 1.5)) and "limits" in limit.get_label()
 
 
 def test_a_saved_figure_is_the_same_bytes_each_time(ships, tmp_path):

@@ -396,6 +396,8 @@ def test_the_arm_figure_shows_the_nominal_case_under_the_others_and_its_legend_o
     assert all(to_rgb(l.get_color()) == to_rgb("0.25") and l.get_zorder() < min(o.get_zorder() for o in others)
                for l in nominal)  # fmt: skip
     assert len({to_rgb(o.get_color()) for o in others}) == len(cases(("planar",))) - 1  # a colour a case
+    # ... none the schemes' colours of the workspace beside it, nor the nominal band's grey
+    assert not {to_rgb(o.get_color()) for o in others} & {to_rgb(c) for c in ("C0", "C1", "C7")}
     assert errors.get_legend() is None and len(fig.legends) == 1
     fig.draw_without_rendering()
     assert fig.legends[0].get_window_extent().x0 >= errors.get_window_extent().x1

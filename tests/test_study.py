@@ -182,13 +182,14 @@ def test_every_summary_row_carries_its_unit_from_its_runs(study):
     bound), its yaw in radians (newton metres), an arm's joint torques in newton metres, a region
     in metres, a settling time in seconds; summary.md's columns in summary.csv's order."""
     out, _ = study
-    summary = pd.read_csv(out / "summary.csv", keep_default_na=False)
+    summary = pd.read_csv(out / "summary.csv")  # (as a user reads it: no unit read as NaN)
     unit = summary.set_index(["scenario", "scheme", "metric", "dof"]).unit
     for (metric, dof), expected in {("estimation_velocity_bound", "x"): "m/s", ("estimation_velocity_bound", "psi"):
                                     "rad/s", ("tau_peak", "y"): "N", ("tau_peak", "psi"): "N m",
                                     ("coordination_error_bound", "psi"): "rad", ("coordination_error_region", "norm"):
-                                    "m", ("settling_time", "norm"): "s", ("saturated_fraction", "norm"): ""}.items():
+                                    "m", ("settling_time", "norm"): "s", ("saturated_fraction", "norm"): "1"}.items():
         assert unit[("paper/current", "dynamic", metric, dof)] == expected, (metric, dof)  # fmt: skip
+    assert summary.unit.notna().all()
     assert unit[("robot/planar-nominal", "kinematic", "tau_rms", "joint1")] == "N m"
     assert unit[("robot/planar-nominal", "kinematic", "coordination_error_bound", "z")] == "m"
     header = (out / "summary.md").read_text().splitlines()[0]
@@ -309,7 +310,10 @@ def test_the_headline_gains_meet_their_written_reason():
 
 
 def test_baseline_rows_are_generated_from_the_numbers(study):
+    from elsync.report.paper import _times
     from elsync.study import baseline_comparison
+
+    assert (_times(5580.86), _times(12.345), _times(0.8712)) == ("5581", "12.3", "0.871")  # (no 5.58e+03)
 
     out, _ = study
     summary = pd.read_csv(out / "summary.csv")
@@ -317,15 +321,15 @@ def test_baseline_rows_are_generated_from_the_numbers(study):
     rows = baseline_comparison(summary)
     assert {r["baseline"] for r in rows} == {"highgain", "derivative"}
     for r in rows:
-        assert f"× {r['x_kinematic']:.3g} the kinematic scheme's" in html
+        assert f"× {_times(r['x_kinematic'])} the kinematic scheme's" in html
     hg = next(r for r in rows if r["baseline"] == "highgain" and r["metric"] == "estimation_velocity_bound")
     assert hg["x_dynamic"] > 3  # a high-gain observer amplifies the measurement noise
     wild = baseline_comparison(summary, "paper/noise-wild")
     for r in wild:
-        assert f"× {r['x_kinematic']:.3g} the kinematic scheme's" in html
+        assert f"× {_times(r['x_kinematic'])} the kinematic scheme's" in html
     diff = baseline_comparison(summary, "paper/noise-sampled", ("difference",))
     for r in diff:
-        assert f"× {r['x_kinematic']:.3g} the kinematic scheme's" in html
+        assert f"× {_times(r['x_kinematic'])} the kinematic scheme's" in html
     # raw differences of noisy samples: a velocity estimate far noisier than either observer's
     v = next(r for r in diff if r["metric"] == "estimation_velocity_bound")
     assert v["x_kinematic"] > 20 and v["x_dynamic"] > 20

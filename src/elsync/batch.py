@@ -44,6 +44,14 @@ def parse_grid(items: Iterable[str]) -> dict[str, list[Any]]:
     return grid
 
 
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray | np.generic):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    return value
+
+
 def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
     """Every combination of the grid's values (one empty point when there is no grid)."""
     if not grid:
@@ -56,9 +64,9 @@ def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]
             raise InputError(f"grid[{key!r}] must be a list of values, got {values!r}")
         if not values:
             raise InputError(f"grid[{key!r}] is empty: give at least one value")
-    # (numpy values as Python's: an array among a vector's values was lost from the coordinates,
-    # after every run)
-    grid = {k: [x.tolist() if isinstance(x, np.ndarray | np.generic) else x for x in v] for k, v in grid.items()}
+    # (numpy values as Python's, at any depth: an array among a vector's values was lost from the
+    # coordinates after every run, a numpy number in a vector stopped a sweep's JSON records)
+    grid = {k: [_plain(x) for x in v] for k, v in grid.items()}
     keys = list(grid)
     return [dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(grid[k] for k in keys))]
 

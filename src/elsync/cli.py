@@ -760,6 +760,27 @@ def replay(
         _fail(exc, out or run_dir, clear=("result.nc",))  # (the sweep's record stays)
     path = save(ds, (out or run_dir) / "result.nc")
     console.print(f"replayed {rec['run_id']} → {path}")
+    if record.name == "metrics.json" and (differ := _unlike_record(ds, rec)):
+        where = f"its scenario file {source}" if Path(source).is_file() else f"the scenario {source}"
+        console.print(f"[red]error:[/red] the replay does not reproduce the sweep's record ({differ}): {where}, or "
+                      "elsync, has changed since the sweep ran; the replay is kept", soft_wrap=True)  # fmt: skip
+        raise typer.Exit(1)
+
+
+def _unlike_record(ds, rec: dict) -> str:
+    """The first metric of a replayed run that is not its sweep record's, bit for bit, as
+    "name: now, recorded"; "" where every one is."""
+    import numpy as np
+
+    from elsync.analysis.metrics import PER_DOF, SCALAR, metrics
+
+    now = metrics(ds)
+    for name in (*SCALAR, *PER_DOF):
+        if name in rec and name in now:
+            a, b = np.asarray(now[name], dtype=float), np.asarray(rec[name], dtype=float)
+            if a.shape != b.shape or not np.array_equal(a, b, equal_nan=True):
+                return f"{name}: {np.round(a, 6).tolist()} now, {np.round(b, 6).tolist()} recorded"
+    return ""
 
 
 @app.command()

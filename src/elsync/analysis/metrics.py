@@ -126,9 +126,9 @@ def metrics_from_arrays(
         raise ValueError(f"position_units: one unit per DOF of {dof}, got {position_units!r}")
     v = {k: np.asfortranarray(a) for k, a in v.items()}
     lo, hi = sc.window
-    # within half a sample of the window's end: t = k dt falls short of t_end by rounding
-    # (dt = 0.03333333333, t_end = 100: 99.99999999)
-    tol = 0.5 * (t[-1] - t[-2]) if t.size > 1 else 1e-9 * max(1.0, abs(hi))
+    # within the rounding the scenario allows t_end (a whole number of steps to 1e-9 of it): t = k dt
+    # falls short of the window's end by that much (dt = 0.03333333333, t_end = 100: 99.99999999)
+    tol = 1e-9 * max(1.0, sc.t_end)
     if t.size == 0 or t[-1] < hi - tol:  # (a diverged run's finite part, or another scenario's run)
         end = f"ends at t = {t[-1]:.10g} s" if t.size else "has no sample"
         raise InputError(f"metrics: the run {end}, before the end of its steady window [{lo:g}, {hi:g}] s "

@@ -188,8 +188,8 @@ def _baselines_html(summary: pd.DataFrame) -> str:
     for b in rows:
         metric = b["metric"].replace("_", " ")
         items.append(f"<li>{b['scenario']}, <b>{b['baseline']}</b>: {metric} {_valued(b['value'], b['metric'])} = "
-                     f"× {b['x_kinematic']:.3g} the kinematic scheme's, "
-                     f"× {b['x_dynamic']:.3g} the dynamic scheme's</li>")  # fmt: skip
+                     f"× {_times(b['x_kinematic'])} the kinematic scheme's, "
+                     f"× {_times(b['x_dynamic'])} the dynamic scheme's</li>")  # fmt: skip
     return "<ul>" + "".join(items) + "</ul>"
 
 
@@ -458,6 +458,11 @@ def _unit(metric: str, dof: str) -> str:
     return kind[1] if dof == "psi" else kind[0]
 
 
+def _times(ratio: float) -> str:
+    """A ratio to three significant figures, without an exponent (5581, not 5.58e+03)."""
+    return f"{ratio:.3g}" if not abs(ratio) >= 1000 else f"{ratio:.0f}"
+
+
 def _valued(value: float, metric: str) -> str:
     """A headline value (of x or y, for a per-DOF metric) with its unit: ``0.1029 m``."""
     unit = _unit(metric, "x")
@@ -548,8 +553,12 @@ def baseline_panels(first: dict):
            title="paper/noise (seed 0): velocity estimates")  # fmt: skip
     ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]",
             title="paper/noise (seed 0): coordination error")
+    surge, sway = load_scenario("paper/saturation").saturation_limits[:2]
+    limit = ax3.axhline(math.hypot(surge, sway), color="0.2", lw=1.0, ls=":", zorder=4,
+                        label=f"|({surge:g}, {sway:g})| N:\nboth actuators\nat their limits")  # fmt: skip
     ax3.set(yscale="log", xlabel="time [s]", ylabel="|τ| (surge, sway) [N]",
             title="paper/noise (seed 0): the force it takes")  # fmt: skip
-    # one legend for both panels, beside them: inside, it covered the lines
-    fig.legend(*ax.get_legend_handles_labels(), loc="outside right center", title="scheme")
+    # one legend for the panels, beside them: inside, it covered the lines
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend([*handles, limit], [*labels, limit.get_label()], loc="outside right center", title="scheme")
     return fig

@@ -55,7 +55,7 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
         # the nominal case a broad grey band under the others: visible where a case departs from
         # it, and under a case that does not (drawn first in C0, it was hidden by the last)
         look = (dict(color="0.25", lw=2.4, alpha=0.35, zorder=1) if case.scenario == nominal
-                else dict(color=f"C{(i - 1) % 10}", lw=0.9, zorder=2))  # fmt: skip
+                else dict(color=CASE_COLORS[(i - 1) % len(CASE_COLORS)], lw=0.9, zorder=2))  # fmt: skip
         for scheme, style in zip(SCHEMES, ("-", "--"), strict=True):
             ds = first[(case.scenario, scheme)]
             step = max(1, ds.sizes["time"] // 2000)
@@ -229,12 +229,15 @@ def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS,
 
 
 
+CASE_COLORS = ("C2", "C3", "C4", "C5", "C6", "C8", "C9")  # (not C0, C1: the schemes'; not C7: the nominal's grey)
 COLUMN_TITLES = {  # the table's columns as the report heads them (the names are study.robot.table's)
     "region_m": "error region [m]", "orientation_deg": "orientation error bound [°]",
     "velocity_estimate_m_s": "velocity estimate error bound [m/s]", "settling_s": "settling time [s]",
     "orientation_settling_s": "orientation settling time [s]", "orientation_at_s": "orientation bound reached at [s]",
-    "tau_peak_Nm": "|τ| peak [N m]", "tau_command_x_limit": "τ commanded × limit", "saturated": "saturated (share)",
-    "tau_rms_Nm": "τ rms [N m]", "dls_active": "model damped (share)", "manipulability_min": "min |det J|",
+    "tau_peak_Nm": "largest joint torque peak [N m]",
+    "tau_command_x_limit": "peak commanded torque / limit (worst joint)", "saturated": "saturated (share)",
+    "tau_rms_Nm": "torque rms, norm over joints [N m]", "dls_active": "model damped (share)",
+    "manipulability_min": "min |det J|",
     "leader_miss_m": "leader's miss of its path [m]", "seeds": "seeds", "region_x_nominal": "region × nominal",
 }
 FIGURE_TITLES = {  # (each figure's heading in the report, its file's name the figure's key)
@@ -274,8 +277,9 @@ model is the exact one. Inside it the model differs from the arm by a force that
 <code>follower.plant</code>) the dynamic follower of robot/planar-singular diverges as it nears the stretched
 configuration (a test checks it does, within 5 s).
 robot/puma-saturation clips each joint at the Puma 560's maximum torque (97.6, 186.4, 89.4, 24.2, 20.1, 21.3
-N m): τ commanded × limit in the table is the largest ratio of a joint's commanded peak to its limit, "saturated"
-the share of the run with some joint clipped; "asks for" in the sentence below is the nominal (unlimited) run's.</p>
+N m): "peak commanded torque / limit" in the table is the largest ratio of a joint's commanded peak to its limit,
+"saturated" the share of the run with some joint clipped; "asks for" in the sentence below is the nominal
+(unlimited) run's.</p>
 <table><tr><th>scenario</th><th>definition</th></tr>{desc}</table>
 <ul>{items}</ul>{shown}{figs}{turning}"""
 

@@ -292,7 +292,11 @@ class Scenario(Model):
         try:
             super().__init__(**data)
         except ValidationError as exc:
-            raise InputError(_format_error(exc)) from None
+            raise InputError(_scenario_error(exc, data)) from None
+
+    # pydantic's mark of an __init__ that only validates: model_validate (load_scenario's path)
+    # then validates without calling it, each error with its field (not one wrapped in another)
+    __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]
 
     name: str = "unnamed"
     description: str = ""
@@ -802,15 +806,19 @@ def _format_error(exc: ValidationError) -> str:
     return f"scenario: {msg}"
 
 
+def _scenario_error(exc: ValidationError, data: Any) -> str:
+    message = _format_error(exc)
+    if isinstance(data, dict) and data.get("followers"):  # [follower] is the first entry over its defaults
+        message = message.replace("scenario field 'follower.", "scenario field 'followers.0.")
+        message = message.replace("scenario field 'follower'", "scenario field 'followers.0'")
+    return message
+
+
 def validate(data: dict) -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        message = _format_error(exc)
-        if isinstance(data, dict) and data.get("followers"):  # [follower] is the first entry over its defaults
-            message = message.replace("scenario field 'follower.", "scenario field 'followers.0.")
-            message = message.replace("scenario field 'follower'", "scenario field 'followers.0'")
-        raise InputError(message) from None
+        raise InputError(_scenario_error(exc, data)) from None
 
 
 def load_scenario(source: str | Path | Scenario, overrides: dict[str, Any] | None = None) -> Scenario:

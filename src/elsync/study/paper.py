@@ -253,13 +253,14 @@ def metric_unit(metric: str, rec: dict, i: int | None = None) -> str:
     if i is not None:
         if metric.startswith("tau"):
             return (rec.get("force_units") or dof_units)[i]
-        return f"{dof_units[i]}/s" if "velocity" in metric else dof_units[i]
+        return f"{dof_units[i]}/s" if "velocity" in metric and dof_units[i] else dof_units[i]
     if metric.startswith("settling") or metric.endswith("_time"):
         return "s"
     if metric == "saturated_fraction":
-        return ""
+        return "1"  # (a share of the run; empty, it read back as NaN)
+    angles = [u for u in dof_units if u != "m"]
     if metric.startswith("orientation"):
-        return "rad"
+        return angles[0] if angles else "rad"  # (no angle DOF: the metric is NaN, the unit its usual one)
     return "m" if "m" in dof_units else dof_units[0]  # (a region: of the lengths, where there are any)
 
 
