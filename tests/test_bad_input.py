@@ -303,6 +303,17 @@ API = [
      "'b' is a int, not a run of elsync.run"),
     ("animation-frames-text", lambda: elsync.plot.animation(_short_run(), frames="x"),
      "frames must be a whole number of instants"),
+    ("batch-grid-of-another-scheme", lambda: elsync.run_batch("paper/nominal", "kinematic", grid={
+        "schemes.dynamic.gains.Kp": [1.0, 2.0]}),
+     "grid schemes.dynamic.gains.Kp: sets the scheme 'dynamic', but the runs are of the 'kinematic' scheme"),
+    ("sweep-grid-of-another-scheme", lambda: __import__("elsync.sweeps", fromlist=["sweep"]).sweep(
+        "paper/nominal", "kinematic", "/tmp/never", grid={"schemes.dynamic.gains.Kp": [1.0, 2.0]}),
+     "grid schemes.dynamic.gains.Kp: sets the scheme 'dynamic', but the runs are of the 'kinematic' scheme"),
+    ("errors-of-a-dict", lambda: elsync.plot.errors({"k": _short_run()}),
+     "errors: draws one run (a dataset of elsync.run), got a dict"),
+    ("trajectory-ship-beside-arm", lambda: elsync.plot.trajectory({"ship": _short_run(), "arm": elsync.run(
+        "robot/planar-nominal", t_end=0.05, steady_window=[0.02, 0.05])}),
+     "the runs drawn together must have the same DOFs; 'ship' has x, y, psi, 'arm' x, z"),
     ("scenario-built-directly", lambda: elsync.Scenario(t_end="x"),
      "scenario field 't_end': must be a number, got the string 'x'"),
     ("animation-one-frame", lambda: elsync.plot.animation(_short_run(), frames=np.int64(1)),

@@ -104,6 +104,15 @@ def test_errors_figure_is_the_run_s_errors(ships):
     x = fig.axes[0].get_lines()[0]
     e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
     np.testing.assert_array_equal(x.get_ydata(), e.sel(dof="x").values)
+    # each angle axis' zero level with its host's (a yaw at 0 rad read as -0.5 m/s), every curve inside
+    hosts, twins = fig.axes[:3], fig.axes[3:]
+    assert len(twins) == 3
+    for host, twin in zip(hosts, twins, strict=True):
+        (a, b), (c, d) = host.get_ylim(), twin.get_ylim()
+        assert -a / (b - a) == pytest.approx(-c / (d - c), abs=1e-9)
+        for axis, (lo, hi) in ((host, (a, b)), (twin, (c, d))):
+            y = np.concatenate([line.get_ydata() for line in axis.get_lines()])
+            assert lo <= y.min() and y.max() <= hi
 
 
 def test_an_arm_s_trajectory_is_in_its_plane_without_hulls():
@@ -206,6 +215,8 @@ def test_several_followers_each_drawn_and_their_metrics_as_metrics_json_has_them
     assert {"port (kinematic)", "starboard (dynamic)"} <= set(labels)
     both = elsync.plot.trajectory({"a": two, "b": two}).axes[0].get_lines()
     assert {"a: port (kinematic)", "b: starboard (dynamic)"} <= {line.get_label() for line in both}
+    forces = [line.get_label() for line in elsync.plot.forces(two).axes[0].get_lines()]
+    assert any(label.startswith("port (kinematic): peak ") for label in forces), forces  # (not "(…) (peak …)")
     with pytest.raises(InputError, match=r"2 followers \(port, starboard\); draw one"):
         elsync.plot.errors(two)
     res = CliRunner().invoke(app, ["run", "paper/unrep-two-sided", "--set", "t_end=10", "--out", str(tmp_path)])

@@ -232,3 +232,11 @@ def test_the_streamed_summary_is_pandas_groupby_of_the_records(tmp_path):
         for col in ("median", "p05", "p95", "n_seeds"):
             np.testing.assert_allclose(merged[col + "_got"], merged[col], rtol=1e-12, atol=0, err_msg=col)
     assert int(oracle.query("metric == 'settling_time' and t_end == 20.0").n_seeds.iloc[0]) == 6  # (9 is at 20 s)
+
+
+def test_a_sweep_over_decades_is_drawn_on_a_log_axis():
+    from elsync.sweeps import _log_spaced
+
+    assert _log_spaced(np.array([0.1, 1.0, 10.0])) and _log_spaced(np.geomspace(2.0, 200.0, 7))
+    assert not _log_spaced(np.arange(1.0, 12.0))  # evenly spaced over a decade: linear
+    assert not _log_spaced(np.array([1.0, 2.0, 3.0])) and not _log_spaced(np.array([-1.0, 1.0, 10.0]))

@@ -33,6 +33,11 @@ def as_vector(value: ArrayLike, n: int, field: str) -> np.ndarray:
     return arr
 
 
+def square(n: int) -> str:
+    """"a 3x3 matrix", "an 8x8 matrix": the article as the number is said."""
+    return f"{'an' if str(n).startswith('8') or n in (11, 18) else 'a'} {n}x{n} matrix"
+
+
 def gain_matrix(value: ArrayLike, n: int, field: str) -> np.ndarray:
     """A gain given as a scalar (× I), a vector (diagonal) or a full matrix, as an n×n array.
 
@@ -43,7 +48,7 @@ def gain_matrix(value: ArrayLike, n: int, field: str) -> np.ndarray:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise InputError(
-            f"{field} must be a number, a list of {n} numbers or an {n}x{n} matrix"
+            f"{field} must be a number, a list of {n} numbers or {square(n)}"
         ) from None
     if arr.ndim == 0:
         mat = float(arr) * np.eye(n)
@@ -53,7 +58,7 @@ def gain_matrix(value: ArrayLike, n: int, field: str) -> np.ndarray:
         mat = arr.copy()
     else:
         raise InputError(
-            f"{field} must be a number, a list of {n} numbers or an {n}x{n} matrix, "
+            f"{field} must be a number, a list of {n} numbers or {square(n)}, "
             f"got shape {arr.shape}"
         )
     if not np.all(np.isfinite(mat)):

@@ -52,6 +52,16 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def check_grid_scheme(grid: Mapping[str, Any] | None, scheme: str) -> None:
+    """A grid key that sets another scheme's table (``schemes.luenberger.gains.w`` in a sweep of
+    the kinematic scheme) changes no run: refused, naming the scheme the runs use."""
+    for key in grid or {}:
+        parts = key.split(".") if isinstance(key, str) else []
+        if len(parts) > 1 and parts[0] == "schemes" and parts[1] != scheme:
+            raise InputError(f"grid {key}: sets the scheme {parts[1]!r}, but the runs are of the {scheme!r} scheme "
+                             f"(give scheme {parts[1]!r}, --scheme on the command line)")  # fmt: skip
+
+
 def grid_points(grid: Mapping[str, Sequence[Any]] | None) -> list[dict[str, Any]]:
     """Every combination of the grid's values (one empty point when there is no grid)."""
     if not grid:
@@ -134,6 +144,7 @@ def run_batch(
     if len(set(seed_list)) != len(seed_list):
         raise InputError(f"seeds: {seed_list} has a seed twice (the same run, not another sample)")
     width = lane_width(lanes)
+    check_grid_scheme(grid, scheme)
     points = grid_points(grid)
     scenarios = [load_scenario(scenario, overrides) for overrides in points]
     runs = [(sc, overrides, seed) for sc, overrides in zip(scenarios, points, strict=True) for seed in seed_list]

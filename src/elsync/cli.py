@@ -926,10 +926,13 @@ def check_gains(
     from elsync.scenario import load_scenario
 
     sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
+    unfit = _plants_unfit(sc, samples)
     conditions, bound = check_with_bound(sc, scheme, samples)
     if conditions is None:
         console.print(f"scheme {scheme!r} declares no conditions for its gains (elsync.schemes.Scheme.conditions): "
                       "nothing to check")  # fmt: skip
+        if unfit:
+            raise typer.Exit(1)
         return
     if sc.is_arm and sc.leader.plant.orientation == "quaternion":
         console.print("orientation as unit quaternions: the theorems are proved for errors in a vector space; on SO(3) "
@@ -950,7 +953,32 @@ def check_gains(
     if failed:
         console.print("[red]fails:[/red] " + escape("; ".join(f"{c.name} (change {c.gains})" for c in failed)))
         raise typer.Exit(1)
+    if unfit:
+        console.print("every condition holds, but the theorems assume P1–P3 of the plants, which fail above",
+                      soft_wrap=True)  # fmt: skip
+        raise typer.Exit(1)
     console.print("every condition holds")
+
+
+def _plants_unfit(sc, samples: int) -> list[str]:
+    """The properties the theorems assume (P1–P3, Assumption 1) checked on ``samples`` states of
+    each plant of the user's own the follower is or is controlled with (the packaged ones'
+    are the tests'); said for each, and the failing ones returned (a control model with C = 0
+    passed every gain condition without a word)."""
+    from elsync.plants import check_properties, make_plant
+
+    plants = {"follower.plant": sc.follower.plant, "control_model": sc.control}
+    unfit = []
+    for label, cfg in plants.items():
+        if not cfg.custom or (label == "control_model" and cfg == sc.follower.plant):
+            continue
+        report = check_properties(make_plant(cfg), samples=samples)
+        bad = [r for r in report.results if r.applies and not r.holds]
+        said = ", ".join(f"{r.name} ({r.criterion} {r.value:.3g})" for r in bad)
+        verdict = f"[red]FAIL[/red]: {escape(said)}" if bad else "P1–P3 and Assumption 1 hold"
+        console.print(f"{label} {cfg.model}: the theorems' assumptions on {samples} states: {verdict}", soft_wrap=True)
+        unfit += [f"{label}: {r.name}" for r in bad]
+    return unfit
 
 
 def _short(v: float | list[float]) -> str:

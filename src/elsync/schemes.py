@@ -32,6 +32,7 @@ import os
 import re
 import warnings
 from importlib.metadata import entry_points
+from types import SimpleNamespace
 
 import casadi as ca
 
@@ -122,7 +123,29 @@ def _schemes() -> dict[str, Scheme]:
                 importlib.import_module(module)
             except ImportError as exc:
                 raise InputError(f"ELSYNC_PLUGINS: cannot import {module!r} ({exc})") from None
+            except InputError as exc:  # (its register() refused a scheme: the module named beside the sentence)
+                raise InputError(f"ELSYNC_PLUGINS: {module!r}: {exc}") from None
     return _registry
+
+
+class SchemeGains(SimpleNamespace):
+    """A scheme's gains as attributes; one it reads without declaring it is named, with where
+    it is declared (``g.omega`` was an AttributeError of SimpleNamespace)."""
+
+    def __init__(self, scheme: str, **gains) -> None:
+        super().__init__(**gains)
+        object.__setattr__(self, "_scheme", scheme)
+
+    def __getattr__(self, name: str):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        declared = sorted(k for k in vars(self) if not k.startswith("_"))
+        raise _UndeclaredGain(f"scheme {self._scheme!r} reads the gain {name!r}, which it does not declare (its "
+                              f"matrix_gains and scalar_gains: {', '.join(declared)})")  # fmt: skip
+
+
+class _UndeclaredGain(InputError, AttributeError):
+    """(an AttributeError too: ``getattr(g, name, default)`` and ``hasattr`` keep their meaning)"""
 
 
 def _fail(scheme: object, what: str) -> InputError:
@@ -174,14 +197,12 @@ def check_scheme(scheme: Scheme, n: int = 3) -> None:
 
 def _on_a_ship(scheme: Scheme, n: int) -> tuple[list[ca.SX], dict, SchemeOutput]:
     """The scheme evaluated on a symbolic Cybership II: its inputs, initial state and output."""
-    from types import SimpleNamespace
-
     from elsync.plants import cybership2
 
     y, x, xdot = ca.SX.sym("y", n), ca.SX.sym("x", n), ca.SX.sym("xdot", n)
     matrix = {k: ca.SX.sym(k, n) for k in scheme.matrix_gains}
     scalar = {k: ca.SX.sym(k) for k in scheme.scalar_gains}
-    g = SimpleNamespace(**{k: ca.diag(s) for k, s in matrix.items()}, **scalar)
+    g = SchemeGains(scheme.name, **{k: ca.diag(s) for k, s in matrix.items()}, **scalar)
     st = {s: ca.SX.sym(s, n) for s in scheme.state_names}
     ship = cybership2()
     init = scheme.initial_state(y, x, xdot, **({"model": ship} if scheme.pose_aware else {}))
@@ -192,6 +213,8 @@ def _on_a_ship(scheme: Scheme, n: int) -> tuple[list[ca.SX], dict, SchemeOutput]
 def _check_evaluation(scheme: Scheme, states: tuple[str, ...], matrix, scalar, n: int) -> None:
     try:
         _, init, out = _on_a_ship(scheme, n)
+    except InputError:  # (already a sentence naming the scheme: a gain it does not declare)
+        raise
     except Exception as exc:
         raise _fail(scheme, f"evaluating it on a symbolic {n}-DOF ship failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(out, SchemeOutput):

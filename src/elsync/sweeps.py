@@ -27,7 +27,7 @@ import pandas as pd
 
 from elsync._files import atomic, read_record, write_json
 from elsync.analysis.metrics import PER_DOF, SCALAR
-from elsync.batch import grid_points
+from elsync.batch import check_grid_scheme, grid_points
 
 BATCH = 50  # runs per Dask task at most
 
@@ -303,6 +303,7 @@ def sweep(
     sc = load_scenario(scenario)
     if sc.followers and len(sc.followers) > 1:
         raise InputError(f"scenario {sc.name} has {len(sc.followers)} followers; a sweep takes scenarios of one")
+    check_grid_scheme(grid, scheme)
     tasks = tasks_for(scenario, scheme, seeds, grid)
     todo, skipped, damaged = pending(tasks, out, retry_failed)
     worker_rss: list[float] = []
@@ -427,6 +428,15 @@ def _point_rows(point: dict, grid_keys: list[str], values: np.ndarray, dof: list
     return rows
 
 
+def _log_spaced(levels: np.ndarray) -> bool:
+    """Three values or more, all positive, over a decade or more, their ratios nearer constant
+    than their differences."""
+    if len(levels) < 3 or levels.min() <= 0 or levels.max() < 10 * levels.min():
+        return False
+    steps, ratios = np.diff(levels), np.diff(np.log(levels))
+    return float(np.std(ratios) / np.mean(ratios)) < float(np.std(steps) / np.mean(steps))
+
+
 def sweep_figure(seen: Seen, grid_keys: list[str], path: Path) -> Path:
     """The error region against the first grid key (median and 5–95 % band over seeds), or its
     distribution over seeds when there is no grid."""
@@ -451,6 +461,8 @@ def sweep_figure(seen: Seen, grid_keys: list[str], path: Path) -> Path:
         ax.fill_between(levels, lo, hi, alpha=0.3, label="5–95 % over seeds and other grid keys")
         ax.plot(levels, med, "o-", label="median")
         ax.set(xlabel=key, ylabel="coordination error region [m]")
+        if not vector and _log_spaced(levels):  # (a gain over decades: 0.1, 1, 10 evenly, not crowded left)
+            ax.set_xscale("log")
         if vector:
             ax.set_xticks(levels, texts, rotation=20 if len(texts) > 3 else 0, fontsize=8)
         ax.legend()

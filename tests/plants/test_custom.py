@@ -46,8 +46,14 @@ def test_bad_options_and_a_wrong_return_are_refused(on_path, tmp_path, monkeypat
 
 
 def test_a_ship_scenario_refuses_a_plant_of_other_dimension(on_path):
-    with pytest.raises(InputError, match="the plants must have the same number of DOFs"):
+    with pytest.raises(InputError, match=r"^scenario field 'follower.plant': the plants must have the same number "
+                                         r"of DOFs; follower.plant has 2, the others 3"):  # fmt: skip
         elsync.load_scenario("paper/nominal", {"follower.plant": "custom_plant:pan_tilt"})
+    # the odd one out named, not the first entry (followers.2 was blamed on followers.0)
+    ships = [{"name": n, "x0": [-1.5, y, 0.0]} for n, y in (("a", -1.0), ("b", 1.0))]
+    with pytest.raises(InputError, match=r"^scenario field 'followers.2.plant': .*followers.2.plant has 2"):
+        elsync.load_scenario("paper/nominal", {"followers": [*ships, {"name": "c", "x0": [0.0, 0.0],
+                                                                      "plant": "custom_plant:pan_tilt"}]})  # fmt: skip
 
 
 def test_the_example_plant_runs_both_schemes_outside_the_repository(tmp_path):
@@ -90,3 +96,52 @@ def test_a_scenario_with_options_that_are_not_bare_keys_reads_back(tmp_path, mon
     assert tomllib.loads(sc.to_toml())["follower"]["plant"]["options"] == options
     (tmp_path / "s.toml").write_text(sc.to_toml())
     assert elsync.load_scenario(tmp_path / "s.toml").data() == sc.data()
+
+
+def test_a_plant_s_figures_label_its_dofs_in_their_own_units(on_path, tmp_path, monkeypatch):
+    """A pan-tilt head's joints are angles: its path's axes and its tracking error in rad (they
+    said "q1 [m]" for every plant that is not a ship)."""
+    import custom_plant
+
+    from elsync.report.figures import leader_figure, trajectory_figure
+
+    (tmp_path / "s.toml").write_text(custom_plant.SCENARIO)
+    ds = elsync.run(str(tmp_path / "s.toml"), scheme="kinematic", t_end=1.0, steady_window=[0.5, 1.0])
+    fig = trajectory_figure({"k": ds})
+    names = [str(d) for d in ds.dof.values]
+    assert (fig.axes[0].get_xlabel(), fig.axes[0].get_ylabel()) == (f"{names[0]} [rad]", f"{names[1]} [rad]")
+    captured = {}
+    monkeypatch.setattr("elsync.report.figures.save_figure", lambda fig, path: captured.setdefault("fig", fig))
+    leader_figure(ds, "unused.png")
+    path_ax, err_ax = captured["fig"].axes
+    assert path_ax.get_xlabel() == f"{names[0]} [rad]" and err_ax.get_ylabel() == "tracking error [rad]"
+
+
+def test_check_says_where_a_plant_of_your_own_breaks_the_theorems_assumptions(on_path, tmp_path, monkeypatch):
+    """`elsync check` samples P1–P3 of a plant of the user's own: a control model whose C is zero
+    while its M depends on the configuration (Ṁ − 2C not skew) passed every gain condition, exit
+    0, without a word; the example's own head holds them."""
+    import custom_plant
+    from typer.testing import CliRunner
+
+    from elsync.cli import app
+
+    (tmp_path / "nocoriolis.py").write_text(
+        "import casadi as ca\nfrom custom_plant import pan_tilt\nfrom elsync.plants import ELPlant\n\n\n"
+        "def make():\n    p = pan_tilt()\n    x, xd = ca.SX.sym('x', 2), ca.SX.sym('xd', 2)\n"
+        "    f = {k: ca.Function(k, a, [getattr(p, k)(*a)]) for k, a in (('M', [x]), ('D', [x, xd]), ('g', [x]),"
+        " ('J', [x]))}\n"
+        "    return ELPlant('nocoriolis', C=ca.Function('C', [x, xd], [ca.SX.zeros(2, 2)]), christoffel=False,"
+        " signals=p.signals, envelope=p.envelope, **f)\n")  # fmt: skip
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "s.toml").write_text(custom_plant.SCENARIO)
+    runner = CliRunner()
+    good = runner.invoke(app, ["check", str(tmp_path / "s.toml"), "--scheme", "kinematic", "--samples", "20"])
+    said = " ".join(good.output.split())
+    assert "control_model custom_plant:pan_tilt: the theorems' assumptions on 20 states: P1–P3 and Assumption 1 " \
+           "hold" in said, said  # fmt: skip
+    bad = runner.invoke(app, ["check", str(tmp_path / "s.toml"), "--scheme", "kinematic", "--samples", "20",
+                              "--set", 'control_model={model="nocoriolis:make"}'])  # fmt: skip
+    said = " ".join(bad.output.split())
+    assert bad.exit_code == 1 and "control_model nocoriolis:make: the theorems' assumptions on 20 states: FAIL: P2 " \
+           "skew" in said, said  # fmt: skip

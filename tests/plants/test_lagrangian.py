@@ -90,8 +90,12 @@ def test_bad_plants_refused():
         ELPlant.from_expressions("b", 2, M=lambda q: ca.SX([[1, 0.5], [0, 1]]), C=lambda q, qd: ca.SX.zeros(2, 2))
     with pytest.raises(InputError, match="not positive definite"):
         ELPlant.from_expressions("b", 2, M=lambda q: ca.SX([[1, 0], [0, -1]]), C=lambda q, qd: ca.SX.zeros(2, 2))
-    with pytest.raises(InputError, match="C must be an 2x2 matrix"):
+    with pytest.raises(InputError, match="C must be a 2x2 matrix"):
         ELPlant.from_expressions("b", 2, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.zeros(3, 3))
+    # another plant's methods (numbers in, numbers out) where the constructor takes casadi.Functions
+    p = ELPlant.from_expressions("b", 2, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.zeros(2, 2))
+    with pytest.raises(InputError, match=r"^M must be a casadi.Function, got a method; ELPlant.from_expressions"):
+        ELPlant("copy", M=p.M, C=p.C, D=p.D, g=p.g, J=p.J, christoffel=True, signals=p.signals, envelope=p.envelope)
 
 
 def _num(e) -> np.ndarray:
@@ -172,7 +176,7 @@ def test_gravity_as_a_row_and_the_labels_of_bad_matrices():
     ok = {"M": arm_inertia, "C": lambda q, qd: ca.SX.zeros(2, 2)}
     for label, bad in (("M", {"M": lambda q: ca.SX.eye(3)}), ("D", {"D": lambda q, qd: ca.SX.eye(3)}),
                        ("J", {"J": lambda q: ca.SX.eye(3)})):  # fmt: skip
-        with pytest.raises(InputError, match=f"^{label} must be an 2x2 matrix"):
+        with pytest.raises(InputError, match=f"^{label} must be a 2x2 matrix"):
             ELPlant.from_expressions("bad", 2, **(ok | bad))
     with pytest.raises(InputError, match="^g must be a vector of length 2"):
         ELPlant.from_expressions("bad", 2, **ok, g=lambda q: ca.SX.zeros(3, 1))

@@ -125,16 +125,48 @@ def test_wrong_sizes_and_exceptions_are_caught_at_registration():
         name = "raises_test"
 
         def evaluate(self, model, g, y_leader, x, xdot, states, at=None, **kw):
-            return g.missing
+            return {}["missing"]
+
+    class Undeclared(Tracker):
+        name = "undeclared_test"
+
+        def evaluate(self, model, g, y_leader, x, xdot, states, at=None, **kw):
+            assert getattr(g, "w", None) is None and not hasattr(g, "w")  # (getattr's default still works)
+            return g.w
 
     with pytest.raises(InputError, match="'short_test': tau has 2 entries, expected 3"):
         schemes.register(Short())
-    with pytest.raises(InputError, match="'raises_test': evaluating it on a symbolic 3-DOF ship failed: Attribute"):
+    with pytest.raises(InputError, match="'raises_test': evaluating it on a symbolic 3-DOF ship failed: KeyError"):
         schemes.register(Raises())
+    with pytest.raises(InputError, match=r"^scheme 'undeclared_test' reads the gain 'w', which it does not declare "
+                                         r"\(its matrix_gains and scalar_gains: Kd, Kp, lam, omega\)$"):  # fmt: skip
+        schemes.register(Undeclared())
     with pytest.raises(InputError, match="subclass of elsync.schemes.Scheme"):
         schemes.register(object())
     with pytest.raises(InputError, match="already registered"):
         schemes.register(type("Kin", (Tracker,), {"name": "kinematic"})())
+
+
+def test_a_scheme_written_for_another_number_of_dofs_is_named_where_it_fails():
+    """A scheme that passes registration on the 3-DOF ship but hard-codes three components fails
+    on a 2-DOF arm: in one sentence naming it and the plant, not CasADi's RuntimeError."""
+
+    class Three(Tracker):
+        name = "three_test"
+
+        def evaluate(self, model, g, y_leader, x, xdot, states, at=None, **kw):
+            out = super().evaluate(model, g, y_leader, x, xdot, states, at)
+            return SchemeOutput(out.tau, {"yf": out.state_dot["yf"] * ca.DM([1.0, 1.0, 0.5])},
+                                out.leader_position_estimate, out.leader_velocity_estimate)  # fmt: skip
+
+    schemes.register(Three())
+    try:
+        with pytest.raises(InputError, match=r"^scheme 'three_test': its evaluate\(\) failed on this 2-DOF plant "
+                                             r"\(planar2\): Dimension mismatch"):  # fmt: skip
+            elsync.run("robot/planar-nominal", scheme="three_test", t_end=0.1, steady_window=[0.05, 0.1],
+                       **{"schemes.three_test.gains": {"lam": 1.0, "Kp": 20.0, "Kd": 20.0}})  # fmt: skip
+    finally:
+        schemes.unregister("three_test")
 
 
 def test_the_example_scheme_runs_outside_the_repository(tmp_path):
@@ -167,6 +199,15 @@ def test_a_plugin_module_reaches_the_command_line(tmp_path):
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
     assert out.returncode != 0 and "ELSYNC_PLUGINS: cannot import 'not_a_module_anywhere'" in " ".join(
         (out.stdout + out.stderr).split())  # (the console wraps long lines)
+    # a plugin whose scheme register() refuses: the module named, not "scenario field 'schemes'"
+    (tmp_path / "badplugin.py").write_text("from elsync import schemes\nfrom tests.schemes.test_registry import "
+                                           "Tracker\nschemes.register(type('B', (Tracker,), {'name': 'b_test', "
+                                           "'scalar_gains': (), 'scalar_defaults': {}})())\n")  # fmt: skip
+    env["ELSYNC_PLUGINS"] = "badplugin"
+    out = subprocess.run([sys.executable, "-m", "elsync.cli", "run", "paper/nominal", "--out", str(tmp_path / "r")],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)  # fmt: skip
+    said = " ".join((out.stdout + out.stderr).split())
+    assert out.returncode == 2 and "error: ELSYNC_PLUGINS: 'badplugin': scheme 'b_test' reads the gain 'omega'" in said
 
 
 def test_the_baselines_use_only_the_public_api():

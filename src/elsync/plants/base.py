@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from elsync._arrays import square
 from elsync.errors import InputError
 
 SX = ca.SX
@@ -101,8 +102,12 @@ class ELPlant:
         source: str = "",
     ) -> None:
         self.name = name
-        self.n = int(M.size1_out(0))
         # pragma: no mutate start (input validation: tests/plants check its messages)
+        for label, fun in (("M", M), ("C", C), ("D", D), ("g", g), ("J", J)):
+            if not isinstance(fun, ca.Function):  # (a plant's own M method, a lambda: from_lagrangian builds them)
+                raise InputError(f"{label} must be a casadi.Function, got a {type(fun).__name__}; "
+                                 "ELPlant.from_expressions or from_lagrangian builds them from expressions")
+        self.n = int(M.size1_out(0))
         for label, fun, n_in in (("M", M, 1), ("C", C, 2), ("D", D, 2), ("g", g, 1), ("J", J, 1)):
             if fun.n_in() != n_in:
                 raise InputError(f"{label} must take {n_in} argument(s), it takes {fun.n_in()}")
@@ -364,7 +369,7 @@ def plant_functions(n: int, x: SX, xd: SX, Mx, Cx, Dx, gx, Jx, free: bool = Fals
     def fn(label: str, args: Sequence[SX], expr) -> ca.Function:
         expr = SX(expr)
         if label != "g" and expr.shape != (n, n):  # pragma: no mutate block
-            raise InputError(f"{label} must be an {n}x{n} matrix, got shape {expr.shape}")
+            raise InputError(f"{label} must be {square(n)}, got shape {expr.shape}")
         if label == "g" and expr.shape not in ((n, 1), (1, n)):  # pragma: no mutate block
             raise InputError(f"g must be a vector of length {n}, got shape {expr.shape}")
         return ca.Function(label, list(args), [ca.vec(expr) if label == "g" else expr], {"allow_free": free})

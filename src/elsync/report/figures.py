@@ -51,13 +51,14 @@ def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
     reference, lead = per_dof(ds, "leader_reference"), per_dof(ds, "leader_position")
     ax_path.plot(component(reference, a), component(reference, b), "k--", lw=1, label="reference")
     ax_path.plot(component(lead, a), component(lead, b), lw=1.5, label="leader")
-    labels = ("east E [m]", "north N [m]") if ship else (f"{a} [m]", f"{b} [m]")
+    labels = ("east E [m]", "north N [m]") if ship else (dof_label(lead, a), dof_label(lead, b))
     ax_path.set(xlabel=labels[0], ylabel=labels[1], title="leader path")
     ax_path.legend()
     err = pose_error(ds, "leader_position", "leader_reference")  # (a quaternion's on SO(3))
     for dof in err.dof.values:
         ax_err.plot(ds.time, err.sel(dof=dof), color=COLORS.get(dof), label=LABELS.get(dof, dof))
-    ax_err.set(xlabel="time [s]", ylabel="tracking error [m], [rad]", title="leader tracking error")
+    units = ", ".join(f"[{u}]" for u in dict.fromkeys(err.attrs.get("dof_units") or ("m", "rad")))
+    ax_err.set(xlabel="time [s]", ylabel=f"tracking error {units}", title="leader tracking error")
     ax_err.legend()
     return save_figure(fig, path)
 
@@ -71,6 +72,9 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
     """Coordination errors (position, velocity) and the commanded force of one run (of one
     follower: ``ds.sel(follower=NAME)`` of a run of several), per DOF: lengths on the left axis,
     angles (and moments) dashed on a right axis of their own unit, in degrees if ``degrees``."""
+    if not isinstance(ds, xr.Dataset):
+        raise InputError(f"errors: draws one run (a dataset of elsync.run), got a {type(ds).__name__}; for several "
+                         "runs side by side, elsync.plot.trajectory or forces")  # fmt: skip
     if "follower" in ds.dims:
         raise InputError(f"errors: the run has {ds.sizes['follower']} followers "
                          f"({', '.join(map(str, ds.follower.values))}); draw one, ds.sel(follower=NAME)")  # fmt: skip
@@ -105,9 +109,18 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
             rest = [(n, u) for n, u in zip(names, units, strict=True) if u != units[0]]
             unit = in_degrees(rest[0][1])[1] if degrees else rest[0][1]
             twin.set_ylabel(f"{_listed([n for n, _ in rest])} (dashed) [{readable(unit)}]")
+        if twin is not None:
+            align_zeros(ax, twin)
         angle_axes.append(twin)
         ax.grid(alpha=0.3)
-    axes[0].legend(handles=axes[0].get_lines() + (angle_axes[0].get_lines() if angle_axes[0] else []), ncol=6)
+    handles = axes[0].get_lines() + (angle_axes[0].get_lines() if angle_axes[0] else [])
+    # (the legend off the lengths and the dashed angles alike: the twin's in its host's coordinates)
+    axes[0].get_xlim(), axes[0].get_ylim()
+    to_host = (angle_axes[0].transData if angle_axes[0] else axes[0].transData) + axes[0].transData.inverted()
+    curves = [(line.get_xdata(), line.get_ydata()) for line in axes[0].get_lines()] + [
+        tuple(to_host.transform(np.column_stack([line.get_xdata(), line.get_ydata()])).T)
+        for line in (angle_axes[0].get_lines() if angle_axes[0] else [])]  # fmt: skip
+    axes[0].legend(handles=handles, ncol=6, loc=free_corner(axes[0], curves, size=(0.45, 0.12)))
     if "joint" in tau.dims:
         axes[2].legend(ncol=6, fontsize=7)
     if angle is not None:
@@ -178,6 +191,12 @@ def _runs(runs) -> dict[str, xr.Dataset]:
                 out[own if single or len(runs) == 1 else f"{label}: {own}"] = ds.sel(follower=name)
         else:
             out[str(label)] = ds
+    kinds = {label: tuple(map(str, ds.dof.values)) for label, ds in out.items()}
+    if len(set(kinds.values())) > 1:  # (a ship's run beside an arm's: no plane, no force axes in common)
+        first, *_ = out
+        other = next(k for k, v in kinds.items() if v != kinds[first])
+        raise InputError(f"figures: the runs drawn together must have the same DOFs; {first!r} has "
+                         f"{', '.join(kinds[first])}, {other!r} {', '.join(kinds[other])}")  # fmt: skip
     return out
 
 
@@ -210,7 +229,7 @@ def draw_chart(ax, runs: dict[str, xr.Dataset], every: float, t_end: float | Non
         ax.set(xlabel="north N [m]", ylabel="east E [m]")
         ax.invert_yaxis()
     else:
-        ax.set(xlabel=f"{a} [m]", ylabel=f"{b} [m]")
+        ax.set(xlabel=dof_label(lead, a), ylabel=dof_label(lead, b))
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, ncol=len(runs) + 1, loc="best")
@@ -321,7 +340,9 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
         for label, (command, given, text, _) in drawn.items():
             z = 2 + order.index(label) / len(order)
             ax.plot(command.time, command, color=colors[label], lw=0.6, alpha=0.6, zorder=z)
-            ax.plot(given.time, given, color=colors[label], lw=1.2, label=f"{label} ({text})", zorder=z)
+            # (a label that ends in its own parentheses, "port (kinematic)": the peak after a colon)
+            shown = f"{label}: {text}" if label.endswith(")") else f"{label} ({text})"
+            ax.plot(given.time, given, color=colors[label], lw=1.2, label=shown, zorder=z)
         if lim is not None:
             ax.axhspan(-lim, lim, color="0.85", zorder=0, label=f"±{lim:g}: the actuators' limits")
             ax.axhline(lim, color="0.4", lw=0.6)
@@ -335,6 +356,26 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc=free_corner(ax, [(d[0].time.values, d[0].values) for d in drawn.values()]))
     axes[-1].set_xlabel("time [s]")
+
+
+def align_zeros(ax, twin) -> None:
+    """A twin axis' zero at the height of its host's (a yaw at 0 rad read as -0.5 m/s beside the
+    lengths): both limits widened, the data of each still inside."""
+    spans = [(min(lo, 0.0), max(hi, 0.0)) for lo, hi in (ax.get_ylim(), twin.get_ylim())]
+
+    def span(f: float, lo: float, hi: float) -> float:  # an axis' height with its zero at height f
+        return max(hi / (1 - f), -lo / f) or 1.0
+
+    # the zero's height (from the bottom) that wastes least of the axis that loses most
+    f = min(np.linspace(0.05, 0.95, 91), key=lambda f: max(span(f, lo, hi) / ((hi - lo) or 1.0) for lo, hi in spans))
+    for axis, (lo, hi) in zip((ax, twin), spans, strict=True):
+        axis.set_ylim(-f * span(f, lo, hi), (1 - f) * span(f, lo, hi))
+
+
+def dof_label(arr: xr.DataArray, dof: str) -> str:
+    """An axis label of one DOF in its own unit (a pan-tilt head's q1 in rad, not m)."""
+    units = dict(zip(map(str, arr.dof.values), arr.attrs.get("dof_units") or (), strict=False))
+    return f"{dof} [{units.get(dof, 'm')}]"
 
 
 def free_corner(ax, curves: list[tuple[np.ndarray, np.ndarray]], size: tuple[float, float] = (0.45, 0.4)) -> str:

@@ -227,8 +227,6 @@ def write_figures(first: dict, folder: Path, pool, arms: tuple[str, ...] = ARMS,
     return out
 
 
-
-
 CASE_COLORS = ("C2", "C3", "C4", "C5", "C6", "C8", "C9")  # (not C0, C1: the schemes'; not C7: the nominal's grey)
 COLUMN_TITLES = {  # the table's columns as the report heads them (the names are study.robot.table's)
     "region_m": "error region [m]", "orientation_deg": "orientation error bound [°]",

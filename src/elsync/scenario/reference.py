@@ -23,9 +23,15 @@ from elsync.scenario.schema import Scenario, scheme_table
 def reference() -> str:
     """The reference as Markdown."""
     out = ["A scenario is a TOML file; every key below may also be set with `--set KEY=VALUE` "
-           "(`elsync run`, `check`, `tune`, `codegen`, `leader`), a grid axis of `elsync sweep --grid KEY=V1,V2`, "
+           "(`elsync run`, `check`, `tune`, `codegen`, `leader`), a grid axis of `elsync sweep --grid KEY=V1,V2` (a "
+           "key held fixed in a sweep: a grid of one value, `--grid KEY=V`), "
            "or a keyword of `elsync.run` (`follower__x0=[…]`, or `**{\"follower.x0\": […]}`). "
-           "A key left out takes its default; a key the schema does not know is refused, naming it.\n"]  # fmt: skip
+           "A key left out takes its default; a key the schema does not know is refused, naming it.\n",
+           "`extends = \"paper/nominal\"` (a packaged name, or the path of another scenario file: a relative one "
+           "from this file's folder first, then from the working directory) starts from that scenario: this "
+           "file's tables are merged into its tables key by key, a value (a list included) replacing the one "
+           "beneath; chains of up to 8 files. Every packaged variant is written so (`src/elsync/scenario/paper/`). "
+           "Without `[control_model]` the follower's controller uses the follower's own plant.\n"]  # fmt: skip
     _table(out, Scenario, "", "The scenario (top level)", {})
     out.append("## `[schemes.NAME.gains]`\n")
     out.append("One table per scheme the scenario gives gains for; `kinematic` and `dynamic` are required. A matrix "

@@ -302,6 +302,8 @@ class Scenario(Model):
     description: str = ""
     t_end: Annotated[Finite, Field(gt=0)] = 100.0
     dt: Annotated[Finite, Field(gt=0)] = 0.01
+    # [start, end] of the window the steady metrics are taken over; default [20, t_end] ([t_end/2,
+    # t_end] for runs of 20 s or less)
     steady_window: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
     leader: LeaderConfig = LeaderConfig()
     follower: FollowerConfig
@@ -430,8 +432,11 @@ class Scenario(Model):
                 dims[key] = plant_dofs(cfg)
             except InputError as exc:  # building the plant failed: name the table it came from
                 raise ValueError(f"@{key}: {exc}") from None
-        if len(set(dims.values())) != 1:
-            raise ValueError(f"@follower.plant: the plants must have the same number of DOFs, got {dims}")
+        if len(set(dims.values())) != 1:  # (the odd one out named: most plants have the count meant)
+            usual = max(set(dims.values()), key=list(dims.values()).count)
+            odd = next(k for k, n in dims.items() if n != usual)
+            raise ValueError(f"@{odd}: the plants must have the same number of DOFs; {odd} has {dims[odd]}, the "
+                             f"others {usual} ({', '.join(f'{k} {n}' for k, n in dims.items())})")  # fmt: skip
 
     def _check_orientation(self) -> None:
         """One orientation representation for every arm (the measured pose is the leader's), and
@@ -815,6 +820,7 @@ def _scenario_error(exc: ValidationError, data: Any) -> str:
 
 
 def validate(data: dict) -> Scenario:
+    schemes.names()  # (ELSYNC_PLUGINS' schemes loaded first: a plugin's error its own, not 'scenario field ...')
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:

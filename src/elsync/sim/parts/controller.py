@@ -20,7 +20,6 @@ The loop embeds a :class:`Controller` with the measurements substituted for its 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from types import SimpleNamespace
 
 import casadi as ca
 
@@ -119,10 +118,15 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
             filt[f"wf_{label}_z"], filt[f"wf_{label}_v"] = z, v_
             filt_dot[f"wf_{label}_z"], filt_dot[f"wf_{label}_v"] = wave_filter_rates(u, z, v_, om, ze)
         f_target, f_yf = filt["wf_leader_z"], filt["wf_follower_z"]
-    gains = SimpleNamespace(**{k: P.gain(f"{prefix}gains.{k}", n, diagonal=diag) for k, diag in cfg.gains},
-                            **{k: P.scalar(f"{prefix}gains.{k}") for k in cfg.scalar_gains})  # fmt: skip
+    gains = schemes.SchemeGains(scheme.name, **{k: P.gain(f"{prefix}gains.{k}", n, diagonal=d) for k, d in cfg.gains},
+                                **{k: P.scalar(f"{prefix}gains.{k}") for k in cfg.scalar_gains})  # fmt: skip
     extra = {"h": cfg.dt} if scheme.discrete else {}
-    out = scheme.evaluate(control.model, gains, f_target, f_yf, u_xdot, obs, at=u_at, **extra)
+    try:
+        out = scheme.evaluate(control.model, gains, f_target, f_yf, u_xdot, obs, at=u_at, **extra)
+    except RuntimeError as exc:  # (CasADi's: a scheme of one's own written for another number of DOFs)
+        reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
+        raise InputError(f"scheme {scheme.name!r}: its evaluate() failed on this {n}-DOF plant "
+                         f"({control.plant.name}): {reason}") from None  # fmt: skip
     tau_cmd = control.native_force(u_at, out.tau)
     slot = getattr(control.plant, "friction_slot", None)  # (a large arm's friction: a slot; Fs = 0 when off)
     if plant_config(cfg.plant).compensate_static_friction or slot is not None:
