@@ -52,9 +52,11 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def check_grid_scheme(grid: Mapping[str, Any] | None, scheme: str) -> None:
+def check_grid_scheme(grid: Mapping[str, Any] | None, scheme: str | None) -> None:
     """A grid key that sets another scheme's table (``schemes.luenberger.gains.w`` in a sweep of
     the kinematic scheme) changes no run: refused, naming the scheme the runs use."""
+    if scheme is None:  # (each follower its own scheme, or the default: which one is not this check's to say)
+        return
     for key in grid or {}:
         parts = key.split(".") if isinstance(key, str) else []
         if len(parts) > 1 and parts[0] == "schemes" and parts[1] != scheme:

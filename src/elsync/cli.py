@@ -926,11 +926,11 @@ def check_gains(
     from elsync.scenario import load_scenario
 
     sc = load_scenario(scenario, {**_gains_file(gains), **_parse_sets(set_)})
+    conditions, bound = check_with_bound(sc, scheme, samples)  # (first: it refuses a scenario of several followers)
     unfit = _plants_unfit(sc, samples)
-    conditions, bound = check_with_bound(sc, scheme, samples)
     if conditions is None:
         console.print(f"scheme {scheme!r} declares no conditions for its gains (elsync.schemes.Scheme.conditions): "
-                      "nothing to check")  # fmt: skip
+                      "nothing to check" + ("; the plants fail P1–P3 above" if unfit else ""))  # fmt: skip
         if unfit:
             raise typer.Exit(1)
         return
@@ -967,10 +967,13 @@ def _plants_unfit(sc, samples: int) -> list[str]:
     passed every gain condition without a word)."""
     from elsync.plants import check_properties, make_plant
 
-    plants = {"follower.plant": sc.follower.plant, "control_model": sc.control}
+    (view,) = sc.follower_views()  # (one: check_with_bound refused several)
+    entry = f"followers.{view.index}." if sc.followers else ""
+    own = entry + "control_model" if sc.followers and sc.followers[0].control_model else "control_model"
+    plants = {f"{entry or 'follower.'}plant": view.table.plant, own: view.control}
     unfit = []
     for label, cfg in plants.items():
-        if not cfg.custom or (label == "control_model" and cfg == sc.follower.plant):
+        if not cfg.custom or (label.endswith("control_model") and cfg == view.table.plant):
             continue
         report = check_properties(make_plant(cfg), samples=samples)
         bad = [r for r in report.results if r.applies and not r.holds]

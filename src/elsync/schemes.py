@@ -132,14 +132,19 @@ class SchemeGains(SimpleNamespace):
     """A scheme's gains as attributes; one it reads without declaring it is named, with where
     it is declared (``g.omega`` was an AttributeError of SimpleNamespace)."""
 
-    def __init__(self, scheme: str, **gains) -> None:
+    __slots__ = ("_scheme",)  # (the scheme's name beside the gains, not among them: vars(g) is the gains)
+
+    def __init__(self, scheme: str = "", **gains) -> None:
         super().__init__(**gains)
-        object.__setattr__(self, "_scheme", scheme)
+        self._scheme = scheme
+
+    def __reduce__(self):  # (copy, deepcopy and pickle: the scheme's name kept, SimpleNamespace's own drops it)
+        return type(self), (self._scheme,), dict(vars(self))
 
     def __getattr__(self, name: str):
-        if name.startswith("__"):
+        if name.startswith("__") or name == "_scheme":
             raise AttributeError(name)
-        declared = sorted(k for k in vars(self) if not k.startswith("_"))
+        declared = sorted(vars(self))
         raise _UndeclaredGain(f"scheme {self._scheme!r} reads the gain {name!r}, which it does not declare (its "
                               f"matrix_gains and scalar_gains: {', '.join(declared)})")  # fmt: skip
 
@@ -213,7 +218,7 @@ def _on_a_ship(scheme: Scheme, n: int) -> tuple[list[ca.SX], dict, SchemeOutput]
 def _check_evaluation(scheme: Scheme, states: tuple[str, ...], matrix, scalar, n: int) -> None:
     try:
         _, init, out = _on_a_ship(scheme, n)
-    except InputError:  # (already a sentence naming the scheme: a gain it does not declare)
+    except _UndeclaredGain:  # (already a sentence naming the scheme)
         raise
     except Exception as exc:
         raise _fail(scheme, f"evaluating it on a symbolic {n}-DOF ship failed: {type(exc).__name__}: {exc}") from exc

@@ -8,10 +8,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import elsync
 from elsync.errors import InputError
+from elsync.sim.cf import per_dof
 
 ROOT = Path(__file__).parents[2]
 EXAMPLES = ROOT / "examples"
@@ -115,6 +117,10 @@ def test_a_plant_s_figures_label_its_dofs_in_their_own_units(on_path, tmp_path, 
     leader_figure(ds, "unused.png")
     path_ax, err_ax = captured["fig"].axes
     assert path_ax.get_xlabel() == f"{names[0]} [rad]" and err_ax.get_ylabel() == "tracking error [rad]"
+    shown = elsync.plot.errors(ds, degrees=True).axes[0]  # (in degrees, labelled so: it said [rad])
+    e = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(dof=names[0])
+    np.testing.assert_allclose(shown.get_lines()[0].get_ydata(), np.degrees(e.values))
+    assert "rad" not in shown.get_ylabel() and "°" in shown.get_ylabel(), shown.get_ylabel()
 
 
 def test_check_says_where_a_plant_of_your_own_breaks_the_theorems_assumptions(on_path, tmp_path, monkeypatch):
@@ -145,3 +151,10 @@ def test_check_says_where_a_plant_of_your_own_breaks_the_theorems_assumptions(on
     said = " ".join(bad.output.split())
     assert bad.exit_code == 1 and "control_model nocoriolis:make: the theorems' assumptions on 20 states: FAIL: P2 " \
            "skew" in said, said  # fmt: skip
+    # a [[followers]] entry's own control model, by its entry's name
+    (tmp_path / "one.toml").write_text(f'extends = "{tmp_path / "s.toml"}"\n[[followers]]\nname = "head"\n'
+                                       'x0 = [0.3, -0.2]\ncontrol_model = {model = "nocoriolis:make"}\n')  # fmt: skip
+    entry = runner.invoke(app, ["check", str(tmp_path / "one.toml"), "--scheme", "kinematic", "--samples", "20"])
+    said = " ".join(entry.output.split())
+    assert entry.exit_code == 1 and "followers.0.control_model nocoriolis:make: the theorems' assumptions on 20 " \
+           "states: FAIL: P2 skew" in said, said  # fmt: skip

@@ -147,6 +147,32 @@ def test_wrong_sizes_and_exceptions_are_caught_at_registration():
         schemes.register(type("Kin", (Tracker,), {"name": "kinematic"})())
 
 
+def test_a_scheme_s_gains_copy_and_pickle_as_a_namespace_of_its_gains():
+    """A scheme may copy its gains to change one (a wrapper scheme halving Kp): copy, deepcopy
+    and pickle keep them and the scheme's name; vars() holds the gains alone."""
+    import copy
+    import pickle
+
+    from elsync.schemes import SchemeGains
+
+    g = SchemeGains("s", Kp=1.0, w=2.0)
+    for h in (copy.copy(g), copy.deepcopy(g), pickle.loads(pickle.dumps(g))):
+        assert vars(h) == {"Kp": 1.0, "w": 2.0}
+        with pytest.raises(InputError, match="scheme 's' reads the gain 'x'"):
+            _ = h.x
+
+    class Halved(Tracker):
+        name = "halved_test"
+
+        def evaluate(self, model, g, y_leader, x, xdot, states, at=None, **kw):
+            h = copy.copy(g)
+            h.Kp = 0.5 * g.Kp
+            return super().evaluate(model, h, y_leader, x, xdot, states, at)
+
+    schemes.register(Halved())
+    schemes.unregister("halved_test")
+
+
 def test_a_scheme_written_for_another_number_of_dofs_is_named_where_it_fails():
     """A scheme that passes registration on the 3-DOF ship but hard-codes three components fails
     on a 2-DOF arm: in one sentence naming it and the plant, not CasADi's RuntimeError."""

@@ -103,8 +103,9 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
             (twin if angular else ax).plot(ds.time, scale * da.sel({dim: dof}), color=color, lw=1,
                                            ls="--" if angular else "-", label=LABELS.get(dof, dof))  # fmt: skip
         first = [n for n, u in zip(names, units, strict=True) if u == units[0]]
-        ax.set_ylabel(f"{what} [{readable(units[0])}]" if twin is None else
-                      f"{what}, {_listed(first)} [{readable(units[0])}]")  # fmt: skip
+        host = in_degrees(units[0])[1] if degrees else units[0]  # (a plant of angles only: its host in degrees too)
+        ax.set_ylabel(f"{what} [{readable(host)}]" if twin is None else
+                      f"{what}, {_listed(first)} [{readable(host)}]")  # fmt: skip
         if twin is not None:
             rest = [(n, u) for n, u in zip(names, units, strict=True) if u != units[0]]
             unit = in_degrees(rest[0][1])[1] if degrees else rest[0][1]
@@ -120,7 +121,8 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
     curves = [(line.get_xdata(), line.get_ydata()) for line in axes[0].get_lines()] + [
         tuple(to_host.transform(np.column_stack([line.get_xdata(), line.get_ydata()])).T)
         for line in (angle_axes[0].get_lines() if angle_axes[0] else [])]  # fmt: skip
-    axes[0].legend(handles=handles, ncol=6, loc=free_corner(axes[0], curves, size=(0.45, 0.12)))
+    width = min(0.95, 0.12 * len(handles))  # (a legend's entries in one row: about 0.1 of the width each)
+    axes[0].legend(handles=handles, ncol=6, loc=free_corner(axes[0], curves, size=(width, 0.12)))
     if "joint" in tau.dims:
         axes[2].legend(ncol=6, fontsize=7)
     if angle is not None:

@@ -289,6 +289,7 @@ def rpy_singularity(r: ReferenceConfig, t_end: float, samples: int = 20001) -> s
 class Scenario(Model):
     def __init__(self, **data: Any) -> None:
         # (built directly, elsync.Scenario(...): the sentence load_scenario gives, not pydantic's report)
+        schemes.names()  # (ELSYNC_PLUGINS' schemes first, as validate() loads them)
         try:
             super().__init__(**data)
         except ValidationError as exc:

@@ -19,6 +19,7 @@ The loop embeds a :class:`Controller` with the measurements substituted for its 
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import casadi as ca
@@ -124,9 +125,12 @@ def build(cfg: ControllerStructure, ctx: Context, n: int, prefix: str = "") -> C
     try:
         out = scheme.evaluate(control.model, gains, f_target, f_yf, u_xdot, obs, at=u_at, **extra)
     except RuntimeError as exc:  # (CasADi's: a scheme of one's own written for another number of DOFs)
-        reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
+        if type(scheme).__module__.startswith("elsync."):
+            raise  # (a packaged scheme's failure is elsync's, not bad input)
+        last = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        reason = re.sub(r"^\S*\.(?:hpp|cpp|h):\d+: ", "", last)  # (CasADi's source location off; the rest kept)
         raise InputError(f"scheme {scheme.name!r}: its evaluate() failed on this {n}-DOF plant "
-                         f"({control.plant.name}): {reason}") from None  # fmt: skip
+                         f"({control.plant.name}): {reason}") from exc  # fmt: skip
     tau_cmd = control.native_force(u_at, out.tau)
     slot = getattr(control.plant, "friction_slot", None)  # (a large arm's friction: a slot; Fs = 0 when off)
     if plant_config(cfg.plant).compensate_static_friction or slot is not None:
