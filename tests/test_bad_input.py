@@ -65,6 +65,10 @@ CLI = [
                                    "{tmp}/r"], 2, "'leader.reference.position': required for an arm's 'hold'"),
     ("udp-loop-seconds-not-whole", ["udp-loop", "paper/nominal", "--seconds", "0.5", "--rate", "3"], 2,
      "--seconds 0.5 is not a whole number of samples at --rate 3 Hz"),
+    ("udp-loop-of-an-arm", ["udp-loop", "robot/planar-nominal", "--seconds", "1"], 2,  # (the child's reason lost)
+     "scenario robot/planar-nominal is an arm's; the UDP loop's packets carry a ship's"),
+    ("udp-loop-of-two-followers", ["udp-loop", "paper/unrep-two-sided", "--seconds", "1"], 2,
+     "scenario paper/unrep-two-sided has 2 followers; the UDP loop runs one"),
     ("scheduler-not-an-address", ["sweep", "paper/nominal", "--out", "{tmp}/s", "--scheduler", "garbage"], 2,
      "--scheduler garbage: not a scheduler's address"),
     ("memory-guard-short-numbers", ["run", "paper/nominal", "--set", "t_end=1e300", "--out", "{tmp}/r"], 2,
@@ -314,6 +318,10 @@ API = [
     ("trajectory-ship-beside-arm", lambda: elsync.plot.trajectory({"ship": _short_run(), "arm": elsync.run(
         "robot/planar-nominal", t_end=0.05, steady_window=[0.02, 0.05])}),
      "the runs drawn together must have the same DOFs; 'ship' has x, y, psi, 'arm' x, z"),
+    ("per-dof-of-a-list", lambda: elsync.per_dof([1, 2], "tau"),
+     "per_dof takes a run (a dataset of elsync.run) and a signal's name, got a list"),
+    ("per-dof-of-a-list-of-names", lambda: elsync.per_dof(_short_run(), ["tau"]),
+     "per_dof takes a run (a dataset of elsync.run) and a signal's name, got the name ['tau']"),
     ("scenario-built-directly", lambda: elsync.Scenario(t_end="x"),
      "scenario field 't_end': must be a number, got the string 'x'"),
     ("animation-one-frame", lambda: elsync.plot.animation(_short_run(), frames=np.int64(1)),
@@ -339,6 +347,18 @@ def test_a_scenario_s_error_is_one_sentence_however_it_is_built():
     data = elsync.load_scenario("paper/nominal").data() | {"followers": [{"name": "a", "x0": [1.0, 2.0]}]}
     with pytest.raises(InputError, match=r"^scenario field 'followers.0.x0': must have 3 entries"):
         elsync.Scenario(**data)
+
+
+def test_a_follower_on_unix_time_refuses_a_repeated_or_halved_step():
+    """The sample-time check was relative to t: at t = 1.7e9 s (a Unix time) a repeated sample,
+    a step back and a half step all passed."""
+    f = _follower()
+    t0, y = 1.7e9, ([0.0, 0.0, 0.0], [-1.5, 1.0, -0.04], [0.2, 0.0, 0.0])
+    f.step(t0, *y)
+    f.step(t0 + f.dt, *y)  # (the next sample, to t's own rounding)
+    for t in (t0 + f.dt, t0, t0 + 1.5 * f.dt):
+        with pytest.raises(InputError, match="step called at t = .* expected t ="):
+            f.step(t, *y)
 
 
 def test_the_figures_take_numpy_s_numbers(tmp_path):

@@ -91,3 +91,12 @@ def test_generated_c_matches_the_python_step(recorded, tmp_path):
     py_tau = np.array([f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[:1500]])
     assert c_tau.shape == py_tau.shape
     np.testing.assert_allclose(c_tau, py_tau, rtol=0, atol=1e-12)
+
+
+def test_a_scenario_name_that_would_end_a_c_comment_builds(tmp_path):
+    """The scenario's name goes into the header's first comment: a "*/" in it ended the comment
+    and the header did not compile."""
+    f = Follower(elsync.load_scenario("paper/nominal", {"name": "a */ place"}), "kinematic")
+    codegen(f, tmp_path)
+    subprocess.run(["make", "-C", str(tmp_path), "CFLAGS=-O1 -Wall -Werror"], check=True, capture_output=True)
+    assert "a * / place" in (tmp_path / "elsync_follower_api.h").read_text()

@@ -213,6 +213,10 @@ def test_several_followers_each_drawn_and_their_metrics_as_metrics_json_has_them
     two = elsync.run("paper/unrep-two-sided", t_end=10.0)
     labels = [line.get_label() for line in elsync.plot.trajectory(two).axes[0].get_lines()]
     assert {"port (kinematic)", "starboard (dynamic)"} <= set(labels)
+    # each station a pale band under its follower's path (a thin dotted line vanished under it)
+    station = {line.get_label(): line for line in elsync.plot.trajectory(two).axes[0].get_lines()}[
+        "port (kinematic): its station"]
+    assert station.get_linewidth() >= 3 and station.get_alpha() < 0.5
     both = elsync.plot.trajectory({"a": two, "b": two}).axes[0].get_lines()
     assert {"a: port (kinematic)", "b: starboard (dynamic)"} <= {line.get_label() for line in both}
     forces = [line.get_label() for line in elsync.plot.forces(two).axes[0].get_lines()]

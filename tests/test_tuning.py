@@ -1,8 +1,11 @@
 """Gain tuning: CMA-ES improves the objective and keeps the gain conditions; gains files."""
 
+import re
+
 import pytest
 from typer.testing import CliRunner
 
+import elsync
 from elsync.analysis.tuning import gains_overrides
 from elsync.cli import app
 from elsync.errors import InputError
@@ -84,3 +87,20 @@ def test_tune_that_finds_nothing_feasible_says_so_and_keeps_the_closest(tmp_path
     assert "(41) L2_m" in res.output  # the start's failures, in the before row
     assert not out.exists() and set(gains_overrides(str(tmp_path / "gains-infeasible.toml"))) == {
         f"schemes.dynamic.gains.{k}" for k in first}
+
+
+@pytest.mark.parametrize(("overrides", "seed", "says"), [
+    ({"schemes.kinematic.gains.Kp": 20000.0}, 0,
+     "the starting gain Kp = 20000.0 is outside the search range 0.001..10000"),
+    ({"schemes.kinematic.gains.Kp": [[30.0, 10.0, 0.0], [10.0, 30.0, 0.0], [0.0, 0.0, 30.0]]}, 0,
+     "Kp of the kinematic scheme have off-diagonal terms; the search is over diagonal gains"),
+    ({}, -1, "the CMA-ES seed must be a whole number in 0..2^32 - 1, got -1"),
+])  # fmt: skip
+def test_a_start_the_search_cannot_take_is_refused_before_it(overrides, seed, says):
+    """CMA-ES asserted "invalid bounds" of a start outside its box and numpy refused a seed
+    below 0, each from deep inside; a coupled gain's coupling was dropped without a word."""
+    from elsync.analysis.tuning import tune
+
+    sc = elsync.load_scenario("paper/nominal", {"t_end": 2.0, "steady_window": [1.0, 2.0], **overrides})
+    with pytest.raises(InputError, match=re.escape(says)):
+        tune(sc, "kinematic", generations=1, seed=seed)

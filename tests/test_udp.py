@@ -27,6 +27,14 @@ def test_udp_loop_answers_every_sample_and_synchronizes():
         assert abs(float(np.linalg.norm(e)) - stats.error_end) < 1e-9
 
 
+def test_a_loop_shorter_than_its_scenario_s_steady_window_runs(tmp_path):
+    """The loop measures its own error (over its last half): a scenario's steady window of
+    [8, 20] s refused a loop of 1 s ('scenario field steady_window')."""
+    (tmp_path / "s.toml").write_text('extends = "paper/nominal"\nt_end = 20.0\nsteady_window = [8.0, 20.0]\n')
+    stats = udp_loop(str(tmp_path / "s.toml"), "kinematic", seconds=1.0, rate=50.0)
+    assert stats.samples == 51
+
+
 def test_follower_server_stops_by_itself_when_nobody_talks():
     t0 = time.monotonic()
     result = serve_follower("paper/nominal", "kinematic", free_port(), rate=100.0, idle_timeout=0.5)
@@ -185,3 +193,16 @@ def test_junk_does_not_keep_the_server_alive():
             time.sleep(0.2)
     thread.join(5)
     assert not thread.is_alive() and done["answered"] == 0 and done["dropped"]["size"] > 0
+
+
+def test_a_plant_that_no_follower_answers_says_so():
+    """Every packet lost (no serve-follower on the port, or one that had timed out): the plant
+    reported "0 on time, 101 lost" and exit 0."""
+    from typer.testing import CliRunner
+
+    from elsync.cli import app
+
+    res = CliRunner().invoke(app, ["serve-plant", "paper/nominal", "--follower", f"127.0.0.1:{free_port()}",
+                                   "--seconds", "0.2", "--rate", "50"])  # fmt: skip
+    said = " ".join(res.output.split())
+    assert res.exit_code == 1 and "0 on time" in said and "no reply from 127.0.0.1:" in said, said

@@ -886,7 +886,12 @@ def serve_plant(
     host, _, port = follower.rpartition(":")
     if not port.isdigit():
         raise typer.BadParameter(f"--follower expects HOST:PORT, got {follower!r}")
-    _print_loop(run_plant(scenario, scheme, (host or "127.0.0.1", int(port)), seconds, rate))
+    stats = run_plant(scenario, scheme, (host or "127.0.0.1", int(port)), seconds, rate)
+    _print_loop(stats)
+    if stats.samples and not stats.on_time and not stats.late:  # (every packet lost: exit 0 said nothing)
+        console.print(f"[red]error:[/red] no reply from {follower}: is elsync serve-follower running there (its "
+                      "--idle-timeout counts from its start)?", soft_wrap=True)  # fmt: skip
+        raise typer.Exit(1)
 
 
 @app.command("udp-loop")
@@ -997,7 +1002,7 @@ def tune(
     weights: Annotated[str, typer.Option(help="region=W,estimation=W,effort=W")] = "region=1,estimation=0.5,effort=0.5",
     generations: Annotated[int, typer.Option(min=1, help="CMA-ES generations")] = 15,
     diagonal: Annotated[bool, typer.Option("--diagonal", help="one gain per DOF instead of a scalar times I")] = False,
-    seed: Annotated[int, typer.Option(help="CMA-ES seed")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="CMA-ES seed")] = 0,
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override (the start, e.g.)")] = None,
     out: Annotated[Path, typer.Option(metavar="FILE", help="the gains TOML to write")] = Path("results/gains.toml"),
     no_check: Annotated[bool, typer.Option("--no-check", help="do not require the elsync check conditions")] = False,

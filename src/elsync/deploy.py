@@ -104,7 +104,9 @@ class Follower:
         if not is_finite_real(t):
             raise InputError(f"t must be a finite time in seconds, got {t!r}")
         t = float(t)
-        if self._t is not None and abs(t - self._t - self.dt) > 1e-9 * max(1.0, abs(t)):
+        # within a thousandth of a step, and the rounding of t itself: relative to t alone, a Unix
+        # time (1.7e9 s) let a repeated or halved step through
+        if self._t is not None and abs(t - self._t - self.dt) > 1e-3 * self.dt + 4 * np.spacing(abs(float(t))):
             raise InputError(f"step called at t = {t} s, expected t = {self._t + self.dt} s (sample time {self.dt} s)")
         y = None if y_leader is None else self._vector(y_leader, "y_leader", self.sizes[0])
         if y is None or not np.all(np.isfinite(y)):
@@ -312,7 +314,9 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
                  "tau_doc": "actuator force, body frame [N, N, N m]"}  # fmt: skip
     names = {"n": follower.n, "ny": follower.sizes[0], "a": a, "b": b}
     files = {
-        "elsync_follower_api.h": _API_H.format(scenario=follower.scenario.name, scheme=follower.scheme,
+        # (the name in a C comment: a "*/" in it ended the comment and broke the header)
+        "elsync_follower_api.h": _API_H.format(scenario=follower.scenario.name.replace("*/", "* /"),
+                                               scheme=follower.scheme,
                                                version=__version__, dt=follower.dt, n_state=step.nnz_in(3),
                                                state_names=state_names, **names, **words),  # fmt: skip
         "elsync_follower_api.c": _API_C.format(**sizes, **names),

@@ -43,7 +43,7 @@ def errors(ds: xr.Dataset, title: str = "", degrees: bool = False) -> Figure:
 def trajectory(runs: Runs, every: float = 10.0, t_end: float | None = None, title: str = "") -> Figure:
     """The paths: the leader and the follower(s) on equal axes, a ship's hull at scale every
     ``every`` seconds (a chart turned a quarter: north to the right, east down), a dot at each
-    start, a follower's station beside the leader dotted where it keeps a separation; an arm's in
+    start, a follower's station beside the leader a pale band where it keeps a separation; an arm's in
     the plane of its first two coordinates; up to ``t_end`` seconds."""
     _positive("trajectory", t_end=t_end, every=every)
     return trajectory_figure(runs, every, t_end, title)

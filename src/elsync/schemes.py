@@ -71,6 +71,7 @@ PAPER_SCHEMES = ("kinematic", "dynamic")
 _NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
 _registry: dict[str, Scheme] = {}
 _entry_points_loaded = False
+_plugin_error: str | None = None  # an ELSYNC_PLUGINS module that failed: every later use says it again
 
 
 def register(scheme: Scheme, *, replace: bool = False) -> Scheme:
@@ -108,7 +109,9 @@ def declares_conditions(scheme: Scheme) -> bool:
 
 
 def _schemes() -> dict[str, Scheme]:
-    global _entry_points_loaded
+    global _entry_points_loaded, _plugin_error
+    if _plugin_error is not None:  # (said at every use, not the first only: the registry is loaded once)
+        raise InputError(_plugin_error)
     if not _entry_points_loaded:
         _entry_points_loaded = True
         for ep in entry_points(group="elsync.schemes"):
@@ -122,9 +125,11 @@ def _schemes() -> dict[str, Scheme]:
             try:
                 importlib.import_module(module)
             except ImportError as exc:
-                raise InputError(f"ELSYNC_PLUGINS: cannot import {module!r} ({exc})") from None
+                _plugin_error = f"ELSYNC_PLUGINS: cannot import {module!r} ({exc})"
             except InputError as exc:  # (its register() refused a scheme: the module named beside the sentence)
-                raise InputError(f"ELSYNC_PLUGINS: {module!r}: {exc}") from None
+                _plugin_error = f"ELSYNC_PLUGINS: {module!r}: {exc}"
+            if _plugin_error is not None:
+                raise InputError(_plugin_error) from None
     return _registry
 
 

@@ -83,6 +83,15 @@ class LoopStats:
     error_region_last_half: float = 0.0
 
 
+def _loop_scenario(scenario: str, seconds: float, rate: float):
+    """The scenario as the loop runs it: ``--rate``'s step over ``--seconds``, its steady window
+    the default one (the loop measures its own, over the last half: a scenario's [8, 20] s window
+    refused a 1 s loop), one ship follower."""
+    sc = load_scenario(scenario, {"dt": 1.0 / rate, "t_end": seconds, "steady_window": None})
+    _one_follower(sc)
+    return sc
+
+
 def _one_follower(sc) -> None:
     """What the UDP loop's packets can carry: one ship follower."""
     if sc.followers and len(sc.followers) > 1:
@@ -181,8 +190,7 @@ def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: fl
         socket.getaddrinfo(follower[0], follower[1], socket.AF_INET, socket.SOCK_DGRAM)
     except socket.gaierror as exc:
         raise InputError(f"--follower: unknown host {follower[0]!r} ({exc.strerror})") from None
-    sc = load_scenario(scenario, {"dt": 1.0 / rate, "t_end": seconds})
-    _one_follower(sc)
+    sc = _loop_scenario(scenario, seconds, rate)
     loop, X0, p, w = prepare(sc, scheme, seed)
     spec = loop.spec
     n_plant = spec.state_index("v").stop
@@ -263,7 +271,7 @@ def udp_loop(scenario: str, scheme: str, seconds: float, rate: float, seed: int 
     """Start ``elsync serve-follower`` as a process, run the plant here, stop both."""
     _whole_samples(seconds, rate)
     port = free_port()
-    coordination_loop(load_scenario(scenario, {"dt": 1.0 / rate, "t_end": seconds}), scheme)  # compile first
+    coordination_loop(_loop_scenario(scenario, seconds, rate), scheme)  # refused or compiled first, not in the child
     cmd = [sys.executable, "-m", "elsync.cli", "serve-follower", scenario, "--scheme", scheme,
            "--port", str(port), "--rate", str(rate)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -282,7 +290,8 @@ def _wait_until_ready(port: int, proc: subprocess.Popen, timeout: float = 30.0) 
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc.poll() is not None:
-            raise RuntimeError(f"serve-follower exited early: {proc.stderr.read() if proc.stderr else ''}")
+            said = " ".join(part.read().strip() for part in (proc.stdout, proc.stderr) if part)  # (its error: stdout)
+            raise RuntimeError(f"serve-follower exited early: {said or f'exit status {proc.returncode}'}")
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
                 s.bind(("127.0.0.1", port))

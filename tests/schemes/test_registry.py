@@ -236,6 +236,18 @@ def test_a_plugin_module_reaches_the_command_line(tmp_path):
     assert out.returncode == 2 and "error: ELSYNC_PLUGINS: 'badplugin': scheme 'b_test' reads the gain 'omega'" in said
 
 
+def test_a_plugin_that_fails_is_said_at_every_use_not_the_first_only(tmp_path):
+    """The registry is read once a process: a failing ELSYNC_PLUGINS module refused the first
+    scenario, and every later one loaded without it, without a word."""
+    code = ("import elsync\nfor i in range(2):\n    try:\n        elsync.load_scenario('paper/nominal')\n"
+            "        print(i, 'loaded')\n    except elsync.errors.InputError as e:\n        print(i, e)\n")  # fmt: skip
+    env = {**os.environ, "ELSYNC_PLUGINS": "not_a_module_anywhere"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=120)  # fmt: skip
+    lines = out.stdout.splitlines()
+    assert len(lines) == 2 and all("ELSYNC_PLUGINS: cannot import 'not_a_module_anywhere'" in x for x in lines), out
+
+
 def test_the_baselines_use_only_the_public_api():
     src = (ROOT / "src" / "elsync" / "observers" / "baselines.py").read_text()
     imports = set(re.findall(r"^from (\S+) import", src, re.M))

@@ -38,6 +38,7 @@ STIFFNESS = 1.0  # the largest dt · λmax(M⁻¹ Kd) accepted
 # the envelope of `elsync check` (same samples), ε on every 5th point of its grid: what passes
 # here passes there, at a fifth of the cost
 ENVELOPE_SAMPLES = 200
+SEARCH_RANGE = (1e-3, 1e4)  # each gain's box, searched on its logarithm
 
 
 @dataclass(frozen=True)
@@ -121,8 +122,19 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
     if goal == "protocol" and scheme == "kinematic":
         raise InputError("scheme: the protocol tunes another scheme to the kinematic one's region, not kinematic")
     n = base.n if diagonal else 1
-    shipped = {k: np.diag(v) for k, v in base.gains(scheme).items() if k in names}
+    if not isinstance(seed, int | np.integer) or isinstance(seed, bool) or not 0 <= seed < 2**32:
+        raise InputError(f"tune: the CMA-ES seed must be a whole number in 0..2^32 - 1, got {seed!r}")
+    matrices = {k: v for k, v in base.gains(scheme).items() if k in names}
+    coupled = [k for k, v in matrices.items() if np.any(v != np.diag(np.diag(v)))]
+    if coupled:  # (its diagonal alone was searched, the coupling dropped without a word)
+        raise InputError(f"tune: {', '.join(coupled)} of the {scheme} scheme have off-diagonal terms; the search is "
+                         "over diagonal gains (one number, or one a DOF with --diagonal)")  # fmt: skip
+    shipped = {k: np.diag(v) for k, v in matrices.items()}
     start = {k: (v.tolist() if diagonal else float(v.mean())) for k, v in shipped.items()}
+    lo, hi = SEARCH_RANGE
+    for k, v in shipped.items():  # (CMA-ES asserted "invalid bounds" of a start outside its box)
+        if np.any(v < lo) or np.any(v > hi):
+            raise InputError(f"tune: the starting gain {k} = {start[k]} is outside the search range {lo:g}..{hi:g}")
     sc, target = base, None
     if goal == "optimum":
         sc = load_scenario(base, {"saturation.enabled": True})
@@ -145,7 +157,7 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
     z0 = np.log(np.concatenate([np.broadcast_to(start[k], n) for k in names]))
     # a start that fails the conditions is searched from further away
     opt = CMA(mean=z0, sigma=1.0 if "fails" in info0 else 0.3, seed=seed,
-              bounds=np.tile([np.log(1e-3), np.log(1e4)], (z0.size, 1)))  # fmt: skip
+              bounds=np.tile(np.log(SEARCH_RANGE), (z0.size, 1)))  # fmt: skip
     best = (j0, start, info0)
     for gen in range(generations):
         sols = []

@@ -222,7 +222,9 @@ def draw_chart(ax, runs: dict[str, xr.Dataset], every: float, t_end: float | Non
         pos, tgt = per_dof(ds, "follower_position").sel(**window), per_dof(ds, "coordination_target").sel(**window)
         ax.plot(component(pos, a), component(pos, b), color=color, lw=1, label=label)
         if not np.allclose(tgt.values, lead.values):  # a separation: the station beside the leader
-            ax.plot(component(tgt, a), component(tgt, b), color=color, lw=0.6, ls=":")
+            # (a broad pale band under the path: a thin dotted line of the path's colour vanished under it)
+            ax.plot(component(tgt, a), component(tgt, b), color=color, lw=4.0, alpha=0.2, solid_capstyle="butt",
+                    zorder=1.5, label=f"{label}: its station")  # fmt: skip
         for k in marks:
             _outline(ax, *pos.isel(time=k).values, color)
         ax.plot(*(component(pos, d).values[0] for d in (a, b)), "o", color=color, ms=4)
@@ -240,7 +242,7 @@ def draw_chart(ax, runs: dict[str, xr.Dataset], every: float, t_end: float | Non
 def trajectory_figure(runs, every: float = 10.0, t_end: float | None = None, title: str = ""):
     """The paths of a run (or of several runs of the same leader, ``{label: dataset}``): the
     leader and the followers, a ship's hull drawn at scale every ``every`` seconds, dots at the
-    start, each follower's station dotted where it keeps a separation; up to ``t_end``."""
+    start, each follower's station a pale band where it keeps a separation; up to ``t_end``."""
     if not every > 0:
         raise InputError(f"trajectory: every must be a positive number of seconds (got {every})")
     runs = _runs(runs)
@@ -268,7 +270,7 @@ def formation_figure(ds: xr.Dataset, path: str | Path, title: str = "", every: f
     (ax, ax_e) = fig.subplots(2, 1, gridspec_kw={"height_ratios": [1.2, 1]})  # fmt: skip
     runs = _runs(ds)
     draw_chart(ax, runs, every, None)
-    ax.set_title(f"paths, hulls every {every:g} s (dotted: each follower's station beside the leader)")
+    ax.set_title(f"paths, hulls every {every:g} s (pale bands: each follower's station beside the leader)")
     colors = run_colors(runs)
     for label, one in runs.items():
         e = error(one).sel(dof=["x", "y"])

@@ -22,6 +22,8 @@ import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from elsync.errors import InputError
+
 if TYPE_CHECKING:
     import xarray as xr
 
@@ -136,6 +138,10 @@ def per_dof(ds: xr.Dataset, name: str) -> xr.DataArray:
         ds = elsync.run("paper/nominal", t_end=20.0)
         e = elsync.per_dof(ds, "follower_position") - elsync.per_dof(ds, "coordination_target")
     """
+    run = hasattr(ds, "data_vars") and hasattr(ds, "variables")  # (a dataset; xarray not imported for it)
+    if not run or not isinstance(name, str):  # (AttributeError, TypeError from inside)
+        got = f"a {type(ds).__name__}" if not run else f"the name {name!r}"
+        raise InputError(f"per_dof takes a run (a dataset of elsync.run) and a signal's name, got {got}")
     variables = ds.variables  # (their attributes: a dataset's data_vars build a DataArray each)
     pieces = [ds[k] for k in ds.data_vars if variables[k].attrs.get("dof_signal") == name]
     if not pieces and name in ds.data_vars:
