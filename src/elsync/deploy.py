@@ -86,7 +86,10 @@ class Follower:
         self.dropout = False
 
     def _vector(self, value: Sequence[float] | np.ndarray, field: str, size: int) -> np.ndarray:
-        raw = np.asarray(value)
+        try:
+            raw = np.asarray(value)
+        except ValueError:  # (a ragged list: numpy's "inhomogeneous shape")
+            raise InputError(f"{field} must be a vector of {size} numbers, got {value!r}") from None
         if raw.dtype.kind not in "iuf":  # (strings, booleans and objects are not measurements)
             raise InputError(f"{field} must be a vector of {size} numbers, got {value!r}")
         arr = raw.astype(float)

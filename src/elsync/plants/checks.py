@@ -18,6 +18,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from elsync._arrays import is_finite_real
+from elsync.errors import InputError
 from elsync.plants.base import ELPlant
 
 
@@ -88,6 +90,10 @@ def check_properties(
 
     Residuals are relative: divided by ``1 + ‖M‖`` over the samples, and compared with ``tol``.
     """
+    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
+        raise InputError(f"check_properties: samples must be a whole number ≥ 1, got {samples!r}")
+    if not is_finite_real(tol) or tol < 0:  # (NaN: every property "FAILS" at 0.000e+00)
+        raise InputError(f"check_properties: tol must be a finite number ≥ 0, got {tol!r}")
     rng = np.random.default_rng(seed)
     xs, xds = plant.envelope.sample(rng, samples)
     _, ys = plant.envelope.sample(rng, samples)
