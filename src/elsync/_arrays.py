@@ -13,6 +13,11 @@ from elsync.errors import InputError
 ArrayLike = float | Sequence[float] | Sequence[Sequence[float]] | np.ndarray
 
 
+def is_whole(value: object) -> bool:
+    """A whole number (numpy's included), and not a boolean (an int to Python)."""
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
 def is_finite_real(value: object) -> bool:
     """A finite real number (numpy's included), and not a boolean (an int to Python)."""
     return not isinstance(value, bool | np.bool_) and isinstance(value, numbers.Real) and math.isfinite(value)

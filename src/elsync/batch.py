@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import xarray as xr
 
+from elsync._arrays import is_whole
 from elsync.analysis.metrics import PER_DOF, SCALAR, coordination_metrics, run_metrics_many
 from elsync.errors import InputError
 from elsync.scenario.schema import Scenario, load_scenario, parse_value
@@ -128,15 +129,14 @@ def run_batch(
     CPU's width; 1: one at a time), with the same numbers bit for bit. A run that fails (refused,
     diverged) raises, the first in order (after every run, without signals).
     """
-    whole = (int, np.integer)
     refused = InputError(f"seeds must be a positive count or a list of seeds (whole numbers ≥ 0), got {seeds!r}")
-    if isinstance(seeds, whole) and not isinstance(seeds, bool):
+    if is_whole(seeds):
         if seeds < 1:
             raise refused
         seed_list = list(range(seeds))
     elif isinstance(seeds, Iterable) and not isinstance(seeds, str | bytes):
         seed_list = list(seeds)
-        if not all(isinstance(s, whole) and not isinstance(s, bool) and s >= 0 for s in seed_list):
+        if not all(is_whole(s) and s >= 0 for s in seed_list):
             raise refused
         seed_list = [int(s) for s in seed_list]
     else:

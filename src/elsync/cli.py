@@ -965,18 +965,18 @@ def check_gains(
     console.print("every condition holds")
 
 
-def _plants_unfit(sc, samples: int) -> list[str]:
+def _plants_unfit(sc, samples: int) -> bool:
     """The properties the theorems assume (P1–P3, Assumption 1) checked on ``samples`` states of
     each plant of the user's own the follower is or is controlled with (the packaged ones'
-    are the tests'); said for each, and the failing ones returned (a control model with C = 0
-    passed every gain condition without a word)."""
+    are the tests'); said for each, True where one fails (a control model with C = 0 passed
+    every gain condition without a word)."""
     from elsync.plants import check_properties, make_plant
 
     (view,) = sc.follower_views()  # (one: check_with_bound refused several)
     entry = f"followers.{view.index}." if sc.followers else ""
     own = entry + "control_model" if sc.followers and sc.followers[0].control_model else "control_model"
     plants = {f"{entry or 'follower.'}plant": view.table.plant, own: view.control}
-    unfit = []
+    unfit = False
     for label, cfg in plants.items():
         if not cfg.custom or (label.endswith("control_model") and cfg == view.table.plant):
             continue
@@ -985,7 +985,7 @@ def _plants_unfit(sc, samples: int) -> list[str]:
         said = ", ".join(f"{r.name} ({r.criterion} {r.value:.3g})" for r in bad)
         verdict = f"[red]FAIL[/red]: {escape(said)}" if bad else "P1–P3 and Assumption 1 hold"
         console.print(f"{label} {cfg.model}: the theorems' assumptions on {samples} states: {verdict}", soft_wrap=True)
-        unfit += [f"{label}: {r.name}" for r in bad]
+        unfit = unfit or bool(bad)
     return unfit
 
 

@@ -20,11 +20,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from elsync._arrays import is_finite_real
+from elsync._arrays import is_finite_real, is_whole
 from elsync.errors import InputError
 from elsync.report.animate import animation as _animation
 from elsync.report.figures import errors_figure, forces_figure, trajectory_figure
@@ -63,7 +62,7 @@ def animation(ds: xr.Dataset, frames: int = 120, fps: float = 12.0):
     ``fps``: a ship's hull at scale moving on the chart with its last 15 s of path, or the arms
     (leader and follower, each in its own base frame) moving over the leader's tool path
     (``elsync animate`` writes it as a GIF)."""
-    if isinstance(frames, bool | np.bool_) or not isinstance(frames, int | np.integer) or frames < 2:
+    if not is_whole(frames) or frames < 2:
         raise InputError(f"animation: frames must be a whole number of instants, 2 or more (got {frames!r})")
     _positive("animation", fps=fps)
     return _animation(ds, int(frames), float(fps))

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from elsync._arrays import is_whole
 from elsync._files import atomic, read_record, write_json
 from elsync.analysis.metrics import PER_DOF, SCALAR
 from elsync.batch import check_grid_scheme, grid_points
@@ -294,7 +295,7 @@ def sweep(
     if lanes is not None:
         check_lanes(lanes)
 
-    if isinstance(seeds, bool) or not isinstance(seeds, int | np.integer) or seeds < 1:
+    if not is_whole(seeds) or seeds < 1:
         raise InputError(f"seeds: a positive whole number of seeds a grid point, got {seeds!r}")
     t0 = time.perf_counter()
     out = Path(out)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from elsync import schemes
+from elsync._arrays import is_whole
 from elsync.errors import InputError
 from elsync.observers.theorems import (
     EPSILONS,
@@ -66,7 +67,7 @@ def _checked(sc: Scenario | str, samples: int) -> tuple[Scenario, int]:
         from elsync.scenario.schema import load_scenario
 
         sc = load_scenario(sc)
-    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 2:
+    if not is_whole(samples) or samples < 2:
         raise InputError(f"samples: the envelope's instants, a whole number of 2 or more (got {samples!r})")
     return sc, int(samples)
 

@@ -151,14 +151,19 @@ def metrics_from_arrays(
     angles = ~lengths if lengths.any() else np.zeros_like(lengths)
     lengths = lengths if lengths.any() else ~lengths  # no DOF in metres: all of them
 
-    def settles(columns: np.ndarray) -> tuple[float, str]:
-        if not columns.any():
+    def norm_of(columns: np.ndarray) -> np.ndarray:  # (over the whole run: its steady part is norm[steady])
+        return np.sqrt((e_full[:, columns] ** 2).sum(axis=1))
+
+    def settles(norm: np.ndarray | None) -> tuple[float, str]:
+        if norm is None:
             return float("nan"), "no such DOF"
-        norm = np.sqrt((e_full[:, columns] ** 2).sum(axis=1))
         return settling(t, norm, 2.0 * float(norm[steady].max()))
 
-    position_settling, angle_settling = settles(lengths), settles(angles)
-    curve = settling_curve(t, np.sqrt((e_full[:, lengths] ** 2).sum(axis=1)))
+    # the position error's norm once: the settling, its curve, the regions and their instant read it
+    length_norm = norm_of(lengths)
+    position_settling, angle_settling = settles(length_norm), settles(norm_of(angles) if angles.any() else None)
+    curve = settling_curve(t, length_norm)
+    in_window = length_norm[steady]
 
     saturated = np.abs(v["tau_command"] - v["tau"]).max(axis=1) > 0
     return {
@@ -182,12 +187,12 @@ def metrics_from_arrays(
         "settling_time": position_settling[0],
         "settling_status": position_settling[1],
         "settling_curve": curve,
-        "coordination_error_region": error_region(e, lengths),
+        "coordination_error_region": float(in_window.max()),  # (error_region of the lengths)
         # the same over the window's second half, and when the region is reached: an error still
         # converging as the window opens has its region at the window's first instant, the tail
         # of its transient; the late one is then what it converges to
-        "coordination_error_region_late": error_region(e[e.shape[0] // 2 :], lengths),
-        "coordination_error_region_time": float(t[steady][np.argmax(np.sqrt((e[:, lengths] ** 2).sum(axis=1)))]),
+        "coordination_error_region_late": float(in_window[in_window.size // 2 :].max()),
+        "coordination_error_region_time": float(t[steady][np.argmax(in_window)]),
         "orientation_settling_time": angle_settling[0],
         "orientation_settling_status": angle_settling[1],
         "orientation_error_region": error_region(e, angles) if angles.any() else float("nan"),

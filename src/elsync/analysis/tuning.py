@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from elsync import schemes
+from elsync._arrays import is_whole
 from elsync.errors import InputError, SimulationDiverged
 from elsync.scenario.schema import Scenario, load_scenario, read_toml
 
@@ -122,7 +123,7 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
     if goal == "protocol" and scheme == "kinematic":
         raise InputError("scheme: the protocol tunes another scheme to the kinematic one's region, not kinematic")
     n = base.n if diagonal else 1
-    if not isinstance(seed, int | np.integer) or isinstance(seed, bool) or not 0 <= seed < 2**32:
+    if not is_whole(seed) or not 0 <= seed < 2**32:
         raise InputError(f"tune: the CMA-ES seed must be a whole number in 0..2^32 - 1, got {seed!r}")
     matrices = {k: v for k, v in base.gains(scheme).items() if k in names}
     coupled = [k for k, v in matrices.items() if np.any(v != np.diag(np.diag(v)))]

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from elsync._arrays import is_finite_real
+from elsync._arrays import is_finite_real, is_whole
 from elsync.errors import InputError
 from elsync.plants.base import ELPlant
 
@@ -90,7 +90,7 @@ def check_properties(
 
     Residuals are relative: divided by ``1 + ‖M‖`` over the samples, and compared with ``tol``.
     """
-    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
+    if not is_whole(samples) or samples < 1:
         raise InputError(f"check_properties: samples must be a whole number ≥ 1, got {samples!r}")
     if not is_finite_real(tol) or tol < 0:  # (NaN: every property "FAILS" at 0.000e+00)
         raise InputError(f"check_properties: tol must be a finite number ≥ 0, got {tol!r}")

@@ -110,17 +110,17 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
             rest = [(n, u) for n, u in zip(names, units, strict=True) if u != units[0]]
             unit = in_degrees(rest[0][1])[1] if degrees else rest[0][1]
             twin.set_ylabel(f"{_listed([n for n, _ in rest])} (dashed) [{readable(unit)}]")
-        if twin is not None:
             align_zeros(ax, twin)
         angle_axes.append(twin)
         ax.grid(alpha=0.3)
-    handles = axes[0].get_lines() + (angle_axes[0].get_lines() if angle_axes[0] else [])
-    # (the legend off the lengths and the dashed angles alike: the twin's in its host's coordinates)
+    angles = angle_axes[0].get_lines() if angle_axes[0] else []
+    handles = axes[0].get_lines() + angles
+    # (the legend off the lengths and the dashed angles alike: the twin's in its host's coordinates,
+    # with the host's limits applied first, as free_corner does)
     axes[0].get_xlim(), axes[0].get_ylim()
-    to_host = (angle_axes[0].transData if angle_axes[0] else axes[0].transData) + axes[0].transData.inverted()
+    to_host = (angle_axes[0].transData + axes[0].transData.inverted()) if angles else None
     curves = [(line.get_xdata(), line.get_ydata()) for line in axes[0].get_lines()] + [
-        tuple(to_host.transform(np.column_stack([line.get_xdata(), line.get_ydata()])).T)
-        for line in (angle_axes[0].get_lines() if angle_axes[0] else [])]  # fmt: skip
+        tuple(to_host.transform(np.column_stack([line.get_xdata(), line.get_ydata()])).T) for line in angles]
     width = min(0.95, 0.12 * len(handles))  # (a legend's entries in one row: about 0.1 of the width each)
     axes[0].legend(handles=handles, ncol=6, loc=free_corner(axes[0], curves, size=(width, 0.12)))
     if "joint" in tau.dims:
@@ -313,7 +313,7 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
         limits = sc.saturation_limits if sc.saturation.enabled else None
     if limits is not None and np.size(limits) == 0:
         limits = None
-    given = limits
+    asked = limits  # (as given: the sentence below quotes it)
     if limits is not None:
         try:
             limits = np.broadcast_to(np.asarray(limits, dtype=float), np.shape(limits) or (len(names),))
@@ -321,7 +321,7 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
             limits = np.array([np.nan])  # (refused below, in the sentence that says what is expected)
         if limits.shape != (len(names),) or not np.all(limits > 0):
             raise InputError(f"forces: limits must be {len(names)} positive numbers, one per force component "
-                             f"({', '.join(map(str, names))}), or one for all; got {given!r}")  # fmt: skip
+                             f"({', '.join(map(str, names))}), or one for all; got {asked!r}")  # fmt: skip
     ship = "psi" in first.dof.values
     units = {"x": "surge [N]", "y": "sway [N]", "psi": "yaw [N m]"}
     window = {"time": slice(None, t_end)}

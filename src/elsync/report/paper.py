@@ -13,6 +13,7 @@ import xarray as xr
 
 from elsync._files import write_text
 from elsync._version import __version__
+from elsync.analysis.metrics import PER_DOF
 from elsync.report import findings as findings_report
 from elsync.report import robot
 from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, run_colors, save_figure
@@ -31,6 +32,7 @@ from elsync.study.paper import (
     comparison,
     filter_comparison,
     headline,
+    metric_unit,
 )
 
 # the rows the paper labels "Obs.-contr. error" and "Virt. vehicle error", by their scheme
@@ -439,23 +441,9 @@ shaded; the scale logarithmic beyond them), over the first {OVERVIEW_END:g} s.</
 
 COMPARED = ("coordination_error_region", "coordination_error_bound", "coordination_velocity_error_bound",
             "estimation_velocity_bound", "tau_peak", "tau_rms", "settling_time", "settling_time_common_band")
-_UNITS = {"coordination_error": ("m", "rad"), "coordination_velocity": ("m/s", "rad/s"),
-          "estimation_position": ("m", "rad"), "estimation_velocity": ("m/s", "rad/s"), "tau": ("N", "N m")}
 TOC = "<!--contents-->"
-
-
-def _unit(metric: str, dof: str) -> str:
-    """A row's unit: a ship's x, y in metres (newtons for forces), ψ in radians (newton metres)."""
-    if metric.startswith(("settling", "orientation_settling")):
-        return "s"
-    if metric in ("coordination_error_region", "coordination_error_region_late"):
-        return "m"
-    if metric == "coordination_error_region_time":
-        return "s"
-    if metric == "saturated_fraction":
-        return ""
-    kind = next((v for k, v in _UNITS.items() if metric.startswith(k)), ("", ""))
-    return kind[1] if dof == "psi" else kind[0]
+# a ship's units, as its runs record them: the headline values' (of x or y) from study.paper.metric_unit
+_SHIP_UNITS = {"dof": ["x", "y", "psi"], "dof_units": ["m", "m", "rad"], "force_units": ["N", "N", "N m"]}
 
 
 def _times(ratio: float) -> str:
@@ -465,8 +453,8 @@ def _times(ratio: float) -> str:
 
 def _valued(value: float, metric: str) -> str:
     """A headline value (of x or y, for a per-DOF metric) with its unit: ``0.1029 m``."""
-    unit = _unit(metric, "x")
-    return f"{value:.4g} {unit}" if unit else f"{value:.4g}"
+    unit = metric_unit(metric, _SHIP_UNITS, 0 if metric in PER_DOF else None)
+    return f"{value:.4g} {unit}" if unit not in ("", "1") else f"{value:.4g}"
 
 
 def _table_html(rows: pd.DataFrame) -> str:

@@ -37,6 +37,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from elsync._arrays import is_whole
 from elsync.errors import InputError
 from elsync.sim.compile import COMMON_FLAGS, build_library
 
@@ -113,8 +114,7 @@ def lane_width(lanes: int | None) -> int:
 def check_lanes(lanes: object, field: str = "lanes") -> int:
     """``lanes`` as a width: a power of two from 1 to 16 (1: the scalar path; wider vectors than
     the CPU's are split by the compiler, and 64 lanes of the planar arm took 40 s to compile)."""
-    if isinstance(lanes, bool) or not isinstance(lanes, int | np.integer) or not 1 <= lanes <= 16 \
-            or lanes & (lanes - 1):  # fmt: skip
+    if not is_whole(lanes) or not 1 <= lanes <= 16 or lanes & (lanes - 1):
         raise InputError(f"{field} must be a power of two from 1 to 16 (1: one run at a time), got {lanes!r}")
     return int(lanes)
 

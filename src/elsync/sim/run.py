@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 
 from elsync import schemes
+from elsync._arrays import is_whole
 from elsync._files import atomic
 from elsync._version import __version__
 from elsync.errors import InputError, SimulationDiverged
@@ -29,7 +30,7 @@ def exogenous_samples(seed: int, steps: int, streams: dict[str, int] | None = No
     Each stream has its own generator, seeded with ``(seed, stream index)``: the same seed gives
     a stream the same numbers whatever else is switched on, and streams nobody uses are not
     drawn. ``n``: the number of DOFs."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
+    if not is_whole(seed) or not 0 <= seed < 2**63:
         raise InputError(f"seed must be an integer from 0 to 2**63 - 1, got {seed!r}")
     streams = {name: i for i, name in enumerate(STREAMS)} if streams is None else streams
     return {name: np.random.default_rng([int(seed), index]).standard_normal((steps + 1, n))
