@@ -142,6 +142,16 @@ CLI = [
                           "--out", "{tmp}/g.toml"], 2, "--weights expects"),
     ("tune-weights-twice", ["tune", "paper/nominal", "--weights", "region=1,region=5", "--out", "{tmp}/g.toml"], 2,
      "each once"),
+    ("tune-weights-zero", ["tune", "paper/nominal", "--weights", "region=0,estimation=0,effort=0", "--out",
+                           "{tmp}/g.toml"], 2, "at least one weight must be above 0"),  # (J = 0: the start came back)
+    ("tune-protocol-region-weight", ["tune", "paper/nominal", "--scheme", "dynamic", "--objective", "protocol",
+                                     "--weights", "region=5", "--out", "{tmp}/g.toml"], 2,
+     "--weights region: --objective protocol weighs the effort only"),  # (it was ignored)
+    ("protocol-parameter-not-a-gain", ["protocol", "--parameter", "t_end"], 2,
+     "--parameter must be one of the dynamic scheme's gains, schemes.dynamic.gains.NAME with NAME one of L1, L2, "
+     "lam, Kp, Kd"),
+    ("animate-fps-inf", ["animate", "{runfolder}", "--fps", "inf"], 2, "--fps"),
+    ("check-samples-huge", ["check", "paper/nominal", "--samples", "100000000"], 2, "--samples"),
     ("paper-schemes-empty", ["paper", "--out", "{tmp}/p", "--schemes", ""], 2, "--schemes expects"),
     ("gains-extra-table", ["run", "paper/nominal", "--gains", "{gains_extra_toml}", "--out", "{tmp}/r"], 2,
      "only [schemes.<scheme>.gains] tables belong here"),

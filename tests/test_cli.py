@@ -132,6 +132,10 @@ def test_a_run_of_several_followers_and_a_figure_that_fails(tmp_path, monkeypatc
 def test_scenarios_and_leader_commands(tmp_path):
     res = runner.invoke(app, ["scenarios"])
     assert res.exit_code == 0 and "paper/nominal" in res.output
+    from elsync.scenario import packaged_scenarios
+
+    words = " ".join(res.output.split())  # (wrapped in its column: the words, in order)
+    assert " ".join(packaged_scenarios()["paper/noise"].split()) in words  # (whole, not cut at 100 characters)
     res = runner.invoke(app, ["leader", "--out", str(tmp_path), "--set", "t_end=10"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "leader" / "result.nc").exists() and (tmp_path / "leader" / "leader.png").exists()
@@ -255,6 +259,8 @@ finally:
     assert lines[-1] == "frozen True"
     assert all((tmp_path / f"{name}.{ext}").is_file() for name in ("errors", "forces", "trajectory")
                for ext in ("png", "svg"))  # fmt: skip
+    # (the errors' steady window came with the job: the run's own, [2, 4] s)
+    assert "<!-- over the steady window, 2–4 s -->" in (tmp_path / "errors.svg").read_text()
 
 
 def test_a_refused_run_ends_at_once_without_waiting_for_its_drawing_process(tmp_path):

@@ -100,3 +100,66 @@ def test_a_scenario_name_that_would_end_a_c_comment_builds(tmp_path):
     codegen(f, tmp_path)
     subprocess.run(["make", "-C", str(tmp_path), "CFLAGS=-O1 -Wall -Werror"], check=True, capture_output=True)
     assert "a * / place" in (tmp_path / "elsync_follower_api.h").read_text()
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_generated_c_holds_a_missing_leader_and_says_what_is_wrong(recorded, tmp_path):
+    """The example main.c holds a NaN leader measurement as Follower does (one NaN reached the
+    observer's state and every later τ was NaN), and a malformed line or a non-finite follower
+    state is said on stderr, exit 2 (it stopped silently, exit 0)."""
+    scheme, _, rows = recorded
+    codegen(Follower("paper/nominal", scheme), tmp_path)
+    subprocess.run(["make", "-C", str(tmp_path), "CFLAGS=-O1 -Wall -Werror"], check=True, capture_output=True)
+
+    def line(t, ym, yf, xd):
+        return " ".join(f"{v:.17g}" for v in (t, *ym, *yf, *xd))
+
+    held = [(t, [np.nan] * 3 if 5 <= k < 8 else ym, yf, xd) for k, (t, ym, yf, xd) in enumerate(rows[:20])]
+    res = subprocess.run([str(tmp_path / "follower")], input="\n".join(line(*r) for r in held), capture_output=True,
+                         text=True, check=True)  # fmt: skip
+    c_tau = np.array([[float(v) for v in ln.split()[1:]] for ln in res.stdout.splitlines()])
+    f = Follower("paper/nominal", scheme)
+    np.testing.assert_allclose(c_tau, [f.step(float(t), ym, yf, xd) for t, ym, yf, xd in held], rtol=0, atol=1e-12)
+    good = [line(*r) for r in rows[:3]]
+    for bad, said in (("1 2 3", "line 3: expected 10 numbers (t, y_leader[3], y_follower[3], xdot[3]), got 3"),
+                      (good[-1] + " x", "got 10 and text"),
+                      (line(rows[2][0], rows[2][1], [np.nan] * 3, rows[2][3]), "measurements are not finite")):
+        res = subprocess.run([str(tmp_path / "follower")], input="\n".join([*good[:2], bad]), capture_output=True,
+                             text=True)  # fmt: skip
+        assert res.returncode == 2 and said in res.stderr and len(res.stdout.splitlines()) == 2, res.stderr
+
+
+def test_a_follower_pickles_and_continues_exactly(recorded):
+    """A Follower (and its Scenario) go to another process: pickle found no class for the
+    scenario's generated gains table; unpickled, it continues from the same state."""
+    import pickle
+
+    scheme, _, rows = recorded
+    f = Follower("paper/nominal", scheme, **{f"schemes.{scheme}.gains.Kp": 2.0})
+    for t, ym, yf, xd in rows[:50]:
+        f.step(float(t), ym, yf, xd)
+    g = pickle.loads(pickle.dumps(f))
+    for sc in (g.scenario, pickle.loads(pickle.dumps(f.scenario))):
+        assert sc.name == f.scenario.name and float(sc.gains(scheme)["Kp"][0, 0]) == 2.0
+    np.testing.assert_array_equal([g.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[50:60]],
+                                  [f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[50:60]])  # fmt: skip
+
+
+def test_restore_refuses_a_ragged_state_in_a_sentence():
+    f = Follower("paper/nominal", "kinematic")
+    f.step(0.0, [0, 0, 0], [0, 0, 0], [0, 0, 0])
+    state = f.state()
+    with pytest.raises(InputError, match=r"state\['observer'\] must be \d+ numbers or None"):
+        f.restore({**state, "observer": [[1.0, 2.0], [3.0]]})
+
+
+def test_an_arm_at_a_singular_joint_state_is_refused():
+    """A Puma at q = 0 (its wrist and elbow singular) gave 5e31 N m without a word; with the
+    damped least squares of singular_threshold it is not refused."""
+    f = Follower("robot/puma-nominal", "dynamic")
+    with pytest.raises(InputError, match=r"singularity of its Jacobian \(condition number \d\.\d+e\+1[2-9]\)"):
+        f.step(0.0, [0.5, 0.0, 0.5, 0.0, 0.0, 0.0], np.zeros(6), np.zeros(6))
+    q = np.array([0.0, -0.5, 0.5, 0.0, 0.3, 0.0])  # away from it: answered
+    assert np.all(np.isfinite(f.step(0.0, [0.5, 0.0, 0.5, 0.0, 0.0, 0.0], q, np.zeros(6))))
+    damped = Follower("robot/puma-nominal", "dynamic", **{"control_model.singular_threshold": 1e-3})
+    assert np.all(np.isfinite(damped.step(0.0, [0.5, 0.0, 0.5, 0.0, 0.0, 0.0], np.zeros(6), np.zeros(6))))

@@ -83,6 +83,27 @@ def test_force_noise_model_error_and_nominal_rules():
     assert _verdicts(s3)["paper/nominal"] is False  # a nominal run that diverged does not converge
 
 
+def test_the_window_s_second_half_judges_the_regions_errors_converge_to():
+    """A region over the whole window that is a transient's tail (× 1.6 of nominal, "not
+    robust") and × 1.2 over its second half: judged again on the second half's, the rule holds;
+    the pairs' nominal regions over that half, dynamic over kinematic, are measured beside."""
+    from elsync.findings import _window_sensitivity
+    from elsync.study.findings import with_late_region
+
+    r, late = "coordination_error_region", "coordination_error_region_late"
+    s = _summary({("paper/model-error", "kinematic", r): 1.6, ("paper/model-error", "dynamic", r): 1.2})
+    halves = [("paper/nominal", "kinematic", 0.5, 1.0), ("paper/nominal", "dynamic", 1.0, 1.0),
+              ("paper/model-error", "kinematic", 0.6, 1.2), ("paper/model-error", "dynamic", 1.3, 1.3)]
+    s = pd.concat([s, pd.DataFrame([(sc, scheme, late, "norm", m, q) for sc, scheme, m, q in halves],
+                                   columns=s.columns)], ignore_index=True)  # fmt: skip
+    assert _verdicts(s)["paper/model-error"] is False and _verdicts(with_late_region(s))["paper/model-error"] is True
+    swapped = with_late_region(s)
+    assert swapped[(swapped.metric == r) & (swapped.scenario == "paper/nominal")]["median"].tolist() == [0.5, 1.0]
+    window = _window_sensitivity([(0, s)], LIMITS)
+    assert window["shares"]["paper/model-error"] == 1.0 and window["shares"]["paper/saturation"] is None
+    assert window["nominal_late_dynamic_over_kinematic"] == {"median": 2.0, "p05": 2.0, "p95": 2.0, "pairs": 1}
+
+
 def test_saturation_rule_applies_only_where_both_nominal_forces_exceed_the_limits():
     t = BAND
     ratios = {("paper/saturation", "kinematic", t): 3.0, ("paper/saturation", "dynamic", t): 2.0}
@@ -135,6 +156,9 @@ def test_findings_match_the_regions_and_judge_every_matched_pair(small):
     matches = [json.loads(p.read_text()) for p in out.glob("pairs/*/match.json")]
     assert answer["match_runs"] == sum(m["runs"] for m in matches) > 0
     assert set(saved["threshold_sensitivity"]) == {"SIMILAR", "SLIGHT", "SEVERE", "WORSE"}
+    late = saved["window_sensitivity"]  # (over the same pairs as the shares, judged on the second half)
+    assert set(late["shares"]) == set(saved["findings"]) and late["nominal_late_dynamic_over_kinematic"]["pairs"] == (
+        answer["matched"])  # fmt: skip
     assert {r["scenario"] for r in saved["explanations"]["model-error"]} == {"paper/model-error"}
     assert len(saved["explanations"]["current"]) == 4 * 2 and len(saved["explanations"]["model-error"]) == 3 * 2
     assert len(saved["explanations"]["force"]) == 5 * 2
@@ -221,12 +245,35 @@ def test_a_match_s_scan_in_lanes_is_the_match_one_run_at_a_time(tmp_path, monkey
     (["--seeds", "-1"], "--seeds"),
     (["--protocol", "nope"], "no protocol 'nope'"),
     (["--scheduler", "tcp://127.0.0.1:9"], "no Dask scheduler answered"),
+    (["--window", "60"], "--window expects LO,HI, two numbers in seconds, got '60'"),
+    (["--window", "60,200"], "--window: (60.0, 200.0) is not a steady window of the paper's runs (must satisfy"),
 ])  # fmt: skip
 def test_bad_findings_input_is_one_sentence_and_writes_nothing(args, message, tmp_path):
     out = tmp_path / "f"
     res = runner.invoke(app, ["findings", "--out", str(out), *args])
     assert res.exit_code == 2 and message in res.output and "Traceback" not in res.output, res.output
     assert not out.exists()
+
+
+def test_a_window_of_its_own_measures_every_run_and_the_match_over_it(tmp_path):
+    """--window 60,100: the match (the dynamic nominal region equal to the kinematic one over
+    60–100 s) and every judged run measured over that window, said in findings.json; a folder
+    of another window refused (the matches would overwrite each other)."""
+    out = tmp_path / "w"
+    answer = findings(2, 1, out, workers=1, seed=3, window=(60.0, 100.0))
+    assert answer["window"] == [60.0, 100.0] and answer["matched"] >= 1
+    records = [json.loads(p.read_text()) for p in out.glob("runs/*/metrics.json")]
+    assert records and all(r["steady_window"] == [60.0, 100.0] for r in records)
+    table = pd.read_csv(out / "pairs.csv")
+    matched = table[table.unmatched.isna()]
+    np.testing.assert_allclose(matched.dynamic_region, matched.kinematic_region, rtol=1e-3)
+    for scheme in ("kinematic", "dynamic"):  # (each its judged nominal run's, over the window: the dynamic one's
+        # over 20-100 s is the tail of its transient, 3 times its region over 60-100 s for most pairs)
+        regions = [r["coordination_error_region"] for r in records if r["scenario"] == "paper/nominal"
+                   and r["scheme"] == scheme]  # fmt: skip
+        assert min(abs(r / matched[f"{scheme}_region"].iloc[0] - 1) for r in regions) < 1e-9, scheme
+    res = runner.invoke(app, ["findings", "--out", str(out), "--samples", "2", "--seeds", "1"])
+    assert res.exit_code == 2 and "holds the findings of another steady window ([60.0, 100.0])" in res.output
 
 
 def test_a_folder_of_another_protocol_is_refused_before_any_work(tmp_path):

@@ -104,9 +104,19 @@ def test_errors_figure_is_the_run_s_errors(ships):
     x = fig.axes[0].get_lines()[0]
     e = per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")
     np.testing.assert_array_equal(x.get_ydata(), e.sel(dof="x").values)
+    # the steady window's errors on their own scale, in a panel below (the transient's hid them)
+    from elsync.analysis.metrics import run_scenario
+
+    lo, hi = run_scenario(ds).window
+    zoom = fig.axes[1]
+    assert zoom.get_xlim() == (lo, hi) and "steady window" in zoom.get_title(loc="left")
+    np.testing.assert_array_equal(zoom.get_lines()[1].get_ydata(), e.sel(dof="y", time=slice(lo, hi)).values)
+    bare = ds.copy()
+    bare.attrs = {}  # (no scenario: no window known, no such panel)
+    assert len(elsync.plot.errors(bare).axes) == 6
     # each angle axis' zero level with its host's (a yaw at 0 rad read as -0.5 m/s), every curve inside
-    hosts, twins = fig.axes[:3], fig.axes[3:]
-    assert len(twins) == 3
+    hosts, twins = fig.axes[:4], fig.axes[4:]
+    assert len(twins) == 4
     for host, twin in zip(hosts, twins, strict=True):
         (a, b), (c, d) = host.get_ylim(), twin.get_ylim()
         assert -a / (b - a) == pytest.approx(-c / (d - c), abs=1e-9)

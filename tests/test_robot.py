@@ -102,6 +102,23 @@ def test_puma_dynamic_kp_is_what_the_one_gain_protocol_finds():
     assert found["dynamic_region"] == pytest.approx(found["kinematic_region"], rel=1e-3)
 
 
+def test_the_protocol_says_which_of_its_runs_diverged(monkeypatch):
+    """Brent's method runs the dynamic scheme at gains of its choosing: a divergence said the
+    time and the signal, not which gain the run had."""
+    from elsync.errors import SimulationDiverged
+    from elsync.study import match_regions, paper
+
+    def region(scheme, scenario, overrides=None):
+        if scheme == "dynamic":
+            raise SimulationDiverged(1.5, "tau")
+        return 0.01
+
+    monkeypatch.setattr(paper, "nominal_region", region)
+    with pytest.raises(SimulationDiverged, match=r"the dynamic run with schemes.dynamic.gains.Kp = 100: simulation "
+                                                 r"diverged at t = 1.5 s"):  # fmt: skip
+        match_regions()
+
+
 @pytest.mark.mutation
 def test_arm_controller_sees_only_the_leader_pose_and_its_own_joints():
     spec = coordination_spec(load_scenario("robot/planar-noise"), "dynamic")

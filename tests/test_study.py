@@ -247,6 +247,12 @@ def test_each_verdict_is_set_beside_its_share_of_the_gain_space(study):
     summary = pd.read_csv(out / "summary.csv")
     for c in comparison(summary):
         assert f"Rule: {c['rule']}" in html.replace("&#x27;", "'")
+    # each finding's share judged again on the window's second half, in the section's last column
+    section = html[html.index(">The findings across the gain space</h2>"):]
+    for scenario, share in answer["window_sensitivity"]["shares"].items():
+        row = section[section.index(f"<tr><th>{scenario}</th>"):]
+        cell = row[: row.index("</tr>")].rsplit("<td>", 1)[1]
+        assert cell == ("—</td>" if share is None else f"{100 * share:.0f} %</td>")
 
 
 def test_the_theorem4_verdicts_stand_beside_the_headline_ones(study):

@@ -110,7 +110,7 @@ def test_the_server_survives_what_the_issue_found(server):
     assert server.valid(far) is not None and time.monotonic() - t0 < 5
     nan = measurement_packet(server.seq + 1, 0.0, [float("nan")] * 9)
     server.send(nan)
-    huge = measurement_packet(server.seq + 2, 0.0, [1e308] * 9)
+    huge = measurement_packet(server.seq + 2, (server.seq + 2) / 100.0, [1e308] * 9)
     server.send(huge)
     server.seq += 2
     assert server.valid() is not None
@@ -169,7 +169,8 @@ def test_a_missing_leader_position_is_held_and_a_jump_back_resynchronizes(server
     """A NaN leader position is a dropout (the last one held, answered), not a dropped packet;
     a packet far behind the last one (a restarted plant) restarts the observer instead of
     being stale forever."""
-    server.send(measurement_packet(server.seq + 1, 0.0, [float("nan")] * 3 + [-1.5, 1.0, -0.04, 0.2, 0.0, 0.0]))
+    server.send(measurement_packet(server.seq + 1, (server.seq + 1) / 100.0,
+                                   [float("nan")] * 3 + [-1.5, 1.0, -0.04, 0.2, 0.0, 0.0]))
     server.seq += 1
     reply = server.sock.recv(1024)
     assert TAU.unpack(reply)[2] == server.seq  # answered, with the last leader position held
@@ -178,6 +179,18 @@ def test_a_missing_leader_position_is_held_and_a_jump_back_resynchronizes(server
     assert server.valid(1) is not None  # ... and the plant, restarted, is served again
     result = server.stop()
     assert result["resynchronized"] == 2 and result["dropped"]["non_finite"] == 0
+
+
+def test_a_plant_at_another_rate_is_counted_not_integrated_with_the_wrong_step(server):
+    """Packets whose t advances by 1/50 s a sample to a follower at --rate 100: it stepped its
+    observer by 0.01 s each without a word; now each restarts it and is counted."""
+    assert server.valid() is not None
+    for _ in range(3):
+        server.seq += 1
+        server.send(measurement_packet(server.seq, server.seq / 50.0, [0.0, 0.0, 0.0, -1.5, 1.0, -0.04, 0.2, 0, 0]))
+        assert TAU.unpack(server.sock.recv(1024))[2] == server.seq  # (still answered, from a restarted observer)
+    result = server.stop()
+    assert result["time_mismatch"] == 3 and result["resynchronized"] == 3
 
 
 def test_junk_does_not_keep_the_server_alive():

@@ -262,7 +262,7 @@ def _fail(exc: ElsyncError, out: Path, clear: tuple[str, ...] = RUN_FILES) -> No
 
 @app.command()
 def scenarios() -> None:
-    """List the packaged scenarios, by family, each with its description on a line.
+    """List the packaged scenarios, by family, each with its description.
 
     Example: elsync scenarios"""
     from elsync.scenario import packaged_scenarios
@@ -274,7 +274,7 @@ def scenarios() -> None:
             family = name.split("/")[0]
             table.add_row(f"[bold]{family}/[/bold]", "[bold]" + {"paper": "the paper's Section 4: Cybership II ships",
                           "robot": "Section 3.1: robot manipulators"}.get(family, "") + "[/bold]")  # fmt: skip
-        table.add_row(f"  {name}", desc if len(desc) <= 100 else desc[:99].rsplit(" ", 1)[0] + " …")
+        table.add_row(f"  {name}", desc)  # (whole: cut at 100 characters, a case's point was lost)
     console.print(table)
 
 
@@ -379,11 +379,12 @@ def run(
         if several:
             per = follower_metrics(ds, sc, seed)
             for name, m in per.items():
-                drawer.add("errors", out / f"errors_{name}.png", follower=name,
+                drawer.add("errors", out / f"errors_{name}.png", follower=name, window=sc.window,
                            title=f"{sc.name} · {name} · {m['scheme']}", degrees=degrees)  # fmt: skip
             drawer.add("formation", out / "formation.png", title=sc.name)
         else:
-            drawer.add("errors", out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme", degrees=degrees)
+            drawer.add("errors", out / "errors.png", title=f"{sc.name} · {ds.attrs['scheme']} scheme", degrees=degrees,
+                       window=sc.window)  # (given: read from the dataset, it imported the loops' modules)
         drawer.add("trajectory", out / "trajectory.png", title=sc.name)
         # (the limits given: read from the dataset, they imported the loops' modules after the data came)
         drawer.add("forces", out / "forces.png", title=sc.name,
@@ -406,12 +407,13 @@ def run(
     console.print(f"wrote {out}/{figures}")
 
 
-def _draw(kind: str, ds, path: Path, title: str = "", degrees: bool = False, limits=None) -> None:
-    """One of a run's figures, written to ``path`` (PNG and SVG); ``limits``: the forces'."""
+def _draw(kind: str, ds, path: Path, title: str = "", degrees: bool = False, limits=None, window=None) -> None:
+    """One of a run's figures, written to ``path`` (PNG and SVG); ``limits``: the forces';
+    ``window``: the errors' steady window."""
     from elsync.report import figures
 
     if kind == "errors":
-        figures.run_figure(ds, path, title=title, degrees=degrees)
+        figures.run_figure(ds, path, title=title, degrees=degrees, window=window)
     elif kind == "formation":
         figures.formation_figure(ds, path, title=title)
     elif kind == "forces":
@@ -524,7 +526,8 @@ class _Drawer:
 
     def add(self, kind: str, path: Path, **kwargs) -> None:
         """A figure to draw: ``kind`` one of errors (``follower=`` for one of several), formation,
-        trajectory, forces; ``kwargs`` the title, degrees, the forces' ``limits`` (``()``: none)."""
+        trajectory, forces; ``kwargs`` the title, degrees, the forces' ``limits`` (``()``: none),
+        the errors' steady ``window``."""
         self.jobs.append((kind, path, kwargs))
 
     def draw(self, ds) -> None:
@@ -687,6 +690,9 @@ def findings(
     scheduler: Annotated[str | None, typer.Option(help="address of a running Dask scheduler")] = None,
     workers: Annotated[int, typer.Option(min=1, help="local worker processes")] = 2,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
+    window: Annotated[str | None, typer.Option(metavar="LO,HI", help="the steady window every run is measured over, "
+                                               "the match's included (default: the scenarios' own, 20 s to the "
+                                               "end)")] = None,
 ) -> None:
     """The paper's Section 4 findings across the gain space: gain pairs drawn by the paper's
     protocol (or --protocol settling), each finding judged on each pair by its written rule; the
@@ -695,6 +701,13 @@ def findings(
     Example: elsync findings --samples 200 --seeds 5 --out findings"""
 
     from elsync.findings import findings as run_findings  # (it refuses a protocol it has not, before any work)
+
+    try:
+        span = None if window is None else tuple(float(v) for v in window.split(","))
+    except ValueError:
+        span = ()
+    if span is not None and len(span) != 2:
+        raise InputError(f"--window expects LO,HI, two numbers in seconds, got {window!r}")
 
     with _progress() as bar:
         task = bar.add_task("findings", total=None)
@@ -706,7 +719,8 @@ def findings(
             _out_dir(out)
 
         answer = run_findings(samples, seeds, out, scheduler=scheduler, workers=workers, protocol=protocol,
-                              seed=seed, retry_failed=retry_failed, progress=advance, start=start)  # fmt: skip
+                              seed=seed, retry_failed=retry_failed, progress=advance, start=start,
+                              window=span)  # fmt: skip
     runs = answer["runs"] + answer["match_runs"]
     console.print(f"{answer['matched']} of {samples} pairs matched; {answer['match_runs']} runs to match and "
                   f"{answer['runs']} to judge and explain ({answer['ran']} run now), {answer['run_s']:.1f} s "
@@ -719,7 +733,14 @@ def findings(
     for scenario, f in answer["findings"].items():
         lo, hi = f["interval95"]
         share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f} %]" if f["pairs"] else "n/a"
-        console.print(f"  {scenario}: holds on {share} of {f['pairs']} pairs ({f['not_applicable']} not applicable)")
+        late = answer["window_sensitivity"]["shares"].get(scenario)
+        late = "" if late is None else f"; judged on the steady window's second half: {100 * late:.0f} %"
+        console.print(f"  {scenario}: holds on {share} of {f['pairs']} pairs ({f['not_applicable']} not applicable"
+                      f"{late})")  # fmt: skip
+    if (spread := answer["window_sensitivity"]["nominal_late_dynamic_over_kinematic"]) is not None:
+        console.print(f"matched over the whole window, the nominal regions over its second half: dynamic × "
+                      f"{spread['median']:.3g} the kinematic one (median; 5–95 %: {spread['p05']:.3g}–"
+                      f"{spread['p95']:.3g})")  # fmt: skip
 
 
 @app.command()
@@ -789,7 +810,8 @@ def animate(
     out: Annotated[Path | None, typer.Option(metavar="FILE", help="FILE.gif, or FILE.mp4 where ffmpeg is installed "
                                              "(default: RUN_DIR/animation.gif)")] = None,
     frames: Annotated[int, typer.Option(min=2, help="instants shown, spread evenly over the run")] = 120,
-    fps: Annotated[float, typer.Option(min=0.1, help="frames per second")] = 12.0,
+    fps: Annotated[float, typer.Option(min=0.1, max=100.0, help="frames per second (a GIF's frames last whole "
+                                             "hundredths of a second: at most 100)")] = 12.0,
 ) -> None:
     """A run as an animation: the ships moving on the chart with their hulls at scale and their
     wakes, or the arms moving over the leader's tool path.
@@ -868,6 +890,10 @@ def serve_follower(
     drops = ", ".join(f"{n} {why}" for why, n in result["dropped"].items() if n) or "none"
     console.print(f"follower: answered {result['answered']} packets, {result['measurement_gaps']} gaps held, "
                   f"{result['resynchronized']} resynchronized; dropped: {drops}")  # fmt: skip
+    if result["time_mismatch"]:
+        console.print(f"[red]warning:[/red] {result['time_mismatch']} packets' t did not advance by 1/--rate "
+                      f"({1 / rate:g} s) a sample, each restarting the observer: is the plant running at another "
+                      "--rate?", soft_wrap=True)  # fmt: skip
 
 
 @app.command("serve-plant")
@@ -921,7 +947,7 @@ def check_gains(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
-    samples: Annotated[int, typer.Option(min=1, help="states of the envelope to sample")] = 200,
+    samples: Annotated[int, typer.Option(min=1, max=100_000, help="states of the envelope to sample")] = 200,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
     """The paper's sufficient gain conditions over the operating envelope; exit 1 if any fails.
@@ -999,7 +1025,8 @@ def tune(
     scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     objective: Annotated[str, typer.Option(help="optimum (weighted, under the actuator limits) or protocol (the "
                                                 "kinematic scheme's nominal region at the least force)")] = "optimum",
-    weights: Annotated[str, typer.Option(help="region=W,estimation=W,effort=W")] = "region=1,estimation=0.5,effort=0.5",
+    weights: Annotated[str, typer.Option(help="region=W,estimation=W,effort=W (protocol: effort only)")] = (
+        "region=1,estimation=0.5,effort=0.5"),
     generations: Annotated[int, typer.Option(min=1, help="CMA-ES generations")] = 15,
     diagonal: Annotated[bool, typer.Option("--diagonal", help="one gain per DOF instead of a scalar times I")] = False,
     seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="CMA-ES seed")] = 0,
@@ -1028,6 +1055,13 @@ def tune(
                          f"got {weights!r}") from None
     if objective not in ("optimum", "protocol"):
         raise typer.BadParameter(f"--objective must be optimum or protocol, got {objective!r}")
+    if objective == "optimum" and not any((w.region, w.estimation, w.effort)):  # (J = 0: the start returned)
+        raise InputError(f"--weights: at least one weight must be above 0, got {weights!r}")
+    # (the protocol's region and angles are targets, not terms: their weights changed nothing)
+    if objective == "protocol" and (given := sorted(k for k in values if k != "effort"
+                                                    and values[k] != getattr(Weights(), k))):  # fmt: skip
+        raise InputError(f"--weights {','.join(given)}: --objective protocol weighs the effort only (the region "
+                         "is its target); give --weights effort=W")  # fmt: skip
     if out.exists() and out.is_dir():
         raise InputError(f"--out: {out} is a folder; name the gains file to write")
     _out_dir(out.parent)

@@ -32,6 +32,7 @@ its protocol and judges each of the six findings on each pair by the written rul
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import json
@@ -78,6 +79,7 @@ class Pair:
     index: int
     kinematic: dict[str, float]
     dynamic: dict[str, float]
+    window: tuple[float, float] | None = None  # every run's steady window (None: each scenario's own)
 
     @property
     def pair_id(self) -> str:
@@ -90,6 +92,14 @@ class Pair:
         base = _centre_diagonals(scheme)
         factors = self.kinematic if scheme == "kinematic" else {g: f * scale for g, f in self.dynamic.items()}
         return {f"schemes.{scheme}.gains.{g}": (base[g] * f).tolist() for g, f in factors.items()}
+
+    def run_overrides(self, scheme: str, scale: float = 1.0) -> dict[str, Any]:
+        """:meth:`overrides` and the steady window the pair's runs are measured over."""
+        return {**self.overrides(scheme, scale), **window_overrides(self.window)}
+
+
+def window_overrides(window: tuple[float, float] | None) -> dict[str, Any]:
+    return {} if window is None else {"steady_window": list(window)}
 
 
 @functools.cache
@@ -179,7 +189,8 @@ def _theorems_own_run(pair: Pair) -> bool | None:
     from elsync.scenario import load_scenario
 
     try:
-        return all(c.holds for c in check(load_scenario(NOMINAL, pair.overrides("kinematic")), "kinematic", 100))
+        return all(c.holds for c in check(load_scenario(NOMINAL, pair.run_overrides("kinematic")), "kinematic",
+                                          100))  # fmt: skip
     except SimulationDiverged:
         return None
 
@@ -226,7 +237,7 @@ def _match(pair: Pair, out: str, protocol: str = "paper") -> dict:
     content = match_content(pair, protocol)
     if (done := read_record(path)) is not None and done.get("content") == content:
         return done
-    kinematic = _nominal("kinematic", pair.overrides("kinematic"))
+    kinematic = _nominal("kinematic", pair.run_overrides("kinematic"))
     region = _measure("paper", kinematic, math.nan)
     band = 2.0 * region  # the settling band: twice the kinematic nominal region, its own settling level
     target = _measure(protocol, kinematic, band)
@@ -251,11 +262,11 @@ def _match(pair: Pair, out: str, protocol: str = "paper") -> dict:
         return _measure(protocol, metrics, band) - target
 
     def gap(log_c: float) -> float:
-        return measured(log_c, _nominal("dynamic", pair.overrides("dynamic", 10.0**log_c)))
+        return measured(log_c, _nominal("dynamic", pair.run_overrides("dynamic", 10.0**log_c)))
 
     grid = list(np.arange(MATCH_RANGE[0], MATCH_RANGE[1] + 1e-9, MATCH_STEP))
     # the scan's runs side by side in lanes (those after it depend each on the one before)
-    scan = _nominals("dynamic", [pair.overrides("dynamic", 10.0**v) for v in grid])
+    scan = _nominals("dynamic", [pair.run_overrides("dynamic", 10.0**v) for v in grid])
     gaps = [measured(v, m) for v, m in zip(grid, scan, strict=True)]
     # where the value is still too large and the next step diverges, the loop may get down to the
     # target just before its stability edge: bisect towards that edge (a few runs more)
@@ -310,8 +321,9 @@ def match_content(pair: Pair, protocol: str = "paper") -> str:
 
     base = {s: {g: np.diag(v).tolist() for g, v in load_scenario(CENTRE).gains(s).items()}
             for s in ("kinematic", "dynamic")}  # fmt: skip
-    key = json.dumps([protocol, base, MATCH_RANGE, MATCH_STEP, EDGE_BISECTIONS, MATCH_TOLERANCE, package_digest()],
-                     sort_keys=True)  # fmt: skip
+    extra = [] if pair.window is None else [list(pair.window)]  # (without one: the content it had before)
+    key = json.dumps([protocol, base, MATCH_RANGE, MATCH_STEP, EDGE_BISECTIONS, MATCH_TOLERANCE, package_digest(),
+                      *extra], sort_keys=True)  # fmt: skip
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -324,7 +336,7 @@ def tasks_of(pair: Pair, scale: float, seeds: int) -> list[Task]:
     """The pair's runs: every scenario for both schemes, the random ones over ``seeds``."""
     out = []
     for scheme in ("kinematic", "dynamic"):
-        overrides = _hashable(pair.overrides(scheme, scale))
+        overrides = _hashable(pair.run_overrides(scheme, scale))
         for scenario in SCENARIOS:
             out += [Task(scenario, scheme, seed, overrides) for seed in range(seeds if scenario in RANDOM else 1)]
     return out
@@ -373,8 +385,9 @@ def explanation_tasks(pairs: list[tuple[Pair, dict]]) -> dict[tuple[str, str, st
     """Each explained case's parts, for both schemes, with the shipped gains and the first
     matched pairs': the part's run and the same gains' nominal run, alternately."""
     out = {}
-    gains = [("shipped", {}, {})] + [(p.pair_id, p.overrides("kinematic"), p.overrides("dynamic", m["scale"]))
-                                      for p, m in pairs[:EXPLAINED]]  # fmt: skip
+    window = window_overrides(pairs[0][0].window) if pairs else {}
+    gains = [("shipped", window, window)] + [(p.pair_id, p.run_overrides("kinematic"),
+                                              p.run_overrides("dynamic", m["scale"])) for p, m in pairs[:EXPLAINED]]
     for scenario, parts in EXPLAINED_CASES.items():
         for part, extra in parts.items():
             for scheme in ("kinematic", "dynamic"):
@@ -439,8 +452,8 @@ def pair_summary(tasks: list[Task], out: Path) -> pd.DataFrame | None:
     return rule_summary(records) if records else None
 
 
-RULE_METRICS = ("coordination_error_region", "estimation_velocity_bound", "coordination_velocity_error_bound",
-                "tau_peak")  # fmt: skip
+RULE_METRICS = ("coordination_error_region", "coordination_error_region_late", "estimation_velocity_bound",
+                "coordination_velocity_error_bound", "tau_peak")  # fmt: skip
 
 
 def rule_summary(records: list[dict]) -> pd.DataFrame:
@@ -487,9 +500,11 @@ def judge_pair(summary: pd.DataFrame, limits: tuple[float, ...], thresholds: dic
 def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = None, workers: int = 2,
              protocol: str = "paper", seed: int = 0, retry_failed: bool = False,
              progress: Callable[[str, int, int], None] | None = None,
-             start: Callable[[], None] | None = None, pool: Executor | None = None) -> dict:  # fmt: skip
+             start: Callable[[], None] | None = None, pool: Executor | None = None,
+             window: tuple[float, float] | None = None) -> dict:  # fmt: skip
     """Draw ``samples`` pairs, match them, run them, judge them; write pairs.csv, findings.json and
-    findings.png under ``out`` and return findings.json's content. ``start()`` is called once the
+    findings.png under ``out`` and return findings.json's content. ``window``: the steady window
+    every run is measured over, the match's included (None: each scenario's own). ``start()`` is called once the
     cluster answers, before anything is written (the command probes its output folder there).
     ``pool``: a ``concurrent.futures`` executor of ``workers`` processes to run on instead of a
     Dask cluster (the study's, forked with its closed loops loaded: no cluster to start, no loop
@@ -502,6 +517,13 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         raise InputError(f"findings: a scheduler ({scheduler}) or a pool of processes, not both")
     if samples < 1 or seeds < 1:
         raise InputError(f"--samples and --seeds must be at least 1 (got {samples} and {seeds})")
+    if window is not None:  # (said here, in the option's name, not by each run on a worker)
+        try:
+            window = tuple(float(v) for v in window)
+            load_scenario(NOMINAL, window_overrides(window))
+        except (TypeError, ValueError, InputError) as exc:
+            why = str(exc).split(": ", 1)[-1] if isinstance(exc, InputError) else "two numbers"
+            raise InputError(f"--window: {window!r} is not a steady window of the paper's runs ({why})") from None
     from elsync.sim.compile import package_digest
 
     out = Path(out)
@@ -509,6 +531,9 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     if earlier is not None and earlier.get("protocol") not in (None, protocol):
         raise InputError(f"--out: {out} holds the findings of --protocol {earlier['protocol']}; give another folder "
                          f"for --protocol {protocol} (each would overwrite the other's matches)")  # fmt: skip
+    if earlier is not None and earlier.get("window") != (None if window is None else list(window)):
+        raise InputError(f"--out: {out} holds the findings of another steady window ({earlier.get('window')}); give "
+                         "another folder (each would overwrite the other's matches)")  # fmt: skip
     if earlier is not None and earlier.get("package") not in (None, package_digest()):
         raise InputError(f"--out: {out} holds the runs of another elsync (its source has changed since): their "
                          "records would be read as this one's; give a new folder")  # fmt: skip
@@ -525,6 +550,7 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         if start:
             start()
         pairs, refused = drawn.result()
+        pairs = [dataclasses.replace(p, window=window) for p in pairs]
         futures = [submit_task(client, match_pair, pair, out=str(out.resolve()), protocol=protocol) for pair in pairs]
         matches = []
         for i, fut in enumerate(futures):
@@ -578,11 +604,13 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     with atomic(out / "pairs.csv") as tmp:
         table.to_csv(tmp, index=False)
     answer = _answer(table, verdicts, samples, seeds, seed, protocol, refused, limits)
+    answer["window"] = None if window is None else list(window)
     answer["run_s"], answer["judge_s"] = t1 - t0, time.perf_counter() - t1
     answer["runs"], answer["ran"] = len(tasks), ran
     answer["match_runs"] = int(sum(m.get("runs", 0) for m in matches))
     answer["package"] = package_digest()
     answer["threshold_sensitivity"] = _threshold_sensitivity(summaries, limits)
+    answer["window_sensitivity"] = _window_sensitivity(summaries, limits)
     if (chosen := choose_headline(table)) is not None:
         pair = next(p for p in pairs if p.pair_id == chosen["pair_id"])
         scale = float(table.loc[table.pair_id == pair.pair_id, "dynamic.scale"].iloc[0])
@@ -656,14 +684,39 @@ def _threshold_sensitivity(summaries: list[tuple[int, pd.DataFrame]], limits: tu
     out: dict[str, dict[str, dict[str, float]]] = {}
     for name, values in THRESHOLD_VARIANTS.items():
         for value in values:
-            shares: dict[str, list] = {}
-            for _, summary in summaries:
-                for v in judge_pair(summary, limits, {name: value}):
-                    shares.setdefault(v["scenario"], []).append(v["holds"])
-            out.setdefault(name, {})[f"{value:g}"] = {
-                k: (sum(bool(x) for x in vs if x is not None) / n if (n := sum(x is not None for x in vs)) else None)
-                for k, vs in shares.items()}  # fmt: skip
+            out.setdefault(name, {})[f"{value:g}"] = _shares(judge_pair(summary, limits, {name: value})
+                                                             for _, summary in summaries)  # fmt: skip
     return out
+
+
+def _shares(judged) -> dict[str, float | None]:
+    """Each finding's share of the pairs it applies to, over each pair's verdicts (None: none)."""
+    verdicts: dict[str, list] = {}
+    for pair in judged:
+        for v in pair:
+            verdicts.setdefault(v["scenario"], []).append(v["holds"])
+    return {k: (sum(bool(x) for x in vs if x is not None) / n if (n := sum(x is not None for x in vs)) else None)
+            for k, vs in verdicts.items()}  # fmt: skip
+
+
+def _window_sensitivity(summaries: list[tuple[int, pd.DataFrame]], limits: tuple[float, ...]) -> dict:
+    """Each finding's share with the regions of the steady window's second half
+    (:func:`~elsync.study.findings.with_late_region`), and how far the pairs matched over the
+    whole window are from matched there: the dynamic over the kinematic nominal region of that
+    half (median, 5 and 95 % over the pairs). Where the window opens on the tail of a transient,
+    the whole window's region is that tail's; this says whether a verdict owes anything to it."""
+    from elsync.study.findings import REGION, with_late_region
+
+    late = [with_late_region(summary) for _, summary in summaries]
+    ratios = []
+    for summary in late:
+        nominal = summary[(summary.scenario == NOMINAL) & (summary.metric == REGION)].set_index("scheme")["median"]
+        ratios.append(float(nominal.get("dynamic", math.nan) / nominal.get("kinematic", math.nan)))
+    finite = np.array([r for r in ratios if math.isfinite(r)])
+    spread = ({"median": float(np.median(finite)), "p05": float(np.percentile(finite, 5)),
+               "p95": float(np.percentile(finite, 95)), "pairs": len(finite)} if finite.size else None)  # fmt: skip
+    return {"shares": _shares(judge_pair(summary, limits) for summary in late),
+            "nominal_late_dynamic_over_kinematic": spread}
 
 
 def _sensitivity(table: pd.DataFrame, column: str, gains: list[str]) -> dict[str, float]:

@@ -26,7 +26,7 @@ from matplotlib.figure import Figure
 from elsync._arrays import is_finite_real, is_whole
 from elsync.errors import InputError
 from elsync.report.animate import animation as _animation
-from elsync.report.figures import errors_figure, forces_figure, trajectory_figure
+from elsync.report.figures import errors_figure, forces_figure, steady_window, trajectory_figure
 
 Runs = xr.Dataset | Mapping[str, xr.Dataset]
 
@@ -35,8 +35,9 @@ def errors(ds: xr.Dataset, title: str = "", degrees: bool = False) -> Figure:
     """The coordination errors (position, velocity: follower minus its target) and the force
     over time, per DOF, of one follower (``ds.sel(follower=NAME)`` of a run of several): the
     lengths on the left axis, the angles dashed on a right axis of their own, in degrees with
-    ``degrees=True``."""
-    return errors_figure(ds, title, degrees)
+    ``degrees=True``; below the position errors, the same over the run's steady window on a
+    scale of their own (where the window is a part of the run)."""
+    return errors_figure(ds, title, degrees, steady_window(ds) if isinstance(ds, xr.Dataset) else None)
 
 
 def trajectory(runs: Runs, every: float = 10.0, t_end: float | None = None, title: str = "") -> Figure:

@@ -13,7 +13,10 @@ The follower survives anything a network delivers. A packet is dropped, and coun
 when it has the wrong size or header, comes from another sender than the one it serves, is not
 newer than the last one answered (a duplicate, reordered or replayed packet), holds a follower
 state or time that is not finite, or that the controller refuses (a state far outside any it can
-handle, a leader measurement missing for longer than ``max_dropouts``). A missing (NaN) leader
+handle, a leader measurement missing for longer than ``max_dropouts``). A packet whose ``t`` is not
+the last answered one's plus ``1/rate`` a sample (a plant at another ``--rate``: the follower
+would integrate with the wrong step) restarts the observer from it and is counted
+(``time_mismatch``). A missing (NaN) leader
 position is a dropout: the last one is held. Missing samples up to ``MAX_CATCH_UP`` are stepped
 through with the new measurement held; a larger jump, forward or back (a restarted plant, or a
 hostile one), restarts the observer from the new measurement (*resynchronized*). The sender
@@ -119,7 +122,7 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
     except OSError as exc:
         sock.close()
         raise InputError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
-    answered, gaps, resyncs, last_seq, peer = 0, 0, 0, None, None
+    answered, gaps, resyncs, mismatched, last_seq, last_t, peer = 0, 0, 0, 0, None, None, None
     dropped = dict.fromkeys(DROPS, 0)
     last_valid = time.monotonic()
     try:
@@ -145,7 +148,7 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
                 if time.monotonic() - last_valid < MAX_CATCH_UP / rate:
                     dropped["sender"] += 1
                     continue
-                peer, last_seq = None, None  # the one served is gone: serve this one, from scratch
+                peer, last_seq, last_t = None, None, None  # the one served is gone: serve this one, from scratch
                 follower.reset()
             if seq == STOP:
                 if peer is not None:
@@ -160,10 +163,15 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
                 dropped["non_finite"] += 1
                 continue
             y, x, xdot = values[0:3], values[3:6], values[6:9]  # a NaN leader position is a dropout
+            # (its t against the last one's at --rate: within a thousandth of a sample, and t's rounding)
+            off_rate = last_t is not None and abs(t - last_t - (seq - last_seq) / rate) > 1e-3 / rate + 4 * np.spacing(
+                abs(t))  # fmt: skip
+            near = last_seq is not None and 0 <= seq - last_seq - 1 <= MAX_CATCH_UP
             try:
-                if last_seq is not None and not 0 <= seq - last_seq - 1 <= MAX_CATCH_UP:
+                if last_seq is not None and (off_rate or not near):
                     follower.reset()  # a jump: start over from this measurement, do not step through it
                     resyncs += 1
+                    mismatched += off_rate and near  # (a jump of the sequence is a restart, not a rate)
                 elif last_seq is not None:
                     for missing in range(last_seq + 1, seq):  # lost measurements: hold the new ones
                         follower.step(missing / rate, y, x, xdot)
@@ -172,13 +180,14 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
             except ElsyncError:
                 dropped["rejected"] += 1
                 follower.reset()  # the catch-up may have moved its state: start over from the next one
-                last_seq = seq
+                last_seq, last_t = seq, None
                 continue
             sock.sendto(tau_packet(seq, tau), addr)
-            answered, last_seq, peer, last_valid = answered + 1, seq, addr, time.monotonic()
+            answered, last_seq, last_t, peer, last_valid = answered + 1, seq, t, addr, time.monotonic()
     finally:
         sock.close()
-    return {"answered": answered, "measurement_gaps": gaps, "resynchronized": resyncs, "dropped": dropped}
+    return {"answered": answered, "measurement_gaps": gaps, "resynchronized": resyncs, "time_mismatch": mismatched,
+            "dropped": dropped}  # fmt: skip
 
 
 def run_plant(scenario: str, scheme: str, follower: tuple[str, int], seconds: float, rate: float,

@@ -158,3 +158,29 @@ def test_check_says_where_a_plant_of_your_own_breaks_the_theorems_assumptions(on
     said = " ".join(entry.output.split())
     assert entry.exit_code == 1 and "followers.0.control_model nocoriolis:make: the theorems' assumptions on 20 " \
            "states: FAIL: P2 skew" in said, said  # fmt: skip
+
+
+def test_a_nan_in_a_plant_fails_its_properties_and_a_bad_envelope_is_refused():
+    """check_properties compared NaN with its worst so far and kept the number: a plant whose D
+    is NaN passed Assumption 1 (and one whose C is NaN P2 and the Coriolis vector); an envelope
+    with a NaN bound sampled NaN states, one with x_high < x_low failed in numpy."""
+    import casadi as ca
+
+    from elsync.plants import ELPlant, Envelope, check_properties
+
+    def plant(**kw):
+        return ELPlant.from_expressions("toy", 2, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.zeros(2, 2), **kw)
+
+    assert all(r.holds for r in check_properties(plant(), samples=5).results if r.applies)
+    bad = {r.name: r for r in check_properties(plant(D=lambda q, qd: ca.SX.eye(2) * np.nan), samples=5).results}
+    assert not bad["Assumption 1"].holds and np.isnan(bad["Assumption 1"].value)
+    bad = {r.name: r for r in check_properties(ELPlant.from_expressions(
+        "toy", 2, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.eye(2) * (q[0] + np.nan)), samples=5).results}
+    assert not bad["P2 skew"].holds and not bad["Coriolis vector"].holds
+    for envelope, said in ((Envelope((0.0, np.nan), (1.0, 1.0), (1.0, 1.0)), "envelope.x_low must be 2 finite"),
+                           (Envelope((0.0, 0.0), (1.0, -1.0), (1.0, 1.0)), "envelope.x_high must be ≥ x_low"),
+                           (Envelope((0.0,), (1.0,), (1.0,)), "envelope.x_low must be 2 finite numbers, one per DOF"),
+                           (Envelope((0.0, 0.0), (1.0, 1.0), (1.0, -1.0)), "envelope.xdot_max must be ≥ 0"),
+                           ((0, 1), "envelope must be an elsync.plants.Envelope, got a tuple")):
+        with pytest.raises(InputError, match=re.escape(said)):
+            plant(envelope=envelope)

@@ -128,7 +128,8 @@ def test_the_errors_figure_draws_angles_on_their_own_axis_in_degrees_if_asked(sh
     psi = (per_dof(ds, "follower_position") - per_dof(ds, "coordination_target")).sel(dof="psi").values
     np.testing.assert_allclose(twin.get_lines()[0].get_ydata(), np.degrees(psi), rtol=1e-15)
     radians = elsync.plot.errors(ds)
-    assert [a.get_ylabel() for a in radians.axes if "dashed" in a.get_ylabel()][1] == "ψ (dashed) [rad/s]"
+    assert [a.get_ylabel() for a in radians.axes if "dashed" in a.get_ylabel()][1:3] == ["ψ (dashed) [rad]",
+                                                                                          "ψ (dashed) [rad/s]"]
 
 
 def test_a_scheme_s_state_kinds_are_checked_when_it_is_registered():

@@ -46,6 +46,26 @@ class Envelope:
         return x, xdot
 
 
+def _check_envelope(envelope: Envelope, n: int) -> None:
+    """The envelope's boxes as the properties' sampling needs them (a NaN bound sampled NaN
+    states, on which every property "held"; x_high below x_low, numpy's "low > high")."""
+    if not isinstance(envelope, Envelope):
+        raise InputError(f"envelope must be an elsync.plants.Envelope, got a {type(envelope).__name__}")
+    for field in ("x_low", "x_high", "xdot_max"):
+        try:
+            value = np.asarray(getattr(envelope, field), dtype=float)
+        except (TypeError, ValueError):
+            value = np.array(np.nan)
+        if value.shape != (n,) or not np.all(np.isfinite(value)):
+            raise InputError(f"envelope.{field} must be {n} finite numbers, one per DOF, "
+                             f"got {getattr(envelope, field)!r}")  # fmt: skip
+    if np.any(np.asarray(envelope.x_high, float) < np.asarray(envelope.x_low, float)):
+        raise InputError(f"envelope.x_high must be ≥ x_low in every DOF, got x_low = {envelope.x_low!r}, "
+                         f"x_high = {envelope.x_high!r}")  # fmt: skip
+    if np.any(np.asarray(envelope.xdot_max, float) < 0):
+        raise InputError(f"envelope.xdot_max must be ≥ 0 in every DOF, got {envelope.xdot_max!r}")
+
+
 @dataclass(frozen=True)
 class SignalInfo:
     """Names and units of a plant's degrees of freedom; ``pose_names``, ``pose_units``: the
@@ -122,6 +142,7 @@ class ELPlant:
                 raise InputError(f"{label} must return shape {want}, got {fun.size_out(0)}")
         if len(signals.dof_names) != self.n:
             raise InputError(f"signals.dof_names must name {self.n} DOFs")
+        _check_envelope(envelope, self.n)
         # pragma: no mutate end
         self._M, self._C, self._D, self._g, self._J = M, C, D, g, J
         self.christoffel = christoffel

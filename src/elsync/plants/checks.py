@@ -112,17 +112,19 @@ def check_properties(
             ("p3", np.abs(p3).max()),
         ):
             val = val / scale
-            if val > worst[key][0]:
+            # (a NaN is the worst there is: compared, it lost to every number, and a plant with a
+            # NaN D passed Assumption 1)
+            if not val <= worst[key][0] and not np.isnan(worst[key][0]):
                 worst[key] = (val, i)
-        eig = np.linalg.eigvalsh(0.5 * (Mx + Mx.T))
-        if eig[0] < lam_min:
+        eig = np.linalg.eigvalsh(0.5 * (Mx + Mx.T)) if np.all(np.isfinite(Mx)) else np.array([np.nan])
+        if not eig[0] >= lam_min and not np.isnan(lam_min):
             lam_min, lam_at = eig[0], i
         lam_max = max(lam_max, eig[-1])
-        ekd = np.linalg.eigvalsh(dsym)[0]
-        if ekd < kd[0]:
+        ekd = np.linalg.eigvalsh(dsym)[0] if np.all(np.isfinite(dsym)) else np.nan
+        if not ekd >= kd[0] and not np.isnan(kd[0]):
             kd = (ekd, i)
         speed = np.linalg.norm(xds[i])
-        if speed > 0:
+        if speed > 0 and np.all(np.isfinite(Cx)):
             cm = max(cm, np.linalg.norm(Cx, 2) / speed)
 
     def at(i: int) -> tuple[tuple[float, ...], tuple[float, ...]]:

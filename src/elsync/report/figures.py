@@ -63,15 +63,18 @@ def leader_figure(ds: xr.Dataset, path: str | Path) -> Path:
     return save_figure(fig, path)
 
 
-def run_figure(ds: xr.Dataset, path: str | Path, title: str = "", degrees: bool = False) -> Path:
+def run_figure(ds: xr.Dataset, path: str | Path, title: str = "", degrees: bool = False,
+               window: tuple[float, float] | None = None) -> Path:  # fmt: skip
     """:func:`errors_figure` written to ``path`` (PNG and SVG)."""
-    return save_figure(errors_figure(ds, title, degrees), path)
+    return save_figure(errors_figure(ds, title, degrees, window), path)
 
 
-def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
+def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False, window: tuple[float, float] | None = None):
     """Coordination errors (position, velocity) and the commanded force of one run (of one
     follower: ``ds.sel(follower=NAME)`` of a run of several), per DOF: lengths on the left axis,
-    angles (and moments) dashed on a right axis of their own unit, in degrees if ``degrees``."""
+    angles (and moments) dashed on a right axis of their own unit, in degrees if ``degrees``;
+    the position errors again over the steady ``window`` (the run's scenario's: :func:`steady_window`)
+    where it is a part of the run, on their own scale."""
     if not isinstance(ds, xr.Dataset):
         raise InputError(f"errors: draws one run (a dataset of elsync.run), got a {type(ds).__name__}; for several "
                          "runs side by side, elsync.plot.trajectory or forces")  # fmt: skip
@@ -80,8 +83,12 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
                          f"({', '.join(map(str, ds.follower.values))}); draw one, ds.sel(follower=NAME)")  # fmt: skip
     _runs(ds)  # (a coordination run, two samples at least)
     angle = orientation_error_angle(ds) if "joint" in ds.dims else None  # (a 6-DOF arm: the rotation angle)
-    fig = new_figure(figsize=(9, 8 if angle is None else 10))
-    axes = fig.subplots(3 if angle is None else 4, 1, sharex=True)
+    window = _part_of(ds, window)
+    fig = new_figure(figsize=(9, 8 + 2 * (angle is not None) + 2 * (window is not None)))
+    axes = list(fig.subplots(3 + (angle is not None) + (window is not None), 1))
+    zoom = axes.pop(1) if window is not None else None
+    for ax in axes[1:]:  # (the steady window's panel its own time axis)
+        ax.sharex(axes[0])
     velocity, tau = (per_dof(ds, k) for k in ("follower_velocity", "tau"))
     e = error(ds)
     ev = velocity - per_dof(ds, "coordination_target_velocity")
@@ -89,9 +96,11 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
     force = "τ, body frame" if ship else "τ, joints"
     tau_units = tau.attrs.get("dof_units") or (tau.attrs.get("units", ""),) * tau.shape[-1]
     angle_axes = []
-    for ax, da, units, what in ((axes[0], e, e.attrs["dof_units"], "position error"),
-                                (axes[1], ev, velocity.attrs["dof_units"], "velocity error"),
-                                (axes[2], tau, tau_units, force)):  # fmt: skip
+    panels = [(axes[0], e, e.attrs["dof_units"], "position error"),
+              (axes[1], ev, velocity.attrs["dof_units"], "velocity error"), (axes[2], tau, tau_units, force)]
+    if zoom is not None:  # the steady error, on its own scale (the transient's hid it: the paper's figures split it)
+        panels.insert(1, (zoom, e.sel(time=slice(*window)), e.attrs["dof_units"], "position error"))
+    for ax, da, units, what in panels:
         dim = da.dims[-1]  # dof, or an arm's joints for τ
         names, twin = list(da[dim].values), None
         for i, (dof, unit) in enumerate(zip(names, units, strict=True)):
@@ -100,7 +109,7 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
                 twin = ax.twinx()
             scale, shown = in_degrees(unit) if degrees else (1.0, unit)
             color = COLORS.get(dof) if ship else f"C{i}"  # an arm's: the default cycle
-            (twin if angular else ax).plot(ds.time, scale * da.sel({dim: dof}), color=color, lw=1,
+            (twin if angular else ax).plot(da.time, scale * da.sel({dim: dof}), color=color, lw=1,
                                            ls="--" if angular else "-", label=LABELS.get(dof, dof))  # fmt: skip
         first = [n for n, u in zip(names, units, strict=True) if u == units[0]]
         host = in_degrees(units[0])[1] if degrees else units[0]  # (a plant of angles only: its host in degrees too)
@@ -113,6 +122,10 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
             align_zeros(ax, twin)
         angle_axes.append(twin)
         ax.grid(alpha=0.3)
+    if zoom is not None:
+        axes[0].axvspan(*window, color="0.94", zorder=0, lw=0)  # (where the panel below is)
+        zoom.set_xlim(*window)
+        zoom.set_title(f"over the steady window, {window[0]:g}–{window[1]:g} s", fontsize=9, loc="left")
     angles = angle_axes[0].get_lines() if angle_axes[0] else []
     handles = axes[0].get_lines() + angles
     # (the legend off the lengths and the dashed angles alike: the twin's in its host's coordinates,
@@ -132,6 +145,26 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False):
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(title)
     return fig
+
+
+def steady_window(ds: xr.Dataset) -> tuple[float, float] | None:
+    """The steady window of the scenario a run was made from (None: a dataset without it)."""
+    if not all(k in ds.attrs for k in ("scenario", "scheme", "seed")):
+        return None
+    from elsync.analysis.metrics import run_scenario
+
+    return run_scenario(ds, "errors").window
+
+
+def _part_of(ds: xr.Dataset, window: tuple[float, float] | None) -> tuple[float, float] | None:
+    """``window`` where it is a part of the run, not all of it (None: not given, or one that
+    opens within a tenth of the run's start, or holds fewer than two samples)."""
+    if window is None:
+        return None
+    lo, hi = (float(v) for v in window)
+    t0, t1 = float(ds.time[0]), float(ds.time[-1])
+    inside = int(((ds.time >= lo) & (ds.time <= hi)).sum())
+    return (lo, min(hi, t1)) if lo > t0 + 0.1 * (t1 - t0) and inside > 1 else None
 
 
 def in_degrees(unit: str) -> tuple[float, str]:

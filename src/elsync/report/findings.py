@@ -77,7 +77,7 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
 
 def section_html(answer: dict, figure: Path | None, img: Callable[[Path], str]) -> str:
     """The report's section: the protocol, each finding's rule and share, and the figure."""
-    rows = []
+    rows, window = [], answer.get("window_sensitivity") or {}  # (findings.json of an earlier elsync: none)
     for scenario, f in answer["findings"].items():
         lo, hi = f["interval95"]
         share = (f"{100 * f['fraction']:.0f} % ({f['holds']} of {f['pairs']} matched pairs; 95 %: "
@@ -89,9 +89,10 @@ def section_html(answer: dict, figure: Path | None, img: Callable[[Path], str]) 
                                for name, by in answer.get("threshold_sensitivity", {}).items()
                                for value, shares in by.items() if shares.get(scenario) is not None)  # fmt: skip
         rec = " <i>[reconstructed: the paper's sentence is cut off]</i>" if f["reconstructed"] else ""
+        late = window.get("shares", {}).get(scenario)
         rows.append(f"<tr><th>{scenario}</th><td>“{html.escape(f['statement'])}”{rec}</td>"
                     f"<td>{html.escape(f['rule'])}</td><td>{share}</td><td>{f['not_applicable']}</td><td>{top}</td>"
-                    f"<td>{thresholds}</td></tr>")
+                    f"<td>{thresholds}</td><td>{'—' if late is None else f'{100 * late:.0f} %'}</td></tr>")
     figure_html = img(figure) if figure is not None else ""
     if (h := answer.get("headline")) is not None:
         shipped = ("paper/nominal's gains are this pair's." if h.get("shipped") else
@@ -111,12 +112,40 @@ def section_html(answer: dict, figure: Path | None, img: Callable[[Path], str]) 
 {answer['refused_draws']}), the dynamic ones likewise (the family's shape), then all five times one common
 scale found by Brent's method for the protocol ({html.escape(answer['protocol_text'])}; {answer['matched']} pairs
 matched); each finding
-judged on every pair by its rule, {answer['seeds']} seeds for the random cases; the gains drawn about
+judged on every pair by its rule, {answer['seeds']} seeds for the random cases{_over(answer.get("window"))};
+the gains drawn about
 paper/theorem4's (a gains file of <code>elsync paper</code> does not move them). Sensitivity: |Spearman ρ| of the
 verdict with each gain factor.</p>
 <table><tr><th>case</th><th>the paper</th><th>rule</th><th>holds on</th><th>not applicable</th>
-<th>turns on (|ρ| above its 95 % noise level)</th><th>share with one threshold moved</th></tr>{''.join(rows)}</table>
+<th>turns on (|ρ| above its 95 % noise level)</th><th>share with one threshold moved</th>
+<th>share with the window's second half</th></tr>{''.join(rows)}</table>
+{_window_note(window, answer.get("window"))}
 {figure_html}"""
+
+
+def _over(span: list[float] | None) -> str:
+    if span is None:
+        return ""
+    return f", every run (the match's too) measured over the steady window {span[0]:g}–{span[1]:g} s"
+
+
+def _window_note(window: dict, span: list[float] | None) -> str:
+    """What the last column is, and how matched the pairs are over the window's second half
+    (``span``: the window the runs were measured over, None: the scenarios' own)."""
+    from elsync.scenario import load_scenario
+
+    if not window:
+        return ""
+    lo, hi = span or load_scenario("paper/nominal").window
+    spread = window.get("nominal_late_dynamic_over_kinematic")
+    matched = ("" if spread is None else
+               f" Matched over the whole window, the pairs' nominal regions over its second half are dynamic over "
+               f"kinematic × {spread['median']:.3g} (median; 5–95 %: {spread['p05']:.3g}–{spread['p95']:.3g}, "
+               f"{spread['pairs']} pairs): the protocol's “about the same size” there too where near 1.")  # fmt: skip
+    return (f"<p>The last column: each rule judged again with the error regions of the steady window's second half "
+            f"({lo + (hi - lo) / 2:g}–{hi:g} s, not {lo:g}–{hi:g} s), where an error still converging as the window "
+            f"opens has reached what it converges to (the report's “The steady window” does the same for the "
+            f"headline gains).{matched}</p>")
 
 
 def _explanations_html(explained: dict) -> str:

@@ -19,7 +19,7 @@ from elsync.report import robot
 from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, run_colors, save_figure
 from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
-from elsync.study.findings import HEADLINE_RULE, which_is_affected
+from elsync.study.findings import HEADLINE_RULE, which_is_affected, with_late_region
 from elsync.study.paper import (
     BASELINES,
     CASES,
@@ -255,7 +255,7 @@ def _window_html(summary: pd.DataFrame, overrides: dict | None = None) -> str:
     half's: where an error still converges as the window opens, its region is the tail of the
     transient (its first instant), not what it converges to."""
     region, late = "coordination_error_region", "coordination_error_region_late"
-    swapped = pd.concat([summary[summary.metric != region], summary[summary.metric == late].assign(metric=region)])
+    swapped = with_late_region(summary)
     verdicts = {c["case"].scenario: c["agrees"] for c in comparison(summary)}
     verdicts_late = {c["case"].scenario: c["agrees"] for c in comparison(swapped)}
     rows, windows = [], set()

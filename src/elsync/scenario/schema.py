@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from functools import cache
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import ConfigDict, Field, PrivateAttr, StrictBool, ValidationError, create_model, model_validator
@@ -226,10 +226,35 @@ def scheme_table(scheme: schemes.Scheme) -> type[Model]:
         for k in scheme.scalar_gains:
             default = scheme.scalar_defaults.get(k, ...)
             fields[k] = (Annotated[Finite, Field(gt=0)], default)
-        gains = create_model(f"{scheme.name}_gains", __base__=Model, __doc__=type(scheme).__doc__, **fields)
-        cached = _TABLES[scheme.name] = (scheme, create_model(f"{scheme.name}_table", __base__=Model,
+        gains = create_model(f"{scheme.name}_gains", __base__=_Gains, __doc__=type(scheme).__doc__, **fields)
+        cached = _TABLES[scheme.name] = (scheme, create_model(f"{scheme.name}_table", __base__=_Table,
                                                                gains=(gains, ...)))  # fmt: skip
+        gains._scheme = cached[1]._scheme = scheme.name
     return cached[1]
+
+
+class _Table(Model):
+    """A ``[schemes.NAME]`` table; its class is built at run time (:func:`scheme_table`), so
+    pickle, which finds a class by its module and name, is given the scheme's name and the
+    numbers instead (a Scenario could not go to another process, nor a Dask worker)."""
+
+    _scheme: ClassVar[str] = ""
+
+    def __reduce__(self):
+        return _table_of, (self._scheme, self.model_dump())
+
+
+class _Gains(_Table):
+    def __reduce__(self):
+        return _gains_of, (self._scheme, self.model_dump())
+
+
+def _table_of(name: str, data: dict) -> Model:
+    return scheme_table(schemes.get(name)).model_validate(data)
+
+
+def _gains_of(name: str, data: dict) -> Model:
+    return _table_of(name, {"gains": data}).gains
 
 
 _TABLES: dict[str, tuple[schemes.Scheme, type[Model]]] = {}  # name → (the scheme object, its table)

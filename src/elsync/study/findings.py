@@ -210,6 +210,15 @@ def _saturation(vals, summary, over, th):
                    f"(dynamic) of nominal; {peaks}")  # fmt: skip
 
 
+def with_late_region(summary: pd.DataFrame) -> pd.DataFrame:
+    """``summary`` with the error region of the steady window's second half in the region's
+    place: the rules judged on what an error converges to where the window opens on the tail of
+    a transient (the settling band stays the whole window's)."""
+    late = REGION + "_late"
+    return pd.concat([summary[summary.metric != REGION], summary[summary.metric == late].assign(metric=REGION)],
+                     ignore_index=True)  # fmt: skip
+
+
 _JUDGES = {"paper/nominal": _nominal, "paper/model-error": _model_error, "paper/current": _current,
            "paper/force": _force, "paper/noise": _noise, "paper/saturation": _saturation}  # fmt: skip
 

@@ -17,6 +17,7 @@ import pandas as pd
 from elsync._files import read_record, write_json
 from elsync._processes import helper_pool
 from elsync.analysis.metrics import PER_DOF, SCALAR, run_metrics, settling_at
+from elsync.errors import InputError, SimulationDiverged
 from elsync.scenario import load_scenario
 from elsync.study import robot
 from elsync.study.findings import evaluate, headline
@@ -172,8 +173,23 @@ def match_regions(
     Theorem 4 were found for it; the others come from ``elsync tune --objective protocol``)."""
     from scipy.optimize import brentq
 
+    from elsync import schemes
+
+    dynamic = schemes.get("dynamic")
+    gains = (*dynamic.matrix_gains, *dynamic.scalar_gains)
+    if parameter not in {f"schemes.dynamic.gains.{g}" for g in gains}:  # (another key changed no dynamic run)
+        raise InputError(f"--parameter must be one of the dynamic scheme's gains, schemes.dynamic.gains.NAME with "
+                         f"NAME one of {', '.join(gains)}; got {parameter!r}")  # fmt: skip
     target = nominal_region("kinematic", scenario)
-    value = brentq(lambda v: nominal_region("dynamic", scenario, {parameter: v}) - target, *bracket, xtol=xtol)
+
+    def miss(v: float) -> float:
+        try:
+            return nominal_region("dynamic", scenario, {parameter: v}) - target
+        except SimulationDiverged as exc:  # (which of Brent's runs: the gain it tried)
+            exc.args = (f"the dynamic run with {parameter} = {v:.6g}: {exc}",)
+            raise
+
+    value = brentq(miss, *bracket, xtol=xtol)
     return {"parameter": parameter, "value": value, "kinematic_region": target,
             "dynamic_region": nominal_region("dynamic", scenario, {parameter: value})}  # fmt: skip
 
