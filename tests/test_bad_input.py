@@ -152,6 +152,7 @@ CLI = [
      "lam, Kp, Kd"),
     ("animate-fps-inf", ["animate", "{runfolder}", "--fps", "inf"], 2, "--fps"),
     ("check-samples-huge", ["check", "paper/nominal", "--samples", "100000000"], 2, "--samples"),
+    ("check-samples-1", ["check", "paper/nominal", "--samples", "1"], 2, "--samples"),  # (said without its name)
     ("paper-schemes-empty", ["paper", "--out", "{tmp}/p", "--schemes", ""], 2, "--schemes expects"),
     ("gains-extra-table", ["run", "paper/nominal", "--gains", "{gains_extra_toml}", "--out", "{tmp}/r"], 2,
      "only [schemes.<scheme>.gains] tables belong here"),
@@ -341,6 +342,10 @@ API = [
      "check_properties: tol must be a finite number ≥ 0, got nan"),
     ("scenario-built-directly", lambda: elsync.Scenario(t_end="x"),
      "scenario field 't_end': must be a number, got the string 'x'"),
+    ("metrics-of-a-number-scenario", lambda: elsync.metrics(_short_run().assign_attrs(scenario=5)),
+     "metrics: the dataset's scenario attribute is not a scenario's TOML, as elsync.run writes it: 5"),
+    ("metrics-of-a-broken-scenario", lambda: elsync.metrics(_short_run().assign_attrs(scenario="t_end = [")),
+     "metrics: the dataset's scenario attribute is not a scenario's TOML"),
     ("animation-one-frame", lambda: elsync.plot.animation(_short_run(), frames=np.int64(1)),
      "frames must be a whole number of instants, 2 or more (got "),
 ]  # fmt: skip

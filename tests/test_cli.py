@@ -135,7 +135,8 @@ def test_scenarios_and_leader_commands(tmp_path):
     from elsync.scenario import packaged_scenarios
 
     words = " ".join(res.output.split())  # (wrapped in its column: the words, in order)
-    assert " ".join(packaged_scenarios()["paper/noise"].split()) in words  # (whole, not cut at 100 characters)
+    longest = max(packaged_scenarios().values(), key=len)  # (whole: they were cut at 100 characters)
+    assert len(longest) > 150 and " ".join(longest.split()) in words
     res = runner.invoke(app, ["leader", "--out", str(tmp_path), "--set", "t_end=10"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "leader" / "result.nc").exists() and (tmp_path / "leader" / "leader.png").exists()

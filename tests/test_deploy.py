@@ -1,8 +1,10 @@
 """The deployable follower: its step against the simulation, dropouts, bad input, and the
 generated C against the Python step."""
 
+import ast
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -123,10 +125,26 @@ def test_generated_c_holds_a_missing_leader_and_says_what_is_wrong(recorded, tmp
     good = [line(*r) for r in rows[:3]]
     for bad, said in (("1 2 3", "line 3: expected 10 numbers (t, y_leader[3], y_follower[3], xdot[3]), got 3"),
                       (good[-1] + " x", "got 10 and text"),
-                      (line(rows[2][0], rows[2][1], [np.nan] * 3, rows[2][3]), "measurements are not finite")):
+                      (line(rows[2][0], rows[2][1], [np.nan] * 3, rows[2][3]), "measurements are not finite"),
+                      (line(rows[1][0], *rows[2][1:]), f"line 3: t = {rows[1][0]:.17g}, expected t = "),  # (repeated)
+                      (line(np.nan, *rows[2][1:]), "line 3: t = nan, expected t = ")):
         res = subprocess.run([str(tmp_path / "follower")], input="\n".join([*good[:2], bad]), capture_output=True,
                              text=True)  # fmt: skip
         assert res.returncode == 2 and said in res.stderr and len(res.stdout.splitlines()) == 2, res.stderr
+
+
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")
+def test_generated_c_holds_as_many_dropouts_as_its_follower(recorded, tmp_path):
+    scheme, _, rows = recorded
+    codegen(Follower("paper/nominal", scheme, max_dropouts=2**40), tmp_path / "many")  # (an int's %d: no build)
+    subprocess.run(["make", "-C", str(tmp_path / "many"), "CFLAGS=-O1 -Wall -Werror"], check=True, capture_output=True)
+    codegen(Follower("paper/nominal", scheme, max_dropouts=2), tmp_path)
+    subprocess.run(["make", "-C", str(tmp_path), "CFLAGS=-O1 -Wall -Werror"], check=True, capture_output=True)
+    lines = [" ".join(f"{v:.17g}" for v in (t, *([np.nan] * 3 if k else ym), *yf, *xd))
+             for k, (t, ym, yf, xd) in enumerate(rows[:5])]  # fmt: skip
+    res = subprocess.run([str(tmp_path / "follower")], input="\n".join(lines), capture_output=True, text=True)
+    assert res.returncode == 2 and len(res.stdout.splitlines()) == 3  # (the first, then two held)
+    assert "line 4: the leader measurement is missing for more than 2 samples" in res.stderr
 
 
 def test_a_follower_pickles_and_continues_exactly(recorded):
@@ -141,8 +159,16 @@ def test_a_follower_pickles_and_continues_exactly(recorded):
     g = pickle.loads(pickle.dumps(f))
     for sc in (g.scenario, pickle.loads(pickle.dumps(f.scenario))):
         assert sc.name == f.scenario.name and float(sc.gains(scheme)["Kp"][0, 0]) == 2.0
+    saved = pickle.dumps(f)
     np.testing.assert_array_equal([g.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[50:60]],
                                   [f.step(float(t), ym, yf, xd) for t, ym, yf, xd in rows[50:60]])  # fmt: skip
+    # and in a fresh interpreter, where the scenario's gains-table classes do not exist yet
+    samples = [(float(t), ym.tolist(), yf.tolist(), xd.tolist()) for t, ym, yf, xd in rows[50:53]]
+    code = ("import pickle, sys\nf = pickle.loads(sys.stdin.buffer.read())\n"
+            f"print(repr([f.step(*s).tolist() for s in {samples!r}]))")  # fmt: skip
+    fresh = subprocess.run([sys.executable, "-c", code], input=saved, capture_output=True, check=True)
+    again = pickle.loads(saved)
+    assert ast.literal_eval(fresh.stdout.decode()) == [again.step(*sample).tolist() for sample in samples]
 
 
 def test_restore_refuses_a_ragged_state_in_a_sentence():
@@ -151,6 +177,12 @@ def test_restore_refuses_a_ragged_state_in_a_sentence():
     state = f.state()
     with pytest.raises(InputError, match=r"state\['observer'\] must be \d+ numbers or None"):
         f.restore({**state, "observer": [[1.0, 2.0], [3.0]]})
+    with pytest.raises(InputError, match="a state of another controller"):  # (numpy: "truth value ... ambiguous")
+        f.restore({**state, "controller": np.array([1, 2])})
+    with pytest.raises(InputError, match="must both be set or both None"):  # (one state() never gives)
+        f.restore({**state, "last_y": None})
+    with pytest.raises(InputError, match="must be 0 and None before a first step"):
+        f.restore({**state, "observer": None, "last_y": None, "dropouts": 1})
 
 
 def test_an_arm_at_a_singular_joint_state_is_refused():

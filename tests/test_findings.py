@@ -13,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from elsync.cli import app
+from elsync.errors import InputError
 from elsync.findings import Pair, findings, wilson
 from elsync.study.findings import RULES, evaluate
 from tests.conftest import shared
@@ -123,6 +124,11 @@ def test_saturation_rule_applies_only_where_both_nominal_forces_exceed_the_limit
     del ratios[("paper/saturation", "dynamic", t)]  # a run missing: not judged, never "holds"
     assert _verdicts(_summary(ratios, {"kinematic": 5.0, "dynamic": 1.2}))["paper/saturation"] is None
     assert next(r for r in RULES if r.scenario == "paper/saturation").reconstructed
+    # a nominal run settled at its first instant (a window from t = 0): no ratio (t / 0 raised)
+    zero = _summary({("paper/saturation", "kinematic", t): 3.0, ("paper/saturation", "dynamic", t): 2.0},
+                    {"kinematic": 5.0, "dynamic": 1.2})  # fmt: skip
+    zero.loc[(zero.scenario == "paper/nominal") & (zero.metric == t), "median"] = 0.0
+    assert _verdicts(zero)["paper/saturation"] is None
 
 
 def test_wilson_interval_against_textbook_values():
@@ -273,7 +279,22 @@ def test_a_window_of_its_own_measures_every_run_and_the_match_over_it(tmp_path):
                    and r["scheme"] == scheme]  # fmt: skip
         assert min(abs(r / matched[f"{scheme}_region"].iloc[0] - 1) for r in regions) < 1e-9, scheme
     res = runner.invoke(app, ["findings", "--out", str(out), "--samples", "2", "--seeds", "1"])
-    assert res.exit_code == 2 and "holds the findings of another steady window ([60.0, 100.0])" in res.output
+    assert res.exit_code == 2 and "holds the findings of another steady window (60–100 s)" in res.output
+
+
+def test_the_scenarios_own_window_is_no_window_and_the_study_refuses_another(tmp_path):
+    """--window 20,100 is the scenarios' own: a folder made without --window is not refused (it
+    goes on to the scheduler, which does not answer); elsync paper --findings refuses a folder
+    measured over another window, whose shares would stand beside verdicts of its own window."""
+    from elsync.job import _earlier_findings
+
+    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}}))
+    res = runner.invoke(app, ["findings", "--out", str(tmp_path), "--window", "20,100", "--samples", "1",
+                              "--scheduler", "tcp://127.0.0.1:9"])  # fmt: skip
+    assert res.exit_code == 2 and "no Dask scheduler answered" in res.output, res.output
+    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}, "window": [60, 100]}))
+    with pytest.raises(InputError, match="measured its runs over the steady window 60–100 s"):
+        _earlier_findings(tmp_path)
 
 
 def test_a_folder_of_another_protocol_is_refused_before_any_work(tmp_path):

@@ -308,6 +308,8 @@ def test_the_deployed_follower_and_its_c_take_the_quaternion_pose(tmp_path):
     assert f.sizes == (7, 6, 6)
     with pytest.raises(InputError, match="y_leader must be a vector of length 7"):
         f.step(0.0, np.zeros(6), np.zeros(6), np.zeros(6))
+    with pytest.raises(InputError, match=r"y_leader's orientation \[0.0, 0.0, 0.0, 0.0\] is no rotation"):
+        f.step(0.0, [0.5, 0.0, 0.5, 0.0, 0.0, 0.0, 0.0], np.zeros(6), np.zeros(6))  # (blamed on the state)
     y, q = per_dof(ds, "leader_position_measured").values, ds.follower_joints.values
     arm = make_plant(load_scenario("robot/puma-wrist-turn").follower.plant)
     rows = []

@@ -62,17 +62,25 @@ def test_protocol_tune_per_dof_keeps_the_conditions_and_writes_diagonal_gains(tm
 
 
 def test_candidates_failing_the_conditions_rank_between_feasible_and_diverging():
-    """Feasibility first: a gain set that breaks (41) and Q3 scores 10 + ln(1 + violation)
-    whatever its objective, and says which conditions failed."""
-    from elsync.analysis.tuning import Weights, _measures, evaluate
+    """Feasibility first: a gain set that breaks (41) and Q3 scores INFEASIBLE + ln(1 +
+    violation) whatever its objective or the weights, and says which conditions failed; one that
+    passes, weighted heavily, still ranks before it (with 10 + ln(…), weights summing over 10
+    ranked the failing set first: tune kept it and said nothing passed)."""
+    import numpy as np
+
+    from elsync.analysis.tuning import DIVERGED, INFEASIBLE, Weights, _measures, evaluate
     from elsync.scenario import load_scenario
 
     sc = load_scenario("paper/theorem4")
     ref = _measures(sc, "dynamic")
     first = {"L1": 2.0, "L2": 2.0, "lam": 0.311, "Kp": 2.0, "Kd": 2.0}  # the first protocol's gains
-    j, info = evaluate(sc, "dynamic", first, ref, Weights())
-    assert 10 < j < 100 and "(41) L2_m > (L1_M)²" in info["fails"] and "Q3" in info["fails"]
+    heavy = Weights(region=20.0, estimation=5.0, effort=5.0)
+    j, info = evaluate(sc, "dynamic", first, ref, heavy)
+    assert INFEASIBLE < j < DIVERGED and "(41) L2_m > (L1_M)²" in info["fails"] and "Q3" in info["fails"]
     assert info["region"] < 0.1  # a good objective does not rescue it
+    shipped = {k: np.diag(v).tolist() for k, v in sc.gains("dynamic").items()}  # (they pass Theorem 4)
+    passing, info = evaluate(sc, "dynamic", shipped, ref, heavy)
+    assert "fails" not in info and 10 < passing < j
 
 
 def test_tune_that_finds_nothing_feasible_says_so_and_keeps_the_closest(tmp_path):

@@ -181,16 +181,31 @@ def test_a_missing_leader_position_is_held_and_a_jump_back_resynchronizes(server
     assert result["resynchronized"] == 2 and result["dropped"]["non_finite"] == 0
 
 
-def test_a_plant_at_another_rate_is_counted_not_integrated_with_the_wrong_step(server):
+def test_a_plant_at_another_rate_is_counted_and_a_clock_s_jitter_is_not(server):
     """Packets whose t advances by 1/50 s a sample to a follower at --rate 100: it stepped its
-    observer by 0.01 s each without a word; now each restarts it and is counted."""
+    observer by 0.01 s each without a word; now each is counted (and said at the end). A plant
+    stamping Unix time with a millisecond of jitter, three packets lost on the way, is not."""
+    state = [0.0, 0.0, 0.0, -1.5, 1.0, -0.04, 0.2, 0.0, 0.0]
     assert server.valid() is not None
     for _ in range(3):
         server.seq += 1
-        server.send(measurement_packet(server.seq, server.seq / 50.0, [0.0, 0.0, 0.0, -1.5, 1.0, -0.04, 0.2, 0, 0]))
-        assert TAU.unpack(server.sock.recv(1024))[2] == server.seq  # (still answered, from a restarted observer)
+        server.send(measurement_packet(server.seq, server.seq / 50.0, state))
+        assert TAU.unpack(server.sock.recv(1024))[2] == server.seq  # (still answered)
+    jitter = np.random.default_rng(0).uniform(-1e-3, 1e-3, 12)
+    for k, dt in enumerate(jitter):
+        server.seq += 4 if k == 6 else 1  # (three lost: stepped through)
+        server.send(measurement_packet(server.seq, 1.7e9 + server.seq / 100.0 + dt, state))
+        assert TAU.unpack(server.sock.recv(1024))[2] == server.seq
     result = server.stop()
-    assert result["time_mismatch"] == 3 and result["resynchronized"] == 3
+    assert result["time_mismatch"] == 3 + 1  # (the three at 50 Hz, and the jump from them to Unix time)
+    assert result["resynchronized"] == 0 and result["measurement_gaps"] == 3
+
+
+def test_a_rate_that_does_not_divide_the_scenario_s_horizon_serves():
+    """--rate 33.333: the scenario's t_end = 100 s is no whole number of its steps, which the
+    follower refused ("t_end ... is not a whole number of steps of dt"), naming no option."""
+    done = serve_follower("paper/nominal", "kinematic", free_port(), rate=33.333, idle_timeout=0.2)
+    assert done["answered"] == 0 and done["dropped"]["size"] == 0
 
 
 def test_junk_does_not_keep_the_server_alive():

@@ -892,7 +892,7 @@ def serve_follower(
                   f"{result['resynchronized']} resynchronized; dropped: {drops}")  # fmt: skip
     if result["time_mismatch"]:
         console.print(f"[red]warning:[/red] {result['time_mismatch']} packets' t did not advance by 1/--rate "
-                      f"({1 / rate:g} s) a sample, each restarting the observer: is the plant running at another "
+                      f"({1 / rate:g} s) a sample, which the follower stepped at: is the plant running at another "
                       "--rate?", soft_wrap=True)  # fmt: skip
 
 
@@ -947,7 +947,7 @@ def check_gains(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
     scheme: Annotated[str, typer.Option(help=SCHEME_HELP)] = "kinematic",
     set_: Annotated[list[str] | None, typer.Option("--set", help="KEY=VALUE override")] = None,
-    samples: Annotated[int, typer.Option(min=1, max=100_000, help="states of the envelope to sample")] = 200,
+    samples: Annotated[int, typer.Option(min=2, max=100_000, help="states of the envelope to sample")] = 200,
     gains: Annotated[Path | None, typer.Option(help="a gains TOML (as elsync tune writes)")] = None,
 ) -> None:
     """The paper's sufficient gain conditions over the operating envelope; exit 1 if any fails.
@@ -1019,6 +1019,9 @@ def _short(v: float | list[float]) -> str:
     return "[" + ", ".join(f"{x:.4g}" for x in v) + "]" if isinstance(v, list) else f"{v:.4g}"
 
 
+_TUNE_WEIGHTS = "region=1,estimation=0.5,effort=0.5"
+
+
 @app.command()
 def tune(
     scenario: Annotated[str, typer.Argument(help="packaged name or TOML path")],
@@ -1026,7 +1029,7 @@ def tune(
     objective: Annotated[str, typer.Option(help="optimum (weighted, under the actuator limits) or protocol (the "
                                                 "kinematic scheme's nominal region at the least force)")] = "optimum",
     weights: Annotated[str, typer.Option(help="region=W,estimation=W,effort=W (protocol: effort only)")] = (
-        "region=1,estimation=0.5,effort=0.5"),
+        _TUNE_WEIGHTS),
     generations: Annotated[int, typer.Option(min=1, help="CMA-ES generations")] = 15,
     diagonal: Annotated[bool, typer.Option("--diagonal", help="one gain per DOF instead of a scalar times I")] = False,
     seed: Annotated[int, typer.Option(min=0, max=2**32 - 1, help="CMA-ES seed")] = 0,
@@ -1058,8 +1061,7 @@ def tune(
     if objective == "optimum" and not any((w.region, w.estimation, w.effort)):  # (J = 0: the start returned)
         raise InputError(f"--weights: at least one weight must be above 0, got {weights!r}")
     # (the protocol's region and angles are targets, not terms: their weights changed nothing)
-    if objective == "protocol" and (given := sorted(k for k in values if k != "effort"
-                                                    and values[k] != getattr(Weights(), k))):  # fmt: skip
+    if objective == "protocol" and weights != _TUNE_WEIGHTS and (given := sorted(k for k in values if k != "effort")):
         raise InputError(f"--weights {','.join(given)}: --objective protocol weighs the effort only (the region "
                          "is its target); give --weights effort=W")  # fmt: skip
     if out.exists() and out.is_dir():

@@ -17,7 +17,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from elsync._arrays import is_finite_real
+from elsync._arrays import is_finite_real, is_whole
 from elsync._files import write_text
 from elsync.errors import ElsyncError, InputError
 from elsync.scenario import Scenario, load_scenario
@@ -65,8 +65,9 @@ class Follower:
 
     def __init__(self, scenario: str | Path | Scenario, scheme: str | None = None, *, follower: str | None = None,
                  max_dropouts: int = 10, **overrides: Any) -> None:  # fmt: skip
-        if isinstance(max_dropouts, bool) or not isinstance(max_dropouts, int) or max_dropouts < 0:
+        if not is_whole(max_dropouts) or not 0 <= max_dropouts < 2**63:
             raise InputError(f"max_dropouts must be a non-negative integer, got {max_dropouts!r}")
+        max_dropouts = int(max_dropouts)
         self.scenario = load_scenario(scenario, keyword_overrides(overrides))
         views = self.scenario.follower_views(scheme)
         names = [v.name for v in views]
@@ -81,6 +82,7 @@ class Follower:
         # each input's length: the DOFs', but a pose of position and quaternion has 7 for an arm's 6
         self.sizes = tuple(int(self._step.size1_in(i)) for i in range(3))
         self.max_dropouts = max_dropouts
+        self._quaternion = self.sizes[0] == 7  # (the leader's pose: position and unit quaternion)
         arm = self.controller.platform.plant
         self._jacobian = None
         if self.controller.platform.arm and arm.dls.threshold <= 0:
@@ -123,6 +125,9 @@ class Follower:
         if self._t is not None and abs(t - self._t - self.dt) > 1e-3 * self.dt + 4 * np.spacing(abs(float(t))):
             raise InputError(f"step called at t = {t} s, expected t = {self._t + self.dt} s (sample time {self.dt} s)")
         y = None if y_leader is None else self._vector(y_leader, "y_leader", self.sizes[0])
+        if self._quaternion and y is not None and np.all(np.isfinite(y)) and not np.linalg.norm(y[3:]) > 1e-6:
+            raise InputError(f"y_leader's orientation {y[3:].tolist()} is no rotation: a unit quaternion (norm 1) "
+                             "expected after the position")  # fmt: skip
         if self._jacobian is not None and not (cond := np.linalg.cond(self._jacobian(x).full())) < SINGULAR_CONDITION:
             raise InputError(f"at t = {t} s the follower's joints q = {x.tolist()} are at a singularity of its "
                              f"Jacobian (condition number {cond:.3g}): its operational-space model is not defined "
@@ -170,7 +175,7 @@ class Follower:
         keys = ("observer", "last_y", "t", "dropouts", "controller")
         if not isinstance(state, dict) or set(state) != set(keys):
             raise InputError(f"state must be what Follower.state() returns, a dict of {', '.join(keys)}")
-        if state["controller"] != self._signature():
+        if not isinstance(state["controller"], str) or state["controller"] != self._signature():
             raise InputError(f"state['controller'] is {state['controller']!r}, a state of another controller than "
                              f"this one ({self._signature()})")  # fmt: skip
 
@@ -191,6 +196,10 @@ class Follower:
             return arr
 
         observer, last = vector("observer", self._step.nnz_in(3)), vector("last_y", self.sizes[0])  # (in 3: the state)
+        if (observer is None) != (last is None):  # (state() gives both or neither)
+            raise InputError("state['observer'] and state['last_y'] must both be set or both None, as "
+                             f"Follower.state() gives them; got observer {'None' if observer is None else 'set'}, "
+                             f"last_y {'None' if last is None else 'set'}")  # fmt: skip
         t, dropouts = state["t"], state["dropouts"]
         if t is not None and not is_finite_real(t):
             raise InputError(f"state['t'] must be a finite time or None, got {t!r}")
@@ -198,6 +207,9 @@ class Follower:
                 or not 0 <= dropouts <= self.max_dropouts):  # fmt: skip
             raise InputError(f"state['dropouts'] must be an integer from 0 to max_dropouts = {self.max_dropouts}, "
                              f"got {dropouts!r}")
+        if last is None and (dropouts or t is not None):  # (a state before the first step has neither)
+            raise InputError(f"state['dropouts'] and state['t'] must be 0 and None before a first step (no last_y), "
+                             f"got {dropouts!r} and {t!r}")  # fmt: skip
         self._x, self._last_y = observer, last
         self._t, self.dropouts = None if t is None else float(t), int(dropouts)
 
@@ -218,7 +230,11 @@ class Follower:
 
 def _follower_of(scenario: Scenario, scheme: str, follower: str, max_dropouts: int, state: dict,
                  dropout: bool) -> Follower:  # fmt: skip
-    out = Follower(scenario, scheme, follower=follower, max_dropouts=max_dropouts)
+    try:
+        out = Follower(scenario, scheme, follower=follower, max_dropouts=max_dropouts)
+    except (ImportError, ValueError) as exc:  # (a plant or scheme of the user's own, not importable here)
+        raise InputError(f"a pickled Follower of {scenario.name}: its controller cannot be built in this process "
+                         f"({exc}); a plant or scheme of your own must be importable here too") from None
     out.restore(state)
     out.dropout = dropout
     return out
@@ -237,10 +253,10 @@ _API_H = """\
  *   {b}[{n}]  {b_doc}
  *   state[{n_state}]      observer state ({state_names}); updated in place
  *   tau[{n}]         output: {tau_doc}, after saturation
- * Both functions return 0 on success, ELSYNC_FOLLOWER_NOT_FINITE (2) when an input is not
- * finite (a missing measurement: hold the last one, as elsync.deploy.Follower does; main.c
- * shows how) and ELSYNC_FOLLOWER_DIVERGED (3) when the result is not (a state far outside any
- * the controller can handle); on either, state and tau are left as they were.
+ * Both functions return 0 on success, ELSYNC_FOLLOWER_NOT_FINITE (2) when a measurement or
+ * the state is not finite (a missing measurement: hold the last one, as elsync.deploy.Follower
+ * does; main.c shows how) and ELSYNC_FOLLOWER_DIVERGED (3) when the result is not (a state far
+ * outside any the controller can handle); on either, state and tau are left as they were.{arm_note}
  */
 #ifndef ELSYNC_FOLLOWER_API_H
 #define ELSYNC_FOLLOWER_API_H
@@ -291,7 +307,8 @@ int elsync_follower_update(const double y_leader[{ny}], const double {a}[{n}], c
   double next[ELSYNC_FOLLOWER_NSTATE], out[{n}];
   const casadi_real* arg[{sz_arg}] = {{y_leader, {a}, {b}, state}};
   casadi_real* res[{sz_res}] = {{out, next}};
-  if (!all_finite(y_leader, {ny}) || !all_finite({a}, {n}) || !all_finite({b}, {n})) return ELSYNC_FOLLOWER_NOT_FINITE;
+  if (!all_finite(y_leader, {ny}) || !all_finite({a}, {n}) || !all_finite({b}, {n})
+      || !all_finite(state, ELSYNC_FOLLOWER_NSTATE)) return ELSYNC_FOLLOWER_NOT_FINITE;
   int flag = elsync_follower_step(arg, res, iw, w, 0);
   if (flag) return flag;
   if (!all_finite(out, {n}) || !all_finite(next, ELSYNC_FOLLOWER_NSTATE)) return ELSYNC_FOLLOWER_DIVERGED;
@@ -304,10 +321,11 @@ int elsync_follower_update(const double y_leader[{ny}], const double {a}[{n}], c
 _MAIN_C = """\
 /* Example: reads one sample a line from standard input,
  *   t y_leader[{ny}] {a}[{n}] {b}[{n}]
- * and prints t and tau[{n}] for each. A missing leader measurement (nan) holds the last one,
- * for at most MAX_DROPOUTS samples in a row (as elsync.deploy.Follower). A malformed line or a
- * failed update is said on standard error, exit 2. Build with `make`, run
- * `./follower < samples.txt`. */
+ * and prints t and tau[{n}] for each. t must advance by the sample time ELSYNC_FOLLOWER_DT a
+ * line; a missing leader measurement (nan) holds the last one, for at most MAX_DROPOUTS samples
+ * in a row (the Follower's max_dropouts). A malformed line or a failed update is said on
+ * standard error, exit 2. Build with `make`, run `./follower < samples.txt`. */
+#include <float.h>
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -317,17 +335,21 @@ _MAIN_C = """\
 #define N ELSYNC_FOLLOWER_N
 #define NY ELSYNC_FOLLOWER_NY
 #define COUNT (1 + NY + 2 * N)
-#define MAX_DROPOUTS 10
+#define MAX_DROPOUTS {max_dropouts}LL
 
 int main(void) {{
-  double v[COUNT], last[NY], tau[N], state[ELSYNC_FOLLOWER_NSTATE];
+  double v[COUNT], last[NY], tau[N], state[ELSYNC_FOLLOWER_NSTATE], last_t = 0.0;
   char line[4096];
-  int first = 1, dropouts = 0;
+  int first = 1;
+  long long dropouts = 0;
   for (long k = 1; fgets(line, sizeof line, stdin); ++k) {{
     char *p = line, *end;
     int count = 0;
     if (!strchr(line, '\\n') && !feof(stdin)) {{
-      fprintf(stderr, "line %ld: longer than %d characters\\n", k, (int)sizeof line - 2);
+      if (strlen(line) < sizeof line - 1)
+        fprintf(stderr, "line %ld: not text (a NUL byte in it)\\n", k);
+      else
+        fprintf(stderr, "line %ld: longer than %d characters\\n", k, (int)sizeof line - 2);
       return 2;
     }}
     for (double x = strtod(p, &end); end != p; x = strtod(p, &end)) {{
@@ -342,13 +364,25 @@ int main(void) {{
               NY, N, N, count, *p ? " and text" : "");
       return 2;
     }}
+    /* t: a finite time, a sample time after the last one (as Follower.step asks) */
+    if (!isfinite(v[0]) || (!first && fabs(v[0] - last_t - ELSYNC_FOLLOWER_DT) >
+                            1e-3 * ELSYNC_FOLLOWER_DT + 4 * DBL_EPSILON * fabs(v[0]))) {{
+      if (first)
+        fprintf(stderr, "line %ld: t = %.17g, expected a finite time\\n", k, v[0]);
+      else
+        fprintf(stderr, "line %ld: t = %.17g, expected t = %.17g (sample time %.17g s)\\n", k, v[0],
+                last_t + ELSYNC_FOLLOWER_DT, ELSYNC_FOLLOWER_DT);
+      return 2;
+    }}
     double *yl = v + 1;
     int missing = 0;
     for (int i = 0; i < NY; ++i) missing |= !isfinite(yl[i]);
     if (missing) {{
       if (first || ++dropouts > MAX_DROPOUTS) {{
-        fprintf(stderr, "line %ld: the leader measurement is missing %s\\n", k,
-                first ? "and none before it to hold" : "for more than MAX_DROPOUTS samples");
+        if (first)
+          fprintf(stderr, "line %ld: the leader measurement is missing and none before it to hold\\n", k);
+        else
+          fprintf(stderr, "line %ld: the leader measurement is missing for more than %lld samples\\n", k, MAX_DROPOUTS);
         return 2;
       }}
       yl = last;
@@ -366,6 +400,7 @@ int main(void) {{
       return 2;
     }}
     first = 0;
+    last_t = v[0];
     printf("%.17g", v[0]);
     for (int i = 0; i < N; ++i) printf(" %.17g", tau[i]);
     printf("\\n");
@@ -416,12 +451,15 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     names = {"n": follower.n, "ny": follower.sizes[0], "a": a, "b": b}
     files = {
         # (the name in a C comment: a "*/" in it ended the comment and broke the header)
-        "elsync_follower_api.h": _API_H.format(scenario=follower.scenario.name.replace("*/", "* /"),
+        "elsync_follower_api.h": _API_H.format(scenario=follower.scenario.name.replace("*/", "* /"), arm_note=(
+            "\n * An arm's singular joint states are not refused here, as Follower refuses them (J's condition\n"
+            " * number 1e12 or more): give its control model a singular_threshold (damped least squares)."
+            if follower._jacobian is not None else ""),
                                                scheme=follower.scheme,
                                                version=__version__, dt=follower.dt, n_state=step.nnz_in(3),
                                                state_names=state_names, **names, **words),  # fmt: skip
         "elsync_follower_api.c": _API_C.format(**sizes, **names),
-        "main.c": _MAIN_C.format(**names),
+        "main.c": _MAIN_C.format(**names, max_dropouts=follower.max_dropouts),
         "Makefile": _MAKEFILE,
     }
     for name, text in files.items():

@@ -381,11 +381,13 @@ EXPLAINED_CASES = {"paper/current": CURRENT_PARTS, "paper/model-error": MODEL_ER
 EXPLAINED = 12  # matched pairs (the first ones) the explanation runs on, beside the shipped gains
 
 
-def explanation_tasks(pairs: list[tuple[Pair, dict]]) -> dict[tuple[str, str, str], list[Task]]:
+def explanation_tasks(pairs: list[tuple[Pair, dict]], window: tuple[float, float] | None = None,
+                      ) -> dict[tuple[str, str, str], list[Task]]:  # fmt: skip
     """Each explained case's parts, for both schemes, with the shipped gains and the first
-    matched pairs': the part's run and the same gains' nominal run, alternately."""
+    matched pairs': the part's run and the same gains' nominal run, alternately (each over the
+    steady ``window``, None: the scenarios' own)."""
     out = {}
-    window = window_overrides(pairs[0][0].window) if pairs else {}
+    window = window_overrides(window)
     gains = [("shipped", window, window)] + [(p.pair_id, p.run_overrides("kinematic"),
                                               p.run_overrides("dynamic", m["scale"])) for p, m in pairs[:EXPLAINED]]
     for scenario, parts in EXPLAINED_CASES.items():
@@ -398,6 +400,18 @@ def explanation_tasks(pairs: list[tuple[Pair, dict]]) -> dict[tuple[str, str, st
                               Task(NOMINAL, scheme, 0, _hashable(own))]  # fmt: skip
                 out[(scenario, part, scheme)] = tasks
     return out
+
+
+def explanation_loops() -> tuple[tuple, ...]:
+    """The closed loops the explanations run beyond the six cases' (a part without the noise of
+    its force, a damping error alone: other structures), as ``(scenario, scheme, overrides,
+    signals)`` for :func:`elsync.study.paper.precompile`."""
+    from elsync.analysis.metrics import ERRORS, NEEDED
+    from elsync.study.paper import theorem4_overrides
+
+    return tuple((scenario, scheme, {**theorem4_overrides(), **extra}, NEEDED + ERRORS)
+                 for scenario, parts in EXPLAINED_CASES.items() for extra in parts.values()
+                 for scheme in ("kinematic", "dynamic"))  # fmt: skip
 
 
 def explain(tasks: dict[tuple[str, str, str], list[Task]], out: Path) -> list[dict]:
@@ -524,6 +538,8 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         except (TypeError, ValueError, InputError) as exc:
             why = str(exc).split(": ", 1)[-1] if isinstance(exc, InputError) else "two numbers"
             raise InputError(f"--window: {window!r} is not a steady window of the paper's runs ({why})") from None
+        if window == tuple(load_scenario(NOMINAL).window):  # (the scenarios' own: the same runs as without it)
+            window = None
     from elsync.sim.compile import package_digest
 
     out = Path(out)
@@ -532,8 +548,9 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
         raise InputError(f"--out: {out} holds the findings of --protocol {earlier['protocol']}; give another folder "
                          f"for --protocol {protocol} (each would overwrite the other's matches)")  # fmt: skip
     if earlier is not None and earlier.get("window") != (None if window is None else list(window)):
-        raise InputError(f"--out: {out} holds the findings of another steady window ({earlier.get('window')}); give "
-                         "another folder (each would overwrite the other's matches)")  # fmt: skip
+        held = "the scenarios' own" if earlier.get("window") is None else "{:g}–{:g} s".format(*earlier["window"])
+        raise InputError(f"--out: {out} holds the findings of another steady window ({held}); give another "
+                         "folder (each would overwrite the other's matches)")  # fmt: skip
     if earlier is not None and earlier.get("package") not in (None, package_digest()):
         raise InputError(f"--out: {out} holds the runs of another elsync (its source has changed since): their "
                          "records would be read as this one's; give a new folder")  # fmt: skip
@@ -558,7 +575,7 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
             if progress:
                 progress("matching", i + 1, len(pairs))
         matched = [(p, m) for p, m in zip(pairs, matches, strict=True) if "scale" in m]
-        explaining = explanation_tasks(matched)
+        explaining = explanation_tasks(matched, window)
         own = {p.pair_id: tasks_of(p, m["scale"], seeds) for p, m in matched}
         tasks = [t for ts in own.values() for t in ts]
         have = {t.run_id for t in tasks}

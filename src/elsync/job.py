@@ -63,7 +63,11 @@ def run_study(
             load_scenario(case.scenario, overrides).gains(scheme)
     # (and a --findings folder that is not one: before the runs, not after them)
     earlier = None if findings_dir is None else (findings_dir, _earlier_findings(findings_dir))
-    precompile(overrides=overrides, arms=arms, status=status, others=others)
+    from elsync.findings import explanation_loops
+
+    here = earlier is None and findings_samples > 0  # (the findings' pairs run in lanes, their explanations too)
+    precompile(overrides=overrides, arms=arms, status=status, others=others, lanes=here,
+               extra=explanation_loops() if here else ())  # fmt: skip
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
     pool = helper_pool(2)
@@ -188,6 +192,11 @@ def _earlier_findings(folder: str | Path) -> dict:
     answer = read_record(path)
     if answer is None or "findings" not in answer:
         raise InputError(f"--findings: {path} is not the findings.json of an `elsync findings` run")
+    if answer.get("window") is not None:  # (its shares beside verdicts measured over another window)
+        lo, hi = answer["window"]
+        raise InputError(f"--findings: {folder} measured its runs over the steady window {lo:g}–{hi:g} s "
+                         "(elsync findings --window), the study over its scenarios' own; give a folder of "
+                         "elsync findings without --window")  # fmt: skip
     answer.setdefault("figure", str(Path(folder) / "findings.png"))
     return answer
 

@@ -13,10 +13,10 @@ The follower survives anything a network delivers. A packet is dropped, and coun
 when it has the wrong size or header, comes from another sender than the one it serves, is not
 newer than the last one answered (a duplicate, reordered or replayed packet), holds a follower
 state or time that is not finite, or that the controller refuses (a state far outside any it can
-handle, a leader measurement missing for longer than ``max_dropouts``). A packet whose ``t`` is not
-the last answered one's plus ``1/rate`` a sample (a plant at another ``--rate``: the follower
-would integrate with the wrong step) restarts the observer from it and is counted
-(``time_mismatch``). A missing (NaN) leader
+handle, a leader measurement missing for longer than ``max_dropouts``). A packet whose ``t`` is off
+the last answered one's plus ``1/rate`` a sample by a quarter of the step or more is counted
+(``time_mismatch``: a plant at another ``--rate``, which the follower steps at its own, said at the
+end; a clock's jitter or drift is not). A missing (NaN) leader
 position is a dropout: the last one is held. Missing samples up to ``MAX_CATCH_UP`` are stepped
 through with the new measurement held; a larger jump, forward or back (a restarted plant, or a
 hostile one), restarts the observer from the new measurement (*resynchronized*). The sender
@@ -114,7 +114,9 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
     _port(port)
     _positive(rate, "--rate")
     _positive(idle_timeout, "--idle-timeout")
-    follower = Follower(scenario, scheme, dt=1.0 / rate)
+    # (its step the rate's, its horizon whole steps of it: a scenario's t_end refused --rate 33.333)
+    steps = max(2, round(load_scenario(scenario).t_end * rate))
+    follower = Follower(scenario, scheme, dt=1.0 / rate, t_end=steps / rate, steady_window=None)
     _one_follower(follower.scenario)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
@@ -163,15 +165,15 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
                 dropped["non_finite"] += 1
                 continue
             y, x, xdot = values[0:3], values[3:6], values[6:9]  # a NaN leader position is a dropout
-            # (its t against the last one's at --rate: within a thousandth of a sample, and t's rounding)
-            off_rate = last_t is not None and abs(t - last_t - (seq - last_seq) / rate) > 1e-3 / rate + 4 * np.spacing(
-                abs(t))  # fmt: skip
             near = last_seq is not None and 0 <= seq - last_seq - 1 <= MAX_CATCH_UP
+            # its t against the last one's at --rate, within a quarter of each step (a plant's clock
+            # jitters by a millisecond; a plant at another rate is off by a whole step or more)
+            steps = 0 if last_seq is None else seq - last_seq
+            mismatched += bool(near and last_t is not None and abs(t - last_t - steps / rate) > 0.25 * steps / rate)
             try:
-                if last_seq is not None and (off_rate or not near):
+                if last_seq is not None and not near:
                     follower.reset()  # a jump: start over from this measurement, do not step through it
                     resyncs += 1
-                    mismatched += off_rate and near  # (a jump of the sequence is a restart, not a rate)
                 elif last_seq is not None:
                     for missing in range(last_seq + 1, seq):  # lost measurements: hold the new ones
                         follower.step(missing / rate, y, x, xdot)

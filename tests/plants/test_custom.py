@@ -181,6 +181,13 @@ def test_a_nan_in_a_plant_fails_its_properties_and_a_bad_envelope_is_refused():
                            (Envelope((0.0, 0.0), (1.0, -1.0), (1.0, 1.0)), "envelope.x_high must be ≥ x_low"),
                            (Envelope((0.0,), (1.0,), (1.0,)), "envelope.x_low must be 2 finite numbers, one per DOF"),
                            (Envelope((0.0, 0.0), (1.0, 1.0), (1.0, -1.0)), "envelope.xdot_max must be ≥ 0"),
-                           ((0, 1), "envelope must be an elsync.plants.Envelope, got a tuple")):
+                           ((0, 1), "envelope must be an elsync.plants.Envelope, got a tuple"),
+                           ([], "envelope must be an elsync.plants.Envelope, got a list"),  # (was: the default)
+                           (Envelope((-1e308, 0.0), (1e308, 1.0), (1.0, 1.0)), "the ranges must be finite")):
         with pytest.raises(InputError, match=re.escape(said)):
             plant(envelope=envelope)
+    for n in (0, 2.0, -1):  # (numpy's "zero-size array", CasADi's assertion and NotImplementedError)
+        with pytest.raises(InputError, match=r"from_expressions: n must be the plant's number of DOFs"):
+            ELPlant.from_expressions("toy", n, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.zeros(2, 2))
+    with pytest.raises(InputError, match="check_properties: seed must be a whole number ≥ 0, got -1"):
+        check_properties(plant(), seed=-1)

@@ -333,7 +333,15 @@ def run_scenario(ds: xr.Dataset, what: str = "metrics") -> Scenario:
     if missing:
         raise InputError(f"{what}: the dataset has no {', '.join(missing)} attribute: it is not a run of elsync.run "
                          "(or its result.nc)")  # fmt: skip
-    return validate(tomllib.loads(ds.attrs["scenario"]))
+    text = ds.attrs["scenario"]
+    try:
+        data = tomllib.loads(text) if isinstance(text, str) else None
+    except tomllib.TOMLDecodeError as exc:
+        data, text = None, f"{text[:40]!r}… ({exc})"
+    if data is None:
+        raise InputError(f"{what}: the dataset's scenario attribute is not a scenario's TOML, as elsync.run writes "
+                         f"it: {text!r}"[:300])  # fmt: skip
+    return validate(data)
 
 
 def metrics(ds: xr.Dataset) -> dict:

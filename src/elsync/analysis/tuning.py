@@ -14,10 +14,12 @@ Two goals:
   region measures lengths only), at the least force,
   ``J = |ln(region / region_kin)| + Σ_angles max(0, ln(bound / bound_kin)) + w_effort · ln(τ_rms / τ_rms₀)``.
 
-A candidate that diverges gets ``J = 100``; one that fails a condition of ``elsync check`` over
-its own run's envelope, or whose observer is too stiff for the step (below), gets
-``J = 10 + ln(1 + violation)``, whatever its objective: feasibility first, every violation
-ranked between the feasible and the diverging. Stiffness: the ``−M⁻¹Kd s`` terms of (21) and of
+A candidate that diverges gets ``J = DIVERGED`` (1e7); one that fails a condition of ``elsync
+check`` over its own run's envelope, or whose observer is too stiff for the step (below), gets
+``J = INFEASIBLE + ln(1 + violation)`` (1e6 + …), whatever its objective: feasibility first,
+every violation ranked between the feasible and the diverging (with 10 and 100, weights summing
+over 10 ranked a failing candidate above the passing ones; CMA-ES reads ranks only).
+Stiffness: the ``−M⁻¹Kd s`` terms of (21) and of
 the error observer (33) are integrated with the loop's fixed step, so ``dt · λmax(M⁻¹Kd) ≤ 1``
 over the envelope (RK4 is stable to 2.8; a real controller at that rate discretizes them the
 same way).
@@ -40,6 +42,7 @@ STIFFNESS = 1.0  # the largest dt · λmax(M⁻¹ Kd) accepted
 # here passes there, at a fifth of the cost
 ENVELOPE_SAMPLES = 200
 SEARCH_RANGE = (1e-3, 1e4)  # each gain's box, searched on its logarithm
+INFEASIBLE, DIVERGED = 1e6, 1e7  # the scores above any feasible objective (a region 1e6 × the shipped one's)
 
 
 @dataclass(frozen=True)
@@ -83,7 +86,7 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
     try:
         ds = run(cand, scheme=scheme)
     except SimulationDiverged:
-        return 100.0, {"diverged": True}
+        return DIVERGED, {"diverged": True}
     m = coordination_metrics(ds, cand, scheme, 0)
     region, est, effort = _of(m)
     if target is None:
@@ -102,7 +105,7 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
             info["fails"] = [c.name for c in failed] + stiff
             # only the violation counts outside the conditions: a good objective there would
             # hold the search in the infeasible region
-            return 10.0 + float(np.log1p(sum(-c.margin for c in failed) + max(0.0, k - STIFFNESS))), info
+            return INFEASIBLE + float(np.log1p(sum(-c.margin for c in failed) + max(0.0, k - STIFFNESS))), info
     return j, info
 
 

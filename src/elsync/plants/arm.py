@@ -599,7 +599,7 @@ class Arm(ELPlant):
             pose_units=("m",) * 3 + ("1",) * 4 if quaternion else (),
         )  # fmt: skip
         joint_signals = SignalInfo(tuple(chain.names), ("rad",) * n, ("rad/s",) * n, ("N m",) * n)
-        envelope = envelope or Envelope((-np.pi,) * n, (np.pi,) * n, (1.5,) * n)
+        envelope = Envelope((-np.pi,) * n, (np.pi,) * n, (1.5,) * n) if envelope is None else envelope
         super().__init__(name, **funs, christoffel=True, signals=joint_signals, envelope=envelope, source=source)
 
         # Products by recursive Newton–Euler, without forming M or C: with b(u) = Cq(q, u) u (the

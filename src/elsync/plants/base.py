@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from elsync._arrays import square
+from elsync._arrays import is_whole, square
 from elsync.errors import InputError
 
 SX = ca.SX
@@ -46,6 +46,12 @@ class Envelope:
         return x, xdot
 
 
+def _check_dofs(n: object, where: str) -> int:
+    if not is_whole(n) or n < 1:
+        raise InputError(f"{where}: n must be the plant's number of DOFs, a whole number ≥ 1, got {n!r}")
+    return int(n)
+
+
 def _check_envelope(envelope: Envelope, n: int) -> None:
     """The envelope's boxes as the properties' sampling needs them (a NaN bound sampled NaN
     states, on which every property "held"; x_high below x_low, numpy's "low > high")."""
@@ -59,6 +65,12 @@ def _check_envelope(envelope: Envelope, n: int) -> None:
         if value.shape != (n,) or not np.all(np.isfinite(value)):
             raise InputError(f"envelope.{field} must be {n} finite numbers, one per DOF, "
                              f"got {getattr(envelope, field)!r}")  # fmt: skip
+    with np.errstate(over="ignore"):
+        span = np.asarray(envelope.x_high, float) - np.asarray(envelope.x_low, float)
+    if not np.all(np.isfinite(span)) or not np.all(np.isfinite(2 * np.asarray(envelope.xdot_max, float))):
+        raise InputError(f"envelope: the ranges must be finite (x_high - x_low, 2 xdot_max: uniform samples of "
+                         f"them), got x_low = {envelope.x_low!r}, x_high = {envelope.x_high!r}, "
+                         f"xdot_max = {envelope.xdot_max!r}")  # fmt: skip
     if np.any(np.asarray(envelope.x_high, float) < np.asarray(envelope.x_low, float)):
         raise InputError(f"envelope.x_high must be ≥ x_low in every DOF, got x_low = {envelope.x_low!r}, "
                          f"x_high = {envelope.x_high!r}")  # fmt: skip
@@ -295,6 +307,7 @@ class ELPlant:
     ) -> ELPlant:
         """A plant from explicit expressions, each a function building a CasADi expression from
         the symbols ``x`` (and ``xdot``). Omitted ``D``, ``g`` are zero and ``J`` is ``I``."""
+        n = _check_dofs(n, "from_expressions")
         x, xd = SX.sym("x", n), SX.sym("xdot", n)
         funs = plant_functions(
             n,
@@ -311,7 +324,7 @@ class ELPlant:
             **funs,
             christoffel=christoffel,
             signals=signals or default_signals(n),
-            envelope=envelope or default_envelope(n),
+            envelope=default_envelope(n) if envelope is None else envelope,
             source=source,
         )
 
@@ -339,6 +352,7 @@ class ELPlant:
         the integral is taken by 4-point Gauss–Legendre quadrature, exact for damping that is
         polynomial in ``σ`` along the ray up to degree 8 (linear, quadratic ``|v| v``, cubic).
         """
+        n = _check_dofs(n, "from_lagrangian")
         x, xd = SX.sym("x", n), SX.sym("xdot", n)
         Mx = inertia(x)
         Cx = christoffel_matrix(Mx, x, xd)
@@ -354,7 +368,7 @@ class ELPlant:
             **funs,
             christoffel=True,
             signals=signals or default_signals(n),
-            envelope=envelope or default_envelope(n),
+            envelope=default_envelope(n) if envelope is None else envelope,
             source=source,
         )
 

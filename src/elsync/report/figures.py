@@ -15,7 +15,7 @@ from matplotlib.patches import Polygon
 from matplotlib.ticker import FuncFormatter
 
 from elsync._files import atomic
-from elsync.errors import InputError
+from elsync.errors import ElsyncError, InputError
 from elsync.sim.cf import component, error, orientation_error_angle, per_dof, pose_error
 
 
@@ -89,6 +89,8 @@ def errors_figure(ds: xr.Dataset, title: str = "", degrees: bool = False, window
     zoom = axes.pop(1) if window is not None else None
     for ax in axes[1:]:  # (the steady window's panel its own time axis)
         ax.sharex(axes[0])
+    for ax in axes[int(zoom is not None):-1]:  # (the time's labels once, as sharex=True had them; the top
+        ax.tick_params(labelbottom=False)  # panel's kept above the steady window's own)
     velocity, tau = (per_dof(ds, k) for k in ("follower_velocity", "tau"))
     e = error(ds)
     ev = velocity - per_dof(ds, "coordination_target_velocity")
@@ -151,9 +153,14 @@ def steady_window(ds: xr.Dataset) -> tuple[float, float] | None:
     """The steady window of the scenario a run was made from (None: a dataset without it)."""
     if not all(k in ds.attrs for k in ("scenario", "scheme", "seed")):
         return None
+    import tomllib
+
     from elsync.analysis.metrics import run_scenario
 
-    return run_scenario(ds, "errors").window
+    try:
+        return run_scenario(ds, "errors").window
+    except (ElsyncError, tomllib.TOMLDecodeError):  # (a file of an older elsync, a plant no longer found)
+        return None
 
 
 def _part_of(ds: xr.Dataset, window: tuple[float, float] | None) -> tuple[float, float] | None:

@@ -194,8 +194,10 @@ def _saturation(vals, summary, over, th):
     for s in ("kinematic", "dynamic"):
         nominal = headline(summary, "paper/nominal", s, SETTLING)[0]
         t = headline(summary, "paper/saturation", s, SETTLING)[0]
-        ratios[s] = (math.nan if not math.isfinite(nominal)
-                     else t / nominal if math.isfinite(t) else math.inf)  # (no settling in that band: above any bound)
+        # (no settling in that band: above any bound; a nominal run settled at its first instant, a
+        # window from t = 0: no ratio, the rule not applicable, where t / 0 raised)
+        ratios[s] = (math.nan if not math.isfinite(nominal) or nominal <= 0
+                     else t / nominal if math.isfinite(t) else math.inf)  # fmt: skip
     if not all(v > 1.0 for v in over.values()):
         # (what the sentence says of the scheme that does meet the limits, beside the verdict that cannot be given)
         beyond = [f"the {s} scheme's, beyond them, " + (f"settles × {ratios[s]:.3g} its nominal time"
@@ -204,7 +206,7 @@ def _saturation(vals, summary, over, th):
         return None, f"not applicable: {peaks}" + (f"; {', '.join(beyond)}" if beyond else "")
     for s in ("kinematic", "dynamic"):
         if math.isnan(ratios[s]):
-            return None, f"not applicable: the {s} scheme's nominal run does not settle"
+            return None, f"not applicable: the {s} scheme's nominal run does not settle (or is settled from its start)"
     holds = all(r > th["SEVERE"] for r in ratios.values())
     return holds, (f"settling in the nominal band × {ratios['kinematic']:.3g} (kinematic), × {ratios['dynamic']:.3g} "
                    f"(dynamic) of nominal; {peaks}")  # fmt: skip
