@@ -17,7 +17,6 @@ from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
 from elsync.sim.resolve import resolve as sim_resolve
 from elsync.study import CASES, comparison
-from elsync.study.paper import _compile_one
 
 NOMINAL = load_scenario("paper/nominal")
 
@@ -85,15 +84,6 @@ def test_saturation_limits_never_exceeded(scheme):
     np.testing.assert_array_equal(per_dof(ds, "tau").values[~over], per_dof(ds, "tau_command").values[~over])
 
 
-_LANES = {"log": None, "precompile": False}
-
-
-def _precompiling(*args):
-    """precompile's compile of one loop, its process marked as precompile's (it runs nothing else)."""
-    _LANES["precompile"] = True
-    return _compile_one(*args)
-
-
 @pytest.fixture(scope="module")
 def study(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper")
@@ -114,29 +104,15 @@ def study(tmp_path_factory):
             compiled.extend(funs[0].name() for funs, _, _ in jobs)
         return compile_many(jobs)
 
-    # each SIMD-lane library built, and whether by precompile (a file: the builders are processes)
-    lanes_module, paper_module = importlib.import_module("elsync.sim.lanes"), importlib.import_module(
-        "elsync.study.paper")  # fmt: skip
-    lanes_log = _LANES["log"] = tmp_path_factory.mktemp("lanes") / "built"
-    lane_library = lanes_module.lane_library
-
-    def laned(steps, lanes):
-        with open(lanes_log, "a") as log:
-            log.write(f"{steps[0].name()} {_LANES['precompile']}\n")
-        return lane_library(steps, lanes)
-
     # cold: every loop compiled, into a cache of its own, with this process's loops set aside (and
     # put back: their libraries are in the other cache)
     with pytest.MonkeyPatch.context() as mp, set_aside():
         mp.setattr(importlib.import_module("elsync.sim.run"), "resolve", resolve)  # (elsync.sim.run: also a function)
         mp.setattr(loop_module, "compile_many", compiling)
-        mp.setattr(lanes_module, "lane_library", laned)
-        mp.setattr(paper_module, "_compile_one", _precompiling)
         mp.setenv("ELSYNC_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
         result = run_study(out, seeds=2, arms=("planar",), schemes=("kinematic", "dynamic", "derivative"),
                            findings_samples=3, status=statuses.append)  # fmt: skip
-    built = lanes_log.read_text().split("\n")[:-1] if lanes_log.exists() else []
-    return out, result | {"statuses": statuses, "structures": structures, "compiled": compiled, "lanes": built}
+    return out, result | {"statuses": statuses, "structures": structures, "compiled": compiled}
 
 
 def test_the_study_s_loops_were_all_compiled_before_its_runs(study):
@@ -150,11 +126,6 @@ def test_the_study_s_loops_were_all_compiled_before_its_runs(study):
               for c, s, o, signals in study_loops(arms=("planar",), others=("derivative",))}  # fmt: skip
     assert study[1]["structures"] and study[1]["structures"] <= listed
     assert study[1]["compiled"] == []  # (from a cold cache: all in precompile's processes)
-    # the findings' loops in SIMD lanes too: their processes compiled them after the study's (9.5 s of CPU)
-    from elsync.sim.lanes import default_lanes
-
-    assert all(line.endswith(" True") for line in study[1]["lanes"]), study[1]["lanes"]
-    assert study[1]["lanes"] or default_lanes() == 1  # (a CPU without SIMD lanes: none)
 
 
 def test_study_writes_every_output(study):
@@ -522,7 +493,7 @@ def test_the_summary_s_quantiles_are_each_group_s_series_quantile():
     assert none.empty and list(none.columns) == list(got.columns)
 
 
-def _fake_compile(job, lanes=1):
+def _fake_compile(job):
     """A loop's compile for the precompile test: its library a file of the test's cache, and a
     count of the builds."""
     import os
@@ -593,7 +564,7 @@ def test_precompile_builds_each_structure_once(tmp_path, monkeypatch):
     assert all(b[2] == "whole" for b in built if b[0].startswith("robot/"))
 
 
-def _slow_compile(job, lanes=1):
+def _slow_compile(job):
     import time
 
     time.sleep(1.0)  # (the interrupt meets few of them ended, on a loaded machine too)

@@ -402,18 +402,6 @@ def explanation_tasks(pairs: list[tuple[Pair, dict]], window: tuple[float, float
     return out
 
 
-def explanation_loops() -> tuple[tuple, ...]:
-    """The closed loops the explanations run beyond the six cases' (a part without the noise of
-    its force, a damping error alone: other structures), as ``(scenario, scheme, overrides,
-    signals)`` for :func:`elsync.study.paper.precompile`."""
-    from elsync.analysis.metrics import ERRORS, NEEDED
-    from elsync.study.paper import theorem4_overrides
-
-    return tuple((scenario, scheme, {**theorem4_overrides(), **extra}, NEEDED + ERRORS)
-                 for scenario, parts in EXPLAINED_CASES.items() for extra in parts.values()
-                 for scheme in ("kinematic", "dynamic"))  # fmt: skip
-
-
 def explain(tasks: dict[tuple[str, str, str], list[Task]], out: Path) -> list[dict]:
     """Per case, part and scheme: the error region as a multiple of nominal, with the shipped
     gains and as the median (and range) over the pairs."""

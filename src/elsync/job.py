@@ -63,11 +63,7 @@ def run_study(
             load_scenario(case.scenario, overrides).gains(scheme)
     # (and a --findings folder that is not one: before the runs, not after them)
     earlier = None if findings_dir is None else (findings_dir, _earlier_findings(findings_dir))
-    from elsync.findings import explanation_loops
-
-    here = earlier is None and findings_samples > 0  # (the findings' pairs run in lanes, their explanations too)
-    precompile(overrides=overrides, arms=arms, status=status, others=others, lanes=here,
-               extra=explanation_loops() if here else ())  # fmt: skip
+    precompile(overrides=overrides, arms=arms, status=status, others=others)
     # netCDF files and figures are written by two helper processes while the runs go on: they
     # took more time than the runs themselves
     pool = helper_pool(2)

@@ -287,7 +287,7 @@ class LaneDriver:
         self.fun.restype = None
         self.fun.argtypes = [ctypes.c_longlong, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
                              ctypes.c_longlong, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]  # fmt: skip
-        self.lanes, self.library = lanes, lib
+        self.lanes = lanes
 
     def __call__(self, x0: list[np.ndarray], t: np.ndarray, w: list[np.ndarray], p: list[np.ndarray],
                  y: list[np.ndarray], s: list[np.ndarray] | None = None) -> np.ndarray:  # fmt: skip

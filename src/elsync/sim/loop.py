@@ -624,11 +624,6 @@ class CompiledLoop:
             raise InputError(f"w must have shape ({self.n_w}, {self.steps + 1}), got {w.shape}")
         return x, p, np.ascontiguousarray(w.reshape(-1, order="F"))
 
-    def lane_library(self, lanes: int) -> Path | None:
-        """Where :meth:`lane_driver`'s library is, once built (None: its runs go one at a time)."""
-        driver = self.lane_driver(lanes)
-        return None if driver is None else Path(driver.library)
-
     def lane_driver(self, lanes: int) -> lanes_mod.LaneDriver | None:
         """This loop's step over ``lanes`` lanes, compiled on first use; None where its runs go
         one at a time (``lanes`` 1, a step that is not an SX function, no compiler)."""

@@ -89,10 +89,8 @@ def study_loops(overrides: dict | None = None, arms: tuple[str, ...] = robot.ARM
     return list(_loops_by_structure(overrides, arms, others).values())
 
 
-def _loops_by_structure(overrides: dict | None, arms: tuple[str, ...], others: tuple[str, ...],
-                        extra: tuple[tuple, ...] = ()) -> dict[str, tuple]:  # fmt: skip
-    """:func:`study_loops` by their structure keys (what precompile's marker is keyed by), and
-    ``extra`` loops of the same form after them."""
+def _loops_by_structure(overrides: dict | None, arms: tuple[str, ...], others: tuple[str, ...]) -> dict[str, tuple]:
+    """:func:`study_loops` by their structure keys (what precompile's marker is keyed by)."""
     from elsync.analysis.metrics import ERRORS, NEEDED
     from elsync.sim.resolve import resolve
 
@@ -105,7 +103,6 @@ def _loops_by_structure(overrides: dict | None, arms: tuple[str, ...], others: t
     ships += [(c, b, o, None) for b in BASELINES for c in BASELINE_CASES] + [(TWO_SIDED, None, o, None)]
     ships += [(name, s, o, metrics_only) for name, schemes in EXTRA.items() for s in schemes]
     ships += [(c.scenario, s, t4, metrics_only) for s in SCHEMES for c in CASES]  # the Theorem-4 gains' runs
-    ships += list(extra)
     first, later, leaders = {}, {}, set()  # the first of each structure (the Puma's wrist-turn and pitch cases: one)
     for c, s, ov, signals in arm_loops + ships:
         r = resolve(load_scenario(c, ov), s, signals)
@@ -115,39 +112,29 @@ def _loops_by_structure(overrides: dict | None, arms: tuple[str, ...], others: t
     return first | later
 
 
-def _compile_one(job: tuple, lanes: int = 1) -> list[str]:
-    """A loop's libraries, and its ``lanes``-lane one for a metrics-only loop of the six cases
-    (what the findings' pairs run: compiled here beside the others, not by the findings'
-    processes after them)."""
+def _compile_one(job: tuple) -> list[str]:
     from elsync.sim.run import coordination_loop
 
     scenario, scheme, overrides, signals = job
-    loop = coordination_loop(load_scenario(scenario, overrides), scheme, signals)
-    findings = signals is not None and scheme in SCHEMES and scenario in {c.scenario for c in CASES}
-    laned = loop.lane_library(lanes) if lanes > 1 and findings else None
-    return [str(p) for p in loop.libraries()] + ([str(laned)] if laned is not None else [])
+    return [str(p) for p in coordination_loop(load_scenario(scenario, overrides), scheme, signals).libraries()]
 
 
 def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str, ...] = robot.ARMS,
-               status: Callable[[str], None] | None = None, others: tuple[str, ...] = (),
-               lanes: bool = False, extra: tuple[tuple, ...] = ()) -> None:  # fmt: skip
-    """Build and compile every closed loop of the study (:func:`study_loops`) and ``extra``
-    ones in ``workers`` processes, into the disk cache (the runs then load them); compiling is
-    most of a cold study's time. ``lanes``: the six cases' metrics-only loops in SIMD lanes too
-    (the findings' pairs', with ``extra`` their explanations')."""
+               status: Callable[[str], None] | None = None, others: tuple[str, ...] = ()) -> None:  # fmt: skip
+    """Build and compile every closed loop of the study (:func:`study_loops`) in ``workers``
+    processes, into the disk cache (the runs then load them); compiling is most of a cold
+    study's time."""
     from concurrent.futures import as_completed
 
     from elsync.sim.compile import FLAGS, cache_dir, jit_enabled, package_digest
-    from elsync.sim.lanes import default_lanes
 
     if not jit_enabled():
         return
-    by_structure = _loops_by_structure(overrides, arms, others, extra)
+    by_structure = _loops_by_structure(overrides, arms, others)
     jobs = list(by_structure.values())
     # what an earlier study of the same loop structures and code left in the cache: building
     # every loop's expressions only to find its library there was 5 s of two cores
-    width = default_lanes() if lanes else 1
-    key = json.dumps([package_digest(), FLAGS, sorted(by_structure), *([width] if width > 1 else [])])
+    key = json.dumps([package_digest(), FLAGS, sorted(by_structure)])
     marker = cache_dir() / f"study-{hashlib.sha256(key.encode()).hexdigest()[:20]}.json"
     done_before = read_record(marker)
     if done_before is not None and all(Path(p).is_file() for p in done_before.get("libraries") or [""]):
@@ -157,7 +144,7 @@ def precompile(workers: int = 2, overrides: dict | None = None, arms: tuple[str,
         return
     libraries = []
     with helper_pool(workers) as pool:
-        futures = [pool.submit(_compile_one, job, width) for job in jobs]
+        futures = [pool.submit(_compile_one, job) for job in jobs]
         try:
             for done, future in enumerate(as_completed(futures), 1):
                 libraries.append(future.result())
