@@ -131,6 +131,9 @@ def test_generated_c_holds_a_missing_leader_and_says_what_is_wrong(recorded, tmp
         res = subprocess.run([str(tmp_path / "follower")], input="\n".join([*good[:2], bad]), capture_output=True,
                              text=True)  # fmt: skip
         assert res.returncode == 2 and said in res.stderr and len(res.stdout.splitlines()) == 2, res.stderr
+    # a NUL byte in the last line, no newline after it: what followed it was dropped without a word
+    res = subprocess.run([str(tmp_path / "follower")], input=("\n".join(good) + "\0junk").encode(), capture_output=True)
+    assert res.returncode == 2 and b"line 3: not text (a NUL byte in it)" in res.stderr, res.stderr
 
 
 @pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler")

@@ -293,7 +293,7 @@ def test_the_scenarios_own_window_is_no_window_and_the_study_refuses_another(tmp
                               "--scheduler", "tcp://127.0.0.1:9"])  # fmt: skip
     assert res.exit_code == 2 and "no Dask scheduler answered" in res.output, res.output
     (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}, "window": [60, 100]}))
-    with pytest.raises(InputError, match="measured its runs over the steady window 60–100 s"):
+    with pytest.raises(InputError, match="measured its runs over the steady window \\[60, 100\\]"):
         _earlier_findings(tmp_path)
 
 

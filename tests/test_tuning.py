@@ -76,11 +76,13 @@ def test_candidates_failing_the_conditions_rank_between_feasible_and_diverging()
     first = {"L1": 2.0, "L2": 2.0, "lam": 0.311, "Kp": 2.0, "Kd": 2.0}  # the first protocol's gains
     heavy = Weights(region=20.0, estimation=5.0, effort=5.0)
     j, info = evaluate(sc, "dynamic", first, ref, heavy)
-    assert INFEASIBLE < j < DIVERGED and "(41) L2_m > (L1_M)²" in info["fails"] and "Q3" in info["fails"]
+    assert INFEASIBLE * 30 < j < DIVERGED * 30 and "(41) L2_m > (L1_M)²" in info["fails"] and "Q3" in info["fails"]
     assert info["region"] < 0.1  # a good objective does not rescue it
     shipped = {k: np.diag(v).tolist() for k, v in sc.gains("dynamic").items()}  # (they pass Theorem 4)
     passing, info = evaluate(sc, "dynamic", shipped, ref, heavy)
     assert "fails" not in info and 10 < passing < j
+    huge = Weights(region=1e7, estimation=0.0, effort=0.0)  # (a fixed 1e6 floor: the bug again)
+    assert evaluate(sc, "dynamic", shipped, ref, huge)[0] < evaluate(sc, "dynamic", first, ref, huge)[0]
 
 
 def test_tune_that_finds_nothing_feasible_says_so_and_keeps_the_closest(tmp_path):

@@ -196,8 +196,14 @@ def test_a_plant_at_another_rate_is_counted_and_a_clock_s_jitter_is_not(server):
         server.seq += 4 if k == 6 else 1  # (three lost: stepped through)
         server.send(measurement_packet(server.seq, 1.7e9 + server.seq / 100.0 + dt, state))
         assert TAU.unpack(server.sock.recv(1024))[2] == server.seq
+    counted = 3 + 1  # (the three at 50 Hz, and the jump from them to Unix time)
+    for _ in range(20):  # a plant at 110 Hz: a step 9 % short, counted once it has drifted past both tolerances
+        server.seq += 1
+        server.send(measurement_packet(server.seq, 1.7e9 + server.seq / 100.0 + jitter[-1] - (server.seq - 20) / 1100,
+                                       state))  # fmt: skip
+        assert TAU.unpack(server.sock.recv(1024))[2] == server.seq
     result = server.stop()
-    assert result["time_mismatch"] == 3 + 1  # (the three at 50 Hz, and the jump from them to Unix time)
+    assert result["time_mismatch"] == counted + 5  # (packets 4, 8, 12, 16 and 20 of the 110 Hz run)
     assert result["resynchronized"] == 0 and result["measurement_gaps"] == 3
 
 

@@ -82,7 +82,8 @@ class Follower:
         # each input's length: the DOFs', but a pose of position and quaternion has 7 for an arm's 6
         self.sizes = tuple(int(self._step.size1_in(i)) for i in range(3))
         self.max_dropouts = max_dropouts
-        self._quaternion = self.sizes[0] == 7  # (the leader's pose: position and unit quaternion)
+        # (the leader's pose a position and a unit quaternion: an arm's of quaternion orientation alone)
+        self._quaternion = bool(self.controller.platform.model.signals.pose_names)
         arm = self.controller.platform.plant
         self._jacobian = None
         if self.controller.platform.arm and arm.dls.threshold <= 0:
@@ -232,6 +233,8 @@ def _follower_of(scenario: Scenario, scheme: str, follower: str, max_dropouts: i
                  dropout: bool) -> Follower:  # fmt: skip
     try:
         out = Follower(scenario, scheme, follower=follower, max_dropouts=max_dropouts)
+    except InputError:
+        raise
     except (ImportError, ValueError) as exc:  # (a plant or scheme of the user's own, not importable here)
         raise InputError(f"a pickled Follower of {scenario.name}: its controller cannot be built in this process "
                          f"({exc}); a plant or scheme of your own must be importable here too") from None
@@ -337,19 +340,37 @@ _MAIN_C = """\
 #define COUNT (1 + NY + 2 * N)
 #define MAX_DROPOUTS {max_dropouts}LL
 
+/* One line of standard input into buf, without its newline: its length; -1 at the end of the
+ * input, -2 for a line longer than the buffer, -3 for one holding a NUL byte (not text). */
+static long read_line(char *buf, long size) {{
+  long n = 0, kept = 0;
+  int c, nul = 0, any = 0;
+  while ((c = getchar()) != EOF) {{
+    any = 1;
+    if (c == '\\n') break;
+    if (c == '\\0') nul = 1;
+    else if (kept < size - 1) buf[kept++] = (char)c;
+    ++n;
+  }}
+  buf[kept] = '\\0';
+  if (!any) return -1;
+  return nul ? -3 : n > size - 1 ? -2 : n;
+}}
+
 int main(void) {{
   double v[COUNT], last[NY], tau[N], state[ELSYNC_FOLLOWER_NSTATE], last_t = 0.0;
   char line[4096];
   int first = 1;
   long long dropouts = 0;
-  for (long k = 1; fgets(line, sizeof line, stdin); ++k) {{
+  long len;
+  for (long k = 1; (len = read_line(line, sizeof line)) != -1; ++k) {{
     char *p = line, *end;
     int count = 0;
-    if (!strchr(line, '\\n') && !feof(stdin)) {{
-      if (strlen(line) < sizeof line - 1)
+    if (len < 0) {{
+      if (len == -3)
         fprintf(stderr, "line %ld: not text (a NUL byte in it)\\n", k);
       else
-        fprintf(stderr, "line %ld: longer than %d characters\\n", k, (int)sizeof line - 2);
+        fprintf(stderr, "line %ld: longer than %d characters\\n", k, (int)sizeof line - 1);
       return 2;
     }}
     for (double x = strtod(p, &end); end != p; x = strtod(p, &end)) {{

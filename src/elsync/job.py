@@ -189,8 +189,7 @@ def _earlier_findings(folder: str | Path) -> dict:
     if answer is None or "findings" not in answer:
         raise InputError(f"--findings: {path} is not the findings.json of an `elsync findings` run")
     if answer.get("window") is not None:  # (its shares beside verdicts measured over another window)
-        lo, hi = answer["window"]
-        raise InputError(f"--findings: {folder} measured its runs over the steady window {lo:g}–{hi:g} s "
+        raise InputError(f"--findings: {folder} measured its runs over the steady window {answer['window']} "
                          "(elsync findings --window), the study over its scenarios' own; give a folder of "
                          "elsync findings without --window")  # fmt: skip
     answer.setdefault("figure", str(Path(folder) / "findings.png"))

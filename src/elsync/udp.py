@@ -13,10 +13,11 @@ The follower survives anything a network delivers. A packet is dropped, and coun
 when it has the wrong size or header, comes from another sender than the one it serves, is not
 newer than the last one answered (a duplicate, reordered or replayed packet), holds a follower
 state or time that is not finite, or that the controller refuses (a state far outside any it can
-handle, a leader measurement missing for longer than ``max_dropouts``). A packet whose ``t`` is off
-the last answered one's plus ``1/rate`` a sample by a quarter of the step or more is counted
-(``time_mismatch``: a plant at another ``--rate``, which the follower steps at its own, said at the
-end; a clock's jitter or drift is not). A missing (NaN) leader
+handle, a leader measurement missing for longer than ``max_dropouts``). A packet whose ``t`` has
+drifted from ``1/rate`` a sample, since the packet the count last started from, by more than a
+quarter of a step and 1 % of the time between them is counted (``time_mismatch``: a plant at
+another ``--rate``, which the follower steps at its own, said at the end: at 110 Hz against 100,
+one packet in four; a clock's millisecond of jitter or its drift is not). A missing (NaN) leader
 position is a dropout: the last one is held. Missing samples up to ``MAX_CATCH_UP`` are stepped
 through with the new measurement held; a larger jump, forward or back (a restarted plant, or a
 hostile one), restarts the observer from the new measurement (*resynchronized*). The sender
@@ -124,7 +125,8 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
     except OSError as exc:
         sock.close()
         raise InputError(f"--port {port}: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
-    answered, gaps, resyncs, mismatched, last_seq, last_t, peer = 0, 0, 0, 0, None, None, None
+    answered, gaps, resyncs, mismatched, last_seq, peer = 0, 0, 0, 0, None, None
+    anchor: tuple[int, float] | None = None  # (seq, t) the rate's drift is measured from
     dropped = dict.fromkeys(DROPS, 0)
     last_valid = time.monotonic()
     try:
@@ -150,7 +152,7 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
                 if time.monotonic() - last_valid < MAX_CATCH_UP / rate:
                     dropped["sender"] += 1
                     continue
-                peer, last_seq, last_t = None, None, None  # the one served is gone: serve this one, from scratch
+                peer, last_seq, anchor = None, None, None  # the one served is gone: serve this one, from scratch
                 follower.reset()
             if seq == STOP:
                 if peer is not None:
@@ -166,10 +168,14 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
                 continue
             y, x, xdot = values[0:3], values[3:6], values[6:9]  # a NaN leader position is a dropout
             near = last_seq is not None and 0 <= seq - last_seq - 1 <= MAX_CATCH_UP
-            # its t against the last one's at --rate, within a quarter of each step (a plant's clock
-            # jitters by a millisecond; a plant at another rate is off by a whole step or more)
-            steps = 0 if last_seq is None else seq - last_seq
-            mismatched += bool(near and last_t is not None and abs(t - last_t - steps / rate) > 0.25 * steps / rate)
+            # its t against the anchor's at --rate: a quarter of a step for a clock's jitter, 1 % of
+            # the time between them for its drift; beyond both, a plant at another rate
+            if not near:
+                anchor = None
+            elif anchor is not None:
+                steps = (seq - anchor[0]) / rate
+                if abs(t - anchor[1] - steps) > 0.25 / rate + 0.01 * steps:
+                    mismatched, anchor = mismatched + 1, None  # (counted once, and from here again)
             try:
                 if last_seq is not None and not near:
                     follower.reset()  # a jump: start over from this measurement, do not step through it
@@ -182,10 +188,11 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
             except ElsyncError:
                 dropped["rejected"] += 1
                 follower.reset()  # the catch-up may have moved its state: start over from the next one
-                last_seq, last_t = seq, None
+                last_seq, anchor = seq, None
                 continue
             sock.sendto(tau_packet(seq, tau), addr)
-            answered, last_seq, last_t, peer, last_valid = answered + 1, seq, t, addr, time.monotonic()
+            answered, last_seq, peer, last_valid = answered + 1, seq, addr, time.monotonic()
+            anchor = anchor or (seq, t)
     finally:
         sock.close()
     return {"answered": answered, "measurement_gaps": gaps, "resynchronized": resyncs, "time_mismatch": mismatched,

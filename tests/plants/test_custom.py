@@ -189,5 +189,5 @@ def test_a_nan_in_a_plant_fails_its_properties_and_a_bad_envelope_is_refused():
     for n in (0, 2.0, -1):  # (numpy's "zero-size array", CasADi's assertion and NotImplementedError)
         with pytest.raises(InputError, match=r"from_expressions: n must be the plant's number of DOFs"):
             ELPlant.from_expressions("toy", n, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.zeros(2, 2))
-    with pytest.raises(InputError, match="check_properties: seed must be a whole number ≥ 0, got -1"):
+    with pytest.raises(InputError, match="check_properties: seed must be a whole number from 0 to 2\\^63 - 1, got -1"):
         check_properties(plant(), seed=-1)

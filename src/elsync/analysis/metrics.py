@@ -338,9 +338,11 @@ def run_scenario(ds: xr.Dataset, what: str = "metrics") -> Scenario:
         data = tomllib.loads(text) if isinstance(text, str) else None
     except tomllib.TOMLDecodeError as exc:
         data, text = None, f"{text[:40]!r}… ({exc})"
+    else:
+        text = repr(text)
     if data is None:
         raise InputError(f"{what}: the dataset's scenario attribute is not a scenario's TOML, as elsync.run writes "
-                         f"it: {text!r}"[:300])  # fmt: skip
+                         f"it: {text}"[:300])  # fmt: skip
     return validate(data)
 
 

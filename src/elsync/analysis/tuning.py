@@ -14,9 +14,10 @@ Two goals:
   region measures lengths only), at the least force,
   ``J = |ln(region / region_kin)| + Σ_angles max(0, ln(bound / bound_kin)) + w_effort · ln(τ_rms / τ_rms₀)``.
 
-A candidate that diverges gets ``J = DIVERGED`` (1e7); one that fails a condition of ``elsync
-check`` over its own run's envelope, or whose observer is too stiff for the step (below), gets
-``J = INFEASIBLE + ln(1 + violation)`` (1e6 + …), whatever its objective: feasibility first,
+A candidate that diverges gets ``J = DIVERGED · W`` (1e7 · W, ``W`` the weights' sum, 1 at
+least); one that fails a condition of ``elsync check`` over its own run's envelope, or whose
+observer is too stiff for the step (below), gets ``J = INFEASIBLE · W + ln(1 + violation)``
+(1e6 · W + …), whatever its objective: feasibility first,
 every violation ranked between the feasible and the diverging (with 10 and 100, weights summing
 over 10 ranked a failing candidate above the passing ones; CMA-ES reads ranks only).
 Stiffness: the ``−M⁻¹Kd s`` terms of (21) and of
@@ -42,7 +43,7 @@ STIFFNESS = 1.0  # the largest dt · λmax(M⁻¹ Kd) accepted
 # here passes there, at a fifth of the cost
 ENVELOPE_SAMPLES = 200
 SEARCH_RANGE = (1e-3, 1e4)  # each gain's box, searched on its logarithm
-INFEASIBLE, DIVERGED = 1e6, 1e7  # the scores above any feasible objective (a region 1e6 × the shipped one's)
+INFEASIBLE, DIVERGED = 1e6, 1e7  # × the weights' sum: above any feasible objective (a region 1e6 × the shipped one's)
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,12 @@ def stiffness(sc: Scenario, scheme: str, envelope: list[tuple[str, np.ndarray, n
     return sc.dt * float(np.linalg.eigvals(np.linalg.solve(M, np.broadcast_to(Kd, M.shape))).real.max())
 
 
+def _floor(w: Weights) -> float:
+    """What the scores of the infeasible and the diverging are multiplied by: a feasible
+    objective grows with the weights (ranks are all CMA-ES reads)."""
+    return max(1.0, w.region + w.estimation + w.effort)
+
+
 def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], ref: tuple[float, float, float],
              w: Weights, check_conditions: bool = True, target: dict | None = None) -> tuple[float, dict]:  # fmt: skip
     """The objective of one gain set, and what it is made of: ``goal = optimum`` when
@@ -86,7 +93,7 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
     try:
         ds = run(cand, scheme=scheme)
     except SimulationDiverged:
-        return DIVERGED, {"diverged": True}
+        return DIVERGED * _floor(w), {"diverged": True}
     m = coordination_metrics(ds, cand, scheme, 0)
     region, est, effort = _of(m)
     if target is None:
@@ -105,7 +112,8 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
             info["fails"] = [c.name for c in failed] + stiff
             # only the violation counts outside the conditions: a good objective there would
             # hold the search in the infeasible region
-            return INFEASIBLE + float(np.log1p(sum(-c.margin for c in failed) + max(0.0, k - STIFFNESS))), info
+            violation = float(np.log1p(sum(-c.margin for c in failed) + max(0.0, k - STIFFNESS)))
+            return INFEASIBLE * _floor(w) + violation, info
     return j, info
 
 

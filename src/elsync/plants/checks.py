@@ -93,7 +93,7 @@ def check_properties(
     if not is_whole(samples) or samples < 1:
         raise InputError(f"check_properties: samples must be a whole number ≥ 1, got {samples!r}")
     if not is_whole(seed) or not 0 <= seed < 2**63:
-        raise InputError(f"check_properties: seed must be a whole number ≥ 0, got {seed!r}")
+        raise InputError(f"check_properties: seed must be a whole number from 0 to 2^63 - 1, got {seed!r}")
     if not is_finite_real(tol) or tol < 0:  # (NaN: every property "FAILS" at 0.000e+00)
         raise InputError(f"check_properties: tol must be a finite number ≥ 0, got {tol!r}")
     rng = np.random.default_rng(seed)

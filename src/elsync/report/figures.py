@@ -153,13 +153,11 @@ def steady_window(ds: xr.Dataset) -> tuple[float, float] | None:
     """The steady window of the scenario a run was made from (None: a dataset without it)."""
     if not all(k in ds.attrs for k in ("scenario", "scheme", "seed")):
         return None
-    import tomllib
-
     from elsync.analysis.metrics import run_scenario
 
     try:
         return run_scenario(ds, "errors").window
-    except (ElsyncError, tomllib.TOMLDecodeError):  # (a file of an older elsync, a plant no longer found)
+    except ElsyncError:  # (a file of an older elsync, a plant no longer found)
         return None
 
 

@@ -141,7 +141,7 @@ def _window_note(window: dict, span: list[float] | None) -> str:
     matched = ("" if spread is None else
                f" Matched over the whole window, the pairs' nominal regions over its second half are dynamic over "
                f"kinematic × {spread['median']:.3g} (median; 5–95 %: {spread['p05']:.3g}–{spread['p95']:.3g}, "
-               f"{spread['pairs']} pairs): the protocol's “about the same size” there too where near 1.")  # fmt: skip
+               f"{spread['pairs']} pairs; × 1 would be the protocol's “about the same size” there too).")  # fmt: skip
     return (f"<p>The last column: each rule judged again with the error regions of the steady window's second half "
             f"({lo + (hi - lo) / 2:g}–{hi:g} s, not {lo:g}–{hi:g} s), where an error still converging as the window "
             f"opens has reached what it converges to (the report's “The steady window” does the same for the "
