@@ -177,6 +177,10 @@ def test_a_nan_in_a_plant_fails_its_properties_and_a_bad_envelope_is_refused():
     bad = {r.name: r for r in check_properties(ELPlant.from_expressions(
         "toy", 2, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.eye(2) * (q[0] + np.nan)), samples=5).results}
     assert not bad["P2 skew"].holds and not bad["Coriolis vector"].holds
+    # a g NaN over half the envelope (its run failed at t = 0, "tau became non-finite"; every property held)
+    half = {r.name: r for r in check_properties(plant(g=lambda q: ca.vertcat(ca.sqrt(q[0]), 0)), samples=20).results}
+    assert not half["g finite"].holds and 3 <= half["g finite"].value <= 17 and half["g finite"].worst_x[0] < 0
+    assert all(r.holds for n, r in half.items() if n != "g finite")
     for envelope, said in ((Envelope((0.0, np.nan), (1.0, 1.0), (1.0, 1.0)), "envelope.x_low must be 2 finite"),
                            (Envelope((0.0, 0.0), (1.0, -1.0), (1.0, 1.0)), "envelope.x_high must be ≥ x_low"),
                            (Envelope((0.0,), (1.0,), (1.0,)), "envelope.x_low must be 2 finite numbers, one per DOF"),
@@ -189,5 +193,7 @@ def test_a_nan_in_a_plant_fails_its_properties_and_a_bad_envelope_is_refused():
     for n in (0, 2.0, -1):  # (numpy's "zero-size array", CasADi's assertion and NotImplementedError)
         with pytest.raises(InputError, match=r"from_expressions: n must be the plant's number of DOFs"):
             ELPlant.from_expressions("toy", n, M=lambda q: ca.SX.eye(2), C=lambda q, qd: ca.SX.zeros(2, 2))
+    with pytest.raises(InputError, match="signals must be an elsync.plants.SignalInfo, got a list"):
+        plant(signals=[])  # (was: the default names, without a word)
     with pytest.raises(InputError, match="check_properties: seed must be a whole number from 0 to 2\\^63 - 1, got -1"):
         check_properties(plant(), seed=-1)

@@ -152,6 +152,8 @@ class ELPlant:
             want = (self.n, 1) if label == "g" else (self.n, self.n)
             if fun.size_out(0) != want:
                 raise InputError(f"{label} must return shape {want}, got {fun.size_out(0)}")
+        if not isinstance(signals, SignalInfo):  # (a list, say: "object has no attribute dof_names")
+            raise InputError(f"signals must be an elsync.plants.SignalInfo, got a {type(signals).__name__}")
         if len(signals.dof_names) != self.n:
             raise InputError(f"signals.dof_names must name {self.n} DOFs")
         _check_envelope(envelope, self.n)
@@ -323,7 +325,7 @@ class ELPlant:
             name,
             **funs,
             christoffel=christoffel,
-            signals=signals or default_signals(n),
+            signals=default_signals(n) if signals is None else signals,
             envelope=default_envelope(n) if envelope is None else envelope,
             source=source,
         )
@@ -367,7 +369,7 @@ class ELPlant:
             name,
             **funs,
             christoffel=True,
-            signals=signals or default_signals(n),
+            signals=default_signals(n) if signals is None else signals,
             envelope=default_envelope(n) if envelope is None else envelope,
             source=source,
         )

@@ -9,6 +9,8 @@ properties the theory relies on, each with the number that decides it.
   factorization must give (this is what catches a ``C`` that is not Christoffel-consistent).
 - Assumption 1: ``sym(∂d/∂ẋ) ⪰ k_d I`` with ``k_d ≥ 0``; the reported margin is the smallest
   eigenvalue found.
+- ``g`` finite: the samples where ``g(x)`` is not (M, C and D that are not fail the properties
+  above; the potential's gradient is in none of them).
 """
 
 from __future__ import annotations
@@ -79,7 +81,7 @@ def _sym_functions(plant: ELPlant) -> ca.Function:
     return ca.Function(
         "props",
         [x, xd, y, z],
-        [Mx, N + N.T, Cx @ xd - coriolis, p3, 0.5 * (dd + dd.T), Cx, ca.norm_2(coriolis)],
+        [Mx, N + N.T, Cx @ xd - coriolis, p3, 0.5 * (dd + dd.T), Cx, plant.g(x)],
     )
 
 
@@ -103,9 +105,11 @@ def check_properties(
     fun = _sym_functions(plant)
     worst = {k: (-np.inf, 0) for k in ("sym", "p2", "cor", "p3")}
     lam_min, lam_max, kd, cm = np.inf, 0.0, (np.inf, 0), 0.0
-    lam_at = 0
+    lam_at, g_bad = 0, []
     for i in range(samples):
-        Mx, skew, cor, p3, dsym, Cx, _ = (np.asarray(o, dtype=float) for o in fun(xs[i], xds[i], ys[i], zs[i]))
+        Mx, skew, cor, p3, dsym, Cx, gx = (np.asarray(o, dtype=float) for o in fun(xs[i], xds[i], ys[i], zs[i]))
+        if not np.all(np.isfinite(gx)):
+            g_bad.append(i)
         scale = 1.0 + np.abs(Mx).max()
         for key, val in (
             ("sym", np.abs(Mx - Mx.T).max()),
@@ -145,6 +149,8 @@ def check_properties(
                        "max |Cẋ - (Ṁẋ - ½∂(ẋᵀMẋ)/∂x)| (relative)", *at(worst["cor"][1])),
         PropertyResult("Assumption 1", kd[0] >= -tol, True, kd[0],
                        "min eigenvalue of sym(∂d/∂ẋ) (k_d)", *at(kd[1])),
+        PropertyResult("g finite", not g_bad, True, float(len(g_bad)),
+                       "samples where g(x) is not finite", *at(g_bad[0] if g_bad else 0)),
     )  # fmt: skip
     extras = {"M_m": lam_min, "M_M": lam_max, "C_M (estimate)": cm}
     return PropertyReport(plant.name, samples, seed, results, extras)
