@@ -84,11 +84,11 @@ class Follower:
         self.max_dropouts = max_dropouts
         # (the leader's pose a position and a unit quaternion: an arm's of quaternion orientation alone)
         self._quaternion = bool(self.controller.platform.model.signals.pose_names)
-        arm = self.controller.platform.plant
+        plant = self.controller.platform.plant
         self._jacobian = None
-        if self.controller.platform.arm and arm.dls.threshold <= 0:
-            q = ca.SX.sym("q", arm.n)
-            self._jacobian = ca.Function("J", [q], [arm.jacobian(q)])
+        if self.controller.platform.arm and plant.dls.threshold <= 0:
+            q = ca.SX.sym("q", plant.n)
+            self._jacobian = ca.Function("J", [q], [plant.jacobian(q)])
         self.reset()
 
     def reset(self) -> None:
@@ -100,13 +100,9 @@ class Follower:
         self.dropout = False
 
     def _vector(self, value: Sequence[float] | np.ndarray, field: str, size: int) -> np.ndarray:
-        try:
-            raw = np.asarray(value)
-        except ValueError:  # (a ragged list: numpy's "inhomogeneous shape")
-            raise InputError(f"{field} must be a vector of {size} numbers, got {value!r}") from None
-        if raw.dtype.kind not in "iuf":  # (strings, booleans and objects are not measurements)
+        arr = _numbers(value)
+        if arr is None:
             raise InputError(f"{field} must be a vector of {size} numbers, got {value!r}")
-        arr = raw.astype(float)
         if arr.shape != (size,):
             raise InputError(f"{field} must be a vector of length {size}, got shape {arr.shape}")
         return arr
@@ -183,13 +179,10 @@ class Follower:
         def vector(key: str, size: int) -> np.ndarray | None:
             if state[key] is None:
                 return None
-            try:
-                raw = np.asarray(state[key])
-            except ValueError:  # (a ragged list: numpy's "inhomogeneous shape")
-                raw = np.array(None)
-            if raw.dtype.kind not in "iuf":
+            arr = _numbers(state[key])
+            if arr is None:
                 raise InputError(f"state[{key!r}] must be {size} numbers or None, got {state[key]!r}")
-            arr = raw.astype(float).reshape(-1)
+            arr = arr.reshape(-1)
             if arr.size != size:
                 raise InputError(f"state[{key!r}] must be {size} numbers, got {arr.size}")
             if not np.all(np.isfinite(arr)):
@@ -227,6 +220,16 @@ class Follower:
         init = ca.Function("elsync_follower_init", [ym, yf, xd], [self._init(ym, yf, xd, p)],
                            names, ["state"])  # fmt: skip
         return step, init
+
+
+def _numbers(value: object) -> np.ndarray | None:
+    """``value`` as an array of floats, or None where it is not numbers (strings, booleans,
+    objects, a ragged list: numpy's "inhomogeneous shape")."""
+    try:
+        raw = np.asarray(value)
+    except ValueError:
+        return None
+    return raw.astype(float) if raw.dtype.kind in "iuf" else None
 
 
 def _follower_of(scenario: Scenario, scheme: str, follower: str, max_dropouts: int, state: dict,
@@ -332,7 +335,6 @@ _MAIN_C = """\
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
-#include <string.h>
 #include "elsync_follower_api.h"
 
 #define N ELSYNC_FOLLOWER_N
@@ -378,7 +380,7 @@ int main(void) {{
       ++count;
       p = end;
     }}
-    while (*p == ' ' || *p == '\\t' || *p == '\\r' || *p == '\\n') ++p;
+    while (*p == ' ' || *p == '\\t' || *p == '\\r') ++p; /* (read_line took the newline off) */
     if (count == 0 && *p == '\\0') continue; /* a blank line */
     if (count != COUNT || *p != '\\0') {{
       fprintf(stderr, "line %ld: expected %d numbers (t, y_leader[%d], {a}[%d], {b}[%d]), got %d%s\\n", k, COUNT,

@@ -50,7 +50,7 @@ import pandas as pd
 from elsync._caches import register
 from elsync._files import atomic, read_record, write_json
 from elsync.errors import InputError
-from elsync.study.findings import choose_headline
+from elsync.study.findings import REGION, choose_headline, with_late_region
 from elsync.sweeps import Task, client_for, pending, run_tasks, submit_task
 
 NOMINAL = "paper/nominal"
@@ -710,8 +710,6 @@ def _window_sensitivity(summaries: list[tuple[int, pd.DataFrame]], limits: tuple
     whole window are from matched there: the dynamic over the kinematic nominal region of that
     half (median, 5 and 95 % over the pairs). Where the window opens on the tail of a transient,
     the whole window's region is that tail's; this says whether a verdict owes anything to it."""
-    from elsync.study.findings import REGION, with_late_region
-
     late = [with_late_region(summary) for _, summary in summaries]
     ratios = []
     for summary in late:

@@ -117,8 +117,7 @@ def serve_follower(scenario: str, scheme: str | None, port: int, rate: float, id
     _positive(idle_timeout, "--idle-timeout")
     # (its step the rate's, its horizon whole steps of it: a scenario's t_end refused --rate 33.333)
     steps = max(2, round(load_scenario(scenario).t_end * rate))
-    follower = Follower(scenario, scheme, dt=1.0 / rate, t_end=steps / rate, steady_window=None)
-    _one_follower(follower.scenario)
+    follower = Follower(_loop_scenario(scenario, steps / rate, rate), scheme)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         sock.bind((host, port))

@@ -57,6 +57,7 @@ def _check_envelope(envelope: Envelope, n: int) -> None:
     states, on which every property "held"; x_high below x_low, numpy's "low > high")."""
     if not isinstance(envelope, Envelope):
         raise InputError(f"envelope must be an elsync.plants.Envelope, got a {type(envelope).__name__}")
+    bounds = {}
     for field in ("x_low", "x_high", "xdot_max"):
         try:
             value = np.asarray(getattr(envelope, field), dtype=float)
@@ -65,16 +66,18 @@ def _check_envelope(envelope: Envelope, n: int) -> None:
         if value.shape != (n,) or not np.all(np.isfinite(value)):
             raise InputError(f"envelope.{field} must be {n} finite numbers, one per DOF, "
                              f"got {getattr(envelope, field)!r}")  # fmt: skip
+        bounds[field] = value
+    lo, hi, vm = bounds["x_low"], bounds["x_high"], bounds["xdot_max"]
     with np.errstate(over="ignore"):
-        span = np.asarray(envelope.x_high, float) - np.asarray(envelope.x_low, float)
-    if not np.all(np.isfinite(span)) or not np.all(np.isfinite(2 * np.asarray(envelope.xdot_max, float))):
+        finite = np.all(np.isfinite(hi - lo)) and np.all(np.isfinite(2 * vm))
+    if not finite:
         raise InputError(f"envelope: the ranges must be finite (x_high - x_low, 2 xdot_max: uniform samples of "
                          f"them), got x_low = {envelope.x_low!r}, x_high = {envelope.x_high!r}, "
                          f"xdot_max = {envelope.xdot_max!r}")  # fmt: skip
-    if np.any(np.asarray(envelope.x_high, float) < np.asarray(envelope.x_low, float)):
+    if np.any(hi < lo):
         raise InputError(f"envelope.x_high must be ≥ x_low in every DOF, got x_low = {envelope.x_low!r}, "
                          f"x_high = {envelope.x_high!r}")  # fmt: skip
-    if np.any(np.asarray(envelope.xdot_max, float) < 0):
+    if np.any(vm < 0):
         raise InputError(f"envelope.xdot_max must be ≥ 0 in every DOF, got {envelope.xdot_max!r}")
 
 
