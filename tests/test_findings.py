@@ -145,6 +145,36 @@ def small(tmp_path_factory):
     return out, findings(4, 1, out, workers=2, seed=3)
 
 
+def test_only_pairs_whose_nominal_errors_have_converged_count_as_converged():
+    """An error whose region over the window's second half is its whole window's (× 1) has
+    converged as the window opens; one whose second half is a third of it (a transient's tail,
+    its region at the window's start) has not, and its pair is left out of the converged shares;
+    a region that is not finite converges to nothing. At the threshold, a pair counts."""
+    from elsync.findings import _converged
+    from elsync.study.findings import CONVERGED, convergence
+
+    r, late = "coordination_error_region", "coordination_error_region_late"
+
+    def pair(kinematic: float, dynamic: float, model_error: float) -> pd.DataFrame:
+        s = _summary({("paper/model-error", "kinematic", r): 1.2, ("paper/model-error", "dynamic", r): model_error})
+        rows = [("paper/nominal", "kinematic", late, "norm", kinematic, kinematic),
+                ("paper/nominal", "dynamic", late, "norm", dynamic, dynamic)]
+        return pd.concat([s, pd.DataFrame(rows, columns=s.columns)], ignore_index=True)
+
+    assert convergence(pair(1.0, 1 / 3, 1.2)) == {"kinematic": 1.0, "dynamic": 1 / 3}
+    infinite = pair(1.0, 1.0, 1.2)
+    infinite.loc[(infinite.scenario == "paper/nominal") & (infinite.metric == r) & (infinite.scheme == "dynamic"),
+                 "median"] = math.inf  # fmt: skip
+    assert math.isnan(convergence(infinite)["dynamic"])
+    summaries = [(0, pair(1.0, 1.0, 1.2)), (1, pair(1.0, 1 / 3, 4.0)), (2, pair(1.0, CONVERGED, 4.0)),
+                 (3, pair(0.5, 1.0, 1.2)), (4, infinite)]  # fmt: skip
+    got = _converged(summaries, LIMITS)
+    assert (got["pairs"], got["of"], got["threshold"]) == (2, 5, CONVERGED)
+    model_error = got["findings"]["paper/model-error"]  # (pair 0 robust, pair 2 not)
+    assert (model_error["pairs"], model_error["holds"], model_error["fraction"]) == (2, 1, 0.5)
+    assert model_error["interval95"] == list(wilson(1, 2))
+
+
 def test_findings_match_the_regions_and_judge_every_matched_pair(small):
     out, answer = small
     table = pd.read_csv(out / "pairs.csv")
@@ -165,6 +195,10 @@ def test_findings_match_the_regions_and_judge_every_matched_pair(small):
     late = saved["window_sensitivity"]  # (over the same pairs as the shares, judged on the second half)
     assert set(late["shares"]) == set(saved["findings"]) and late["nominal_late_dynamic_over_kinematic"]["pairs"] == (
         answer["matched"])  # fmt: skip
+    conv = saved["converged"]  # (the judged pairs whose nominal errors have both converged, from pairs.csv's ratios)
+    ratios = table[["nominal.kinematic.late_over_region", "nominal.dynamic.late_over_region"]].dropna()
+    assert conv["of"] == len(ratios) and conv["pairs"] == int((ratios >= conv["threshold"]).all(axis=1).sum())
+    assert ((ratios > 0) & (ratios <= 1)).all().all()  # (the second half's maximum: at most the whole window's)
     assert {r["scenario"] for r in saved["explanations"]["model-error"]} == {"paper/model-error"}
     assert len(saved["explanations"]["current"]) == 4 * 2 and len(saved["explanations"]["model-error"]) == 3 * 2
     assert len(saved["explanations"]["force"]) == 5 * 2

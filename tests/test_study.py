@@ -253,6 +253,11 @@ def test_each_verdict_is_set_beside_its_share_of_the_gain_space(study):
         row = section[section.index(f"<tr><th>{scenario}</th>"):]
         cell = row[: row.index("</tr>")].rsplit("<td>", 1)[1]
         assert cell == ("—</td>" if share is None else f"{100 * share:.0f} %</td>")
+    conv = answer["converged"]  # and on the pairs whose nominal errors have both converged
+    assert f"judged pairs, {conv['pairs']} have both nominal errors converged by the window's start" in section
+    for scenario, f in conv["findings"].items():
+        if f["pairs"]:
+            assert f"{scenario}: {100 * f['fraction']:.0f} % ({f['holds']} of {f['pairs']};" in section
 
 
 def test_the_theorem4_verdicts_stand_beside_the_headline_ones(study):

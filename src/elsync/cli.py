@@ -741,6 +741,16 @@ def findings(
         console.print(f"matched over the whole window, the nominal regions over its second half: dynamic × "
                       f"{spread['median']:.3g} the kinematic one (median; 5–95 %: {spread['p05']:.3g}–"
                       f"{spread['p95']:.3g})")  # fmt: skip
+    conv = answer["converged"]
+    shares = ", ".join(f"{s.split('/')[1]} {100 * f['fraction']:.0f} % [{100 * f['interval95'][0]:.0f}–"
+                       f"{100 * f['interval95'][1]:.0f} %] of {f['pairs']}" for s, f in conv["findings"].items()
+                       if f["pairs"])  # fmt: skip
+    console.print(f"the {conv['pairs']} of {conv['of']} judged pairs whose nominal errors have both converged by the "
+                  f"window's start (second half's region ≥ {conv['threshold']:g} × the whole window's)"
+                  + (f": {shares}" if shares else ""))  # fmt: skip
+    if h is not None and math.isfinite(ratio := h["late_over_region"]["dynamic"]):
+        console.print(f"the headline pair's dynamic nominal error: second half's region × {ratio:.3g} the whole "
+                      f"window's ({'converged' if ratio >= conv['threshold'] else 'still converging'} as it opens)")
 
 
 @app.command()

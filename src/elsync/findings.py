@@ -50,7 +50,7 @@ import pandas as pd
 from elsync._caches import register
 from elsync._files import atomic, read_record, write_json
 from elsync.errors import InputError
-from elsync.study.findings import REGION, choose_headline, with_late_region
+from elsync.study.findings import CONVERGED, REGION, choose_headline, convergence, with_late_region
 from elsync.sweeps import Task, client_for, pending, run_tasks, submit_task
 
 NOMINAL = "paper/nominal"
@@ -604,6 +604,8 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
             if (summary := pair_summary(pair_tasks, out)) is not None:
                 summaries.append((len(rows), summary))
                 _judged(row, judge_pair(summary, limits), verdicts, limits, summary)
+                for scheme, ratio in convergence(summary).items():
+                    row[f"nominal.{scheme}.late_over_region"] = ratio
         rows.append(row)
     table = pd.DataFrame(rows)
     with atomic(out / "pairs.csv") as tmp:
@@ -616,6 +618,7 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     answer["package"] = package_digest()
     answer["threshold_sensitivity"] = _threshold_sensitivity(summaries, limits)
     answer["window_sensitivity"] = _window_sensitivity(summaries, limits)
+    answer["converged"] = _converged(summaries, limits)
     if (chosen := choose_headline(table)) is not None:
         pair = next(p for p in pairs if p.pair_id == chosen["pair_id"])
         scale = float(table.loc[table.pair_id == pair.pair_id, "dynamic.scale"].iloc[0])
@@ -720,6 +723,25 @@ def _window_sensitivity(summaries: list[tuple[int, pd.DataFrame]], limits: tuple
                "p95": float(np.percentile(finite, 95)), "pairs": len(finite)} if finite.size else None)  # fmt: skip
     return {"shares": _shares(judge_pair(summary, limits) for summary in late),
             "nominal_late_dynamic_over_kinematic": spread}
+
+
+def _converged(summaries: list[tuple[int, pd.DataFrame]], limits: tuple[float, ...]) -> dict:
+    """Each finding on the matched pairs whose nominal errors have both converged by the steady
+    window's start (:func:`~elsync.study.findings.convergence` at least
+    :data:`~elsync.study.findings.CONVERGED`): the protocol's "converging to a region of about the
+    same size" taken at its word, where the others' region is a transient's tail. Per finding: the
+    pairs it applies to, those where it holds, the share and its 95 % Wilson interval."""
+    kept = [summary for _, summary in summaries if all(r >= CONVERGED for r in convergence(summary).values())]
+    verdicts: dict[str, list] = {}
+    for judged in (judge_pair(summary, limits) for summary in kept):
+        for v in judged:
+            verdicts.setdefault(v["scenario"], []).append(v["holds"])
+    findings = {}
+    for scenario, vs in verdicts.items():
+        n, holds = sum(v is not None for v in vs), sum(bool(v) for v in vs if v is not None)
+        findings[scenario] = {"pairs": n, "holds": holds, "fraction": holds / n if n else math.nan,
+                              "interval95": list(wilson(holds, n))}  # fmt: skip
+    return {"threshold": CONVERGED, "pairs": len(kept), "of": len(summaries), "findings": findings}
 
 
 def _sensitivity(table: pd.DataFrame, column: str, gains: list[str]) -> dict[str, float]:

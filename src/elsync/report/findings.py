@@ -120,6 +120,7 @@ verdict with each gain factor.</p>
 <th>turns on (|ρ| above its 95 % noise level)</th><th>share with one threshold moved</th>
 <th>share with the window's second half</th></tr>{''.join(rows)}</table>
 {_window_note(window, answer.get("window"))}
+{_converged_note(answer.get("converged"), answer.get("headline"))}
 {figure_html}"""
 
 
@@ -146,6 +147,26 @@ def _window_note(window: dict, span: list[float] | None) -> str:
             f"({lo + (hi - lo) / 2:g}–{hi:g} s, not {lo:g}–{hi:g} s), where an error still converging as the window "
             f"opens has reached what it converges to (the report's “The steady window” does the same for the "
             f"headline gains).{matched}</p>")
+
+
+def _converged_note(converged: dict | None, chosen: dict | None) -> str:
+    """Each finding on the pairs whose nominal errors have both converged by the window's start,
+    and whether the headline pair's dynamic one has (None: a findings.json of an earlier elsync)."""
+    if not converged:
+        return ""
+    shares = "; ".join(f"{scenario}: {100 * f['fraction']:.0f} % ({f['holds']} of {f['pairs']}; 95 %: "
+                       f"{100 * f['interval95'][0]:.0f}–{100 * f['interval95'][1]:.0f} %)"
+                       for scenario, f in converged["findings"].items() if f["pairs"])  # fmt: skip
+    head = ""
+    if chosen and math.isfinite(ratio := (chosen.get("late_over_region") or {}).get("dynamic", math.nan)):
+        state = "has converged" if ratio >= converged["threshold"] else "is still converging"
+        head = (f" The headline pair's dynamic nominal error {state} as the window opens (its region over the "
+                f"second half × {ratio:.3g} the whole window's).")
+    return (f"<p>The protocol taken at its word, both schemes converged to their regions: of the {converged['of']} "
+            f"judged pairs, {converged['pairs']} have both nominal errors converged by the window's start (the "
+            f"region over its second half at least {converged['threshold']:g} × the whole window's; in the others "
+            f"the dynamic error is still converging and its region is its transient's tail). On those: "
+            f"{shares or 'no finding applies'}.{head}</p>")
 
 
 def _explanations_html(explained: dict) -> str:

@@ -31,6 +31,8 @@ from elsync.errors import InputError
 from elsync.plants.registry import ARM_MODELS, PlantConfig, make_plant, plant_dofs
 from elsync.plants.vessel import Vessel
 
+_T_END = 100.0  # (Scenario's default t_end, for a table that does not set it)
+
 
 class ReferenceConfig(Model):
     """The leader's reference: ``sine`` is the ship path ``N = U t, E = a sin(ϖ t)`` with the
@@ -326,10 +328,10 @@ class Scenario(Model):
 
     name: str = "unnamed"
     description: str = ""
-    t_end: Annotated[Finite, Field(gt=0)] = 100.0
+    t_end: Annotated[Finite, Field(gt=0)] = _T_END
     dt: Annotated[Finite, Field(gt=0)] = 0.01
     # [start, end] of the window the steady metrics are taken over; default [20, t_end] ([t_end/2,
-    # t_end] for runs of 20 s or less)
+    # t_end] for runs of 20 s or less); a t_end changed without it moves it (_window_follows_t_end)
     steady_window: Annotated[list[Finite], Field(min_length=2, max_length=2)] | None = None
     leader: LeaderConfig = LeaderConfig()
     follower: FollowerConfig
@@ -664,6 +666,27 @@ def _model_of(table: Any) -> Any:
     return table if isinstance(table, str) else table.get("model", "cybership2") if isinstance(table, dict) else None
 
 
+def _window_follows_t_end(data: dict, old_end: Any) -> None:
+    """The steady window of a scenario whose ``t_end`` is changed without its window
+    (``--set t_end=50`` on paper/nominal, or a file extending it with a t_end of its own), in
+    place: a window ending at the old t_end ends at the new one, one ending past the new t_end
+    ends there, and one left without room (starting at or after the new end) gives way to the
+    default rule for that length. What is not a number is left for validation to name."""
+    window, new_end = data.get("steady_window"), data.get("t_end", _T_END)
+
+    def real(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    if not (isinstance(window, list) and len(window) == 2 and all(map(real, [*window, old_end, new_end]))):
+        return
+    lo, hi = window
+    hi = new_end if hi == old_end or hi > new_end else hi
+    if lo < hi:
+        data["steady_window"] = [lo, hi]
+    else:
+        del data["steady_window"]
+
+
 def _merge(base: dict, top: dict) -> dict:
     out = copy.deepcopy(base)
     for key, value in top.items():
@@ -703,7 +726,11 @@ def _read_extended(source: str | Path, depth: int) -> tuple[dict, str]:
         if base.split("/")[0] not in PACKAGES and not Path(base).is_absolute() and Path(label).is_file():
             beside = Path(label).parent / base  # a relative path: from the file's own folder first,
             base = str(beside) if beside.is_file() else base  # then from the working directory
-        data = _merge(_read(base, depth + 1)[0], data)
+        parent = _read(base, depth + 1)[0]
+        merged = _merge(parent, data)
+        if "t_end" in data and "steady_window" not in data:
+            _window_follows_t_end(merged, parent.get("t_end", _T_END))
+        data = merged
     return data, label
 
 
@@ -783,6 +810,8 @@ def apply_overrides(data: dict, overrides: dict[str, Any]) -> dict:
             value = value if key in _TEXT_FIELDS and not isinstance(parsed, str) else parsed
         node[parts[-1]] = value
         _check_defaults_override(out, key)
+    if "t_end" in overrides and "steady_window" not in overrides:
+        _window_follows_t_end(out, data.get("t_end", _T_END))
     return out
 
 

@@ -212,6 +212,25 @@ def _saturation(vals, summary, over, th):
                    f"(dynamic) of nominal; {peaks}")  # fmt: skip
 
 
+# an error has converged by the steady window's start where its region over the window's second
+# half is at least this share of the whole window's
+CONVERGED = 0.9
+
+
+def convergence(summary: pd.DataFrame) -> dict[str, float]:
+    """Each scheme's nominal error region over the steady window's second half over its region
+    over the whole window (medians over seeds; NaN where either is unknown or not finite): about 1
+    for an error that has converged to its region by the window's start (the leader's path, of
+    period 63 s, puts a curvature peak in each half), below :data:`CONVERGED` for one still
+    converging as the window opens, whose region is its transient's tail."""
+    idx = index(summary)
+    out = {}
+    for scheme in ("kinematic", "dynamic"):
+        whole, late = (headline(idx, "paper/nominal", scheme, m)[0] for m in (REGION, REGION + "_late"))
+        out[scheme] = late / whole if math.isfinite(whole) and math.isfinite(late) and whole > 0 else math.nan
+    return out
+
+
 def with_late_region(summary: pd.DataFrame) -> pd.DataFrame:
     """``summary`` with the error region of the steady window's second half in the region's
     place: the rules judged on what an error converges to where the window opens on the tail of
@@ -262,5 +281,7 @@ def choose_headline(table: pd.DataFrame) -> dict | None:
             "dynamic_within_limits": int((force <= 1.0).sum()),
             "force_x_limits": {s: float(row[f"force_x_limits.{s}"]) for s in ("kinematic", "dynamic")},
             "region": float(row["kinematic_region"]), "dynamic_step_stiffness": float(row["dynamic_step_stiffness"]),
+            "late_over_region": {s: float(row.get(f"nominal.{s}.late_over_region", math.nan))
+                                 for s in ("kinematic", "dynamic")},
             "verdicts": {s.split("/")[1]: (None if pd.isna(v := row.get(f"{s.split('/')[1]}.holds")) else bool(v))
                          for s in (r.scenario for r in RULES)}}  # fmt: skip
