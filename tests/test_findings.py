@@ -150,8 +150,9 @@ def test_only_pairs_whose_nominal_errors_have_converged_count_as_converged():
     converged as the window opens; one whose second half is a third of it (a transient's tail,
     its region at the window's start) has not, and its pair is left out of the converged shares;
     a region that is not finite converges to nothing. At the threshold, a pair counts."""
+    from elsync.analysis.metrics import CONVERGED
     from elsync.findings import _converged
-    from elsync.study.findings import CONVERGED, convergence
+    from elsync.study.findings import convergence
 
     r, late = "coordination_error_region", "coordination_error_region_late"
 

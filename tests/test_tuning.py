@@ -85,6 +85,29 @@ def test_candidates_failing_the_conditions_rank_between_feasible_and_diverging()
     assert evaluate(sc, "dynamic", shipped, ref, huge)[0] < evaluate(sc, "dynamic", first, ref, huge)[0]
 
 
+def test_the_protocol_objective_charges_an_error_still_converging_as_the_window_opens():
+    """paper/theorem4's dynamic gains match the kinematic region over 20–100 s with an error still
+    converging at 20 s (the region over 60–100 s is 0.76 of it): with the region on target, no
+    angle above the kinematic bound and no effort term, the objective is what that costs,
+    ln(CONVERGED · region / region_late); over 60–100 s, where it has converged, nothing."""
+    import numpy as np
+
+    from elsync.analysis.metrics import CONVERGED, run_metrics
+    from elsync.analysis.tuning import Weights, evaluate
+    from elsync.scenario import load_scenario
+
+    for window, converging in ((None, True), ([60.0, 100.0], False)):
+        sc = load_scenario("paper/theorem4", {"steady_window": window})
+        m = run_metrics(sc, "dynamic")
+        region, late = m["coordination_error_region"], m["coordination_error_region_late"]
+        target = {"region": region, "angles": {}}
+        gains = {k: np.diag(v).tolist() for k, v in sc.gains("dynamic").items()}
+        j, info = evaluate(sc, "dynamic", gains, (region, 1.0, 1.0), Weights(effort=0.0), False, target)
+        assert (late < CONVERGED * region) is converging and info["region"] == region
+        assert j == pytest.approx(max(0.0, np.log(CONVERGED * region / late)), abs=1e-12)
+        assert bool(j > 0.1) is converging
+
+
 def test_tune_that_finds_nothing_feasible_says_so_and_keeps_the_closest(tmp_path):
     """Started (`--set`) from the first protocol's dynamic gains, far outside Theorem 4, one
     generation finds no passing candidate: exit 1, no gains file, the closest written beside it."""

@@ -49,8 +49,9 @@ import pandas as pd
 
 from elsync._caches import register
 from elsync._files import atomic, read_record, write_json
+from elsync.analysis.metrics import CONVERGED
 from elsync.errors import InputError
-from elsync.study.findings import CONVERGED, REGION, choose_headline, convergence, with_late_region
+from elsync.study.findings import REGION, choose_headline, convergence, with_late_region
 from elsync.sweeps import Task, client_for, pending, run_tasks, submit_task
 
 NOMINAL = "paper/nominal"
@@ -728,7 +729,7 @@ def _window_sensitivity(summaries: list[tuple[int, pd.DataFrame]], limits: tuple
 def _converged(summaries: list[tuple[int, pd.DataFrame]], limits: tuple[float, ...]) -> dict:
     """Each finding on the matched pairs whose nominal errors have both converged by the steady
     window's start (:func:`~elsync.study.findings.convergence` at least
-    :data:`~elsync.study.findings.CONVERGED`): the protocol's "converging to a region of about the
+    :data:`~elsync.analysis.metrics.CONVERGED`): the protocol's "converging to a region of about the
     same size" taken at its word, where the others' region is a transient's tail. Per finding: the
     pairs it applies to, those where it holds, the share and its 95 % Wilson interval."""
     kept = [summary for _, summary in summaries if all(r >= CONVERGED for r in convergence(summary).values())]

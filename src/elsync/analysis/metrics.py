@@ -62,6 +62,10 @@ def settling(time: np.ndarray, err_norm: np.ndarray, level: float) -> tuple[floa
 
 # the levels [m] of a run's settling curve: 20 a decade from 0.1 mm to 100 m
 SETTLING_LEVELS = np.geomspace(1e-4, 1e2, 121)
+# an error has converged by the steady window's start where its region over the window's second
+# half is at least this share of the whole window's (still converging as the window opens, its
+# region is at the window's first instant: the transient's tail)
+CONVERGED = 0.9
 
 
 def settling_curve(time: np.ndarray, err_norm: np.ndarray) -> list[float]:

@@ -11,8 +11,12 @@ Two goals:
   ``τ_rms`` the worst x–y RMS force);
 * ``protocol``: the paper's protocol as an optimum, on the scenario as it is: the nominal region
   equal to the kinematic scheme's, no angle's error bound above the kinematic scheme's (the
-  region measures lengths only), at the least force,
-  ``J = |ln(region / region_kin)| + Σ_angles max(0, ln(bound / bound_kin)) + w_effort · ln(τ_rms / τ_rms₀)``.
+  region measures lengths only), the error converged to its region as the steady window opens
+  (the region over the window's second half at least ``CONVERGED`` = 0.9 × the whole window's:
+  the least force alone buys a slower follower, whose "region" is its transient's tail), at the
+  least force,
+  ``J = |ln(region / region_kin)| + Σ_angles max(0, ln(bound / bound_kin))
+  + max(0, ln(CONVERGED · region / region_late)) + w_effort · ln(τ_rms / τ_rms₀)``.
 
 A candidate that diverges gets ``J = DIVERGED · W`` (1e7 · W, ``W`` the weights' sum, 1 at
 least); one that fails a condition of ``elsync check`` over its own run's envelope, or whose
@@ -85,7 +89,7 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
     ``region`` and ``angles`` (``{dof index: error bound}``). One run gives the metrics and the
     envelope the conditions are checked over."""
     from elsync.analysis.conditions import EPSILONS, check_envelope, envelope_from_dataset
-    from elsync.analysis.metrics import coordination_metrics
+    from elsync.analysis.metrics import CONVERGED, coordination_metrics
     from elsync.sim.run import run
 
     overrides = {f"schemes.{scheme}.gains.{k}": v for k, v in gains.items()}
@@ -101,7 +105,8 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
     else:
         bound = m["coordination_error_bound"]
         worse = sum(max(0.0, np.log(bound[i] / b)) for i, b in target["angles"].items())
-        j = abs(np.log(region / target["region"])) + worse + w.effort * np.log(effort / ref[2])
+        converging = max(0.0, np.log(CONVERGED * region / m["coordination_error_region_late"]))
+        j = abs(np.log(region / target["region"])) + worse + converging + w.effort * np.log(effort / ref[2])
     info = {"region": region, "estimation": est, "effort": effort, "objective": j}
     if check_conditions:
         env = envelope_from_dataset(cand, ds, ENVELOPE_SAMPLES)

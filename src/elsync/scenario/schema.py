@@ -668,7 +668,7 @@ def _model_of(table: Any) -> Any:
 
 def _window_follows_t_end(data: dict, old_end: Any) -> None:
     """The steady window of a scenario whose ``t_end`` is changed without its window
-    (``--set t_end=50`` on paper/nominal, or a file extending it with a t_end of its own), in
+    (``--set t_end=40`` on robot/planar-nominal, or a file extending it with a t_end of its own), in
     place: a window ending at the old t_end ends at the new one, one ending past the new t_end
     ends there, and one left without room (starting at or after the new end) gives way to the
     default rule for that length. What is not a number is left for validation to name."""

@@ -212,17 +212,13 @@ def _saturation(vals, summary, over, th):
                    f"(dynamic) of nominal; {peaks}")  # fmt: skip
 
 
-# an error has converged by the steady window's start where its region over the window's second
-# half is at least this share of the whole window's
-CONVERGED = 0.9
-
-
 def convergence(summary: pd.DataFrame) -> dict[str, float]:
     """Each scheme's nominal error region over the steady window's second half over its region
     over the whole window (medians over seeds; NaN where either is unknown or not finite): about 1
     for an error that has converged to its region by the window's start (the leader's path, of
-    period 63 s, puts a curvature peak in each half), below :data:`CONVERGED` for one still
-    converging as the window opens, whose region is its transient's tail."""
+    period 63 s, puts a curvature peak in each half), below
+    :data:`~elsync.analysis.metrics.CONVERGED` for one still converging as the window opens,
+    whose region is its transient's tail."""
     idx = index(summary)
     out = {}
     for scheme in ("kinematic", "dynamic"):
