@@ -557,7 +557,8 @@ def test_a_grid_over_a_vector_runs_and_keeps_every_run(tmp_path, monkeypatch):
     scenario.write_text(scenario.read_text() + "[schemes.kinematic.gains]\nKp = 20.0\n")
     res = runner.invoke(app, ["replay", str(runs[0])])
     assert res.exit_code == 1 and (runs[0] / "result.nc").is_file()
-    assert "does not reproduce the sweep's record" in res.output and "coordination_error" in res.output, res.output
+    said = " ".join(res.output.split())
+    assert "does not reproduce the sweep's record" in said and re.search(r"\(\w+: \S+ now, \S+ recorded\)", said), said
 
 
 def test_a_failed_sweep_run_replays_to_its_partial_run(tmp_path):

@@ -142,7 +142,7 @@ def test_wilson_interval_against_textbook_values():
 @pytest.fixture(scope=shared)
 def small(tmp_path_factory):
     out = tmp_path_factory.mktemp("findings")
-    return out, findings(4, 1, out, workers=2, seed=3)
+    return out, findings(4, 1, out, workers=2, seed=4)  # (seed 4: two pairs converged, a headline pick)
 
 
 def test_only_pairs_whose_nominal_errors_have_converged_count_as_converged():
@@ -232,7 +232,7 @@ def test_findings_resume_without_running_again(small):
     """A rerun reads the matches and the runs back: no run again, no match.json rewritten."""
     out, answer = small
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("pairs/*/match.json")}
-    again = findings(4, 1, out, workers=1, seed=3)
+    again = findings(4, 1, out, workers=1, seed=4)
     assert {p: p.stat().st_mtime_ns for p in out.glob("pairs/*/match.json")} == stamps
     assert again["ran"] == 0
     assert {k: (f["pairs"], f["holds"]) for k, f in again["findings"].items()} == {
@@ -255,7 +255,7 @@ def test_findings_on_the_study_s_forked_processes_are_the_cluster_s_to_the_last_
     with helper_pool(1) as pool, pytest.raises(InputError, match="a scheduler .* or a pool of processes, not both"):
         findings(4, 1, tmp_path / "refused", scheduler="tcp://127.0.0.1:9", pool=pool)
     with helper_pool(2) as pool:
-        again = findings(4, 1, tmp_path, workers=2, seed=3, pool=pool)
+        again = findings(4, 1, tmp_path, workers=2, seed=4, pool=pool)
     assert (tmp_path / "pairs.csv").read_bytes() == (out / "pairs.csv").read_bytes()
     timing = ("run_s", "judge_s", "figure")
     assert {k: v for k, v in again.items() if k not in timing} == {k: v for k, v in answer.items() if k not in timing}
@@ -297,38 +297,39 @@ def test_bad_findings_input_is_one_sentence_and_writes_nothing(args, message, tm
 
 
 def test_a_window_of_its_own_measures_every_run_and_the_match_over_it(tmp_path):
-    """--window 60,100: the match (the dynamic nominal region equal to the kinematic one over
-    60–100 s) and every judged run measured over that window, said in findings.json; a folder
-    of another window refused (the matches would overwrite each other)."""
+    """--window 20,100 (the scenarios' own is 60–100 s): the match (the dynamic nominal region
+    equal to the kinematic one over 20–100 s) and every judged run measured over that window,
+    said in findings.json; a folder of another window refused (the matches would overwrite each
+    other)."""
     out = tmp_path / "w"
-    answer = findings(2, 1, out, workers=1, seed=3, window=(60.0, 100.0))
-    assert answer["window"] == [60.0, 100.0] and answer["matched"] >= 1
+    answer = findings(2, 1, out, workers=1, seed=6, window=(20.0, 100.0))
+    assert answer["window"] == [20.0, 100.0] and answer["matched"] >= 1
     records = [json.loads(p.read_text()) for p in out.glob("runs/*/metrics.json")]
-    assert records and all(r["steady_window"] == [60.0, 100.0] for r in records)
+    assert records and all(r["steady_window"] == [20.0, 100.0] for r in records)
     table = pd.read_csv(out / "pairs.csv")
     matched = table[table.unmatched.isna()]
     np.testing.assert_allclose(matched.dynamic_region, matched.kinematic_region, rtol=1e-3)
     for scheme in ("kinematic", "dynamic"):  # (each its judged nominal run's, over the window: the dynamic one's
-        # over 20-100 s is the tail of its transient, 3 times its region over 60-100 s for most pairs)
+        # over 20-100 s is the tail of its transient, several times its region over 60-100 s)
         regions = [r["coordination_error_region"] for r in records if r["scenario"] == "paper/nominal"
                    and r["scheme"] == scheme]  # fmt: skip
         assert min(abs(r / matched[f"{scheme}_region"].iloc[0] - 1) for r in regions) < 1e-9, scheme
     res = runner.invoke(app, ["findings", "--out", str(out), "--samples", "2", "--seeds", "1"])
-    assert res.exit_code == 2 and "holds the findings of another steady window (60–100 s)" in res.output
+    assert res.exit_code == 2 and "holds the findings of another steady window (20–100 s)" in res.output
 
 
 def test_the_scenarios_own_window_is_no_window_and_the_study_refuses_another(tmp_path):
-    """--window 20,100 is the scenarios' own: a folder made without --window is not refused (it
+    """--window 60,100 is the scenarios' own: a folder made without --window is not refused (it
     goes on to the scheduler, which does not answer); elsync paper --findings refuses a folder
     measured over another window, whose shares would stand beside verdicts of its own window."""
     from elsync.job import _earlier_findings
 
     (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}}))
-    res = runner.invoke(app, ["findings", "--out", str(tmp_path), "--window", "20,100", "--samples", "1",
+    res = runner.invoke(app, ["findings", "--out", str(tmp_path), "--window", "60,100", "--samples", "1",
                               "--scheduler", "tcp://127.0.0.1:9"])  # fmt: skip
     assert res.exit_code == 2 and "no Dask scheduler answered" in res.output, res.output
-    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}, "window": [60, 100]}))
-    with pytest.raises(InputError, match="measured its runs over the steady window \\[60, 100\\]"):
+    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}, "window": [20, 100]}))
+    with pytest.raises(InputError, match="measured its runs over the steady window \\[20, 100\\]"):
         _earlier_findings(tmp_path)
 
 
@@ -398,15 +399,20 @@ def _table(**columns) -> pd.DataFrame:
     n = len(next(iter(columns.values())))
     base = {"pair_id": [f"p{i}" for i in range(n)], "unmatched": [""] * n, "runs_failed": [0] * n,
             "at_stability_edge": [False] * n, "dynamic_step_stiffness": [0.5] * n,
-            "nominal.kinematic.coordination_error_region": [0.1] * n}  # fmt: skip
+            "nominal.kinematic.coordination_error_region": [0.1] * n,
+            "nominal.kinematic.late_over_region": [1.0] * n, "nominal.dynamic.late_over_region": [1.0] * n}  # fmt: skip
     return pd.DataFrame(base | columns)
 
 
 def test_the_headline_rule_prefers_a_dynamic_follower_within_the_limits_then_precision():
     """Of the valid pairs: those whose dynamic force stays within the limits, the most precise of
-    them; none within: the least dynamic force; a pair that is too stiff for the step, failed a
-    run or diverged somewhere is never picked."""
-    from elsync.study.findings import choose_headline
+    them (no pair as precise as the Theorem-4 gains here, ``precision`` 0.001); none within: the
+    least dynamic force; a pair that is too stiff for the step, failed a run, diverged somewhere or
+    whose nominal error is still converging as the window opens is never picked."""
+    from elsync.study.findings import choose_headline as rule
+
+    def choose_headline(t):
+        return rule(t, 0.001)
 
     t = _table(**{"force_x_limits.kinematic": [30.0, 40.0, 50.0, 20.0, 9.0, 9.0, 9.0],
                   "force_x_limits.dynamic": [0.9, 0.5, 3.0, 0.8, 0.1, 0.1, 0.1],
@@ -424,14 +430,32 @@ def test_the_headline_rule_prefers_a_dynamic_follower_within_the_limits_then_pre
     t.loc[0, "nominal.kinematic.coordination_error_region"] = 0.1
     t["force_x_limits.dynamic"] = [2.0, 4.0, 2.0, 1.0, 0.1, 0.1, 0.1]  # none within: the least force, then precision
     assert choose_headline(t)["pair_id"] == "p2"
+    t.loc[1, "nominal.dynamic.late_over_region"] = 0.5  # still converging at the window's start
+    assert choose_headline(t)["pair_id"] == "p2" and choose_headline(t)["candidates"] == 2
     t["force_x_limits.dynamic"] = math.nan
     assert choose_headline(t) is None
     t["runs_failed"] = 1
     assert choose_headline(t) is None
 
 
+def test_of_the_pairs_as_precise_as_the_theorem4_gains_the_least_kinematic_force():
+    """Within the limits and converged, the pairs whose region is at most paper/theorem4's
+    (``precision``), and of those the one whose kinematic follower asks the least force; none as
+    precise: the most precise; a pair still converging is not one of them, however good."""
+    from elsync.study.findings import choose_headline
+
+    t = _table(**{"force_x_limits.kinematic": [200.0, 60.0, 40.0, 10.0, 5.0],
+                  "force_x_limits.dynamic": [0.9, 0.5, 0.6, 0.8, 0.5],
+                  "kinematic_region": [0.04, 0.08, 0.09, 0.3, 0.05]})  # fmt: skip
+    t.loc[4, "nominal.kinematic.late_over_region"] = 0.8
+    h = choose_headline(t, 0.0864)
+    assert (h["pair_id"], h["at_least_as_precise"], h["precision"]) == ("p1", 2, 0.0864)
+    assert choose_headline(t, 0.095)["pair_id"] == "p2"
+    assert choose_headline(t, 0.01)["pair_id"] == "p0"  # (none as precise: the most precise)
+
+
 def test_paper_nominal_ships_the_headline_pair_of_the_200_pair_run():
-    """The headline gains are pair p0050 of ``elsync findings --samples 200 --seeds 5`` (seed 0):
+    """The headline gains are pair p0178 of ``elsync findings --samples 200 --seeds 5`` (seed 0):
     drawn again and matched again, bit for bit (the rest of what the rule asked is
     tests/test_study.py's test_the_headline_gains_meet_their_written_reason)."""
     import tempfile
@@ -439,8 +463,8 @@ def test_paper_nominal_ships_the_headline_pair_of_the_200_pair_run():
     from elsync.findings import _match, draw_pairs
     from elsync.scenario import load_scenario
 
-    pair = draw_pairs(51, seed=0)[0][50]
-    assert pair.pair_id == "p0050-c27f661763"
+    pair = draw_pairs(179, seed=0)[0][178]
+    assert pair.pair_id == "p0178-e6595e5ab6"
     with tempfile.TemporaryDirectory() as out:
         scale = _match(pair, out, "paper")["scale"]
     shipped = load_scenario("paper/nominal")

@@ -3,6 +3,7 @@ against the per-run files they are computed from."""
 
 import importlib
 import json
+import math
 import os
 
 import numpy as np
@@ -17,6 +18,7 @@ from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
 from elsync.sim.resolve import resolve as sim_resolve
 from elsync.study import CASES, comparison
+from elsync.study.paper import NEGLIGIBLE
 
 NOMINAL = load_scenario("paper/nominal")
 
@@ -174,7 +176,11 @@ def test_summary_recomputed_from_run_files_agrees(study):
                     assert row["median"] == pytest.approx(np.median(values), rel=1e-12)
                     assert row["p05"] == pytest.approx(np.quantile(values, 0.05), rel=1e-12)
                     assert row["p95"] == pytest.approx(np.quantile(values, 0.95), rel=1e-12)
-                    assert row["ratio_to_nominal"] == pytest.approx(np.median(values) / nominal[metric][i], rel=1e-12)
+                    if abs(nominal[metric][i]) > NEGLIGIBLE:
+                        assert row["ratio_to_nominal"] == pytest.approx(np.median(values) / nominal[metric][i],
+                                                                        rel=1e-12)  # fmt: skip
+                    else:  # (the kinematic x-velocity estimate is exact once converged: 3e-13 m/s over 60-100 s)
+                        assert math.isnan(row["ratio_to_nominal"])
 
 
 def test_every_summary_row_carries_its_unit_from_its_runs(study):

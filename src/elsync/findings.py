@@ -49,7 +49,7 @@ import pandas as pd
 
 from elsync._caches import register
 from elsync._files import atomic, read_record, write_json
-from elsync.analysis.metrics import CONVERGED
+from elsync.analysis.metrics import CONVERGED, run_metrics
 from elsync.errors import InputError
 from elsync.study.findings import REGION, choose_headline, convergence, with_late_region
 from elsync.sweeps import Task, client_for, pending, run_tasks, submit_task
@@ -620,7 +620,8 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     answer["threshold_sensitivity"] = _threshold_sensitivity(summaries, limits)
     answer["window_sensitivity"] = _window_sensitivity(summaries, limits)
     answer["converged"] = _converged(summaries, limits)
-    if (chosen := choose_headline(table)) is not None:
+    precision = run_metrics(load_scenario(CENTRE, window_overrides(window)), "kinematic")[REGION]
+    if (chosen := choose_headline(table, precision)) is not None:
         pair = next(p for p in pairs if p.pair_id == chosen["pair_id"])
         scale = float(table.loc[table.pair_id == pair.pair_id, "dynamic.scale"].iloc[0])
         chosen["gains"] = {scheme: {k.rsplit(".", 1)[1]: v for k, v in pair.overrides(scheme, scale).items()}

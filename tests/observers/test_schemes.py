@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import elsync
-from elsync.analysis.metrics import coordination_metrics
+from elsync.analysis.metrics import CONVERGED, coordination_metrics
 from elsync.scenario import load_scenario
 from elsync.sim.assemble import coordination_spec
 from elsync.sim.cf import per_dof
@@ -28,23 +28,24 @@ def test_nominal_converges_to_a_few_centimetres(nominal, scheme):
     m = coordination_metrics(nominal[scheme], sc, scheme, 0)
     assert max(m["coordination_error_bound"][:2]) < 0.10  # metres
     assert m["coordination_error_bound"][2] < 0.05  # rad (about 3°)
-    assert m["settling_time"] < 20
-    steady_tau = np.abs(per_dof(nominal[scheme], "tau").sel(time=slice(20, 100))).max("time").values
+    lo, hi = sc.window  # converged to its region by the steady window's start (the protocol's)
+    assert m["settling_time"] < lo and m["coordination_error_region_late"] >= CONVERGED * m["coordination_error_region"]
+    steady_tau = np.abs(per_dof(nominal[scheme], "tau").sel(time=slice(lo, hi))).max("time").values
     assert np.all(steady_tau < 2.0)  # within Cybership II's actuators once settled
 
 
 @pytest.mark.parametrize("scheme", SCHEMES)
 def test_stationary_leader_errors_go_to_zero(scheme):
-    # 200 s: the shipped dynamic gains (Theorem 4's, heavily damped and soft) decay at ~0.07 /s
+    # 400 s: the shipped dynamic gains (heavily damped and soft, as Theorem 4's) decay at ~0.03 /s
     ds = elsync.run(
-        "paper/nominal", scheme=scheme, t_end=200.0,
+        "paper/nominal", scheme=scheme, t_end=400.0,
         **{"leader.reference.kind": "hold", "leader.reference.position": [1.0, 2.0, 0.3],
            "follower.v0": [0.0, 0.0, 0.0]},
     )  # fmt: skip
     e = np.abs(per_dof(ds, "follower_position") - per_dof(ds, "coordination_target"))
     assert float(e.isel(time=0).max()) > 0.5
-    assert float(e.sel(time=slice(190, 200)).max()) < 1e-4
-    est = np.abs(per_dof(ds, "leader_velocity_estimate")).sel(time=slice(190, 200)).max()
+    assert float(e.sel(time=slice(390, 400)).max()) < 1e-4
+    est = np.abs(per_dof(ds, "leader_velocity_estimate")).sel(time=slice(390, 400)).max()
     assert float(est) < 1e-4
 
 
@@ -120,8 +121,8 @@ def test_observer_error_dynamics_35_along_nominal_run(nominal):
 
 def test_dynamic_observer_estimates_converge_for_unaccelerated_leader():
     """Theorem 4 with ẍm = 0 (straight line at constant speed): the ultimate bound is zero."""
-    ds = elsync.run("paper/nominal", scheme="dynamic", t_end=200.0, **{"leader.reference.amplitude": 0.0})
-    last = slice(190, 200)
+    ds = elsync.run("paper/nominal", scheme="dynamic", t_end=400.0, **{"leader.reference.amplitude": 0.0})
+    last = slice(390, 400)
     est_p = np.abs(per_dof(ds, "leader_position_estimate") - per_dof(ds, "leader_position")).sel(time=last).max()
     est_v = np.abs(per_dof(ds, "leader_velocity_estimate") - per_dof(ds, "leader_velocity")).sel(time=last).max()
     assert float(est_p) < 1e-5 and float(est_v) < 1e-5

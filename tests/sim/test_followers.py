@@ -14,12 +14,13 @@ from elsync.sim.cf import per_dof
 from tests.conftest import shared
 
 TWO = "paper/unrep-two-sided"
-SHORT = {"t_end": 40.0, "steady_window": [20.0, 40.0]}
+# the study's horizon and window: the dynamic follower (the headline gains) converges by 60 s
+HORIZON = {"t_end": 100.0, "steady_window": [60.0, 100.0]}
 
 
 @pytest.fixture(scope=shared("two", TWO))
 def two():
-    return elsync.run(TWO, **SHORT)
+    return elsync.run(TWO, **HORIZON)
 
 
 def _in_leader_frame(ds, name):
@@ -34,7 +35,7 @@ def _in_leader_frame(ds, name):
 def test_two_followers_hold_station_on_opposite_sides(two):
     assert two.sizes["follower"] == 2 and list(two.follower.values) == ["port", "starboard"]
     assert two.attrs["scheme"] == "kinematic,dynamic"
-    steady = two.time.values >= 20.0
+    steady = two.time.values >= 60.0
     port, starboard = (_in_leader_frame(two, n)[steady] for n in ("port", "starboard"))
     assert np.all(port[:, 1] < -0.45) and np.all(port[:, 1] > -0.75)  # 0.6 m to port
     assert np.all(starboard[:, 1] > 0.45) and np.all(starboard[:, 1] < 0.75)  # 0.6 m to starboard
@@ -47,9 +48,9 @@ def test_two_followers_hold_station_on_opposite_sides(two):
 def test_each_follower_runs_as_it_would_alone(two, name):
     """A follower of the two gives, to the last bit, the run of a scenario where it is the only
     one (same plant, initial state, separation, scheme and gains; the leader is the same)."""
-    sc = elsync.load_scenario(TWO, SHORT)
+    sc = elsync.load_scenario(TWO, HORIZON)
     view = next(v for v in sc.follower_views() if v.name == name)
-    alone = elsync.run("paper/nominal", scheme=view.scheme, **SHORT,
+    alone = elsync.run("paper/nominal", scheme=view.scheme, **HORIZON,
                        **{"follower.x0": view.table.x0, "follower.separation": view.table.separation})  # fmt: skip
     for var in ("follower_position", "tau", "leader_velocity_estimate", "coordination_target"):
         assert np.array_equal(per_dof(two, var).sel(follower=name).values, per_dof(alone, var).values), var
@@ -80,7 +81,7 @@ def test_each_follower_sees_the_leader_only_through_its_measurement_and_never_th
 
 
 def test_each_follower_has_its_own_noise_streams():
-    sc = elsync.load_scenario(TWO, {**SHORT, "t_end": 2.0, "steady_window": [1.0, 2.0], "noise.enabled": True})
+    sc = elsync.load_scenario(TWO, {**HORIZON, "t_end": 2.0, "steady_window": [1.0, 2.0], "noise.enabled": True})
     ds = elsync.run(sc)
     m = per_dof(ds, "leader_position_measured") - per_dof(ds, "leader_position")
     assert not np.allclose(m.sel(follower="port"), m.sel(follower="starboard"))

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from elsync.analysis.metrics import SCALAR
+from elsync.analysis.metrics import CONVERGED, SCALAR
 
 SIMILAR = 1.5  # a ratio to nominal below this is "similar to nominal", "robust"
 SLIGHT = 3.0  # "slightly worse than nominal": a ratio above WORSE and at most this
@@ -243,23 +243,29 @@ _JUDGES = {"paper/nominal": _nominal, "paper/model-error": _model_error, "paper/
 HEADLINE_RULE = (
     "the pair a ship could best use: of the matched pairs (not at the dynamic loop's stability edge, every run "
     "finished, every scenario's error finite for both schemes, the dynamic observer's fastest mode resolved by the "
-    "step, dt lambda_max(M^-1 Kd) <= 1, as the Theorem-4 gains were tuned), those whose dynamic follower stays "
-    "within the actuator limits in the nominal case (or, if none does, those with the least dynamic force peak "
-    "over the limits), and of those the one with the smallest nominal error region, the precision a replenishment "
-    "needs"
+    "step, dt lambda_max(M^-1 Kd) <= 1, as the Theorem-4 gains were tuned, and both nominal errors converged to "
+    "their regions by the steady window's start), those whose dynamic follower stays within the actuator limits "
+    "in the nominal case (or, if none does, those with the least dynamic force peak over the limits); of those, "
+    "the ones at least as precise as paper/theorem4's gains (a nominal region no larger than theirs; if none is, "
+    "the most precise), and of those the one whose kinematic follower asks the least force over the limits: the "
+    "precision a replenishment needs at the least force the kinematic law needs for it (the most precise alone "
+    "picks the stiffest kinematic draw)"
 )
 STEP_STIFFNESS = 1.0  # dt · λmax(M⁻¹Kd) at most: the dynamic observer's fastest mode resolved by the step
 
 
-def choose_headline(table: pd.DataFrame) -> dict | None:
-    """The pair picked by :data:`HEADLINE_RULE` from ``pairs.csv``'s table (None: no candidate).
-    Why the kinematic follower's force is not asked to be within the limits: no pair's is, its
-    first command being about (Kp + Kd lam) e(0) with the virtual system starting on the leader,
-    while its region shrinks only as M L1 |dxm/dt| / (Kp + Kd lam) with L1 > 1/2 (Theorem 3)."""
+def choose_headline(table: pd.DataFrame, precision: float) -> dict | None:
+    """The pair picked by :data:`HEADLINE_RULE` from ``pairs.csv``'s table (None: no candidate);
+    ``precision``: paper/theorem4's kinematic nominal region over the same window. Why the
+    kinematic follower's force is not asked to be within the limits: no pair's is, its first
+    command being about (Kp + Kd lam) e(0) with the virtual system starting on the leader, while
+    its region shrinks only as M L1 |dxm/dt| / (Kp + Kd lam) with L1 > 1/2 (Theorem 3)."""
     if "force_x_limits.kinematic" not in table:
         return None
     ok = (table["unmatched"].fillna("") == "") & (table["runs_failed"] == 0) & (table["at_stability_edge"] != True)  # noqa: E712
     ok &= table["dynamic_step_stiffness"] <= STEP_STIFFNESS
+    for scheme in ("kinematic", "dynamic"):  # (NaN, not known: not converged)
+        ok &= table.get(f"nominal.{scheme}.late_over_region", math.nan) >= CONVERGED
     for scenario in (r.scenario for r in RULES):
         for scheme in ("kinematic", "dynamic"):
             column = f"{scenario.split('/')[1]}.{scheme}.coordination_error_region"
@@ -272,11 +278,18 @@ def choose_headline(table: pd.DataFrame) -> dict | None:
     if not force.notna().any():
         return None
     pool = candidates[force <= max(1.0, force.min())]
-    row = pool.loc[pool["kinematic_region"].astype(float).idxmin()]
+    region = pool["kinematic_region"].astype(float)
+    if (region <= precision).any():
+        precise = pool[region <= precision]
+        row = precise.loc[precise["force_x_limits.kinematic"].astype(float).idxmin()]
+    else:
+        row = pool.loc[region.idxmin()]
     return {"pair_id": row["pair_id"], "rule": HEADLINE_RULE, "candidates": len(candidates),
             "dynamic_within_limits": int((force <= 1.0).sum()),
             "force_x_limits": {s: float(row[f"force_x_limits.{s}"]) for s in ("kinematic", "dynamic")},
-            "region": float(row["kinematic_region"]), "dynamic_step_stiffness": float(row["dynamic_step_stiffness"]),
+            "region": float(row["kinematic_region"]), "precision": float(precision),
+            "at_least_as_precise": int((region <= precision).sum()),
+            "dynamic_step_stiffness": float(row["dynamic_step_stiffness"]),
             "late_over_region": {s: float(row.get(f"nominal.{s}.late_over_region", math.nan))
                                  for s in ("kinematic", "dynamic")},
             "verdicts": {s.split("/")[1]: (None if pd.isna(v := row.get(f"{s.split('/')[1]}.holds")) else bool(v))
