@@ -691,8 +691,8 @@ def findings(
     workers: Annotated[int, typer.Option(min=1, help="local worker processes")] = 2,
     retry_failed: Annotated[bool, typer.Option("--retry-failed", help="run again the runs recorded as failed")] = False,
     window: Annotated[str | None, typer.Option(metavar="LO,HI", help="the steady window every run is measured over, "
-                                               "the match's included (default: the scenarios' own, 20 s to the "
-                                               "end)")] = None,
+                                               "the match's included (default: the scenarios' own, paper/nominal's "
+                                               "60-100 s)")] = None,
 ) -> None:
     """The paper's Section 4 findings across the gain space: gain pairs drawn by the paper's
     protocol (or --protocol settling), each finding judged on each pair by its written rule; the
