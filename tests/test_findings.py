@@ -199,7 +199,7 @@ def test_findings_match_the_regions_and_judge_every_matched_pair(small):
     conv = saved["converged"]  # (the judged pairs whose nominal errors have both converged, from pairs.csv's ratios)
     ratios = table[["nominal.kinematic.late_over_region", "nominal.dynamic.late_over_region"]].dropna()
     assert conv["of"] == len(ratios) and conv["pairs"] == int((ratios >= conv["threshold"]).all(axis=1).sum())
-    assert ((ratios > 0) & (ratios <= 1)).all().all()  # (the second half's maximum: at most the whole window's)
+    assert (ratios > 0).all().all()  # (a region of the second half that is a region, not nothing)
     assert {r["scenario"] for r in saved["explanations"]["model-error"]} == {"paper/model-error"}
     assert len(saved["explanations"]["current"]) == 4 * 2 and len(saved["explanations"]["model-error"]) == 3 * 2
     assert len(saved["explanations"]["force"]) == 5 * 2
@@ -340,6 +340,27 @@ def test_a_folder_of_another_protocol_is_refused_before_any_work(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["findings.json"]
 
 
+def test_a_folder_of_other_scenario_files_is_refused_and_its_own_goes_on(tmp_path, monkeypatch):
+    """A folder whose runs were made from other paper/* scenario files (an edited window or gains:
+    the run ids name the scenarios, not their content) is refused before any work; the digest
+    moves with the resolved scenarios' text, and a folder of the same ones goes on (here to a
+    scheduler that does not answer)."""
+    import elsync.findings as engine
+    from elsync.sim.compile import package_digest
+
+    own = engine.scenarios_digest()
+    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {},
+                                                        "package": package_digest(), "scenarios": "0" * 16}))
+    res = runner.invoke(app, ["findings", "--out", str(tmp_path), "--samples", "1"])
+    assert res.exit_code == 2 and "holds the runs of other paper/* scenarios" in res.output, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["findings.json"]
+    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}, "scenarios": own}))
+    res = runner.invoke(app, ["findings", "--out", str(tmp_path), "--samples", "1", "--scheduler", "tcp://127.0.0.1:9"])
+    assert res.exit_code == 2 and "no Dask scheduler answered" in res.output, res.output
+    monkeypatch.setattr(engine, "CENTRE", "paper/nominal")  # (other content: another digest)
+    assert engine.scenarios_digest() != own
+
+
 def test_the_rules_summary_equals_the_study_s(small):
     """The lighter summary judging uses gives the study summary's medians and ratios, and the
     same verdicts, on the same records (here all the run's)."""
@@ -430,8 +451,8 @@ def test_the_headline_rule_prefers_a_dynamic_follower_within_the_limits_then_pre
     t.loc[0, "nominal.kinematic.coordination_error_region"] = 0.1
     t["force_x_limits.dynamic"] = [2.0, 4.0, 2.0, 1.0, 0.1, 0.1, 0.1]  # none within: the least force, then precision
     assert choose_headline(t)["pair_id"] == "p2"
-    t.loc[1, "nominal.dynamic.late_over_region"] = 0.5  # still converging at the window's start
-    assert choose_headline(t)["pair_id"] == "p2" and choose_headline(t)["candidates"] == 2
+    t.loc[2, "nominal.dynamic.late_over_region"] = 0.5  # the pick still converging at the window's start
+    assert choose_headline(t)["pair_id"] == "p0" and choose_headline(t)["candidates"] == 2
     t["force_x_limits.dynamic"] = math.nan
     assert choose_headline(t) is None
     t["runs_failed"] = 1

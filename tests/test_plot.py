@@ -259,6 +259,24 @@ def test_the_paper_s_figure_panels_each_on_their_own_scale_with_units(ships):
     np.testing.assert_array_equal(x.get_ydata(), e.sel(dof="x", time=slice(0.0, 10.0)).values)
 
 
+def test_the_paper_s_steady_panels_shade_the_metrics_window_and_only_it(ships):
+    """The right-hand panels (the paper's "after the transient") shade the window the metrics are
+    taken over, its bounds exactly, and say it in their titles; the transient panels and a
+    figure without a window shade nothing."""
+    from elsync.report.paper import paper_panels
+
+    end = float(ships["kinematic"].time[-1])
+    fig = paper_panels(ships, 10.0, "Figure 3", steady=(15.0, end))
+    for i, ax in enumerate(fig.axes):
+        spans = [p for p in ax.patches if p.get_facecolor()[:3] == pytest.approx((0.94, 0.94, 0.94))]
+        assert len(spans) == (i % 2), i
+        assert (f"(grey: the metrics' window, 15–{end:g} s)" in ax.get_title()) is bool(i % 2)
+        if spans:
+            xs = spans[0].get_path().transformed(spans[0].get_patch_transform()).vertices[:, 0]
+            assert (xs.min(), xs.max()) == pytest.approx((15.0, end))
+    assert not any(ax.patches for ax in paper_panels(ships, 10.0, "Figure 3").axes)
+
+
 def test_the_paper_s_panels_shade_the_5_to_95_percent_band_over_seeds(ships):
     """Two 'seeds' one unit apart: the band is the linear interpolation between them, from
     +0.05 to +0.95 over seed 0's error, at every instant and DOF."""

@@ -86,18 +86,18 @@ def test_candidates_failing_the_conditions_rank_between_feasible_and_diverging()
 
 
 def test_the_protocol_objective_charges_an_error_still_converging_as_the_window_opens():
-    """paper/theorem4's dynamic gains match the kinematic region over 20–100 s with an error still
-    converging at 20 s (the region over 60–100 s is 0.76 of it): with the region on target, no
-    angle above the kinematic bound and no effort term, the objective is what that costs,
-    ln(CONVERGED · region / region_late); over 60–100 s, where it has converged, nothing."""
+    """paper/theorem4's dynamic gains, tuned over 60–100 s, have converged there; over 20–100 s
+    their error is still converging at 20 s (the region over 60–100 s a sixth of it). With the
+    region on target, no angle above the kinematic bound and no effort term, the objective is
+    what that costs, ln(CONVERGED · region / region_late), well above 0.1; over 60–100 s nothing."""
     import numpy as np
 
     from elsync.analysis.metrics import CONVERGED, run_metrics
     from elsync.analysis.tuning import Weights, evaluate
     from elsync.scenario import load_scenario
 
-    for window, converging in ((None, True), ([60.0, 100.0], False)):
-        sc = load_scenario("paper/theorem4", {"steady_window": window})
+    for window, converging in (([20.0, 100.0], True), (None, False)):
+        sc = load_scenario("paper/theorem4", {} if window is None else {"steady_window": window})
         m = run_metrics(sc, "dynamic")
         region, late = m["coordination_error_region"], m["coordination_error_region_late"]
         target = {"region": region, "angles": {}}

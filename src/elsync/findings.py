@@ -328,6 +328,16 @@ def match_content(pair: Pair, protocol: str = "paper") -> str:
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
+def scenarios_digest() -> str:
+    """The resolved text of the packaged scenarios a findings run reads (its six cases and the
+    gains it draws around), hashed: a run's id names its scenario, not what the file holds, and
+    elsync's source digest is of its Python files only."""
+    from elsync.scenario import load_scenario
+
+    text = "".join(load_scenario(name).to_toml() for name in (*SCENARIOS, CENTRE))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
 def _hashable(overrides: dict) -> tuple:
     """Overrides as a Task holds them: sorted pairs, vectors as tuples."""
     return tuple(sorted((k, tuple(v) if isinstance(v, list | tuple) else v) for k, v in overrides.items()))
@@ -543,6 +553,10 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     if earlier is not None and earlier.get("package") not in (None, package_digest()):
         raise InputError(f"--out: {out} holds the runs of another elsync (its source has changed since): their "
                          "records would be read as this one's; give a new folder")  # fmt: skip
+    if earlier is not None and earlier.get("scenarios") not in (None, scenarios_digest()):
+        raise InputError(f"--out: {out} holds the runs of other paper/* scenarios (a packaged scenario file has "
+                         "changed since: its gains or its window): their records would be read as these "
+                         "scenarios'; give a new folder")  # fmt: skip
     t0 = time.perf_counter()
     # the pairs drawn while the cluster starts (each some seconds, the one waiting on processes)
     with ThreadPoolExecutor(1) as drawing:
@@ -616,7 +630,7 @@ def findings(samples: int, seeds: int, out: str | Path, scheduler: str | None = 
     answer["run_s"], answer["judge_s"] = t1 - t0, time.perf_counter() - t1
     answer["runs"], answer["ran"] = len(tasks), ran
     answer["match_runs"] = int(sum(m.get("runs", 0) for m in matches))
-    answer["package"] = package_digest()
+    answer["package"], answer["scenarios"] = package_digest(), scenarios_digest()
     answer["threshold_sensitivity"] = _threshold_sensitivity(summaries, limits)
     answer["window_sensitivity"] = _window_sensitivity(summaries, limits)
     answer["converged"] = _converged(summaries, limits)

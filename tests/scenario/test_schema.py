@@ -18,16 +18,18 @@ def test_overrides_reach_nested_fields():
 
 def test_a_t_end_changed_alone_moves_the_steady_window(tmp_path):
     """robot/planar-nominal measures over [8, 20] s: a run made longer keeps the window's start
-    and ends it at the new t_end, a shorter one that still holds the start ends it there, and
-    one too short for it takes the default rule ([20, t_end], [t_end/2, t_end] for 20 s or less),
-    by --set and by a file extending it alike; a window set with the t_end is the user's (and
-    refused where it does not fit), and a scenario without a window keeps the default rule."""
+    and ends it at the new t_end, a shorter one that leaves it half its length or more ends it
+    there, and one too short for that takes the default rule ([20, t_end], [t_end/2, t_end] for
+    20 s or less), by --set and by a file extending it alike; a window set with the t_end is the
+    user's (and refused where it does not fit), and a scenario without a window keeps the
+    default rule."""
     arm = "robot/planar-nominal"
-    window = {t: load_scenario(arm, {"t_end": t}).window for t in (40.0, 12.0, "8", 5.0)}
-    assert window == {40.0: (8.0, 40.0), 12.0: (8.0, 12.0), "8": (4.0, 8.0), 5.0: (2.5, 5.0)}
+    window = {t: load_scenario(arm, {"t_end": t}).window for t in (40.0, 14.0, 13.9, "8", 5.0)}
+    assert window == {40.0: (8.0, 40.0), 14.0: (8.0, 14.0), 13.9: (6.95, 13.9), "8": (4.0, 8.0), 5.0: (2.5, 5.0)}
     assert load_scenario(arm).window == (8.0, 20.0)
     assert load_scenario(arm, {"t_end": 12.0, "steady_window": [9.0, 10.0]}).window == (9.0, 10.0)
-    assert load_scenario("paper/nominal", {"t_end": 50.0}).window == (20.0, 50.0)
+    assert load_scenario("paper/nominal", {"t_end": 80.0}).window == (60.0, 80.0)  # (half of 60-100 s left)
+    assert load_scenario("paper/nominal", {"t_end": 79.0}).window == (20.0, 79.0)
     (tmp_path / "long.toml").write_text(f'extends = "{arm}"\nt_end = 30.0\n')
     (tmp_path / "short.toml").write_text(f'extends = "{arm}"\nt_end = 6.0\n')
     (tmp_path / "own.toml").write_text(f'extends = "{arm}"\nt_end = 6.0\nsteady_window = [1.0, 2.0]\n')

@@ -105,7 +105,8 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
     else:
         bound = m["coordination_error_bound"]
         worse = sum(max(0.0, np.log(bound[i] / b)) for i, b in target["angles"].items())
-        converging = max(0.0, np.log(CONVERGED * region / m["coordination_error_region_late"]))
+        late = m["coordination_error_region_late"]  # (0: an error gone to zero has converged)
+        converging = max(0.0, float(np.log(CONVERGED * region / late))) if late > 0 else 0.0
         j = abs(np.log(region / target["region"])) + worse + converging + w.effort * np.log(effort / ref[2])
     info = {"region": region, "estimation": est, "effort": effort, "objective": j}
     if check_conditions:

@@ -165,7 +165,8 @@ def _converged_note(converged: dict | None, chosen: dict | None) -> str:
     return (f"<p>The protocol taken at its word, both schemes converged to their regions: of the {converged['of']} "
             f"judged pairs, {converged['pairs']} have both nominal errors converged by the window's start (the "
             f"region over its second half at least {converged['threshold']:g} × the whole window's; in the others "
-            f"the dynamic error is still converging and its region is its transient's tail). On those: "
+            f"an error, the dynamic one mostly, is still converging and its region is its transient's tail, or "
+            f"is not finite). On those: "
             f"{shares or 'no finding applies'}.{head}</p>")
 
 

@@ -51,16 +51,19 @@ def seed_bands(errors: list[dict[str, xr.DataArray]]) -> dict[str, tuple[np.ndar
 
 
 def paper_figure(runs: dict[str, xr.Dataset], path: Path, transient_end: float, title: str,
-                 bands: dict | None = None) -> Path:  # fmt: skip
+                 bands: dict | None = None, steady: tuple[float, float] | None = None) -> Path:  # fmt: skip
     """:func:`paper_panels` written to ``path``."""
-    return save_figure(paper_panels(runs, transient_end, title, bands), path)
+    return save_figure(paper_panels(runs, transient_end, title, bands, steady), path)
 
 
-def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str, bands: dict | None = None):
+def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str, bands: dict | None = None,
+                 steady: tuple[float, float] | None = None):  # fmt: skip
     """The paper's Figures 3–8 layout. Rows: dynamic position, dynamic velocity, kinematic
     position, kinematic velocity errors; columns: the transient (0 to ``transient_end``) and the
     steady state; every panel on its own scale, with its unit. ``bands``: per scheme, the
-    :func:`seed_bands` of its seeds, shaded behind seed 0's lines."""
+    :func:`seed_bands` of its seeds, shaded behind seed 0's lines; ``steady``: the window the
+    metrics are taken over, shaded in the right-hand panels (the paper's layout shows 20–100 s,
+    the study measures over 60–100 s)."""
     fig = new_figure(figsize=(11, 11))
     axes = fig.subplots(4, 2, gridspec_kw={"width_ratios": [1, 1.6]})  # fmt: skip
     units = {"position": "[m], [rad]", "velocity": "[m/s], [rad/s]"}
@@ -81,13 +84,16 @@ def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str, 
                 ax.plot(shown.time, shown.sel(dof=dof), color=COLORS[dof], lw=0.9, label=LABELS[dof])
             ax.set_xlim(*window)
             ax.grid(alpha=0.3)
+            if c == 1 and steady is not None:
+                ax.axvspan(*steady, color="0.94", lw=0, zorder=0)
             # each panel on its own scale: the paper's ±2 flattens the velocity rows
             widest = [np.abs(part).max()] + ([np.abs(b[inside]).max() for b in band] if band is not None else [])
             lim = float(max(widest)) * 1.15 or 1.0
             ax.set_ylim(-lim, lim)
             ax.set_ylabel(f"{ROW_TITLE[scheme]}\n{kind} {unit}" if c == 0 else f"{kind} {unit}", fontsize=8)
+            shaded = f" (grey: the metrics' window, {steady[0]:g}–{steady[1]:g} s)" if steady is not None else ""
             ax.set_title(f"{scheme} scheme · {kind} error" + (f" · transient, 0–{transient_end:g} s" if c == 0
-                         else f" · after it, {window[0]:g}–{window[1]:g} s"), fontsize=9)  # fmt: skip
+                         else f" · after it, {window[0]:g}–{window[1]:g} s{shaded}"), fontsize=9)  # fmt: skip
             if r == 3:
                 ax.set_xlabel("time [s]")
     axes[0, 1].legend(ncol=3, loc="upper right", fontsize=8)
@@ -130,7 +136,7 @@ def write_figures(first: dict, folder: Path, pool, spread: dict | None = None) -
         if all(len(v) > 1 for v in seeds.values()):
             bands = {s: seed_bands(v) for s, v in seeds.items()} | {"seeds": min(len(v) for v in seeds.values())}
         out[case.figure] = pool.submit(paper_figure, runs, folder / f"{case.figure}.png", case.transient_end, title,
-                                       bands)  # fmt: skip
+                                       bands, load_scenario(case.scenario).window)  # fmt: skip
         out[f"paths_{case.figure}"] = pool.submit(overview_figure, runs, folder / f"paths_{case.figure}.png", limits,
                                                   f"{case.scenario} (seed 0)")  # fmt: skip
     return out

@@ -670,8 +670,9 @@ def _window_follows_t_end(data: dict, old_end: Any) -> None:
     """The steady window of a scenario whose ``t_end`` is changed without its window
     (``--set t_end=40`` on robot/planar-nominal, or a file extending it with a t_end of its own), in
     place: a window ending at the old t_end ends at the new one, one ending past the new t_end
-    ends there, and one left without room (starting at or after the new end) gives way to the
-    default rule for that length. What is not a number is left for validation to name."""
+    ends there, and one left with less than half its length (a few seconds of a window meant to
+    hold a period of the leader's path) gives way to the default rule for that length. What is
+    not a number is left for validation to name."""
     window, new_end = data.get("steady_window"), data.get("t_end", _T_END)
 
     def real(v: Any) -> bool:
@@ -680,9 +681,9 @@ def _window_follows_t_end(data: dict, old_end: Any) -> None:
     if not (isinstance(window, list) and len(window) == 2 and all(map(real, [*window, old_end, new_end]))):
         return
     lo, hi = window
-    hi = new_end if hi == old_end or hi > new_end else hi
-    if lo < hi:
-        data["steady_window"] = [lo, hi]
+    end = new_end if hi == old_end or hi > new_end else hi
+    if end - lo >= 0.5 * (hi - lo):
+        data["steady_window"] = [lo, end]
     else:
         del data["steady_window"]
 

@@ -281,7 +281,7 @@ def choose_headline(table: pd.DataFrame, precision: float) -> dict | None:
     region = pool["kinematic_region"].astype(float)
     if (region <= precision).any():
         precise = pool[region <= precision]
-        row = precise.loc[precise["force_x_limits.kinematic"].astype(float).idxmin()]
+        row = precise.loc[precise["force_x_limits.kinematic"].astype(float).fillna(math.inf).idxmin()]
     else:
         row = pool.loc[region.idxmin()]
     return {"pair_id": row["pair_id"], "rule": HEADLINE_RULE, "candidates": len(candidates),
