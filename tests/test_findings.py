@@ -331,6 +331,15 @@ def test_the_scenarios_own_window_is_no_window_and_the_study_refuses_another(tmp
     (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}, "window": [20, 100]}))
     with pytest.raises(InputError, match="measured its runs over the steady window \\[20, 100\\]"):
         _earlier_findings(tmp_path)
+    from elsync.findings import scenarios_digest  # ... and one of other scenario files (or none recorded)
+
+    for other in ({"scenarios": "0" * 16}, {}):
+        (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {}, **other}))
+        with pytest.raises(InputError, match="was run on other paper/\\* scenario files"):
+            _earlier_findings(tmp_path)
+    (tmp_path / "findings.json").write_text(json.dumps({"protocol": "paper", "findings": {},
+                                                        "scenarios": scenarios_digest()}))
+    assert _earlier_findings(tmp_path)["scenarios"] == scenarios_digest()
 
 
 def test_a_folder_of_another_protocol_is_refused_before_any_work(tmp_path):

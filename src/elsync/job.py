@@ -192,6 +192,12 @@ def _earlier_findings(folder: str | Path) -> dict:
         raise InputError(f"--findings: {folder} measured its runs over the steady window {answer['window']} "
                          "(elsync findings --window), the study over its scenarios' own; give a folder of "
                          "elsync findings without --window")  # fmt: skip
+    from elsync.findings import scenarios_digest
+
+    if answer.get("scenarios") != scenarios_digest():  # (its shares beside verdicts of other scenario files)
+        raise InputError(f"--findings: {folder} was run on other paper/* scenario files (their gains or steady "
+                         "window have changed since, or an elsync before they were recorded); run elsync findings "
+                         "again into a new folder")  # fmt: skip
     answer.setdefault("figure", str(Path(folder) / "findings.png"))
     return answer
 
