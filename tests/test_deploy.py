@@ -198,3 +198,34 @@ def test_an_arm_at_a_singular_joint_state_is_refused():
     assert np.all(np.isfinite(f.step(0.0, [0.5, 0.0, 0.5, 0.0, 0.0, 0.0], q, np.zeros(6))))
     damped = Follower("robot/puma-nominal", "dynamic", **{"control_model.singular_threshold": 1e-3})
     assert np.all(np.isfinite(damped.step(0.0, [0.5, 0.0, 0.5, 0.0, 0.0, 0.0], np.zeros(6), np.zeros(6))))
+
+
+SEVEN = '''import casadi as ca
+from elsync.plants import ELPlant, SignalInfo
+
+
+def make():
+    names = tuple(f"q{i}" for i in range(7))
+    return ELPlant.from_lagrangian("seven", 7, inertia=lambda q: ca.diag(ca.DM([1.0, 2, 3, 1, 2, 3, 1])),
+                                   potential=lambda q: 0 * q[0], dissipation=lambda q, qd: 0.5 * ca.sumsqr(qd),
+                                   signals=SignalInfo(names, ("rad",) * 7, ("rad/s",) * 7, ("N m",) * 7))
+'''
+
+
+def test_a_seven_dof_plant_s_leader_position_is_no_quaternion(tmp_path, monkeypatch):
+    """A plant of seven DOFs measures seven angles, not a position and a unit quaternion (an
+    arm's pose of 7): its leader position with zeros after the third is a position, and the
+    follower's first command is the law's, ((D + Kd) Λ + Kp) (y − x) with the virtual system on
+    the leader (D = I here). The length alone made it a quaternion of norm 0, refused."""
+    (tmp_path / "seven.py").write_text(SEVEN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    zeros = "[" + ", ".join(["0.0"] * 7) + "]"
+    gains = "L1 = 2.0\nL2 = 5.0\nlam = 1.0\nKp = 10.0\nKd = 5.0\n"
+    (tmp_path / "s.toml").write_text(
+        f't_end = 2.0\ndt = 0.01\nsteady_window = [1.0, 2.0]\n[leader]\nplant = "seven:make"\nx0 = {zeros}\n'
+        f'[leader.reference]\nkind = "hold"\nposition = {zeros}\n[leader.controller]\nKp = 10.0\nKd = 5.0\n'
+        f'[follower]\nplant = "seven:make"\nx0 = {zeros}\nv0 = {zeros}\n'
+        f"[schemes.kinematic.gains]\n{gains}[schemes.dynamic.gains]\n{gains}")  # fmt: skip
+    y = np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.0, 0.0])
+    tau = Follower(str(tmp_path / "s.toml"), "kinematic").step(0.0, y, np.zeros(7), np.zeros(7))
+    np.testing.assert_allclose(tau, ((1.0 + 5.0) * 1.0 + 10.0) * y, rtol=1e-12, atol=1e-15)
