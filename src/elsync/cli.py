@@ -730,20 +730,21 @@ def findings(
         console.print(f"headline pair: {h['pair_id']} (region {h['region']:.4g} m; nominal force peaks × "
                       f"{h['force_x_limits']['kinematic']:.3g} kinematic, × {h['force_x_limits']['dynamic']:.3g} "
                       "dynamic of the limits; its gains in findings.json → headline)")  # fmt: skip
-    for scenario, f in answer["findings"].items():
+    def share(f: dict) -> str:  # (a share of the pairs and its 95 % interval)
         lo, hi = f["interval95"]
-        share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f} %]" if f["pairs"] else "n/a"
+        return f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f} %]" if f["pairs"] else "n/a"
+
+    for scenario, f in answer["findings"].items():
         late = answer["window_sensitivity"]["shares"].get(scenario)
         late = "" if late is None else f"; judged on the steady window's second half: {100 * late:.0f} %"
-        console.print(f"  {scenario}: holds on {share} of {f['pairs']} pairs ({f['not_applicable']} not applicable"
+        console.print(f"  {scenario}: holds on {share(f)} of {f['pairs']} pairs ({f['not_applicable']} not applicable"
                       f"{late})")  # fmt: skip
     if (spread := answer["window_sensitivity"]["nominal_late_dynamic_over_kinematic"]) is not None:
         console.print(f"matched over the whole window, the nominal regions over its second half: dynamic × "
                       f"{spread['median']:.3g} the kinematic one (median; 5–95 %: {spread['p05']:.3g}–"
                       f"{spread['p95']:.3g})")  # fmt: skip
     conv = answer["converged"]
-    shares = ", ".join(f"{s.split('/')[1]} {100 * f['fraction']:.0f} % [{100 * f['interval95'][0]:.0f}–"
-                       f"{100 * f['interval95'][1]:.0f} %] of {f['pairs']}" for s, f in conv["findings"].items()
+    shares = ", ".join(f"{s.split('/')[1]} {share(f)} of {f['pairs']}" for s, f in conv["findings"].items()
                        if f["pairs"])  # fmt: skip
     console.print(f"the {conv['pairs']} of {conv['of']} judged pairs whose nominal errors have both converged by the "
                   f"window's start (second half's region ≥ {conv['threshold']:g} × the whole window's)"

@@ -685,18 +685,24 @@ def _answer(table: pd.DataFrame, verdicts: dict, samples: int, seeds: int, seed:
            "unmatched_at_stability_edge": int(table["unmatched"].str.contains("diverges from").sum()),
            "theorems_fail_on_own_run": int((table["kinematic_theorems_own_run"] == False).sum())}  # noqa: E712  # fmt: skip
     for scenario, vs in verdicts.items():
-        applicable = [v for v in vs if v is not None]
-        n, holds = len(applicable), sum(bool(v) for v in applicable)
-        rule = BY_SCENARIO[scenario]
+        rule, share = BY_SCENARIO[scenario], _share(vs)
+        n = share["pairs"]
         column = f"{scenario.split('/')[1]}.holds"
         out["findings"][scenario] = {
             "statement": statements[scenario], "reconstructed": rule.reconstructed, "rule": rule.text,
-            "pairs": n, "not_applicable": len(vs) - n, "holds": holds,
-            "fraction": holds / n if n else math.nan, "interval95": list(wilson(holds, n)),
+            "pairs": n, "not_applicable": len(vs) - n, "holds": share["holds"],
+            "fraction": share["fraction"], "interval95": share["interval95"],
             "sensitivity": _sensitivity(table, column, gains),
             "rho_noise95": Z95 / math.sqrt(n - 1) if n > 1 else math.nan,  # |ρ| of unrelated numbers, 95 %
         }  # fmt: skip
     return out
+
+
+def _share(verdicts: list[bool | None]) -> dict:
+    """The pairs a finding applies to (a verdict not None), those where it holds, the share and
+    its 95 % Wilson interval."""
+    n, holds = sum(v is not None for v in verdicts), sum(bool(v) for v in verdicts if v is not None)
+    return {"pairs": n, "holds": holds, "fraction": holds / n if n else math.nan, "interval95": list(wilson(holds, n))}
 
 
 THRESHOLD_VARIANTS = {"SIMILAR": (1.25, 2.0), "SLIGHT": (2.0, 5.0), "SEVERE": (1.25, 2.0), "WORSE": (1.0, 1.2)}
@@ -713,14 +719,19 @@ def _threshold_sensitivity(summaries: list[tuple[int, pd.DataFrame]], limits: tu
     return out
 
 
-def _shares(judged) -> dict[str, float | None]:
-    """Each finding's share of the pairs it applies to, over each pair's verdicts (None: none)."""
+def _by_scenario(judged) -> dict[str, list[bool | None]]:
+    """Each pair's verdicts (:func:`judge_pair`'s, one list a pair) gathered by finding."""
     verdicts: dict[str, list] = {}
     for pair in judged:
         for v in pair:
             verdicts.setdefault(v["scenario"], []).append(v["holds"])
-    return {k: (sum(bool(x) for x in vs if x is not None) / n if (n := sum(x is not None for x in vs)) else None)
-            for k, vs in verdicts.items()}  # fmt: skip
+    return verdicts
+
+
+def _shares(judged) -> dict[str, float | None]:
+    """Each finding's share of the pairs it applies to, over each pair's verdicts (None: none)."""
+    shares = {k: _share(vs) for k, vs in _by_scenario(judged).items()}
+    return {k: share["fraction"] if share["pairs"] else None for k, share in shares.items()}
 
 
 def _window_sensitivity(summaries: list[tuple[int, pd.DataFrame]], limits: tuple[float, ...]) -> dict:
@@ -748,15 +759,7 @@ def _converged(summaries: list[tuple[int, pd.DataFrame]], limits: tuple[float, .
     same size" taken at its word, where the others' region is a transient's tail. Per finding: the
     pairs it applies to, those where it holds, the share and its 95 % Wilson interval."""
     kept = [summary for _, summary in summaries if all(r >= CONVERGED for r in convergence(summary).values())]
-    verdicts: dict[str, list] = {}
-    for judged in (judge_pair(summary, limits) for summary in kept):
-        for v in judged:
-            verdicts.setdefault(v["scenario"], []).append(v["holds"])
-    findings = {}
-    for scenario, vs in verdicts.items():
-        n, holds = sum(v is not None for v in vs), sum(bool(v) for v in vs if v is not None)
-        findings[scenario] = {"pairs": n, "holds": holds, "fraction": holds / n if n else math.nan,
-                              "interval95": list(wilson(holds, n))}  # fmt: skip
+    findings = {k: _share(vs) for k, vs in _by_scenario(judge_pair(summary, limits) for summary in kept).items()}
     return {"threshold": CONVERGED, "pairs": len(kept), "of": len(summaries), "findings": findings}
 
 
