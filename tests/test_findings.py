@@ -581,3 +581,18 @@ def test_which_scheme_is_affected_more_is_said_in_the_rules_terms():
     assert which_is_affected(2.0, 2.05).startswith("both are affected alike")
     assert which_is_affected(12.0, 1.5) == "the kinematic scheme is affected more, by a factor 8.00"
     assert "cannot be said" in which_is_affected(float("inf"), 1.0)
+
+
+def test_the_findings_figure_places_the_shipped_gains_at_their_factors_of_the_theorem4_gains():
+    """The star of the findings figure: paper/nominal's gains as the protocol's factors of
+    paper/theorem4's (one factor on each diagonal), so that factor × theorem4's gain is the
+    shipped gain; the common scale is no gain's factor: no star on its axis."""
+    from elsync.report.findings import shipped_factors
+    from elsync.scenario import load_scenario
+
+    nominal, theorem4 = load_scenario("paper/nominal"), load_scenario("paper/theorem4")
+    axes = ("kinematic.Kd", "dynamic.lam")
+    for (scheme, name), factor in zip((a.split(".") for a in axes), shipped_factors(axes), strict=True):
+        np.testing.assert_allclose(factor * np.diag(theorem4.gains(scheme)[name]), np.diag(nominal.gains(scheme)[name]),
+                                   rtol=1e-12)  # fmt: skip
+    assert shipped_factors(("dynamic.scale", "kinematic.Kd")) is None

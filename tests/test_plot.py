@@ -267,14 +267,33 @@ def test_the_paper_s_steady_panels_shade_the_metrics_window_and_only_it(ships):
 
     end = float(ships["kinematic"].time[-1])
     fig = paper_panels(ships, 10.0, "Figure 3", steady=(15.0, end))
+    assert f"grey: the window the metrics are taken over, 15–{end:g} s" in fig.get_suptitle()
     for i, ax in enumerate(fig.axes):
         spans = [p for p in ax.patches if p.get_facecolor()[:3] == pytest.approx((0.94, 0.94, 0.94))]
         assert len(spans) == (i % 2), i
-        assert (f"(grey: the metrics' window, 15–{end:g} s)" in ax.get_title()) is bool(i % 2)
+        assert ("scaled to the grey window" in ax.get_title()) is bool(i % 2)
         if spans:
             xs = spans[0].get_path().transformed(spans[0].get_patch_transform()).vertices[:, 0]
             assert (xs.min(), xs.max()) == pytest.approx((15.0, end))
-    assert not any(ax.patches for ax in paper_panels(ships, 10.0, "Figure 3").axes)
+    plain = paper_panels(ships, 10.0, "Figure 3")
+    assert not any(ax.patches for ax in plain.axes) and "grey" not in plain.get_suptitle()
+
+
+def test_the_paper_s_steady_panels_are_scaled_to_the_metrics_window(ships):
+    """A right-hand panel spans 1.15 × the largest error inside the metrics' window, not the
+    transient's tail before it (which then leaves the axes: the dynamic follower's 10–15 s here),
+    and the left-hand ones their whole span; the DOFs' legend is the figure's, on no panel."""
+    from elsync.report.paper import paper_panels
+
+    fig = paper_panels(ships, 10.0, "Figure 3", steady=(15.0, 20.0))
+    for i, ax in enumerate(fig.axes):
+        t, ys = ax.get_lines()[0].get_xdata(), np.array([line.get_ydata() for line in ax.get_lines()])
+        inside = (t >= 15.0 - 1e-9) if i % 2 else np.ones_like(t, dtype=bool)
+        assert ax.get_ylim()[1] == pytest.approx(1.15 * np.abs(ys[:, inside]).max()), i
+        assert ax.get_legend() is None
+    dynamic_position = np.array([line.get_ydata() for line in fig.axes[1].get_lines()])
+    assert np.abs(dynamic_position).max() > fig.axes[1].get_ylim()[1]  # (its tail before the window: off the scale)
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["x", "y", "ψ"]
 
 
 def test_the_paper_s_panels_shade_the_5_to_95_percent_band_over_seeds(ships):

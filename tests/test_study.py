@@ -18,6 +18,7 @@ from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
 from elsync.sim.resolve import resolve as sim_resolve
 from elsync.study import CASES, comparison
+from elsync.study.findings import headline
 from elsync.study.paper import NEGLIGIBLE
 
 NOMINAL = load_scenario("paper/nominal")
@@ -181,6 +182,12 @@ def test_summary_recomputed_from_run_files_agrees(study):
                                                                         rel=1e-12)  # fmt: skip
                     else:  # (the kinematic x-velocity estimate is exact once converged: 3e-13 m/s over 60-100 s)
                         assert math.isnan(row["ratio_to_nominal"])
+    # the instant the region is reached is no size: no ratio to the nominal run's instant
+    instant = summary[summary.metric == "coordination_error_region_time"]
+    assert len(instant) and instant.ratio_to_nominal.isna().all()
+    cases = summary.scenario.isin([c.scenario for c in CASES])
+    region = summary[(summary.metric == "coordination_error_region") & cases]
+    assert len(region) and region.ratio_to_nominal.notna().all()
 
 
 def test_every_summary_row_carries_its_unit_from_its_runs(study):
@@ -214,6 +221,42 @@ def test_written_comparison_is_generated_from_the_numbers(study):
         assert f"× {k[1]:.2f} of nominal" in html and f"× {d[1]:.2f} of nominal" in html
         assert c["more"] == ("kinematic" if k[1] > d[1] else "dynamic")
     assert "agrees with the paper" in html or "disagrees with the paper" in html
+
+
+def test_the_report_opens_with_the_verdicts_and_captions_each_figure_with_its_numbers(study):
+    """The paragraph before the contents counts the verdicts as the comparison gives them and
+    names each case under its own; under each of Figures 3–8, each scheme's region (× nominal)
+    as the summary has it and the case's verdict; the table's headers are summary.md's."""
+    import re
+
+    out, _ = study
+    summary = pd.read_csv(out / "summary.csv")
+    html = (out / "report.html").read_text().replace("&#x27;", "'")
+    short = html.split("<b>In short</b>")[1].split("</p>")[0]
+    verdicts = [c["agrees"] for c in comparison(summary)]
+    agree = verdicts.count(True)
+    assert f"{agree} of the paper's {len(verdicts)} statements on the disturbed cases agree" in short
+    if verdicts.count(False):
+        assert f"; {verdicts.count(False)} disagree" in short
+    parts = short.split("; ")  # (what agrees, then what disagrees, then where the rule does not apply)
+    for c in comparison(summary):
+        if c["agrees"] is not None:
+            assert f"<b>{c['case'].scenario}</b>" in parts[0 if c["agrees"] else 1]
+    assert html.index("<b>In short</b>") < html.index("<b>Contents</b>")
+    by_figure = {c["case"].figure: c for c in comparison(summary)}
+    for case in CASES:
+        image = html.index(f'alt="{case.figure}"')
+        caption = html[image:].split("</h3>")[0]
+        for scheme in ("kinematic", "dynamic"):
+            value, ratio = headline(summary, case.scenario, scheme, "coordination_error_region")
+            said = f"{scheme} {value:.3g} m" + (f" (× {ratio:.2f} of nominal)" if case.figure != "fig3" else "")
+            assert said in caption, (case.figure, said)
+        if case.figure in by_figure:
+            verdict = by_figure[case.figure]["agrees"]
+            expected = {True: "agrees with the paper", False: "disagrees with the paper", None: "does not apply"}
+            assert expected[verdict] in re.sub(r"<[^>]+>", "", caption.split("→")[1])
+    table = html.split("The comparison's metrics, per case, scheme and DOF")[1].split("</table>")[0]
+    assert "<th>× nominal</th>" in table and "<th>ratio_to_nominal</th>" not in table
 
 
 def test_the_steady_window_section_sets_each_region_beside_its_second_half_s(study):

@@ -363,6 +363,8 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
     ship = "psi" in first.dof.values
     units = {"x": "surge [N]", "y": "sway [N]", "psi": "yaw [N m]"}
     window = {"time": slice(None, t_end)}
+    # (a peak over a part of the run says which: the run's own is in its metrics)
+    over = f" over 0–{t_end:g} s" if t_end is not None and t_end < float(first.time[-1]) else ""
     colors = run_colors(runs)
     for ax, name in zip(axes, names, strict=True):
         lim = float(limits[names.index(name)]) if limits is not None else None
@@ -372,9 +374,9 @@ def draw_forces(axes: list, runs: dict[str, xr.Dataset], limits=None, t_end: flo
             given = per_dof(ds, "tau").sel({dim: name}).sel(**window)
             peak, given_peak = float(np.abs(command).max()), float(np.abs(given).max())  # (over what is drawn)
             if lim is None:
-                text = f"peak {peak:.3g}"
+                text = f"peak{over} {peak:.3g}"
             else:  # (the command's peak, and what the actuators gave where they cut it)
-                text = f"command peak {peak:.3g}, {peak / lim:.3g} × the limit"
+                text = f"command peak{over} {peak:.3g}, {peak / lim:.3g} × the limit"
                 text += f"; given {given_peak:.3g}" if given_peak < peak * (1 - 1e-9) else ""
             drawn[label] = (command, given, text, peak)
         # the roughest force drawn lowest: a noisy command hid a smooth one drawn before it

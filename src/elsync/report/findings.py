@@ -28,31 +28,63 @@ def _top_two(sensitivity: dict[str, float]) -> list[str]:
     return (ranked + [g for g in fallback if g not in ranked])[:2]
 
 
+VERDICTS = ((True, "tab:green", "holds"), (False, "tab:red", "fails"), (None, "0.7", "does not apply"))
+
+
+def shipped_factors(gains: tuple[str, str]) -> tuple[float, float] | None:
+    """paper/nominal's gains (the shipped pair) on two of the figure's axes: each a factor of
+    paper/theorem4's, one factor on every diagonal entry as the protocol draws them (None: an
+    axis that is no gain's factor, the common scale, or gains that are not so drawn)."""
+    from elsync.scenario import load_scenario
+
+    nominal, theorem4 = load_scenario("paper/nominal"), load_scenario("paper/theorem4")
+    out = []
+    for gain in gains:
+        scheme, name = gain.split(".")
+        if name == "scale":
+            return None
+        shipped, drawn_about = (np.diag(np.atleast_2d(sc.gains(scheme)[name])) for sc in (nominal, theorem4))
+        ratio = shipped / drawn_about
+        if not np.allclose(ratio, ratio[0], rtol=1e-9):
+            return None
+        out.append(float(ratio[0]))
+    return out[0], out[1]
+
+
 def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
     """One panel per finding: each pair at its two gains the verdict depends on most (largest
     |Spearman ρ|), green where the finding holds, red where it fails, grey where it does not apply;
-    the pair the headline rule picks in this run ringed."""
+    the pair the headline rule picks in this run ringed, and the shipped gains (paper/nominal's)
+    starred where they are not that pair. One legend, below the panels (in a panel it hid pairs)."""
+    from matplotlib.lines import Line2D
+
     items = list(answer["findings"].items())
     table = table[table["unmatched"].fillna("") == ""]  # the protocol's pairs only
-    chosen = table[table["pair_id"] == (answer.get("headline") or {}).get("pair_id")]
+    headline = answer.get("headline") or {}
+    chosen = table[table["pair_id"] == headline.get("pair_id")]
     fig = new_figure(figsize=(14, 8.5))
     axes = fig.subplots(2, 3)
+    shown: dict[str, Line2D] = {}
     for ax, (scenario, f) in zip(axes.flat, items, strict=False):
         gx, gy = _top_two(f["sensitivity"])
         column = f"{scenario.split('/')[1]}.holds"
         verdict = table[column] if column in table else pd.Series([None] * len(table))
-        for value, color, label in ((True, "tab:green", "holds"), (False, "tab:red", "fails"),
-                                    (None, "0.7", "does not apply")):  # fmt: skip
+        for value, color, label in VERDICTS:
             sel = verdict.isna() if value is None else (verdict == value)
             if sel.any():
-                ax.scatter(table.loc[sel, gx], table.loc[sel, gy], s=14, color=color, alpha=0.8,
-                           label=f"{label} ({int(sel.sum())})", edgecolors="none")  # fmt: skip
+                ax.scatter(table.loc[sel, gx], table.loc[sel, gy], s=14, color=color, alpha=0.8, edgecolors="none")
+                shown[label] = Line2D([], [], ls="", marker="o", ms=5, color=color, alpha=0.8, label=label)
         if not chosen.empty:
-            ax.scatter(chosen[gx], chosen[gy], s=90, facecolors="none", edgecolors="k", linewidths=1.2,
-                       label="the headline rule's pick here" + (" (shipped)" if answer["headline"].get("shipped")
-                                                                 else " (not the shipped pair)"))
+            ax.scatter(chosen[gx], chosen[gy], s=90, facecolors="none", edgecolors="k", linewidths=1.2)
+            label = "the headline rule's pick among these pairs" + (" (shipped)" if headline.get("shipped") else "")
+            shown["pick"] = Line2D([], [], ls="", marker="o", ms=9, mfc="none", mec="k", mew=1.2, label=label)
+        if not headline.get("shipped") and (at := shipped_factors((gx, gy))) is not None:
+            ax.scatter(*at, s=70, marker="*", color="k", zorder=3)
+            shown["shipped"] = Line2D([], [], ls="", marker="*", ms=9, color="k",
+                                      label="the shipped gains (paper/nominal's; not one of these pairs)")
         lo, hi = f["interval95"]
         share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f}]" if f["pairs"] else "n/a"
+        share += f" of {f['pairs']}" + (f" ({int(verdict.isna().sum())} n/a)" if verdict.isna().any() else "")
         rho = ("|ρ| with the verdict: " + ", ".join(
             f"{g.split('.')[0][:3]}. {g.split('.')[1]} {f['sensitivity'][g]:.2f}" for g in (gx, gy))
                if all(math.isfinite(f["sensitivity"].get(g, math.nan)) for g in (gx, gy))
@@ -65,10 +97,12 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
             axis.set_major_formatter(FormatStrFormatter("%g"))
             axis.set_minor_formatter(NullFormatter())
         ax.grid(alpha=0.3, which="both")
-        if ax.get_legend_handles_labels()[0]:  # (no matched pair: nothing to label)
-            ax.legend(fontsize=7, loc="best")
     for ax in list(axes.flat)[len(items):]:
         ax.set_visible(False)
+    if shown:  # (no matched pair: nothing to label)
+        order = [k for _, _, k in VERDICTS] + ["pick", "shipped"]
+        handles = [shown[k] for k in order if k in shown]
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=9)
     fig.suptitle(f"The paper's findings on {answer['matched']} gain pairs of the protocol, "
                  f"{answer['protocol_text']} ({answer['samples'] - answer['matched']} drawn pairs could not be "
                  "matched); shares with 95 % Wilson intervals")  # fmt: skip

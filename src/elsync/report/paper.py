@@ -19,7 +19,7 @@ from elsync.report import robot
 from elsync.report.figures import COLORS, LABELS, draw_chart, draw_forces, new_figure, run_colors, save_figure
 from elsync.scenario import load_scenario
 from elsync.sim.cf import per_dof
-from elsync.study.findings import HEADLINE_RULE, which_is_affected, with_late_region
+from elsync.study.findings import HEADLINE_RULE, SIMILAR, which_is_affected, with_late_region
 from elsync.study.paper import (
     BASELINES,
     CASES,
@@ -62,8 +62,9 @@ def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str, 
     position, kinematic velocity errors; columns: the transient (0 to ``transient_end``) and the
     steady state; every panel on its own scale, with its unit. ``bands``: per scheme, the
     :func:`seed_bands` of its seeds, shaded behind seed 0's lines; ``steady``: the window the
-    metrics are taken over, shaded in the right-hand panels (the paper's layout shows 20–100 s,
-    the study measures over 60–100 s)."""
+    metrics are taken over, shaded in the right-hand panels and setting their scale (the paper's
+    layout shows 20–100 s, the study measures over 60–100 s: scaled to the whole of it, a slow
+    follower's tail squeezed the window its metrics judge to a flat line)."""
     fig = new_figure(figsize=(11, 11))
     axes = fig.subplots(4, 2, gridspec_kw={"width_ratios": [1, 1.6]})  # fmt: skip
     units = {"position": "[m], [rad]", "velocity": "[m/s], [rad/s]"}
@@ -78,27 +79,35 @@ def paper_panels(runs: dict[str, xr.Dataset], transient_end: float, title: str, 
             shown = part.isel(time=slice(None, None, step))
             inside = (ds.time.values >= window[0] - 1e-9) & (ds.time.values <= window[1] + 1e-9)
             for i, dof in enumerate(ds.dof.values):
+                # (the heading's rate, the noisiest trace of the velocity rows, below the lengths')
+                z = 1.9 if dof == "psi" else 2.0
                 if band is not None:
                     lo, hi = (b[inside][::step, i] for b in band)
-                    ax.fill_between(shown.time, lo, hi, color=COLORS[dof], alpha=0.2, lw=0)
-                ax.plot(shown.time, shown.sel(dof=dof), color=COLORS[dof], lw=0.9, label=LABELS[dof])
+                    ax.fill_between(shown.time, lo, hi, color=COLORS[dof], alpha=0.2, lw=0, zorder=z - 0.5)
+                ax.plot(shown.time, shown.sel(dof=dof), color=COLORS[dof], lw=0.9, label=LABELS[dof], zorder=z)
             ax.set_xlim(*window)
             ax.grid(alpha=0.3)
+            scaled = c == 1 and steady is not None and err.sel(time=slice(*steady)).sizes["time"] > 0
             if c == 1 and steady is not None:
                 ax.axvspan(*steady, color="0.94", lw=0, zorder=0)
+            if scaled:
+                inside &= (ds.time.values >= steady[0] - 1e-9) & (ds.time.values <= steady[1] + 1e-9)
+                part = err.sel(time=slice(*steady))
             # each panel on its own scale: the paper's ±2 flattens the velocity rows
             widest = [np.abs(part).max()] + ([np.abs(b[inside]).max() for b in band] if band is not None else [])
             lim = float(max(widest)) * 1.15 or 1.0
             ax.set_ylim(-lim, lim)
             ax.set_ylabel(f"{ROW_TITLE[scheme]}\n{kind} {unit}" if c == 0 else f"{kind} {unit}", fontsize=8)
-            shaded = f" (grey: the metrics' window, {steady[0]:g}–{steady[1]:g} s)" if steady is not None else ""
-            ax.set_title(f"{scheme} scheme · {kind} error" + (f" · transient, 0–{transient_end:g} s" if c == 0
-                         else f" · after it, {window[0]:g}–{window[1]:g} s{shaded}"), fontsize=9)  # fmt: skip
+            ax.set_title(f"{scheme} scheme · {kind} error · {window[0]:g}–{window[1]:g} s"
+                         + (" · scaled to the grey window" if scaled else ""), fontsize=9)  # fmt: skip
             if r == 3:
                 ax.set_xlabel("time [s]")
-    axes[0, 1].legend(ncol=3, loc="upper right", fontsize=8)
+    # the DOFs' legend the figure's, below the panels (on a panel it covered the errors)
+    fig.legend(*axes[0, 1].get_legend_handles_labels(), ncol=3, loc="outside lower center", fontsize=9)
     seeds = f"; shaded: 5–95 % of {bands['seeds']} seeds" if bands else ""
-    fig.suptitle(f"{title}: the errors, follower minus its target (the leader), x, y [m] and ψ [rad]{seeds}")
+    grey = ("" if steady is None else f"\ngrey: the window the metrics are taken over, {steady[0]:g}–{steady[1]:g} s; "
+            "the right-hand panels are scaled to it")  # fmt: skip
+    fig.suptitle(f"{title}: the errors, follower minus its target (the leader), x, y [m] and ψ [rad]{seeds}{grey}")
     return fig
 
 
@@ -152,7 +161,9 @@ def _gains_table(overrides: dict | None = None) -> str:
     rows = []
     for scheme in (*SCHEMES, *BASELINES):
         g = sc.gains(scheme)
-        cells = "; ".join(f"{k} = {np.diag(v).round(4).tolist() if v.ndim == 2 else float(v)}" for k, v in g.items())
+        # (4 significant figures: rounded to 4 decimals, a Kp of 0.001286 read 0.0013)
+        cells = "; ".join(f"{k} = " + (f"[{', '.join(f'{x:.4g}' for x in np.diag(v))}]" if v.ndim == 2
+                                       else f"{float(v):.4g}") for k, v in g.items())  # fmt: skip
         rows.append(f"<tr><th>{scheme}</th><td>{html.escape(cells)}</td></tr>")
     return f"<table><tr><th>scheme</th><th>gains (diagonals of the matrix gains)</th></tr>{''.join(rows)}</table>"
 
@@ -209,12 +220,13 @@ def _scenario_block(name: str) -> str:
         parts.append(f"control model: inertia × {sc.control.inertia_scale}, damping {sc.control.damping}")
     if d.current.enabled:
         c = d.current
-        parts.append(f"current V_c = {c.bias} + {c.amplitude} sin({c.frequency} t) m/s (earth frame)")
+        parts.append(f"current V_c = {c.bias} + {c.amplitude} sin({c.frequency} t) (m/s, m/s, rad/s; earth frame)")
     if d.force.enabled:
         f = d.force
-        parts.append(f"force w = {f.bias} + {f.amplitude} sin({f.frequency} t) + N(0, {f.std}²) N (earth frame)")
+        parts.append(f"force w = {f.bias} + {f.amplitude} sin({f.frequency} t) + N(0, {f.std}²) "
+                     "(N, N, N m; earth frame)")
     if n.enabled:
-        parts.append(f"measurement y = x + {n.amplitude} sin({n.frequency} t) + N(0, {n.std}²) on "
+        parts.append(f"measurement y = x + {n.amplitude} sin({n.frequency} t) + N(0, {n.std}²) (m, m, rad) on "
                      + " and ".join(w for w, on in (("leader", n.leader), ("follower", n.follower)) if on))
     if s.enabled:
         parts.append(f"actuator limits ±{list(sc.saturation_limits)} (N, N, N m)")
@@ -253,6 +265,59 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None, besi
         items.append(f"<li><b>{case.scenario}</b> — measured: {measured} The paper: “{quote}” Rule: "
                      f"{html.escape(c['rule'])} ({html.escape(c['note'])}) → {verdict}.{share}</li>")  # fmt: skip
     return "<ul>" + "".join(items) + "</ul>"
+
+
+def _in_short(summary: pd.DataFrame, gain_space: dict | None) -> str:
+    """The verdicts in one paragraph: which of the paper's statements the study reproduces."""
+    groups: dict = {True: [], False: [], None: []}
+    notes = {}
+    for c in comparison(summary):
+        groups[c["agrees"]].append(c["case"].scenario)
+        notes[c["case"].scenario] = c["note"]
+    space = (gain_space or {}).get("findings", {})
+
+    def named(names: list[str]) -> str:
+        return ", ".join(f"<b>{n}</b>" + (f" ({100 * space[n]['fraction']:.0f} % of {space[n]['pairs']} gain pairs)"
+                                          if space.get(n, {}).get("pairs") else "") for n in names)  # fmt: skip
+
+    n = len(groups[True])
+    parts = [f"{n} of the paper's {sum(map(len, groups.values()))} statements on the disturbed cases "
+             f"{'agrees' if n == 1 else 'agree'} with what was measured" + (f": {named(groups[True])}" if n else "")]
+    if groups[False]:
+        parts.append(f"{len(groups[False])} {'disagrees' if len(groups[False]) == 1 else 'disagree'}: "
+                     f"{named(groups[False])}")  # fmt: skip
+    if groups[None]:
+        parts.append("the rule does not apply to " + ", ".join(f"<b>{n}</b> ({html.escape(notes[n])})"
+                                                              for n in groups[None]))  # fmt: skip
+    across = (" The shares in parentheses: of the matched gain pairs across the gain space where the same rule holds "
+              "(see “Across the gain space”)." if space else "")
+    return (f"<p><b>In short</b>, with the shipped gains: {'; '.join(parts)}. Each verdict is a written rule on the "
+            f"measured ratios (see “Comparison”).{across}</p>")
+
+
+def _captions(summary: pd.DataFrame) -> dict[str, str]:
+    """A line under each of Figures 3–8 and each case's paths figure: what it shows, measured."""
+    try:
+        verdicts = {c["case"].scenario: c for c in comparison(summary)}
+    except (KeyError, ValueError, IndexError):
+        verdicts = {}  # (a case's runs failed: the figures that were drawn go without the verdicts)
+    out = {}
+    for case in CASES:
+        region = {s: headline(summary, case.scenario, s, "coordination_error_region") for s in SCHEMES}
+        said = "; ".join(f"{s} {v:.3g} m" + (f" (× {r:.2f} of nominal)" if case.scenario != "paper/nominal" else "")
+                         for s, (v, r) in region.items())  # fmt: skip
+        line = f"The x–y error region over the grey window (medians over seeds): {said}."
+        if (c := verdicts.get(case.scenario)) is not None:
+            metric = case.metric.replace("_", " ")
+            if case.metric != "coordination_error_region":
+                line += " The rule reads the " + metric + ": " + "; ".join(
+                    f"{s} {_valued(c['values'][s][0], case.metric)} (× {c['values'][s][1]:.2f})" for s in SCHEMES) + "."
+            line += f" → {_VERDICT[c['agrees']]} (see “Comparison”)."
+        out[case.figure] = f"<p>{line}</p>"
+        peaks = "; ".join(f"{s} {headline(summary, case.scenario, s, 'tau_peak')[0]:.3g} N" for s in SCHEMES)
+        out[f"paths_{case.figure}"] = (f"<p>The legends' peaks are over the {OVERVIEW_END:g} s drawn; over the whole "
+                                       f"run (worst of surge and sway, medians over seeds): {peaks}.</p>")  # fmt: skip
+    return out
 
 
 def _window_html(summary: pd.DataFrame, overrides: dict | None = None) -> str:
@@ -379,7 +444,8 @@ def write_report(path: Path, summary: pd.DataFrame, figures: dict[str, Path], se
     headings |= {"baselines": "Baselines: the same law fed by generic estimators",
                  "two_sided": "Two-sided replenishment: paths and errors"}  # fmt: skip
     order = [k for c in CASES for k in (c.figure, f"paths_{c.figure}")]
-    figs = "".join(f"<h3>{html.escape(headings.get(k, k))}</h3>{_img(figures[k])}"
+    captions = _captions(summary)
+    figs = "".join(f"<h3>{html.escape(headings.get(k, k))}</h3>{_img(figures[k])}{captions.get(k, '')}"
                    for k in [*(k for k in order if k in figures), *(k for k in figures if k not in order)])  # fmt: skip
     nominal, wave = load_scenario("paper/nominal", overrides), load_scenario(FILTERED).wave_filter
     doc = f"""<!doctype html><html><head><meta charset="utf-8"><title>elsync: the paper's comparison</title>
@@ -393,6 +459,7 @@ Euler–Lagrange systems: a comparison and applications”, <i>Modeling, Identif
 Made by elsync {__version__} on {html.escape(made or _now())}{_command_html(command)}.
 Cybership II leader and follower, RK4 at dt = {nominal.dt:g} s over {nominal.t_end:g} s. Random scenarios (force,
 noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus leader (or its station).</p>
+{_safe(_in_short, summary, gain_space)}
 {TOC}
 <h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
@@ -421,16 +488,18 @@ scenario file).</p>
 x–y one, in metres, the settling time in seconds). The region: the largest x–y error norm over the steady window.
 The settling time: the first instant after which that norm stays within twice the run's own region (its band);
 the settling time in the common band: the same within the band of the scheme's nominal run (twice its nominal
-region, seed 0), so that a disturbed run is timed against the band its nominal one settled into.</p>
-{table}<p>—: no number (a settling time where the error does
-not settle, with its reason in the run's metrics.json, or a ratio without a nominal value).</p>
+region, seed 0), so that a disturbed run is timed against the band its nominal one settled into. —: no number (a
+settling time where the error does not settle, with its reason in the run's metrics.json, or a ratio without a
+nominal value or of an instant); seeds: how many of the case's runs gave a number.</p>
+<details><summary>The comparison's metrics, per case, scheme and DOF</summary>{table}</details>
 <details><summary>Every metric of the ship cases (as <code>summary.csv</code> and <code>summary.md</code> have
 them; the arms' are there too, and in their section's table)</summary>{full}
 </details>
 <h2>The kinematic scheme's steady error</h2><p>{_safe(_offset_html, summary, overrides)}</p>
 <h2>Figures</h2><p>Layout of the paper's Figures 3–8: dynamic scheme in the top two rows, kinematic in the bottom
-two; left the transient, right what follows on its own scale (Figure 8's transient runs to 60 s, as the paper's does;
-the metrics' steady window is each case's own, see "The steady window"). Both rows show the follower minus its
+two; left the transient, right what follows, scaled to the metrics' steady window (grey; Figure 8's transient runs
+to 60 s, as the paper's does; each case's window is its own, see "The steady window"). All four rows show the
+follower minus its
 target, where the paper's labels are the dynamic scheme's "Obs.-contr. error" and the kinematic one's "Virt. vehicle
 error". After each, the same case's paths (the leader and
 both followers, the hulls at scale) and the followers' forces against Cybership II's actuator limits (Section 4.5's,
@@ -464,7 +533,10 @@ def _valued(value: float, metric: str) -> str:
 
 
 def _table_html(rows: pd.DataFrame) -> str:
-    return rows.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—")
+    """A summary's rows as summary.md has them: its headers, a ratio to 3 figures, a value to 4."""
+    shown = rows.rename(columns={"p05": "5 %", "p95": "95 %", "ratio_to_nominal": "× nominal", "n_seeds": "seeds"})
+    return shown.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—",
+                         formatters={"× nominal": lambda v: "—" if v != v else f"{v:.3g}"})  # fmt: skip
 
 
 def _command_html(command: str | None) -> str:
@@ -505,17 +577,33 @@ def _offset_html(summary: pd.DataFrame, overrides: dict | None) -> str:
     speed = float(sc.leader.reference.U)
     stiffness = float(g["Kp"][0, 0] + g["Kd"][0, 0] * g["lam"][0, 0])
     predicted = mass * float(g["L1"][0, 0]) * speed / stiffness
+
+    def x_bound(scenario: str) -> float:
+        x = summary[(summary.scenario == scenario) & (summary.scheme == "kinematic")
+                    & (summary.metric == "coordination_error_bound") & (summary.dof == "x")]["median"]  # fmt: skip
+        return float(x.iloc[0]) if len(x) else math.nan
+
     measured = headline(summary, "paper/nominal", "kinematic", "coordination_error_bound")
-    x = summary[(summary.scenario == "paper/nominal") & (summary.scheme == "kinematic")
-                & (summary.metric == "coordination_error_bound") & (summary.dof == "x")]["median"]  # fmt: skip
-    shown = f"{float(x.iloc[0]):.3g} m" if len(x) else f"{measured[0]:.3g} m (worst of x, y)"
+    nominal_x = x_bound("paper/nominal")
+    shown = f"{nominal_x:.3g} m" if nominal_x == nominal_x else f"{measured[0]:.3g} m (worst of x, y)"
+    # the model error scales M in the controller (its model): the offset by the same factor
+    erred = load_scenario("paper/model-error", overrides)
+    scaled = float(make_plant(erred.control).M(np.zeros(3))[0, 0]) / mass
+    erred_x = x_bound("paper/model-error")
+    region = headline(summary, "paper/model-error", "kinematic", "coordination_error_region")[1]
+    model_error = ("" if erred_x != erred_x or nominal_x != nominal_x else
+                   f" With the model error (paper/model-error: the control model's surge mass × {scaled:.3g}) the same "
+                   f"balance predicts × {scaled:.3g}, {scaled * predicted:.3g} m; measured {erred_x:.3g} m, "
+                   f"× {erred_x / nominal_x:.3g} of nominal. The kinematic region's growth in that case, "
+                   f"× {region:.3g} against the rule's × {SIMILAR:g} for “similar to nominal”, is this offset's: the "
+                   "push −M L1 J(xm) νm grows with the model's mass.")  # fmt: skip
     return (f"Its closed loop (21) is driven by −M L1 J(xm) νm: while the leader moves at its steady speed, the error "
             f"settles where the controller's stiffness Kp + Kd Λ balances that push, e ≈ −M L1 ẋm / (Kp + Kd Λ). In "
             f"x (surge: M = {mass:.3g} kg, L1 = {float(g['L1'][0, 0]):.3g}, ẋm ≈ U = {speed:g} m/s, Kp + Kd Λ = "
             f"{stiffness:.3g} N/m) that is {predicted:.3g} m, against the steady x error bound measured, {shown}: "
             "the constant x offset of the kinematic rows of the figures is this, not a bias of the observer. The "
             "dynamic scheme's closed loop has no such term: Theorem 4 ties its ultimate bound to the leader's "
-            "acceleration instead.")  # fmt: skip
+            f"acceleration instead.{model_error}")  # fmt: skip
 
 
 def baseline_figure(first: dict, path: Path) -> Path:
@@ -544,15 +632,17 @@ def baseline_panels(first: dict):
         ax3.plot(tau.time[::4], np.sqrt((tau**2).sum("dof"))[::4], lw=0.8, label=scheme, color=colors[scheme],
                  zorder=z)
     ax.set(yscale="log", xlabel="time [s]", ylabel="|leader velocity estimate error| (x, y) [m/s]",
-           title="paper/noise (seed 0): velocity estimates")  # fmt: skip
+           title="velocity estimates")  # fmt: skip
     ax2.set(xlabel="time [s]", ylabel="|coordination error| (x, y) [m]",
-            title="paper/noise (seed 0): coordination error")
+            title="coordination error")
     surge, sway = load_scenario("paper/saturation").saturation_limits[:2]
     limit = ax3.axhline(math.hypot(surge, sway), color="0.2", lw=1.0, ls=":", zorder=4,
                         label=f"|({surge:g}, {sway:g})| N:\nboth actuators\nat their limits")  # fmt: skip
     ax3.set(yscale="log", xlabel="time [s]", ylabel="|τ| (surge, sway) [N]",
-            title="paper/noise (seed 0): the force it takes")  # fmt: skip
+            title="the force it takes")  # fmt: skip
     # one legend for the panels, beside them: inside, it covered the lines
     handles, labels = ax.get_legend_handles_labels()
     fig.legend([*handles, limit], [*labels, limit.get_label()], loc="outside right center", title="scheme")
+    fig.suptitle("paper/noise, seed 0, 20–100 s (after the transient): the paper's observers and the same law fed "
+                 "by generic estimators (the wild-point and sampled rows: numbers in the report)", fontsize=10)
     return fig

@@ -123,7 +123,7 @@ def orientation_figure(first: dict, path: Path) -> Path:
         for ax in (top, bottom):
             ax.grid(alpha=0.3, which="both")
     fig.suptitle("Remark 3: the tool through more than a full turn and through pitch 90°, orientation as unit "
-                 "quaternions (roll–pitch–yaw refuses both; the sentences are in the table below)",
+                 "quaternions (a roll–pitch–yaw pose is refused for both: it wraps at ±180° and is singular at 90°)",
                  fontsize=10)  # fmt: skip
     return save_figure(fig, path)
 

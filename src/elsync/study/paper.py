@@ -255,6 +255,7 @@ def summarize(records: list[dict]) -> pd.DataFrame:
     key = [(robot.nominal_of(sc), *k) for sc, *k in zip(out.scenario, out.scheme, out.metric, out.dof, strict=True)]
     with np.errstate(divide="ignore", invalid="ignore"):
         ref = np.array([nominal.get(k, np.nan) for k in key], dtype=float)
+        ref[out.metric.isin(INSTANTS).to_numpy()] = np.nan  # (an instant's ratio to another's means nothing)
         # no ratio to a nominal value that is nothing but rounding (an exact estimate's 1e-11 m/s
         # gave "× 1.8e10") or none at all (no step saturated: "× inf")
         out.insert(out.columns.get_loc("n_seeds"), "ratio_to_nominal", ratio_to_nominal(out["median"].to_numpy(float),
@@ -281,6 +282,7 @@ def metric_unit(metric: str, rec: dict, i: int | None = None) -> str:
 
 
 NEGLIGIBLE = 1e-9  # a nominal metric at most this (SI units) has no ratio to it: rounding, or zero
+INSTANTS = ("coordination_error_region_time",)  # metrics that are instants of a run, not sizes: no ratio
 
 
 def ratio_to_nominal(value, nominal):
