@@ -128,6 +128,12 @@ CLI = [
     ("plant-seconds", ["serve-plant", "paper/nominal", "--follower", "127.0.0.1:9000", "--seconds", "0.0015"], 2,
      "--seconds 0.0015 is not a whole number of samples"),
     ("udp-loop-rate-0", ["udp-loop", "paper/nominal", "--rate", "0"], 2, "--rate must be a positive number"),
+    ("udp-loop-seconds-1e308", ["udp-loop", "paper/nominal", "--seconds", "1e308"], 2,  # (OverflowError of round())
+     "--seconds 1e+308 at --rate 100 Hz is inf samples: give 1 to 1e+08"),
+    ("udp-loop-rate-1e-300", ["udp-loop", "paper/nominal", "--seconds", "1", "--rate", "1e-300"], 2,
+     "--seconds 1 at --rate 1e-300 Hz is 1e-300 samples"),  # (it passed as a whole number of none)
+    ("t_end-10-to-400", ["run", "paper/nominal", "--set", f"t_end={10**400}", "--out", "{tmp}/r"], 2,
+     "scenario field 't_end': Input should be a valid number"),  # (OverflowError: int too large to convert)
     ("check-two-followers", ["check", "paper/unrep-two-sided"], 2, "has 2 followers"),
     ("paper-scheme-foo", ["paper", "--out", "{tmp}/p", "--schemes", "kinematic,foo"], 2, "scheme must be one of"),
     ("follower-override-no-effect", ["run", "paper/unrep-two-sided", "--set", "follower.x0=[0,0,0]",
@@ -294,6 +300,9 @@ API = [
     ("arm-singular-start", lambda: elsync.run("robot/planar-nominal", t_end=1.0, steady_window=[0.5, 1.0],
                                               **{"follower.x0": [0.3, 0.0]}),  # (q2 = 0: stretched out)
      "follower.x0: [0.3, 0.0] is a singular configuration of the arm (|det J| = 0)"),
+    ("puma-singular-start", lambda: elsync.run("robot/puma-nominal", t_end=0.1, steady_window=[0.05, 0.1],
+                                               **{"follower.x0": [0.0] * 6}),  # (its first step finite: 1e90 N m)
+     "follower.x0: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0] is a singular configuration of the arm (|det J| = 0)"),
     ("arm-singular-leader-start", lambda: elsync.run("robot/planar-nominal", t_end=1.0, steady_window=[0.5, 1.0],
                                                      **{"leader.x0": [0.0, 0.0]}),
      "(leader.plant.singular_threshold > 0)"),
@@ -348,7 +357,38 @@ API = [
      "metrics: the dataset's scenario attribute is not a scenario's TOML"),
     ("animation-one-frame", lambda: elsync.plot.animation(_short_run(), frames=np.int64(1)),
      "frames must be a whole number of instants, 2 or more (got "),
+    # (a sweep's arguments before any cluster: 0 workers waited for none forever, a scheme it
+    # does not know failed every run, a Scenario's records had no name to replay or resume by)
+    ("sweep-no-workers", lambda: elsync.sweep("paper/nominal", "kinematic", "/nonexistent/o", workers=0),
+     "workers: a positive whole number of local Dask workers, got 0"),
+    ("sweep-workers-string", lambda: elsync.sweep("paper/nominal", "kinematic", "/nonexistent/o", workers="a"),
+     "workers: a positive whole number of local Dask workers, got 'a'"),
+    ("sweep-unknown-scheme", lambda: elsync.sweep("paper/nominal", "nope", "/nonexistent/o"),
+     "scheme must be one of kinematic, dynamic"),
+    ("sweep-a-scenario-object", lambda: elsync.sweep(elsync.load_scenario("paper/nominal"), "kinematic",
+                                                     "/nonexistent/o"),
+     "scenario: a packaged scenario's name or a TOML file's path, got a Scenario"),
+    ("save-none", lambda: elsync.save(None, "/nonexistent/r.nc"), "save: writes a run's dataset (of elsync.run), got"),
+    ("save-to-none", lambda: elsync.save(_short_run(), None), "save: path must be the file to write, got None"),
+    ("save-under-a-file", lambda: elsync.save(_short_run(), f"{__file__}/r.nc"),  # (FileExistsError of mkdir)
+     f"cannot be written, {__file__} is a file, not a folder"),
+    ("metrics-of-none", lambda: elsync.metrics(None), "metrics: takes a run's dataset (of elsync.run"),
+    ("codegen-of-a-string", lambda: elsync.codegen("x", "/nonexistent/c"), "codegen: writes a Follower's C"),
+    ("codegen-into-a-file", lambda: elsync.codegen(_follower(), __file__), "is a file, not a folder"),
+    ("sweep-too-many-runs", lambda: elsync.sweep("paper/noise", "kinematic", "/nonexistent/o", seeds=10**11),
+     "seeds: 100000000000 seeds × 1 grid points = 100000000000 runs, more than a sweep takes"),
 ]  # fmt: skip
+
+
+def test_a_file_extending_a_scenario_without_a_name_of_its_own_is_named_by_its_path(tmp_path, monkeypatch):
+    """Its runs were labelled as the scenario it changes (paper/nominal, with other gains); a
+    name of its own stands, and a packaged scenario keeps its own."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "e.toml").write_text('extends = "paper/nominal"\nt_end = 2\n')
+    (tmp_path / "f.toml").write_text('extends = "e.toml"\nname = "mine"\n')
+    (tmp_path / "g.toml").write_text('extends = "f.toml"\n')
+    assert [elsync.load_scenario(f).name for f in ("e.toml", "f.toml", "g.toml")] == ["e.toml", "mine", "g.toml"]
+    assert elsync.load_scenario("paper/noise").name == "paper/noise"
 
 
 def test_a_scenario_s_error_is_one_sentence_however_it_is_built():
@@ -436,6 +476,10 @@ URDF = [
      "link 'link1' of not-a-number.urdf: value='heavy' is not a number"),
     ("short-origin", lambda s: re.sub(r'<origin xyz="[^"]*"', '<origin xyz="0 0"', s, count=1),
      "of short-origin.urdf: xyz='0 0' is not 3 numbers"),
+    ("negative-effort", lambda s: re.sub(r'effort="[^"]*"', 'effort="-1"', s, count=1),
+     "joint 'joint1' of negative-effort.urdf: its <limit effort=…> is the joint's largest torque, a number ≥ 0"),
+    ("nan-effort", lambda s: re.sub(r'effort="[^"]*"', 'effort="nan"', s, count=1),
+     "joint 'joint1' of nan-effort.urdf: its <limit effort=…> is the joint's largest torque"),
     ("not-a-robot", lambda s: s.replace("<robot", "<model").replace("</robot>", "</model>"),
      "is not a URDF robot (its root element is <model>, not <robot>)"),
     ("no-parent", lambda s: s.replace('<parent link="base_link"/>', '<parent link="nowhere"/>', 1),

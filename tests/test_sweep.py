@@ -14,6 +14,7 @@ import pytest
 from typer.testing import CliRunner
 
 import elsync
+from elsync._files import write_json
 from elsync.batch import parse_grid, run_batch
 from elsync.cli import app
 from elsync.errors import InputError
@@ -46,6 +47,25 @@ def test_grid_parsing_and_run_ids():
     tasks = tasks_for("paper/nominal", "dynamic", 2, {"t_end": [10.0, 20.0]})
     assert len({t.run_id for t in tasks}) == 4
     assert Task("paper/nominal", "dynamic", 1, (("t_end", 10.0),)).run_id == tasks[1].run_id
+
+
+def test_a_scenario_file_edited_between_two_sweeps_is_run_again(tmp_path, monkeypatch):
+    """A sweep resumed into its folder after its scenario file changed took the earlier file's
+    records for its own (1 skipped, the old numbers in its summary): the id names the file's
+    content too (the file unchanged, the same id), a packaged scenario's as before."""
+    from elsync.sweeps import pending
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "e.toml").write_text('extends = "paper/nominal"\nt_end = 2\n')
+    first = tasks_for("e.toml", "kinematic", 1, None)
+    write_json(tmp_path / "sw" / "runs" / first[0].run_id / "metrics.json", {"run_id": first[0].run_id})
+    assert pending(first, tmp_path / "sw")[1] == 1  # (resumed as it was: skipped)
+    assert tasks_for("e.toml", "kinematic", 1, None) == first
+    (tmp_path / "e.toml").write_text('extends = "paper/nominal"\nt_end = 2\n[schemes.kinematic.gains]\nKp = 5.0\n')
+    edited = tasks_for("e.toml", "kinematic", 1, None)
+    assert edited[0].run_id != first[0].run_id and pending(edited, tmp_path / "sw")[1] == 0
+    assert Task("paper/nominal", "kinematic", 0).run_id == tasks_for("paper/nominal", "kinematic", 1, None)[0].run_id
+    assert tasks_for("paper/nominal", "kinematic", 1, None)[0].content == ""
 
 
 def test_sweep_on_a_running_scheduler_with_two_workers(tmp_path):
@@ -187,6 +207,31 @@ def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
     ids = [json.loads(p.read_text())["run_id"] for p in files]
     assert len(ids) == 400 and len(set(ids)) == 400
     assert sorted(json.loads(p.read_text())["seed"] for p in files) == list(range(400))
+
+
+def test_ctrl_c_stops_a_sweep_in_one_line_and_its_workers_with_it(tmp_path):
+    """Ctrl-C goes to the terminal's whole process group: the Dask nannies and workers printed
+    35–94 lines of KeyboardInterrupt tracebacks beside the command's one line. They ignore it
+    now; the command stops them, says so in one line, exits 130, and resumes from what is on disk."""
+    cmd = [ELSYNC, "sweep", "paper/nominal", "--seeds", "400", "--out", str(tmp_path), "--workers", "2"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 120
+    try:
+        while len(list(tmp_path.glob("runs/*/metrics.json"))) < 10:
+            assert proc.poll() is None, "sweep finished before it could be interrupted"
+            assert time.monotonic() < deadline, "sweep made no progress"
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130 and "interrupted" in out, out
+    assert "Traceback" not in out and "KeyboardInterrupt" not in out, out
+    with pytest.raises(ProcessLookupError):  # (no process of its group left behind)
+        for _ in range(100):
+            os.killpg(proc.pid, 0)
+            time.sleep(0.1)
 
 
 def test_the_streamed_summary_is_pandas_groupby_of_the_records(tmp_path):

@@ -1,7 +1,9 @@
 """Gain tuning: CMA-ES improves the objective and keeps the gain conditions; gains files."""
 
+import math
 import re
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -123,8 +125,6 @@ def test_tune_that_finds_nothing_feasible_says_so_and_keeps_the_closest(tmp_path
 
 
 @pytest.mark.parametrize(("overrides", "seed", "says"), [
-    ({"schemes.kinematic.gains.Kp": 20000.0}, 0,
-     "the starting gain Kp = 20000.0 is outside the search range 0.001..10000"),
     ({"schemes.kinematic.gains.Kp": [[30.0, 10.0, 0.0], [10.0, 30.0, 0.0], [0.0, 0.0, 30.0]]}, 0,
      "Kp of the kinematic scheme have off-diagonal terms; the search is over diagonal gains"),
     ({}, -1, "the CMA-ES seed must be a whole number in 0..2^32 - 1, got -1"),
@@ -137,3 +137,57 @@ def test_a_start_the_search_cannot_take_is_refused_before_it(overrides, seed, sa
     sc = elsync.load_scenario("paper/nominal", {"t_end": 2.0, "steady_window": [1.0, 2.0], **overrides})
     with pytest.raises(InputError, match=re.escape(says)):
         tune(sc, "kinematic", generations=1, seed=seed)
+
+
+def test_the_search_box_holds_every_start_a_decade_beyond_it():
+    """The shipped dynamic Kp of 0.00072 (per DOF) was refused as "outside the search range
+    0.001..10000" while the message printed their mean, inside it: a start is where the search
+    begins, so the box reaches a decade beyond it, and is SEARCH_RANGE itself for a start inside."""
+    from elsync.analysis.tuning import SEARCH_RANGE, search_box
+
+    assert search_box({"Kp": [0.05, 2.0], "Kd": 300.0}) == SEARCH_RANGE
+    assert search_box({"Kp": [0.00072, 0.07], "Kd": 20000.0}) == pytest.approx((7.2e-5, 2e5), rel=1e-12)
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(InputError, match=r"tune: the starting gains Kp must be positive and finite"):
+            search_box({"Kp": [1.0, bad], "Kd": 1.0})
+
+
+def test_the_shipped_dynamic_gains_are_tuned_per_dof_from_where_they_are():
+    from elsync.analysis.tuning import tune
+
+    sc = elsync.load_scenario("paper/nominal", {"t_end": 2.0, "steady_window": [1.0, 2.0]})
+    r = tune(sc, "dynamic", generations=1, diagonal=True, check_conditions=False)
+    kp = np.diag(sc.gains("dynamic")["Kp"])
+    assert kp.min() < 1e-3 and r["search_box"][0] == pytest.approx(kp.min() / 10) and r["before"]["gains"]["Kp"] == (
+        kp.tolist())  # fmt: skip
+
+
+def test_an_interrupted_tune_keeps_the_best_gains_so_far(tmp_path, monkeypatch):
+    """Ctrl-C in the third candidate: the exception carries the best of the two before it (and
+    the start), and `elsync tune` writes them beside --out, says so, and exits 130 (it said
+    "what was complete is on disk" and had written nothing)."""
+    from elsync.analysis import tuning
+
+    real, calls = tuning.evaluate, []
+
+    def interrupted(sc, scheme, gains, *args):
+        calls.append(gains)
+        if len(calls) == 3:  # (the start, then two candidates)
+            raise KeyboardInterrupt
+        j, info = real(sc, scheme, gains, *args)
+        return (j - len(calls), info)  # (each later candidate better than the last)
+
+    monkeypatch.setattr(tuning, "evaluate", interrupted)
+    sc = elsync.load_scenario("paper/nominal", {"t_end": 2.0, "steady_window": [1.0, 2.0]})
+    with pytest.raises(tuning.TuneInterrupted) as stop:
+        tuning.tune(sc, "kinematic", generations=5, check_conditions=False)
+    assert stop.value.generations == 0 and stop.value.result["after"]["gains"] == calls[1]
+    assert isinstance(stop.value, KeyboardInterrupt)  # (a caller's Ctrl-C handling still sees one)
+    calls.clear()
+    out = tmp_path / "g.toml"
+    res = CliRunner().invoke(app, ["tune", "paper/nominal", "--generations", "5", "--no-check", "--out", str(out),
+                                   "--set", "t_end=2", "--set", "steady_window=[1.0, 2.0]"])  # fmt: skip
+    kept = tmp_path / "g-interrupted.toml"
+    assert res.exit_code == 130 and "after 0 of 5 generations" in res.output and kept.name in res.output, res.output
+    assert not out.exists()
+    assert gains_overrides(str(kept)) == {f"schemes.kinematic.gains.{k}": v for k, v in calls[1].items()}

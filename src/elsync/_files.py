@@ -17,7 +17,13 @@ def atomic(path: str | Path) -> Iterator[Path]:
     """The temporary path to write ``path``'s content to; renamed to ``path`` when the block ends
     without an error, removed when it does not."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):  # (a file where a folder of the path would go)
+        from elsync.errors import InputError
+
+        blocking = next((p for p in (path.parent, *path.parent.parents) if p.exists() and not p.is_dir()), path.parent)
+        raise InputError(f"{path}: cannot be written, {blocking} is a file, not a folder") from None
     # unique per call (process, thread, call) and created by the writer with the usual permissions
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{uuid.uuid4().hex[:12]}.tmp")
     try:

@@ -1054,7 +1054,7 @@ def tune(
 
     Example: elsync tune paper/nominal --scheme kinematic --generations 20 --out results/gains.toml"""
 
-    from elsync.analysis.tuning import Weights, gains_toml
+    from elsync.analysis.tuning import TuneInterrupted, Weights, gains_toml
     from elsync.analysis.tuning import tune as run_tune
     from elsync.scenario import load_scenario
 
@@ -1085,8 +1085,17 @@ def tune(
             bar.update(task, completed=g, description=f"CMA-ES best J = {j:.4f}")
 
         sc = load_scenario(scenario, _parse_sets(set_))  # the search starts from its gains
-        r = run_tune(sc, scheme, w, generations, seed=seed, check_conditions=not no_check,
-                     progress=advance, goal=objective, diagonal=diagonal)  # fmt: skip
+        try:
+            r = run_tune(sc, scheme, w, generations, seed=seed, check_conditions=not no_check,
+                         progress=advance, goal=objective, diagonal=diagonal)  # fmt: skip
+        except TuneInterrupted as stop:
+            kept = out.with_name(f"{out.stem}-interrupted.toml")
+            out.parent.mkdir(parents=True, exist_ok=True)
+            write_text(kept, gains_toml(scheme, stop.result["after"]["gains"]))
+            console.print(f"[red]interrupted[/red] after {stop.generations} of {generations} generations: the best "
+                          f"gains so far (J = {stop.result['after']['objective']:.4f}) are in {kept}",
+                          soft_wrap=True)  # (the path copies whole)
+            raise typer.Exit(130) from None
     table = Table("", "objective", "region [m]", "v̂ bound [m/s]", "τ rms [N]", "conditions", "gains")
     for label in ("before", "after"):
         x = r[label]

@@ -448,7 +448,11 @@ def codegen(follower: Follower, out: str | Path) -> list[Path]:
     ``main.c`` and a ``Makefile``. Returns the files written."""
     from elsync._version import __version__
 
+    if not isinstance(follower, Follower):
+        raise InputError(f"codegen: writes a Follower's C (elsync.Follower(scenario, scheme)), got {follower!r}")
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"codegen: {out} is a file, not a folder")
     out.mkdir(parents=True, exist_ok=True)
     step, init = follower.baked_functions()
     cg = ca.CodeGenerator("elsync_follower.c", {"with_header": True})

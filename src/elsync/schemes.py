@@ -128,6 +128,8 @@ def _schemes() -> dict[str, Scheme]:
                 _plugin_error = f"ELSYNC_PLUGINS: cannot import {module!r} ({exc})"
             except InputError as exc:  # (its register() refused a scheme: the module named beside the sentence)
                 _plugin_error = f"ELSYNC_PLUGINS: {module!r}: {exc}"
+            except Exception as exc:  # noqa: BLE001 - the module's own error (a bug, a SyntaxError), said as such
+                _plugin_error = f"ELSYNC_PLUGINS: importing {module!r} raised {type(exc).__name__}: {exc}"
             if _plugin_error is not None:
                 raise InputError(_plugin_error) from None
     return _registry
@@ -237,12 +239,17 @@ def _check_evaluation(scheme: Scheme, states: tuple[str, ...], matrix, scalar, n
             got = sorted(values) if isinstance(values, dict) else type(values).__name__
             raise _fail(scheme, f"{label} must give every state of {states}, got {got}")
         for s, v in values.items():
-            if ca.SX(v).numel() != n:
-                raise _fail(scheme, f"{label}[{s!r}] has {ca.SX(v).numel()} entries, expected {n}")
+            _column(scheme, f"{label}[{s!r}]", v, n)
     for label in ("tau", "leader_position_estimate", "leader_velocity_estimate"):
-        size = ca.SX(getattr(out, label)).numel()
-        if size != n:
-            raise _fail(scheme, f"{label} has {size} entries, expected {n}")
+        _column(scheme, label, getattr(out, label), n)
+
+
+def _column(scheme: Scheme, label: str, value, n: int) -> None:
+    """``value`` a column of ``n`` (a row of them passed the count, then failed in the
+    controller's products with CasADi's "incompatible dimensions")."""
+    shape = ca.SX(value).shape
+    if shape != (n, 1):
+        raise _fail(scheme, f"{label} has shape {shape[0]}×{shape[1]}, expected a column of {n} (n×1)")
 
 
 def fingerprint(scheme: Scheme) -> str:

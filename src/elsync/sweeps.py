@@ -31,24 +31,43 @@ from elsync.analysis.metrics import PER_DOF, SCALAR
 from elsync.batch import check_grid_scheme, grid_points
 
 BATCH = 50  # runs per Dask task at most
+MAX_RUNS = 10**7  # a sweep's runs at most: its task list is held in memory (about 1 kB a run)
 
 
 @dataclass(frozen=True)
 class Task:
+    """One run of a sweep. ``content``: a digest of the scenario file's resolved text (empty for a
+    packaged scenario, which the package names): an edited file is another task."""
+
     scenario: str
     scheme: str
     seed: int
     overrides: tuple[tuple[str, Any], ...] = ()
+    content: str = ""
 
     @property
     def run_id(self) -> str:
         """``<scheme>-s<seed>-<hash of scenario and overrides>``: the same task, the same id."""
-        key = json.dumps([self.scenario, self.scheme, self.seed, list(self.overrides)], sort_keys=True)
+        key = json.dumps([self.scenario, self.scheme, self.seed, list(self.overrides)]
+                         + ([self.content] if self.content else []), sort_keys=True)  # fmt: skip
         return f"{self.scheme}-s{self.seed}-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
 
 
+def file_content(scenario: str) -> str:
+    """:attr:`Task.content` of a scenario named by its file: the digest of what it resolves to
+    (the files it extends in), so that a sweep resumed after the file was edited runs it again
+    instead of taking the earlier content's records for its own (their ids named the path only)."""
+    from elsync.scenario import load_scenario
+
+    where = Path(scenario)
+    if where.suffix != ".toml" or not where.is_file():
+        return ""
+    return hashlib.sha256(load_scenario(scenario).to_toml().encode()).hexdigest()[:16]
+
+
 def tasks_for(scenario: str, scheme: str, seeds: int, grid: Mapping[str, Sequence[Any]] | None) -> list[Task]:
-    return [Task(scenario, scheme, seed, tuple(sorted(point.items())))
+    content = file_content(scenario)
+    return [Task(scenario, scheme, seed, tuple(sorted(point.items())), content)
             for point in grid_points(grid) for seed in range(seeds)]  # fmt: skip
 
 
@@ -172,10 +191,21 @@ def client_for(scheduler: str | None, workers: int):
 
             raise InputError(f"--scheduler {scheduler}: no Dask scheduler answered within 10 s ({exc})") from None
     import logging
+    import signal
+    import threading
 
-    # (its workers' own logs off below CRITICAL: a heartbeat that races the shutdown is not news)
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, host="127.0.0.1", silence_logs=logging.CRITICAL)  # fmt: skip
+    # (its workers' own logs off below CRITICAL: a heartbeat that races the shutdown is not news;
+    # its processes started with Ctrl-C ignored, which they keep: the terminal sends it to the
+    # whole process group, and each nanny and worker printed its KeyboardInterrupt's traceback
+    # while this process, which gets it too, stops them and says it in one line)
+    main = threading.current_thread() is threading.main_thread()
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None, host="127.0.0.1", silence_logs=logging.CRITICAL)  # fmt: skip
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, before)
     return Client(cluster), cluster
 
 
@@ -297,6 +327,20 @@ def sweep(
 
     if not is_whole(seeds) or seeds < 1:
         raise InputError(f"seeds: a positive whole number of seeds a grid point, got {seeds!r}")
+    if scheduler is None and (not is_whole(workers) or workers < 1):  # (0 workers: it waited for none forever)
+        raise InputError(f"workers: a positive whole number of local Dask workers, got {workers!r}")
+    if isinstance(scenario, Path):
+        scenario = str(scenario)
+    if not isinstance(scenario, str):  # (its records name the scenario, for replay and resuming)
+        raise InputError(f"scenario: a packaged scenario's name or a TOML file's path, got a {type(scenario).__name__}"
+                         " (a Scenario: write it with to_toml() and sweep the file)")  # fmt: skip
+    from elsync import schemes
+
+    schemes.get(scheme)  # (an unknown scheme refused by name, before a cluster starts to fail every run)
+    points = len(grid_points(grid))
+    if seeds * points > MAX_RUNS:
+        raise InputError(f"seeds: {seeds} seeds × {points} grid points = {seeds * points} runs, more than a sweep "
+                         f"takes ({MAX_RUNS:.0e}: its task list alone would not fit in memory); split it")  # fmt: skip
     t0 = time.perf_counter()
     out = Path(out)
     if out.exists() and not out.is_dir():  # (before the runs: their records go under it)

@@ -121,6 +121,13 @@ def test_wrong_sizes_and_exceptions_are_caught_at_registration():
             out = super().evaluate(model, g, y_leader, x, xdot, states, at)
             return SchemeOutput(out.tau[:2], out.state_dot, out.leader_position_estimate, out.leader_velocity_estimate)
 
+    class Row(Tracker):  # (a row of the right count passed, then failed in the controller's products)
+        name = "row_test"
+
+        def evaluate(self, model, g, y_leader, x, xdot, states, at=None, **kw):
+            out = super().evaluate(model, g, y_leader, x, xdot, states, at)
+            return SchemeOutput(out.tau.T, out.state_dot, out.leader_position_estimate, out.leader_velocity_estimate)
+
     class Raises(Tracker):
         name = "raises_test"
 
@@ -134,8 +141,10 @@ def test_wrong_sizes_and_exceptions_are_caught_at_registration():
             assert getattr(g, "w", None) is None and not hasattr(g, "w")  # (getattr's default still works)
             return g.w
 
-    with pytest.raises(InputError, match="'short_test': tau has 2 entries, expected 3"):
+    with pytest.raises(InputError, match=r"'short_test': tau has shape 2×1, expected a column of 3 \(n×1\)"):
         schemes.register(Short())
+    with pytest.raises(InputError, match=r"'row_test': tau has shape 1×3, expected a column of 3"):
+        schemes.register(Row())
     with pytest.raises(InputError, match="'raises_test': evaluating it on a symbolic 3-DOF ship failed: KeyError"):
         schemes.register(Raises())
     with pytest.raises(InputError, match=r"^scheme 'undeclared_test' reads the gain 'w', which it does not declare "
@@ -283,3 +292,19 @@ def test_a_scheme_is_its_expressions_not_only_its_source():
         assert resolve(sc, "scaled_test") != first
     finally:
         schemes.unregister("scaled_test")
+
+
+def test_a_plugin_module_that_raises_is_named_at_every_use(tmp_path):
+    """A plugin module raising other than ImportError (a bug of its own, a SyntaxError) was a
+    bare "error: RuntimeError: plugin boom", and every later use went on without the plugins."""
+    (tmp_path / "boomplug.py").write_text('raise RuntimeError("plugin boom")\n')
+    (tmp_path / "typoplug.py").write_text("def (:\n")
+    code = ("import elsync\nfor i in range(2):\n    try:\n        elsync.schemes.names()\n"
+            "        print(i, 'loaded')\n    except elsync.errors.InputError as e:\n        print(i, e)\n")  # fmt: skip
+    for module, says in (("boomplug", "ELSYNC_PLUGINS: importing 'boomplug' raised RuntimeError: plugin boom"),
+                         ("typoplug", "ELSYNC_PLUGINS: importing 'typoplug' raised SyntaxError")):  # fmt: skip
+        env = {**os.environ, "ELSYNC_PLUGINS": module, "PYTHONPATH": str(tmp_path)}
+        out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
+                             timeout=120)  # fmt: skip
+        lines = out.stdout.splitlines()
+        assert len(lines) == 2 and all(says in x for x in lines), out

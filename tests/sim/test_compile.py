@@ -199,3 +199,36 @@ def test_work_given_while_compiling_is_done_while_the_compilers_run_once_and_not
     with jit.while_compiling(work):
         jit.compile_many([([ca.Function("elsync_test_meanwhile_3", [x], [4 * x])], None, "")])
     assert calls == [True]
+
+
+def test_a_damaged_library_in_the_cache_is_built_again(monkeypatch, tmp_path):
+    """A cached library overwritten (a full disk, a copy cut short) stopped every run with
+    CasADi's "Cannot load shared library" until removed by hand: whichever way a new process
+    loads it (a structure's by its tag, a function's by its source, a C library of its own), it
+    is removed and built again, and gives its function's numbers."""
+    import os
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("ELSYNC_CACHE_DIR", str(tmp_path))
+    script = """if True:
+        import ctypes, casadi as ca
+        from elsync.sim import compile as jit
+        x = ca.SX.sym("x")
+        fun = ca.Function("g_damaged", [x], [3.0 * x])
+        source = '__attribute__((visibility("default"))) int probe(void) { return 7; }'
+        tagged = jit.load_tagged([fun.name()], "tag-of-g")
+        (compiled, lib), = jit.compile_many([([fun], "tag-of-g", "")])
+        probe = ctypes.CDLL(str(jit.build_library("probe7", source))).probe()
+        print(tagged is None, float(compiled[0](2.0)), probe, lib.name)
+    """
+    first = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.split()
+    assert first[:3] == ["True", "6.0", "7"]  # (nothing tagged yet; built)
+    libraries = sorted(tmp_path.rglob("*.so"))
+    assert len(libraries) == 3  # (the function's, its tagged copy, the probe's)
+    for lib in libraries:
+        lib.write_bytes(b"x\n")  # (damaged: another process's files, not mapped here)
+    again = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert again.stdout.split() == ["True", "6.0", "7", first[3]] and "Cannot load" not in again.stderr
+    assert all(os.path.getsize(lib) > 1000 for lib in libraries)  # (built again where they were)

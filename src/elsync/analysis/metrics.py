@@ -331,8 +331,12 @@ def run_scenario(ds: xr.Dataset, what: str = "metrics") -> Scenario:
     dataset without them."""
     import tomllib
 
+    import xarray as xr
+
     from elsync.scenario.schema import validate
 
+    if not isinstance(ds, xr.Dataset):
+        raise InputError(f"{what}: takes a run's dataset (of elsync.run, or its result.nc), got {type(ds).__name__}")
     missing = [k for k in ("scenario", "scheme", "seed") if k not in ds.attrs]
     if missing:
         raise InputError(f"{what}: the dataset has no {', '.join(missing)} attribute: it is not a run of elsync.run "

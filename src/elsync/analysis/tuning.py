@@ -46,7 +46,7 @@ STIFFNESS = 1.0  # the largest dt · λmax(M⁻¹ Kd) accepted
 # the envelope of `elsync check` (same samples), ε on every 5th point of its grid: what passes
 # here passes there, at a fifth of the cost
 ENVELOPE_SAMPLES = 200
-SEARCH_RANGE = (1e-3, 1e4)  # each gain's box, searched on its logarithm
+SEARCH_RANGE = (1e-3, 1e4)  # each gain's box, searched on its logarithm (widened to hold the start: search_box)
 INFEASIBLE, DIVERGED = 1e6, 1e7  # × the weights' sum: above any feasible objective (a region 1e6 × the shipped one's)
 
 
@@ -123,11 +123,33 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
     return j, info
 
 
+class TuneInterrupted(KeyboardInterrupt):
+    """An interrupt (Ctrl-C) of :func:`tune` between candidates: ``result`` is what :func:`tune`
+    would have returned with the generations completed so far (``generations`` of them)."""
+
+    def __init__(self, result: dict, generations: int) -> None:
+        super().__init__()
+        self.result, self.generations = result, generations
+
+
+def search_box(start: dict[str, float | list[float]]) -> tuple[float, float]:
+    """:data:`SEARCH_RANGE`, widened to a decade beyond any starting gain outside it (a shipped
+    gain of 0.00072 is a start, not an error); a gain that is not positive has no logarithm."""
+    values = np.concatenate([np.ravel(np.asarray(v, dtype=float)) for v in start.values()])
+    bad = [k for k, v in start.items() if not np.all(np.isfinite(v) & (np.asarray(v, dtype=float) > 0))]
+    if bad:
+        raise InputError(f"tune: the starting gains {', '.join(bad)} must be positive and finite to be searched on "
+                         f"their logarithm, got {', '.join(f'{k} = {start[k]}' for k in bad)}")  # fmt: skip
+    lo, hi = SEARCH_RANGE
+    return min(lo, float(values.min()) / 10), max(hi, float(values.max()) * 10)
+
+
 def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), generations: int = 15,
          seed: int = 0, check_conditions: bool = True, progress: Callable[[int, float], None] | None = None,
          goal: str = "optimum", diagonal: bool = False) -> dict:  # fmt: skip
-    """CMA-ES over log gains, starting from the shipped ones. Returns the best gains with the
-    objective before and after."""
+    """CMA-ES over log gains, starting from the shipped ones, in :func:`search_box`. Returns the
+    best gains with the objective before and after; interrupted (Ctrl-C) between candidates, it
+    raises :class:`TuneInterrupted` with the best so far."""
     from cmaes import CMA
 
     from elsync.analysis.metrics import coordination_metrics
@@ -149,10 +171,7 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
                          "over diagonal gains (one number, or one a DOF with --diagonal)")  # fmt: skip
     shipped = {k: np.diag(v) for k, v in matrices.items()}
     start = {k: (v.tolist() if diagonal else float(v.mean())) for k, v in shipped.items()}
-    lo, hi = SEARCH_RANGE
-    for k, v in shipped.items():  # (CMA-ES asserted "invalid bounds" of a start outside its box)
-        if np.any(v < lo) or np.any(v > hi):
-            raise InputError(f"tune: the starting gain {k} = {start[k]} is outside the search range {lo:g}..{hi:g}")
+    box = search_box(start)  # (CMA-ES asserted "invalid bounds" of a start outside its box)
     sc, target = base, None
     if goal == "optimum":
         sc = load_scenario(base, {"saturation.enabled": True})
@@ -175,22 +194,30 @@ def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), ge
     z0 = np.log(np.concatenate([np.broadcast_to(start[k], n) for k in names]))
     # a start that fails the conditions is searched from further away
     opt = CMA(mean=z0, sigma=1.0 if "fails" in info0 else 0.3, seed=seed,
-              bounds=np.tile(np.log(SEARCH_RANGE), (z0.size, 1)))  # fmt: skip
+              bounds=np.tile(np.log(box), (z0.size, 1)))  # fmt: skip
     best = (j0, start, info0)
-    for gen in range(generations):
-        sols = []
-        for _ in range(opt.population_size):
-            z = opt.ask()
-            gains = as_gains(z)
-            j, info = score(gains)
-            sols.append((z, j))
-            if j < best[0]:
-                best = (j, gains, info)
-        opt.tell(sols)
-        if progress:
-            progress(gen + 1, best[0])
-    return {"scheme": scheme, "goal": goal, "before": {"gains": start, **info0, "objective": j0},
-            "after": {"gains": best[1], **best[2], "objective": best[0]}}  # fmt: skip
+
+    def result() -> dict:
+        return {"scheme": scheme, "goal": goal, "search_box": box, "before": {"gains": start, **info0, "objective": j0},
+                "after": {"gains": best[1], **best[2], "objective": best[0]}}  # fmt: skip
+
+    gen = 0
+    try:
+        for gen in range(generations):
+            sols = []
+            for _ in range(opt.population_size):
+                z = opt.ask()
+                gains = as_gains(z)
+                j, info = score(gains)
+                sols.append((z, j))
+                if j < best[0]:
+                    best = (j, gains, info)
+            opt.tell(sols)
+            if progress:
+                progress(gen + 1, best[0])
+    except KeyboardInterrupt:
+        raise TuneInterrupted(result(), gen) from None  # (the best so far is not lost with the search)
+    return result()
 
 
 def gains_toml(scheme: str, gains: dict[str, float | list[float]]) -> str:

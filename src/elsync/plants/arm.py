@@ -288,6 +288,9 @@ def read_urdf(path: str | Path) -> Urdf:  # pragma: no mutate block
         limit = joint.find("limit")
         effort = None if limit is None or limit.get("effort") is None else float(numbers(limit, "effort", (0.0,),
                                                                                           where)[0])  # fmt: skip
+        if effort is not None and not effort >= 0:  # (a limit of -1 clipped every torque and refused the figure)
+            raise InputError(f"urdf: {where} of {path.name}: its <limit effort=…> is the joint's largest torque, a "
+                             f"number ≥ 0 (0: no limit), got {limit.get('effort')!r}")  # fmt: skip
         axis = numbers(joint.find("axis"), "xyz", (1.0, 0.0, 0.0), where)  # (URDF's default axis: x)
         joints[name] = UrdfJoint(name, joint.get("type", ""), ends["parent"], ends["child"],
                                  pose(joint.find("origin"), where), axis, effort)  # fmt: skip

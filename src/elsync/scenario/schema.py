@@ -676,7 +676,10 @@ def _window_follows_t_end(data: dict, old_end: Any) -> None:
     window, new_end = data.get("steady_window"), data.get("t_end", _T_END)
 
     def real(v: Any) -> bool:
-        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        try:
+            return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+        except OverflowError:  # (an integer beyond any float: validation names its field)
+            return False
 
     if not (isinstance(window, list) and len(window) == 2 and all(map(real, [*window, old_end, new_end]))):
         return
@@ -731,6 +734,8 @@ def _read_extended(source: str | Path, depth: int) -> tuple[dict, str]:
         merged = _merge(parent, data)
         if "t_end" in data and "steady_window" not in data:
             _window_follows_t_end(merged, parent.get("t_end", _T_END))
+        if "name" not in data and not _packaged(label):  # (its runs were labelled as the scenario it changes)
+            merged["name"] = label
         data = merged
     return data, label
 

@@ -112,7 +112,18 @@ def load_tagged(names: list[str], tag: str) -> tuple[list[ca.Function], Path] | 
     if not jit_enabled():
         return None
     lib = tagged_library(names[0], tag)
-    return ([ca.external(n, str(lib)) for n in names], lib) if lib.exists() else None
+    funs = _external(names, lib) if lib.exists() else None
+    return (funs, lib) if funs is not None else None
+
+
+def _external(names: list[str], lib: Path) -> list[ca.Function] | None:
+    """The functions ``names`` of ``lib``, or None where it does not load: a damaged file in the
+    cache (truncated, overwritten) is removed, to be built again, where it stopped every run."""
+    try:
+        return [ca.external(n, str(lib)) for n in names]
+    except RuntimeError:
+        lib.unlink(missing_ok=True)
+        return None
 
 
 _meanwhile = threading.local()
@@ -164,14 +175,19 @@ def compile_many(jobs: list[tuple[list[ca.Function], str | None, str]]) -> list[
                 pass
         libs = dict(zip((job[3] for job in todo), results, strict=True))
     out = []
-    for (funs, tag, _), (name, _, _, digest) in zip(jobs, built, strict=True):
+    for (funs, tag, _), (name, source, flags, digest) in zip(jobs, built, strict=True):
         if digest not in _memory:
-            lib = libs[digest]
-            if not isinstance(lib, Path):  # (said here, not in the thread: the warning names its caller)
+            lib, names = libs[digest], [f.name() for f in funs]
+            native = _external(names, lib) if isinstance(lib, Path) else None
+            if isinstance(lib, Path) and native is None:  # (a damaged library in the cache, removed: built again)
+                lib = _build(name, source, flags)
+                native = _external(names, lib) if isinstance(lib, Path) else None
+                lib = lib if native is not None or not isinstance(lib, Path) else OSError(f"{lib} does not load")
+            if native is None:  # (said here, not in the thread: the warning names its caller)
                 _unavailable(lib, VM)
                 out.append((funs, None))
                 continue
-            _memory[digest] = [ca.external(f.name(), str(lib)) for f in funs], lib
+            _memory[digest] = native, lib
         compiled, lib = _memory[digest]
         store_tagged(lib, name, tag)
         out.append((compiled, lib))
@@ -190,10 +206,25 @@ def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS, instea
     (written atomically: concurrent processes may build the same one); None, after a one-line
     warning the first time (saying what is done ``instead``), where no C compiler works."""
     lib = _build(name, source, flags)
+    if isinstance(lib, Path) and not _loads(lib):  # (a damaged library in the cache, removed: built again)
+        lib = _build(name, source, flags)
+        lib = lib if not isinstance(lib, Path) or _loads(lib) else OSError(f"{lib} does not load")
     if isinstance(lib, Path):
         return lib
     _unavailable(lib, instead)
     return None
+
+
+def _loads(lib: Path) -> bool:
+    """Whether the shared library ``lib`` loads; one that does not is removed from the cache."""
+    import ctypes
+
+    try:
+        ctypes.CDLL(str(lib))
+        return True
+    except OSError:
+        lib.unlink(missing_ok=True)
+        return False
 
 
 def _build(name: str, source: str, flags: tuple[str, ...]) -> Path | Exception:

@@ -112,7 +112,9 @@ def run(
     try:
         return run_dataset(loop, loop.simulate(X0, p, w), sc, scheme, seed)
     except SimulationDiverged as exc:
-        if exc.time == 0.0 and (where := singular_start(sc)):  # (nothing finite at all: the start, not the run)
+        # (within its first steps: the start, not the run; a Puma's first step from a singular
+        # configuration is finite, 1e90 N m, and its second not)
+        if exc.time <= 10 * sc.dt and (where := singular_start(sc)):
             raise InputError(where) from exc
         raise
 
@@ -159,6 +161,12 @@ def save(ds: xr.Dataset, path: str | Path) -> Path:
     running to choose a lock, and that imports dask.distributed where no array is a dask one.
     (h5netcdf, used before, spent 0.48 s a ship run's file in its Python bookkeeping of
     dimension scales; the C library 0.08 s. The file reads back identical either way, tested.)"""
+    import xarray as xr
+
+    if not isinstance(ds, xr.Dataset):
+        raise InputError(f"save: writes a run's dataset (of elsync.run), got {type(ds).__name__}")
+    if not isinstance(path, str | Path):
+        raise InputError(f"save: path must be the file to write, got {path!r}")
     if Path(path).is_dir():
         raise InputError(f"save: {path} is a folder; give the file to write (for example {Path(path) / 'result.nc'})")
     try:
