@@ -24,7 +24,9 @@ nav:
       - Command line: cli.md
       - Python API: api.md
   - Theory: theory.md
-  - Speed: benchmarks.md
+  - Speed:
+      - Now: benchmarks.md
+      - How it got here: speed-history.md
   - Testing: testing.md
 hooks:
   - docs/_hooks.py
