@@ -285,3 +285,21 @@ def test_a_sweep_over_decades_is_drawn_on_a_log_axis():
     assert _log_spaced(np.array([0.1, 1.0, 10.0])) and _log_spaced(np.geomspace(2.0, 200.0, 7))
     assert not _log_spaced(np.arange(1.0, 12.0))  # evenly spaced over a decade: linear
     assert not _log_spaced(np.array([1.0, 2.0, 3.0])) and not _log_spaced(np.array([-1.0, 1.0, 10.0]))
+
+
+def test_a_batch_with_a_diverging_point_names_it_and_keeps_the_runs_that_finished():
+    """One grid point of three diverges: its error names the seed and the point (it named
+    neither), and carries the other four runs' metrics (they were lost) and both failures."""
+    from elsync.errors import SimulationDiverged
+
+    grid = {"t_end": [2.0], "steady_window": [[1.0, 2.0]], "schemes.kinematic.gains.L1": [1.0, 1e4, 2.0]}
+    with pytest.raises(SimulationDiverged) as info:
+        run_batch("paper/nominal", "kinematic", seeds=2, grid=grid)
+    said = str(info.value)
+    assert said.startswith("run_batch: 2 of 6 runs failed; the first, seed 0 (") and "L1=10000.0" in said, said
+    done = info.value.completed
+    assert done.sizes["run"] == 4 and sorted(set(done["schemes.kinematic.gains.L1"].values)) == [1.0, 2.0]
+    assert [(f["seed"], f["overrides"]["schemes.kinematic.gains.L1"]) for f in info.value.failures] == [
+        (0, 1e4), (1, 1e4)]
+    alone = run_batch("paper/nominal", "kinematic", seeds=2, grid={**grid, "schemes.kinematic.gains.L1": [2.0]})
+    np.testing.assert_array_equal(done.coordination_error_region.values[2:], alone.coordination_error_region.values)

@@ -127,7 +127,9 @@ def run_batch(
     unit as a run's are (:func:`elsync.per_dof` gives one over ``(run, time, dof)``). Runs of
     one structure go ``lanes`` at a time in SIMD lanes (:mod:`elsync.sim.lanes`; default: this
     CPU's width; 1: one at a time), with the same numbers bit for bit. A run that fails (refused,
-    diverged) raises, the first in order (after every run, without signals).
+    diverged) raises, the first in order, after every run: without signals, its message names its
+    seed and grid point, ``.completed`` holds the metrics of the runs that finished and
+    ``.failures`` each failure's seed, overrides and reason.
     """
     refused = InputError(f"seeds must be a positive count or a list of seeds (whole numbers ≥ 0), got {seeds!r}")
     if is_whole(seeds):
@@ -161,11 +163,18 @@ def run_batch(
         records, full = _with_signals(runs, scheme, width, tick)
     else:
         results = run_metrics_many([(sc, scheme, seed) for sc, _, seed in runs], lanes=width, done=tick)
-        records = []
-        for (_, overrides, _), rec in zip(runs, results, strict=True):
-            if isinstance(rec, Exception):
-                raise rec
-            records.append(rec | {"overrides": overrides})
+        records = [rec | {"overrides": overrides} for (_, overrides, _), rec in zip(runs, results, strict=True)
+                   if not isinstance(rec, Exception)]  # fmt: skip
+        failed = [(o, seed, rec) for (_, o, seed), rec in zip(runs, results, strict=True) if isinstance(rec, Exception)]
+        if failed:  # (the first failure raised, naming its run, with what finished: nothing computed is lost)
+            overrides, seed, first = failed[0]
+            point = ", ".join(f"{k}={v}" for k, v in overrides.items()) or "no grid"
+            first.completed = metrics_dataset(records, list(grid or {})) if records else None
+            first.failures = [{"seed": s, "overrides": o, "reason": f"{type(e).__name__}: {e}"} for o, s, e in failed]
+            first.args = (f"run_batch: {len(failed)} of {total} runs failed; the first, seed {seed} ({point}): "
+                          f"{first} (the {len(records)} that finished: this exception's .completed; every failure: "
+                          ".failures)",)  # fmt: skip
+            raise first
     out = metrics_dataset(records, list(grid or {}))
     if signals:
         out = out.merge(xr.concat(full, dim="run"))

@@ -290,7 +290,7 @@ def _in_short(summary: pd.DataFrame, gain_space: dict | None) -> str:
         parts.append("the rule does not apply to " + ", ".join(f"<b>{n}</b> ({html.escape(notes[n])})"
                                                               for n in groups[None]))  # fmt: skip
     across = (" The shares in parentheses: of the matched gain pairs across the gain space where the same rule holds "
-              "(see “Across the gain space”)." if space else "")
+              "(see “The findings across the gain space”)." if space else "")
     return (f"<p><b>In short</b>, with the shipped gains: {'; '.join(parts)}. Each verdict is a written rule on the "
             f"measured ratios (see “Comparison”).{across}</p>")
 
