@@ -129,7 +129,7 @@ CLI = [
      "--seconds 0.0015 is not a whole number of samples"),
     ("udp-loop-rate-0", ["udp-loop", "paper/nominal", "--rate", "0"], 2, "--rate must be a positive number"),
     ("udp-loop-seconds-1e308", ["udp-loop", "paper/nominal", "--seconds", "1e308"], 2,  # (OverflowError of round())
-     "--seconds 1e+308 at --rate 100 Hz is inf samples: give 1 to 1e+08"),
+     "--seconds 1e+308 at --rate 100 Hz is inf samples: --seconds × --rate must be 1 to 1e+08"),
     ("udp-loop-rate-1e-300", ["udp-loop", "paper/nominal", "--seconds", "1", "--rate", "1e-300"], 2,
      "--seconds 1 at --rate 1e-300 Hz is 1e-300 samples"),  # (it passed as a whole number of none)
     ("t_end-10-to-400", ["run", "paper/nominal", "--set", f"t_end={10**400}", "--out", "{tmp}/r"], 2,
@@ -375,8 +375,13 @@ API = [
     ("metrics-of-none", lambda: elsync.metrics(None), "metrics: takes a run's dataset (of elsync.run"),
     ("codegen-of-a-string", lambda: elsync.codegen("x", "/nonexistent/c"), "codegen: writes a Follower's C"),
     ("codegen-into-a-file", lambda: elsync.codegen(_follower(), __file__), "is a file, not a folder"),
+    ("puma-payload-string", lambda: elsync.plants.puma560(payload="a"), "payload must be a number ≥ 0 (kg, at the "),
+    ("puma-payload-nan", lambda: elsync.plants.puma560(payload=float("nan")), "payload must be a number ≥ 0"),
     ("sweep-too-many-runs", lambda: elsync.sweep("paper/noise", "kinematic", "/nonexistent/o", seeds=10**11),
-     "seeds: 100000000000 seeds × 1 grid points = 100000000000 runs, more than a sweep takes"),
+     "seeds × grid points: 100000000000 × 1 = 100000000000 runs, more than a sweep takes"),
+    ("sweep-grid-too-large", lambda: elsync.sweep("paper/noise", "kinematic", "/nonexistent/o", grid={
+        f"schemes.kinematic.gains.{k}": list(range(1, 101)) for k in ("L1", "L2", "Kp", "Kd")}),  # (not built)
+     "seeds × grid points: 1 × 100000000 = 100000000 runs"),
 ]  # fmt: skip
 
 

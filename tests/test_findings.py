@@ -583,16 +583,38 @@ def test_which_scheme_is_affected_more_is_said_in_the_rules_terms():
     assert "cannot be said" in which_is_affected(float("inf"), 1.0)
 
 
-def test_the_findings_figure_places_the_shipped_gains_at_their_factors_of_the_theorem4_gains():
-    """The star of the findings figure: paper/nominal's gains as the protocol's factors of
-    paper/theorem4's (one factor on each diagonal), so that factor × theorem4's gain is the
-    shipped gain; the common scale is no gain's factor: no star on its axis."""
-    from elsync.report.findings import shipped_factors
+def test_the_findings_figure_stars_the_shipped_gains_at_their_factors_of_the_theorem4_gains(small, monkeypatch):
+    """In each panel over two gains' factors, the star is paper/nominal's gain over
+    paper/theorem4's on each axis (read from the axis labels and the two scenario files, one
+    factor on every diagonal entry); on an axis of the common scale, no star; with the shipped
+    pair picked (ringed as shipped), none at all."""
+    from elsync.report import findings as figure_module
     from elsync.scenario import load_scenario
 
+    out, _ = small
+    table, answer = pd.read_csv(out / "pairs.csv"), json.loads((out / "findings.json").read_text())
+    drawn = []
+    monkeypatch.setattr(figure_module, "save_figure", lambda fig, path: drawn.append(fig) or path)
+    figure_module.findings_figure(table, answer, out / "unused.png")
     nominal, theorem4 = load_scenario("paper/nominal"), load_scenario("paper/theorem4")
-    axes = ("kinematic.Kd", "dynamic.lam")
-    for (scheme, name), factor in zip((a.split(".") for a in axes), shipped_factors(axes), strict=True):
-        np.testing.assert_allclose(factor * np.diag(theorem4.gains(scheme)[name]), np.diag(nominal.gains(scheme)[name]),
-                                   rtol=1e-12)  # fmt: skip
-    assert shipped_factors(("dynamic.scale", "kinematic.Kd")) is None
+
+    def factor(label: str) -> float | None:
+        if "common scale" in label:
+            return None
+        scheme, name = label.split(" (")[0].split()
+        ratio = np.diag(nominal.gains(scheme)[name]) / np.diag(theorem4.gains(scheme)[name])
+        assert np.ptp(ratio) <= 1e-12 * ratio[0]
+        return float(ratio[0])
+
+    panels = [ax for ax in drawn[0].axes if ax.get_visible()]
+    assert len(panels) == len(answer["findings"])
+    for ax in panels:
+        stars = [c for c in ax.collections if list(c.get_sizes()) == [70]]
+        expected = (factor(ax.get_xlabel()), factor(ax.get_ylabel()))
+        if None in expected:
+            assert not stars
+        else:
+            np.testing.assert_allclose(stars[0].get_offsets()[0], expected, rtol=1e-12)
+    drawn.clear()
+    figure_module.findings_figure(table, {**answer, "headline": {**answer["headline"], "shipped": True}}, out / "u.png")
+    assert not [c for ax in drawn[0].axes for c in ax.collections if list(c.get_sizes()) == [70]]

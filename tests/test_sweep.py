@@ -51,22 +51,25 @@ def test_grid_parsing_and_run_ids():
 
 def test_a_scenario_file_edited_between_two_sweeps_is_run_again(tmp_path, monkeypatch):
     """A sweep resumed into its folder after its scenario file changed took the earlier file's
-    records for its own (1 skipped, the old numbers in its summary): the id names the file's
-    content too (the file unchanged, the same id), a packaged scenario's as before."""
-    from elsync.sweeps import pending
+    records for its own (1 skipped, the old numbers in its summary): a record keeps the content
+    of the file (and of the files it extends) it ran, and one of other content runs again; a
+    record that kept none (a packaged scenario's, or an earlier elsync's) stands."""
+    from elsync.sweeps import file_content, pending
 
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "e.toml").write_text('extends = "paper/nominal"\nt_end = 2\n')
+    (tmp_path / "base.toml").write_text('extends = "paper/nominal"\nt_end = 2\n')
+    (tmp_path / "e.toml").write_text('extends = "base.toml"\n')
     first = tasks_for("e.toml", "kinematic", 1, None)
-    write_json(tmp_path / "sw" / "runs" / first[0].run_id / "metrics.json", {"run_id": first[0].run_id})
+    record = tmp_path / "sw" / "runs" / first[0].run_id / "metrics.json"
+    write_json(record, {"run_id": first[0].run_id, "scenario_content": first[0].content})
     assert pending(first, tmp_path / "sw")[1] == 1  # (resumed as it was: skipped)
-    assert tasks_for("e.toml", "kinematic", 1, None) == first
-    (tmp_path / "e.toml").write_text('extends = "paper/nominal"\nt_end = 2\n[schemes.kinematic.gains]\nKp = 5.0\n')
-    edited = tasks_for("e.toml", "kinematic", 1, None)
-    assert edited[0].run_id != first[0].run_id and pending(edited, tmp_path / "sw")[1] == 0
-    assert Task("paper/nominal", "kinematic", 0).run_id == tasks_for("paper/nominal", "kinematic", 1, None)[0].run_id
-    assert tasks_for("paper/nominal", "kinematic", 1, None)[0].content == ""
-
+    (tmp_path / "base.toml").write_text('extends = "paper/nominal"\nt_end = 2\n[schemes.kinematic.gains]\nKp = 5.0\n')
+    edited = tasks_for("e.toml", "kinematic", 1, None)  # (the file it extends edited)
+    assert edited[0].run_id == first[0].run_id and edited[0].content != first[0].content
+    assert pending(edited, tmp_path / "sw")[1] == 0
+    write_json(record, {"run_id": first[0].run_id})  # (an earlier elsync's record: no content kept)
+    assert pending(edited, tmp_path / "sw")[1] == 1
+    assert file_content("paper/nominal") == "" == tasks_for("paper/nominal", "kinematic", 1, None)[0].content
 
 def test_sweep_on_a_running_scheduler_with_two_workers(tmp_path):
     from distributed import Client, LocalCluster
@@ -185,15 +188,20 @@ def test_run_tasks_on_an_executor_runs_each_batch_once_and_cancels_the_rest_on_a
     assert len(started) <= 2  # (the first, and the one the thread took before the cancel)
 
 
+def _until_records(proc: subprocess.Popen, out: Path, count: int) -> None:
+    """Wait until the sweep ``proc`` has written ``count`` run records under ``out``."""
+    deadline = time.monotonic() + 120
+    while len(list(out.glob("runs/*/metrics.json"))) < count:
+        assert proc.poll() is None, "sweep finished before it could be stopped"
+        assert time.monotonic() < deadline, "sweep made no progress"
+        time.sleep(0.05)
+
+
 def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
     cmd = [ELSYNC, "sweep", "paper/nominal", "--seeds", "400", "--out", str(tmp_path), "--workers", "2"]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 120
     try:
-        while len(list(tmp_path.glob("runs/*/metrics.json"))) < 20:
-            assert proc.poll() is None, "sweep finished before it could be killed"
-            assert time.monotonic() < deadline, "sweep made no progress"
-            time.sleep(0.05)
+        _until_records(proc, tmp_path, 20)
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
@@ -212,15 +220,14 @@ def test_killed_sweep_resumes_with_every_run_exactly_once(tmp_path):
 def test_ctrl_c_stops_a_sweep_in_one_line_and_its_workers_with_it(tmp_path):
     """Ctrl-C goes to the terminal's whole process group: the Dask nannies and workers printed
     35–94 lines of KeyboardInterrupt tracebacks beside the command's one line. They ignore it
-    now; the command stops them, says so in one line, exits 130, and resumes from what is on disk."""
+    now; the command stops them, says so in one line and exits 130."""
     cmd = [ELSYNC, "sweep", "paper/nominal", "--seeds", "400", "--out", str(tmp_path), "--workers", "2"]
-    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 120
+    # (Ctrl-C as a terminal's: a test run in the background, where the shell made SIGINT ignored
+    # and every child inherits that, would interrupt nothing)
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # noqa: PLW1509
     try:
-        while len(list(tmp_path.glob("runs/*/metrics.json"))) < 10:
-            assert proc.poll() is None, "sweep finished before it could be interrupted"
-            assert time.monotonic() < deadline, "sweep made no progress"
-            time.sleep(0.05)
+        _until_records(proc, tmp_path, 10)
         os.killpg(proc.pid, signal.SIGINT)
         out, _ = proc.communicate(timeout=60)
     finally:

@@ -146,6 +146,7 @@ def test_the_search_box_holds_every_start_a_decade_beyond_it():
     from elsync.analysis.tuning import SEARCH_RANGE, search_box
 
     assert search_box({"Kp": [0.05, 2.0], "Kd": 300.0}) == SEARCH_RANGE
+    assert search_box({"Kp": 0.005, "Kd": 1550.0}) == SEARCH_RANGE  # (within a decade of its edges: inside)
     assert search_box({"Kp": [0.00072, 0.07], "Kd": 20000.0}) == pytest.approx((7.2e-5, 2e5), rel=1e-12)
     for bad in (0.0, -1.0, math.nan, math.inf):
         with pytest.raises(InputError, match=r"tune: the starting gains Kp must be positive and finite"):
@@ -174,8 +175,7 @@ def test_an_interrupted_tune_keeps_the_best_gains_so_far(tmp_path, monkeypatch):
         calls.append(gains)
         if len(calls) == 3:  # (the start, then two candidates)
             raise KeyboardInterrupt
-        j, info = real(sc, scheme, gains, *args)
-        return (j - len(calls), info)  # (each later candidate better than the last)
+        return (-float(len(calls)), real(sc, scheme, gains, *args)[1])  # (each candidate better than the last)
 
     monkeypatch.setattr(tuning, "evaluate", interrupted)
     sc = elsync.load_scenario("paper/nominal", {"t_end": 2.0, "steady_window": [1.0, 2.0]})

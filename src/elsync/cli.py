@@ -1092,8 +1092,11 @@ def tune(
             kept = out.with_name(f"{out.stem}-interrupted.toml")
             out.parent.mkdir(parents=True, exist_ok=True)
             write_text(kept, gains_toml(scheme, stop.result["after"]["gains"]))
+            best = stop.result["after"]
+            caveat = ("; they fail the conditions: " + "; ".join(best["fails"]) if "fails" in best
+                      else "; they diverged" if best.get("diverged") else "")  # fmt: skip
             console.print(f"[red]interrupted[/red] after {stop.generations} of {generations} generations: the best "
-                          f"gains so far (J = {stop.result['after']['objective']:.4f}) are in {kept}",
+                          f"gains so far (J = {best['objective']:.4f}) are in {kept}{caveat}",
                           soft_wrap=True)  # (the path copies whole)
             raise typer.Exit(130) from None
     table = Table("", "objective", "region [m]", "v̂ bound [m/s]", "τ rms [N]", "conditions", "gains")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -36,8 +37,9 @@ MAX_RUNS = 10**7  # a sweep's runs at most: its task list is held in memory (abo
 
 @dataclass(frozen=True)
 class Task:
-    """One run of a sweep. ``content``: a digest of the scenario file's resolved text (empty for a
-    packaged scenario, which the package names): an edited file is another task."""
+    """One run of a sweep. ``content``: :func:`file_content` of its scenario file (empty for a
+    packaged scenario, which the package names), kept in its record: a record of other content
+    is not this task's (the id names the file's path, not what it says)."""
 
     scenario: str
     scheme: str
@@ -47,22 +49,35 @@ class Task:
 
     @property
     def run_id(self) -> str:
-        """``<scheme>-s<seed>-<hash of scenario and overrides>``: the same task, the same id."""
-        key = json.dumps([self.scenario, self.scheme, self.seed, list(self.overrides)]
-                         + ([self.content] if self.content else []), sort_keys=True)  # fmt: skip
+        """``<scheme>-s<seed>-<hash of scenario (its name or path) and overrides>``: the same task, the same id."""
+        key = json.dumps([self.scenario, self.scheme, self.seed, list(self.overrides)], sort_keys=True)
         return f"{self.scheme}-s{self.seed}-{hashlib.sha1(key.encode()).hexdigest()[:12]}"
 
 
 def file_content(scenario: str) -> str:
-    """:attr:`Task.content` of a scenario named by its file: the digest of what it resolves to
-    (the files it extends in), so that a sweep resumed after the file was edited runs it again
-    instead of taking the earlier content's records for its own (their ids named the path only)."""
-    from elsync.scenario import load_scenario
+    """A digest of a scenario file's bytes and of the files it extends (to a packaged scenario,
+    which the package names), so that a sweep resumed after the file was edited runs it again
+    instead of taking the earlier content's records for its own; "" for a packaged scenario."""
+    import tomllib
 
-    where = Path(scenario)
+    from elsync.scenario.schema import PACKAGES
+
+    where, seen, h = Path(scenario), set(), hashlib.sha256()
     if where.suffix != ".toml" or not where.is_file():
         return ""
-    return hashlib.sha256(load_scenario(scenario).to_toml().encode()).hexdigest()[:16]
+    while where.is_file() and where.resolve() not in seen and len(seen) <= 8:  # (the loader's own depth)
+        seen.add(where.resolve())
+        data = where.read_bytes()
+        h.update(data)
+        try:
+            base = tomllib.loads(data.decode("utf-8-sig")).get("extends")
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+            break  # (the loader refuses it, in its own words)
+        if not isinstance(base, str) or base.split("/")[0] in PACKAGES:
+            break
+        beside = where.parent / base  # (as the loader reads it: from the file's folder first)
+        where = beside if beside.is_file() else Path(base)
+    return h.hexdigest()[:16]
 
 
 def tasks_for(scenario: str, scheme: str, seeds: int, grid: Mapping[str, Sequence[Any]] | None) -> list[Task]:
@@ -116,7 +131,8 @@ def execute(tasks: list[Task], out: str, lanes: int | None = None) -> list[str]:
         where = Path(task.scenario)  # (a file named relative to where the sweep ran: replay finds it from anywhere)
         path = str(where.resolve()) if where.suffix == ".toml" and where.is_file() else None
         return {"run_id": task.run_id, "scenario_source": task.scenario, "scheme": task.scheme, "seed": task.seed,
-                "overrides": dict(task.overrides), "scenario_file": path}  # fmt: skip
+                "overrides": dict(task.overrides), "scenario_file": path} | (
+                    {"scenario_content": task.content} if task.content else {})  # fmt: skip
 
     def record(task: Task, result: dict | Exception) -> None:
         folder = Path(out) / "runs" / task.run_id
@@ -149,9 +165,11 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def finished(out: Path) -> set[str]:
-    """The runs with a readable metrics record."""
-    return {p.parent.name for p in (out / "runs").glob("*/metrics.json") if read_record(p) is not None}
+def finished(out: Path) -> dict[str, str | None]:
+    """The runs with a readable metrics record: their scenario file's content as recorded (None:
+    a packaged scenario's, or a record from before it was kept), by run-id."""
+    found = {p.parent.name: read_record(p) for p in (out / "runs").glob("*/metrics.json")}
+    return {k: r.get("scenario_content") for k, r in found.items() if r is not None}
 
 
 def failed(out: Path) -> dict[str, dict]:
@@ -199,13 +217,15 @@ def client_for(scheduler: str | None, workers: int):
     # whole process group, and each nanny and worker printed its KeyboardInterrupt's traceback
     # while this process, which gets it too, stops them and says it in one line)
     main = threading.current_thread() is threading.main_thread()
-    before = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    before = signal.getsignal(signal.SIGINT) if main else None
+    if main:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, host="127.0.0.1", silence_logs=logging.CRITICAL)  # fmt: skip
     finally:
-        if main:
-            signal.signal(signal.SIGINT, before)
+        if main:  # (a handler not set from Python reads as None: the default's)
+            signal.signal(signal.SIGINT, signal.SIG_DFL if before is None else before)
     return Client(cluster), cluster
 
 
@@ -216,9 +236,12 @@ def pending(tasks: list[Task], out: Path, retry_failed: bool = False) -> tuple[l
     recorded = failed(out)
     by_id = {t.run_id: t for t in tasks}
     still = {k for k, v in recorded.items() if k in by_id and v.get("content") == content_key(by_id[k])}
-    done = finished(out) | (set() if retry_failed else still)
+    ran = finished(out)
+    # (a record of the file's earlier content is another task's: run again; none kept, accepted)
+    current = {k for k, content in ran.items() if k not in by_id or content in (None, by_id[k].content)}
+    done = current | (set() if retry_failed else still)
     damaged = [t.run_id for t in tasks if (out / "runs" / t.run_id / "metrics.json").exists()
-               and t.run_id not in done]  # fmt: skip
+               and t.run_id not in ran]  # fmt: skip
     todo = [t for t in tasks if t.run_id not in done]
     return todo, len(tasks) - len(todo), damaged
 
@@ -337,10 +360,13 @@ def sweep(
     from elsync import schemes
 
     schemes.get(scheme)  # (an unknown scheme refused by name, before a cluster starts to fail every run)
-    points = len(grid_points(grid))
+    sized = isinstance(grid, Mapping) and all(hasattr(v, "__len__") and not isinstance(v, str | bytes)
+                                              for v in grid.values())  # fmt: skip
+    # (counted, not built: 10⁸ points are 30 GB; a grid that is not one is refused by grid_points)
+    points = math.prod(len(v) for v in grid.values()) if sized else len(grid_points(grid))
     if seeds * points > MAX_RUNS:
-        raise InputError(f"seeds: {seeds} seeds × {points} grid points = {seeds * points} runs, more than a sweep "
-                         f"takes ({MAX_RUNS:.0e}: its task list alone would not fit in memory); split it")  # fmt: skip
+        raise InputError(f"seeds × grid points: {seeds} × {points} = {seeds * points} runs, more than a sweep takes "
+                         f"({MAX_RUNS:.0e}: its task list alone would not fit in memory); split it")  # fmt: skip
     t0 = time.perf_counter()
     out = Path(out)
     if out.exists() and not out.is_dir():  # (before the runs: their records go under it)

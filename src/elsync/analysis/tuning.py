@@ -124,8 +124,9 @@ def evaluate(sc: Scenario, scheme: str, gains: dict[str, float | list[float]], r
 
 
 class TuneInterrupted(KeyboardInterrupt):
-    """An interrupt (Ctrl-C) of :func:`tune` between candidates: ``result`` is what :func:`tune`
-    would have returned with the generations completed so far (``generations`` of them)."""
+    """An interrupt (Ctrl-C) of :func:`tune`'s search: ``result`` is what :func:`tune` would have
+    returned with the candidates evaluated so far (``generations`` generations of them complete;
+    the candidate being evaluated lost)."""
 
     def __init__(self, result: dict, generations: int) -> None:
         super().__init__()
@@ -141,15 +142,16 @@ def search_box(start: dict[str, float | list[float]]) -> tuple[float, float]:
         raise InputError(f"tune: the starting gains {', '.join(bad)} must be positive and finite to be searched on "
                          f"their logarithm, got {', '.join(f'{k} = {start[k]}' for k in bad)}")  # fmt: skip
     lo, hi = SEARCH_RANGE
-    return min(lo, float(values.min()) / 10), max(hi, float(values.max()) * 10)
+    low, high = float(values.min()), float(values.max())
+    return (low / 10 if low < lo else lo), (high * 10 if high > hi else hi)
 
 
 def tune(scenario: str | Scenario, scheme: str, weights: Weights = Weights(), generations: int = 15,
          seed: int = 0, check_conditions: bool = True, progress: Callable[[int, float], None] | None = None,
          goal: str = "optimum", diagonal: bool = False) -> dict:  # fmt: skip
     """CMA-ES over log gains, starting from the shipped ones, in :func:`search_box`. Returns the
-    best gains with the objective before and after; interrupted (Ctrl-C) between candidates, it
-    raises :class:`TuneInterrupted` with the best so far."""
+    best gains with the objective before and after; interrupted (Ctrl-C) in the search, it raises
+    :class:`TuneInterrupted` with the best so far."""
     from cmaes import CMA
 
     from elsync.analysis.metrics import coordination_metrics

@@ -28,6 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from elsync._arrays import is_finite_real
 from elsync.errors import InputError
 from elsync.plants import rotations
 from elsync.plants.base import (
@@ -546,8 +547,11 @@ class Arm(ELPlant):
         if orientation == "quaternion" and outputs != OUTPUTS:  # pragma: no mutate block
             raise InputError(f"orientation = 'quaternion' needs all six outputs in this order ({', '.join(OUTPUTS)}), "
                              f"got {list(outputs)}")  # fmt: skip
-        if payload < 0 or mass_scale <= 0:  # pragma: no mutate block
-            raise InputError("payload must be ≥ 0 and mass_scale > 0")
+        # (a string raised a TypeError, a NaN payload built an arm without one)
+        if not (is_finite_real(payload) and payload >= 0):  # pragma: no mutate block
+            raise InputError(f"payload must be a number ≥ 0 (kg, at the tool), got {payload!r}")
+        if not (is_finite_real(mass_scale) and mass_scale > 0):  # pragma: no mutate block
+            raise InputError(f"mass_scale must be a number > 0, got {mass_scale!r}")
         links = [Body(b.joint, b.mass * mass_scale, b.com, b.inertia * mass_scale) for b in chain.bodies]
         tool = [Body(n - 1, float(payload), chain.tool[:3, 3].copy(), np.zeros((3, 3)))] if payload > 0 else []
 

@@ -55,11 +55,11 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
     """One panel per finding: each pair at its two gains the verdict depends on most (largest
     |Spearman ρ|), green where the finding holds, red where it fails, grey where it does not apply;
     the pair the headline rule picks in this run ringed, and the shipped gains (paper/nominal's)
-    starred where they are not that pair. One legend, below the panels (in a panel it hid pairs)."""
+    starred unless they are that pick. One legend, below the panels (in a panel it hid pairs)."""
     from matplotlib.lines import Line2D
 
     items = list(answer["findings"].items())
-    table = table[table["unmatched"].fillna("") == ""]  # the protocol's pairs only
+    table = table[table["unmatched"].isna() | (table["unmatched"] == "")]  # the protocol's pairs only
     headline = answer.get("headline") or {}
     chosen = table[table["pair_id"] == headline.get("pair_id")]
     fig = new_figure(figsize=(14, 8.5))
@@ -80,8 +80,8 @@ def findings_figure(table: pd.DataFrame, answer: dict, path: Path) -> Path:
             shown["pick"] = Line2D([], [], ls="", marker="o", ms=9, mfc="none", mec="k", mew=1.2, label=label)
         if not headline.get("shipped") and (at := shipped_factors((gx, gy))) is not None:
             ax.scatter(*at, s=70, marker="*", color="k", zorder=3)
-            shown["shipped"] = Line2D([], [], ls="", marker="*", ms=9, color="k",
-                                      label="the shipped gains (paper/nominal's; not one of these pairs)")
+            shown["shipped"] = Line2D([], [], ls="", marker="*", ms=9, color="k", label="the shipped gains "
+                                      "(paper/nominal's)")  # fmt: skip
         lo, hi = f["interval95"]
         share = f"{100 * f['fraction']:.0f} % [{100 * lo:.0f}–{100 * hi:.0f}]" if f["pairs"] else "n/a"
         share += f" of {f['pairs']}" + (f" ({int(verdict.isna().sum())} n/a)" if verdict.isna().any() else "")

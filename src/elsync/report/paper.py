@@ -25,6 +25,7 @@ from elsync.study.paper import (
     CASES,
     DIFFERENCE,
     FILTERED,
+    HEADERS,
     SAMPLED,
     SCHEMES,
     WILD,
@@ -267,7 +268,7 @@ def _comparison_html(summary: pd.DataFrame, gain_space: dict | None = None, besi
     return "<ul>" + "".join(items) + "</ul>"
 
 
-def _in_short(summary: pd.DataFrame, gain_space: dict | None) -> str:
+def _in_short(summary: pd.DataFrame, gain_space: dict | None, overrides: dict | None = None) -> str:
     """The verdicts in one paragraph: which of the paper's statements the study reproduces."""
     groups: dict = {True: [], False: [], None: []}
     notes = {}
@@ -291,7 +292,8 @@ def _in_short(summary: pd.DataFrame, gain_space: dict | None) -> str:
                                                               for n in groups[None]))  # fmt: skip
     across = (" The shares in parentheses: of the matched gain pairs across the gain space where the same rule holds "
               "(see “The findings across the gain space”)." if space else "")
-    return (f"<p><b>In short</b>, with the shipped gains: {'; '.join(parts)}. Each verdict is a written rule on the "
+    gains = "the gains file's gains" if overrides else "the shipped gains"
+    return (f"<p><b>In short</b>, with {gains}: {'; '.join(parts)}. Each verdict is a written rule on the "
             f"measured ratios (see “Comparison”).{across}</p>")
 
 
@@ -304,17 +306,20 @@ def _captions(summary: pd.DataFrame) -> dict[str, str]:
     out = {}
     for case in CASES:
         region = {s: headline(summary, case.scenario, s, "coordination_error_region") for s in SCHEMES}
-        said = "; ".join(f"{s} {v:.3g} m" + (f" (× {r:.2f} of nominal)" if case.scenario != "paper/nominal" else "")
+        said = "; ".join(f"{s} {_number(v, '.3g')} m" + (f" (× {_number(r, '.2f')} of nominal)"
+                                                          if case.scenario != "paper/nominal" else "")
                          for s, (v, r) in region.items())  # fmt: skip
         line = f"The x–y error region over the grey window (medians over seeds): {said}."
         if (c := verdicts.get(case.scenario)) is not None:
             metric = case.metric.replace("_", " ")
-            if case.metric != "coordination_error_region":
+            if case.metric != "coordination_error_region" and all(math.isfinite(c["values"][s][0]) for s in SCHEMES):
                 line += " The rule reads the " + metric + ": " + "; ".join(
-                    f"{s} {_valued(c['values'][s][0], case.metric)} (× {c['values'][s][1]:.2f})" for s in SCHEMES) + "."
+                    f"{s} {_valued(c['values'][s][0], case.metric)} (× {_number(c['values'][s][1], '.2f')})"
+                    for s in SCHEMES) + "."  # fmt: skip
             line += f" → {_VERDICT[c['agrees']]} (see “Comparison”)."
         out[case.figure] = f"<p>{line}</p>"
-        peaks = "; ".join(f"{s} {headline(summary, case.scenario, s, 'tau_peak')[0]:.3g} N" for s in SCHEMES)
+        peaks = "; ".join(f"{s} {_number(headline(summary, case.scenario, s, 'tau_peak')[0], '.3g')} N"
+                          for s in SCHEMES)  # fmt: skip
         out[f"paths_{case.figure}"] = (f"<p>The legends' peaks are over the {OVERVIEW_END:g} s drawn; over the whole "
                                        f"run (worst of surge and sway, medians over seeds): {peaks}.</p>")  # fmt: skip
     return out
@@ -459,7 +464,7 @@ Euler–Lagrange systems: a comparison and applications”, <i>Modeling, Identif
 Made by elsync {__version__} on {html.escape(made or _now())}{_command_html(command)}.
 Cybership II leader and follower, RK4 at dt = {nominal.dt:g} s over {nominal.t_end:g} s. Random scenarios (force,
 noise) over {seeds} seeds; medians and 5–95 % ranges below. Errors are follower minus leader (or its station).</p>
-{_safe(_in_short, summary, gain_space)}
+{_safe(_in_short, summary, gain_space, overrides)}
 {TOC}
 <h2>Scenarios</h2><table><tr><th>scenario</th><th>figure</th><th>definition</th></tr>{scen}</table>
 <h2>Gains</h2><p>One set per scheme for every scenario (paper's protocol: equal initial values, both converging
@@ -521,6 +526,11 @@ TOC = "<!--contents-->"
 _SHIP_UNITS = {"dof": ["x", "y", "psi"], "dof_units": ["m", "m", "rad"], "force_units": ["N", "N", "N m"]}
 
 
+def _number(value: float, spec: str) -> str:
+    """A number as ``spec`` has it, or the report's dash where there is none (a run failed)."""
+    return format(value, spec) if math.isfinite(value) else "—"
+
+
 def _times(ratio: float) -> str:
     """A ratio to three significant figures, without an exponent (5581, not 5.58e+03)."""
     return f"{ratio:.3g}" if not abs(ratio) >= 1000 else f"{ratio:.0f}"
@@ -534,7 +544,7 @@ def _valued(value: float, metric: str) -> str:
 
 def _table_html(rows: pd.DataFrame) -> str:
     """A summary's rows as summary.md has them: its headers, a ratio to 3 figures, a value to 4."""
-    shown = rows.rename(columns={"p05": "5 %", "p95": "95 %", "ratio_to_nominal": "× nominal", "n_seeds": "seeds"})
+    shown = rows.rename(columns=HEADERS)
     return shown.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—",
                          formatters={"× nominal": lambda v: "—" if v != v else f"{v:.3g}"})  # fmt: skip
 
@@ -591,7 +601,9 @@ def _offset_html(summary: pd.DataFrame, overrides: dict | None) -> str:
     scaled = float(make_plant(erred.control).M(np.zeros(3))[0, 0]) / mass
     erred_x = x_bound("paper/model-error")
     region = headline(summary, "paper/model-error", "kinematic", "coordination_error_region")[1]
-    model_error = ("" if erred_x != erred_x or nominal_x != nominal_x else
+    # (said only where the measured growth is the predicted one: with other gains it need not be)
+    agrees = nominal_x > 0 and math.isfinite(erred_x) and abs(erred_x / nominal_x / scaled - 1) < 0.1
+    model_error = ("" if not (agrees and math.isfinite(region)) else
                    f" With the model error (paper/model-error: the control model's surge mass × {scaled:.3g}) the same "
                    f"balance predicts × {scaled:.3g}, {scaled * predicted:.3g} m; measured {erred_x:.3g} m, "
                    f"× {erred_x / nominal_x:.3g} of nominal. The kinematic region's growth in that case, "

@@ -117,13 +117,34 @@ def load_tagged(names: list[str], tag: str) -> tuple[list[ca.Function], Path] | 
 
 
 def _external(names: list[str], lib: Path) -> list[ca.Function] | None:
-    """The functions ``names`` of ``lib``, or None where it does not load: a damaged file in the
-    cache (truncated, overwritten) is removed, to be built again, where it stopped every run."""
+    """The functions ``names`` of ``lib``, or None where it is a damaged file (truncated,
+    overwritten: removed, to be built again; it stopped every run until removed by hand). A
+    library that fails to load for another reason (no memory, a noexec cache) is not touched:
+    its error is raised."""
     try:
         return [ca.external(n, str(lib)) for n in names]
     except RuntimeError:
+        if _remove_damaged(lib):
+            return None
+        raise
+
+
+def _remove_damaged(lib: Path) -> bool:
+    """Whether ``lib`` is no shared library at all (shorter than a header, or without the ELF
+    or Mach-O magic), removed if so; one it cannot read or remove is left (False)."""
+    try:
+        with open(lib, "rb") as f:
+            head = f.read(64)
+    except OSError:
+        return False
+    magics = (b"\x7fELF", b"\xfe\xed\xfa\xce", b"\xfe\xed\xfa\xcf", b"\xce\xfa\xed\xfe", b"\xcf\xfa\xed\xfe")
+    if len(head) == 64 and head.startswith(magics):
+        return False
+    try:
         lib.unlink(missing_ok=True)
-        return None
+    except OSError:  # (a read-only cache: it stays, and the load's error is raised)
+        return False
+    return True
 
 
 _meanwhile = threading.local()
@@ -182,7 +203,8 @@ def compile_many(jobs: list[tuple[list[ca.Function], str | None, str]]) -> list[
             if isinstance(lib, Path) and native is None:  # (a damaged library in the cache, removed: built again)
                 lib = _build(name, source, flags)
                 native = _external(names, lib) if isinstance(lib, Path) else None
-                lib = lib if native is not None or not isinstance(lib, Path) else OSError(f"{lib} does not load")
+                if native is None and isinstance(lib, Path):
+                    lib = OSError(f"what the compiler wrote, {lib}, is no shared library")
             if native is None:  # (said here, not in the thread: the warning names its caller)
                 _unavailable(lib, VM)
                 out.append((funs, None))
@@ -208,7 +230,8 @@ def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS, instea
     lib = _build(name, source, flags)
     if isinstance(lib, Path) and not _loads(lib):  # (a damaged library in the cache, removed: built again)
         lib = _build(name, source, flags)
-        lib = lib if not isinstance(lib, Path) or _loads(lib) else OSError(f"{lib} does not load")
+        if isinstance(lib, Path) and not _loads(lib):
+            lib = OSError(f"what the compiler wrote, {lib}, is no shared library")
     if isinstance(lib, Path):
         return lib
     _unavailable(lib, instead)
@@ -216,15 +239,17 @@ def build_library(name: str, source: str, flags: tuple[str, ...] = FLAGS, instea
 
 
 def _loads(lib: Path) -> bool:
-    """Whether the shared library ``lib`` loads; one that does not is removed from the cache."""
+    """Whether the shared library ``lib`` loads; a damaged one is removed (:func:`_remove_damaged`),
+    another's loader error raised."""
     import ctypes
 
     try:
         ctypes.CDLL(str(lib))
         return True
     except OSError:
-        lib.unlink(missing_ok=True)
-        return False
+        if _remove_damaged(lib):
+            return False
+        raise
 
 
 def _build(name: str, source: str, flags: tuple[str, ...]) -> Path | Exception:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -165,7 +166,7 @@ def save(ds: xr.Dataset, path: str | Path) -> Path:
 
     if not isinstance(ds, xr.Dataset):
         raise InputError(f"save: writes a run's dataset (of elsync.run), got {type(ds).__name__}")
-    if not isinstance(path, str | Path):
+    if not isinstance(path, str | os.PathLike):
         raise InputError(f"save: path must be the file to write, got {path!r}")
     if Path(path).is_dir():
         raise InputError(f"save: {path} is a folder; give the file to write (for example {Path(path) / 'result.nc'})")

@@ -307,9 +307,13 @@ def common_band(rec: dict, records: list[dict]) -> list[tuple]:
     return [(rec["scenario"], rec["scheme"], COMMON_BAND, "norm", rec["seed"], t)]
 
 
+HEADERS = {"p05": "5 %", "p95": "95 %", "ratio_to_nominal": "× nominal", "n_seeds": "seeds"}  # a summary's, shown
+
+
 def summary_markdown(summary: pd.DataFrame) -> str:
-    lines = ["| scenario | scheme | metric | dof | unit | median | 5 % | 95 % | × nominal | seeds |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    names = [HEADERS.get(c, c) for c in ("scenario", "scheme", "metric", "dof", "unit", "median", "p05", "p95",
+                                          "ratio_to_nominal", "n_seeds")]  # fmt: skip
+    lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
     def cell(v: float, spec: str) -> str:  # (no number: the report's dash, not "nan")
         return "—" if v != v else format(v, spec)
 
