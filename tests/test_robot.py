@@ -418,3 +418,8 @@ def test_the_arm_figure_shows_the_nominal_case_under_the_others_and_its_legend_o
     assert errors.get_legend() is None and len(fig.legends) == 1
     fig.draw_without_rendering()
     assert fig.legends[0].get_window_extent().x0 >= errors.get_window_extent().x1
+    # the metrics' window of the arm's scenario file shaded, as the ships' figures shade theirs
+    (span,) = [p for p in errors.patches if p.get_facecolor()[:3] == pytest.approx((0.94, 0.94, 0.94))]
+    xs = span.get_path().transformed(span.get_patch_transform()).vertices[:, 0]
+    assert (xs.min(), xs.max()) == pytest.approx((8.0, 20.0))
+    assert "grey: the metrics' window, 8–20 s" in errors.get_title()

@@ -205,7 +205,10 @@ def test_every_summary_row_carries_its_unit_from_its_runs(study):
     assert summary.unit.notna().all()
     assert unit[("robot/planar-nominal", "kinematic", "tau_rms", "joint1")] == "N m"
     assert unit[("robot/planar-nominal", "kinematic", "coordination_error_bound", "z")] == "m"
-    header = (out / "summary.md").read_text().splitlines()[0]
+    text = (out / "summary.md").read_text()
+    header = text.splitlines()[0]
+    assert text.rstrip().endswith("report.html has the comparison these numbers make.")  # (the columns' key)
+    assert len([line for line in text.splitlines() if line.startswith("| ")]) == len(summary) + 1
     assert [c.strip() for c in header.strip("|").split("|")] == [
         "scenario", "scheme", "metric", "dof", "unit", "median", "5 %", "95 %", "× nominal", "seeds"]
     assert list(summary.columns) == ["scenario", "scheme", "metric", "dof", "unit", "median", "p05", "p95",

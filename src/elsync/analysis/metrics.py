@@ -99,8 +99,24 @@ def coordination_metrics(ds: xr.Dataset, sc: Scenario | str, scheme: str, seed: 
     """The metrics of one run, as plain JSON-ready values (per-DOF lists in dof order);
     ``gains``: the scheme's (default: the scenario's table for it); ``sc``: the scenario, or its
     name or file."""
+    import xarray as xr
+
+    from elsync import schemes
+    from elsync._arrays import is_whole
     from elsync.sim.cf import per_dof, signal_names
 
+    if not isinstance(ds, xr.Dataset):
+        raise InputError(f"coordination_metrics: takes a run's dataset (of elsync.run), got {type(ds).__name__}")
+    if not is_whole(seed) or seed < 0:
+        raise InputError(f"coordination_metrics: seed must be a whole number ≥ 0, got {seed!r}")
+    if gains is not None and not isinstance(gains, dict):
+        raise InputError(f"coordination_metrics: gains must be a table of the scheme's gains, got {gains!r}")
+    # (the record says which run it is: a dataset of another seed or scheme was labelled as asked)
+    if "seed" in ds.attrs and int(ds.attrs["seed"]) != int(seed):
+        raise InputError(f"coordination_metrics: the dataset is seed {ds.attrs['seed']}'s run, not seed {seed}'s")
+    if ds.attrs.get("scheme") in schemes.names() and ds.attrs["scheme"] != scheme:
+        raise InputError(f"coordination_metrics: the dataset is a run of the {ds.attrs['scheme']} scheme, not of "
+                         f"{scheme!r}")  # fmt: skip
     if not isinstance(sc, Scenario):
         sc = load_scenario(sc)
 

@@ -321,8 +321,17 @@ def summary_markdown(summary: pd.DataFrame) -> str:
         lines.append(f"| {r.scenario} | {r.scheme} | {r.metric} | {r.dof} | {r.unit} | {cell(r.median, '.4g')} | "
                      f"{cell(r.p05, '.4g')} | {cell(r.p95, '.4g')} | {cell(r.ratio_to_nominal, '.3g')} | "
                      f"{r.n_seeds} |")  # fmt: skip
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n" + SUMMARY_KEY + "\n"
 
+
+# what summary.md's columns are, under its table (a reader of the bare table had to guess)
+SUMMARY_KEY = ("Per case, scheme, metric and DOF (norm: the x–y, or an arm's position, error norm): the median and "
+               "the 5 % and 95 % points over the case's seeds (seeds: how many of its runs gave a number), in the "
+               "row's unit; × nominal: the median over the same scheme's nominal case's median (paper/nominal, "
+               "robot/<arm>-nominal). The region: the largest error norm over the steady window; the settling "
+               "time: the first instant after which the norm stays within twice the run's region (in the common "
+               "band: twice its nominal run's). —: no number (an error that does not settle, a ratio without a "
+               "nominal value or of an instant). report.html has the comparison these numbers make.")
 
 def comparison(summary: pd.DataFrame) -> list[dict]:
     """For each disturbance: each scheme's headline ratio to nominal, which one it affects more
