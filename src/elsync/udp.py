@@ -284,14 +284,14 @@ def _whole_samples(seconds: float, rate: float) -> None:
     _positive(rate, "--rate")
     _positive(seconds, "--seconds")
     samples = seconds * rate
+    count = InputError(f"--seconds {seconds:g} at --rate {rate:g} Hz is {samples:.3g} samples: --seconds × --rate "
+                       f"must be 1 to {MAX_SAMPLES:.0e} (a loop's samples are held in memory)")  # fmt: skip
     if not samples <= MAX_SAMPLES:  # (inf samples stopped round())
-        raise InputError(f"--seconds {seconds:g} at --rate {rate:g} Hz is {samples:.3g} samples: --seconds × --rate "
-                         f"must be 1 to {MAX_SAMPLES:.0e} (a loop's samples are held in memory)")  # fmt: skip
+        raise count
     if abs(samples - round(samples)) > 1e-9 * max(1.0, samples):
         raise InputError(f"--seconds {seconds:g} is not a whole number of samples at --rate {rate:g} Hz")
     if samples < 0.5:  # (none at all passed as a whole number)
-        raise InputError(f"--seconds {seconds:g} at --rate {rate:g} Hz is {samples:.3g} samples: --seconds × --rate "
-                         f"must be 1 to {MAX_SAMPLES:.0e}")  # fmt: skip
+        raise count
 
 
 def udp_loop(scenario: str, scheme: str, seconds: float, rate: float, seed: int = 0) -> LoopStats:

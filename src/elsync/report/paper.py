@@ -30,6 +30,7 @@ from elsync.study.paper import (
     SCHEMES,
     WILD,
     baseline_comparison,
+    cell,
     comparison,
     filter_comparison,
     headline,
@@ -546,7 +547,7 @@ def _table_html(rows: pd.DataFrame) -> str:
     """A summary's rows as summary.md has them: its headers, a ratio to 3 figures, a value to 4."""
     shown = rows.rename(columns=HEADERS)
     return shown.to_html(index=False, float_format=lambda v: f"{v:.4g}", border=0, na_rep="—",
-                         formatters={"× nominal": lambda v: "—" if v != v else f"{v:.3g}"})  # fmt: skip
+                         formatters={"× nominal": lambda v: cell(v, ".3g")})  # fmt: skip
 
 
 def _command_html(command: str | None) -> str:

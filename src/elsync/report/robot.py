@@ -66,7 +66,7 @@ def arm_figure(first: dict, arm: str, path: Path) -> Path:
                 angle = orientation_error_angle(ds).isel(time=slice(None, None, step))
                 ax3.plot(angle.time, angle, style, label=label, **look)
     lo, hi = sc.window  # (the metrics' window, shaded as in the ships' figures)
-    for panel in (ax2, ax3) if ax3 is not None else (ax2,):
+    for panel in filter(None, (ax2, ax3)):
         panel.axvspan(lo, hi, color="0.94", lw=0, zorder=0)
     ax2.set(yscale="log", ylabel="|position error| [m]",
             title=f"{arm}: coordination error, every case (solid dynamic, dashed kinematic; seed 0; grey: the "

@@ -310,13 +310,15 @@ def common_band(rec: dict, records: list[dict]) -> list[tuple]:
 HEADERS = {"p05": "5 %", "p95": "95 %", "ratio_to_nominal": "× nominal", "n_seeds": "seeds"}  # a summary's, shown
 
 
+def cell(v: float, spec: str) -> str:
+    """A summary's number as ``spec`` has it; no number (NaN) the report's dash, not "nan"."""
+    return "—" if v != v else format(v, spec)
+
+
 def summary_markdown(summary: pd.DataFrame) -> str:
     names = [HEADERS.get(c, c) for c in ("scenario", "scheme", "metric", "dof", "unit", "median", "p05", "p95",
                                           "ratio_to_nominal", "n_seeds")]  # fmt: skip
     lines = ["| " + " | ".join(names) + " |", "|" + "---|" * len(names)]
-    def cell(v: float, spec: str) -> str:  # (no number: the report's dash, not "nan")
-        return "—" if v != v else format(v, spec)
-
     for r in summary.itertuples():
         lines.append(f"| {r.scenario} | {r.scheme} | {r.metric} | {r.dof} | {r.unit} | {cell(r.median, '.4g')} | "
                      f"{cell(r.p05, '.4g')} | {cell(r.p95, '.4g')} | {cell(r.ratio_to_nominal, '.3g')} | "
